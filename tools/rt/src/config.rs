@@ -1,0 +1,319 @@
+//! The shape of a fuzzloop config file, and the one error type every section reports through.
+//!
+//! A config file has these top-level parts:
+//!
+//! ```toml
+//! name = "example1"          # a label, echoed in reports
+//! description = "..."        # optional
+//! [run]        # period, duration, bound: how long and how fast (this module)
+//! [loop]       # loop name, cores, wait strategy, RT settings (this module)
+//! [reference]  # y_{i,r}(t)         (fuzzloop-controller)
+//! [controller] # the Tong-Li law    (fuzzloop-controller)
+//! [plant]      # the simulated plant (fuzzloop-plant)
+//! ```
+//!
+//! [`ConfigFile`] is generic over the three domain sections so that each crate reads, strictly, the
+//! sections it owns and carries the others as opaque TOML: `controller-daemon` parses
+//! `ConfigFile<ControllerSection, ReferenceSection, toml::Value>`, `plant-daemon` parses
+//! `ConfigFile<toml::Value, toml::Value, PlantSection>`, and `fuzzloop check-config` parses all three
+//! typed. Every struct uses `deny_unknown_fields`, so a misspelt gain is an error, not a default.
+
+use crate::duration::serde_duration;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// A config value that is wrong, with the dotted path of the field (`controller.subsystem[0].k`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// The TOML did not parse, or did not fit the schema (unknown field, wrong type, missing field).
+    /// The message is the TOML parser's, which names the key and the line.
+    #[error("{0}")]
+    Parse(String),
+    /// A field parsed but its value is not acceptable.
+    #[error("{field}: {message}")]
+    Invalid {
+        /// Dotted path of the offending field, e.g. `controller.subsystem[1].k`.
+        field: String,
+        /// What is wrong and what would be right.
+        message: String,
+    },
+    /// The file could not be read.
+    #[error("cannot read config {path}: {message}")]
+    Io {
+        /// The path that was tried.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+}
+
+impl ConfigError {
+    /// Shorthand for [`ConfigError::Invalid`].
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
+        ConfigError::Invalid {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The field this error names, when it names one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ConfigError::Invalid { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
+/// Checks that a number is finite; the error names `field`.
+pub fn finite(field: &str, v: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(ConfigError::invalid(field, format!("must be a finite number, got {v}")))
+    }
+}
+
+/// Checks that a number is finite and > 0; the error names `field`.
+pub fn positive(field: &str, v: f64) -> Result<f64, ConfigError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(ConfigError::invalid(field, format!("must be > 0, got {v}")))
+    }
+}
+
+/// Checks that a number is finite and >= 0; the error names `field`.
+pub fn non_negative(field: &str, v: f64) -> Result<f64, ConfigError> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(ConfigError::invalid(field, format!("must be >= 0, got {v}")))
+    }
+}
+
+/// A whole config file. `C`, `R`, `P` are the `[controller]`, `[reference]` and `[plant]` sections;
+/// a reader that does not own a section instantiates it as `toml::Value`.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile<C, R, P> {
+    /// A label for the config, echoed in reports (`example1`, `my-rig`).
+    pub name: String,
+    /// Free text, ignored by the programs.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// How fast and how long a run goes.
+    #[serde(default)]
+    pub run: RunConfig,
+    /// The real-time loop: names, cores, wait strategy, RT settings, watchdogs.
+    #[serde(default, rename = "loop")]
+    pub loop_: LoopConfig,
+    /// The reference signals y_{i,r}(t).
+    pub reference: R,
+    /// The controller.
+    pub controller: C,
+    /// The simulated plant (ignored with an external plant).
+    pub plant: P,
+}
+
+impl<C, R, P> ConfigFile<C, R, P>
+where
+    C: for<'de> Deserialize<'de>,
+    R: for<'de> Deserialize<'de>,
+    P: for<'de> Deserialize<'de>,
+{
+    /// Parses config text. Schema errors carry the TOML parser's message, which names the key.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let file: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        file.run.validate()?;
+        file.loop_.validate()?;
+        Ok(file)
+    }
+
+    /// Reads and parses a config file.
+    pub fn from_path(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml(&text)
+    }
+}
+
+/// `[run]`: the fixed period, the horizon and the boundedness limit.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// The loop period T (`"1ms"`). The command line's `--period` overrides it.
+    #[serde(with = "serde_duration")]
+    pub period: Duration,
+    /// How long a run lasts (`"20s"`). The command line's `--duration` overrides it.
+    #[serde(with = "serde_duration")]
+    pub duration: Duration,
+    /// A run is `bounded` while every state is finite and within ±bound; past it the run aborts.
+    pub bound: f64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            period: Duration::from_millis(1),
+            duration: Duration::from_secs(20),
+            bound: 1e6,
+        }
+    }
+}
+
+impl RunConfig {
+    /// Checks the values that serde cannot.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("run.bound", self.bound)?;
+        if self.duration < self.period {
+            return Err(ConfigError::invalid(
+                "run.duration",
+                "must be at least one period",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The number of ticks, N = duration / period (rounded to the nearest whole tick).
+    pub fn ticks(&self) -> u64 {
+        (self.duration.as_secs_f64() / self.period.as_secs_f64()).round() as u64
+    }
+}
+
+/// How a daemon waits for the peer's sample (`contract.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitStrategy {
+    /// Poll the transport in a busy loop: lowest latency, one core at 100 %.
+    Spin,
+    /// Sleep until shortly before the expected sample (deadline + expected latency − spin window),
+    /// then spin: near-spin latency at a fraction of the CPU. The default.
+    Predict,
+    /// The transport's own blocking receive (an iceoryx2 event/WaitSet, or a blocking socket read).
+    Blocking,
+}
+
+impl std::fmt::Display for WaitStrategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            WaitStrategy::Spin => "spin",
+            WaitStrategy::Predict => "predict",
+            WaitStrategy::Blocking => "blocking",
+        })
+    }
+}
+
+/// What the plant applies when its watchdog trips.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, tag = "kind")]
+pub enum SafeCommand {
+    /// v = 0 at once.
+    Zero,
+    /// Hold the last valid command and ramp it linearly to zero over `ramp`.
+    Ramp {
+        /// How long the ramp to zero takes.
+        #[serde(with = "serde_duration")]
+        ramp: Duration,
+    },
+}
+
+/// `[loop]`: everything about the two-process real-time loop.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    /// The loop name. Service names derive from it, so two loops with different names never meet.
+    pub name: String,
+    /// The CPU core the plant daemon is pinned to.
+    pub plant_core: usize,
+    /// The CPU core the controller daemon is pinned to (must differ from `plant_core`).
+    pub controller_core: usize,
+    /// How the controller waits for y (and the plant for v): `spin`, `predict` or `blocking`.
+    pub wait: WaitStrategy,
+    /// How long before a deadline (or an expected sample) a sleeping loop wakes up to spin.
+    #[serde(with = "serde_duration")]
+    pub spin_window: Duration,
+    /// How long, as a fraction of the period, the plant waits for the command answering sample k.
+    pub command_deadline: f64,
+    /// SCHED_FIFO priority (1-99), or absent for the normal scheduler. Opt-in.
+    pub fifo_priority: Option<i32>,
+    /// Lock all pages in memory (mlockall). Opt-in.
+    pub mlockall: bool,
+    /// Watchdog: consecutive ticks without a valid command (plant) or sample (controller) before
+    /// the safe state is entered.
+    pub watchdog_ticks: u32,
+    /// The plant's safe command.
+    pub safe_command: SafeCommand,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig {
+            name: "fuzzloop".to_string(),
+            plant_core: 0,
+            controller_core: 1,
+            wait: WaitStrategy::Predict,
+            spin_window: Duration::from_micros(50),
+            command_deadline: 0.5,
+            fifo_priority: None,
+            mlockall: false,
+            watchdog_ticks: 10,
+            safe_command: SafeCommand::Zero,
+        }
+    }
+}
+
+impl LoopConfig {
+    /// Checks the values that serde cannot.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.name.is_empty()
+            || self.name.len() > 64
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(ConfigError::invalid(
+                "loop.name",
+                format!(
+                    "`{}` must be 1-64 characters of [A-Za-z0-9_-] (it becomes part of service names)",
+                    self.name
+                ),
+            ));
+        }
+        if self.plant_core == self.controller_core {
+            return Err(ConfigError::invalid(
+                "loop.controller_core",
+                format!(
+                    "must differ from loop.plant_core (both are {}): the two daemons each spin on a core of their own",
+                    self.plant_core
+                ),
+            ));
+        }
+        if !(self.command_deadline > 0.0 && self.command_deadline < 1.0) {
+            return Err(ConfigError::invalid(
+                "loop.command_deadline",
+                format!(
+                    "must be a fraction of the period in (0, 1), got {}",
+                    self.command_deadline
+                ),
+            ));
+        }
+        if let Some(p) = self.fifo_priority {
+            if !(1..=99).contains(&p) {
+                return Err(ConfigError::invalid(
+                    "loop.fifo_priority",
+                    format!("must be 1-99, got {p}"),
+                ));
+            }
+        }
+        if self.watchdog_ticks == 0 {
+            return Err(ConfigError::invalid("loop.watchdog_ticks", "must be >= 1"));
+        }
+        Ok(())
+    }
+}

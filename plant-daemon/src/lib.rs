@@ -1,1 +1,14 @@
-//! placeholder
+//! fuzzloop's plants: the simulated systems the Tong–Li controller drives.
+//!
+//! - [`plant`]: pure maths. The [`plant::Plant`] trait (the model a user implements), the
+//!   non-symmetric dead zone of eq. (2) ([`plant::DeadZone`]), a fixed-step RK4 integrator, the
+//!   paper's two examples and a third-order example ([`plant::builtin`]), and
+//!   [`plant::PlantSim`], which holds a model, its state and its dead zones and advances them over one
+//!   tick with the command held (zero-order hold). No IPC, no clock.
+//! - [`config`]: the `[plant]` section of a config file and its validation.
+//!
+//! The `plant-daemon` binary wraps a [`plant::PlantSim`] in an IPC node; `fuzzloop sim` steps the very
+//! same object in-process.
+
+pub mod config;
+pub mod plant;

@@ -1,0 +1,317 @@
+//! The fixed-period controller: one [`Controller::step`] per tick, no clock, no IO.
+//!
+//! `step(t_k, y_k, v)` integrates the controller's own ODE over [t_k, t_k + T] with y held at y_k
+//! (the method of `discretize.rs`), writes into `v` the tick average of the law's command along that
+//! integration, and leaves the state at t_k + T. Every buffer is allocated in [`Controller::new`];
+//! `step` allocates nothing on its normal path (only an error message allocates).
+//!
+//! A non-finite input is refused before anything moves, and a step whose result is non-finite is
+//! rolled back: after any error the controller is still in the state it had before the call.
+
+use super::discretize::{self, Workspace};
+use super::params::{ControllerParams, Method};
+use fuzzloop_rt::config::ConfigError;
+
+/// Why one controller step failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// The caller passed something unusable (wrong length, non-finite y or t). Nothing was changed.
+    #[error("bad input to the controller at t = {t} s: {what}")]
+    BadInput {
+        /// The tick time t_k.
+        t: f64,
+        /// What is wrong.
+        what: String,
+    },
+    /// A controller state or the command became non-finite (NaN or ±inf) during the step; the state
+    /// was rolled back to t_k. The run should stop.
+    #[error("the controller state became non-finite at t = {t} s: {what}")]
+    NonFinite {
+        /// The (sub)step end time at which it was seen.
+        t: f64,
+        /// The offending quantity (`xhat[1,2]`, `theta[2,1][3]`, `eps_hat[1]`, `v[1]`).
+        what: String,
+    },
+    /// The Rosenbrock matrix I - hJ was singular or non-finite; the state was rolled back.
+    #[error("the Rosenbrock matrix I - hJ is singular or not finite at t = {t} s")]
+    Singular {
+        /// The substep start time.
+        t: f64,
+    },
+}
+
+/// The Tong–Li controller running at a fixed period.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    params: ControllerParams,
+    orders: Vec<usize>,
+    method: Method,
+    period: f64,
+    substeps: usize,
+    h: f64,
+    s: Vec<f64>,
+    s0: Vec<f64>,
+    backup: Vec<f64>,
+    vbar: Vec<f64>,
+    frozen: bool,
+    ws: Workspace,
+}
+
+impl Controller {
+    /// A controller for `params` stepping every `period_s` seconds. Allocates all scratch here.
+    /// Refuses a non-positive period (`run.period`), and [`Method::SemiImplicit`] for a subsystem
+    /// of order > 2 when the stiffness check fails (`controller.method`, with the measured figure).
+    pub fn new(params: &ControllerParams, period_s: f64) -> Result<Self, ConfigError> {
+        if !(period_s.is_finite() && period_s > 0.0) {
+            return Err(ConfigError::invalid(
+                "run.period",
+                format!("must be a finite positive number of seconds, got {period_s}"),
+            ));
+        }
+        let substeps = params.substeps.max(1);
+        let h = period_s / substeps as f64;
+        if let Err(fig) = discretize::check_semi_implicit(params, h) {
+            return Err(ConfigError::invalid(
+                "controller.method",
+                format!(
+                    "semi-implicit (frozen G) is refused for this config: with a subsystem of order > 2 the \
+                     stiffness must sit in the G·χ_{{i,m}} term, but h·ρ(J + G) = {fig:.3e} >= 1 at \
+                     h = T/substeps = {h:e} s (J is the controller Jacobian, G added back on each x̂_{{i,m}} \
+                     diagonal). Use method = \"rosenbrock\" (or \"auto\")."
+                ),
+            ));
+        }
+        let s0 = params.initial_state();
+        let n = params.subsystems.len();
+        Ok(Controller {
+            orders: params.subsystems.iter().map(|s| s.order).collect(),
+            method: params.method,
+            period: period_s,
+            substeps,
+            h,
+            s: s0.clone(),
+            backup: s0.clone(),
+            s0,
+            vbar: vec![0.0; n],
+            frozen: false,
+            ws: Workspace::new(params),
+            params: params.clone(),
+        })
+    }
+
+    /// The number of subsystems n (= outputs = inputs).
+    pub fn n(&self) -> usize {
+        self.orders.len()
+    }
+
+    /// The orders m_i.
+    pub fn orders(&self) -> &[usize] {
+        &self.orders
+    }
+
+    /// The discretization in use.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// Integration substeps per tick.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+
+    /// The tick period T in seconds.
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+
+    /// The parameters the controller was built from.
+    pub fn params(&self) -> &ControllerParams {
+        &self.params
+    }
+
+    /// One tick: y measured at t_k; writes into `v` the command to hold over [t_k, t_k + T] (the
+    /// tick average of the law's v along the integration) and advances the internal state to
+    /// t_k + T. On error nothing changes (the state is rolled back) and `v` is left untouched.
+    pub fn step(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+        let n = self.n();
+        if y.len() != n || v.len() != n {
+            return Err(StepError::BadInput {
+                t: t_k,
+                what: format!(
+                    "y has {} and v has {} entries; the controller has {n} outputs and inputs",
+                    y.len(),
+                    v.len()
+                ),
+            });
+        }
+        if !t_k.is_finite() {
+            return Err(StepError::BadInput {
+                t: t_k,
+                what: "t_k is not finite".into(),
+            });
+        }
+        if let Some(i) = y.iter().position(|x| !x.is_finite()) {
+            return Err(StepError::BadInput {
+                t: t_k,
+                what: format!("y[{}] = {} is not finite", i + 1, y[i]),
+            });
+        }
+        self.backup.copy_from_slice(&self.s);
+        for x in self.vbar.iter_mut() {
+            *x = 0.0;
+        }
+        let h = self.h;
+        for k in 0..self.substeps {
+            let t = t_k + k as f64 * h;
+            match self.method {
+                Method::SemiImplicit => discretize::semi_implicit_substep(
+                    &self.params,
+                    &mut self.ws,
+                    self.frozen,
+                    t,
+                    h,
+                    y,
+                    &mut self.s,
+                    &mut self.vbar,
+                ),
+                Method::Rosenbrock => {
+                    if discretize::rosenbrock_substep(
+                        &self.params,
+                        &mut self.ws,
+                        self.frozen,
+                        t,
+                        h,
+                        y,
+                        &mut self.s,
+                        &mut self.vbar,
+                    )
+                    .is_err()
+                    {
+                        self.s.copy_from_slice(&self.backup);
+                        return Err(StepError::Singular { t });
+                    }
+                }
+            }
+            if let Some(idx) = self.s.iter().position(|x| !x.is_finite()) {
+                self.s.copy_from_slice(&self.backup);
+                return Err(StepError::NonFinite {
+                    t: t + h,
+                    what: format!("{} = {}", self.params.state_name(idx), self.s_value(idx)),
+                });
+            }
+        }
+        let inv = 1.0 / self.substeps as f64;
+        if let Some(i) = self.vbar.iter().position(|x| !x.is_finite()) {
+            let bad = self.vbar[i];
+            self.s.copy_from_slice(&self.backup);
+            return Err(StepError::NonFinite {
+                t: t_k + self.period,
+                what: format!("v[{}] = {bad}", i + 1),
+            });
+        }
+        for (o, x) in v.iter_mut().zip(self.vbar.iter()) {
+            *o = x * inv;
+        }
+        Ok(())
+    }
+
+    /// Used only to describe an error: the value in the rolled-back state is not the bad one, so
+    /// report it as non-finite.
+    fn s_value(&self, _idx: usize) -> &'static str {
+        "non-finite"
+    }
+
+    /// x̂ flattened subsystem-major: x̂_{1,1}..x̂_{1,m1}, x̂_{2,1}, ...
+    pub fn xhat(&self) -> &[f64] {
+        &self.s[..self.params.n_xhat]
+    }
+
+    /// y_{i,r}(t) into `yr` (at most n entries are written).
+    pub fn reference(&self, t: f64, yr: &mut [f64]) {
+        for (o, r) in yr.iter_mut().zip(self.params.reference.outputs.iter()) {
+            *o = r.value(t);
+        }
+    }
+
+    /// The whole controller state (x̂, θ, ε̂) in the layout of `params.rs`, for bound checks.
+    pub fn state(&self) -> &[f64] {
+        &self.s
+    }
+
+    /// Back to the initial state (x̂0, θ0, ε̂0). Does not change the frozen flag.
+    pub fn reset(&mut self) {
+        self.s.copy_from_slice(&self.s0);
+    }
+
+    /// x̂ <- x̂0 only (a new plant appeared); θ and ε̂ keep what they learnt.
+    pub fn reset_observer(&mut self) {
+        let n = self.params.n_xhat;
+        self.s[..n].copy_from_slice(&self.s0[..n]);
+    }
+
+    /// Freezes (θ' = ε̂' = 0) or resumes the adaptation (peer lost).
+    pub fn set_adaptation_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen;
+    }
+
+    /// Whether the adaptation is frozen.
+    pub fn adaptation_frozen(&self) -> bool {
+        self.frozen
+    }
+
+    /// The command the law gives at (t, y, current state), without advancing anything, with G_i:
+    /// writes v_i(t) into `v` and G_i into `g`. For diagnostics and tests; does not allocate.
+    pub fn law_command(&mut self, t: f64, y: &[f64], v: &mut [f64], g: &mut [f64]) {
+        discretize::eval_f64(
+            &self.params,
+            self.frozen,
+            t,
+            y,
+            &self.s,
+            &mut self.ws.ds,
+            &mut self.ws.v,
+            &mut self.ws.g,
+        );
+        for (o, x) in v.iter_mut().zip(self.ws.v.iter()) {
+            *o = *x;
+        }
+        for (o, x) in g.iter_mut().zip(self.ws.g.iter()) {
+            *o = *x;
+        }
+    }
+
+    /// The controller ODE's right-hand side ċ = f(t, c; y) at the current state, into `dc`
+    /// (length = `state().len()`). For tests and diagnostics.
+    pub fn derivative(&mut self, t: f64, y: &[f64], dc: &mut [f64]) {
+        discretize::eval_f64(
+            &self.params,
+            self.frozen,
+            t,
+            y,
+            &self.s,
+            &mut self.ws.ds,
+            &mut self.ws.v,
+            &mut self.ws.g,
+        );
+        for (o, x) in dc.iter_mut().zip(self.ws.ds.iter()) {
+            *o = *x;
+        }
+    }
+
+    /// Sets the whole state (same layout as [`Controller::state`]); for tests and for restoring a
+    /// snapshot. Refuses a wrong length or non-finite values.
+    pub fn set_state(&mut self, c: &[f64]) -> Result<(), StepError> {
+        if c.len() != self.s.len() || c.iter().any(|x| !x.is_finite()) {
+            return Err(StepError::BadInput {
+                t: f64::NAN,
+                what: format!(
+                    "a state needs {} finite values, got {}",
+                    self.s.len(),
+                    c.len()
+                ),
+            });
+        }
+        self.s.copy_from_slice(c);
+        Ok(())
+    }
+}

@@ -1,0 +1,533 @@
+//! Running the continuous-time law at a fixed period (spec §8).
+//!
+//! # Why not the textbook update
+//!
+//! The law is stiff. In the last step the command carries the term `-G_i χ_{i,m}` with
+//! `G_i = c_{i,m} + (3/2 + τ_i/2)(∂α_{i,m-1}/∂y_i)² + τ_i/2`, and ∂α_{i,1}/∂y_i reaches ε̂_i/ς_i. With
+//! ς = 0.01, G reaches ~3e4 /s in Example 1 and ~2e6 /s in Example 2 (and ~1e9 for an m = 3 chain,
+//! where ∂α_{i,2}/∂y contains ∂²α_{i,1}/∂y² ~ ε̂/ς²). The loop v → x̂_{i,m} → χ_{i,m} → v closes
+//! *inside the controller*: `x̂'_{i,m} = base_i + v_i`, and v_i contains `-G_i x̂_{i,m}`. An explicit
+//! Euler or RK4 update of (x̂, θ, ε̂) once per period therefore has a step h·G far beyond its
+//! stability limit (~2) and diverges at every period from 0.1 ms up; explicit substepping needs
+//! h < 2/G_max (20 substeps per ms for Example 1, ~2000 for Example 2).
+//!
+//! # What is done instead
+//!
+//! Over each tick [t_k, t_k + T] the controller integrates its own ODE `ċ = f(t, c; y_k)` (observer
+//! (21) + adaptive laws (43, 44, 56/63, 70), with v given continuously by the law), y held at the
+//! sample y_k, with a stiff-stable method, in N substeps of h = T/N. The command held over the tick
+//! is the **average of v along that integration**, not v at the start of the tick: each new sample
+//! changes χ_{i,1} by Δy and the start value carries the spike `G·(∂α/∂y)·Δy`, which makes the loop
+//! diverge even with a stiff-stable integrator; the average is what the observer's x̂_{i,m} actually
+//! integrated, so observer and plant see the same input.
+//!
+//! ## Method 1: semi-implicit Euler with frozen G ([`Method::SemiImplicit`], spec §8.1)
+//!
+//! One evaluation of the law per substep at (t, y_k, c) gives ċ, v_i and G_i. Then
+//!
+//! ```text
+//! Δ_i = h ċ[x̂_{i,m}] / (1 + h G_i)         x̂_{i,m} += Δ_i      (backward Euler in the G χ_{i,m} direction)
+//! every other state += h ċ                                          (explicit Euler)
+//! v̄_i = v_i - G_i Δ_i                                               (= the backward-Euler end value of v)
+//! ```
+//!
+//! and the held command is the mean of v̄ over the substeps. Since ċ[x̂_{i,m}] = base_i + v_i,
+//! Δ_i = h (base_i + v̄_i): v̄ is exactly the average command that the x̂_{i,m} update used. This works
+//! for m_i = 2 because the stiffness sits in that one term: the only large eigenvalue of the
+//! controller Jacobian is ≈ -G_i on the x̂_{i,m} diagonal (∂x̂'_{i,m}/∂x̂_{i,m} = -G_i +
+//! ∂α_{i,m-1}/∂x̂_{i,m-1}), and treating it implicitly is unconditionally stable, while everything
+//! else evolves on the plant's time scale. For m_i > 2 further stiff directions appear (second
+//! derivatives of tanh(χ/ς)), so [`stiffness_figure`] measures it: at the initial state and at probe
+//! states it takes the AD Jacobian, adds G_i back on each x̂_{i,m} diagonal and requires
+//! h·ρ(rest) < 1. `Controller::new` refuses the method otherwise.
+//!
+//! ## Method 2: linearly-implicit (Rosenbrock) Euler ([`Method::Rosenbrock`], spec §8.2)
+//!
+//! With the exact Jacobian J = ∂f/∂c (one `Dual64` direction per column, through the same generic
+//! law) and f_t = ∂f/∂t (time seeded as a dual number; y_r's derivatives carry it), per substep
+//!
+//! ```text
+//! (I - h J) Δ = h f + h² f_t        c += Δ
+//! v̄ = v + (∂v/∂c) Δ + h ∂v/∂t       (the running integral q' = v, augmented: Δq = h v̄)
+//! ```
+//!
+//! This is the linearly-implicit Euler method on the state augmented with t (t' = 1) and q = ∫v;
+//! it is L-stable for any stiffness, general for any m_i, and costs one LU of the n_c × n_c matrix
+//! per substep. The LU is done in place, with partial pivoting, in a matrix allocated once.
+//!
+//! Jacobian columns are cheap to get exactly because a column seeded on subsystem i's θ or ε̂ moves
+//! only subsystem i's rows; a column of x̂_{i,q} also moves the subsystems whose last-step FLS reads
+//! x̂_{i,q}. Only those subsystems are evaluated per column.
+
+use super::law::Law;
+use super::params::{ControllerParams, MAX_ORDER, Method};
+use nalgebra::{DMatrix, DVector};
+use num_dual::Dual64;
+
+/// Scratch buffers, allocated once by `Controller::new`; `step` allocates nothing.
+#[derive(Debug, Clone)]
+pub(crate) struct Workspace {
+    /// ċ in f64.
+    pub ds: Vec<f64>,
+    /// v_i in f64.
+    pub v: Vec<f64>,
+    /// G_i.
+    pub g: Vec<f64>,
+    /// x̂_{i,m} index of each subsystem.
+    pub last_xhat: Vec<usize>,
+    /// The rows (state indices) each subsystem's law writes.
+    pub sub_rows: Vec<Vec<usize>>,
+    /// The subsystems a column seed moves.
+    pub col_subs: Vec<Vec<usize>>,
+    /// The state as duals (one seeded entry at a time).
+    pub sd: Vec<Dual64>,
+    /// ċ as duals.
+    pub dsd: Vec<Dual64>,
+    /// J = ∂f/∂c, then overwritten by the LU of I - hJ.
+    pub jac: DMatrix<f64>,
+    /// ∂v/∂c (n × n_c).
+    pub jv: DMatrix<f64>,
+    /// f_t.
+    pub ft: Vec<f64>,
+    /// ∂v/∂t.
+    pub vt: Vec<f64>,
+    /// Right-hand side, then the solution Δ.
+    pub rhs: DVector<f64>,
+    /// Row permutation of the LU.
+    pub perm: Vec<usize>,
+}
+
+impl Workspace {
+    pub fn new(p: &ControllerParams) -> Self {
+        let n = p.subsystems.len();
+        let nc = p.n_state;
+        let mut sub_rows = vec![Vec::new(); n];
+        let mut last_xhat = Vec::with_capacity(n);
+        for (i, sp) in p.subsystems.iter().enumerate() {
+            let rows = &mut sub_rows[i];
+            rows.extend(sp.xhat_off..sp.xhat_off + sp.order);
+            for st in sp.steps.iter().flatten() {
+                rows.extend(st.theta_global..st.theta_global + st.fls.n_rules());
+            }
+            rows.push(sp.eps_off);
+            last_xhat.push(sp.xhat_off + sp.order - 1);
+        }
+        let mut col_subs = vec![Vec::new(); nc];
+        for (i, rows) in sub_rows.iter().enumerate() {
+            for &r in rows {
+                col_subs[r].push(i);
+            }
+        }
+        for (i, sp) in p.subsystems.iter().enumerate() {
+            if let Some(st) = &sp.steps[sp.order - 1] {
+                for &gidx in &st.global {
+                    if !col_subs[gidx].contains(&i) {
+                        col_subs[gidx].push(i);
+                    }
+                }
+            }
+        }
+        Workspace {
+            ds: vec![0.0; nc],
+            v: vec![0.0; n],
+            g: vec![0.0; n],
+            last_xhat,
+            sub_rows,
+            col_subs,
+            sd: vec![Dual64::from(0.0); nc],
+            dsd: vec![Dual64::from(0.0); nc],
+            jac: DMatrix::zeros(nc, nc),
+            jv: DMatrix::zeros(n, nc),
+            ft: vec![0.0; nc],
+            vt: vec![0.0; n],
+            rhs: DVector::zeros(nc),
+            perm: vec![0; nc],
+        }
+    }
+}
+
+/// y_{i,r}^(k)(t), k = 0..=MAX_ORDER, for subsystem i.
+#[inline]
+fn yr_f64(p: &ControllerParams, i: usize, t: f64) -> [f64; MAX_ORDER + 1] {
+    let mut yr = [0.0; MAX_ORDER + 1];
+    p.reference.outputs[i].derivatives(t, &mut yr);
+    yr
+}
+
+/// ċ, v and G at (t, y, c) in f64.
+pub(crate) fn eval_f64(
+    p: &ControllerParams,
+    frozen: bool,
+    t: f64,
+    y: &[f64],
+    s: &[f64],
+    ds: &mut [f64],
+    v: &mut [f64],
+    g: &mut [f64],
+) {
+    for (i, sp) in p.subsystems.iter().enumerate() {
+        let law = Law { sub: sp, frozen };
+        let yr = yr_f64(p, i, t);
+        let out = law.subsystem_rhs(y[i], &yr, s, Some(&mut *ds));
+        v[i] = out.v;
+        g[i] = out.g;
+    }
+}
+
+/// One semi-implicit frozen-G substep of length h from (t, c); adds v̄ into `vbar`.
+pub(crate) fn semi_implicit_substep(
+    p: &ControllerParams,
+    ws: &mut Workspace,
+    frozen: bool,
+    t: f64,
+    h: f64,
+    y: &[f64],
+    s: &mut [f64],
+    vbar: &mut [f64],
+) {
+    eval_f64(p, frozen, t, y, s, &mut ws.ds, &mut ws.v, &mut ws.g);
+    for (x, d) in s.iter_mut().zip(ws.ds.iter()) {
+        *x += h * d;
+    }
+    for i in 0..ws.v.len() {
+        let idx = ws.last_xhat[i];
+        // Undo the explicit update of x̂_{i,m} and apply the frozen-G backward-Euler one.
+        s[idx] -= h * ws.ds[idx];
+        let delta = h * ws.ds[idx] / (1.0 + h * ws.g[i]);
+        s[idx] += delta;
+        vbar[i] += ws.v[i] - ws.g[i] * delta;
+    }
+}
+
+/// f, v, J = ∂f/∂c, ∂v/∂c, f_t, v_t at (t, y, c), exactly (forward-mode AD). f and v go to
+/// `ws.ds`, `ws.v`; G to `ws.g`.
+pub(crate) fn jacobian(
+    p: &ControllerParams,
+    ws: &mut Workspace,
+    frozen: bool,
+    t: f64,
+    y: &[f64],
+    s: &[f64],
+) {
+    // The time column: t seeded, the state constant. Gives f and v on the real parts.
+    for (d, &x) in ws.sd.iter_mut().zip(s.iter()) {
+        *d = Dual64::from(x);
+    }
+    let td = Dual64::new(t, 1.0);
+    for (i, sp) in p.subsystems.iter().enumerate() {
+        let law = Law { sub: sp, frozen };
+        let mut yr = [Dual64::from(0.0); MAX_ORDER + 1];
+        p.reference.outputs[i].derivatives(td, &mut yr);
+        let out = law.subsystem_rhs(y[i], &yr, &ws.sd, Some(&mut ws.dsd));
+        ws.v[i] = out.v.re;
+        ws.vt[i] = out.v.eps;
+        ws.g[i] = out.g;
+        for &r in &ws.sub_rows[i] {
+            ws.ds[r] = ws.dsd[r].re;
+            ws.ft[r] = ws.dsd[r].eps;
+        }
+    }
+    // The state columns.
+    ws.jac.fill(0.0);
+    ws.jv.fill(0.0);
+    let nc = s.len();
+    for c in 0..nc {
+        ws.sd[c].eps = 1.0;
+        for &i in &ws.col_subs[c] {
+            let sp = &p.subsystems[i];
+            let law = Law { sub: sp, frozen };
+            let mut yr = [Dual64::from(0.0); MAX_ORDER + 1];
+            let yrf = yr_f64(p, i, t);
+            for (a, b) in yr.iter_mut().zip(yrf.iter()) {
+                *a = Dual64::from(*b);
+            }
+            let out = law.subsystem_rhs(y[i], &yr, &ws.sd, Some(&mut ws.dsd));
+            ws.jv[(i, c)] = out.v.eps;
+            for &r in &ws.sub_rows[i] {
+                ws.jac[(r, c)] = ws.dsd[r].eps;
+            }
+        }
+        ws.sd[c].eps = 0.0;
+    }
+}
+
+/// Why a Rosenbrock substep could not be taken.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Singular;
+
+/// One linearly-implicit Euler substep of length h from (t, c); adds v̄ into `vbar`.
+pub(crate) fn rosenbrock_substep(
+    p: &ControllerParams,
+    ws: &mut Workspace,
+    frozen: bool,
+    t: f64,
+    h: f64,
+    y: &[f64],
+    s: &mut [f64],
+    vbar: &mut [f64],
+) -> Result<(), Singular> {
+    jacobian(p, ws, frozen, t, y, s);
+    let nc = s.len();
+    for r in 0..nc {
+        ws.rhs[r] = h * ws.ds[r] + h * h * ws.ft[r];
+    }
+    // M = I - h J, in place.
+    for c in 0..nc {
+        for r in 0..nc {
+            let j = ws.jac[(r, c)];
+            ws.jac[(r, c)] = if r == c { 1.0 - h * j } else { -h * j };
+        }
+    }
+    lu_in_place(&mut ws.jac, &mut ws.perm)?;
+    lu_solve(&ws.jac, &ws.perm, &mut ws.rhs);
+    for r in 0..nc {
+        s[r] += ws.rhs[r];
+    }
+    for i in 0..ws.v.len() {
+        let mut dv = 0.0;
+        for c in 0..nc {
+            dv += ws.jv[(i, c)] * ws.rhs[c];
+        }
+        vbar[i] += ws.v[i] + dv + h * ws.vt[i];
+    }
+    Ok(())
+}
+
+/// LU with partial pivoting, in place: afterwards `a` holds L (unit diagonal, below) and U, and
+/// row i of PA is row `perm[i]` of A. Fails on an exactly zero or non-finite pivot.
+pub(crate) fn lu_in_place(a: &mut DMatrix<f64>, perm: &mut [usize]) -> Result<(), Singular> {
+    let n = a.nrows();
+    for (i, p) in perm.iter_mut().enumerate() {
+        *p = i;
+    }
+    for k in 0..n {
+        let mut piv = k;
+        let mut best = a[(k, k)].abs();
+        for r in k + 1..n {
+            let v = a[(r, k)].abs();
+            if v > best {
+                best = v;
+                piv = r;
+            }
+        }
+        if !(best > 0.0 && best.is_finite()) {
+            return Err(Singular);
+        }
+        if piv != k {
+            a.swap_rows(k, piv);
+            perm.swap(k, piv);
+        }
+        let inv = 1.0 / a[(k, k)];
+        for r in k + 1..n {
+            a[(r, k)] *= inv;
+        }
+        for c in k + 1..n {
+            let akc = a[(k, c)];
+            if akc != 0.0 {
+                for r in k + 1..n {
+                    let l = a[(r, k)];
+                    a[(r, c)] -= l * akc;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Solves A x = b with the output of [`lu_in_place`]; `b` is overwritten by x. No allocation.
+pub(crate) fn lu_solve(lu: &DMatrix<f64>, perm: &[usize], b: &mut DVector<f64>) {
+    let n = lu.nrows();
+    // b <- P b, i.e. b[i] <- b[perm[i]], in place by following the permutation's cycles (a bit mask
+    // marks the visited indices; past 64 rows a scratch-free O(n²) walk does the same).
+    let mut visited_mask: u64 = 0;
+    if n <= 64 {
+        for start in 0..n {
+            if visited_mask & (1 << start) != 0 {
+                continue;
+            }
+            // Gather along the cycle: new[i] = old[perm[i]].
+            let first = b[start];
+            let mut i = start;
+            loop {
+                visited_mask |= 1 << i;
+                let src = perm[i];
+                if src == start {
+                    b[i] = first;
+                    break;
+                }
+                b[i] = b[src];
+                i = src;
+            }
+        }
+    } else {
+        gather_by_cycles_large(perm, b);
+    }
+    // L y = P b (unit lower).
+    for c in 0..n {
+        let yc = b[c];
+        if yc != 0.0 {
+            for r in c + 1..n {
+                b[r] -= lu[(r, c)] * yc;
+            }
+        }
+    }
+    // U x = y.
+    for c in (0..n).rev() {
+        b[c] /= lu[(c, c)];
+        let xc = b[c];
+        if xc != 0.0 {
+            for r in 0..c {
+                b[r] -= lu[(r, c)] * xc;
+            }
+        }
+    }
+}
+
+/// `b[i] <- b[perm[i]]` for more than 64 rows, without scratch memory: a cycle is processed from its
+/// smallest index, and an index is the smallest of its cycle iff no index on the cycle is smaller.
+fn gather_by_cycles_large(perm: &[usize], b: &mut DVector<f64>) {
+    let n = perm.len();
+    for start in 0..n {
+        // Is `start` the smallest index on its cycle?
+        let mut i = perm[start];
+        let mut smallest = true;
+        while i != start {
+            if i < start {
+                smallest = false;
+                break;
+            }
+            i = perm[i];
+        }
+        if !smallest {
+            continue;
+        }
+        let first = b[start];
+        let mut i = start;
+        loop {
+            let src = perm[i];
+            if src == start {
+                b[i] = first;
+                break;
+            }
+            b[i] = b[src];
+            i = src;
+        }
+    }
+}
+
+/// The stiffness check of the frozen-G scheme (see the module docs): max over probe states of
+/// h·ρ(J + Σ_i G_i e_{x̂_{i,m}} e_{x̂_{i,m}}ᵀ), where ρ is the spectral radius. The probes are the
+/// initial state with ε̂_i ∈ {ε̂_i(0), 1}, at t = 0 and y_i = y_{i,r}(0) + d ς_i for d ∈ {0, 1/2}
+/// (d = 0 is where the tanh slope is largest; d = 1/2 where its second derivative is large). Returns
+/// the figure (< 1 means the stiffness sits in G·χ_{i,m}). Allocates; call it at set-up only.
+pub fn stiffness_figure(p: &ControllerParams, h: f64) -> f64 {
+    let mut ws = Workspace::new(p);
+    let s0 = p.initial_state();
+    let n = p.subsystems.len();
+    let mut worst: f64 = 0.0;
+    for eps in [None, Some(1.0)] {
+        for d in [0.0, 0.5] {
+            let mut s = s0.clone();
+            let mut y = vec![0.0; n];
+            for (i, sp) in p.subsystems.iter().enumerate() {
+                if let Some(e) = eps {
+                    s[sp.eps_off] = e;
+                }
+                y[i] = p.reference.outputs[i].value(0.0) + d * sp.varsigma;
+            }
+            jacobian(p, &mut ws, false, 0.0, &y, &s);
+            let mut m = ws.jac.clone();
+            for i in 0..n {
+                let idx = ws.last_xhat[i];
+                m[(idx, idx)] += ws.g[i];
+            }
+            worst = worst.max(h * spectral_radius(&m));
+        }
+    }
+    worst
+}
+
+/// ρ(m) from the real Schur form; if that does not converge, the ∞-norm (an upper bound).
+pub(crate) fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    if m.iter().any(|x| !x.is_finite()) {
+        return f64::INFINITY;
+    }
+    let inf_norm = (0..m.nrows())
+        .map(|r| m.row(r).iter().map(|x| x.abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    match nalgebra::linalg::Schur::try_new(m.clone(), 1e-14, 100_000) {
+        Some(schur) => schur
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max),
+        None => inf_norm,
+    }
+}
+
+/// The figure and the verdict for [`Method::SemiImplicit`] with some m_i > 2.
+pub(crate) fn check_semi_implicit(p: &ControllerParams, h: f64) -> Result<(), f64> {
+    if p.method != Method::SemiImplicit || p.subsystems.iter().all(|s| s.order == 2) {
+        return Ok(());
+    }
+    let fig = stiffness_figure(p, h);
+    if fig < 1.0 { Ok(()) } else { Err(fig) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lu_solves_with_pivoting() {
+        // A needs a row swap at the first column.
+        let a = DMatrix::from_row_slice(
+            4,
+            4,
+            &[
+                0.0, 2.0, 1.0, 4.0, //
+                3.0, 1.0, -1.0, 0.5, //
+                1.0, -2.0, 5.0, 1.0, //
+                2.0, 0.0, 1.0, -3.0,
+            ],
+        );
+        let x = DVector::from_vec(vec![1.0, -2.0, 0.5, 3.0]);
+        let mut b = &a * &x;
+        let mut lu = a.clone();
+        let mut perm = vec![0; 4];
+        lu_in_place(&mut lu, &mut perm).unwrap();
+        lu_solve(&lu, &perm, &mut b);
+        assert!((b - x).norm() < 1e-12);
+    }
+
+    #[test]
+    fn lu_large_permutation_path() {
+        let n = 70;
+        let a = DMatrix::from_fn(n, n, |r, c| {
+            let v = ((r * 7 + c * 13) % 17) as f64 - 8.0;
+            if r == (c + 5) % n { v + 40.0 } else { v }
+        });
+        let x = DVector::from_fn(n, |r, _| (r as f64).sin());
+        let mut b = &a * &x;
+        let mut lu = a.clone();
+        let mut perm = vec![0; n];
+        lu_in_place(&mut lu, &mut perm).unwrap();
+        lu_solve(&lu, &perm, &mut b);
+        assert!((b - x).norm() < 1e-9, "{}", (b - x).norm());
+    }
+
+    #[test]
+    fn lu_refuses_singular() {
+        let mut a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 4.0]);
+        let mut perm = vec![0; 2];
+        assert_eq!(lu_in_place(&mut a, &mut perm), Err(Singular));
+    }
+
+    #[test]
+    fn spectral_radius_of_known_matrices() {
+        let m = DMatrix::from_row_slice(2, 2, &[0.0, -4.0, 1.0, 0.0]); // eigenvalues ±2i
+        assert!((spectral_radius(&m) - 2.0).abs() < 1e-12);
+        let m = DMatrix::from_row_slice(3, 3, &[-5.0, 1e3, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 2.0]);
+        assert!((spectral_radius(&m) - 5.0).abs() < 1e-9);
+    }
+}

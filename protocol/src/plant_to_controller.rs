@@ -1,0 +1,360 @@
+//! Samples the plant publishes for the controller: the measurement [`PlantOutput`] every tick, and
+//! the handshake [`PlantDescriptor`] when it starts.
+//!
+//! The plant owns the clock. At each deadline t_k = start + k·T it publishes y_k in a
+//! [`PlantOutput`] with `seq = k`; the controller answers with a
+//! [`Command`](crate::Command) that echoes `run_id` and `seq`.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{
+    MAX_INPUTS, MAX_OUTPUTS, MAX_SIGNALS, MAX_STATES, PLANT_NAME_LEN, SIGNAL_NAME_LEN,
+    SampleError, check_count, check_finite, check_flags, decode_name,
+};
+
+/// y_k, published by the plant at the tick's deadline t_k (service
+/// [`ServiceNames::plant_output`](crate::ServiceNames::plant_output)).
+///
+/// iceoryx2 type name `fuzzloop/PlantOutput`, 112 bytes, alignment 8.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("fuzzloop/PlantOutput")]
+#[repr(C)]
+pub struct PlantOutput {
+    /// A random u64 drawn when the plant starts: tells a restarted plant from the old one.
+    pub run_id: u64,
+    /// The tick index k, from 0, +1 per tick, never reused within a run.
+    pub seq: u64,
+    /// Plant time t_k = k·T in seconds.
+    pub t_plant_s: f64,
+    /// CLOCK_MONOTONIC in ns when the plant published this sample.
+    pub t_pub_ns: u64,
+    /// The tick's deadline t_k on CLOCK_MONOTONIC in ns (when y_k was due). The command that
+    /// answers this sample is due at `deadline_ns + PlantDescriptor::command_budget_ns`.
+    pub deadline_ns: u64,
+    /// How many entries of `y` are valid, 1..=[`MAX_OUTPUTS`].
+    pub n_outputs: u32,
+    /// `OUTPUT_FLAG_*` bits.
+    pub flags: u32,
+    /// The outputs y_1..y_n; entries past `n_outputs` are ignored.
+    pub y: [f64; MAX_OUTPUTS],
+}
+
+/// [`PlantOutput::flags`]: lockstep mode. The plant waits for this sample's command with no
+/// deadline, and its watchdog is off.
+pub const OUTPUT_FLAG_LOCKSTEP: u32 = 1 << 0;
+/// [`PlantOutput::flags`]: the plant is in its safe state (it applies the safe command because no
+/// valid command answered for K ticks).
+pub const OUTPUT_FLAG_SAFE_STATE: u32 = 1 << 1;
+/// [`PlantOutput::flags`]: the plant stops after this tick (a clean shutdown, not a fault).
+pub const OUTPUT_FLAG_LAST: u32 = 1 << 2;
+/// Every flag bit [`PlantOutput::flags`] defines in this protocol version.
+pub const OUTPUT_FLAGS_KNOWN: u32 = OUTPUT_FLAG_LOCKSTEP | OUTPUT_FLAG_SAFE_STATE | OUTPUT_FLAG_LAST;
+
+impl PlantOutput {
+    /// The valid outputs, `&y[..n_outputs]` (empty when `n_outputs` is out of range).
+    pub fn outputs(&self) -> &[f64] {
+        self.y.get(..self.n_outputs as usize).unwrap_or(&[])
+    }
+
+    /// Rejects a sample that must never be applied: `n_outputs` outside 1..=[`MAX_OUTPUTS`],
+    /// a non-finite `t_plant_s` or y_i (i < n_outputs), or an unknown flag bit.
+    pub fn check(&self) -> Result<(), SampleError> {
+        check_count("n_outputs", self.n_outputs, 1, MAX_OUTPUTS)?;
+        check_flags("flags", self.flags, OUTPUT_FLAGS_KNOWN)?;
+        check_finite("t_plant_s", &[self.t_plant_s])?;
+        check_finite("y", self.outputs())
+    }
+}
+
+/// The plant's announcement, published once when it starts and again every
+/// [`DESCRIPTOR_RESEND_PERIOD_MS`](crate::services::DESCRIPTOR_RESEND_PERIOD_MS) until a
+/// controller accepts it (service [`ServiceNames::descriptor`](crate::ServiceNames::descriptor)).
+///
+/// Its layout never changes between protocol versions, so that a version mismatch can always be
+/// read and reported. iceoryx2 type name `fuzzloop/PlantDescriptor`, 400 bytes, alignment 8.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("fuzzloop/PlantDescriptor")]
+#[repr(C)]
+pub struct PlantDescriptor {
+    /// The plant's [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION).
+    pub protocol_version: u32,
+    /// `DESCRIPTOR_FLAG_*` bits.
+    pub flags: u32,
+    /// The run id this plant puts in every [`PlantOutput`] of this run.
+    pub run_id: u64,
+    /// The tick period T in ns.
+    pub period_ns: u64,
+    /// How long after t_k the plant waits for the command that answers sample k, in ns
+    /// (a configured fraction of T, < T). Ignored in lockstep.
+    pub command_budget_ns: u64,
+    /// Number of outputs y, 1..=[`MAX_OUTPUTS`].
+    pub n_outputs: u32,
+    /// Number of inputs v, 1..=[`MAX_INPUTS`].
+    pub n_inputs: u32,
+    /// Number of true states in [`Telemetry`](crate::Telemetry), 0..=[`MAX_STATES`]; the sum of
+    /// `state_orders[..n_outputs]`. 0 when the plant publishes no telemetry.
+    pub n_states: u32,
+    /// The plant's watchdog K: after this many ticks without a valid command it applies the safe
+    /// command. 0 = off (lockstep).
+    pub watchdog_ticks: u32,
+    /// The order m_i of subsystem i (its number of states), i < n_outputs; 0 past n_outputs, and
+    /// all 0 when the plant publishes no telemetry.
+    pub state_orders: [u32; MAX_OUTPUTS],
+    /// The plant's name, NUL-padded UTF-8.
+    pub plant_name: [u8; PLANT_NAME_LEN],
+    /// Signal names, NUL-padded UTF-8: entry i < n_outputs names output y_i; entry
+    /// `MAX_OUTPUTS + j`, j < n_inputs, names input v_j. Unused entries are all zero.
+    pub signal_names: [[u8; SIGNAL_NAME_LEN]; MAX_SIGNALS],
+    /// Reserved, zero in protocol version 1.
+    pub reserved: [u32; 8],
+}
+
+/// [`PlantDescriptor::flags`]: the plant publishes [`Telemetry`](crate::Telemetry) every tick.
+pub const DESCRIPTOR_FLAG_TELEMETRY: u32 = 1 << 0;
+/// [`PlantDescriptor::flags`]: the plant runs in lockstep (it waits for every command, no
+/// deadline, watchdogs off).
+pub const DESCRIPTOR_FLAG_LOCKSTEP: u32 = 1 << 1;
+/// Every flag bit [`PlantDescriptor::flags`] defines in this protocol version.
+pub const DESCRIPTOR_FLAGS_KNOWN: u32 = DESCRIPTOR_FLAG_TELEMETRY | DESCRIPTOR_FLAG_LOCKSTEP;
+
+impl PlantDescriptor {
+    /// The plant's name (`None` when the field is not clean NUL-padded UTF-8).
+    pub fn name(&self) -> Option<&str> {
+        decode_name(&self.plant_name).ok()
+    }
+
+    /// The name of output y_i, i < n_outputs.
+    pub fn output_name(&self, i: usize) -> Option<&str> {
+        (i < self.n_outputs as usize && i < MAX_OUTPUTS)
+            .then(|| decode_name(&self.signal_names[i]).ok())
+            .flatten()
+    }
+
+    /// The name of input v_j, j < n_inputs.
+    pub fn input_name(&self, j: usize) -> Option<&str> {
+        (j < self.n_inputs as usize && j < MAX_INPUTS)
+            .then(|| decode_name(&self.signal_names[MAX_OUTPUTS + j]).ok())
+            .flatten()
+    }
+
+    /// Structural checks that do not depend on the receiver's config: counts in range, known
+    /// flags, period > 0, command budget < period (unless lockstep), clean names, state orders
+    /// that add up to `n_states`, reserved fields zero. The version and the comparison with the
+    /// controller's config are [`crate::handshake::check_descriptor`]'s job; call that first.
+    pub fn check(&self) -> Result<(), SampleError> {
+        check_flags("flags", self.flags, DESCRIPTOR_FLAGS_KNOWN)?;
+        check_count("n_outputs", self.n_outputs, 1, MAX_OUTPUTS)?;
+        check_count("n_inputs", self.n_inputs, 1, MAX_INPUTS)?;
+        check_count("n_states", self.n_states, 0, MAX_STATES)?;
+        if self.period_ns == 0 {
+            return Err(SampleError::Invalid {
+                field: "period_ns",
+                reason: "must be > 0",
+            });
+        }
+        if self.flags & DESCRIPTOR_FLAG_LOCKSTEP == 0
+            && (self.command_budget_ns == 0 || self.command_budget_ns >= self.period_ns)
+        {
+            return Err(SampleError::Invalid {
+                field: "command_budget_ns",
+                reason: "must be in 1..period_ns outside lockstep",
+            });
+        }
+        let n = self.n_outputs as usize;
+        let sum: u64 = self.state_orders[..n].iter().map(|&m| u64::from(m)).sum();
+        if sum != u64::from(self.n_states) || self.state_orders[n..].iter().any(|&m| m != 0) {
+            return Err(SampleError::Invalid {
+                field: "state_orders",
+                reason: "state_orders[..n_outputs] must add up to n_states, the rest be 0",
+            });
+        }
+        if self.flags & DESCRIPTOR_FLAG_TELEMETRY != 0 && self.n_states == 0 {
+            return Err(SampleError::Invalid {
+                field: "n_states",
+                reason: "must be > 0 when the plant publishes telemetry",
+            });
+        }
+        if decode_name(&self.plant_name).is_err() {
+            return Err(SampleError::Invalid {
+                field: "plant_name",
+                reason: "not NUL-padded UTF-8",
+            });
+        }
+        if self.signal_names.iter().any(|s| decode_name(s).is_err()) {
+            return Err(SampleError::Invalid {
+                field: "signal_names",
+                reason: "not NUL-padded UTF-8",
+            });
+        }
+        if self.reserved.iter().any(|&r| r != 0) {
+            return Err(SampleError::Invalid {
+                field: "reserved",
+                reason: "must be zero",
+            });
+        }
+        Ok(())
+    }
+}
+
+// Compile-time layout: these are the numbers in PROTOCOL.md (the doc_sync test checks the
+// document against the same offsets).
+const _: () = assert!(size_of::<PlantOutput>() == 112);
+const _: () = assert!(align_of::<PlantOutput>() == 8);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, run_id) == 0);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, seq) == 8);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, t_plant_s) == 16);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, t_pub_ns) == 24);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, deadline_ns) == 32);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, n_outputs) == 40);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, flags) == 44);
+const _: () = assert!(core::mem::offset_of!(PlantOutput, y) == 48);
+
+const _: () = assert!(size_of::<PlantDescriptor>() == 400);
+const _: () = assert!(align_of::<PlantDescriptor>() == 8);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, protocol_version) == 0);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, flags) == 4);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, run_id) == 8);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, period_ns) == 16);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, command_budget_ns) == 24);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, n_outputs) == 32);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, n_inputs) == 36);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, n_states) == 40);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, watchdog_ticks) == 44);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, state_orders) == 48);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, plant_name) == 80);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, signal_names) == 112);
+const _: () = assert!(core::mem::offset_of!(PlantDescriptor, reserved) == 368);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::encode_name;
+
+    fn output() -> PlantOutput {
+        PlantOutput {
+            run_id: 7,
+            seq: 3,
+            t_plant_s: 0.003,
+            n_outputs: 2,
+            y: [1.0, -2.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn output_check_ignores_entries_past_the_count() {
+        assert_eq!(output().check(), Ok(()));
+        assert_eq!(output().outputs(), &[1.0, -2.0]);
+    }
+
+    #[test]
+    fn output_check_rejects_bad_samples() {
+        let mut s = output();
+        s.y[1] = f64::INFINITY;
+        assert_eq!(
+            s.check(),
+            Err(SampleError::NonFinite {
+                field: "y",
+                index: 1
+            })
+        );
+        let mut s = output();
+        s.t_plant_s = f64::NAN;
+        assert!(matches!(
+            s.check(),
+            Err(SampleError::NonFinite {
+                field: "t_plant_s",
+                ..
+            })
+        ));
+        for n in [0, MAX_OUTPUTS as u32 + 1, u32::MAX] {
+            let mut s = output();
+            s.n_outputs = n;
+            assert!(matches!(
+                s.check(),
+                Err(SampleError::CountOutOfRange {
+                    field: "n_outputs",
+                    ..
+                })
+            ));
+            assert!(s.outputs().is_empty());
+        }
+        let mut s = output();
+        s.flags = 1 << 31;
+        assert_eq!(
+            s.check(),
+            Err(SampleError::UnknownFlags {
+                field: "flags",
+                bits: 1 << 31
+            })
+        );
+    }
+
+    pub(crate) fn descriptor() -> PlantDescriptor {
+        let mut d = PlantDescriptor {
+            protocol_version: crate::PROTOCOL_VERSION,
+            flags: DESCRIPTOR_FLAG_TELEMETRY,
+            run_id: 42,
+            period_ns: 1_000_000,
+            command_budget_ns: 500_000,
+            n_outputs: 2,
+            n_inputs: 2,
+            n_states: 4,
+            watchdog_ticks: 10,
+            state_orders: [2, 2, 0, 0, 0, 0, 0, 0],
+            plant_name: encode_name("example1").unwrap(),
+            ..Default::default()
+        };
+        d.signal_names[0] = encode_name("y1").unwrap();
+        d.signal_names[1] = encode_name("y2").unwrap();
+        d.signal_names[MAX_OUTPUTS] = encode_name("v1").unwrap();
+        d.signal_names[MAX_OUTPUTS + 1] = encode_name("v2").unwrap();
+        d
+    }
+
+    #[test]
+    fn descriptor_accessors_and_check() {
+        let d = descriptor();
+        assert_eq!(d.check(), Ok(()));
+        assert_eq!(d.name(), Some("example1"));
+        assert_eq!(d.output_name(1), Some("y2"));
+        assert_eq!(d.output_name(2), None);
+        assert_eq!(d.input_name(0), Some("v1"));
+        assert_eq!(d.input_name(2), None);
+    }
+
+    #[test]
+    fn descriptor_check_rejects_inconsistent_fields() {
+        let cases: [(&str, fn(&mut PlantDescriptor)); 8] = [
+            ("n_outputs", |d| d.n_outputs = 9),
+            ("n_inputs", |d| d.n_inputs = 0),
+            ("period_ns", |d| d.period_ns = 0),
+            ("command_budget_ns", |d| d.command_budget_ns = 1_000_000),
+            ("state_orders", |d| d.state_orders[1] = 3),
+            ("state_orders", |d| d.state_orders[5] = 1),
+            ("plant_name", |d| d.plant_name[31] = b'x'),
+            ("reserved", |d| d.reserved[0] = 1),
+        ];
+        for (field, break_it) in cases {
+            let mut d = descriptor();
+            break_it(&mut d);
+            let err = d.check().expect_err(field);
+            let got = match err {
+                SampleError::CountOutOfRange { field, .. } | SampleError::Invalid { field, .. } => {
+                    field
+                }
+                other => panic!("{field}: unexpected {other:?}"),
+            };
+            assert_eq!(got, field);
+        }
+    }
+
+    #[test]
+    fn lockstep_descriptor_needs_no_command_budget() {
+        let mut d = descriptor();
+        d.flags |= DESCRIPTOR_FLAG_LOCKSTEP;
+        d.command_budget_ns = 0;
+        d.watchdog_ticks = 0;
+        assert_eq!(d.check(), Ok(()));
+    }
+}

@@ -1,0 +1,102 @@
+//! The command line of `fuzzloop` (clap types), as fixed in contract.md.
+
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// fuzzloop: Tong & Li's adaptive fuzzy output-feedback controller as a real-time loop.
+#[derive(Debug, Parser)]
+#[command(name = "fuzzloop", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the closed loop in one process (no IPC) at a fixed period; write trace.csv, report.json
+    /// and plots.
+    Sim(SimArgs),
+    /// Validate a config file strictly and print the checked parameters.
+    CheckConfig(CheckConfigArgs),
+}
+
+/// Which config a run uses: a built-in example or a file (neither: Example 1).
+#[derive(Debug, Clone, Args, Default)]
+pub struct ConfigChoice {
+    /// A built-in config: 1, 2 (the paper's examples) or 3 (a third-order system).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3), conflicts_with = "config")]
+    pub example: Option<u8>,
+    /// A TOML config file (see configs/).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// `fuzzloop sim`.
+#[derive(Debug, Clone, Args, Default)]
+pub struct SimArgs {
+    /// The config.
+    #[command(flatten)]
+    pub choice: ConfigChoice,
+    /// The control period T, with a unit (`1ms`, `100us`); default: the config's run.period.
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    pub period: Option<Duration>,
+    /// How long to run, with a unit (`20s`); default: the config's run.duration.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub duration: Option<Duration>,
+    /// Where to write; default runs/sim-<UTC timestamp>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Do not draw the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// `fuzzloop check-config`.
+#[derive(Debug, Clone, Args)]
+pub struct CheckConfigArgs {
+    /// The TOML config file to check.
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+}
+
+/// clap's value parser for durations: `fuzzloop_rt::duration::parse_duration` (a bare number is
+/// refused with a message listing the units).
+pub fn parse_duration_arg(s: &str) -> Result<Duration, String> {
+    fuzzloop_rt::duration::parse_duration(s).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_sim_and_check_config() {
+        let cli = Cli::try_parse_from([
+            "fuzzloop", "sim", "--example", "2", "--period", "0.1ms", "--duration", "5s", "--out",
+            "x",
+        ])
+        .unwrap();
+        let Command::Sim(a) = cli.command else {
+            panic!("not sim")
+        };
+        assert_eq!(a.choice.example, Some(2));
+        assert_eq!(a.period, Some(Duration::from_micros(100)));
+        assert_eq!(a.duration, Some(Duration::from_secs(5)));
+        let cli = Cli::try_parse_from(["fuzzloop", "check-config", "f.toml"]).unwrap();
+        assert!(matches!(cli.command, Command::CheckConfig(_)));
+    }
+
+    #[test]
+    fn refuses_bare_numbers_bad_examples_and_both_choices() {
+        let e = Cli::try_parse_from(["fuzzloop", "sim", "--period", "1"]).unwrap_err();
+        assert!(e.to_string().contains("ns, us, ms, s, m"), "{e}");
+        assert_eq!(e.exit_code(), 2);
+        assert!(Cli::try_parse_from(["fuzzloop", "sim", "--example", "4"]).is_err());
+        assert!(
+            Cli::try_parse_from(["fuzzloop", "sim", "--example", "1", "--config", "f"]).is_err()
+        );
+    }
+}

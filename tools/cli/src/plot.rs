@@ -1,0 +1,413 @@
+//! PNG plots of a run, in the layout of the paper's figures (Figs 2–8 for Example 1, 9–15 for
+//! Example 2): each output against its reference, each estimate x̂ against the true state x, and the
+//! commands.
+//!
+//! The start of a run is violent (spec §7: v reaches about 100 in Example 1 and thousands in
+//! Example 2 within the first fraction of a second), so a plot whose y range covered it would show
+//! the rest as a flat line. Each panel's y range is therefore set by the signal after
+//! [`clip_time`]; the start is drawn clipped and shown in full in a separate "start" panel of the
+//! commands figure. Long traces are reduced to a min/max envelope per pixel column, which keeps
+//! spikes visible.
+
+use crate::trace::{Trace, TraceLayout};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Why a plot could not be drawn.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    /// The file being drawn.
+    pub path: String,
+    /// The backend's message.
+    pub message: String,
+}
+
+/// Labels for the figures of one run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlotInfo {
+    /// Shown in every title (`example1, semi-implicit, T = 1ms`).
+    pub title: String,
+    /// The paper's number of the first figure (2 for Example 1, 9 for Example 2), when the run
+    /// reproduces a paper example; the others follow in the paper's order.
+    pub first_figure: Option<u32>,
+}
+
+const WIDTH: u32 = 1100;
+const PANEL_HEIGHT: u32 = 380;
+const TRUE_COLOR: RGBColor = RGBColor(31, 119, 180);
+const EST_COLOR: RGBColor = RGBColor(214, 39, 40);
+const PALETTE: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+/// The time after which a panel's y range is taken: 1 s, or a tenth of a shorter run.
+pub fn clip_time(duration_s: f64) -> f64 {
+    (duration_s / 10.0).min(1.0)
+}
+
+struct Line<'a> {
+    label: String,
+    t: &'a [f64],
+    y: &'a [f64],
+    color: RGBColor,
+    width: u32,
+}
+
+/// Min/max of the finite values of `ys` at times t >= `from`, padded by 8 %.
+fn y_range(lines: &[(&[f64], &[f64], f64)]) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (t, y, from) in lines {
+        for (tk, yk) in t.iter().zip(y.iter()) {
+            if *tk >= *from && yk.is_finite() {
+                lo = lo.min(*yk);
+                hi = hi.max(*yk);
+            }
+        }
+    }
+    if !lo.is_finite() || !hi.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let span = (hi - lo).max(1e-3 * hi.abs().max(lo.abs())).max(1e-9);
+    (lo - 0.08 * span, hi + 0.08 * span)
+}
+
+/// A min/max envelope of (t, y) over [t0, t1], at most two points per pixel column, in time order.
+fn envelope(t: &[f64], y: &[f64], t0: f64, t1: f64, columns: usize) -> Vec<(f64, f64)> {
+    let idx: Vec<usize> = (0..t.len().min(y.len()))
+        .filter(|&k| t[k] >= t0 && t[k] <= t1 && y[k].is_finite())
+        .collect();
+    if idx.len() <= 2 * columns {
+        return idx.iter().map(|&k| (t[k], y[k])).collect();
+    }
+    let mut out = Vec::with_capacity(2 * columns + 2);
+    let per = idx.len().div_ceil(columns);
+    for chunk in idx.chunks(per) {
+        let (mut kmin, mut kmax) = (chunk[0], chunk[0]);
+        for &k in chunk {
+            if y[k] < y[kmin] {
+                kmin = k;
+            }
+            if y[k] > y[kmax] {
+                kmax = k;
+            }
+        }
+        let (a, b) = if kmin <= kmax { (kmin, kmax) } else { (kmax, kmin) };
+        out.push((t[a], y[a]));
+        if b != a {
+            out.push((t[b], y[b]));
+        }
+    }
+    out
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Draws one panel: `lines` over [t0, t1] with y range `yr`, clipped to the plotting area.
+fn panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    path: &Path,
+    caption: &str,
+    y_desc: &str,
+    (t0, t1): (f64, f64),
+    (ylo, yhi): (f64, f64),
+    lines: &[Line<'_>],
+) -> Result<(), PlotError> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(70)
+        .build_cartesian_2d(t0..t1, ylo..yhi)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let columns = area.dim_in_pixel().0 as usize;
+    for line in lines {
+        let pts = envelope(line.t, line.y, t0, t1, columns);
+        // Clamp to just outside the y range so that clipped excursions show as flat tops rather
+        // than lines drawn over the axes.
+        let pad = (yhi - ylo) * 0.002;
+        let pts: Vec<(f64, f64)> = pts
+            .into_iter()
+            .map(|(t, y)| (t, y.clamp(ylo - pad, yhi + pad)))
+            .collect();
+        let color = line.color;
+        let width = line.width;
+        chart
+            .draw_series(LineSeries::new(pts, color.stroke_width(width)))
+            .map_err(|e| err(path, e))?
+            .label(line.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(width.max(2)))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    Ok(())
+}
+
+fn figure_label(info: &PlotInfo, offset: u32) -> String {
+    match info.first_figure {
+        Some(f) => format!("cf. paper Fig. {}", f + offset),
+        None => String::new(),
+    }
+}
+
+fn caption(what: &str, info: &PlotInfo, offset: u32) -> String {
+    let fig = figure_label(info, offset);
+    if fig.is_empty() {
+        format!("{what} ({})", info.title)
+    } else {
+        format!("{what} ({}; {fig})", info.title)
+    }
+}
+
+/// Draws every figure of a run into `dir` and returns the files written:
+/// `y<i>.png` (output and reference, with the tracking error below), `x<ij>.png` (estimate and
+/// true state, when the true state is recorded) and `commands.png` (v over the run, v over the
+/// start at full scale, and u = DZ(v)).
+pub fn plot_run(
+    dir: &Path,
+    layout: &TraceLayout,
+    trace: &Trace,
+    info: &PlotInfo,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let mut written = Vec::new();
+    if trace.is_empty() {
+        return Ok(written);
+    }
+    let t = trace.column(layout.t());
+    let t_end = t.last().copied().unwrap_or(0.0).max(1e-9);
+    let t_clip = clip_time(t_end);
+    let range = (0.0, t_end);
+    let suffixes = layout.state_suffixes();
+
+    // Paper order: for each subsystem, y_i, then its states' estimates; the commands last.
+    let mut offset = 0;
+    let mut state = 0;
+    for (i, &m) in layout.orders.iter().enumerate() {
+        let n = i + 1;
+        let y = trace.column(layout.y(i));
+        let yr = trace.column(layout.yr(i));
+        let e: Vec<f64> = y.iter().zip(&yr).map(|(a, b)| a - b).collect();
+        let path = dir.join(format!("y{n}.png"));
+        {
+            let root = BitMapBackend::new(&path, (WIDTH, 2 * PANEL_HEIGHT)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| err(&path, e))?;
+            let (top, bottom) = root.split_vertically(PANEL_HEIGHT + 40);
+            panel(
+                &top,
+                &path,
+                &caption(&format!("y{n} and its reference y{n}r"), info, offset),
+                &format!("y{n}, y{n}r"),
+                range,
+                y_range(&[(&t, &y, t_clip), (&t, &yr, 0.0)]),
+                &[
+                    Line {
+                        label: format!("y{n}"),
+                        t: &t,
+                        y: &y,
+                        color: TRUE_COLOR,
+                        width: 2,
+                    },
+                    Line {
+                        label: format!("y{n}r"),
+                        t: &t,
+                        y: &yr,
+                        color: EST_COLOR,
+                        width: 1,
+                    },
+                ],
+            )?;
+            panel(
+                &bottom,
+                &path,
+                &format!("tracking error y{n} - y{n}r (range from t >= {t_clip} s)"),
+                &format!("y{n} - y{n}r"),
+                range,
+                y_range(&[(&t, &e, t_clip)]),
+                &[Line {
+                    label: format!("y{n} - y{n}r"),
+                    t: &t,
+                    y: &e,
+                    color: TRUE_COLOR,
+                    width: 1,
+                }],
+            )?;
+            root.present().map_err(|e| err(&path, e))?;
+        }
+        written.push(path);
+        offset += 1;
+
+        for _ in 0..m {
+            if let Some(xc) = layout.x(state) {
+                let s = &suffixes[state];
+                let x = trace.column(xc);
+                let xh = trace.column(layout.xh(state));
+                let path = dir.join(format!("x{s}.png"));
+                {
+                    let root = BitMapBackend::new(&path, (WIDTH, PANEL_HEIGHT + 60))
+                        .into_drawing_area();
+                    root.fill(&WHITE).map_err(|e| err(&path, e))?;
+                    panel(
+                        &root,
+                        &path,
+                        &caption(&format!("x{s} and its estimate xh{s}"), info, offset),
+                        &format!("x{s}, xh{s}"),
+                        range,
+                        y_range(&[(&t, &x, 0.0), (&t, &xh, t_clip)]),
+                        &[
+                            Line {
+                                label: format!("x{s} (true)"),
+                                t: &t,
+                                y: &x,
+                                color: TRUE_COLOR,
+                                width: 2,
+                            },
+                            Line {
+                                label: format!("xh{s} (observer)"),
+                                t: &t,
+                                y: &xh,
+                                color: EST_COLOR,
+                                width: 1,
+                            },
+                        ],
+                    )?;
+                    root.present().map_err(|e| err(&path, e))?;
+                }
+                written.push(path);
+            }
+            offset += 1;
+            state += 1;
+        }
+    }
+
+    // Commands: v over the run (range from t >= t_clip), v over the start at full scale, u.
+    let path = dir.join("commands.png");
+    {
+        let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
+        let u: Vec<Vec<f64>> = (0..layout.n())
+            .filter_map(|i| layout.u(i).map(|c| trace.column(c)))
+            .collect();
+        let panels = if u.is_empty() { 2 } else { 3 };
+        let root =
+            BitMapBackend::new(&path, (WIDTH, panels * PANEL_HEIGHT)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(&path, e))?;
+        let areas = root.split_evenly((panels as usize, 1));
+        let lines = |sig: &[Vec<f64>], name: &str| -> Vec<(String, usize)> {
+            (0..sig.len()).map(|i| (format!("{name}{}", i + 1), i)).collect()
+        };
+        let mk = |sig: &'_ [Vec<f64>], name: &str| -> Vec<(String, usize)> { lines(sig, name) };
+        let t_ref: &[f64] = &t;
+        let build = |sig: &'_ [Vec<f64>], name: &str| {
+            mk(sig, name)
+                .into_iter()
+                .map(|(label, i)| Line {
+                    label,
+                    t: t_ref,
+                    y: &sig[i],
+                    color: PALETTE[i % PALETTE.len()],
+                    width: 1,
+                })
+                .collect::<Vec<_>>()
+        };
+        let v_lines = build(&v, "v");
+        let tail: Vec<(&[f64], &[f64], f64)> =
+            v.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+        let peak = v
+            .iter()
+            .flat_map(|s| s.iter())
+            .filter(|x| x.is_finite())
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        panel(
+            &areas[0],
+            &path,
+            &caption(
+                &format!("commands v (range from t >= {t_clip} s; the start peaks at |v| = {peak:.3e})"),
+                info,
+                offset,
+            ),
+            "v",
+            range,
+            y_range(&tail),
+            &v_lines,
+        )?;
+        let t_start = (t_clip * 0.5).max(t[1.min(t.len() - 1)]);
+        let full: Vec<(&[f64], &[f64], f64)> =
+            v.iter().map(|s| (t_ref, s.as_slice(), 0.0)).collect();
+        panel(
+            &areas[1],
+            &path,
+            &format!("commands v over the start, full scale (first {t_start} s)"),
+            "v",
+            (0.0, t_start),
+            y_range(&full),
+            &v_lines,
+        )?;
+        if !u.is_empty() {
+            let u_lines = build(&u, "u");
+            let tail: Vec<(&[f64], &[f64], f64)> =
+                u.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+            panel(
+                &areas[2],
+                &path,
+                &format!("plant inputs u = DZ(v), eq. (2) (range from t >= {t_clip} s)"),
+                "u",
+                range,
+                y_range(&tail),
+                &u_lines,
+            )?;
+        }
+        root.present().map_err(|e| err(&path, e))?;
+    }
+    written.push(path);
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn envelope_keeps_the_extremes() {
+        let t: Vec<f64> = (0..10_000).map(|k| k as f64 * 1e-3).collect();
+        let mut y: Vec<f64> = t.iter().map(|t| t.sin()).collect();
+        y[5000] = 100.0;
+        let e = envelope(&t, &y, 0.0, 10.0, 100);
+        assert!(e.len() <= 200);
+        assert!(e.iter().any(|p| p.1 == 100.0));
+        assert!(e.windows(2).all(|w| w[0].0 <= w[1].0));
+    }
+
+    #[test]
+    fn y_range_ignores_the_start_and_non_finite() {
+        let t = [0.0, 0.5, 1.0, 2.0];
+        let y = [1000.0, f64::NAN, -1.0, 1.0];
+        let (lo, hi) = y_range(&[(&t, &y, 1.0)]);
+        assert!(lo < -1.0 && lo > -1.5 && hi > 1.0 && hi < 1.5, "{lo} {hi}");
+        assert_eq!(y_range(&[(&t, &y, 5.0)]), (-1.0, 1.0));
+    }
+}

@@ -1,0 +1,55 @@
+//! The error type of the loop machinery ([`RtError`]).
+//!
+//! Only what stops a loop from being set up is an error: a core that does not exist, a period of
+//! zero, a histogram that cannot be built, a log that cannot be written or read. A real-time setting
+//! that the kernel refuses (SCHED_FIFO, mlockall) is *not* an error; it is recorded as text in
+//! [`crate::affinity::RtGranted::refused`] and the loop runs without it.
+
+/// Why a piece of the loop machinery could not be set up or a log not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum RtError {
+    /// The requested CPU core does not exist (or this process may not use it).
+    #[error("core {core} does not exist; the available cores are {available:?}")]
+    NoSuchCore {
+        /// The core that was asked for.
+        core: usize,
+        /// The cores this process may run on.
+        available: Vec<usize>,
+    },
+    /// The core exists but the kernel refused to pin the thread to it (a cpuset, for example).
+    #[error("cannot pin to core {core}: {reason}")]
+    PinFailed {
+        /// The core that was asked for.
+        core: usize,
+        /// The OS error.
+        reason: String,
+    },
+    /// A ticker period of zero nanoseconds.
+    #[error("the ticker period must be at least 1 ns")]
+    ZeroPeriod,
+    /// A latency histogram could not be built (a bound too small).
+    #[error("latency histogram with max {max_ns} ns: {reason}")]
+    Histogram {
+        /// The requested largest trackable value.
+        max_ns: u64,
+        /// hdrhistogram's reason.
+        reason: String,
+    },
+    /// A latency phase name that is not usable as an interval-log tag, or is given twice.
+    #[error("latency phase name `{name}`: {reason}")]
+    PhaseName {
+        /// The offending name.
+        name: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Writing or reading a file (an interval log, a CSV).
+    #[error("i/o: {0}")]
+    Io(#[from] std::io::Error),
+    /// An interval log could not be written or parsed.
+    #[error("interval log: {0}")]
+    Log(String),
+    /// The signal handlers could not be installed.
+    #[error("cannot install the SIGINT/SIGTERM handler: {0}")]
+    Signal(String),
+}

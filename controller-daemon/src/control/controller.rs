@@ -193,11 +193,9 @@ impl Controller {
                 }
             }
             if let Some(idx) = self.s.iter().position(|x| !x.is_finite()) {
+                let what = format!("{} = {}", self.params.state_name(idx), self.s[idx]);
                 self.s.copy_from_slice(&self.backup);
-                return Err(StepError::NonFinite {
-                    t: t + h,
-                    what: format!("{} = {}", self.params.state_name(idx), self.s_value(idx)),
-                });
+                return Err(StepError::NonFinite { t: t + h, what });
             }
         }
         let inv = 1.0 / self.substeps as f64;
@@ -213,12 +211,6 @@ impl Controller {
             *o = x * inv;
         }
         Ok(())
-    }
-
-    /// Used only to describe an error: the value in the rolled-back state is not the bad one, so
-    /// report it as non-finite.
-    fn s_value(&self, _idx: usize) -> &'static str {
-        "non-finite"
     }
 
     /// x̂ flattened subsystem-major: x̂_{1,1}..x̂_{1,m1}, x̂_{2,1}, ...

@@ -513,7 +513,8 @@ mod tests {
         let mut perm = vec![0; n];
         lu_in_place(&mut lu, &mut perm).unwrap();
         lu_solve(&lu, &perm, &mut b);
-        assert!((b - x).norm() < 1e-9, "{}", (b - x).norm());
+        let err = (b - x).norm();
+        assert!(err < 1e-9, "{err}");
     }
 
     #[test]

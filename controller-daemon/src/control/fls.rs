@@ -186,7 +186,7 @@ impl Fls {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use num_dual::{Dual64, DualNum};
+    use num_dual::Dual64;
 
     fn paper_fls(n_inputs: usize, w: f64) -> Fls {
         // Five rules, the same centre 3 - l on every input (spec §6).

@@ -89,7 +89,7 @@ mod tests {
     #[test]
     fn closed_form_derivatives() {
         let r = ex2_y1();
-        let t = 0.73;
+        let t: f64 = 0.73;
         let mut d = [0.0; 6];
         r.derivatives(t, &mut d);
         let want = [
@@ -114,7 +114,7 @@ mod tests {
                 Sine { amplitude: 1.0, omega: 1.0, phase: 0.3 },
             ],
         };
-        let t = 2.1;
+        let t: f64 = 2.1;
         let mut d = [0.0; 6];
         r.derivatives(t, &mut d);
         let mut dd = [Dual64::from(0.0); 5];

@@ -70,7 +70,10 @@ pub fn finite(field: &str, v: f64) -> Result<f64, ConfigError> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(ConfigError::invalid(field, format!("must be a finite number, got {v}")))
+        Err(ConfigError::invalid(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
     }
 }
 
@@ -90,7 +93,10 @@ pub fn non_negative(field: &str, v: f64) -> Result<f64, ConfigError> {
     if v >= 0.0 {
         Ok(v)
     } else {
-        Err(ConfigError::invalid(field, format!("must be >= 0, got {v}")))
+        Err(ConfigError::invalid(
+            field,
+            format!("must be >= 0, got {v}"),
+        ))
     }
 }
 
@@ -303,13 +309,13 @@ impl LoopConfig {
                 ),
             ));
         }
-        if let Some(p) = self.fifo_priority {
-            if !(1..=99).contains(&p) {
-                return Err(ConfigError::invalid(
-                    "loop.fifo_priority",
-                    format!("must be 1-99, got {p}"),
-                ));
-            }
+        if let Some(p) = self.fifo_priority
+            && !(1..=99).contains(&p)
+        {
+            return Err(ConfigError::invalid(
+                "loop.fifo_priority",
+                format!("must be 1-99, got {p}"),
+            ));
         }
         if self.watchdog_ticks == 0 {
             return Err(ConfigError::invalid("loop.watchdog_ticks", "must be >= 1"));

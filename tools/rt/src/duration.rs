@@ -23,7 +23,9 @@ pub enum DurationError {
     #[error("`{0}` has no unit; write it with one of ns, us, ms, s, m (for example 1ms or 20s)")]
     MissingUnit(String),
     /// The text did not have the form number + unit.
-    #[error("`{0}` is not a duration; write a number with one of the units ns, us, ms, s, m (for example 100us, 0.1ms, 20s)")]
+    #[error(
+        "`{0}` is not a duration; write a number with one of the units ns, us, ms, s, m (for example 100us, 0.1ms, 20s)"
+    )]
     Malformed(String),
     /// The number was negative, zero where a positive value is needed, or not finite.
     #[error("`{0}` must be a finite, positive duration")]
@@ -67,13 +69,13 @@ pub fn parse_duration(text: &str) -> Result<Duration, DurationError> {
 /// Formats a duration in the same syntax, choosing the largest unit that keeps it exact.
 pub fn format_duration(d: Duration) -> String {
     let ns = d.as_nanos();
-    if ns % 60_000_000_000 == 0 && ns >= 60_000_000_000 {
+    if ns.is_multiple_of(60_000_000_000) && ns >= 60_000_000_000 {
         format!("{}m", ns / 60_000_000_000)
-    } else if ns % 1_000_000_000 == 0 {
+    } else if ns.is_multiple_of(1_000_000_000) {
         format!("{}s", ns / 1_000_000_000)
-    } else if ns % 1_000_000 == 0 {
+    } else if ns.is_multiple_of(1_000_000) {
         format!("{}ms", ns / 1_000_000)
-    } else if ns % 1_000 == 0 {
+    } else if ns.is_multiple_of(1_000) {
         format!("{}us", ns / 1_000)
     } else {
         format!("{ns}ns")
@@ -114,14 +116,38 @@ mod tests {
 
     #[test]
     fn refuses_bare_numbers_and_junk() {
-        assert!(matches!(parse_duration("1"), Err(DurationError::MissingUnit(_))));
-        assert!(matches!(parse_duration("0.5"), Err(DurationError::MissingUnit(_))));
-        assert!(matches!(parse_duration("ms"), Err(DurationError::Malformed(_))));
-        assert!(matches!(parse_duration("1h"), Err(DurationError::Malformed(_))));
-        assert!(matches!(parse_duration("infs"), Err(DurationError::Malformed(_))));
-        assert!(matches!(parse_duration("-1ms"), Err(DurationError::NotPositive(_))));
-        assert!(matches!(parse_duration("0s"), Err(DurationError::NotPositive(_))));
-        assert!(matches!(parse_duration("1 ms"), Err(DurationError::Malformed(_))));
+        assert!(matches!(
+            parse_duration("1"),
+            Err(DurationError::MissingUnit(_))
+        ));
+        assert!(matches!(
+            parse_duration("0.5"),
+            Err(DurationError::MissingUnit(_))
+        ));
+        assert!(matches!(
+            parse_duration("ms"),
+            Err(DurationError::Malformed(_))
+        ));
+        assert!(matches!(
+            parse_duration("1h"),
+            Err(DurationError::Malformed(_))
+        ));
+        assert!(matches!(
+            parse_duration("infs"),
+            Err(DurationError::Malformed(_))
+        ));
+        assert!(matches!(
+            parse_duration("-1ms"),
+            Err(DurationError::NotPositive(_))
+        ));
+        assert!(matches!(
+            parse_duration("0s"),
+            Err(DurationError::NotPositive(_))
+        ));
+        assert!(matches!(
+            parse_duration("1 ms"),
+            Err(DurationError::Malformed(_))
+        ));
         let msg = parse_duration("5").unwrap_err().to_string();
         assert!(msg.contains("ns, us, ms, s, m"), "{msg}");
     }

@@ -1,0 +1,353 @@
+//! `fuzzloop sim`: the closed loop in one process, no IPC, at a fixed period.
+//!
+//! The same two objects the daemons step — the pure [`Controller`] and the [`PlantSim`] — are
+//! stepped here in lockstep. Per tick k = 0..N-1, with t_k = k·T:
+//!
+//! 1. check that every state (plant and controller) is finite and within ±`run.bound`, else abort;
+//! 2. y_k = plant output, y_{r}(t_k) = the controller's reference;
+//! 3. record t, y_r, y, x and x̂ (x̂ as the controller has it *before* the step, i.e. when it computes
+//!    the command);
+//! 4. `controller.step(t_k, y_k, &mut v)`: the command to hold over [t_k, t_k + T];
+//! 5. `plant.advance(t_k, T, v, &mut u)`: u = DZ(v) held, RK4 over the period; record v and u.
+//!
+//! The trace is preallocated for all N ticks, so the loop itself allocates nothing.
+
+use crate::cli::ConfigChoice;
+use crate::report::{Aborted, Report, RunInfo};
+use crate::trace::{Trace, TraceLayout};
+use crate::{builtin, error::ToolError, plot};
+use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
+use fuzzloop_controller::control::Controller;
+use fuzzloop_plant::config::PlantSection;
+use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_rt::config::{ConfigError, ConfigFile};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// A whole config file with all three domain sections typed (what `sim` and `check-config` read).
+pub type FullConfig = ConfigFile<ControllerSection, ReferenceSection, PlantSection>;
+
+/// Where a config came from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ConfigSource {
+    /// A built-in example (`example1`).
+    Builtin(&'static str),
+    /// A file given with `--config`.
+    File(PathBuf),
+}
+
+impl ConfigSource {
+    /// The built-in example's name (`report.json`'s `example`), `None` for a file.
+    pub fn example(&self) -> Option<String> {
+        match self {
+            ConfigSource::Builtin(name) => Some(name.to_string()),
+            ConfigSource::File(_) => None,
+        }
+    }
+
+    /// The path or the built-in name (`report.json`'s `config`).
+    pub fn label(&self) -> String {
+        match self {
+            ConfigSource::Builtin(name) => name.to_string(),
+            ConfigSource::File(p) => p.display().to_string(),
+        }
+    }
+}
+
+/// A parsed config and where it came from.
+#[derive(Debug, Clone)]
+pub struct LoadedConfig {
+    /// The parsed file.
+    pub file: FullConfig,
+    /// Where it came from.
+    pub source: ConfigSource,
+}
+
+/// Parses built-in example `n` (1, 2, 3).
+pub fn load_example(n: u8) -> Result<LoadedConfig, ConfigError> {
+    let (name, text) = builtin::example(n).ok_or_else(|| {
+        ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
+    })?;
+    Ok(LoadedConfig {
+        file: FullConfig::from_toml(text)?,
+        source: ConfigSource::Builtin(name),
+    })
+}
+
+/// Parses a config file.
+pub fn load_path(path: &Path) -> Result<LoadedConfig, ConfigError> {
+    Ok(LoadedConfig {
+        file: FullConfig::from_path(path)?,
+        source: ConfigSource::File(path.to_path_buf()),
+    })
+}
+
+/// `--example N` or `--config FILE`; with neither, Example 1.
+pub fn load(choice: &ConfigChoice) -> Result<LoadedConfig, ConfigError> {
+    match (&choice.config, choice.example) {
+        (Some(path), _) => load_path(path),
+        (None, n) => load_example(n.unwrap_or(1)),
+    }
+}
+
+/// The controller and the plant of one loop, built from a config and checked to match.
+pub struct ClosedLoop {
+    /// The controller, set up for the loop's period.
+    pub controller: Controller,
+    /// The simulated plant at x(0).
+    pub plant: PlantSim,
+    /// Names of the controller's state entries (`xhat[1,2]`, `theta[1,1][3]`, ...), for messages.
+    pub controller_state_names: Vec<String>,
+}
+
+/// Builds the controller (for period `period_s`) and the plant of `file`, and checks that the plant's
+/// subsystem orders equal the controller's. Errors name the field.
+pub fn build_loop(file: &FullConfig, period_s: f64) -> Result<ClosedLoop, ConfigError> {
+    let params = build_params(&file.controller, &file.reference)?;
+    let plant = PlantSim::from_section(&file.plant)?;
+    let controller = Controller::new(&params, period_s)?;
+    if controller.orders() != plant.orders() {
+        return Err(ConfigError::invalid(
+            "plant.model",
+            format!(
+                "model `{}` has subsystem orders {:?}, but [[controller.subsystem]] has orders {:?}",
+                file.plant.model,
+                plant.orders(),
+                controller.orders()
+            ),
+        ));
+    }
+    let controller_state_names = (0..controller.state().len())
+        .map(|k| params.state_name(k))
+        .collect();
+    Ok(ClosedLoop {
+        controller,
+        plant,
+        controller_state_names,
+    })
+}
+
+/// Period, duration and bound of a run: the config's `[run]`, with command-line overrides.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimSettings {
+    /// The period T.
+    pub period: Duration,
+    /// The duration D; N = round(D / T) ticks.
+    pub duration: Duration,
+    /// Abort when a state leaves ±bound.
+    pub bound: f64,
+}
+
+impl SimSettings {
+    /// The config's `[run]` values, overridden by `period` and `duration` where given.
+    pub fn new(
+        file: &FullConfig,
+        period: Option<Duration>,
+        duration: Option<Duration>,
+    ) -> Result<Self, ConfigError> {
+        let s = SimSettings {
+            period: period.unwrap_or(file.run.period),
+            duration: duration.unwrap_or(file.run.duration),
+            bound: file.run.bound,
+        };
+        if s.duration < s.period {
+            return Err(ConfigError::invalid(
+                "--duration",
+                format!(
+                    "must be at least one period ({}), got {}",
+                    fuzzloop_rt::duration::format_duration(s.period),
+                    fuzzloop_rt::duration::format_duration(s.duration)
+                ),
+            ));
+        }
+        Ok(s)
+    }
+
+    /// T in seconds.
+    pub fn period_s(&self) -> f64 {
+        self.period.as_secs_f64()
+    }
+
+    /// The number of ticks N = round(D / T).
+    pub fn ticks(&self) -> u64 {
+        (self.duration.as_secs_f64() / self.period_s()).round() as u64
+    }
+}
+
+/// The raw result of [`simulate`].
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    /// The trace layout.
+    pub layout: TraceLayout,
+    /// One row per tick run.
+    pub trace: Trace,
+    /// Set when the run stopped early.
+    pub aborted: Option<Aborted>,
+    /// Wall-clock time of the loop (informative).
+    pub wall_time: Duration,
+}
+
+/// Why the states are not acceptable, or `None`. Allocates only when it reports.
+fn check_states(lp: &ClosedLoop, bound: f64) -> Option<String> {
+    let bad = |v: f64| !v.is_finite() || v.abs() > bound;
+    let describe = |what: &str, name: &str, v: f64| {
+        if v.is_finite() {
+            format!("{what} {name} = {v:e} is outside ±{bound:e} (run.bound)")
+        } else {
+            format!("{what} {name} is not finite ({v})")
+        }
+    };
+    if let Some(k) = lp.plant.state().iter().position(|&v| bad(v)) {
+        let names = lp.plant.state_names();
+        return Some(describe("plant state", &names[k], lp.plant.state()[k]));
+    }
+    if let Some(k) = lp.controller.state().iter().position(|&v| bad(v)) {
+        let name = lp
+            .controller_state_names
+            .get(k)
+            .cloned()
+            .unwrap_or_else(|| format!("state[{k}]"));
+        return Some(describe("controller state", &name, lp.controller.state()[k]));
+    }
+    None
+}
+
+/// Runs the loop for `settings.ticks()` ticks (see the module docs), recording every tick.
+pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
+    let start = Instant::now();
+    let n = lp.controller.n();
+    let layout = TraceLayout::new(lp.plant.orders(), true);
+    let ticks = settings.ticks();
+    let period_s = settings.period_s();
+    let mut trace = Trace::with_layout(&layout, ticks as usize);
+    let (mut y, mut yr, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut row = vec![0.0; layout.width()];
+    let n_states = layout.n_states();
+    let mut aborted = None;
+    for k in 0..ticks {
+        let t = k as f64 * period_s;
+        if let Some(reason) = check_states(lp, settings.bound) {
+            aborted = Some(Aborted { reason, t_s: t });
+            break;
+        }
+        lp.plant.output(&mut y);
+        lp.controller.reference(t, &mut yr);
+        row[layout.t()] = t;
+        for i in 0..n {
+            row[layout.yr(i)] = yr[i];
+            row[layout.y(i)] = y[i];
+        }
+        let x0 = layout.x(0).unwrap_or(0);
+        row[x0..x0 + n_states].copy_from_slice(lp.plant.state());
+        let xh0 = layout.xh(0);
+        row[xh0..xh0 + n_states].copy_from_slice(&lp.controller.xhat()[..n_states]);
+        if let Err(e) = lp.controller.step(t, &y, &mut v) {
+            aborted = Some(Aborted {
+                reason: format!("controller step failed: {e}"),
+                t_s: t,
+            });
+            break;
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            aborted = Some(Aborted {
+                reason: format!("command v{} is not finite ({})", i + 1, v[i]),
+                t_s: t,
+            });
+            break;
+        }
+        lp.plant.advance(t, period_s, &v, &mut u);
+        for i in 0..n {
+            row[layout.v(i)] = v[i];
+            if let Some(c) = layout.u(i) {
+                row[c] = u[i];
+            }
+        }
+        trace.push(&row);
+    }
+    if aborted.is_none() {
+        if let Some(reason) = check_states(lp, settings.bound) {
+            aborted = Some(Aborted {
+                reason,
+                t_s: ticks as f64 * period_s,
+            });
+        }
+    }
+    SimRun {
+        layout,
+        trace,
+        aborted,
+        wall_time: start.elapsed(),
+    }
+}
+
+/// A finished (or aborted) simulation with its report.
+#[derive(Debug, Clone)]
+pub struct SimOutcome {
+    /// The trace layout.
+    pub layout: TraceLayout,
+    /// The trace.
+    pub trace: Trace,
+    /// The report (`report.json`).
+    pub report: Report,
+}
+
+/// Builds the loop of `cfg`, simulates it with `settings` and computes the report. This is the
+/// in-process closed loop that tests call; it writes nothing.
+pub fn run(cfg: &LoadedConfig, settings: &SimSettings) -> Result<SimOutcome, ConfigError> {
+    let mut lp = build_loop(&cfg.file, settings.period_s())?;
+    let method = lp.controller.method().to_string();
+    let sim = simulate(&mut lp, settings);
+    let info = RunInfo {
+        mode: "sim".into(),
+        example: cfg.source.example(),
+        config: cfg.source.label(),
+        name: cfg.file.name.clone(),
+        method,
+        period_s: settings.period_s(),
+        duration_s: settings.duration.as_secs_f64(),
+        ticks: settings.ticks(),
+        bound: settings.bound,
+    };
+    let mut report = Report::from_trace(&info, &sim.layout, &sim.trace, sim.aborted);
+    report.wall_time_s = Some(sim.wall_time.as_secs_f64());
+    Ok(SimOutcome {
+        layout: sim.layout,
+        trace: sim.trace,
+        report,
+    })
+}
+
+/// Writes `trace.csv`, `report.json` and (with `plots`) the PNGs into `dir`, creating it.
+/// Returns the files written.
+pub fn write_outputs(
+    dir: &Path,
+    outcome: &SimOutcome,
+    plots: bool,
+) -> Result<Vec<PathBuf>, ToolError> {
+    std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
+    let trace_path = dir.join("trace.csv");
+    outcome
+        .trace
+        .write_csv_file(&trace_path)
+        .map_err(|e| ToolError::io(&trace_path, e))?;
+    let report_path = dir.join("report.json");
+    outcome
+        .report
+        .write_file(&report_path)
+        .map_err(|e| ToolError::io(&report_path, e))?;
+    let mut files = vec![trace_path, report_path];
+    if plots {
+        let r = &outcome.report;
+        let info = plot::PlotInfo {
+            title: format!(
+                "{}, {}, T = {}",
+                r.example.as_deref().unwrap_or(&r.name),
+                r.method,
+                fuzzloop_rt::duration::format_duration(Duration::from_secs_f64(r.period_s))
+            ),
+            first_figure: r.example.as_deref().and_then(builtin::first_figure),
+        };
+        files.extend(plot::plot_run(dir, &outcome.layout, &outcome.trace, &info)?);
+    }
+    Ok(files)
+}

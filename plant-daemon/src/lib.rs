@@ -6,9 +6,12 @@
 //!   [`plant::PlantSim`], which holds a model, its state and its dead zones and advances them over one
 //!   tick with the command held (zero-order hold). No IPC, no clock.
 //! - [`config`]: the `[plant]` section of a config file and its validation.
+//! - [`node`]: the plant node of `plant-daemon`: the handshake, the clock-owning real-time loop
+//!   (and lockstep), the latency phases and the output files.
 //!
 //! The `plant-daemon` binary wraps a [`plant::PlantSim`] in an IPC node; `fuzzloop sim` steps the very
 //! same object in-process.
 
 pub mod config;
+pub mod node;
 pub mod plant;

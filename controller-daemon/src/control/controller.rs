@@ -246,6 +246,13 @@ impl Controller {
         self.frozen = frozen;
     }
 
+    /// Rosenbrock only: also linearize in time (t as an extra state: the `h² ∂f/∂t` and `h ∂v/∂t`
+    /// terms). Off by default; see `discretize.rs` for why (it loses Example 2 at 1 ms with one
+    /// substep). For experiments and the test that documents that choice.
+    pub fn set_rosenbrock_time_term(&mut self, on: bool) {
+        self.ws.time_term = on;
+    }
+
     /// Whether the adaptation is frozen.
     pub fn adaptation_frozen(&self) -> bool {
         self.frozen

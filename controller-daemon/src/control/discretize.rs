@@ -44,16 +44,28 @@
 //! ## Method 2: linearly-implicit (Rosenbrock) Euler ([`Method::Rosenbrock`], spec §8.2)
 //!
 //! With the exact Jacobian J = ∂f/∂c (one `Dual64` direction per column, through the same generic
-//! law) and f_t = ∂f/∂t (time seeded as a dual number; y_r's derivatives carry it), per substep
+//! law), per substep from (t, c)
 //!
 //! ```text
-//! (I - h J) Δ = h f + h² f_t        c += Δ
-//! v̄ = v + (∂v/∂c) Δ + h ∂v/∂t       (the running integral q' = v, augmented: Δq = h v̄)
+//! (I - h J) Δ = h f(t, c)           c += Δ
+//! v̄ = v + (∂v/∂c) Δ                 (the running integral q' = v, augmented: Δq = h v̄)
 //! ```
 //!
-//! This is the linearly-implicit Euler method on the state augmented with t (t' = 1) and q = ∫v;
-//! it is L-stable for any stiffness, general for any m_i, and costs one LU of the n_c × n_c matrix
-//! per substep. The LU is done in place, with partial pivoting, in a matrix allocated once.
+//! This is the linearly-implicit Euler method on the state augmented with q = ∫v (∂q'/∂c = ∂v/∂c,
+//! ∂q'/∂q = 0, so q needs no place in the LU); it is L-stable for any stiffness, general for any
+//! m_i, and costs one LU of the n_c × n_c matrix per substep. The LU is done in place, with partial
+//! pivoting, in a matrix allocated once.
+//!
+//! **Time is explicit**, as in method 1: the reference is taken at the substep start. Augmenting the
+//! state with t as well (t' = 1) adds `h² f_t` to the right-hand side and `h ∂v/∂t` to v̄; both are
+//! computed exactly (t seeded as a dual number, y_r's derivatives carry it) and can be switched on
+//! (`Controller::set_rosenbrock_time_term`), but they are off by default because they break
+//! Example 2 at T = 1 ms with one substep: y is held at y_k while y_r(t) moves by up to y_r'·T =
+//! 0.005 over the tick, half the tanh width ς = 0.01, so χ_{i,1}/ς sweeps O(1) within one tick when
+//! y crosses the reference; ∂v/∂t ~ G·∂²α/∂y∂t (G ~ 1e6) is then extrapolated linearly across a
+//! strongly nonlinear tanh band and the held average is off by thousands (subsystem 2 loses the
+//! reference at t ≈ 0.53 s and never recovers). With time explicit both examples meet spec §7 at 1 ms
+//! and at 0.1 ms (tests/closed_loop.rs); the time-augmented variant needs ~10 substeps at 1 ms.
 //!
 //! Jacobian columns are cheap to get exactly because a column seeded on subsystem i's θ or ε̂ moves
 //! only subsystem i's rows; a column of x̂_{i,q} also moves the subsystems whose last-step FLS reads
@@ -95,6 +107,9 @@ pub(crate) struct Workspace {
     pub rhs: DVector<f64>,
     /// Row permutation of the LU.
     pub perm: Vec<usize>,
+    /// Rosenbrock: include the ∂f/∂t (and ∂v/∂t) terms, i.e. treat t as a state (off by default,
+    /// see the module docs).
+    pub time_term: bool,
 }
 
 impl Workspace {
@@ -142,6 +157,7 @@ impl Workspace {
             vt: vec![0.0; n],
             rhs: DVector::zeros(nc),
             perm: vec![0; nc],
+            time_term: false,
         }
     }
 }
@@ -199,8 +215,8 @@ pub(crate) fn semi_implicit_substep(
     }
 }
 
-/// f, v, J = ∂f/∂c, ∂v/∂c, f_t, v_t at (t, y, c), exactly (forward-mode AD). f and v go to
-/// `ws.ds`, `ws.v`; G to `ws.g`.
+/// f, v, J = ∂f/∂c, ∂v/∂c (and f_t, v_t if `ws.time_term`) at (t, y, c), exactly (forward-mode
+/// AD). f and v go to `ws.ds`, `ws.v`; G to `ws.g`.
 pub(crate) fn jacobian(
     p: &ControllerParams,
     ws: &mut Workspace,
@@ -209,23 +225,27 @@ pub(crate) fn jacobian(
     y: &[f64],
     s: &[f64],
 ) {
-    // The time column: t seeded, the state constant. Gives f and v on the real parts.
     for (d, &x) in ws.sd.iter_mut().zip(s.iter()) {
         *d = Dual64::from(x);
     }
-    let td = Dual64::new(t, 1.0);
-    for (i, sp) in p.subsystems.iter().enumerate() {
-        let law = Law { sub: sp, frozen };
-        let mut yr = [Dual64::from(0.0); MAX_ORDER + 1];
-        p.reference.outputs[i].derivatives(td, &mut yr);
-        let out = law.subsystem_rhs(y[i], &yr, &ws.sd, Some(&mut ws.dsd));
-        ws.v[i] = out.v.re;
-        ws.vt[i] = out.v.eps;
-        ws.g[i] = out.g;
-        for &r in &ws.sub_rows[i] {
-            ws.ds[r] = ws.dsd[r].re;
-            ws.ft[r] = ws.dsd[r].eps;
+    if ws.time_term {
+        // The time column: t seeded, the state constant. Gives f and v on the real parts.
+        let td = Dual64::new(t, 1.0);
+        for (i, sp) in p.subsystems.iter().enumerate() {
+            let law = Law { sub: sp, frozen };
+            let mut yr = [Dual64::from(0.0); MAX_ORDER + 1];
+            p.reference.outputs[i].derivatives(td, &mut yr);
+            let out = law.subsystem_rhs(y[i], &yr, &ws.sd, Some(&mut ws.dsd));
+            ws.v[i] = out.v.re;
+            ws.vt[i] = out.v.eps;
+            ws.g[i] = out.g;
+            for &r in &ws.sub_rows[i] {
+                ws.ds[r] = ws.dsd[r].re;
+                ws.ft[r] = ws.dsd[r].eps;
+            }
         }
+    } else {
+        eval_f64(p, frozen, t, y, s, &mut ws.ds, &mut ws.v, &mut ws.g);
     }
     // The state columns.
     ws.jac.fill(0.0);
@@ -268,8 +288,9 @@ pub(crate) fn rosenbrock_substep(
 ) -> Result<(), Singular> {
     jacobian(p, ws, frozen, t, y, s);
     let nc = s.len();
+    let tt = if ws.time_term { 1.0 } else { 0.0 };
     for r in 0..nc {
-        ws.rhs[r] = h * ws.ds[r] + h * h * ws.ft[r];
+        ws.rhs[r] = h * ws.ds[r] + tt * h * h * ws.ft[r];
     }
     // M = I - h J, in place.
     for c in 0..nc {
@@ -288,7 +309,7 @@ pub(crate) fn rosenbrock_substep(
         for c in 0..nc {
             dv += ws.jv[(i, c)] * ws.rhs[c];
         }
-        vbar[i] += ws.v[i] + dv + h * ws.vt[i];
+        vbar[i] += ws.v[i] + dv + tt * h * ws.vt[i];
     }
     Ok(())
 }
@@ -478,6 +499,104 @@ pub(crate) fn check_semi_implicit(p: &ControllerParams, h: f64) -> Result<(), f6
 mod tests {
     use super::*;
 
+    use crate::config::{ControllerSection, ReferenceSection, build_params};
+    use fuzzloop_rt::config::ConfigFile;
+
+    pub(crate) fn example_params(n: usize) -> ControllerParams {
+        let text = match n {
+            1 => include_str!("../../../configs/example1.toml"),
+            2 => include_str!("../../../configs/example2.toml"),
+            _ => include_str!("../../../configs/example3.toml"),
+        };
+        let f = ConfigFile::<ControllerSection, ReferenceSection, toml::Value>::from_toml(text)
+            .unwrap();
+        build_params(&f.controller, &f.reference).unwrap()
+    }
+
+    /// A deterministic pseudo-random number in [-1, 1).
+    fn rnd(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// The AD Jacobian (state columns, ∂v/∂c, f_t and v_t) against 4th-order central differences
+    /// of the f64 law. The law's second derivatives reach ~1e6-1e9 (the G·χ_m structure), so a
+    /// step of 1e-5 on O(1) states gives truncation ~ h⁴·f⁽⁵⁾ and rounding ~ 1e-16·|f|/h; the
+    /// comparison is relative to the column's largest entry with tolerance 1e-5.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        for ex in [1, 2, 3] {
+            let p = example_params(ex);
+            let mut ws = Workspace::new(&p);
+            ws.time_term = true;
+            let nc = p.n_state;
+            let n = p.subsystems.len();
+            let mut seed = 42 + ex as u64;
+            for _trial in 0..3 {
+                let mut s: Vec<f64> = (0..nc).map(|_| 0.5 * rnd(&mut seed)).collect();
+                for sp in &p.subsystems {
+                    s[sp.eps_off] = s[sp.eps_off].abs();
+                }
+                let y: Vec<f64> = (0..n).map(|_| rnd(&mut seed)).collect();
+                let t = 1.0 + rnd(&mut seed);
+                jacobian(&p, &mut ws, false, t, &y, &s);
+                let f = |s: &[f64], t: f64| {
+                    let mut ds = vec![0.0; nc];
+                    let mut v = vec![0.0; n];
+                    let mut g = vec![0.0; n];
+                    eval_f64(&p, false, t, &y, s, &mut ds, &mut v, &mut g);
+                    ds.extend_from_slice(&v);
+                    ds
+                };
+                let base = f(&s, t);
+                for r in 0..nc {
+                    assert!((base[r] - ws.ds[r]).abs() <= 1e-12 * (1.0 + base[r].abs()));
+                }
+                let fd = |plus: &dyn Fn(f64) -> Vec<f64>, e: f64| -> Vec<f64> {
+                    let (a, b, c, d) = (plus(2.0 * e), plus(e), plus(-e), plus(-2.0 * e));
+                    (0..a.len())
+                        .map(|r| (-a[r] + 8.0 * b[r] - 8.0 * c[r] + d[r]) / (12.0 * e))
+                        .collect()
+                };
+                // Rounding in the differences is ~ 1e-16·|f|/1e-5 = 1e-11·|f|.
+                let fscale = base.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                let check = |ad: &dyn Fn(usize) -> f64, num: &[f64], what: &str| {
+                    let scale = num.iter().fold(1.0f64, |m, x| m.max(x.abs())) + 1e-4 * fscale;
+                    for r in 0..num.len() {
+                        let err = (ad(r) - num[r]).abs();
+                        assert!(
+                            err <= 1e-5 * scale,
+                            "ex{ex} {what} row {r}: AD {} vs FD {} (scale {scale})",
+                            ad(r),
+                            num[r]
+                        );
+                    }
+                };
+                for c in 0..nc {
+                    let num = fd(
+                        &|e| {
+                            let mut sp = s.clone();
+                            sp[c] += e;
+                            f(&sp, t)
+                        },
+                        1e-5,
+                    );
+                    check(
+                        &|r| if r < nc { ws.jac[(r, c)] } else { ws.jv[(r - nc, c)] },
+                        &num,
+                        &format!("column {c}"),
+                    );
+                }
+                let num = fd(&|e| f(&s, t + e), 1e-5);
+                check(
+                    &|r| if r < nc { ws.ft[r] } else { ws.vt[r - nc] },
+                    &num,
+                    "time column",
+                );
+            }
+        }
+    }
+
     #[test]
     fn lu_solves_with_pivoting() {
         // A needs a row swap at the first column.
@@ -530,5 +649,45 @@ mod tests {
         assert!((spectral_radius(&m) - 2.0).abs() < 1e-12);
         let m = DMatrix::from_row_slice(3, 3, &[-5.0, 1e3, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 2.0]);
         assert!((spectral_radius(&m) - 5.0).abs() < 1e-9);
+    }
+}
+#[cfg(test)]
+mod probe_tmp {
+    use super::*;
+    #[test]
+    fn print_probe_figures() {
+        for ex in [1usize, 2, 3] {
+            let p = super::tests::example_params(ex);
+            let h = 1e-3;
+            let mut ws = Workspace::new(&p);
+            let s0 = p.initial_state();
+            let n = p.subsystems.len();
+            for eps in [None, Some(0.3), Some(1.0)] {
+                for d in [0.0, 0.5, 3.0] {
+                    let mut s = s0.clone();
+                    let mut y = vec![0.0; n];
+                    for (i, sp) in p.subsystems.iter().enumerate() {
+                        if let Some(e) = eps { s[sp.eps_off] = e; }
+                        y[i] = p.reference.outputs[i].value(0.0) + d * sp.varsigma;
+                    }
+                    jacobian(&p, &mut ws, false, 0.0, &y, &s);
+                    let nc = s.len();
+                    let mut rest = ws.jac.clone();
+                    let mut phi = DMatrix::<f64>::identity(nc, nc);
+                    for r in 0..nc { for c in 0..nc { phi[(r, c)] += h * ws.jac[(r, c)]; } }
+                    for i in 0..n {
+                        let idx = ws.last_xhat[i];
+                        rest[(idx, idx)] += ws.g[i];
+                        let sc = 1.0 / (1.0 + h * ws.g[i]);
+                        for c in 0..nc { phi[(idx, c)] = if idx == c { 1.0 } else { 0.0 } + (phi[(idx, c)] - if idx == c { 1.0 } else { 0.0 }) * sc; }
+                    }
+                    let mut m = DMatrix::<f64>::identity(nc, nc) - ws.jac.clone() * h;
+                    let ros = m.clone().try_inverse().map(|x| spectral_radius(&x)).unwrap_or(f64::NAN);
+                    m.fill(0.0);
+                    let maxre = nalgebra::linalg::Schur::try_new(ws.jac.clone(), 1e-14, 100000).map(|s| s.complex_eigenvalues().iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)).unwrap_or(f64::NAN);
+                    println!("ex{ex} eps {eps:?} d {d}: G {:?} h·ρ(rest) {:.3} ρ(Φ_semi) {:.5} ρ(Φ_ros) {:.5} max Re λ(J) {:.3}", ws.g, h * spectral_radius(&rest), spectral_radius(&phi), ros, maxre);
+                }
+            }
+        }
     }
 }

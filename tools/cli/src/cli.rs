@@ -75,7 +75,15 @@ mod tests {
     #[test]
     fn parses_sim_and_check_config() {
         let cli = Cli::try_parse_from([
-            "fuzzloop", "sim", "--example", "2", "--period", "0.1ms", "--duration", "5s", "--out",
+            "fuzzloop",
+            "sim",
+            "--example",
+            "2",
+            "--period",
+            "0.1ms",
+            "--duration",
+            "5s",
+            "--out",
             "x",
         ])
         .unwrap();

@@ -1,1 +1,37 @@
-fn main() {}
+//! `fuzzloop`: parses the command line, calls the library, and maps the outcome to the exit codes of
+//! contract.md (0 done, 2 bad command line or config, 3 stopped early, 1 anything else) — here and
+//! nowhere else.
+
+use clap::Parser;
+use fuzzloop_tools::ToolError;
+use fuzzloop_tools::cli::{Cli, Command};
+use fuzzloop_tools::commands;
+use std::io::Write;
+use std::process::ExitCode;
+
+fn exit_code(e: &ToolError) -> u8 {
+    match e {
+        ToolError::Config(_) | ToolError::Usage(_) => 2,
+        ToolError::Io { .. } | ToolError::Plot(_) => 1,
+    }
+}
+
+fn main() -> ExitCode {
+    // clap prints its own errors and exits with 2 (help and version with 0).
+    let cli = Cli::parse();
+    let mut stdout = std::io::stdout().lock();
+    let result = match &cli.command {
+        Command::Sim(args) => commands::sim(args, &mut stdout).map(|o| {
+            let _ = writeln!(stdout, "wrote {}", o.dir.display());
+            if o.aborted { 3 } else { 0 }
+        }),
+        Command::CheckConfig(args) => commands::check_config(args, &mut stdout).map(|()| 0),
+    };
+    match result {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("fuzzloop: {e}");
+            ExitCode::from(exit_code(&e))
+        }
+    }
+}

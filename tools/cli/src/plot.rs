@@ -96,7 +96,11 @@ fn envelope(t: &[f64], y: &[f64], t0: f64, t1: f64, columns: usize) -> Vec<(f64,
                 kmax = k;
             }
         }
-        let (a, b) = if kmin <= kmax { (kmin, kmax) } else { (kmax, kmin) };
+        let (a, b) = if kmin <= kmax {
+            (kmin, kmax)
+        } else {
+            (kmax, kmin)
+        };
         out.push((t[a], y[a]));
         if b != a {
             out.push((t[b], y[b]));
@@ -123,24 +127,32 @@ fn panel(
     lines: &[Line<'_>],
 ) -> Result<(), PlotError> {
     let mut chart = ChartBuilder::on(area)
-        .caption(caption, ("sans-serif", 20))
+        .caption(caption, ("sans-serif", 17))
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(70)
         .build_cartesian_2d(t0..t1, ylo..yhi)
         .map_err(|e| err(path, e))?;
+    let span = yhi - ylo;
+    let decimals = (-(span / 8.0).log10().floor()).clamp(0.0, 9.0) as usize;
+    let y_fmt = move |v: &f64| {
+        let v = if v.abs() < span * 1e-9 { 0.0 } else { *v };
+        format!("{v:.decimals$}")
+    };
     chart
         .configure_mesh()
         .x_desc("t (s)")
         .y_desc(y_desc)
+        .y_label_formatter(&y_fmt)
         .label_style(("sans-serif", 15))
         .axis_desc_style(("sans-serif", 17))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| err(path, e))?;
-    let columns = area.dim_in_pixel().0 as usize;
+    let (columns, rows) = chart.plotting_area().dim_in_pixel();
+    let pixel = (yhi - ylo) / f64::from(rows.max(1));
     for line in lines {
-        let pts = envelope(line.t, line.y, t0, t1, columns);
+        let pts = envelope(line.t, line.y, t0, t1, columns as usize);
         // Clamp to just outside the y range so that clipped excursions show as flat tops rather
         // than lines drawn over the axes.
         let pad = (yhi - ylo) * 0.002;
@@ -149,9 +161,20 @@ fn panel(
             .map(|(t, y)| (t, y.clamp(ylo - pad, yhi + pad)))
             .collect();
         let color = line.color;
-        let width = line.width;
+        let width = line.width.max(1);
+        // plotters polygonizes wide strokes from integer pixels, which turns dense smooth lines
+        // jagged; a w-pixel line is drawn instead as w one-pixel lines, one pixel apart.
+        for k in 1..width {
+            let dy = k as f64 * pixel;
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|&(t, y)| (t, y + dy)),
+                    color.stroke_width(1),
+                ))
+                .map_err(|e| err(path, e))?;
+        }
         chart
-            .draw_series(LineSeries::new(pts, color.stroke_width(width)))
+            .draw_series(LineSeries::new(pts, color.stroke_width(1)))
             .map_err(|e| err(path, e))?
             .label(line.label.clone())
             .legend(move |(x, y)| {
@@ -169,26 +192,67 @@ fn panel(
     Ok(())
 }
 
-fn figure_label(info: &PlotInfo, offset: u32) -> String {
+/// One line per signal, labelled `<name>1`, `<name>2`, ..., in palette colours.
+fn signal_lines<'a>(t: &'a [f64], signals: &'a [Vec<f64>], name: &str) -> Vec<Line<'a>> {
+    signals
+        .iter()
+        .enumerate()
+        .map(|(i, y)| Line {
+            label: format!("{name}{}", i + 1),
+            t,
+            y,
+            color: PALETTE[i % PALETTE.len()],
+            width: 1,
+        })
+        .collect()
+}
+
+/// The header line of a figure: what it shows, the run, and the paper's figure it corresponds to.
+fn headline(what: &str, info: &PlotInfo, offset: u32) -> String {
     match info.first_figure {
-        Some(f) => format!("cf. paper Fig. {}", f + offset),
-        None => String::new(),
+        Some(f) => format!(
+            "{what}  —  {}  —  cf. paper Fig. {}",
+            info.title,
+            f + offset
+        ),
+        None => format!("{what}  —  {}", info.title),
     }
 }
 
-fn caption(what: &str, info: &PlotInfo, offset: u32) -> String {
-    let fig = figure_label(info, offset);
-    if fig.is_empty() {
-        format!("{what} ({})", info.title)
-    } else {
-        format!("{what} ({}; {fig})", info.title)
+/// A white bitmap of `height` pixels with `title` across the top; returns the area below it.
+fn figure<'a>(
+    path: &'a Path,
+    height: u32,
+    title: &str,
+) -> Result<DrawingArea<BitMapBackend<'a>, Shift>, PlotError> {
+    let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    root.titled(title, ("sans-serif", 22).into_font().style(FontStyle::Bold))
+        .map_err(|e| err(path, e))
+}
+
+/// How much of the start the full-scale commands panel shows: until |v| has stayed within the
+/// tail's range `tail_max` (times 1.5) for good, doubled, between 20 ms and `t_clip`.
+fn start_window(t: &[f64], v: &[Vec<f64>], tail_max: f64, t_clip: f64) -> f64 {
+    let mut last = 0.0;
+    for s in v {
+        for (tk, vk) in t.iter().zip(s) {
+            if *tk > t_clip {
+                break;
+            }
+            if vk.is_nan() || vk.abs() > 1.5 * tail_max {
+                last = f64::max(last, *tk);
+            }
+        }
     }
+    (2.0 * last).clamp(0.02_f64.min(t_clip), t_clip)
 }
 
 /// Draws every figure of a run into `dir` and returns the files written:
 /// `y<i>.png` (output and reference, with the tracking error below), `x<ij>.png` (estimate and
 /// true state, when the true state is recorded) and `commands.png` (v over the run, v over the
-/// start at full scale, and u = DZ(v)).
+/// start at full scale, and u = DZ(v)). The files come in the paper's order: for each subsystem
+/// y_i then its states, the commands last.
 pub fn plot_run(
     dir: &Path,
     layout: &TraceLayout,
@@ -205,7 +269,6 @@ pub fn plot_run(
     let range = (0.0, t_end);
     let suffixes = layout.state_suffixes();
 
-    // Paper order: for each subsystem, y_i, then its states' estimates; the commands last.
     let mut offset = 0;
     let mut state = 0;
     for (i, &m) in layout.orders.iter().enumerate() {
@@ -215,13 +278,16 @@ pub fn plot_run(
         let e: Vec<f64> = y.iter().zip(&yr).map(|(a, b)| a - b).collect();
         let path = dir.join(format!("y{n}.png"));
         {
-            let root = BitMapBackend::new(&path, (WIDTH, 2 * PANEL_HEIGHT)).into_drawing_area();
-            root.fill(&WHITE).map_err(|e| err(&path, e))?;
-            let (top, bottom) = root.split_vertically(PANEL_HEIGHT + 40);
+            let root = figure(
+                &path,
+                2 * PANEL_HEIGHT + 40,
+                &headline(&format!("output y{n} and reference y{n}r"), info, offset),
+            )?;
+            let (top, bottom) = root.split_vertically(PANEL_HEIGHT + 20);
             panel(
                 &top,
                 &path,
-                &caption(&format!("y{n} and its reference y{n}r"), info, offset),
+                &format!("y{n} against y{n}r"),
                 &format!("y{n}, y{n}r"),
                 range,
                 y_range(&[(&t, &y, t_clip), (&t, &yr, 0.0)]),
@@ -234,7 +300,7 @@ pub fn plot_run(
                         width: 2,
                     },
                     Line {
-                        label: format!("y{n}r"),
+                        label: format!("y{n}r (reference)"),
                         t: &t,
                         y: &yr,
                         color: EST_COLOR,
@@ -245,7 +311,7 @@ pub fn plot_run(
             panel(
                 &bottom,
                 &path,
-                &format!("tracking error y{n} - y{n}r (range from t >= {t_clip} s)"),
+                &format!("tracking error y{n} - y{n}r (y range from t >= {t_clip} s)"),
                 &format!("y{n} - y{n}r"),
                 range,
                 y_range(&[(&t, &e, t_clip)]),
@@ -269,13 +335,21 @@ pub fn plot_run(
                 let xh = trace.column(layout.xh(state));
                 let path = dir.join(format!("x{s}.png"));
                 {
-                    let root = BitMapBackend::new(&path, (WIDTH, PANEL_HEIGHT + 60))
-                        .into_drawing_area();
-                    root.fill(&WHITE).map_err(|e| err(&path, e))?;
+                    let root = figure(
+                        &path,
+                        PANEL_HEIGHT + 50,
+                        &headline(
+                            &format!("state x{s} and observer estimate xh{s}"),
+                            info,
+                            offset,
+                        ),
+                    )?;
                     panel(
                         &root,
                         &path,
-                        &caption(&format!("x{s} and its estimate xh{s}"), info, offset),
+                        &format!(
+                            "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip} s)"
+                        ),
                         &format!("x{s}, xh{s}"),
                         range,
                         y_range(&[(&t, &x, 0.0), (&t, &xh, t_clip)]),
@@ -305,38 +379,25 @@ pub fn plot_run(
         }
     }
 
-    // Commands: v over the run (range from t >= t_clip), v over the start at full scale, u.
+    // Commands: v over the run (y range from t >= t_clip), v over the start at full scale, u.
     let path = dir.join("commands.png");
     {
         let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
         let u: Vec<Vec<f64>> = (0..layout.n())
             .filter_map(|i| layout.u(i).map(|c| trace.column(c)))
             .collect();
-        let panels = if u.is_empty() { 2 } else { 3 };
-        let root =
-            BitMapBackend::new(&path, (WIDTH, panels * PANEL_HEIGHT)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&path, e))?;
+        let panels: u32 = if u.is_empty() { 2 } else { 3 };
+        let root = figure(
+            &path,
+            panels * PANEL_HEIGHT + 40,
+            &headline("commands v and plant inputs u", info, offset),
+        )?;
         let areas = root.split_evenly((panels as usize, 1));
-        let lines = |sig: &[Vec<f64>], name: &str| -> Vec<(String, usize)> {
-            (0..sig.len()).map(|i| (format!("{name}{}", i + 1), i)).collect()
-        };
-        let mk = |sig: &'_ [Vec<f64>], name: &str| -> Vec<(String, usize)> { lines(sig, name) };
         let t_ref: &[f64] = &t;
-        let build = |sig: &'_ [Vec<f64>], name: &str| {
-            mk(sig, name)
-                .into_iter()
-                .map(|(label, i)| Line {
-                    label,
-                    t: t_ref,
-                    y: &sig[i],
-                    color: PALETTE[i % PALETTE.len()],
-                    width: 1,
-                })
-                .collect::<Vec<_>>()
-        };
-        let v_lines = build(&v, "v");
+        let v_lines = signal_lines(t_ref, &v, "v");
         let tail: Vec<(&[f64], &[f64], f64)> =
             v.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+        let tail_range = y_range(&tail);
         let peak = v
             .iter()
             .flat_map(|s| s.iter())
@@ -345,36 +406,39 @@ pub fn plot_run(
         panel(
             &areas[0],
             &path,
-            &caption(
-                &format!("commands v (range from t >= {t_clip} s; the start peaks at |v| = {peak:.3e})"),
-                info,
-                offset,
+            &format!(
+                "commands v (y range from t >= {t_clip} s; the start, clipped here, peaks at |v| = {peak:.1})"
             ),
             "v",
             range,
-            y_range(&tail),
+            tail_range,
             &v_lines,
         )?;
-        let t_start = (t_clip * 0.5).max(t[1.min(t.len() - 1)]);
+        let t_start = start_window(
+            t_ref,
+            &v,
+            tail_range.0.abs().max(tail_range.1.abs()),
+            t_clip,
+        );
         let full: Vec<(&[f64], &[f64], f64)> =
             v.iter().map(|s| (t_ref, s.as_slice(), 0.0)).collect();
         panel(
             &areas[1],
             &path,
-            &format!("commands v over the start, full scale (first {t_start} s)"),
+            &format!("commands v over the first {t_start:.3} s, full scale"),
             "v",
             (0.0, t_start),
             y_range(&full),
             &v_lines,
         )?;
         if !u.is_empty() {
-            let u_lines = build(&u, "u");
+            let u_lines = signal_lines(t_ref, &u, "u");
             let tail: Vec<(&[f64], &[f64], f64)> =
                 u.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
             panel(
                 &areas[2],
                 &path,
-                &format!("plant inputs u = DZ(v), eq. (2) (range from t >= {t_clip} s)"),
+                &format!("plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip} s)"),
                 "u",
                 range,
                 y_range(&tail),

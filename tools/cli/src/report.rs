@@ -196,7 +196,11 @@ pub struct RunInfo {
 fn max_rms(values: impl Iterator<Item = f64>) -> (Option<f64>, Option<f64>) {
     let (mut max, mut sum2, mut n) = (0.0f64, 0.0f64, 0usize);
     for e in values {
-        max = if e.abs() > max || e.is_nan() { e.abs() } else { max };
+        max = if e.abs() > max || e.is_nan() {
+            e.abs()
+        } else {
+            max
+        };
         sum2 += e * e;
         n += 1;
     }
@@ -338,8 +342,19 @@ mod tests {
 
         let json: serde_json::Value = serde_json::to_value(&r).unwrap();
         for key in [
-            "mode", "example", "config", "method", "period_s", "duration_s", "ticks", "window_s",
-            "bounded", "outputs", "observer", "commands", "aborted",
+            "mode",
+            "example",
+            "config",
+            "method",
+            "period_s",
+            "duration_s",
+            "ticks",
+            "window_s",
+            "bounded",
+            "outputs",
+            "observer",
+            "commands",
+            "aborted",
         ] {
             assert!(json.get(key).is_some(), "missing {key}");
         }

@@ -65,9 +65,8 @@ pub struct LoadedConfig {
 
 /// Parses built-in example `n` (1, 2, 3).
 pub fn load_example(n: u8) -> Result<LoadedConfig, ConfigError> {
-    let (name, text) = builtin::example(n).ok_or_else(|| {
-        ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
-    })?;
+    let (name, text) = builtin::example(n)
+        .ok_or_else(|| ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}")))?;
     Ok(LoadedConfig {
         file: FullConfig::from_toml(text)?,
         source: ConfigSource::Builtin(name),
@@ -192,7 +191,7 @@ fn check_states(lp: &ClosedLoop, bound: f64) -> Option<String> {
     let bad = |v: f64| !v.is_finite() || v.abs() > bound;
     let describe = |what: &str, name: &str, v: f64| {
         if v.is_finite() {
-            format!("{what} {name} = {v:e} is outside ±{bound:e} (run.bound)")
+            format!("{what} {name} = {v} is outside ±{bound} (run.bound)")
         } else {
             format!("{what} {name} is not finite ({v})")
         }
@@ -207,7 +206,11 @@ fn check_states(lp: &ClosedLoop, bound: f64) -> Option<String> {
             .get(k)
             .cloned()
             .unwrap_or_else(|| format!("state[{k}]"));
-        return Some(describe("controller state", &name, lp.controller.state()[k]));
+        return Some(describe(
+            "controller state",
+            &name,
+            lp.controller.state()[k],
+        ));
     }
     None
 }
@@ -264,13 +267,13 @@ pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
         }
         trace.push(&row);
     }
-    if aborted.is_none() {
-        if let Some(reason) = check_states(lp, settings.bound) {
-            aborted = Some(Aborted {
-                reason,
-                t_s: ticks as f64 * period_s,
-            });
-        }
+    if aborted.is_none()
+        && let Some(reason) = check_states(lp, settings.bound)
+    {
+        aborted = Some(Aborted {
+            reason,
+            t_s: ticks as f64 * period_s,
+        });
     }
     SimRun {
         layout,

@@ -312,9 +312,15 @@ mod tests {
             ]
         );
         assert_eq!(l.width(), 17);
-        assert_eq!((l.x(0), l.xh(0), l.v(0), l.u(1)), (Some(5), 9, 13, Some(16)));
+        assert_eq!(
+            (l.x(0), l.xh(0), l.v(0), l.u(1)),
+            (Some(5), 9, 13, Some(16))
+        );
         let ext = TraceLayout::new(&[3], false);
-        assert_eq!(ext.columns(), ["t", "yr1", "y1", "xh11", "xh12", "xh13", "v1"]);
+        assert_eq!(
+            ext.columns(),
+            ["t", "yr1", "y1", "xh11", "xh12", "xh13", "v1"]
+        );
         assert_eq!((ext.x(0), ext.u(0), ext.width()), (None, None, 7));
     }
 
@@ -322,13 +328,26 @@ mod tests {
     fn csv_round_trips_exactly() {
         let l = TraceLayout::new(&[2], true);
         let mut t = Trace::with_layout(&l, 3);
-        let vals = [0.1, 1.0 / 3.0, -2.5e-8, 1e12, f64::MIN_POSITIVE, -0.0, 7.0, 123.456];
+        let vals = [
+            0.1,
+            1.0 / 3.0,
+            -2.5e-8,
+            1e12,
+            f64::MIN_POSITIVE,
+            -0.0,
+            7.0,
+            123.456,
+            1e-300,
+        ];
         t.push(&vals[..l.width()]);
-        t.push(&[std::f64::consts::PI; 8]);
+        t.push(&[std::f64::consts::PI; 8]); // one short: padded with NaN
         let mut buf = Vec::new();
         t.write_csv(&mut buf).unwrap();
         let text = String::from_utf8(buf.clone()).unwrap();
-        assert!(text.starts_with("t,yr1,y1,x11,x12,xh11,xh12,v1,u1\n0.1,"), "{text}");
+        assert!(
+            text.starts_with("t,yr1,y1,x11,x12,xh11,xh12,v1,u1\n0.1,"),
+            "{text}"
+        );
         let back = Trace::read_csv(&buf[..], "mem").unwrap();
         assert_eq!(back.columns(), t.columns());
         assert_eq!(back.len(), 2);

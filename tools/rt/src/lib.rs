@@ -19,6 +19,10 @@
 //! - [`duration`]: the `1ms` / `20s` syntax of periods and durations.
 //! - [`config`]: the config file's shape and the [`config::ConfigError`] every section reports with.
 //! - [`error`]: [`RtError`], the error of everything above but the config.
+//! - [`builtin`]: the built-in configs `--example N` runs (`configs/example1.toml` ..).
+//! - [`status`]: the once-a-second `status {..}` line, stored by the loop thread in atomics and
+//!   printed by a thread of its own.
+//! - [`process`]: the process's CPU time (`getrusage`) and random ids (`/dev/urandom`).
 //!
 //! # Example
 //!
@@ -70,12 +74,15 @@
 //! ```
 
 pub mod affinity;
+pub mod builtin;
 pub mod clock;
 pub mod config;
 pub mod duration;
 pub mod error;
 pub mod latency;
+pub mod process;
 pub mod shutdown;
+pub mod status;
 pub mod ticker;
 pub mod wait;
 

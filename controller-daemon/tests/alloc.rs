@@ -1,0 +1,86 @@
+//! The hot path allocates nothing (issue 2 acceptance): with a counting global allocator, 1000
+//! controller steps of every example and both methods leave the allocation count unchanged.
+
+mod common;
+
+use common::*;
+use fuzzloop_controller::config::MethodChoice;
+use fuzzloop_controller::control::Controller;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_thousand_steps_allocate_nothing() {
+    // One test function only: the counter is global, and other tests in this binary would allocate
+    // concurrently.
+    for (ex, method) in [
+        (1, MethodChoice::SemiImplicit),
+        (1, MethodChoice::Rosenbrock),
+        (2, MethodChoice::SemiImplicit),
+        (2, MethodChoice::Rosenbrock),
+        (3, MethodChoice::Rosenbrock),
+    ] {
+        let p = params(ex, Some(method), Some(2));
+        let mut ctl = Controller::new(&p, 1e-3).unwrap();
+        let n = ctl.n();
+        let mut y = vec![0.0; n];
+        let mut yr = vec![0.0; n];
+        let mut v = vec![0.0; n];
+        let mut g = vec![0.0; n];
+        let mut dc = vec![0.0; ctl.state().len()];
+        // Warm up (first-touch, lazy statics).
+        ctl.step(0.0, &y, &mut v).unwrap();
+        let before = ALLOCS.load(Ordering::SeqCst);
+        for k in 1..=1000 {
+            let t = k as f64 * 1e-3;
+            ctl.reference(t, &mut yr);
+            for i in 0..n {
+                // The reference plus a small offset: the law works across its tanh band.
+                y[i] = yr[i] + 0.01 * (3.0 * t).sin();
+            }
+            ctl.step(t, &y, &mut v).unwrap();
+            let _ = ctl.xhat();
+            let _ = ctl.state();
+            ctl.law_command(t, &y, &mut v, &mut g);
+            ctl.derivative(t, &y, &mut dc);
+            if k == 500 {
+                ctl.set_adaptation_frozen(true);
+                ctl.reset_observer();
+            }
+        }
+        ctl.set_adaptation_frozen(false);
+        ctl.reset();
+        let after = ALLOCS.load(Ordering::SeqCst);
+        assert_eq!(
+            after - before,
+            0,
+            "example {ex} {method:?}: {} allocations in 1000 steps",
+            after - before
+        );
+        assert!(v.iter().all(|x| x.is_finite()));
+    }
+}

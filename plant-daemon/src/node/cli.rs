@@ -1,0 +1,177 @@
+//! `plant-daemon`'s command line and the settings it resolves to: the config file (or a built-in
+//! example) with the `--period`, `--duration` and `--loop-name` overrides applied and checked.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+use fuzzloop_rt::config::{ConfigError, ConfigFile, LoopConfig};
+
+use crate::config::PlantSection;
+
+/// The config as the plant reads it: its own `[plant]` strictly, the other sections opaque.
+pub type PlantConfigFile = ConfigFile<toml::Value, toml::Value, PlantSection>;
+
+/// plant-daemon: the simulated plant of a fuzzloop loop. It owns the clock: each tick it
+/// publishes y at the deadline, waits for the controller's command, and integrates its model
+/// with the command held through the dead zone.
+#[derive(Debug, Clone, Parser, Default)]
+#[command(name = "plant-daemon", version, about, long_about = None)]
+pub struct PlantArgs {
+    /// A TOML config file (see configs/). With neither --config nor --example: Example 1.
+    #[arg(long, value_name = "FILE", conflicts_with = "example")]
+    pub config: Option<PathBuf>,
+    /// A built-in config: 1, 2 or 3.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub example: Option<u8>,
+    /// Where to write plant.csv, plant.hlog and plant.json; default runs/<mode>-<UTC timestamp>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period.
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    pub period: Option<Duration>,
+    /// How long to run, with a unit (`20s`); default: the config's run.duration.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub duration: Option<Duration>,
+    /// Lockstep: no clock; wait for every command with no deadline (deterministic, equals `sim`).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// The loop name (service names derive from it); default: the config's loop.name.
+    #[arg(long, value_name = "NAME")]
+    pub loop_name: Option<String>,
+}
+
+/// clap's value parser for durations (a bare number is refused with the list of units).
+pub fn parse_duration_arg(s: &str) -> Result<Duration, String> {
+    fuzzloop_rt::duration::parse_duration(s).map_err(|e| e.to_string())
+}
+
+/// Everything the plant node needs from the command line and the config, checked.
+#[derive(Debug, Clone)]
+pub struct PlantSettings {
+    /// The config's path, or the built-in example's name.
+    pub config_label: String,
+    /// The config's `name`.
+    pub name: String,
+    /// `[loop]`, with `--loop-name` applied.
+    pub loop_cfg: LoopConfig,
+    /// The period T.
+    pub period: Duration,
+    /// The duration D.
+    pub duration: Duration,
+    /// `run.bound`.
+    pub bound: f64,
+    /// N = round(D / T) ≥ 1.
+    pub ticks: u64,
+    /// `--lockstep`.
+    pub lockstep: bool,
+    /// `--out`, or the default run directory.
+    pub out: PathBuf,
+    /// `[plant]`.
+    pub plant: PlantSection,
+}
+
+impl PlantSettings {
+    /// `"lockstep"` or `"run"` (plant.json's `mode`).
+    pub fn mode(&self) -> &'static str {
+        if self.lockstep { "lockstep" } else { "run" }
+    }
+
+    /// Reads the config and applies the overrides. Every error names the field.
+    pub fn from_args(args: &PlantArgs) -> Result<Self, ConfigError> {
+        let (label, file) = match (&args.config, args.example) {
+            (Some(path), _) => (path.display().to_string(), PlantConfigFile::from_path(path)?),
+            (None, n) => {
+                let n = n.unwrap_or(1);
+                let (name, text) = fuzzloop_rt::builtin::example(n).ok_or_else(|| {
+                    ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
+                })?;
+                (name.to_string(), PlantConfigFile::from_toml(text)?)
+            }
+        };
+        let mut loop_cfg = file.loop_.clone();
+        if let Some(name) = &args.loop_name {
+            fuzzloop_protocol::services::check_loop_name(name)
+                .map_err(|e| ConfigError::invalid("--loop-name", e.to_string()))?;
+            loop_cfg.name = name.clone();
+        }
+        let period = args.period.unwrap_or(file.run.period);
+        let duration = args.duration.unwrap_or(file.run.duration);
+        let ticks = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
+        if duration < period || ticks == 0 {
+            return Err(ConfigError::invalid(
+                if args.duration.is_some() { "--duration" } else { "run.duration" },
+                format!(
+                    "must be at least one period ({}), got {}",
+                    fuzzloop_rt::duration::format_duration(period),
+                    fuzzloop_rt::duration::format_duration(duration)
+                ),
+            ));
+        }
+        let out = args
+            .out
+            .clone()
+            .unwrap_or_else(|| super::files::default_out_dir(if args.lockstep { "lockstep" } else { "run" }));
+        Ok(PlantSettings {
+            config_label: label,
+            name: file.name.clone(),
+            loop_cfg,
+            period,
+            duration,
+            bound: file.run.bound,
+            ticks,
+            lockstep: args.lockstep,
+            out,
+            plant: file.plant,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<PlantArgs, clap::Error> {
+        PlantArgs::try_parse_from(std::iter::once("plant-daemon").chain(args.iter().copied()))
+    }
+
+    #[test]
+    fn defaults_to_example_1_with_its_loop() {
+        let s = PlantSettings::from_args(&parse(&[]).unwrap()).unwrap();
+        assert_eq!(s.config_label, "example1");
+        assert_eq!(s.loop_cfg.name, "example1");
+        assert_eq!(s.ticks, 20_000);
+        assert_eq!(s.mode(), "run");
+        assert!(s.out.starts_with("runs"));
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let a = parse(&[
+            "--example", "2", "--period", "0.5ms", "--duration", "2s", "--loop-name", "bench-7",
+            "--lockstep", "--out", "x",
+        ])
+        .unwrap();
+        let s = PlantSettings::from_args(&a).unwrap();
+        assert_eq!(
+            (s.ticks, s.loop_cfg.name.as_str(), s.mode()),
+            (4_000, "bench-7", "lockstep")
+        );
+        assert_eq!(s.out, PathBuf::from("x"));
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        assert!(parse(&["--period", "1"]).is_err(), "a bare number is refused");
+        assert!(parse(&["--example", "4"]).is_err());
+        assert!(parse(&["--example", "1", "--config", "f.toml"]).is_err());
+        let e = PlantSettings::from_args(&parse(&["--loop-name", "a/b"]).unwrap()).unwrap_err();
+        assert_eq!(e.field(), Some("--loop-name"));
+        let e = PlantSettings::from_args(&parse(&["--period", "1s", "--duration", "1ms"]).unwrap())
+            .unwrap_err();
+        assert_eq!(e.field(), Some("--duration"));
+        let e = PlantSettings::from_args(&parse(&["--config", "/nonexistent.toml"]).unwrap())
+            .unwrap_err();
+        assert!(e.to_string().contains("/nonexistent.toml"), "{e}");
+    }
+}

@@ -1,0 +1,452 @@
+//! The plant's loop: the real-time one (the plant owns the clock) and the lockstep one (no clock).
+//!
+//! Real time, tick k (deadline t_k = start + k·T on the drift-free [`Ticker`], policy `Skip`):
+//!
+//! 1. wake at t_k (sleep, then spin for `loop.spin_window`); record `wake` = woke − t_k. If the
+//!    ticker skipped grid points (the previous tick overran them), integrate each of them first
+//!    with the held command (a row with `late = 1`), and count them in `overruns`;
+//! 2. read y_k, publish `PlantOutput{seq: k, deadline_ns: t_k, t_pub_ns: now, ..}`;
+//! 3. wait for the command answering k until t_k + `command_deadline`·T (`spin`, `predict` — both
+//!    spin at once here, the command is due within microseconds — or `blocking`). A command that
+//!    fails its checks or the echo rules is rejected and counted, never applied; one for an earlier
+//!    tick is stale and discarded. On arrival record `v_oneway` = receive − cmd.t_pub_ns and
+//!    `control_delay` = receive − t_k;
+//! 4. no valid command in time: hold the previous one, count the tick in `late_commands`;
+//! 5. advance the plant over [t_k, t_{k+1}] with v held through the dead zone, store the row,
+//!    publish telemetry, check the state against `run.bound`.
+//!
+//! Lockstep: the same steps without a clock or deadline: y_{k+1} is published as soon as command
+//! k is applied; the wait blocks in 100 ms slices, checking SIGINT/SIGTERM and whether the
+//! controller is still there. The ticks' `deadline_ns` are on a virtual grid start + k·T (the
+//! echo rules check it), `wake` is not recorded, and `control_delay` runs from the publish of y_k.
+//!
+//! Nothing here allocates, locks (beyond iceoryx2's uncontended internals) or prints: the rows,
+//! the histograms and the status board were all allocated before the loop.
+
+use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
+use fuzzloop_protocol::plant_to_controller::{OUTPUT_FLAG_LAST, OUTPUT_FLAG_LOCKSTEP};
+use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
+use fuzzloop_protocol::sequence::{CommandMatch, classify_command};
+use fuzzloop_protocol::{Command, MAX_OUTPUTS, MAX_STATES, PlantOutput, Telemetry};
+use fuzzloop_rt::clock::{Clock, MonotonicClock};
+use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_rt::latency::{LatencySet, PhaseId};
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::status::{StatusBoard, StatusUpdate};
+use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
+use fuzzloop_transport::{PlantTransport, TransportError, WaitPlan};
+
+use super::files::{Aborted, PlantRows};
+use crate::plant::PlantSim;
+
+/// The latency phases the plant records, in this order.
+pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
+
+/// Reasons a command is rejected (never applied), as `plant.json`'s `rejected` names them.
+pub const REJECT_REASONS: [&str; 5] = ["invalid", "wrong_count", "foreign_run", "future_seq", "duplicate"];
+const INVALID: usize = 0;
+const WRONG_COUNT: usize = 1;
+const FOREIGN_RUN: usize = 2;
+const FUTURE_SEQ: usize = 3;
+const DUPLICATE: usize = 4;
+
+/// The ticker's late tolerance: a deadline that passed at most this long before the previous tick
+/// ended is fired late instead of skipped, so a tick body that overruns by a few hundred
+/// nanoseconds costs a late wake-up, not a lost period. 5 µs: far below the period, far above
+/// the jitter of the end of a tick body.
+pub const LATE_TOLERANCE_NS: u64 = 5_000;
+
+/// How the real-time loop is set up.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopTiming {
+    /// T in ns.
+    pub period_ns: u64,
+    /// How long after t_k the command answering k is waited for (`command_deadline`·T).
+    pub command_budget_ns: u64,
+    /// `loop.spin_window` in ns.
+    pub spin_window_ns: u64,
+    /// How the plant waits for commands.
+    pub wait: WaitStrategy,
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LoopEnd {
+    /// All N ticks ran.
+    Finished,
+    /// SIGINT/SIGTERM: the tick in progress was completed (real time) or abandoned (lockstep).
+    Stopped,
+    /// A state left ±bound or became non-finite, or the controller went away in lockstep.
+    Aborted(Aborted),
+}
+
+/// The plant's loop state: everything the ticks touch, allocated before the first.
+pub struct PlantLoop {
+    /// The plant.
+    pub plant: PlantSim,
+    /// This run's id.
+    pub run_id: u64,
+    /// N.
+    pub ticks: u64,
+    /// T in seconds.
+    pub period_s: f64,
+    /// `run.bound`.
+    pub bound: f64,
+    /// The rows of plant.csv.
+    pub rows: PlantRows,
+    /// The latency phases of [`PLANT_PHASES`].
+    pub latency: LatencySet,
+    /// Ticks whose command was late (previous command held).
+    pub late_commands: u64,
+    /// Grid points skipped by the ticker.
+    pub overruns: u64,
+    /// Commands that arrived after their tick.
+    pub stale_commands: u64,
+    /// Rejected commands by [`REJECT_REASONS`].
+    pub rejected: [u64; REJECT_REASONS.len()],
+    /// Tick 0's instant on the monotonic clock (real or virtual).
+    pub start_ns: u64,
+    /// The controller sent its last command (`COMMAND_FLAG_LAST`): from then on the plant holds
+    /// its safe command (v = 0) without waiting. The hook for issue 6's safe state.
+    pub controller_done: bool,
+    board: StatusBoard,
+    status_every: u64,
+    ids: [PhaseId; 3],
+    n: usize,
+    y: [f64; MAX_OUTPUTS],
+    x: [f64; MAX_STATES],
+    v: [f64; MAX_OUTPUTS],
+    u: [f64; MAX_OUTPUTS],
+}
+
+impl PlantLoop {
+    /// Allocates everything for `ticks` ticks.
+    pub fn new(
+        plant: PlantSim,
+        run_id: u64,
+        ticks: u64,
+        period_s: f64,
+        bound: f64,
+        board: StatusBoard,
+    ) -> Result<Self, fuzzloop_rt::RtError> {
+        let n = plant.n_inputs();
+        let rows = PlantRows::new(n, plant.state_len(), ticks as usize);
+        let latency = LatencySet::new(
+            &PLANT_PHASES,
+            fuzzloop_rt::latency::DEFAULT_MAX_NS,
+            ticks as usize + 16,
+        )?;
+        let id = |name| latency.id(name).expect("phase named in PLANT_PHASES");
+        let ids = [id("wake"), id("v_oneway"), id("control_delay")];
+        Ok(PlantLoop {
+            plant,
+            run_id,
+            ticks,
+            period_s,
+            bound,
+            rows,
+            latency,
+            late_commands: 0,
+            overruns: 0,
+            stale_commands: 0,
+            rejected: [0; REJECT_REASONS.len()],
+            start_ns: 0,
+            controller_done: false,
+            board,
+            status_every: ((1.0 / period_s).round() as u64).max(1),
+            ids,
+            n,
+            y: [0.0; MAX_OUTPUTS],
+            x: [0.0; MAX_STATES],
+            v: [0.0; MAX_OUTPUTS],
+            u: [0.0; MAX_OUTPUTS],
+        })
+    }
+
+    /// The rejected counts by reason, for plant.json.
+    pub fn rejected_map(&self) -> std::collections::BTreeMap<String, u64> {
+        REJECT_REASONS
+            .iter()
+            .zip(self.rejected)
+            .map(|(k, v)| (k.to_string(), v))
+            .collect()
+    }
+
+    fn t(&self, k: u64) -> f64 {
+        k as f64 * self.period_s
+    }
+
+    /// y_k and x_k (before advancing) into the scratch buffers.
+    #[inline]
+    fn read_plant(&mut self) {
+        let n = self.n;
+        self.plant.output(&mut self.y[..n]);
+        let s = self.plant.state();
+        self.x[..s.len()].copy_from_slice(s);
+    }
+
+    /// Classifies a received command for tick k: `Some(cmd)` to apply it; counts the others.
+    #[inline]
+    fn accept(&mut self, cmd: &Command, k: u64) -> bool {
+        if cmd.check().is_err() {
+            self.rejected[INVALID] += 1;
+            return false;
+        }
+        if cmd.n_inputs as usize != self.n {
+            self.rejected[WRONG_COUNT] += 1;
+            return false;
+        }
+        match classify_command(cmd, self.run_id, Some(k), false) {
+            CommandMatch::Current => true,
+            CommandMatch::Late { .. } => {
+                self.stale_commands += 1;
+                false
+            }
+            CommandMatch::ForeignRun => {
+                self.rejected[FOREIGN_RUN] += 1;
+                false
+            }
+            CommandMatch::Future => {
+                self.rejected[FUTURE_SEQ] += 1;
+                false
+            }
+            CommandMatch::Duplicate => {
+                self.rejected[DUPLICATE] += 1;
+                false
+            }
+        }
+    }
+
+    /// Applies the held command over [t_k, t_{k+1}], stores the row, publishes telemetry and
+    /// checks the state. `x`/`y` hold tick k's values (from [`read_plant`](Self::read_plant)).
+    #[inline]
+    fn finish_tick<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        k: u64,
+        held: bool,
+    ) -> Result<Option<Aborted>, TransportError> {
+        let n = self.n;
+        let ns = self.plant.state_len();
+        let t_k = self.t(k);
+        self.plant
+            .advance(t_k, self.period_s, &self.v[..n], &mut self.u[..n]);
+        self.rows
+            .push(k, t_k, &self.y[..n], &self.x[..ns], &self.v[..n], &self.u[..n], held);
+        let mut tel = Telemetry {
+            run_id: self.run_id,
+            seq: k,
+            t_plant_s: t_k,
+            n_states: ns as u32,
+            n_inputs: n as u32,
+            flags: if held { TELEMETRY_FLAG_HELD } else { 0 },
+            ..Default::default()
+        };
+        tel.x[..ns].copy_from_slice(&self.x[..ns]);
+        tel.v[..n].copy_from_slice(&self.v[..n]);
+        tel.u[..n].copy_from_slice(&self.u[..n]);
+        t.publish_telemetry(&tel)?;
+        Ok(self.check_state(self.t(k + 1)))
+    }
+
+    /// `Some(Aborted)` when a state is not finite or beyond ±bound. Allocates only then.
+    fn check_state(&self, t_s: f64) -> Option<Aborted> {
+        let bound = self.bound;
+        let x = self.plant.state();
+        let i = x.iter().position(|v| !v.is_finite() || v.abs() > bound)?;
+        let name = self.plant.state_names()[i].clone();
+        let reason = if x[i].is_finite() {
+            format!("plant state {name} = {:e} is outside ±{bound:e} (run.bound)", x[i])
+        } else {
+            format!("plant state {name} is not finite ({})", x[i])
+        };
+        Some(Aborted { reason, t_s })
+    }
+
+    /// Once a second: the p99s so far and the counters onto the status board (quantiles are
+    /// computed here, in the slack after the tick; formatting is the printer thread's).
+    fn status(&self, k: u64) {
+        if (k + 1) % self.status_every != 0 {
+            return;
+        }
+        let mut p99 = [0u64; 3];
+        for (p, id) in p99.iter_mut().zip(self.ids) {
+            if let Some(ph) = self.latency.phase(id) {
+                *p = ph.histogram().histogram().value_at_quantile(0.99);
+            }
+        }
+        self.board.publish(&StatusUpdate {
+            tick: k,
+            t_s: self.t(k),
+            p99_ns: &p99,
+            late_commands: self.late_commands,
+            overruns: self.overruns,
+        });
+    }
+
+    fn output(&self, k: u64, deadline_ns: u64, flags: u32) -> PlantOutput {
+        let mut y = PlantOutput {
+            run_id: self.run_id,
+            seq: k,
+            t_plant_s: self.t(k),
+            t_pub_ns: 0,
+            deadline_ns,
+            n_outputs: self.n as u32,
+            flags,
+            y: [0.0; MAX_OUTPUTS],
+        };
+        y.y[..self.n].copy_from_slice(&self.y[..self.n]);
+        y
+    }
+
+    /// The real-time loop (see the module docs). `first_tick_ns` is tick 0's deadline.
+    pub fn run_realtime<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        timing: &LoopTiming,
+        first_tick_ns: u64,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        let clock = MonotonicClock;
+        let plan = WaitPlan::new(timing.wait, std::time::Duration::ZERO);
+        self.start_ns = first_tick_ns;
+        let mut ticker = Ticker::new(first_tick_ns, timing.period_ns, OverrunPolicy::Skip)
+            .map_err(|e| TransportError::Setup {
+                what: "the ticker".into(),
+                reason: e.to_string(),
+            })?
+            .with_late_tolerance(LATE_TOLERANCE_NS);
+        let (wake, v_oneway, control_delay) = (self.ids[0], self.ids[1], self.ids[2]);
+        let mut last_sent = false;
+        while ticker.next_index() < self.ticks && !last_sent {
+            let stopping = stop.requested();
+            let tick = ticker.wait(&clock, timing.spin_window_ns);
+            // Grid points the previous tick overran: integrated with the held command.
+            let first = tick.index - tick.skipped;
+            for j in first..tick.index.min(self.ticks) {
+                self.overruns += 1;
+                self.read_plant();
+                if let Some(a) = self.finish_tick(t, j, true)? {
+                    return Ok(LoopEnd::Aborted(a));
+                }
+            }
+            let k = tick.index;
+            if k >= self.ticks {
+                break;
+            }
+            self.latency.record(wake, tick.deadline_ns, tick.lateness_ns());
+            self.read_plant();
+            last_sent = stopping || k + 1 == self.ticks;
+            let mut y = self.output(k, tick.deadline_ns, if last_sent { OUTPUT_FLAG_LAST } else { 0 });
+            y.t_pub_ns = clock.now_ns();
+            t.publish_output(&y)?;
+
+            let mut held = true;
+            if !self.controller_done {
+                let due_ns = tick.deadline_ns + timing.command_budget_ns;
+                loop {
+                    let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
+                    let Some(cmd) = r.value else { break };
+                    if self.accept(&cmd, k) {
+                        self.latency.record(v_oneway, tick.deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                        self.latency.record(control_delay, tick.deadline_ns, r.at_ns - tick.deadline_ns);
+                        self.v[..self.n].copy_from_slice(&cmd.v[..self.n]);
+                        self.controller_done = cmd.flags & COMMAND_FLAG_LAST != 0;
+                        held = false;
+                        break;
+                    }
+                }
+            } else {
+                self.v.fill(0.0);
+            }
+            if held {
+                self.late_commands += 1;
+            }
+            if let Some(a) = self.finish_tick(t, k, held)? {
+                return Ok(LoopEnd::Aborted(a));
+            }
+            self.status(k);
+        }
+        if !last_sent {
+            // The ticker skipped past the last tick: still tell the controller the run is over.
+            self.read_plant();
+            let k = self.ticks;
+            let mut y = self.output(k, ticker.deadline_ns(k), OUTPUT_FLAG_LAST);
+            y.t_pub_ns = clock.now_ns().max(y.deadline_ns);
+            t.publish_output(&y)?;
+        }
+        Ok(if stop.requested() && (self.rows.len() as u64) < self.ticks {
+            LoopEnd::Stopped
+        } else {
+            LoopEnd::Finished
+        })
+    }
+
+    /// The lockstep loop (see the module docs).
+    pub fn run_lockstep<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        period_ns: u64,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        let clock = MonotonicClock;
+        let plan = WaitPlan::new(WaitStrategy::Blocking, std::time::Duration::ZERO);
+        let slice_ns = 100_000_000;
+        self.start_ns = clock.now_ns();
+        let (v_oneway, control_delay) = (self.ids[1], self.ids[2]);
+        for k in 0..self.ticks {
+            let stopping = stop.requested();
+            let last = stopping || k + 1 == self.ticks;
+            let deadline_ns = self.start_ns + k * period_ns;
+            self.read_plant();
+            let flags = OUTPUT_FLAG_LOCKSTEP | if last { OUTPUT_FLAG_LAST } else { 0 };
+            let mut y = self.output(k, deadline_ns, flags);
+            y.t_pub_ns = clock.now_ns();
+            t.publish_output(&y)?;
+            let mut held = self.controller_done;
+            if self.controller_done {
+                self.v.fill(0.0);
+            }
+            while !self.controller_done {
+                let now = clock.now_ns();
+                let r = t.wait_command(&clock, &plan, now, now + slice_ns)?;
+                match r.value {
+                    Some(cmd) => {
+                        if self.accept(&cmd, k) {
+                            self.latency.record(v_oneway, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                            self.latency.record(control_delay, deadline_ns, r.at_ns - y.t_pub_ns);
+                            self.v[..self.n].copy_from_slice(&cmd.v[..self.n]);
+                            self.controller_done = cmd.flags & COMMAND_FLAG_LAST != 0;
+                            held = false;
+                            break;
+                        }
+                    }
+                    None => {
+                        if stop.requested() {
+                            return Ok(LoopEnd::Stopped);
+                        }
+                        if !t.peer_present()? {
+                            return Ok(LoopEnd::Aborted(Aborted {
+                                reason: format!(
+                                    "controller_gone: the controller left the loop while tick {k} waited for its command"
+                                ),
+                                t_s: self.t(k),
+                            }));
+                        }
+                    }
+                }
+            }
+            if held {
+                self.late_commands += 1;
+            }
+            if let Some(a) = self.finish_tick(t, k, held)? {
+                return Ok(LoopEnd::Aborted(a));
+            }
+            self.status(k);
+            if stopping {
+                return Ok(LoopEnd::Stopped);
+            }
+        }
+        Ok(LoopEnd::Finished)
+    }
+}

@@ -1,0 +1,243 @@
+//! Command-line behaviour of `fuzzloop sim` and `fuzzloop check-config` (contract.md: usage, exit
+//! codes, `--out`, the `wrote <path>` last line, trace.csv and report.json shapes). These run the
+//! real binary (`target/<profile>/fuzzloop`, built on demand by [`fuzzloop_tests::fuzzloop_bin`])
+//! with short durations.
+
+use fuzzloop_tests::{fuzzloop_bin, scratch_dir};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn fuzzloop(args: &[&str]) -> Output {
+    Command::new(fuzzloop_bin())
+        .args(args)
+        .output()
+        .expect("run fuzzloop")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn last_line(o: &Output) -> String {
+    text(&o.stdout)
+        .lines()
+        .last()
+        .unwrap_or_default()
+        .to_string()
+}
+
+/// A copy of a built-in config with one line replaced, written to `dir`.
+fn edited_config(dir: &Path, example: u8, from: &str, to: &str) -> String {
+    let src =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../configs/example{example}.toml"));
+    let original = std::fs::read_to_string(&src).expect("read config");
+    assert!(original.contains(from), "`{from}` not in {}", src.display());
+    let path = dir.join("edited.toml");
+    std::fs::write(&path, original.replacen(from, to, 1)).expect("write config");
+    path.display().to_string()
+}
+
+#[test]
+fn bare_number_period_exits_2_listing_the_units() {
+    let o = fuzzloop(&["sim", "--period", "1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    assert!(err.contains("ns, us, ms, s, m"), "{err}");
+    assert!(o.stdout.is_empty(), "ran anyway: {}", text(&o.stdout));
+}
+
+#[test]
+fn example_and_config_together_exit_2() {
+    let o = fuzzloop(&["sim", "--example", "1", "--config", "x.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = fuzzloop(&["sim", "--example", "4"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn bad_config_exits_2_naming_the_field() {
+    let dir = scratch_dir("bad-config");
+    // A non-positive dead-zone slope (the first m_r of the file is DZ_1's).
+    let cfg = edited_config(&dir, 1, "m_r = 2.0", "m_r = 0.0");
+    for cmd in ["sim", "check-config"] {
+        let o = if cmd == "sim" {
+            fuzzloop(&[
+                "sim",
+                "--config",
+                &cfg,
+                "--out",
+                &dir.join("run").display().to_string(),
+            ])
+        } else {
+            fuzzloop(&["check-config", &cfg])
+        };
+        assert_eq!(o.status.code(), Some(2), "{cmd}: {}", text(&o.stderr));
+        let err = text(&o.stderr);
+        assert!(err.contains("plant.dead_zone[0].m_r"), "{cmd}: {err}");
+        assert!(err.contains("must be > 0"), "{cmd}: {err}");
+    }
+    assert!(!dir.join("run").exists(), "nothing may be run or written");
+    // An unknown field is named too.
+    let cfg = edited_config(&dir, 1, "substeps = 1", "substepz = 1");
+    let o = fuzzloop(&["check-config", &cfg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("substepz"), "{}", text(&o.stderr));
+}
+
+#[test]
+fn check_config_accepts_the_builtin_configs_and_prints_them() {
+    for n in 1..=3 {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../configs/example{n}.toml"));
+        let o = fuzzloop(&["check-config", &path.display().to_string()]);
+        assert_eq!(o.status.code(), Some(0), "example{n}: {}", text(&o.stderr));
+        let out = text(&o.stdout);
+        for needle in [
+            "[run]",
+            "[controller] method",
+            "[plant]      model",
+            "dead zone 1",
+            "ok:",
+        ] {
+            assert!(
+                out.contains(needle),
+                "example{n}: `{needle}` missing in\n{out}"
+            );
+        }
+    }
+}
+
+#[test]
+fn out_is_honoured_and_wrote_is_the_last_line() {
+    let dir = scratch_dir("out");
+    let out = dir.join("my-run");
+    let out_s = out.display().to_string();
+    let o = fuzzloop(&["sim", "--example", "2", "--duration", "2s", "--out", &out_s]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    assert_eq!(last_line(&o), format!("wrote {out_s}"));
+    let stdout = text(&o.stdout);
+    assert!(stdout.contains("method semi-implicit"), "{stdout}");
+
+    let trace = std::fs::read_to_string(out.join("trace.csv")).expect("trace.csv");
+    let mut lines = trace.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,yr1,y1,yr2,y2,x11,x12,x21,x22,xh11,xh12,xh21,xh22,v1,v2,u1,u2")
+    );
+    assert_eq!(lines.count(), 2000, "one row per tick");
+
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["mode"], "sim");
+    assert_eq!(report["example"], "example2");
+    assert_eq!(report["config"], "example2");
+    assert_eq!(report["method"], "semi-implicit");
+    assert_eq!(report["period_s"], 0.001);
+    assert_eq!(report["duration_s"], 2.0);
+    assert_eq!(report["ticks"], 2000);
+    assert_eq!(report["window_s"], serde_json::json!([1.0, 2.0]));
+    assert_eq!(report["bounded"], true);
+    assert!(report["aborted"].is_null());
+    assert_eq!(report["outputs"][1]["name"], "y2");
+    assert!(report["outputs"][0]["rms_err"].is_f64());
+    assert_eq!(report["observer"][3]["name"], "x22");
+    assert_eq!(report["commands"][0]["name"], "v1");
+    for absent in ["latency_ns", "late_commands", "overruns", "rt", "faults"] {
+        assert!(report.get(absent).is_none(), "{absent} is run-only");
+    }
+    for png in [
+        "y1.png",
+        "x11.png",
+        "x12.png",
+        "y2.png",
+        "x21.png",
+        "x22.png",
+        "commands.png",
+    ] {
+        let bytes = std::fs::read(out.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(bytes.starts_with(b"\x89PNG"), "{png} is not a PNG");
+    }
+}
+
+#[test]
+fn a_config_file_run_reports_example_null_and_its_path() {
+    let dir = scratch_dir("config-file");
+    let cfg = edited_config(&dir, 3, "duration = \"20s\"", "duration = \"1s\"");
+    let out = dir.join("run").display().to_string();
+    let o = fuzzloop(&["sim", "--config", &cfg, "--out", &out, "--period", "2ms"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run/report.json")).unwrap())
+            .unwrap();
+    assert!(report["example"].is_null());
+    assert_eq!(report["config"], cfg.as_str());
+    assert_eq!(report["ticks"], 500);
+    assert_eq!(report["period_s"], 0.002);
+}
+
+#[test]
+fn an_unbounded_run_exits_3_and_still_writes_its_report() {
+    let dir = scratch_dir("abort");
+    // run.bound = 0.25: x_12(0) = 0.3 is already outside it, so the run stops at its first tick.
+    let cfg = edited_config(
+        &dir,
+        1,
+        "duration = \"20s\"",
+        "duration = \"2s\"\nbound = 0.25",
+    );
+    let out = dir.join("run").display().to_string();
+    let o = fuzzloop(&["sim", "--config", &cfg, "--out", &out]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o.stderr));
+    assert_eq!(last_line(&o), format!("wrote {out}"));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["bounded"], false);
+    assert_eq!(report["aborted"]["t_s"], 0.0);
+    let reason = report["aborted"]["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("x12") && reason.contains("run.bound"),
+        "{reason}"
+    );
+    assert!(
+        report["outputs"][0]["max_abs_err"].is_null(),
+        "no samples in the window"
+    );
+}
+
+#[test]
+fn a_run_that_leaves_its_bound_midway_stops_there() {
+    let dir = scratch_dir("abort-midway");
+    // run.bound = 0.45: every state starts inside it, and the adaptation leaves it early on.
+    let cfg = edited_config(
+        &dir,
+        1,
+        "duration = \"20s\"",
+        "duration = \"2s\"\nbound = 0.45",
+    );
+    let out = dir.join("run");
+    let o = fuzzloop(&["sim", "--config", &cfg, "--out", &out.display().to_string()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let t_s = report["aborted"]["t_s"].as_f64().unwrap();
+    assert!(t_s > 0.0 && t_s < 2.0, "{t_s}");
+    let ticks_run = report["ticks_run"].as_u64().unwrap();
+    assert_eq!(
+        ticks_run,
+        (t_s / 1e-3).round() as u64,
+        "rows up to the abort"
+    );
+    let rows = std::fs::read_to_string(out.join("trace.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(rows as u64, ticks_run);
+    assert!(
+        report["aborted"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("outside ±0.45")
+    );
+}

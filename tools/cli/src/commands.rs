@@ -1,0 +1,45 @@
+//! Each subcommand end to end: load, run, write, print. The binary maps the result to an exit code.
+
+use crate::cli::{CheckConfigArgs, SimArgs};
+use crate::error::ToolError;
+use crate::sim::{self, SimSettings};
+use crate::{out_dir, summary};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// What `fuzzloop sim` did.
+#[derive(Debug, Clone)]
+pub struct SimCommandOutcome {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// The files written into it.
+    pub files: Vec<PathBuf>,
+    /// Whether the run stopped early (exit code 3).
+    pub aborted: bool,
+}
+
+/// `fuzzloop sim`: runs the loop, writes trace.csv, report.json and the plots into the run
+/// directory, and prints the summary to `out`. The caller prints `wrote <dir>` last.
+pub fn sim<W: Write>(args: &SimArgs, out: &mut W) -> Result<SimCommandOutcome, ToolError> {
+    let cfg = sim::load(&args.choice)?;
+    let settings = SimSettings::new(&cfg.file, args.period, args.duration)?;
+    let outcome = sim::run(&cfg, &settings)?;
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| out_dir::default_out_dir("sim"));
+    let files = sim::write_outputs(&dir, &outcome, !args.no_plots)?;
+    summary::write_summary(out, &outcome.report).map_err(|e| ToolError::io(&dir, e))?;
+    Ok(SimCommandOutcome {
+        dir,
+        files,
+        aborted: outcome.report.aborted.is_some(),
+    })
+}
+
+/// `fuzzloop check-config FILE`: prints the checked parameters to `out`, or returns the error.
+pub fn check_config<W: Write>(args: &CheckConfigArgs, out: &mut W) -> Result<(), ToolError> {
+    crate::check::check_config(&args.file, out)
+        .map_err(|e| ToolError::io(std::path::Path::new("<stdout>"), e))??;
+    Ok(())
+}

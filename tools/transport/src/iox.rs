@@ -1,0 +1,556 @@
+//! The iceoryx2 transport: zero-copy shared memory between the two daemons.
+//!
+//! Each daemon creates one iceoryx2 [`Node`] and opens (or creates) the services of its loop with
+//! the names and settings of [`fuzzloop_protocol::services`]; either side may start first. Samples
+//! are sent zero-copy: `loan_uninit` a slot in the publisher's shared-memory pool,
+//! `write_payload` the `#[repr(C)]` value into it, `send` its offset to the subscribers. A
+//! receive copies the (≤ 424-byte) payload out and returns the slot at once.
+//!
+//! | service                      | plant ([`Iceoryx2Plant`])  | controller ([`Iceoryx2Controller`]) |
+//! |------------------------------|----------------------------|-------------------------------------|
+//! | `fuzzloop/<loop>/descriptor` | publisher                  | subscriber                          |
+//! | `fuzzloop/<loop>/hello`      | subscriber                 | publisher                           |
+//! | `fuzzloop/<loop>/plant-output` | publisher                | subscriber                          |
+//! | `fuzzloop/<loop>/command`    | subscriber                 | publisher                           |
+//! | `fuzzloop/<loop>/telemetry`  | publisher                  | —                                   |
+//! | `fuzzloop/<loop>/plant-output-event` | notifier           | listener (only with `blocking`)     |
+//! | `fuzzloop/<loop>/command-event` | listener (only with `blocking`) | notifier                   |
+//!
+//! Every publish is followed by a `notify` on the matching event service. A notifier without a
+//! connected listener does no system call, so the event costs nothing unless the peer waits with
+//! `blocking` — and only then does the peer create its listener ([`Iceoryx2Options::listen`]).
+//!
+//! **Why a listener's `timed_wait` and not a `WaitSet`.** iceoryx2 0.10's
+//! `WaitSet::wait_and_process_once_with_timeout` collects the triggered file descriptors into a
+//! fresh `Vec` on every wake-up, which would allocate on every tick; a `WaitSetGuard` also
+//! borrows both the WaitSet and the listener, which a struct cannot hold alongside them. The
+//! listener's own `timed_wait` is the same event primitive (it blocks on the listener's
+//! file descriptor until a notification or the timeout), allocates nothing, and drains the
+//! pending notifications.
+//!
+//! **Signals.** The node is created with `SignalHandlingMode::Disabled`, so iceoryx2 installs no
+//! SIGINT/SIGTERM handlers of its own: fuzzloop's `Shutdown` owns them.
+//!
+//! **Isolation.** Two loops with different names never meet (the service names differ). Tests and
+//! side-by-side runs can also move all iceoryx2 files: [`Iceoryx2Options::prefix`] is iceoryx2's
+//! `global.prefix` (the `/dev/shm` file prefix, default `iox2_`) and [`Iceoryx2Options::root`] its
+//! `global.root-path` (default `/tmp/iceoryx2/`). The daemons read them from the environment
+//! variables [`ENV_PREFIX`] and [`ENV_ROOT`] ([`Iceoryx2Options::from_env`]).
+//!
+//! **Clean stop.** Dropping the transport drops the ports, then the services, then the node;
+//! iceoryx2 then removes the node's files and, when the last node of a service leaves, the
+//! service's. Only iceoryx2's tiny per-prefix `..._node.0_10_0.global_mgmt` file stays in
+//! `/dev/shm` (iceoryx2 keeps it for the next node of that prefix).
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use fuzzloop_protocol::services::{self, EVENT_SAMPLE_PUBLISHED, PubSubSettings};
+use fuzzloop_protocol::{
+    Command, ControllerHello, PlantDescriptor, PlantOutput, ServiceNames, Telemetry,
+};
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::{ControllerTransport, PlantTransport, TransportError};
+
+/// The environment variable the daemons read for [`Iceoryx2Options::prefix`].
+pub const ENV_PREFIX: &str = "FUZZLOOP_IOX_PREFIX";
+/// The environment variable the daemons read for [`Iceoryx2Options::root`].
+pub const ENV_ROOT: &str = "FUZZLOOP_IOX_ROOT";
+
+type Svc = ipc::Service;
+type PubSub<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+
+/// Where and how to open a loop's iceoryx2 services.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Iceoryx2Options {
+    /// The loop name (`loop.name`); the service names derive from it.
+    pub loop_name: String,
+    /// iceoryx2's `global.prefix`, the prefix of its files in `/dev/shm` (default `iox2_`).
+    pub prefix: Option<String>,
+    /// iceoryx2's `global.root-path`, where it keeps node and service descriptions (default
+    /// `/tmp/iceoryx2/`). Must end with `/`.
+    pub root: Option<String>,
+    /// Create the event listener for the `blocking` wait (the peer's notifications then reach
+    /// this side). Leave it off for `spin` and `predict`: a listener makes the peer's every
+    /// `notify` a system call.
+    pub listen: bool,
+}
+
+impl Iceoryx2Options {
+    /// The default iceoryx2 files, loop `loop_name`, no listener.
+    pub fn new(loop_name: &str) -> Self {
+        Iceoryx2Options {
+            loop_name: loop_name.to_owned(),
+            prefix: None,
+            root: None,
+            listen: false,
+        }
+    }
+
+    /// As [`new`](Self::new), with the prefix and root taken from [`ENV_PREFIX`] and [`ENV_ROOT`]
+    /// when they are set and not empty.
+    pub fn from_env(loop_name: &str) -> Self {
+        let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+        Iceoryx2Options {
+            prefix: var(ENV_PREFIX),
+            root: var(ENV_ROOT),
+            ..Self::new(loop_name)
+        }
+    }
+
+    /// Builder: create the event listener (for the `blocking` wait).
+    pub fn listening(mut self, listen: bool) -> Self {
+        self.listen = listen;
+        self
+    }
+
+    /// The iceoryx2 config: defaults (no config file is read), with the prefix and root.
+    pub fn config(&self) -> Result<Config, TransportError> {
+        let mut config = Config::default();
+        if let Some(p) = &self.prefix {
+            config.global.prefix = FileName::new(p.as_bytes()).map_err(|e| setup(
+                format!("iceoryx2 prefix {p:?}"),
+                format!("{e:?} (a file-name fragment, e.g. `fzl_test_`)"),
+            ))?;
+        }
+        if let Some(r) = &self.root {
+            let mut r = r.clone();
+            if !r.ends_with('/') {
+                r.push('/');
+            }
+            let path = Path::new(r.as_bytes()).map_err(|e| {
+                setup(format!("iceoryx2 root path {r:?}"), format!("{e:?}"))
+            })?;
+            config.global.set_root_path(&path);
+        }
+        Ok(config)
+    }
+
+    fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
+        let node_name =
+            NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), format!("{e:?}")))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config()?)
+            // fuzzloop_rt::shutdown owns SIGINT/SIGTERM.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| setup(format!("iceoryx2 node {name}"), e.to_string()))
+    }
+}
+
+fn setup(what: impl Into<String>, reason: impl Into<String>) -> TransportError {
+    TransportError::Setup {
+        what: what.into(),
+        reason: reason.into(),
+    }
+}
+
+fn pubsub<T>(
+    node: &Node<Svc>,
+    name: &ServiceName,
+    settings: &PubSubSettings,
+) -> Result<PubSub<T>, TransportError>
+where
+    T: Debug + ZeroCopySend + 'static,
+{
+    settings
+        .apply(node.service_builder(name).publish_subscribe::<T>())
+        .open_or_create()
+        .map_err(|e| {
+            setup(
+                format!("service {}", name.as_str()),
+                format!(
+                    "{e:?} (a peer of another protocol version, or with other service settings, \
+                     holds it; or stale files of a killed process: see PROTOCOL.md)"
+                ),
+            )
+        })
+}
+
+fn event_service(
+    node: &Node<Svc>,
+    name: &ServiceName,
+    settings: &services::EventSettings,
+) -> Result<event::PortFactory<Svc>, TransportError> {
+    settings
+        .apply(node.service_builder(name).event())
+        .open_or_create()
+        .map_err(|e| setup(format!("service {}", name.as_str()), format!("{e:?}")))
+}
+
+fn publisher<T: Debug + ZeroCopySend + 'static>(
+    svc: &PubSub<T>,
+    name: &ServiceName,
+    who: &str,
+) -> Result<Publisher<Svc, T, ()>, TransportError> {
+    use iceoryx2::port::publisher::PublisherCreateError;
+    svc.publisher_builder().create().map_err(|e| match e {
+        PublisherCreateError::ExceedsMaxSupportedPublishers => TransportError::Busy {
+            what: format!("another {who} already runs on this loop"),
+            reason: format!(
+                "{} has its one publisher; stop it, or give this loop another name (--loop-name)",
+                name.as_str()
+            ),
+        },
+        e => setup(format!("publisher on {}", name.as_str()), e.to_string()),
+    })
+}
+
+fn subscriber<T: Debug + ZeroCopySend + 'static>(
+    svc: &PubSub<T>,
+    name: &ServiceName,
+) -> Result<Subscriber<Svc, T, ()>, TransportError> {
+    svc.subscriber_builder()
+        .create()
+        .map_err(|e| setup(format!("subscriber on {}", name.as_str()), e.to_string()))
+}
+
+fn notifier(
+    svc: &event::PortFactory<Svc>,
+    name: &ServiceName,
+) -> Result<Notifier<Svc>, TransportError> {
+    svc.notifier_builder()
+        .default_event_id(EventId::new(EVENT_SAMPLE_PUBLISHED))
+        .create()
+        .map_err(|e| setup(format!("notifier on {}", name.as_str()), e.to_string()))
+}
+
+fn listener(
+    svc: &event::PortFactory<Svc>,
+    name: &ServiceName,
+) -> Result<Listener<Svc>, TransportError> {
+    svc.listener_builder()
+        .create()
+        .map_err(|e| setup(format!("listener on {}", name.as_str()), e.to_string()))
+}
+
+/// Loans a slot, writes `value` into it and sends it (the zero-copy path).
+#[inline]
+fn send<T: Debug + ZeroCopySend + Copy + 'static>(
+    p: &Publisher<Svc, T, ()>,
+    value: T,
+    what: &'static str,
+) -> Result<(), TransportError> {
+    let slot = p.loan_uninit().map_err(|e| TransportError::Send {
+        what,
+        reason: format!("loan: {e:?}"),
+    })?;
+    slot.write_payload(value)
+        .send()
+        .map(|_| ())
+        .map_err(|e| TransportError::Send {
+            what,
+            reason: format!("{e:?}"),
+        })
+}
+
+/// Takes the next queued sample, copying it out of shared memory and releasing the slot.
+#[inline]
+fn take<T: Debug + ZeroCopySend + Copy + 'static>(
+    s: &Subscriber<Svc, T, ()>,
+    what: &'static str,
+) -> Result<Option<T>, TransportError> {
+    match s.receive() {
+        Ok(Some(sample)) => Ok(Some(*sample.payload())),
+        Ok(None) => Ok(None),
+        Err(e) => Err(TransportError::Receive {
+            what,
+            reason: format!("{e:?}"),
+        }),
+    }
+}
+
+/// Takes the newest queued sample, dropping older ones.
+fn take_newest<T: Debug + ZeroCopySend + Copy + 'static>(
+    s: &Subscriber<Svc, T, ()>,
+    what: &'static str,
+) -> Result<Option<T>, TransportError> {
+    let mut newest = None;
+    while let Some(v) = take(s, what)? {
+        newest = Some(v);
+    }
+    Ok(newest)
+}
+
+#[inline]
+fn notify(n: &Notifier<Svc>, what: &'static str) -> Result<(), TransportError> {
+    n.notify().map(|_| ()).map_err(|e| TransportError::Send {
+        what,
+        reason: format!("notify: {e:?}"),
+    })
+}
+
+fn block(
+    l: Option<&Listener<Svc>>,
+    timeout: Duration,
+    what: &'static str,
+) -> Result<(), TransportError> {
+    match l {
+        Some(l) => l
+            .timed_wait(|_| {}, timeout)
+            .map(|_| ())
+            .map_err(|e| TransportError::Wait {
+                what,
+                reason: format!("{e:?}"),
+            }),
+        None => {
+            // No listener was asked for (not `blocking`): a short sleep keeps the call honest.
+            std::thread::sleep(timeout.min(Duration::from_micros(50)));
+            Ok(())
+        }
+    }
+}
+
+/// The plant's end of a loop over iceoryx2.
+///
+/// Field order is drop order: ports, then services, then the node.
+pub struct Iceoryx2Plant {
+    descriptor_pub: Publisher<Svc, PlantDescriptor, ()>,
+    hello_sub: Subscriber<Svc, ControllerHello, ()>,
+    output_pub: Publisher<Svc, PlantOutput, ()>,
+    command_sub: Subscriber<Svc, Command, ()>,
+    telemetry_pub: Publisher<Svc, Telemetry, ()>,
+    output_notifier: Notifier<Svc>,
+    command_listener: Option<Listener<Svc>>,
+    output_svc: PubSub<PlantOutput>,
+    command_svc: PubSub<Command>,
+    _descriptor_svc: PubSub<PlantDescriptor>,
+    _hello_svc: PubSub<ControllerHello>,
+    _telemetry_svc: PubSub<Telemetry>,
+    _output_event: event::PortFactory<Svc>,
+    _command_event: event::PortFactory<Svc>,
+    names: ServiceNames,
+    _node: Node<Svc>,
+}
+
+impl Debug for Iceoryx2Plant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Iceoryx2Plant")
+            .field("loop", &self.names.loop_name())
+            .field("listening", &self.command_listener.is_some())
+            .finish()
+    }
+}
+
+impl Iceoryx2Plant {
+    /// Creates the plant's node and every service and port of the loop. Fails with
+    /// [`TransportError::Busy`] when another plant runs on this loop.
+    pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
+        let names = ServiceNames::new(&opts.loop_name)?;
+        let node = opts.node("fuzzloop-plant")?;
+        let descriptor_svc = pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
+        let hello_svc = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
+        let output_svc = pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
+        let command_svc = pubsub::<Command>(&node, names.command(), &services::COMMAND)?;
+        let telemetry_svc = pubsub::<Telemetry>(&node, names.telemetry(), &services::TELEMETRY)?;
+        let output_event =
+            event_service(&node, names.plant_output_event(), &services::PLANT_OUTPUT_EVENT)?;
+        let command_event = event_service(&node, names.command_event(), &services::COMMAND_EVENT)?;
+        // The output publisher first: a second plant on the loop is refused here.
+        let output_pub = publisher(&output_svc, names.plant_output(), "plant")?;
+        let descriptor_pub = publisher(&descriptor_svc, names.descriptor(), "plant")?;
+        let telemetry_pub = publisher(&telemetry_svc, names.telemetry(), "plant")?;
+        let hello_sub = subscriber(&hello_svc, names.hello())?;
+        let command_sub = subscriber(&command_svc, names.command())?;
+        let output_notifier = notifier(&output_event, names.plant_output_event())?;
+        let command_listener = if opts.listen {
+            Some(listener(&command_event, names.command_event())?)
+        } else {
+            None
+        };
+        Ok(Iceoryx2Plant {
+            descriptor_pub,
+            hello_sub,
+            output_pub,
+            command_sub,
+            telemetry_pub,
+            output_notifier,
+            command_listener,
+            output_svc,
+            command_svc,
+            _descriptor_svc: descriptor_svc,
+            _hello_svc: hello_svc,
+            _telemetry_svc: telemetry_svc,
+            _output_event: output_event,
+            _command_event: command_event,
+            names,
+            _node: node,
+        })
+    }
+
+    /// The service names of this loop.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+}
+
+impl PlantTransport for Iceoryx2Plant {
+    fn name(&self) -> &'static str {
+        "iceoryx2"
+    }
+
+    fn publish_descriptor(&mut self, d: &PlantDescriptor) -> Result<(), TransportError> {
+        send(&self.descriptor_pub, *d, "PlantDescriptor")
+    }
+
+    fn refresh(&mut self) -> Result<(), TransportError> {
+        self.descriptor_pub
+            .update_connections()
+            .map_err(|e| TransportError::Send {
+                what: "PlantDescriptor",
+                reason: format!("update_connections: {e:?}"),
+            })
+    }
+
+    fn receive_hello(&mut self) -> Result<Option<ControllerHello>, TransportError> {
+        take(&self.hello_sub, "ControllerHello")
+    }
+
+    fn controller_connected(&mut self) -> Result<bool, TransportError> {
+        Ok(self.output_svc.dynamic_config().number_of_subscribers() > 0)
+    }
+
+    fn peer_present(&mut self) -> Result<bool, TransportError> {
+        Ok(self.command_svc.dynamic_config().number_of_publishers() > 0)
+    }
+
+    #[inline]
+    fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
+        send(&self.output_pub, *y, "PlantOutput")?;
+        notify(&self.output_notifier, "PlantOutput")
+    }
+
+    #[inline]
+    fn receive_command(&mut self) -> Result<Option<Command>, TransportError> {
+        take(&self.command_sub, "Command")
+    }
+
+    fn block_for_command(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        block(self.command_listener.as_ref(), timeout, "Command")
+    }
+
+    #[inline]
+    fn publish_telemetry(&mut self, t: &Telemetry) -> Result<(), TransportError> {
+        send(&self.telemetry_pub, *t, "Telemetry")
+    }
+}
+
+/// The controller's end of a loop over iceoryx2. It never opens the telemetry service.
+///
+/// Field order is drop order: ports, then services, then the node.
+pub struct Iceoryx2Controller {
+    hello_pub: Publisher<Svc, ControllerHello, ()>,
+    descriptor_sub: Subscriber<Svc, PlantDescriptor, ()>,
+    command_pub: Publisher<Svc, Command, ()>,
+    output_sub: Subscriber<Svc, PlantOutput, ()>,
+    command_notifier: Notifier<Svc>,
+    output_listener: Option<Listener<Svc>>,
+    output_svc: PubSub<PlantOutput>,
+    _command_svc: PubSub<Command>,
+    _descriptor_svc: PubSub<PlantDescriptor>,
+    _hello_svc: PubSub<ControllerHello>,
+    _output_event: event::PortFactory<Svc>,
+    _command_event: event::PortFactory<Svc>,
+    names: ServiceNames,
+    _node: Node<Svc>,
+}
+
+impl Debug for Iceoryx2Controller {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Iceoryx2Controller")
+            .field("loop", &self.names.loop_name())
+            .field("listening", &self.output_listener.is_some())
+            .finish()
+    }
+}
+
+impl Iceoryx2Controller {
+    /// Creates the controller's node and its services and ports (the data ports too, before
+    /// any hello, so that the plant's first sample finds the subscriber). Fails with
+    /// [`TransportError::Busy`] when another controller runs on this loop.
+    pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
+        let names = ServiceNames::new(&opts.loop_name)?;
+        let node = opts.node("fuzzloop-controller")?;
+        let descriptor_svc = pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
+        let hello_svc = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
+        let output_svc = pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
+        let command_svc = pubsub::<Command>(&node, names.command(), &services::COMMAND)?;
+        let output_event =
+            event_service(&node, names.plant_output_event(), &services::PLANT_OUTPUT_EVENT)?;
+        let command_event = event_service(&node, names.command_event(), &services::COMMAND_EVENT)?;
+        // Publishers first: a second controller on the loop is refused here.
+        let hello_pub = publisher(&hello_svc, names.hello(), "controller")?;
+        let command_pub = publisher(&command_svc, names.command(), "controller")?;
+        let descriptor_sub = subscriber(&descriptor_svc, names.descriptor())?;
+        let output_sub = subscriber(&output_svc, names.plant_output())?;
+        let command_notifier = notifier(&command_event, names.command_event())?;
+        let output_listener = if opts.listen {
+            Some(listener(&output_event, names.plant_output_event())?)
+        } else {
+            None
+        };
+        Ok(Iceoryx2Controller {
+            hello_pub,
+            descriptor_sub,
+            command_pub,
+            output_sub,
+            command_notifier,
+            output_listener,
+            output_svc,
+            _command_svc: command_svc,
+            _descriptor_svc: descriptor_svc,
+            _hello_svc: hello_svc,
+            _output_event: output_event,
+            _command_event: command_event,
+            names,
+            _node: node,
+        })
+    }
+
+    /// The service names of this loop.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+}
+
+impl ControllerTransport for Iceoryx2Controller {
+    fn name(&self) -> &'static str {
+        "iceoryx2"
+    }
+
+    fn receive_descriptor(&mut self) -> Result<Option<PlantDescriptor>, TransportError> {
+        take_newest(&self.descriptor_sub, "PlantDescriptor")
+    }
+
+    fn publish_hello(&mut self, h: &ControllerHello) -> Result<(), TransportError> {
+        send(&self.hello_pub, *h, "ControllerHello")
+    }
+
+    fn peer_present(&mut self) -> Result<bool, TransportError> {
+        Ok(self.output_svc.dynamic_config().number_of_publishers() > 0)
+    }
+
+    #[inline]
+    fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError> {
+        take(&self.output_sub, "PlantOutput")
+    }
+
+    fn block_for_output(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        block(self.output_listener.as_ref(), timeout, "PlantOutput")
+    }
+
+    #[inline]
+    fn publish_command(&mut self, c: &Command) -> Result<(), TransportError> {
+        send(&self.command_pub, *c, "Command")?;
+        notify(&self.command_notifier, "Command")
+    }
+}

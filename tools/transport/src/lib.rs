@@ -1,0 +1,200 @@
+//! fuzzloop's transport seam: how the plant and the controller exchange their samples.
+//!
+//! The two daemons never touch a transport directly. The plant node talks to a
+//! [`PlantTransport`], the controller node to a [`ControllerTransport`]; both are small traits over
+//! the `#[repr(C)]` samples of `fuzzloop-protocol`:
+//!
+//! | direction            | sample                                    | plant side             | controller side        |
+//! |----------------------|-------------------------------------------|------------------------|------------------------|
+//! | plant → controller   | [`PlantDescriptor`] (handshake)           | `publish_descriptor`   | `receive_descriptor`   |
+//! | controller → plant   | [`ControllerHello`] (handshake)           | `receive_hello`        | `publish_hello`        |
+//! | plant → controller   | [`PlantOutput`] y_k, every tick           | `publish_output`       | `receive_output`       |
+//! | controller → plant   | [`Command`] v_k, every tick               | `receive_command`      | `publish_command`      |
+//! | plant → recorder     | [`Telemetry`] x_k, u_k, every tick        | `publish_telemetry`    | (never: output feedback) |
+//!
+//! Receiving is always a non-blocking `receive_*` (the newest queued sample or `None`) plus a
+//! `block_for_*` that sleeps in the transport's own blocking primitive until something may have
+//! arrived or a timeout passes. The three wait strategies of `contract.md` — `spin`, `predict` and
+//! `blocking` — are written once, in [`wait`], on top of these two calls, and every transport gets
+//! them through the provided [`PlantTransport::wait_command`] and
+//! [`ControllerTransport::wait_output`]. A UDP or Unix-datagram transport (issue 4) implements the
+//! same few methods — a `recv` with `MSG_DONTWAIT`, a `recv` with `SO_RCVTIMEO` (or `poll`), and a
+//! `send` of the same `#[repr(C)]` bytes — and the nodes do not change.
+//!
+//! [`iox`] is the iceoryx2 implementation, the default: zero-copy publish-subscribe (`loan_uninit`
+//! → `write_payload` → `send`) on the services that `fuzzloop_protocol::services` names and
+//! configures, plus the two event services for the `blocking` wait.
+//!
+//! The per-tick calls allocate nothing (only an error message allocates, on the error path).
+
+use std::time::Duration;
+
+use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
+use fuzzloop_rt::clock::Clock;
+
+pub mod iox;
+pub mod wait;
+
+pub use wait::{Received, WaitPlan};
+
+/// Why a transport could not be set up, or could not send or receive.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TransportError {
+    /// The loop name cannot be used for service names.
+    #[error("loop name: {0}")]
+    LoopName(#[from] fuzzloop_protocol::LoopNameError),
+    /// Something (a node, a service, a port) could not be created.
+    #[error("cannot set up {what}: {reason}")]
+    Setup {
+        /// What was being set up (`service fuzzloop/x/command`).
+        what: String,
+        /// The transport's own reason.
+        reason: String,
+    },
+    /// The place is taken: another plant (or controller) already runs on this loop.
+    #[error("{what}: {reason}")]
+    Busy {
+        /// Who is already there.
+        what: String,
+        /// How to get out of it.
+        reason: String,
+    },
+    /// A sample could not be sent.
+    #[error("cannot send {what}: {reason}")]
+    Send {
+        /// The sample's kind (`PlantOutput`).
+        what: &'static str,
+        /// The transport's reason.
+        reason: String,
+    },
+    /// A sample could not be received.
+    #[error("cannot receive {what}: {reason}")]
+    Receive {
+        /// The sample's kind.
+        what: &'static str,
+        /// The transport's reason.
+        reason: String,
+    },
+    /// A blocking wait failed (not a timeout: a timeout is a normal return).
+    #[error("cannot wait for {what}: {reason}")]
+    Wait {
+        /// The sample's kind.
+        what: &'static str,
+        /// The transport's reason.
+        reason: String,
+    },
+}
+
+/// The plant's end of a loop.
+///
+/// Methods take `&mut self` so that an implementation may keep scratch buffers (a socket
+/// transport's receive buffer); none of the per-tick ones may allocate.
+pub trait PlantTransport {
+    /// The transport's name as `--transport` spells it (`iceoryx2`).
+    fn name(&self) -> &'static str;
+
+    /// Publishes the handshake descriptor. The plant calls it once at start and again every
+    /// `DESCRIPTOR_RESEND_PERIOD_MS` until a controller accepts (the resend rule of PROTOCOL.md).
+    fn publish_descriptor(&mut self, d: &PlantDescriptor) -> Result<(), TransportError>;
+
+    /// Lets peers that connected since the last call see what they should (iceoryx2: the
+    /// descriptor's history reaches a late subscriber only when the publisher updates its
+    /// connections). Called while waiting for the handshake; a no-op for sockets.
+    fn refresh(&mut self) -> Result<(), TransportError>;
+
+    /// The next queued [`ControllerHello`], oldest first, if one arrived (hellos for other runs
+    /// may be queued too: the plant skips them).
+    fn receive_hello(&mut self) -> Result<Option<ControllerHello>, TransportError>;
+
+    /// Whether a controller is connected to receive [`PlantOutput`]s, so that the first sample is
+    /// not lost (iceoryx2 delivers a history-0 sample only to subscribers connected at `send`).
+    fn controller_connected(&mut self) -> Result<bool, TransportError>;
+
+    /// Whether a controller still holds its end of the command channel: the peer-liveness hook
+    /// (issue 6 builds the watchdogs on it). A transport that cannot tell returns `true`.
+    fn peer_present(&mut self) -> Result<bool, TransportError>;
+
+    /// Publishes y_k. The caller has stamped `t_pub_ns` just before the call.
+    fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError>;
+
+    /// The next queued [`Command`], oldest first, or `None`. Never blocks.
+    fn receive_command(&mut self) -> Result<Option<Command>, TransportError>;
+
+    /// Blocks until a command may have arrived or `timeout` passed (the `blocking` wait). A
+    /// spurious return is allowed; callers poll [`receive_command`](Self::receive_command) after.
+    fn block_for_command(&mut self, timeout: Duration) -> Result<(), TransportError>;
+
+    /// Publishes the plant's true state of the tick, for recorders.
+    fn publish_telemetry(&mut self, t: &Telemetry) -> Result<(), TransportError>;
+
+    /// Waits for a command with `plan`'s strategy: expected around `expected_ns`, given up at
+    /// `deadline_ns` (see [`wait::receive`]).
+    fn wait_command<C: Clock + ?Sized>(
+        &mut self,
+        clock: &C,
+        plan: &WaitPlan,
+        expected_ns: u64,
+        deadline_ns: u64,
+    ) -> Result<Received<Command>, TransportError>
+    where
+        Self: Sized,
+    {
+        wait::receive(
+            self,
+            clock,
+            plan,
+            expected_ns,
+            deadline_ns,
+            Self::receive_command,
+            Self::block_for_command,
+        )
+    }
+}
+
+/// The controller's end of a loop.
+pub trait ControllerTransport {
+    /// The transport's name as `--transport` spells it (`iceoryx2`).
+    fn name(&self) -> &'static str;
+
+    /// The newest [`PlantDescriptor`], if one arrived (a late controller still gets the last one
+    /// published: iceoryx2 history 1, or the plant's resend).
+    fn receive_descriptor(&mut self) -> Result<Option<PlantDescriptor>, TransportError>;
+
+    /// Publishes the controller's answer to a descriptor.
+    fn publish_hello(&mut self, h: &ControllerHello) -> Result<(), TransportError>;
+
+    /// Whether a plant still holds its end of the output channel: the peer-liveness hook. A
+    /// transport that cannot tell returns `true`.
+    fn peer_present(&mut self) -> Result<bool, TransportError>;
+
+    /// The next queued [`PlantOutput`], oldest first, or `None`. Never blocks.
+    fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError>;
+
+    /// Blocks until a sample may have arrived or `timeout` passed (the `blocking` wait).
+    fn block_for_output(&mut self, timeout: Duration) -> Result<(), TransportError>;
+
+    /// Publishes v_k. The caller has stamped `t_pub_ns` just before the call.
+    fn publish_command(&mut self, c: &Command) -> Result<(), TransportError>;
+
+    /// Waits for a sample with `plan`'s strategy (see [`wait::receive`]).
+    fn wait_output<C: Clock + ?Sized>(
+        &mut self,
+        clock: &C,
+        plan: &WaitPlan,
+        expected_ns: u64,
+        deadline_ns: u64,
+    ) -> Result<Received<PlantOutput>, TransportError>
+    where
+        Self: Sized,
+    {
+        wait::receive(
+            self,
+            clock,
+            plan,
+            expected_ns,
+            deadline_ns,
+            Self::receive_output,
+            Self::block_for_output,
+        )
+    }
+}

@@ -201,7 +201,9 @@ pub fn build_params(
             format!("must be 1..={MAX_SUBSTEPS}, got {substeps}"),
         ));
     }
-    Ok(ControllerParams::assemble(subs, reference, method, substeps))
+    Ok(ControllerParams::assemble(
+        subs, reference, method, substeps,
+    ))
 }
 
 fn check_order(field: &str, m: usize) -> Result<usize, ConfigError> {
@@ -221,7 +223,10 @@ fn gains(field: &str, v: &[f64], m: usize) -> Result<[f64; MAX_ORDER], ConfigErr
     if v.len() != m {
         return Err(ConfigError::invalid(
             field,
-            format!("needs {m} values (one per state, order = {m}), got {}", v.len()),
+            format!(
+                "needs {m} values (one per state, order = {m}), got {}",
+                v.len()
+            ),
         ));
     }
     let mut out = [0.0; MAX_ORDER];
@@ -246,9 +251,7 @@ fn hurwitz_failure(k: &[f64]) -> Option<String> {
             if k1 * k2 <= k3 {
                 Some(format!("needs k1·k2 > k3, got {} <= {k3}", k1 * k2))
             } else if lhs <= rhs {
-                Some(format!(
-                    "needs k1·k2·k3 > k3² + k1²·k4, got {lhs} <= {rhs}"
-                ))
+                Some(format!("needs k1·k2·k3 > k3² + k1²·k4, got {lhs} <= {rhs}"))
             } else {
                 None
             }
@@ -476,7 +479,9 @@ fn build_fls(
         }
     };
     let fls = Fls::new(n_in, centers, widths).map_err(|e| match e {
-        ConfigError::Invalid { message, .. } => ConfigError::invalid(format!("{fp}.centers"), message),
+        ConfigError::Invalid { message, .. } => {
+            ConfigError::invalid(format!("{fp}.centers"), message)
+        }
         other => other,
     })?;
     Ok(StepFls {
@@ -594,35 +599,128 @@ width = 4.0
     #[test]
     fn refuses_bad_values_naming_the_field() {
         let cases: Vec<(String, &str)> = vec![
-            (edited("k = [3.0, 20.0]", "k = [3.0]"), "controller.subsystem[0].k"),
-            (edited("k = [3.0, 20.0]", "k = [3.0, -20.0]"), "controller.subsystem[0].k[1]"),
-            (edited("c = [4.0, 10.0]", "c = [4.0, 10.0, 1.0]"), "controller.subsystem[0].c"),
-            (edited("c = [4.0, 10.0]", "c = [4.0, nan]"), "controller.subsystem[0].c[1]"),
-            (edited("c = [4.0, 10.0]", "c = [4.0, inf]"), "controller.subsystem[0].c[1]"),
-            (edited("order = 2", "order = 1"), "controller.subsystem[0].order"),
-            (edited("order = 2", "order = 5"), "controller.subsystem[0].order"),
-            (edited("varsigma = 0.01", "varsigma = 0.0"), "controller.subsystem[0].varsigma"),
-            (edited("tau = 10.0", "tau = -1.0"), "controller.subsystem[0].tau"),
-            (edited("gamma_bar = 6.0", "gamma_bar = 0.0"), "controller.subsystem[0].gamma_bar"),
-            (edited("sigma_bar = 0.1", "sigma_bar = -0.1"), "controller.subsystem[0].sigma_bar"),
-            (edited("width = 4.0", "width = 0.0"), "controller.subsystem[0].fls[0].width"),
-            (edited("gamma = 8.0", "gamma = 0.0"), "controller.subsystem[0].fls[0].gamma"),
-            (edited("inputs = [[1, 1]]", "inputs = [[2, 1]]"), "controller.subsystem[0].fls[0].inputs[0]"),
-            (edited("inputs = [[1, 1]]", "inputs = [[1, 3]]"), "controller.subsystem[0].fls[0].inputs[0]"),
+            (
+                edited("k = [3.0, 20.0]", "k = [3.0]"),
+                "controller.subsystem[0].k",
+            ),
+            (
+                edited("k = [3.0, 20.0]", "k = [3.0, -20.0]"),
+                "controller.subsystem[0].k[1]",
+            ),
+            (
+                edited("c = [4.0, 10.0]", "c = [4.0, 10.0, 1.0]"),
+                "controller.subsystem[0].c",
+            ),
+            (
+                edited("c = [4.0, 10.0]", "c = [4.0, nan]"),
+                "controller.subsystem[0].c[1]",
+            ),
+            (
+                edited("c = [4.0, 10.0]", "c = [4.0, inf]"),
+                "controller.subsystem[0].c[1]",
+            ),
+            (
+                edited("order = 2", "order = 1"),
+                "controller.subsystem[0].order",
+            ),
+            (
+                edited("order = 2", "order = 5"),
+                "controller.subsystem[0].order",
+            ),
+            (
+                edited("varsigma = 0.01", "varsigma = 0.0"),
+                "controller.subsystem[0].varsigma",
+            ),
+            (
+                edited("tau = 10.0", "tau = -1.0"),
+                "controller.subsystem[0].tau",
+            ),
+            (
+                edited("gamma_bar = 6.0", "gamma_bar = 0.0"),
+                "controller.subsystem[0].gamma_bar",
+            ),
+            (
+                edited("sigma_bar = 0.1", "sigma_bar = -0.1"),
+                "controller.subsystem[0].sigma_bar",
+            ),
+            (
+                edited("width = 4.0", "width = 0.0"),
+                "controller.subsystem[0].fls[0].width",
+            ),
+            (
+                edited("gamma = 8.0", "gamma = 0.0"),
+                "controller.subsystem[0].fls[0].gamma",
+            ),
+            (
+                edited("inputs = [[1, 1]]", "inputs = [[2, 1]]"),
+                "controller.subsystem[0].fls[0].inputs[0]",
+            ),
+            (
+                edited("inputs = [[1, 1]]", "inputs = [[1, 3]]"),
+                "controller.subsystem[0].fls[0].inputs[0]",
+            ),
             // Step 1 may take only x̂_{1,1} (spec §2).
-            (edited("inputs = [[1, 1]]", "inputs = [[1, 2]]"), "controller.subsystem[0].fls[0].inputs[0]"),
-            (edited("inputs = [[1, 1]]", "inputs = [[1, 1], [1, 1]]"), "controller.subsystem[0].fls[0].inputs[1]"),
-            (edited("centers = [[2.0], [1.0]", "centers = [[2.0, 1.0], [1.0]"), "controller.subsystem[0].fls[0].centers[0]"),
-            (edited("step = 2", "step = 1"), "controller.subsystem[0].fls[1].step"),
-            (edited("step = 2", "step = 3"), "controller.subsystem[0].fls[1].step"),
-            (edited("width = 4.0\n[[controller", "widths = [[1.0]]\n[[controller"), "controller.subsystem[0].fls[0].widths"),
-            (edited("width = 4.0\n[[controller", "[[controller"), "controller.subsystem[0].fls[0].width"),
-            (edited("[controller]", "[controller]\nsubsteps = 0"), "controller.substeps"),
-            (edited("[[reference.output]]\n", "[[reference.output]]\n[[reference.output]]\n"), "reference.output"),
-            (edited("omega = 1.0", "omega = nan"), "reference.output[0].sines[0].omega"),
-            (edited("tau = 10.0", "tau = 10.0\neps_hat0 = -1.0"), "controller.subsystem[0].eps_hat0"),
-            (edited("tau = 10.0", "tau = 10.0\nxhat0 = [0.0]"), "controller.subsystem[0].xhat0"),
-            (edited("width = 4.0\n[[controller", "width = 4.0\ntheta0 = [1.0]\n[[controller"), "controller.subsystem[0].fls[0].theta0"),
+            (
+                edited("inputs = [[1, 1]]", "inputs = [[1, 2]]"),
+                "controller.subsystem[0].fls[0].inputs[0]",
+            ),
+            (
+                edited("inputs = [[1, 1]]", "inputs = [[1, 1], [1, 1]]"),
+                "controller.subsystem[0].fls[0].inputs[1]",
+            ),
+            (
+                edited("centers = [[2.0], [1.0]", "centers = [[2.0, 1.0], [1.0]"),
+                "controller.subsystem[0].fls[0].centers[0]",
+            ),
+            (
+                edited("step = 2", "step = 1"),
+                "controller.subsystem[0].fls[1].step",
+            ),
+            (
+                edited("step = 2", "step = 3"),
+                "controller.subsystem[0].fls[1].step",
+            ),
+            (
+                edited(
+                    "width = 4.0\n[[controller",
+                    "widths = [[1.0]]\n[[controller",
+                ),
+                "controller.subsystem[0].fls[0].widths",
+            ),
+            (
+                edited("width = 4.0\n[[controller", "[[controller"),
+                "controller.subsystem[0].fls[0].width",
+            ),
+            (
+                edited("[controller]", "[controller]\nsubsteps = 0"),
+                "controller.substeps",
+            ),
+            (
+                edited(
+                    "[[reference.output]]\n",
+                    "[[reference.output]]\n[[reference.output]]\n",
+                ),
+                "reference.output",
+            ),
+            (
+                edited("omega = 1.0", "omega = nan"),
+                "reference.output[0].sines[0].omega",
+            ),
+            (
+                edited("tau = 10.0", "tau = 10.0\neps_hat0 = -1.0"),
+                "controller.subsystem[0].eps_hat0",
+            ),
+            (
+                edited("tau = 10.0", "tau = 10.0\nxhat0 = [0.0]"),
+                "controller.subsystem[0].xhat0",
+            ),
+            (
+                edited(
+                    "width = 4.0\n[[controller",
+                    "width = 4.0\ntheta0 = [1.0]\n[[controller",
+                ),
+                "controller.subsystem[0].fls[0].theta0",
+            ),
         ];
         for (text, want) in cases {
             assert_eq!(field_of(&text), want, "config:\n{text}");
@@ -632,7 +730,10 @@ width = 4.0
     #[test]
     fn refuses_unknown_fields_and_bad_method() {
         assert!(field_of(&edited("tau = 10.0", "tau = 10.0\ntua = 1.0")).starts_with("parse:"));
-        assert!(field_of(&edited("[controller]", "[controller]\nmethod = \"rk4\"")).starts_with("parse:"));
+        assert!(
+            field_of(&edited("[controller]", "[controller]\nmethod = \"rk4\""))
+                .starts_with("parse:")
+        );
         assert!(field_of(&edited("omega = 1.0", "omega = 1.0, phi = 0.0")).starts_with("parse:"));
     }
 
@@ -649,7 +750,12 @@ width = 4.0
     #[test]
     fn method_choice() {
         assert_eq!(
-            build(&edited("[controller]", "[controller]\nmethod = \"rosenbrock\"")).unwrap().method(),
+            build(&edited(
+                "[controller]",
+                "[controller]\nmethod = \"rosenbrock\""
+            ))
+            .unwrap()
+            .method(),
             Method::Rosenbrock
         );
         let p = build(&edited("[controller]", "[controller]\nsubsteps = 4")).unwrap();

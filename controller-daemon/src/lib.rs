@@ -2,6 +2,9 @@
 //!
 //! - [`control`]: the law and its fixed-period discretization, pure maths (no IPC, no clock, no IO).
 //! - [`config`]: the `[controller]` and `[reference]` config sections and their validation.
+//! - [`node`]: the controller node of `controller-daemon`: the handshake, the receive → step →
+//!   publish loop with its wait strategies, the latency phases and the output files.
 
 pub mod config;
 pub mod control;
+pub mod node;

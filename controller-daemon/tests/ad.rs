@@ -81,7 +81,8 @@ fn unflat(v: &[f64]) -> Vars<f64> {
     let nt = w.theta.len();
     w.y = v[0];
     w.xhat.copy_from_slice(&v[1..1 + MAX_ORDER]);
-    w.theta.copy_from_slice(&v[1 + MAX_ORDER..1 + MAX_ORDER + nt]);
+    w.theta
+        .copy_from_slice(&v[1 + MAX_ORDER..1 + MAX_ORDER + nt]);
     w.eps_hat = v[1 + MAX_ORDER + nt];
     w.yr.copy_from_slice(&v[2 + MAX_ORDER + nt..]);
     w
@@ -113,7 +114,9 @@ fn m2_partials_h_and_v_equal_the_closed_forms() {
                         let mut phi = vec![0.0; n];
                         st.fls().basis_f64(&[w.xhat[0]], &mut phi);
                         let g: Vec<f64> = (0..n)
-                            .map(|l| -2.0 * (w.xhat[0] - st.fls().center(l, 0)) / st.fls().width(l, 0))
+                            .map(|l| {
+                                -2.0 * (w.xhat[0] - st.fls().center(l, 0)) / st.fls().width(l, 0)
+                            })
                             .collect();
                         let mean: f64 = (0..n).map(|l| phi[l] * g[l]).sum();
                         let theta = &w.theta[..n];
@@ -142,11 +145,22 @@ fn m2_partials_h_and_v_equal_the_closed_forms() {
                 let ix_eps = ix_th + w.theta.len();
                 let ix_yr = ix_eps + 1;
                 let what = format!("ex{ex} trial {trial} sub {i} χ1 = {chi}");
-                assert!(close(ad(ix_y), d_y, 1e-9), "{what} ∂α/∂y {} vs {d_y}", ad(ix_y));
-                assert!(close(ad(ix_x1), d_x1, 1e-9), "{what} ∂α/∂x̂1 {} vs {d_x1}", ad(ix_x1));
+                assert!(
+                    close(ad(ix_y), d_y, 1e-9),
+                    "{what} ∂α/∂y {} vs {d_y}",
+                    ad(ix_y)
+                );
+                assert!(
+                    close(ad(ix_x1), d_x1, 1e-9),
+                    "{what} ∂α/∂x̂1 {} vs {d_x1}",
+                    ad(ix_x1)
+                );
                 assert!(close(ad(ix_x2), 0.0, 1e-9), "{what} ∂α/∂x̂2");
                 for l in 0..phi.len() {
-                    assert!(close(ad(ix_th + toff + l), -phi[l], 1e-9), "{what} ∂α/∂θ[{l}]");
+                    assert!(
+                        close(ad(ix_th + toff + l), -phi[l], 1e-9),
+                        "{what} ∂α/∂θ[{l}]"
+                    );
                 }
                 assert!(close(ad(ix_eps), d_eps, 1e-9), "{what} ∂α/∂ε̂");
                 assert!(close(ad(ix_yr), d_yr, 1e-9), "{what} ∂α/∂y_r");
@@ -170,16 +184,16 @@ fn m2_partials_h_and_v_equal_the_closed_forms() {
                     .map(|l| phi[l] * (gamma1 * chi * phi[l] - sigma1 * w.theta[l]))
                     .sum();
                 let eps_dot = sp.gamma_bar() * chi * th - sp.sigma_bar() * eh;
-                let h = top + k[1] * (w.y - w.xhat[0])
-                    - d_y * (w.xhat[1] + fhat1)
-                    - d_x1 * xdot1
+                let h = top + k[1] * (w.y - w.xhat[0]) - d_y * (w.xhat[1] + fhat1) - d_x1 * xdot1
                     + thdot_phi
                     - d_yr * w.yr[1]
                     + th * eps_dot
                     - w.yr[2];
                 let chi2 = w.xhat[1] - alpha1;
                 let tau = sp.tau();
-                let v = -chi - sp.c()[1] * chi2 - h
+                let v = -chi
+                    - sp.c()[1] * chi2
+                    - h
                     - (1.5 + tau / 2.0) * d_y * d_y * chi2
                     - (tau / 2.0) * chi2;
                 let out = law.subsystem_rhs(y[i], &yr, &s, None);
@@ -284,12 +298,14 @@ fn check_chain_against_fd(p: &ControllerParams, seeds: u64, trials: usize) {
             let mut fdir = flat(&wdir);
             let ix_yr = fdir.len() - (MAX_ORDER + 1);
             // α_{i,m-1} depends on y_r^(0..=m-1); along F, y_r^(q) moves with y_r^(q+1).
-            for q in 0..m {
-                fdir[ix_yr + q] = yr[q + 1];
-            }
+            fdir[ix_yr..ix_yr + m].copy_from_slice(&yr[1..=m]);
             ydot.extend(fdir.iter());
             let dfa = |e: f64| {
-                let v: Vec<f64> = base.iter().zip(ydot.iter()).map(|(a, d)| a + e * d).collect();
+                let v: Vec<f64> = base
+                    .iter()
+                    .zip(ydot.iter())
+                    .map(|(a, d)| a + e * d)
+                    .collect();
                 alpha_at(&v)
             };
             // Step along F scaled so that no variable moves by more than h.
@@ -313,9 +329,8 @@ fn check_chain_against_fd(p: &ControllerParams, seeds: u64, trials: usize) {
                     .collect();
                 st.fls().eval(|q| z[q], |l| s[off + l])
             });
-            let h_num = top + sp.k()[m - 1] * (w.y - w.xhat[0])
-                - ay_num * (w.xhat[1] + fhat1)
-                - df_num;
+            let h_num =
+                top + sp.k()[m - 1] * (w.y - w.xhat[0]) - ay_num * (w.xhat[1] + fhat1) - df_num;
             // H and v are assembled from two finite differences, each within the rounding bound
             // of `check_fd` (observed <= 4e-11 relative to the largest term); 1e-8 leaves room.
             let scale = out.h.abs().max(df_num.abs()).max(1.0);
@@ -324,10 +339,15 @@ fn check_chain_against_fd(p: &ControllerParams, seeds: u64, trials: usize) {
                 "{what}: H {} vs FD-assembled {h_num}",
                 out.h
             );
-            assert!((out.a_y - ay_num).abs() <= 1e-8 * ay_num.abs().max(1.0), "{what}: a_y");
+            assert!(
+                (out.a_y - ay_num).abs() <= 1e-8 * ay_num.abs().max(1.0),
+                "{what}: a_y"
+            );
             let chi_m = out.chi[m - 1];
             let tau = sp.tau();
-            let v = -out.chi[m - 2] - sp.c()[m - 1] * chi_m - h_num
+            let v = -out.chi[m - 2]
+                - sp.c()[m - 1] * chi_m
+                - h_num
                 - (1.5 + tau / 2.0) * ay_num * ay_num * chi_m
                 - (tau / 2.0) * chi_m;
             assert!(

@@ -225,7 +225,11 @@ fn plant(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
             t_pub_ns: now_ns().max(deadline_ns),
             deadline_ns,
             n_outputs: 1,
-            flags: if k + 1 == o.ticks { OUTPUT_FLAG_LAST } else { 0 },
+            flags: if k + 1 == o.ticks {
+                OUTPUT_FLAG_LAST
+            } else {
+                0
+            },
             y: [k as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         };
         sample.write_payload(y).send()?;
@@ -251,6 +255,28 @@ fn plant(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
                     // It only sees the descriptor (history) once we update connections, and
                     // only sees y_k if we send it again (history 0).
                     println!("plant: no answer to tick {k} for 1 s, re-publishing");
+                    // Dead or only slow? Ask iceoryx2 about the nodes on the command service
+                    // (off the hot path), and remove the resources of dead ones.
+                    cmd_svc.nodes(|state| {
+                        match state {
+                            NodeState::Alive(v) => {
+                                println!("plant:   peer alive {}", v.id().value())
+                            }
+                            NodeState::Dead(v) => println!("plant:   peer dead {}", v.id().value()),
+                            NodeState::Inaccessible(id) => {
+                                println!("plant:   peer inaccessible {}", id.value())
+                            }
+                            NodeState::Undefined(id) => {
+                                println!("plant:   peer undefined {}", id.value())
+                            }
+                        }
+                        CallbackProgression::Continue
+                    })?;
+                    let c = cmd_svc.try_cleanup_dead_nodes();
+                    println!(
+                        "plant:   cleanup: {} removed, {} failed",
+                        c.cleanups, c.failed_cleanups
+                    );
                     desc_pub.update_connections()?;
                     out_pub.send_copy(y)?;
                     notifier.notify()?;
@@ -396,7 +422,11 @@ fn hold(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
         )
         .open_or_create()?;
     let _publisher = out_svc.publisher_builder().create()?;
-    println!("hold: pid {} holds {}", std::process::id(), names.plant_output());
+    println!(
+        "hold: pid {} holds {}",
+        std::process::id(),
+        names.plant_output()
+    );
     loop {
         std::thread::sleep(Duration::from_secs(1));
     }

@@ -285,7 +285,7 @@ mod tests {
         let mut d = descriptor();
         d.period_ns = 2_000_000;
         let r = check_descriptor(&d, &EXPECTED);
-        let m = r.clone().unwrap_err();
+        let m = r.unwrap_err();
         let h = hello(&d, &EXPECTED, 1, &r);
         assert!(!h.accepts(d.run_id));
         assert_eq!(Mismatch::from_hello(&h, &d), Some(m));

@@ -8,8 +8,8 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{
-    MAX_INPUTS, MAX_OUTPUTS, MAX_SIGNALS, MAX_STATES, PLANT_NAME_LEN, SIGNAL_NAME_LEN,
-    SampleError, check_count, check_finite, check_flags, decode_name,
+    MAX_INPUTS, MAX_OUTPUTS, MAX_SIGNALS, MAX_STATES, PLANT_NAME_LEN, SIGNAL_NAME_LEN, SampleError,
+    check_count, check_finite, check_flags, decode_name,
 };
 
 /// y_k, published by the plant at the tick's deadline t_k (service
@@ -48,7 +48,8 @@ pub const OUTPUT_FLAG_SAFE_STATE: u32 = 1 << 1;
 /// [`PlantOutput::flags`]: the plant stops after this tick (a clean shutdown, not a fault).
 pub const OUTPUT_FLAG_LAST: u32 = 1 << 2;
 /// Every flag bit [`PlantOutput::flags`] defines in this protocol version.
-pub const OUTPUT_FLAGS_KNOWN: u32 = OUTPUT_FLAG_LOCKSTEP | OUTPUT_FLAG_SAFE_STATE | OUTPUT_FLAG_LAST;
+pub const OUTPUT_FLAGS_KNOWN: u32 =
+    OUTPUT_FLAG_LOCKSTEP | OUTPUT_FLAG_SAFE_STATE | OUTPUT_FLAG_LAST;
 
 impl PlantOutput {
     /// The valid outputs, `&y[..n_outputs]` (empty when `n_outputs` is out of range).
@@ -226,7 +227,7 @@ const _: () = assert!(core::mem::offset_of!(PlantDescriptor, signal_names) == 11
 const _: () = assert!(core::mem::offset_of!(PlantDescriptor, reserved) == 368);
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::encode_name;
 
@@ -325,7 +326,8 @@ mod tests {
 
     #[test]
     fn descriptor_check_rejects_inconsistent_fields() {
-        let cases: [(&str, fn(&mut PlantDescriptor)); 8] = [
+        type Case = (&'static str, fn(&mut PlantDescriptor));
+        let cases: [Case; 8] = [
             ("n_outputs", |d| d.n_outputs = 9),
             ("n_inputs", |d| d.n_inputs = 0),
             ("period_ns", |d| d.period_ns = 0),

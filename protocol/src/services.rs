@@ -280,6 +280,12 @@ pub const COMMAND_EVENT: EventSettings = EventSettings {
     event_id_max_value: 255,
 };
 
+// The sample event id must be one the event services accept.
+const _: () = assert!(
+    EVENT_SAMPLE_PUBLISHED <= PLANT_OUTPUT_EVENT.event_id_max_value
+        && EVENT_SAMPLE_PUBLISHED <= COMMAND_EVENT.event_id_max_value
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -325,6 +331,5 @@ mod tests {
             assert_eq!(s.max_publishers, 1);
             assert!(s.enable_safe_overflow);
         }
-        assert!(EVENT_SAMPLE_PUBLISHED <= PLANT_OUTPUT_EVENT.event_id_max_value);
     }
 }

@@ -75,9 +75,11 @@ impl Controller {
                 "controller.method",
                 format!(
                     "semi-implicit (frozen G) is refused for this config: with a subsystem of order > 2 the \
-                     stiffness must sit in the G·χ_{{i,m}} term, but h·ρ(J + G) = {fig:.3e} >= 1 at \
-                     h = T/substeps = {h:e} s (J is the controller Jacobian, G added back on each x̂_{{i,m}} \
-                     diagonal). Use method = \"rosenbrock\" (or \"auto\")."
+                     stiffness must sit in the G·χ_{{i,m}} term, but at a probe state one frozen-G substep of \
+                     h = T/substeps = {h:e} s amplifies by ρ(I + hDJ) = {:.4e} where the L-stable step gives \
+                     ρ((I - hJ)⁻¹) = {:.4e} (h·ρ of the Jacobian without the -G diagonal: {:.3e}). \
+                     Use method = \"rosenbrock\" (or \"auto\"), or more substeps.",
+                    fig.rho_semi, fig.rho_reference, fig.h_rho_rest
                 ),
             ));
         }

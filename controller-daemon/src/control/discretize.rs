@@ -36,10 +36,23 @@
 //! for m_i = 2 because the stiffness sits in that one term: the only large eigenvalue of the
 //! controller Jacobian is ≈ -G_i on the x̂_{i,m} diagonal (∂x̂'_{i,m}/∂x̂_{i,m} = -G_i +
 //! ∂α_{i,m-1}/∂x̂_{i,m-1}), and treating it implicitly is unconditionally stable, while everything
-//! else evolves on the plant's time scale. For m_i > 2 further stiff directions appear (second
-//! derivatives of tanh(χ/ς)), so [`stiffness_figure`] measures it: at the initial state and at probe
-//! states it takes the AD Jacobian, adds G_i back on each x̂_{i,m} diagonal and requires
-//! h·ρ(rest) < 1. `Controller::new` refuses the method otherwise.
+//! else evolves on the plant's time scale. For m_i > 2 further stiff directions can appear (second
+//! derivatives of tanh(χ/ς), of order ε̂/ς²), so [`stiffness_figure`] measures it before the method
+//! is allowed: at probe states it takes the AD Jacobian J and compares the linear amplification of
+//! one frozen-G substep, ρ(I + h D J) with D dividing each x̂_{i,m} row by 1 + h G_i, with that of
+//! the L-stable linearly-implicit step, ρ((I - h J)⁻¹). If the frozen-G step amplifies a mode that
+//! the L-stable step damps, some stiffness sits outside G·χ_{i,m} and `Controller::new` refuses the
+//! method (naming `controller.method` and giving both figures).
+//!
+//! The simpler figure "h·ρ(J with the -G_i diagonal entries removed) < 1" is reported too but is not
+//! the criterion: removing -G_i leaves the coupling x̂_{i,m-1} ⇄ x̂_{i,m} (entries 1 and
+//! G_i·∂α_{i,m-1}/∂x̂_{i,m-1}) with eigenvalues ±√(G_i·∂α/∂x̂), which the implicit x̂_{i,m} update
+//! handles (its row is divided by 1 + h G_i). Measured at T = 1 ms: Examples 1 and 2 give 0.11 and
+//! 0.10; Example 3 (m = 3, ς = 0.1) gives 160, yet the frozen-G scheme tracks it exactly like
+//! Rosenbrock (tail max error 0.043 for both), and the amplification criterion passes
+//! (ρ = 0.9995 for both steps). With ς = 0.01 in Example 3 the frozen-G scheme diverges in closed
+//! loop (unbounded at t ≈ 4.4 s) while Rosenbrock tracks to 0.025; there the amplification
+//! criterion fails (ρ(I + hDJ) up to ~5800 against ρ((I - hJ)⁻¹) <= 1.3).
 //!
 //! ## Method 2: linearly-implicit (Rosenbrock) Euler ([`Method::Rosenbrock`], spec §8.2)
 //!
@@ -436,18 +449,51 @@ fn gather_by_cycles_large(perm: &[usize], b: &mut DVector<f64>) {
     }
 }
 
-/// The stiffness check of the frozen-G scheme (see the module docs): max over probe states of
-/// h·ρ(J + Σ_i G_i e_{x̂_{i,m}} e_{x̂_{i,m}}ᵀ), where ρ is the spectral radius. The probes are the
-/// initial state with ε̂_i ∈ {ε̂_i(0), 1}, at t = 0 and y_i = y_{i,r}(0) + d ς_i for d ∈ {0, 1/2}
-/// (d = 0 is where the tanh slope is largest; d = 1/2 where its second derivative is large). Returns
-/// the figure (< 1 means the stiffness sits in G·χ_{i,m}). Allocates; call it at set-up only.
-pub fn stiffness_figure(p: &ControllerParams, h: f64) -> f64 {
+/// What the stiffness check of the frozen-G scheme measured at its worst probe state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StiffnessFigure {
+    /// ρ(I + h D J): the linear amplification of one frozen-G substep (D divides each x̂_{i,m} row
+    /// by 1 + h G_i, which is exactly what the scheme does).
+    pub rho_semi: f64,
+    /// ρ((I - h J)⁻¹): the amplification of the L-stable linearly-implicit step at the same state
+    /// (≈ that of the exact flow for the slow modes; <= 1 wherever the ODE itself is not growing).
+    pub rho_reference: f64,
+    /// h·ρ(J + Σ G_i e_{x̂_{i,m}} e_{x̂_{i,m}}ᵀ): the stiffness left once the -G_i diagonal entries are
+    /// removed. Informative only (see the module docs for why it is not the criterion).
+    pub h_rho_rest: f64,
+}
+
+impl StiffnessFigure {
+    /// The criterion: the frozen-G step amplifies no mode more than the L-stable step does (up to
+    /// 1e-3 for eigenvalue rounding): ρ_semi <= max(1, ρ_reference) + 1e-3.
+    pub fn passes(&self) -> bool {
+        self.rho_semi <= self.rho_reference.max(1.0) + 1e-3
+    }
+
+    /// ρ_semi / max(1, ρ_reference): the worse the larger; the check passes below ~1.
+    pub fn ratio(&self) -> f64 {
+        self.rho_semi / self.rho_reference.max(1.0)
+    }
+}
+
+/// The stiffness check of the frozen-G scheme (see the module docs), over the probe states: the
+/// initial state with ε̂_i ∈ {ε̂_i(0), 0.3, 1} and y_i = y_{i,r}(0) + d ς_i for d ∈ {0, 1/2, 3}, at
+/// t = 0 (d = 0 is where the tanh slope, hence G, is largest; d = 1/2 where its second derivative
+/// is large; d = 3 is outside the band). Returns the figure of the worst probe (largest
+/// [`StiffnessFigure::ratio`]). Allocates; call it at set-up only.
+pub fn stiffness_figure(p: &ControllerParams, h: f64) -> StiffnessFigure {
     let mut ws = Workspace::new(p);
     let s0 = p.initial_state();
     let n = p.subsystems.len();
-    let mut worst: f64 = 0.0;
-    for eps in [None, Some(1.0)] {
-        for d in [0.0, 0.5] {
+    let nc = p.n_state;
+    let mut worst = StiffnessFigure {
+        rho_semi: 0.0,
+        rho_reference: 0.0,
+        h_rho_rest: 0.0,
+    };
+    let mut worst_ratio = f64::NEG_INFINITY;
+    for eps in [None, Some(0.3), Some(1.0)] {
+        for d in [0.0, 0.5, 3.0] {
             let mut s = s0.clone();
             let mut y = vec![0.0; n];
             for (i, sp) in p.subsystems.iter().enumerate() {
@@ -457,12 +503,34 @@ pub fn stiffness_figure(p: &ControllerParams, h: f64) -> f64 {
                 y[i] = p.reference.outputs[i].value(0.0) + d * sp.varsigma;
             }
             jacobian(p, &mut ws, false, 0.0, &y, &s);
-            let mut m = ws.jac.clone();
+            let eye = DMatrix::<f64>::identity(nc, nc);
+            let mut rest = ws.jac.clone();
+            let mut semi = &eye + &ws.jac * h;
             for i in 0..n {
                 let idx = ws.last_xhat[i];
-                m[(idx, idx)] += ws.g[i];
+                rest[(idx, idx)] += ws.g[i];
+                let scale = 1.0 / (1.0 + h * ws.g[i]);
+                for c in 0..nc {
+                    semi[(idx, c)] = eye[(idx, c)] + h * ws.jac[(idx, c)] * scale;
+                }
             }
-            worst = worst.max(h * spectral_radius(&m));
+            let reference = (&eye - &ws.jac * h)
+                .try_inverse()
+                .map_or(f64::INFINITY, |m| spectral_radius(&m));
+            let fig = StiffnessFigure {
+                rho_semi: spectral_radius(&semi),
+                rho_reference: reference,
+                h_rho_rest: h * spectral_radius(&rest),
+            };
+            let r = if fig.ratio().is_nan() {
+                f64::INFINITY
+            } else {
+                fig.ratio()
+            };
+            if r > worst_ratio {
+                worst_ratio = r;
+                worst = fig;
+            }
         }
     }
     worst
@@ -486,13 +554,13 @@ pub(crate) fn spectral_radius(m: &DMatrix<f64>) -> f64 {
     }
 }
 
-/// The figure and the verdict for [`Method::SemiImplicit`] with some m_i > 2.
-pub(crate) fn check_semi_implicit(p: &ControllerParams, h: f64) -> Result<(), f64> {
+/// The verdict for [`Method::SemiImplicit`] with some m_i > 2 (always Ok otherwise).
+pub(crate) fn check_semi_implicit(p: &ControllerParams, h: f64) -> Result<(), StiffnessFigure> {
     if p.method != Method::SemiImplicit || p.subsystems.iter().all(|s| s.order == 2) {
         return Ok(());
     }
     let fig = stiffness_figure(p, h);
-    if fig < 1.0 { Ok(()) } else { Err(fig) }
+    if fig.passes() { Ok(()) } else { Err(fig) }
 }
 
 #[cfg(test)]
@@ -515,7 +583,9 @@ mod tests {
 
     /// A deterministic pseudo-random number in [-1, 1).
     fn rnd(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 
@@ -582,7 +652,13 @@ mod tests {
                         1e-5,
                     );
                     check(
-                        &|r| if r < nc { ws.jac[(r, c)] } else { ws.jv[(r - nc, c)] },
+                        &|r| {
+                            if r < nc {
+                                ws.jac[(r, c)]
+                            } else {
+                                ws.jv[(r - nc, c)]
+                            }
+                        },
                         &num,
                         &format!("column {c}"),
                     );
@@ -649,45 +725,5 @@ mod tests {
         assert!((spectral_radius(&m) - 2.0).abs() < 1e-12);
         let m = DMatrix::from_row_slice(3, 3, &[-5.0, 1e3, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 2.0]);
         assert!((spectral_radius(&m) - 5.0).abs() < 1e-9);
-    }
-}
-#[cfg(test)]
-mod probe_tmp {
-    use super::*;
-    #[test]
-    fn print_probe_figures() {
-        for ex in [1usize, 2, 3] {
-            let p = super::tests::example_params(ex);
-            let h = 1e-3;
-            let mut ws = Workspace::new(&p);
-            let s0 = p.initial_state();
-            let n = p.subsystems.len();
-            for eps in [None, Some(0.3), Some(1.0)] {
-                for d in [0.0, 0.5, 3.0] {
-                    let mut s = s0.clone();
-                    let mut y = vec![0.0; n];
-                    for (i, sp) in p.subsystems.iter().enumerate() {
-                        if let Some(e) = eps { s[sp.eps_off] = e; }
-                        y[i] = p.reference.outputs[i].value(0.0) + d * sp.varsigma;
-                    }
-                    jacobian(&p, &mut ws, false, 0.0, &y, &s);
-                    let nc = s.len();
-                    let mut rest = ws.jac.clone();
-                    let mut phi = DMatrix::<f64>::identity(nc, nc);
-                    for r in 0..nc { for c in 0..nc { phi[(r, c)] += h * ws.jac[(r, c)]; } }
-                    for i in 0..n {
-                        let idx = ws.last_xhat[i];
-                        rest[(idx, idx)] += ws.g[i];
-                        let sc = 1.0 / (1.0 + h * ws.g[i]);
-                        for c in 0..nc { phi[(idx, c)] = if idx == c { 1.0 } else { 0.0 } + (phi[(idx, c)] - if idx == c { 1.0 } else { 0.0 }) * sc; }
-                    }
-                    let mut m = DMatrix::<f64>::identity(nc, nc) - ws.jac.clone() * h;
-                    let ros = m.clone().try_inverse().map(|x| spectral_radius(&x)).unwrap_or(f64::NAN);
-                    m.fill(0.0);
-                    let maxre = nalgebra::linalg::Schur::try_new(ws.jac.clone(), 1e-14, 100000).map(|s| s.complex_eigenvalues().iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)).unwrap_or(f64::NAN);
-                    println!("ex{ex} eps {eps:?} d {d}: G {:?} h·ρ(rest) {:.3} ρ(Φ_semi) {:.5} ρ(Φ_ros) {:.5} max Re λ(J) {:.3}", ws.g, h * spectral_radius(&rest), spectral_radius(&phi), ros, maxre);
-                }
-            }
-        }
     }
 }

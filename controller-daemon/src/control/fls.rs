@@ -38,7 +38,7 @@ impl Fls {
     /// or mis-sized tables, non-finite centres and non-positive or non-finite widths (the error names
     /// the field `fls`; `config.rs` checks with precise field names before it gets here).
     pub fn new(n_inputs: usize, centers: Vec<f64>, widths: Vec<f64>) -> Result<Self, ConfigError> {
-        if n_inputs == 0 || centers.is_empty() || centers.len() % n_inputs != 0 {
+        if n_inputs == 0 || centers.is_empty() || !centers.len().is_multiple_of(n_inputs) {
             return Err(ConfigError::invalid(
                 "fls",
                 format!(
@@ -58,10 +58,16 @@ impl Fls {
             ));
         }
         if let Some(c) = centers.iter().find(|c| !c.is_finite()) {
-            return Err(ConfigError::invalid("fls", format!("centre {c} is not finite")));
+            return Err(ConfigError::invalid(
+                "fls",
+                format!("centre {c} is not finite"),
+            ));
         }
         if let Some(w) = widths.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
-            return Err(ConfigError::invalid("fls", format!("width {w} must be finite and > 0")));
+            return Err(ConfigError::invalid(
+                "fls",
+                format!("width {w} must be finite and > 0"),
+            ));
         }
         let n_rules = centers.len() / n_inputs;
         Ok(Fls {
@@ -121,7 +127,11 @@ impl Fls {
         }
         // A NaN input makes every e NaN and emax stays -inf; return NaN so the result is NaN (and the
         // controller reports a non-finite state) instead of a silently wrong number.
-        if emax == f64::NEG_INFINITY { f64::NAN } else { emax }
+        if emax == f64::NEG_INFINITY {
+            f64::NAN
+        } else {
+            emax
+        }
     }
 
     /// Calls `out(l, φ_l(z))` for every rule l, in order (eq. 16). Two passes over the rules; no

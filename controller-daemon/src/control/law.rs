@@ -115,10 +115,9 @@ impl<'a> Law<'a> {
     #[inline]
     pub fn own_fhat<D: Real>(&self, j: usize, w: &Vars<D>) -> D {
         match &self.sub.steps[j - 1] {
-            Some(st) => st.fls.eval(
-                |q| w.xhat[st.local[q]],
-                |l| w.theta[st.theta_local + l],
-            ),
+            Some(st) => st
+                .fls
+                .eval(|q| w.xhat[st.local[q]], |l| w.theta[st.theta_local + l]),
             None => D::zero(),
         }
     }
@@ -303,9 +302,7 @@ impl<'a> Law<'a> {
         // f̂_{i,m} = θ_{i,m}ᵀ φ_{i,m}(x̂), inputs from any subsystem (21, 69).
         let top = sp.steps[m - 1].as_ref();
         let fhat_m = match top {
-            Some(st) => st
-                .fls
-                .eval(|q| s[st.global[q]], |l| s[st.theta_global + l]),
+            Some(st) => st.fls.eval(|q| s[st.global[q]], |l| s[st.theta_global + l]),
             None => D::zero(),
         };
         let mut chi = [D::zero(); MAX_ORDER];

@@ -22,7 +22,5 @@ pub mod reference;
 pub mod scalar;
 
 pub use controller::{Controller, StepError};
-pub use discretize::stiffness_figure;
-pub use params::{
-    ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemParams,
-};
+pub use discretize::{StiffnessFigure, stiffness_figure};
+pub use params::{ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemParams};

@@ -278,15 +278,15 @@ impl ControllerParams {
                 return format!("eps_hat[{}]", i + 1);
             }
             for (jm1, st) in sp.steps.iter().enumerate() {
-                if let Some(st) = st {
-                    if (st.theta_global..st.theta_global + st.fls.n_rules()).contains(&idx) {
-                        return format!(
-                            "theta[{},{}][{}]",
-                            i + 1,
-                            jm1 + 1,
-                            idx - st.theta_global + 1
-                        );
-                    }
+                if let Some(st) = st
+                    && (st.theta_global..st.theta_global + st.fls.n_rules()).contains(&idx)
+                {
+                    return format!(
+                        "theta[{},{}][{}]",
+                        i + 1,
+                        jm1 + 1,
+                        idx - st.theta_global + 1
+                    );
                 }
             }
         }

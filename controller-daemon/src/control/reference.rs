@@ -80,8 +80,16 @@ mod tests {
         RefSignal {
             offset: 0.0,
             sines: vec![
-                Sine { amplitude: 5.0, omega: 1.0, phase: 0.0 },
-                Sine { amplitude: 2.0, omega: 0.5, phase: 0.0 },
+                Sine {
+                    amplitude: 5.0,
+                    omega: 1.0,
+                    phase: 0.0,
+                },
+                Sine {
+                    amplitude: 2.0,
+                    omega: 0.5,
+                    phase: 0.0,
+                },
             ],
         }
     }
@@ -110,8 +118,16 @@ mod tests {
         let r = RefSignal {
             offset: 1.5,
             sines: vec![
-                Sine { amplitude: 3.0, omega: 2.0, phase: std::f64::consts::FRAC_PI_2 },
-                Sine { amplitude: 1.0, omega: 1.0, phase: 0.3 },
+                Sine {
+                    amplitude: 3.0,
+                    omega: 2.0,
+                    phase: std::f64::consts::FRAC_PI_2,
+                },
+                Sine {
+                    amplitude: 1.0,
+                    omega: 1.0,
+                    phase: 0.3,
+                },
             ],
         };
         let t: f64 = 2.1;

@@ -58,13 +58,19 @@ mod tests {
 
     #[test]
     fn tanh_matches_std_and_has_finite_derivatives_far_out() {
-        for &x in &[-800.0, -400.0, -20.0, -1.0, -1e-3, 0.0, 1e-3, 0.5, 3.0, 30.0, 400.0, 800.0] {
+        for &x in &[
+            -800.0, -400.0, -20.0, -1.0, -1e-3, 0.0, 1e-3, 0.5, 3.0, 30.0, 400.0, 800.0,
+        ] {
             let d = tanh_stable(Dual64::new(x, 1.0));
             let t = f64::tanh(x);
             assert!((d.re - t).abs() <= 1e-15 * (1.0 + t.abs()), "x = {x}");
             let s = 1.0 - t * t;
             assert!(d.eps.is_finite(), "x = {x}");
-            assert!((d.eps - s).abs() <= 1e-14 * (1.0 + s.abs()), "x = {x}: {} vs {s}", d.eps);
+            assert!(
+                (d.eps - s).abs() <= 1e-14 * (1.0 + s.abs()),
+                "x = {x}: {} vs {s}",
+                d.eps
+            );
         }
     }
 }

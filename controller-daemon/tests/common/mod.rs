@@ -158,7 +158,9 @@ pub fn run_loop(params: &ControllerParams, plant: &PlantSection, o: &LoopOpts) -
         let pmax = sim.state().iter().fold(0.0f64, |a, x| a.max(x.abs()));
         s.plant_max = s.plant_max.max(pmax);
         if !(cmax <= o.bound && pmax <= o.bound) {
-            s.aborted = Some(format!("unbounded at t = {t}: controller {cmax}, plant {pmax}"));
+            s.aborted = Some(format!(
+                "unbounded at t = {t}: controller {cmax}, plant {pmax}"
+            ));
             break;
         }
     }

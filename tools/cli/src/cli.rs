@@ -1,6 +1,7 @@
 //! The command line of `fuzzloop` (clap types), as fixed in contract.md.
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use fuzzloop_rt::config::WaitStrategy;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -19,6 +20,10 @@ pub enum Command {
     /// Run the closed loop in one process (no IPC) at a fixed period; write trace.csv, report.json
     /// and plots.
     Sim(SimArgs),
+    /// Run the real-time loop: start plant-daemon and controller-daemon as child processes over
+    /// iceoryx2 shared memory, show progress, and merge their outputs into trace.csv, report.json
+    /// and plots (with a latency plot).
+    Run(RunArgs),
     /// Validate a config file strictly and print the checked parameters.
     CheckConfig(CheckConfigArgs),
 }
@@ -49,6 +54,80 @@ pub struct SimArgs {
     /// Where to write; default runs/sim-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Do not draw the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// How the controller waits for each sample (contract.md's names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum WaitArg {
+    /// Poll in a busy loop: lowest latency, one core at 100 %.
+    Spin,
+    /// Sleep until shortly before the expected sample, then spin (the default).
+    Predict,
+    /// The transport's blocking receive (an iceoryx2 event): low CPU, higher latency.
+    Blocking,
+}
+
+impl From<WaitArg> for WaitStrategy {
+    fn from(w: WaitArg) -> Self {
+        match w {
+            WaitArg::Spin => WaitStrategy::Spin,
+            WaitArg::Predict => WaitStrategy::Predict,
+            WaitArg::Blocking => WaitStrategy::Blocking,
+        }
+    }
+}
+
+/// Which plant `run` closes the loop with. Only the simulated plant (plant-daemon) exists so far;
+/// an external plant (issue 5) will be another value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum PlantArg {
+    /// plant-daemon: the config's simulated plant.
+    #[default]
+    Sim,
+}
+
+/// Which transport the daemons use. Only iceoryx2 shared memory exists so far; UDP and Unix
+/// datagrams (issue 4) will be other values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum TransportArg {
+    /// iceoryx2 zero-copy shared memory.
+    #[default]
+    Iceoryx2,
+}
+
+/// `fuzzloop run`.
+#[derive(Debug, Clone, Args, Default)]
+pub struct RunArgs {
+    /// The config.
+    #[command(flatten)]
+    pub choice: ConfigChoice,
+    /// How long to run, with a unit (`20s`); default: the config's run.duration.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub duration: Option<Duration>,
+    /// The control period T, with a unit (`1ms`, `100us`); default: the config's run.period.
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    pub period: Option<Duration>,
+    /// Where to write; default runs/run-<UTC timestamp>/ (runs/lockstep-... with --lockstep).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Lockstep: no clock, the plant waits for every command (deterministic; equals `sim`).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// How the controller waits for each sample; default: the config's loop.wait (predict).
+    #[arg(long, value_enum, value_name = "WAIT")]
+    pub wait: Option<WaitArg>,
+    /// The loop name the daemons meet on (service names derive from it); default: loop.name.
+    #[arg(long, value_name = "NAME")]
+    pub loop_name: Option<String>,
+    /// The plant: `sim` (plant-daemon). Issue 5 adds an external plant.
+    #[arg(long, value_enum, default_value_t = PlantArg::Sim)]
+    pub plant: PlantArg,
+    /// The transport: `iceoryx2`. Issue 4 adds UDP and Unix datagrams.
+    #[arg(long, value_enum, default_value_t = TransportArg::Iceoryx2)]
+    pub transport: TransportArg,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -95,6 +174,26 @@ mod tests {
         assert_eq!(a.duration, Some(Duration::from_secs(5)));
         let cli = Cli::try_parse_from(["fuzzloop", "check-config", "f.toml"]).unwrap();
         assert!(matches!(cli.command, Command::CheckConfig(_)));
+        let cli = Cli::try_parse_from([
+            "fuzzloop",
+            "run",
+            "--lockstep",
+            "--wait",
+            "blocking",
+            "--loop-name",
+            "t-1",
+        ])
+        .unwrap();
+        let Command::Run(r) = cli.command else {
+            panic!("not run")
+        };
+        assert!(r.lockstep);
+        assert_eq!(r.wait.map(WaitStrategy::from), Some(WaitStrategy::Blocking));
+        assert_eq!(r.loop_name.as_deref(), Some("t-1"));
+        assert_eq!((r.plant, r.transport), (PlantArg::Sim, TransportArg::Iceoryx2));
+        assert_eq!((r.choice.example, r.duration, r.period), (None, None, None));
+        let cli = Cli::try_parse_from(["fuzzloop", "check-config", "f.toml"]).unwrap();
+        assert!(matches!(cli.command, Command::CheckConfig(_)));
     }
 
     #[test]
@@ -106,5 +205,9 @@ mod tests {
         assert!(
             Cli::try_parse_from(["fuzzloop", "sim", "--example", "1", "--config", "f"]).is_err()
         );
+        let e = Cli::try_parse_from(["fuzzloop", "run", "--duration", "20"]).unwrap_err();
+        assert!(e.to_string().contains("ns, us, ms, s, m"), "{e}");
+        assert!(Cli::try_parse_from(["fuzzloop", "run", "--wait", "sleep"]).is_err());
+        assert!(Cli::try_parse_from(["fuzzloop", "run", "--transport", "udp"]).is_err());
     }
 }

@@ -61,10 +61,19 @@ pub struct Report {
     pub overruns: Option<u64>,
     /// Run only: the real-time settings in force.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rt: Option<RtSettings>,
+    pub rt: Option<RtReport>,
     /// Run only: faults, one entry per kind.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<Vec<Fault>>,
+    /// Run only (an addition to contract.md): the loop name the daemons met on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loop_name: Option<String>,
+    /// Run only (an addition): the controller's wait strategy (`predict`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wait: Option<String>,
+    /// Run only (an addition): each daemon's exit, CPU time and rejections.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub daemons: Option<Daemons>,
 }
 
 /// Tracking error of one output over the window.
@@ -105,51 +114,94 @@ pub struct Aborted {
     pub t_s: f64,
 }
 
-/// Latency percentiles in integer nanoseconds (`P` in contract.md).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct Percentiles {
-    /// Median.
-    pub p50: u64,
-    /// 90th percentile.
-    pub p90: u64,
-    /// 99th percentile.
-    pub p99: u64,
-    /// 99.9th percentile.
-    pub p999: u64,
-    /// 99.99th percentile.
-    pub p9999: u64,
-    /// Maximum.
-    pub max: u64,
-    /// Number of samples.
-    pub count: u64,
-}
+/// Latency percentiles in integer nanoseconds (`P` in contract.md): the loop machinery's own type,
+/// so that the daemons' summaries and this report agree field for field.
+pub use fuzzloop_rt::latency::Percentiles;
 
-/// The latencies of a two-process run.
+/// The `rt` object: the cores and the RT settings granted (and refused), merged over both daemons.
+pub use fuzzloop_rt::affinity::RtReport;
+
+/// The CPU time of a process (`{"user", "system"}` seconds).
+pub use fuzzloop_rt::process::CpuTimes;
+
+/// The latencies of a two-process run, per phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct Latencies {
-    /// Wake-up lateness after the deadline.
+    /// Wake-up lateness after the deadline (plant).
     pub wake: Percentiles,
-    /// Plant to controller, one way.
+    /// Plant to controller, one way: plant publish → controller receive.
     pub y_oneway: Percentiles,
     /// The controller's step.
     pub compute: Percentiles,
-    /// Controller to plant, one way.
+    /// Controller to plant, one way: controller publish → plant receive.
     pub v_oneway: Percentiles,
     /// From the deadline t_k until the plant holds the command that answers sample k.
     pub control_delay: Percentiles,
 }
 
-/// The real-time settings of a run.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct RtSettings {
-    /// The cores the daemons were pinned to.
-    pub cores: Vec<usize>,
-    /// The SCHED_FIFO priority, or `None` for the normal scheduler.
-    pub fifo_priority: Option<i32>,
-    /// Whether mlockall was in force.
-    pub mlockall: bool,
-    /// Settings the OS refused.
-    pub refused: Vec<String>,
+impl Latencies {
+    /// The phases as (name, percentiles), in contract.md's order.
+    pub fn phases(&self) -> [(&'static str, &Percentiles); 5] {
+        [
+            ("wake", &self.wake),
+            ("y_oneway", &self.y_oneway),
+            ("compute", &self.compute),
+            ("v_oneway", &self.v_oneway),
+            ("control_delay", &self.control_delay),
+        ]
+    }
+
+    /// Takes each phase from `by_name` (missing phases stay empty, count 0).
+    pub fn from_map(by_name: &std::collections::BTreeMap<String, Percentiles>) -> Self {
+        let get = |k: &str| by_name.get(k).copied().unwrap_or_default();
+        Latencies {
+            wake: get("wake"),
+            y_oneway: get("y_oneway"),
+            compute: get("compute"),
+            v_oneway: get("v_oneway"),
+            control_delay: get("control_delay"),
+        }
+    }
+}
+
+/// What `fuzzloop run` knows about one of its daemons (an addition to contract.md's fields, under
+/// `daemons.plant` and `daemons.controller`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct DaemonReport {
+    /// How the process ended, as the parent saw it: `exit status 0`, `killed by signal 9
+    /// (SIGKILL)`, or `not started`.
+    pub exit: String,
+    /// The exit code, when it exited (not when a signal killed it).
+    pub exit_code: Option<i32>,
+    /// The process id it ran as.
+    pub pid: Option<u32>,
+    /// CPU time of the process: the daemon's own figure (getrusage at the end of its loop), or,
+    /// when it wrote none, what the parent's `wait4` reported.
+    pub cpu_s: CpuTimes,
+    /// `cpu_s` over the daemon's wall time, in % of one core.
+    pub cpu_pct: Option<f64>,
+    /// The daemon's wall time (handshake to end of loop; the process lifetime if it wrote no
+    /// summary), in seconds.
+    pub wall_s: Option<f64>,
+    /// Its rows in plant.csv / controller.csv.
+    pub ticks: u64,
+    /// Samples or commands it rejected, by reason.
+    pub rejected: std::collections::BTreeMap<String, u64>,
+    /// Its own `aborted`, if it stopped early.
+    pub aborted: Option<Aborted>,
+    /// The files it wrote that the merge read (`plant.csv`, ...); a missing one is not listed.
+    pub files: Vec<String>,
+    /// Its stderr, captured (`plant.log`).
+    pub log: String,
+}
+
+/// The two daemons of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Daemons {
+    /// `plant-daemon`.
+    pub plant: DaemonReport,
+    /// `controller-daemon`.
+    pub controller: DaemonReport,
 }
 
 /// One kind of fault, aggregated.
@@ -287,6 +339,9 @@ impl Report {
             overruns: None,
             rt: None,
             faults: None,
+            loop_name: None,
+            wait: None,
+            daemons: None,
         }
     }
 

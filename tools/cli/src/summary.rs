@@ -157,6 +157,9 @@ mod tests {
             overruns: None,
             rt: None,
             faults: None,
+            loop_name: None,
+            wait: None,
+            daemons: None,
         };
         let mut out = Vec::new();
         write_summary(&mut out, &r).unwrap();

@@ -228,9 +228,15 @@ fn listener(
     svc: &event::PortFactory<Svc>,
     name: &ServiceName,
 ) -> Result<Listener<Svc>, TransportError> {
-    svc.listener_builder()
-        .create()
-        .map_err(|e| setup(format!("listener on {}", name.as_str()), e.to_string()))
+    svc.listener_builder().create().map_err(|e| {
+        setup(
+            format!("listener on {}", name.as_str()),
+            format!(
+                "{e} (iceoryx2 keeps its event sockets under its root path, and a Unix socket \
+                 path has at most 108 bytes: a long {ENV_ROOT} or loop name can exceed it)"
+            ),
+        )
+    })
 }
 
 /// Loans a slot, writes `value` into it and sends it (the zero-copy path).

@@ -33,6 +33,9 @@ use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, 
 use fuzzloop_rt::clock::Clock;
 
 pub mod iox;
+pub mod socket;
+pub mod udp;
+pub mod uds;
 pub mod wait;
 
 pub use wait::{Received, WaitPlan};

@@ -1,0 +1,845 @@
+//! `fuzzloop run`'s merge: the two daemons' files in the run directory become one `trace.csv` and
+//! one `report.json`, in the same shape `sim` writes.
+//!
+//! Inputs (the file contract with the daemons):
+//!
+//! | file | written by | what the merge takes |
+//! |---|---|---|
+//! | `plant.csv` `seq,t,y1..,x11..,v1..,u1..,late` | plant | t, y, x at t_k; v the command the plant *applied*; u = DZ(v) |
+//! | `controller.csv` `seq,t,yr1..,y1..,xh11..,v1..` | controller | y_r and x̂ of the sample with the same `seq` |
+//! | `plant.hlog`, `controller.hlog` | both | the latency phases, merged per tag |
+//! | `plant.json`, `controller.json` | both | late commands, overruns, rt, faults, aborted, CPU |
+//!
+//! **The trace.** One row per `plant.csv` row (tick k, skipped ticks included), in the sim's
+//! columns (`t, yr.., y.., x.., xh.., v.., u..`). x̂ comes from the controller's row with the same
+//! `seq`; where there is none (a tick the plant skipped, or after the controller died) the last
+//! x̂ the controller had is held, and y_r is computed from the config's reference — both counted
+//! in [`MergedTrace`]. When the plant wrote no `plant.csv` (it died), the trace is the
+//! controller's rows, without the `x..` and `u..` columns (there is no true state to show) and
+//! with v as the controller computed it.
+//!
+//! **Missing files** are not an error: a daemon that was killed writes nothing. The merge uses
+//! what there is, lists what was missing in [`DaemonOutput::problems`], and falls back to the
+//! daemons' last status lines for late commands and overruns.
+
+use crate::report::{
+    Aborted, CpuTimes, DaemonReport, Daemons, Fault, Latencies, Percentiles, Report, RtReport,
+    RunInfo,
+};
+use crate::supervise::{ChildEnd, Supervision};
+use crate::trace::{Trace, TraceLayout};
+use fuzzloop_rt::latency::{IntervalLog, merge_percentiles, read_interval_log_file};
+use serde::Deserialize;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// Reasons a daemon stops early that say nothing about the loop's states: the peer or the
+/// handshake (`<code>: <text>`, PROTOCOL.md). Any other reason of a daemon (`plant state x11 is
+/// not finite`) makes the run not `bounded`.
+pub const PEER_REASONS: [&str; 4] = [
+    "protocol_mismatch",
+    "plant_timeout",
+    "plant_gone",
+    "controller_gone",
+];
+
+/// The fields of `plant.json` / `controller.json` the merge uses (anything missing reads as its
+/// default, so that an older or partial summary still merges).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default)]
+pub struct DaemonSummary {
+    /// The plant's run id.
+    pub run_id: u64,
+    /// `run` or `lockstep`.
+    pub mode: String,
+    /// Rows written.
+    pub ticks: u64,
+    /// T in seconds.
+    pub period_s: f64,
+    /// Late commands (the plant's count is the authority).
+    pub late_commands: u64,
+    /// Overruns (the plant's count is the authority).
+    pub overruns: u64,
+    /// Rejected samples or commands, by reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// The daemon's own latency summary.
+    pub latency_ns: BTreeMap<String, Percentiles>,
+    /// RT settings.
+    pub rt: Option<RtReport>,
+    /// CPU time (getrusage at the end of the loop).
+    pub cpu_s: Option<CpuTimes>,
+    /// Wall time, handshake to end of loop.
+    pub wall_s: Option<f64>,
+    /// CPU over the loop's wall time, %.
+    pub cpu_pct: Option<f64>,
+    /// Aggregated faults.
+    pub faults: Vec<serde_json::Value>,
+    /// Set when it stopped early.
+    pub aborted: Option<Aborted>,
+    /// The controller's method.
+    pub method: Option<String>,
+}
+
+/// What one daemon left in the run directory.
+#[derive(Debug, Clone, Default)]
+pub struct DaemonOutput {
+    /// `plant` or `controller`.
+    pub role: String,
+    /// `<role>.json`, if it was there and parsed.
+    pub summary: Option<DaemonSummary>,
+    /// `<role>.csv`, if it was there and parsed.
+    pub csv: Option<Trace>,
+    /// `<role>.hlog`, if it was there and parsed.
+    pub hlog: Option<IntervalLog>,
+    /// The files that were read.
+    pub files: Vec<String>,
+    /// What was missing or could not be read.
+    pub problems: Vec<String>,
+}
+
+/// Reads `<role>.json`, `<role>.csv` and `<role>.hlog` from `dir`.
+pub fn read_daemon(dir: &Path, role: &str) -> DaemonOutput {
+    let mut out = DaemonOutput {
+        role: role.to_string(),
+        ..Default::default()
+    };
+    let json = dir.join(format!("{role}.json"));
+    match std::fs::read_to_string(&json) {
+        Ok(text) => match serde_json::from_str::<DaemonSummary>(&text) {
+            Ok(s) => {
+                out.summary = Some(s);
+                out.files.push(format!("{role}.json"));
+            }
+            Err(e) => out.problems.push(format!("{}: {e}", json.display())),
+        },
+        Err(e) => out.problems.push(format!("{}: {e}", json.display())),
+    }
+    let csv = dir.join(format!("{role}.csv"));
+    if csv.exists() {
+        match Trace::read_csv_file(&csv) {
+            Ok(t) => {
+                out.csv = Some(t);
+                out.files.push(format!("{role}.csv"));
+            }
+            Err(e) => out.problems.push(e.to_string()),
+        }
+    } else {
+        out.problems.push(format!("{}: missing", csv.display()));
+    }
+    let hlog = dir.join(format!("{role}.hlog"));
+    if hlog.exists() {
+        match read_interval_log_file(&hlog) {
+            Ok(l) => {
+                out.hlog = Some(l);
+                out.files.push(format!("{role}.hlog"));
+            }
+            Err(e) => out.problems.push(format!("{}: {e}", hlog.display())),
+        }
+    } else {
+        out.problems.push(format!("{}: missing", hlog.display()));
+    }
+    out
+}
+
+/// Why the daemons' files cannot be merged.
+#[derive(Debug, thiserror::Error)]
+pub enum MergeError {
+    /// A CSV lacks a column the merge needs.
+    #[error("{file} has no column `{column}`")]
+    Column {
+        /// `plant.csv` or `controller.csv`.
+        file: String,
+        /// The column.
+        column: String,
+    },
+}
+
+/// The merged trace.
+#[derive(Debug, Clone)]
+pub struct MergedTrace {
+    /// Its layout (`true_state` false when the plant left no `plant.csv`).
+    pub layout: TraceLayout,
+    /// One row per tick.
+    pub trace: Trace,
+    /// Rows without a controller row of the same `seq`: x̂ held from the previous one (NaN
+    /// before the first), y_r computed from the reference.
+    pub rows_without_controller: u64,
+}
+
+fn columns(t: &Trace, file: &str, names: &[String]) -> Result<Vec<usize>, MergeError> {
+    names
+        .iter()
+        .map(|n| {
+            t.column_index(n).ok_or_else(|| MergeError::Column {
+                file: file.to_string(),
+                column: n.clone(),
+            })
+        })
+        .collect()
+}
+
+fn numbered(prefix: &str, n: usize) -> Vec<String> {
+    (1..=n).map(|i| format!("{prefix}{i}")).collect()
+}
+
+/// Merges `plant.csv` and `controller.csv` into the sim's trace columns (see the module docs).
+/// `orders` are the subsystem orders; `reference(t, yr)` is the config's y_r(t).
+pub fn merge_trace(
+    orders: &[usize],
+    plant: Option<&Trace>,
+    controller: Option<&Trace>,
+    reference: &mut dyn FnMut(f64, &mut [f64]),
+) -> Result<MergedTrace, MergeError> {
+    let n = orders.len();
+    let layout = TraceLayout::new(orders, plant.is_some());
+    let suffixes = layout.state_suffixes();
+    let xh_names: Vec<String> = suffixes.iter().map(|s| format!("xh{s}")).collect();
+    let ctl = match controller {
+        Some(c) => {
+            let f = "controller.csv";
+            Some((
+                c,
+                columns(c, f, &["seq".into(), "t".into()])?,
+                columns(c, f, &numbered("yr", n))?,
+                columns(c, f, &numbered("y", n))?,
+                columns(c, f, &xh_names)?,
+                columns(c, f, &numbered("v", n))?,
+            ))
+        }
+        None => None,
+    };
+    let mut row = vec![0.0; layout.width()];
+    let mut yr = vec![0.0; n];
+    let mut missing = 0u64;
+    let Some(p) = plant else {
+        // No plant.csv: the controller's rows, without true state.
+        let rows = controller.map_or(0, |c| c.len());
+        let mut trace = Trace::with_layout(&layout, rows);
+        if let Some((c, st, cyr, cy, cxh, cv)) = &ctl {
+            for r in c.rows() {
+                row[layout.t()] = r[st[1]];
+                for i in 0..n {
+                    row[layout.yr(i)] = r[cyr[i]];
+                    row[layout.y(i)] = r[cy[i]];
+                    row[layout.v(i)] = r[cv[i]];
+                }
+                for (k, &c) in cxh.iter().enumerate() {
+                    row[layout.xh(k)] = r[c];
+                }
+                trace.push(&row);
+            }
+        }
+        return Ok(MergedTrace {
+            layout,
+            trace,
+            rows_without_controller: 0,
+        });
+    };
+    let f = "plant.csv";
+    let pst = columns(p, f, &["seq".into(), "t".into()])?;
+    let py = columns(p, f, &numbered("y", n))?;
+    let x_names: Vec<String> = suffixes.iter().map(|s| format!("x{s}")).collect();
+    let px = columns(p, f, &x_names)?;
+    let pv = columns(p, f, &numbered("v", n))?;
+    let pu = columns(p, f, &numbered("u", n))?;
+    let by_seq: HashMap<u64, usize> = match &ctl {
+        Some((c, st, ..)) => c
+            .rows()
+            .enumerate()
+            .map(|(k, r)| (r[st[0]] as u64, k))
+            .collect(),
+        None => HashMap::new(),
+    };
+    let mut xh = vec![f64::NAN; suffixes.len()];
+    let mut trace = Trace::with_layout(&layout, p.len());
+    for r in p.rows() {
+        let seq = r[pst[0]] as u64;
+        let t = r[pst[1]];
+        row[layout.t()] = t;
+        let c_row = ctl
+            .as_ref()
+            .and_then(|(c, ..)| by_seq.get(&seq).map(|&k| c.row(k)));
+        match (c_row, &ctl) {
+            (Some(cr), Some((_, _, cyr, _, cxh, _))) => {
+                for i in 0..n {
+                    yr[i] = cr[cyr[i]];
+                }
+                for (k, &c) in cxh.iter().enumerate() {
+                    xh[k] = cr[c];
+                }
+            }
+            _ => {
+                missing += 1;
+                reference(t, &mut yr);
+            }
+        }
+        for i in 0..n {
+            row[layout.yr(i)] = yr[i];
+            row[layout.y(i)] = r[py[i]];
+            row[layout.v(i)] = r[pv[i]];
+            if let Some(c) = layout.u(i) {
+                row[c] = r[pu[i]];
+            }
+        }
+        for (k, &c) in px.iter().enumerate() {
+            if let Some(col) = layout.x(k) {
+                row[col] = r[c];
+            }
+            row[layout.xh(k)] = xh[k];
+        }
+        trace.push(&row);
+    }
+    Ok(MergedTrace {
+        layout,
+        trace,
+        rows_without_controller: missing,
+    })
+}
+
+/// Sums `faults` of several daemons per kind: counts added, the earliest first tick kept (with its
+/// time), the largest `ticks_to_safe`, the details joined. Entries that do not parse as a fault are
+/// skipped.
+pub fn aggregate_faults<'a>(
+    lists: impl IntoIterator<Item = (&'a str, &'a [serde_json::Value])>,
+) -> Vec<Fault> {
+    let mut by_kind: BTreeMap<String, Fault> = BTreeMap::new();
+    for (who, list) in lists {
+        for v in list {
+            let Ok(f) = serde_json::from_value::<Fault>(v.clone()) else {
+                continue;
+            };
+            let detail = if f.detail.is_empty() {
+                String::new()
+            } else {
+                format!("{who}: {}", f.detail)
+            };
+            match by_kind.get_mut(&f.kind) {
+                None => {
+                    by_kind.insert(f.kind.clone(), Fault { detail, ..f });
+                }
+                Some(a) => {
+                    a.count += f.count;
+                    if f.first_tick < a.first_tick {
+                        a.first_tick = f.first_tick;
+                        a.first_t_s = f.first_t_s;
+                    }
+                    a.ticks_to_safe = match (a.ticks_to_safe, f.ticks_to_safe) {
+                        (Some(x), Some(y)) => Some(x.max(y)),
+                        (x, y) => x.or(y),
+                    };
+                    if !detail.is_empty() {
+                        if !a.detail.is_empty() {
+                            a.detail.push_str("; ");
+                        }
+                        a.detail.push_str(&detail);
+                    }
+                }
+            }
+        }
+    }
+    by_kind.into_values().collect()
+}
+
+/// Where the run's `aborted` came from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AbortSource {
+    /// A daemon died (killed by a signal `run` did not send, or a failure exit).
+    Died(String),
+    /// `run` got SIGINT/SIGTERM and stopped the daemons.
+    Interrupted,
+    /// A daemon was still running at the deadline.
+    Timeout(String),
+    /// A daemon stopped early on its own and said why.
+    Daemon(String),
+}
+
+/// The run's `aborted` and its source, or `None` for a run that finished. In order: a death, an
+/// interruption, a daemon's own reason (the plant's first), a timeout.
+pub fn run_aborted(
+    sup: &Supervision,
+    plant: &DaemonOutput,
+    controller: &DaemonOutput,
+    merged: &MergedTrace,
+    period_s: f64,
+) -> Option<(Aborted, AbortSource)> {
+    let end_t = |t: &Trace| t.rows().last().map_or(0.0, |r| r[0] + period_s);
+    let reached = end_t(&merged.trace);
+    if let Some(role) = sup.first_death {
+        let end = sup.end(role)?;
+        let mut reason = format!("{role} died: {}", end.exit.describe());
+        if let Some(l) = &end.last_stderr
+            && end.exit.code().is_some()
+        {
+            reason += &format!(" ({l})");
+        }
+        let t_s = if role == "plant" {
+            // The last sample the controller got, plus a period; else the plant's last status.
+            controller
+                .csv
+                .as_ref()
+                .filter(|c| !c.is_empty())
+                .map(end_t)
+                .or(end.last_status.as_ref().map(|s| s.t_s))
+                .unwrap_or(0.0)
+        } else {
+            // The first tick of the trailing run of late commands in plant.csv.
+            plant
+                .csv
+                .as_ref()
+                .and_then(|p| died_controller_t(p, period_s))
+                .or(end.reaped_at_t_s)
+                .unwrap_or(0.0)
+        };
+        return Some((Aborted { reason, t_s }, AbortSource::Died(role.to_string())));
+    }
+    if let Some(sig) = sup.interrupted {
+        return Some((
+            Aborted {
+                reason: format!(
+                    "interrupted: fuzzloop run got {} and stopped both daemons",
+                    crate::supervise::signal_name(sig)
+                ),
+                t_s: reached,
+            },
+            AbortSource::Interrupted,
+        ));
+    }
+    for d in [plant, controller] {
+        if let Some(a) = d.summary.as_ref().and_then(|s| s.aborted.clone()) {
+            return Some((
+                Aborted {
+                    reason: format!("{}: {}", d.role, a.reason),
+                    t_s: a.t_s,
+                },
+                AbortSource::Daemon(a.reason),
+            ));
+        }
+    }
+    if let Some(e) = sup.ends.iter().find(|e| e.timed_out) {
+        return Some((
+            Aborted {
+                reason: format!(
+                    "{} timed out: still running at the planned end plus grace, stopped with SIGTERM ({})",
+                    e.role,
+                    e.exit.describe()
+                ),
+                t_s: reached,
+            },
+            AbortSource::Timeout(e.role.to_string()),
+        ));
+    }
+    None
+}
+
+/// The time of the first tick of the trailing run of late commands (`late` = 1) in plant.csv, or
+/// the end of the trace if the last row is on time.
+fn died_controller_t(plant: &Trace, period_s: f64) -> Option<f64> {
+    let late = plant.column_index("late")?;
+    let t = plant.column_index("t")?;
+    let mut first_late = None;
+    for r in plant.rows() {
+        if r[late] != 0.0 {
+            first_late.get_or_insert(r[t]);
+        } else {
+            first_late = None;
+        }
+    }
+    first_late.or_else(|| plant.rows().last().map(|r| r[t] + period_s))
+}
+
+/// Whether every true state, estimate and command in the trace is finite and within ±`bound`.
+pub fn trace_within_bound(m: &MergedTrace, bound: f64) -> bool {
+    let l = &m.layout;
+    let mut cols: Vec<usize> = (0..l.n_states())
+        .flat_map(|k| l.x(k).into_iter().chain(std::iter::once(l.xh(k))))
+        .collect();
+    cols.extend((0..l.n()).map(|i| l.v(i)));
+    m.trace.rows().all(|r| {
+        cols.iter().all(|&c| {
+            let v = r[c];
+            // A held x̂ before the controller's first row is NaN: no estimate, not unbounded.
+            v.is_nan() && c >= l.xh(0) && c < l.v(0) || v.is_finite() && v.abs() <= bound
+        })
+    })
+}
+
+/// One daemon's entry in `daemons`.
+fn daemon_report(d: &DaemonOutput, end: Option<&ChildEnd>) -> DaemonReport {
+    let s = d.summary.clone().unwrap_or_default();
+    let wall_s = s.wall_s.or(end.map(|e| e.lifetime_s));
+    let cpu_s = s.cpu_s.or(end.map(|e| e.cpu)).unwrap_or_default();
+    let cpu_pct = s.cpu_pct.or_else(|| {
+        wall_s
+            .filter(|w| *w > 0.0)
+            .map(|w| 100.0 * cpu_s.total() / w)
+    });
+    DaemonReport {
+        exit: end.map_or("not started".into(), |e| e.exit.describe()),
+        exit_code: end.and_then(|e| e.exit.code()),
+        pid: end.map(|e| e.pid),
+        cpu_s,
+        cpu_pct,
+        wall_s,
+        ticks: d.csv.as_ref().map_or(s.ticks, |c| c.len() as u64),
+        rejected: s.rejected,
+        aborted: s.aborted,
+        files: d.files.clone(),
+        log: format!("{}.log", d.role),
+    }
+}
+
+/// Fills the run fields of `report` (built by [`Report::from_trace`] with the run's `aborted`)
+/// from the daemons' outputs and the supervision.
+pub fn fill_run_fields(
+    report: &mut Report,
+    plant: &DaemonOutput,
+    controller: &DaemonOutput,
+    sup: &Supervision,
+) {
+    // Latency: the two interval logs merged per phase; a phase missing from both logs falls back
+    // to the daemons' own summaries.
+    let logs: Vec<IntervalLog> = [plant, controller]
+        .iter()
+        .filter_map(|d| d.hlog.clone())
+        .collect();
+    let mut by_phase = merge_percentiles(&logs).unwrap_or_default();
+    for d in [plant, controller] {
+        if let Some(s) = &d.summary {
+            for (k, p) in &s.latency_ns {
+                by_phase.entry(k.clone()).or_insert(*p);
+            }
+        }
+    }
+    report.latency_ns = Some(Latencies::from_map(&by_phase));
+
+    let plant_status = sup.end("plant").and_then(|e| e.last_status.as_ref());
+    let (late, overruns) = match &plant.summary {
+        Some(s) => (s.late_commands, s.overruns),
+        None => plant_status.map_or((0, 0), |s| (s.late_commands, s.overruns)),
+    };
+    report.late_commands = Some(late);
+    report.overruns = Some(overruns);
+
+    let rt = |d: &DaemonOutput| {
+        d.summary
+            .as_ref()
+            .and_then(|s| s.rt.clone())
+            .map(|r| r.labelled(&d.role))
+    };
+    report.rt = Some(match (rt(plant), rt(controller)) {
+        (Some(p), Some(c)) => p.merge(&c),
+        (Some(x), None) | (None, Some(x)) => x,
+        (None, None) => RtReport::default(),
+    });
+
+    let empty = Vec::new();
+    let mut faults = aggregate_faults([
+        (
+            "plant",
+            plant.summary.as_ref().map_or(&empty, |s| &s.faults).as_slice(),
+        ),
+        (
+            "controller",
+            controller
+                .summary
+                .as_ref()
+                .map_or(&empty, |s| &s.faults)
+                .as_slice(),
+        ),
+    ]);
+    let died: Vec<&ChildEnd> = sup.ends.iter().filter(|e| e.died()).collect();
+    if let Some(first) = died.first() {
+        let t_s = report.aborted.as_ref().map_or(0.0, |a| a.t_s);
+        faults.push(Fault {
+            kind: "daemon_died".into(),
+            count: died.len() as u64,
+            first_tick: (t_s / report.period_s).round() as u64,
+            first_t_s: t_s,
+            ticks_to_safe: None,
+            detail: died
+                .iter()
+                .map(|e| format!("{} (pid {}) {}", e.name, e.pid, e.exit.describe()))
+                .chain(std::iter::once(format!("first: {}", first.role)))
+                .collect::<Vec<_>>()
+                .join("; "),
+        });
+    }
+    report.faults = Some(faults);
+    report.daemons = Some(Daemons {
+        plant: daemon_report(plant, sup.end("plant")),
+        controller: daemon_report(controller, sup.end("controller")),
+    });
+}
+
+/// The whole merge: trace, report with every run field, and the source of `aborted`.
+pub struct Merged {
+    /// The trace.
+    pub trace: MergedTrace,
+    /// The report.
+    pub report: Report,
+    /// Where `aborted` came from.
+    pub abort_source: Option<AbortSource>,
+}
+
+/// Merges the daemons' outputs (already read) into the trace and the report.
+pub fn merge(
+    info: &RunInfo,
+    plant: &DaemonOutput,
+    controller: &DaemonOutput,
+    sup: &Supervision,
+    reference: &mut dyn FnMut(f64, &mut [f64]),
+    orders: &[usize],
+) -> Result<Merged, MergeError> {
+    let trace = merge_trace(orders, plant.csv.as_ref(), controller.csv.as_ref(), reference)?;
+    let aborted = run_aborted(sup, plant, controller, &trace, info.period_s);
+    let (aborted, source) = match aborted {
+        Some((a, s)) => (Some(a), Some(s)),
+        None => (None, None),
+    };
+    let mut report = Report::from_trace(info, &trace.layout, &trace.trace, aborted);
+    let state_abort = matches!(&source, Some(AbortSource::Daemon(r))
+        if !PEER_REASONS.iter().any(|p| r.starts_with(&format!("{p}:"))));
+    report.bounded = !state_abort && trace_within_bound(&trace, info.bound);
+    fill_run_fields(&mut report, plant, controller, sup);
+    Ok(Merged {
+        trace,
+        report,
+        abort_source: source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::supervise::{ExitKind, StatusLine};
+
+    fn csv(text: &str) -> Trace {
+        Trace::read_csv(text.as_bytes(), "mem").unwrap()
+    }
+
+    fn plant_csv() -> Trace {
+        csv("seq,t,y1,x11,x12,v1,u1,late\n\
+             0,0,0.5,0.5,0,1,0.5,0\n\
+             1,0.001,0.6,0.6,0.1,2,1.5,0\n\
+             2,0.002,0.7,0.7,0.2,2,1.5,1\n\
+             3,0.003,0.8,0.8,0.3,3,2.5,0\n")
+    }
+
+    fn controller_csv() -> Trace {
+        // seq 2 is missing (the plant skipped it); seq 1's command was what the plant held.
+        csv("seq,t,yr1,y1,xh11,xh12,v1\n\
+             0,0,0,0.5,0,0,1\n\
+             1,0.001,0.01,0.6,0.4,0.05,2\n\
+             3,0.003,0.03,0.8,0.7,0.25,3\n")
+    }
+
+    fn end(role: &'static str, exit: ExitKind) -> ChildEnd {
+        ChildEnd {
+            role,
+            name: format!("{role}-daemon"),
+            pid: 42,
+            exit,
+            cpu: CpuTimes {
+                user: 0.5,
+                system: 0.1,
+            },
+            lifetime_s: 2.0,
+            signalled_by_us: None,
+            timed_out: false,
+            last_status: Some(StatusLine {
+                tick: 3,
+                t_s: 0.003,
+                p99_ns: BTreeMap::new(),
+                late_commands: 7,
+                overruns: 1,
+            }),
+            last_stderr: None,
+            reaped_at_t_s: Some(0.003),
+        }
+    }
+
+    fn sup(plant: ExitKind, controller: ExitKind) -> Supervision {
+        let ends = vec![end("controller", controller), end("plant", plant)];
+        let first_death = ends.iter().find(|e| e.died()).map(|e| e.role);
+        Supervision {
+            ends,
+            first_death,
+            interrupted: None,
+            wall_s: 2.0,
+        }
+    }
+
+    #[test]
+    fn the_trace_takes_each_value_from_its_owner() {
+        let mut calls = 0;
+        let m = merge_trace(
+            &[2],
+            Some(&plant_csv()),
+            Some(&controller_csv()),
+            &mut |t, yr| {
+                calls += 1;
+                yr[0] = 10.0 * t;
+            },
+        )
+        .unwrap();
+        assert_eq!(
+            m.trace.columns(),
+            ["t", "yr1", "y1", "x11", "x12", "xh11", "xh12", "v1", "u1"]
+        );
+        assert_eq!(m.trace.len(), 4);
+        assert_eq!(m.trace.row(1), [0.001, 0.01, 0.6, 0.6, 0.1, 0.4, 0.05, 2.0, 1.5]);
+        // seq 2: y_r from the reference, x̂ held from seq 1, v and u as the plant applied them.
+        assert_eq!(m.trace.row(2), [0.002, 0.02, 0.7, 0.7, 0.2, 0.4, 0.05, 2.0, 1.5]);
+        assert_eq!((m.rows_without_controller, calls), (1, 1));
+        assert!(trace_within_bound(&m, 1e6));
+        assert!(!trace_within_bound(&m, 0.5));
+    }
+
+    #[test]
+    fn without_plant_csv_the_trace_has_no_true_state() {
+        let m = merge_trace(&[2], None, Some(&controller_csv()), &mut |_, _| {}).unwrap();
+        assert_eq!(m.trace.columns(), ["t", "yr1", "y1", "xh11", "xh12", "v1"]);
+        assert_eq!(m.trace.row(2), [0.003, 0.03, 0.8, 0.7, 0.25, 3.0]);
+        let m = merge_trace(&[2], None, None, &mut |_, _| {}).unwrap();
+        assert!(m.trace.is_empty());
+        let err = merge_trace(&[3], Some(&plant_csv()), None, &mut |_, _| {}).unwrap_err();
+        assert_eq!(err.to_string(), "plant.csv has no column `x13`");
+    }
+
+    #[test]
+    fn faults_aggregate_per_kind() {
+        let p = vec![
+            serde_json::json!({"kind": "stale_sample", "count": 2, "first_tick": 10, "first_t_s": 0.01, "ticks_to_safe": null, "detail": "a"}),
+            serde_json::json!({"not": "a fault"}),
+        ];
+        let c = vec![
+            serde_json::json!({"kind": "stale_sample", "count": 3, "first_tick": 5, "first_t_s": 0.005, "ticks_to_safe": 4, "detail": "b"}),
+            serde_json::json!({"kind": "watchdog", "count": 1, "first_tick": 7, "first_t_s": 0.007, "ticks_to_safe": 2, "detail": ""}),
+        ];
+        let f = aggregate_faults([("plant", p.as_slice()), ("controller", c.as_slice())]);
+        assert_eq!(f.len(), 2);
+        assert_eq!(
+            (f[0].kind.as_str(), f[0].count, f[0].first_tick, f[0].ticks_to_safe),
+            ("stale_sample", 5, 5, Some(4))
+        );
+        assert_eq!(f[0].first_t_s, 0.005);
+        assert_eq!(f[0].detail, "plant: a; controller: b");
+        assert_eq!(f[1].kind, "watchdog");
+    }
+
+    fn info() -> RunInfo {
+        RunInfo {
+            mode: "run".into(),
+            example: Some("example1".into()),
+            config: "example1".into(),
+            name: "example1".into(),
+            method: "semi-implicit".into(),
+            period_s: 0.001,
+            duration_s: 0.004,
+            ticks: 4,
+            bound: 1e6,
+        }
+    }
+
+    fn outputs(plant_files: bool) -> (DaemonOutput, DaemonOutput) {
+        let p = DaemonOutput {
+            role: "plant".into(),
+            summary: plant_files.then(|| DaemonSummary {
+                late_commands: 1,
+                overruns: 0,
+                rt: Some(RtReport {
+                    cores: vec![0],
+                    refused: vec!["SCHED_FIFO 80 refused".into()],
+                    ..Default::default()
+                }),
+                ..Default::default()
+            }),
+            csv: plant_files.then(plant_csv),
+            ..Default::default()
+        };
+        let c = DaemonOutput {
+            role: "controller".into(),
+            summary: Some(DaemonSummary {
+                rt: Some(RtReport {
+                    cores: vec![1],
+                    ..Default::default()
+                }),
+                cpu_pct: Some(7.5),
+                ..Default::default()
+            }),
+            csv: Some(controller_csv()),
+            ..Default::default()
+        };
+        (p, c)
+    }
+
+    #[test]
+    fn a_clean_run_has_every_run_field_and_no_abort() {
+        let (p, c) = outputs(true);
+        let s = sup(ExitKind::Exited(0), ExitKind::Exited(0));
+        let m = merge(&info(), &p, &c, &s, &mut |_, yr| yr.fill(0.0), &[2]).unwrap();
+        let r = &m.report;
+        assert!(r.aborted.is_none() && r.bounded && m.abort_source.is_none());
+        assert_eq!((r.late_commands, r.overruns), (Some(1), Some(0)));
+        let rt = r.rt.as_ref().unwrap();
+        assert_eq!(rt.cores, [0, 1]);
+        assert_eq!(rt.refused, ["plant: SCHED_FIFO 80 refused"]);
+        assert_eq!(r.faults.as_deref(), Some(&[][..]));
+        let d = r.daemons.as_ref().unwrap();
+        assert_eq!(d.controller.cpu_pct, Some(7.5));
+        assert_eq!(d.plant.exit, "exit status 0");
+        // The plant's CPU comes from wait4 when its summary has none: 0.6 s over 2 s.
+        assert!((d.plant.cpu_pct.unwrap() - 30.0).abs() < 1e-9);
+        let json = serde_json::to_value(r).unwrap();
+        for k in ["wake", "y_oneway", "compute", "v_oneway", "control_delay"] {
+            assert!(json["latency_ns"][k]["p9999"].is_u64(), "{k}");
+        }
+    }
+
+    #[test]
+    fn a_killed_plant_aborts_the_run_with_its_reason() {
+        let (p, c) = outputs(false);
+        let s = sup(ExitKind::Signalled(libc::SIGKILL), ExitKind::Exited(3));
+        let m = merge(&info(), &p, &c, &s, &mut |_, yr| yr.fill(0.0), &[2]).unwrap();
+        let a = m.report.aborted.as_ref().unwrap();
+        assert_eq!(a.reason, "plant died: killed by signal 9 (SIGKILL)");
+        assert!((a.t_s - 0.004).abs() < 1e-12, "after the last sample: {}", a.t_s);
+        assert!(m.report.bounded, "a death is not an unbounded state");
+        assert_eq!(m.abort_source, Some(AbortSource::Died("plant".into())));
+        // late commands from the plant's last status line
+        assert_eq!(m.report.late_commands, Some(7));
+        let f = m.report.faults.as_ref().unwrap();
+        assert_eq!((f[0].kind.as_str(), f[0].count), ("daemon_died", 1));
+        assert!(!m.trace.layout.true_state, "no plant.csv, no x columns");
+    }
+
+    #[test]
+    fn a_dead_controller_is_dated_by_the_plants_late_commands() {
+        let p = csv("seq,t,y1,x11,v1,u1,late\n0,0,0,0,0,0,0\n1,0.001,0,0,0,0,0\n2,0.002,0,0,0,0,1\n3,0.003,0,0,0,0,1\n");
+        assert_eq!(died_controller_t(&p, 0.001), Some(0.002));
+        let p = csv("seq,t,y1,x11,v1,u1,late\n0,0,0,0,0,0,1\n1,0.001,0,0,0,0,0\n");
+        assert_eq!(died_controller_t(&p, 0.001), Some(0.002));
+    }
+
+    #[test]
+    fn a_daemons_own_state_abort_is_not_bounded_but_a_peer_abort_is() {
+        let (mut p, c) = outputs(true);
+        let s = sup(ExitKind::Exited(3), ExitKind::Exited(3));
+        p.summary.as_mut().unwrap().aborted = Some(Aborted {
+            reason: "plant state x12 is not finite (NaN)".into(),
+            t_s: 0.003,
+        });
+        let m = merge(&info(), &p, &c, &s, &mut |_, _| {}, &[2]).unwrap();
+        assert_eq!(
+            m.report.aborted.as_ref().unwrap().reason,
+            "plant: plant state x12 is not finite (NaN)"
+        );
+        assert!(!m.report.bounded);
+        p.summary.as_mut().unwrap().aborted = Some(Aborted {
+            reason: "protocol_mismatch: period 1ms != 2ms".into(),
+            t_s: 0.0,
+        });
+        let m = merge(&info(), &p, &c, &s, &mut |_, _| {}, &[2]).unwrap();
+        assert!(m.report.bounded);
+    }
+}

@@ -221,7 +221,11 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
             if lockstep != s.lockstep {
                 eprintln!(
                     "controller-daemon: note: the plant runs {}; following it",
-                    if lockstep { "in lockstep" } else { "in real time" }
+                    if lockstep {
+                        "in lockstep"
+                    } else {
+                        "in real time"
+                    }
                 );
             }
             mode = if lockstep { "lockstep" } else { "run" };
@@ -261,7 +265,10 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
         _ => None,
     };
     if let Some(a) = &aborted {
-        eprintln!("controller-daemon: stopped early at t = {} s: {}", a.t_s, a.reason);
+        eprintln!(
+            "controller-daemon: stopped early at t = {} s: {}",
+            a.t_s, a.reason
+        );
     }
     let summary = ControllerSummary {
         role: "controller",
@@ -278,8 +285,12 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
         rt,
         cpu_s: cpu,
         wall_s,
-        cpu_pct: if loop_s > 0.0 { 100.0 * cpu.total() / loop_s } else { 0.0 },
-        faults: Vec::new(),
+        cpu_pct: if loop_s > 0.0 {
+            100.0 * cpu.total() / loop_s
+        } else {
+            0.0
+        },
+        faults: lp.faults(),
         aborted,
         method,
         plant: plant_name,
@@ -317,11 +328,14 @@ fn write_outputs(
     orders: &[usize],
 ) -> Result<(), ControllerNodeError> {
     let dir: &Path = &s.out;
-    files::write_file(&dir.join("controller.csv"), |w| lp.rows.write_csv(w, orders))?;
+    files::write_file(&dir.join("controller.csv"), |w| {
+        lp.rows.write_csv(w, orders)
+    })?;
     let mut opts = IntervalLogOptions::new(lp.start_ns);
     // The wall time of the first sample's deadline, as close as the two clocks allow.
     let ago = monotonic_ns().saturating_sub(lp.start_ns);
-    opts.wall_start = Some(SystemTime::now() - Duration::from_nanos(if lp.start_ns > 0 { ago } else { 0 }));
+    opts.wall_start =
+        Some(SystemTime::now() - Duration::from_nanos(if lp.start_ns > 0 { ago } else { 0 }));
     opts.comments.push(format!(
         "controller-daemon, config {}, loop {}, run {:#018x}, mode {}",
         s.config_label, s.loop_cfg.name, summary.run_id, summary.mode

@@ -33,7 +33,14 @@ fn bin_dir() -> &'static Path {
     DIR.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
-            .args(["build", "-p", "fuzzloop-plant", "-p", "fuzzloop-controller", "--bins"])
+            .args([
+                "build",
+                "-p",
+                "fuzzloop-plant",
+                "-p",
+                "fuzzloop-controller",
+                "--bins",
+            ])
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .status()
             .expect("run cargo build");
@@ -143,7 +150,11 @@ impl World {
 impl Drop for World {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.root);
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             if e.file_name().to_string_lossy().starts_with(&self.prefix) {
                 let _ = std::fs::remove_file(e.path());
             }
@@ -276,29 +287,48 @@ fn assert_close(what: &str, got: &[f64], want: &[f64]) {
 fn lockstep_equals_in_process(example: u8, duration: &str, ticks: usize) {
     let w = World::new(&format!("lockstep{example}"));
     let ex = example.to_string();
-    let args = ["--example", ex.as_str(), "--duration", duration, "--lockstep"];
+    let args = [
+        "--example",
+        ex.as_str(),
+        "--duration",
+        duration,
+        "--lockstep",
+    ];
     let plant = w.spawn("plant-daemon", &args);
     let controller = w.spawn("controller-daemon", &args);
     let c = finish(controller, Duration::from_secs(60));
     let p = finish(plant, Duration::from_secs(60));
     assert_eq!(p.code(), Some(0), "plant:\n{}", p.stderr);
     assert_eq!(c.code(), Some(0), "controller:\n{}", c.stderr);
-    assert!(p.stdout.trim_end().ends_with(&format!("wrote {}", w.out.display())));
+    assert!(
+        p.stdout
+            .trim_end()
+            .ends_with(&format!("wrote {}", w.out.display()))
+    );
 
     let want = in_process(example, 1e-3, ticks);
     let plant_csv = w.csv("plant");
     let ctrl_csv = w.csv("controller");
     assert_eq!(plant_csv.rows.len(), ticks);
     assert_eq!(ctrl_csv.rows.len(), ticks);
-    assert_close("plant seq", &plant_csv.col("seq"), &(0..ticks).map(|k| k as f64).collect::<Vec<_>>());
-    assert_close("controller seq", &ctrl_csv.col("seq"), &plant_csv.col("seq"));
+    assert_close(
+        "plant seq",
+        &plant_csv.col("seq"),
+        &(0..ticks).map(|k| k as f64).collect::<Vec<_>>(),
+    );
+    assert_close(
+        "controller seq",
+        &ctrl_csv.col("seq"),
+        &plant_csv.col("seq"),
+    );
     for (name, col) in &want.cols {
         if name.starts_with("xh") || name.starts_with("yr") {
             assert_close(&format!("controller {name}"), &ctrl_csv.col(name), col);
         } else {
             assert_close(&format!("plant {name}"), &plant_csv.col(name), col);
         }
-        if name == "t" || name.starts_with('y') && !name.starts_with("yr") || name.starts_with('v') {
+        if name == "t" || name.starts_with('y') && !name.starts_with("yr") || name.starts_with('v')
+        {
             assert_close(&format!("controller {name}"), &ctrl_csv.col(name), col);
         }
     }
@@ -342,7 +372,10 @@ fn refused(test: &str, plant_args: &[&str], controller_args: &[&str]) -> (World,
     for role in ["plant", "controller"] {
         let j = w.json(role);
         let reason = j["aborted"]["reason"].as_str().unwrap().to_string();
-        assert!(reason.starts_with("protocol_mismatch: "), "{role}: {reason}");
+        assert!(
+            reason.starts_with("protocol_mismatch: "),
+            "{role}: {reason}"
+        );
         assert_eq!(j["ticks"], 0, "{role}: no loop started");
         assert_eq!(w.csv(role).rows.len(), 0, "{role}: no rows");
     }
@@ -375,7 +408,10 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     // 1.5 s at 1 kHz, Example 1, default wait (predict).
     let w = World::new("realtime");
     let plant = w.spawn("plant-daemon", &["--example", "1", "--duration", "1500ms"]);
-    let controller = w.spawn("controller-daemon", &["--example", "1", "--duration", "1500ms"]);
+    let controller = w.spawn(
+        "controller-daemon",
+        &["--example", "1", "--duration", "1500ms"],
+    );
     let c = finish(controller, Duration::from_secs(60));
     let p = finish(plant, Duration::from_secs(60));
     assert_eq!(p.code(), Some(0), "plant:\n{}", p.stderr);
@@ -388,7 +424,10 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     let overruns = pj["overruns"].as_u64().unwrap();
     // Every tick that was not skipped woke once; every tick neither skipped nor late had its
     // command recorded; the rows of both hold the previous command (`late` = 1).
-    assert_eq!(pj["latency_ns"]["wake"]["count"].as_u64().unwrap(), 1_500 - overruns);
+    assert_eq!(
+        pj["latency_ns"]["wake"]["count"].as_u64().unwrap(),
+        1_500 - overruns
+    );
     assert_eq!(
         pj["latency_ns"]["control_delay"]["count"].as_u64().unwrap(),
         1_500 - late - overruns
@@ -411,7 +450,11 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     assert_eq!(pj["plant"], "example1");
     assert_eq!(pj["run_id"], cj["run_id"]);
     // One status line per second on stdout, JSON after its prefix.
-    let status: Vec<&str> = p.stdout.lines().filter(|l| l.starts_with("status ")).collect();
+    let status: Vec<&str> = p
+        .stdout
+        .lines()
+        .filter(|l| l.starts_with("status "))
+        .collect();
     assert!(!status.is_empty(), "{}", p.stdout);
     let v: serde_json::Value = serde_json::from_str(&status[0]["status ".len()..]).unwrap();
     assert!(v["p99_ns"]["control_delay"].is_u64(), "{v}");
@@ -424,7 +467,10 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     // A 60 s run stopped by SIGTERM after its first status line.
     let w = World::new("sigterm");
     let plant = w.spawn("plant-daemon", &["--example", "1", "--duration", "60s"]);
-    let controller = w.spawn("controller-daemon", &["--example", "1", "--duration", "60s"]);
+    let controller = w.spawn(
+        "controller-daemon",
+        &["--example", "1", "--duration", "60s"],
+    );
     let mut plant = plant;
     {
         use std::io::{BufRead, BufReader};
@@ -446,7 +492,7 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     let pj = w.json("plant");
     assert_eq!(pj["stopped_by"], "SIGTERM");
     let ticks = pj["ticks"].as_u64().unwrap();
-    assert!(ticks >= 1_000 && ticks < 60_000, "{ticks}");
+    assert!((1_000..60_000).contains(&ticks), "{ticks}");
     assert_eq!(w.csv("plant").rows.len() as u64, ticks);
     assert_eq!(w.json("controller")["stopped_by"], "SIGTERM");
     assert_eq!(w.leftovers(), Vec::<String>::new());
@@ -457,13 +503,26 @@ fn a_controller_without_a_plant_gives_up_after_the_timeout() {
     let _lock = CoreLock::take();
     let w = World::new("noplant");
     let c = finish(
-        w.spawn("controller-daemon", &["--example", "1", "--plant-timeout", "300ms"]),
+        w.spawn(
+            "controller-daemon",
+            &["--example", "1", "--plant-timeout", "300ms"],
+        ),
         Duration::from_secs(30),
     );
     assert_eq!(c.code(), Some(3), "{}", c.stderr);
-    assert!(c.stderr.contains("plant_timeout: no plant announced itself"), "{}", c.stderr);
+    assert!(
+        c.stderr
+            .contains("plant_timeout: no plant announced itself"),
+        "{}",
+        c.stderr
+    );
     let j = w.json("controller");
-    assert!(j["aborted"]["reason"].as_str().unwrap().starts_with("plant_timeout"));
+    assert!(
+        j["aborted"]["reason"]
+            .as_str()
+            .unwrap()
+            .starts_with("plant_timeout")
+    );
     assert_eq!(w.leftovers(), Vec::<String>::new());
 }
 
@@ -472,9 +531,21 @@ fn bad_command_lines_and_configs_exit_2() {
     let w = World::new("badcli");
     for (bin, args, needle) in [
         ("plant-daemon", &["--period", "1"][..], "has no unit"),
-        ("controller-daemon", &["--wait", "sleep"][..], "not a wait strategy"),
-        ("plant-daemon", &["--config", "/nonexistent/fuzzloop.toml"][..], "/nonexistent/fuzzloop.toml"),
-        ("controller-daemon", &["--period", "1s", "--duration", "1ms"][..], "--duration"),
+        (
+            "controller-daemon",
+            &["--wait", "sleep"][..],
+            "not a wait strategy",
+        ),
+        (
+            "plant-daemon",
+            &["--config", "/nonexistent/fuzzloop.toml"][..],
+            "/nonexistent/fuzzloop.toml",
+        ),
+        (
+            "controller-daemon",
+            &["--period", "1s", "--duration", "1ms"][..],
+            "--duration",
+        ),
     ] {
         let out = w.command(bin, args).output().unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);

@@ -31,13 +31,13 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, SystemTime};
 
+use fuzzloop_rt::RtError;
 use fuzzloop_rt::affinity::{RtReport, apply_rt, pin_to_core};
 use fuzzloop_rt::clock::{duration_ns, monotonic_ns};
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
-use fuzzloop_rt::RtError;
 use fuzzloop_transport::iox::{Iceoryx2Options, Iceoryx2Plant};
 use fuzzloop_transport::{PlantTransport, TransportError};
 
@@ -116,9 +116,17 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     let budget_ns = ((s.loop_cfg.command_deadline * period_ns as f64).round() as u64)
         .clamp(1, period_ns.saturating_sub(1).max(1));
     // Checks the dimensions against the protocol before anything is opened.
-    handshake::descriptor(&plant, 0, period_ns, budget_ns, s.loop_cfg.watchdog_ticks, s.lockstep)?;
-    std::fs::create_dir_all(&s.out)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot create {}: {e}", s.out.display())))?;
+    handshake::descriptor(
+        &plant,
+        0,
+        period_ns,
+        budget_ns,
+        s.loop_cfg.watchdog_ticks,
+        s.lockstep,
+    )?;
+    std::fs::create_dir_all(&s.out).map_err(|e| {
+        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", s.out.display()))
+    })?;
 
     // The printer thread first, so that it does not inherit the loop thread's core.
     let board = StatusBoard::new(&PLANT_PHASES);
@@ -144,17 +152,36 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         eprintln!("plant-daemon: {r}");
     }
 
-    let wait = if s.lockstep { WaitStrategy::Blocking } else { s.loop_cfg.wait };
-    let opts = Iceoryx2Options::from_env(&s.loop_cfg.name).listening(wait == WaitStrategy::Blocking);
+    let wait = if s.lockstep {
+        WaitStrategy::Blocking
+    } else {
+        s.loop_cfg.wait
+    };
+    let opts =
+        Iceoryx2Options::from_env(&s.loop_cfg.name).listening(wait == WaitStrategy::Blocking);
     let mut transport = Iceoryx2Plant::open(&opts)?;
     // After the iceoryx2 node, so that ours are the handlers in place.
     let stop = Shutdown::install()?;
 
     let run_id = fuzzloop_rt::process::random_u64();
-    let d = handshake::descriptor(&plant, run_id, period_ns, budget_ns, s.loop_cfg.watchdog_ticks, s.lockstep)?;
+    let d = handshake::descriptor(
+        &plant,
+        run_id,
+        period_ns,
+        budget_ns,
+        s.loop_cfg.watchdog_ticks,
+        s.lockstep,
+    )?;
     let model = plant.model().name().to_string();
     let state_names = plant.state_names();
-    let mut lp = PlantLoop::new(plant, run_id, s.ticks, s.period.as_secs_f64(), s.bound, board)?;
+    let mut lp = PlantLoop::new(
+        plant,
+        run_id,
+        s.ticks,
+        s.period.as_secs_f64(),
+        s.bound,
+        board,
+    )?;
     let wall0 = monotonic_ns();
 
     eprintln!(
@@ -211,7 +238,10 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         _ => None,
     };
     if let Some(a) = &aborted {
-        eprintln!("plant-daemon: stopped early at t = {} s: {}", a.t_s, a.reason);
+        eprintln!(
+            "plant-daemon: stopped early at t = {} s: {}",
+            a.t_s, a.reason
+        );
     }
     let summary = PlantSummary {
         role: "plant",
@@ -228,7 +258,7 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         rt,
         cpu_s: cpu,
         wall_s,
-        faults: Vec::new(),
+        faults: lp.faults(),
         aborted,
         plant: model,
         config: s.config_label.clone(),
@@ -248,7 +278,11 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         summary.rejected.values().sum::<u64>()
     );
     println!("wrote {}", s.out.display());
-    Ok(if summary.aborted.is_some() { exit::STOPPED_EARLY } else { exit::OK })
+    Ok(if summary.aborted.is_some() {
+        exit::STOPPED_EARLY
+    } else {
+        exit::OK
+    })
 }
 
 fn write_outputs(
@@ -259,7 +293,9 @@ fn write_outputs(
     wall_start: SystemTime,
 ) -> Result<(), PlantNodeError> {
     let dir: &Path = &s.out;
-    files::write_file(&dir.join("plant.csv"), |w| lp.rows.write_csv(w, state_names))?;
+    files::write_file(&dir.join("plant.csv"), |w| {
+        lp.rows.write_csv(w, state_names)
+    })?;
     let mut opts = IntervalLogOptions::new(lp.start_ns);
     opts.wall_start = Some(wall_start);
     opts.comments.push(format!(

@@ -23,14 +23,14 @@
 //! `α + (D_F α) ε₀ + a_y ε₁`. F itself is computed in `D` (spec §4, trap 1: x̂', θ', ε̂' in the same
 //! dual type as everything else, or the higher-order terms are lost). So α_{i,j} in `D` needs
 //! α_{i,j-1} in `Tan2<D>`, which needs α_{i,j-2} in `Tan2<Tan2<D>>`, ...: the nesting depth is a
-//! type, so each level is its own function ([`alpha1`], [`alpha2`], [`alpha3`]; spec §4, trap 2),
+//! type, so each level is its own function ([`Law::alpha1`], [`Law::alpha2`], [`Law::alpha3`]; spec §4, trap 2),
 //! capped at [`MAX_ORDER`] = 4. F at level j also needs χ_{i,k} for k < j, hence α_{i,k-1} in `D`:
 //! those lower levels are evaluated first, in `D` (cheap for m <= 4).
 //!
 //! For the last step j = m_i the FLS φ_{i,m_i} may take any x̂ (of any subsystem); it is never
 //! differentiated by the chain, so it is evaluated straight from the flat state vector. The F used
 //! for α_{i,m_i} is exactly the right-hand side of x̂_{i,k}, θ_{i,k} (k < m_i) and ε̂_i, so it is
-//! reused for the controller's ODE ([`subsystem_rhs`]).
+//! reused for the controller's ODE ([`Law::subsystem_rhs`]).
 //!
 //! With adaptation frozen (peer lost) θ' = ε̂' = 0, both in the ODE and inside F, so that H stays the
 //! derivative of α along the dynamics actually integrated.

@@ -2,7 +2,7 @@
 //! no IO (spec `tong-li.md` §2-§5 for the law, §8 for running it at a fixed period).
 //!
 //! - [`fls`]: Gaussian fuzzy logic systems (14-16), underflow-free, generic over the scalar.
-//! - [`reference`]: y_{i,r}(t) as sums of sinusoids with exact derivatives of any order.
+//! - [`mod@reference`]: y_{i,r}(t) as sums of sinusoids with exact derivatives of any order.
 //! - [`law`]: observer (21), backstepping chain α_{i,1..m_i} with exact derivatives by nested
 //!   forward-mode duals (42, 47/59, 69), the command v_i, adaptive laws (43, 44, 56/63, 70).
 //! - [`discretize`]: the fixed-period schemes (semi-implicit frozen-G; linearly-implicit Euler with

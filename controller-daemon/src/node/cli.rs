@@ -176,7 +176,9 @@ mod tests {
     use super::*;
 
     fn parse(args: &[&str]) -> Result<ControllerArgs, clap::Error> {
-        ControllerArgs::try_parse_from(std::iter::once("controller-daemon").chain(args.iter().copied()))
+        ControllerArgs::try_parse_from(
+            std::iter::once("controller-daemon").chain(args.iter().copied()),
+        )
     }
 
     #[test]
@@ -187,8 +189,18 @@ mod tests {
             ("example1", WaitStrategy::Predict, Duration::from_secs(30))
         );
         let a = parse(&[
-            "--example", "3", "--wait", "blocking", "--plant-timeout", "2s", "--period", "2ms",
-            "--duration", "1s", "--loop-name", "x-1",
+            "--example",
+            "3",
+            "--wait",
+            "blocking",
+            "--plant-timeout",
+            "2s",
+            "--period",
+            "2ms",
+            "--duration",
+            "1s",
+            "--loop-name",
+            "x-1",
         ])
         .unwrap();
         let s = ControllerSettings::from_args(&a).unwrap();

@@ -102,7 +102,11 @@ impl ControllerRows {
 
     /// Writes the CSV: header `seq,t,yr1..,y1..,xh11..,v1..`, floats in Rust's shortest
     /// round-trip form. `orders` names the x̂ columns (`xh11`, `xh12`, `xh21`, ..).
-    pub fn write_csv<W: Write + ?Sized>(&self, out: &mut W, orders: &[usize]) -> std::io::Result<()> {
+    pub fn write_csv<W: Write + ?Sized>(
+        &self,
+        out: &mut W,
+        orders: &[usize],
+    ) -> std::io::Result<()> {
         let mut header = vec!["seq".to_string(), "t".to_string()];
         header.extend((1..=self.n).map(|i| format!("yr{i}")));
         header.extend((1..=self.n).map(|i| format!("y{i}")));
@@ -208,7 +212,14 @@ mod tests {
     #[test]
     fn rows_write_as_csv_and_count_what_does_not_fit() {
         let mut rows = ControllerRows::new(2, 4, 1);
-        rows.push(3, 0.003, &[0.5, 0.25], &[0.2, 0.1], &[1.0, 2.0, 3.0, 4.0], &[-1.5, 2.0]);
+        rows.push(
+            3,
+            0.003,
+            &[0.5, 0.25],
+            &[0.2, 0.1],
+            &[1.0, 2.0, 3.0, 4.0],
+            &[-1.5, 2.0],
+        );
         rows.push(4, 0.004, &[0.0; 2], &[0.0; 2], &[0.0; 4], &[0.0; 2]);
         assert_eq!((rows.len(), rows.dropped()), (1, 1));
         let mut out = Vec::new();

@@ -24,7 +24,9 @@
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
 use fuzzloop_protocol::sequence::{LastOutput, OutputMatch, classify_output};
-use fuzzloop_protocol::{Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput};
+use fuzzloop_protocol::{
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput,
+};
 use fuzzloop_rt::clock::{Clock, MonotonicClock};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::latency::{LatencySet, PhaseId};
@@ -39,7 +41,14 @@ use crate::control::Controller;
 pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
 
 /// Reasons a sample is rejected, as `controller.json`'s `rejected` names them.
-pub const REJECT_REASONS: [&str; 6] = ["invalid", "wrong_count", "foreign_run", "duplicate", "old", "future"];
+pub const REJECT_REASONS: [&str; 6] = [
+    "invalid",
+    "wrong_count",
+    "foreign_run",
+    "duplicate",
+    "old",
+    "future",
+];
 const INVALID: usize = 0;
 const WRONG_COUNT: usize = 1;
 const FOREIGN_RUN: usize = 2;
@@ -78,6 +87,8 @@ pub struct ControllerLoop {
     pub superseded: u64,
     /// Rejected samples by [`REJECT_REASONS`].
     pub rejected: [u64; REJECT_REASONS.len()],
+    /// Sequence number and plant time of the first rejected sample.
+    pub first_rejected: Option<(u64, f64)>,
     /// The first sample's receive instant (0 before it), for the CPU figure.
     pub first_recv_ns: u64,
     /// The interval log's start: the first sample's deadline.
@@ -139,6 +150,7 @@ impl ControllerLoop {
             skipped: 0,
             superseded: 0,
             rejected: [0; REJECT_REASONS.len()],
+            first_rejected: None,
             first_recv_ns: 0,
             start_ns: 0,
             board,
@@ -175,7 +187,8 @@ impl ControllerLoop {
     ) -> Result<Option<String>, TransportError> {
         if !t.peer_present()? {
             return Ok(Some(
-                "plant_gone: the plant's output publisher left the loop without a LAST sample".into(),
+                "plant_gone: the plant's output publisher left the loop without a LAST sample"
+                    .into(),
             ));
         }
         if now_ns.saturating_sub(since_ns) >= timeout_ns {
@@ -197,7 +210,10 @@ impl ControllerLoop {
             .cloned()
             .unwrap_or_else(|| format!("state[{i}]"));
         let reason = if s[i].is_finite() {
-            format!("controller state {name} = {:e} is outside ±{bound:e} (run.bound)", s[i])
+            format!(
+                "controller state {name} = {:e} is outside ±{bound:e} (run.bound)",
+                s[i]
+            )
         } else {
             format!("controller state {name} is not finite ({})", s[i])
         };
@@ -205,7 +221,7 @@ impl ControllerLoop {
     }
 
     fn status(&self, seq: u64, t_s: f64) {
-        if (seq + 1) % self.status_every != 0 {
+        if !(seq + 1).is_multiple_of(self.status_every) {
             return;
         }
         let mut p99 = [0u64; 2];
@@ -226,6 +242,38 @@ impl ControllerLoop {
     /// Classifies `y`; `false` (and counted) when it must not reach the controller.
     #[inline]
     fn accept(
+        &mut self,
+        y: &PlantOutput,
+        d: &PlantDescriptor,
+        last: Option<LastOutput>,
+        now_ns: u64,
+    ) -> bool {
+        let ok = self.classify(y, d, last, now_ns);
+        if !ok && self.first_rejected.is_none() {
+            self.first_rejected = Some((y.seq, y.t_plant_s));
+        }
+        ok
+    }
+
+    /// The `faults` of controller.json: one aggregated `bad_sample` entry when samples were
+    /// rejected.
+    pub fn faults(&self) -> Vec<serde_json::Value> {
+        let count: u64 = self.rejected.iter().sum();
+        match self.first_rejected {
+            Some((seq, t_s)) if count > 0 => vec![serde_json::json!({
+                "kind": "bad_sample",
+                "count": count,
+                "first_tick": seq,
+                "first_t_s": if t_s.is_finite() { t_s } else { 0.0 },
+                "ticks_to_safe": null,
+                "detail": format!("samples rejected without touching the controller: {:?}", self.rejected_map()),
+            })],
+            _ => Vec::new(),
+        }
+    }
+
+    #[inline]
+    fn classify(
         &mut self,
         y: &PlantOutput,
         d: &PlantDescriptor,
@@ -275,10 +323,21 @@ impl ControllerLoop {
         let d = &setup.descriptor;
         let period_ns = d.period_ns;
         let slice_ns = 100_000_000;
-        let strategy = if setup.lockstep { WaitStrategy::Blocking } else { setup.wait };
-        let plan = WaitPlan::new(strategy, std::time::Duration::from_nanos(setup.spin_window_ns));
+        let strategy = if setup.lockstep {
+            WaitStrategy::Blocking
+        } else {
+            setup.wait
+        };
+        let plan = WaitPlan::new(
+            strategy,
+            std::time::Duration::from_nanos(setup.spin_window_ns),
+        );
         let first_plan = WaitPlan::new(
-            if strategy == WaitStrategy::Blocking { WaitStrategy::Blocking } else { WaitStrategy::Spin },
+            if strategy == WaitStrategy::Blocking {
+                WaitStrategy::Blocking
+            } else {
+                WaitStrategy::Spin
+            },
             std::time::Duration::ZERO,
         );
         let (y_oneway, compute) = (self.ids[0], self.ids[1]);
@@ -297,7 +356,12 @@ impl ControllerLoop {
                     while expected_ns + d.command_budget_ns <= now {
                         expected_ns += period_ns;
                     }
-                    t.wait_output(&clock, &plan, expected_ns, expected_ns + d.command_budget_ns)?
+                    t.wait_output(
+                        &clock,
+                        &plan,
+                        expected_ns,
+                        expected_ns + d.command_budget_ns,
+                    )?
                 }
                 Some(_) => t.wait_output(&clock, &plan, now, now + slice_ns)?,
                 None => t.wait_output(&clock, &first_plan, now, now + slice_ns)?,
@@ -312,7 +376,8 @@ impl ControllerLoop {
                         t.publish_hello(&setup.hello)?;
                     }
                 }
-                if let Some(why) = Self::plant_silent(t, now, last_recv_ns, setup.plant_timeout_ns)? {
+                if let Some(why) = Self::plant_silent(t, now, last_recv_ns, setup.plant_timeout_ns)?
+                {
                     return Ok(LoopEnd::Aborted(Aborted {
                         reason: why,
                         t_s: self.last_t_s,
@@ -332,7 +397,10 @@ impl ControllerLoop {
             // x̂ as the controller has it when it computes this command.
             self.xhat.copy_from_slice(self.controller.xhat());
             let t0 = clock.now_ns();
-            if let Err(e) = self.controller.step(y.t_plant_s, &y.y[..n], &mut self.v[..n]) {
+            if let Err(e) = self
+                .controller
+                .step(y.t_plant_s, &y.y[..n], &mut self.v[..n])
+            {
                 return Ok(LoopEnd::Aborted(Aborted {
                     reason: format!("controller step failed: {e}"),
                     t_s: y.t_plant_s,
@@ -359,11 +427,18 @@ impl ControllerLoop {
                 self.first_recv_ns = t_recv;
                 self.start_ns = y.deadline_ns;
             }
-            self.latency.record(y_oneway, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
+            self.latency
+                .record(y_oneway, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
             self.latency.record(compute, y.deadline_ns, t1 - t0);
             self.controller.reference(y.t_plant_s, &mut self.yr[..n]);
-            self.rows
-                .push(y.seq, y.t_plant_s, &self.yr[..n], &y.y[..n], &self.xhat, &self.v[..n]);
+            self.rows.push(
+                y.seq,
+                y.t_plant_s,
+                &self.yr[..n],
+                &y.y[..n],
+                &self.xhat,
+                &self.v[..n],
+            );
             if !setup.lockstep && cmd.t_pub_ns > y.deadline_ns + d.command_budget_ns {
                 self.late_commands += 1;
             }

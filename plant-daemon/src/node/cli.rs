@@ -80,7 +80,10 @@ impl PlantSettings {
     /// Reads the config and applies the overrides. Every error names the field.
     pub fn from_args(args: &PlantArgs) -> Result<Self, ConfigError> {
         let (label, file) = match (&args.config, args.example) {
-            (Some(path), _) => (path.display().to_string(), PlantConfigFile::from_path(path)?),
+            (Some(path), _) => (
+                path.display().to_string(),
+                PlantConfigFile::from_path(path)?,
+            ),
             (None, n) => {
                 let n = n.unwrap_or(1);
                 let (name, text) = fuzzloop_rt::builtin::example(n).ok_or_else(|| {
@@ -100,7 +103,11 @@ impl PlantSettings {
         let ticks = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
         if duration < period || ticks == 0 {
             return Err(ConfigError::invalid(
-                if args.duration.is_some() { "--duration" } else { "run.duration" },
+                if args.duration.is_some() {
+                    "--duration"
+                } else {
+                    "run.duration"
+                },
                 format!(
                     "must be at least one period ({}), got {}",
                     fuzzloop_rt::duration::format_duration(period),
@@ -108,10 +115,9 @@ impl PlantSettings {
                 ),
             ));
         }
-        let out = args
-            .out
-            .clone()
-            .unwrap_or_else(|| super::files::default_out_dir(if args.lockstep { "lockstep" } else { "run" }));
+        let out = args.out.clone().unwrap_or_else(|| {
+            super::files::default_out_dir(if args.lockstep { "lockstep" } else { "run" })
+        });
         Ok(PlantSettings {
             config_label: label,
             name: file.name.clone(),
@@ -148,8 +154,17 @@ mod tests {
     #[test]
     fn overrides_apply() {
         let a = parse(&[
-            "--example", "2", "--period", "0.5ms", "--duration", "2s", "--loop-name", "bench-7",
-            "--lockstep", "--out", "x",
+            "--example",
+            "2",
+            "--period",
+            "0.5ms",
+            "--duration",
+            "2s",
+            "--loop-name",
+            "bench-7",
+            "--lockstep",
+            "--out",
+            "x",
         ])
         .unwrap();
         let s = PlantSettings::from_args(&a).unwrap();
@@ -162,7 +177,10 @@ mod tests {
 
     #[test]
     fn bad_values_name_their_field() {
-        assert!(parse(&["--period", "1"]).is_err(), "a bare number is refused");
+        assert!(
+            parse(&["--period", "1"]).is_err(),
+            "a bare number is refused"
+        );
         assert!(parse(&["--example", "4"]).is_err());
         assert!(parse(&["--example", "1", "--config", "f.toml"]).is_err());
         let e = PlantSettings::from_args(&parse(&["--loop-name", "a/b"]).unwrap()).unwrap_err();

@@ -72,7 +72,16 @@ impl PlantRows {
 
     /// Appends a row; allocates nothing. Returns false (and stores nothing) when full.
     #[inline]
-    pub fn push(&mut self, seq: u64, t: f64, y: &[f64], x: &[f64], v: &[f64], u: &[f64], late: bool) -> bool {
+    pub fn push(
+        &mut self,
+        seq: u64,
+        t: f64,
+        y: &[f64],
+        x: &[f64],
+        v: &[f64],
+        u: &[f64],
+        late: bool,
+    ) -> bool {
         if self.seq.len() == self.seq.capacity() {
             return false;
         }
@@ -98,7 +107,11 @@ impl PlantRows {
 
     /// Writes the CSV: header `seq,t,y1..,x11..,v1..,u1..,late`, floats in Rust's shortest
     /// round-trip form.
-    pub fn write_csv<W: Write + ?Sized>(&self, out: &mut W, state_names: &[String]) -> std::io::Result<()> {
+    pub fn write_csv<W: Write + ?Sized>(
+        &self,
+        out: &mut W,
+        state_names: &[String],
+    ) -> std::io::Result<()> {
         let mut header = vec!["seq".to_string(), "t".to_string()];
         header.extend((1..=self.n).map(|i| format!("y{i}")));
         header.extend(state_names.iter().cloned());
@@ -179,7 +192,10 @@ pub struct PlantSummary {
 }
 
 /// Writes `text` to `path`, naming the path in the error.
-pub fn write_file(path: &Path, write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> std::io::Result<()> {
+pub fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let f = std::fs::File::create(path)
         .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
     let mut w = std::io::BufWriter::new(f);
@@ -201,7 +217,8 @@ mod tests {
         assert!(!rows.push(2, 0.002, &[0.0], &[0.0, 0.0], &[0.0], &[0.0], false));
         assert_eq!(rows.values.capacity(), cap, "no reallocation");
         let mut out = Vec::new();
-        rows.write_csv(&mut out, &["x11".into(), "x12".into()]).unwrap();
+        rows.write_csv(&mut out, &["x11".into(), "x12".into()])
+            .unwrap();
         assert_eq!(
             String::from_utf8(out).unwrap(),
             "seq,t,y1,x11,x12,v1,u1,late\n0,0,0.2,0.2,0.3,1.5,1,0\n1,0.001,0.25,0.25,0.1,1.5,1,1\n"

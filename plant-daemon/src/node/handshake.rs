@@ -43,7 +43,12 @@ pub fn descriptor(
     let name = plant.model().name();
     let mut d = PlantDescriptor {
         protocol_version: PROTOCOL_VERSION,
-        flags: DESCRIPTOR_FLAG_TELEMETRY | if lockstep { DESCRIPTOR_FLAG_LOCKSTEP } else { 0 },
+        flags: DESCRIPTOR_FLAG_TELEMETRY
+            | if lockstep {
+                DESCRIPTOR_FLAG_LOCKSTEP
+            } else {
+                0
+            },
         run_id,
         period_ns,
         command_budget_ns,
@@ -52,7 +57,10 @@ pub fn descriptor(
         n_states: n_states as u32,
         watchdog_ticks: if lockstep { 0 } else { watchdog_ticks },
         plant_name: encode_name(name).map_err(|e| {
-            ConfigError::invalid("plant.model", format!("the name `{name}` cannot be sent: {e}"))
+            ConfigError::invalid(
+                "plant.model",
+                format!("the name `{name}` cannot be sent: {e}"),
+            )
         })?,
         ..Default::default()
     };

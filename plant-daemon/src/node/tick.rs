@@ -43,7 +43,13 @@ use crate::plant::PlantSim;
 pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
 
 /// Reasons a command is rejected (never applied), as `plant.json`'s `rejected` names them.
-pub const REJECT_REASONS: [&str; 5] = ["invalid", "wrong_count", "foreign_run", "future_seq", "duplicate"];
+pub const REJECT_REASONS: [&str; 5] = [
+    "invalid",
+    "wrong_count",
+    "foreign_run",
+    "future_seq",
+    "duplicate",
+];
 const INVALID: usize = 0;
 const WRONG_COUNT: usize = 1;
 const FOREIGN_RUN: usize = 2;
@@ -104,6 +110,8 @@ pub struct PlantLoop {
     pub stale_commands: u64,
     /// Rejected commands by [`REJECT_REASONS`].
     pub rejected: [u64; REJECT_REASONS.len()],
+    /// The tick at which the first command was rejected.
+    pub first_rejected_tick: Option<u64>,
     /// Tick 0's instant on the monotonic clock (real or virtual).
     pub start_ns: u64,
     /// The controller sent its last command (`COMMAND_FLAG_LAST`): from then on the plant holds
@@ -150,6 +158,7 @@ impl PlantLoop {
             overruns: 0,
             stale_commands: 0,
             rejected: [0; REJECT_REASONS.len()],
+            first_rejected_tick: None,
             start_ns: 0,
             controller_done: false,
             board,
@@ -185,9 +194,20 @@ impl PlantLoop {
         self.x[..s.len()].copy_from_slice(s);
     }
 
-    /// Classifies a received command for tick k: `Some(cmd)` to apply it; counts the others.
+    /// Classifies a received command for tick k: `true` to apply it; counts the others.
     #[inline]
     fn accept(&mut self, cmd: &Command, k: u64) -> bool {
+        let rejected_before: u64 = self.rejected.iter().sum();
+        let ok = self.classify(cmd, k);
+        if self.first_rejected_tick.is_none() && self.rejected.iter().sum::<u64>() > rejected_before
+        {
+            self.first_rejected_tick = Some(k);
+        }
+        ok
+    }
+
+    #[inline]
+    fn classify(&mut self, cmd: &Command, k: u64) -> bool {
         if cmd.check().is_err() {
             self.rejected[INVALID] += 1;
             return false;
@@ -231,8 +251,15 @@ impl PlantLoop {
         let t_k = self.t(k);
         self.plant
             .advance(t_k, self.period_s, &self.v[..n], &mut self.u[..n]);
-        self.rows
-            .push(k, t_k, &self.y[..n], &self.x[..ns], &self.v[..n], &self.u[..n], held);
+        self.rows.push(
+            k,
+            t_k,
+            &self.y[..n],
+            &self.x[..ns],
+            &self.v[..n],
+            &self.u[..n],
+            held,
+        );
         let mut tel = Telemetry {
             run_id: self.run_id,
             seq: k,
@@ -256,19 +283,25 @@ impl PlantLoop {
         let i = x.iter().position(|v| !v.is_finite() || v.abs() > bound)?;
         let name = self.plant.state_names()[i].clone();
         let reason = if x[i].is_finite() {
-            format!("plant state {name} = {:e} is outside ±{bound:e} (run.bound)", x[i])
+            format!(
+                "plant state {name} = {:e} is outside ±{bound:e} (run.bound)",
+                x[i]
+            )
         } else {
             format!("plant state {name} is not finite ({})", x[i])
         };
         Some(Aborted { reason, t_s })
     }
 
-    /// Once a second: the p99s so far and the counters onto the status board (quantiles are
-    /// computed here, in the slack after the tick; formatting is the printer thread's).
-    fn status(&self, k: u64) {
-        if (k + 1) % self.status_every != 0 {
-            return;
+    /// Once a second, in the slack after the tick: the p99s so far and the counters onto the
+    /// status board (quantiles are computed here; formatting is the printer thread's), and the
+    /// descriptor publisher's connections updated, so that a controller started later still
+    /// receives the descriptor (PROTOCOL.md, section 3).
+    fn once_a_second<T: PlantTransport>(&self, t: &mut T, k: u64) -> Result<(), TransportError> {
+        if !(k + 1).is_multiple_of(self.status_every) {
+            return Ok(());
         }
+        t.refresh()?;
         let mut p99 = [0u64; 3];
         for (p, id) in p99.iter_mut().zip(self.ids) {
             if let Some(ph) = self.latency.phase(id) {
@@ -282,6 +315,23 @@ impl PlantLoop {
             late_commands: self.late_commands,
             overruns: self.overruns,
         });
+        Ok(())
+    }
+
+    /// The `faults` of plant.json: one aggregated `bad_sample` entry when commands were rejected.
+    pub fn faults(&self) -> Vec<serde_json::Value> {
+        let count: u64 = self.rejected.iter().sum();
+        match self.first_rejected_tick {
+            Some(k) if count > 0 => vec![serde_json::json!({
+                "kind": "bad_sample",
+                "count": count,
+                "first_tick": k,
+                "first_t_s": self.t(k),
+                "ticks_to_safe": null,
+                "detail": format!("commands rejected and never applied: {:?}", self.rejected_map()),
+            })],
+            _ => Vec::new(),
+        }
     }
 
     fn output(&self, k: u64, deadline_ns: u64, flags: u32) -> PlantOutput {
@@ -334,10 +384,15 @@ impl PlantLoop {
             if k >= self.ticks {
                 break;
             }
-            self.latency.record(wake, tick.deadline_ns, tick.lateness_ns());
+            self.latency
+                .record(wake, tick.deadline_ns, tick.lateness_ns());
             self.read_plant();
             last_sent = stopping || k + 1 == self.ticks;
-            let mut y = self.output(k, tick.deadline_ns, if last_sent { OUTPUT_FLAG_LAST } else { 0 });
+            let mut y = self.output(
+                k,
+                tick.deadline_ns,
+                if last_sent { OUTPUT_FLAG_LAST } else { 0 },
+            );
             y.t_pub_ns = clock.now_ns();
             t.publish_output(&y)?;
 
@@ -348,8 +403,16 @@ impl PlantLoop {
                     let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
                     let Some(cmd) = r.value else { break };
                     if self.accept(&cmd, k) {
-                        self.latency.record(v_oneway, tick.deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
-                        self.latency.record(control_delay, tick.deadline_ns, r.at_ns - tick.deadline_ns);
+                        self.latency.record(
+                            v_oneway,
+                            tick.deadline_ns,
+                            r.at_ns.saturating_sub(cmd.t_pub_ns),
+                        );
+                        self.latency.record(
+                            control_delay,
+                            tick.deadline_ns,
+                            r.at_ns - tick.deadline_ns,
+                        );
                         self.v[..self.n].copy_from_slice(&cmd.v[..self.n]);
                         self.controller_done = cmd.flags & COMMAND_FLAG_LAST != 0;
                         held = false;
@@ -365,7 +428,7 @@ impl PlantLoop {
             if let Some(a) = self.finish_tick(t, k, held)? {
                 return Ok(LoopEnd::Aborted(a));
             }
-            self.status(k);
+            self.once_a_second(t, k)?;
         }
         if !last_sent {
             // The ticker skipped past the last tick: still tell the controller the run is over.
@@ -375,11 +438,13 @@ impl PlantLoop {
             y.t_pub_ns = clock.now_ns().max(y.deadline_ns);
             t.publish_output(&y)?;
         }
-        Ok(if stop.requested() && (self.rows.len() as u64) < self.ticks {
-            LoopEnd::Stopped
-        } else {
-            LoopEnd::Finished
-        })
+        Ok(
+            if stop.requested() && (self.rows.len() as u64) < self.ticks {
+                LoopEnd::Stopped
+            } else {
+                LoopEnd::Finished
+            },
+        )
     }
 
     /// The lockstep loop (see the module docs).
@@ -413,8 +478,13 @@ impl PlantLoop {
                 match r.value {
                     Some(cmd) => {
                         if self.accept(&cmd, k) {
-                            self.latency.record(v_oneway, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
-                            self.latency.record(control_delay, deadline_ns, r.at_ns - y.t_pub_ns);
+                            self.latency.record(
+                                v_oneway,
+                                deadline_ns,
+                                r.at_ns.saturating_sub(cmd.t_pub_ns),
+                            );
+                            self.latency
+                                .record(control_delay, deadline_ns, r.at_ns - y.t_pub_ns);
                             self.v[..self.n].copy_from_slice(&cmd.v[..self.n]);
                             self.controller_done = cmd.flags & COMMAND_FLAG_LAST != 0;
                             held = false;
@@ -442,7 +512,7 @@ impl PlantLoop {
             if let Some(a) = self.finish_tick(t, k, held)? {
                 return Ok(LoopEnd::Aborted(a));
             }
-            self.status(k);
+            self.once_a_second(t, k)?;
             if stopping {
                 return Ok(LoopEnd::Stopped);
             }

@@ -1,6 +1,6 @@
 //! Each subcommand end to end: load, run, write, print. The binary maps the result to an exit code.
 
-use crate::cli::{CheckConfigArgs, SimArgs};
+use crate::cli::{CheckConfigArgs, RunArgs, SimArgs};
 use crate::error::ToolError;
 use crate::sim::{self, SimSettings};
 use crate::{out_dir, summary};
@@ -33,6 +33,35 @@ pub fn sim<W: Write>(args: &SimArgs, out: &mut W) -> Result<SimCommandOutcome, T
     Ok(SimCommandOutcome {
         dir,
         files,
+        aborted: outcome.report.aborted.is_some(),
+    })
+}
+
+/// What `fuzzloop run` did.
+#[derive(Debug, Clone)]
+pub struct RunCommandOutcome {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// The files `run` wrote into it (the daemons' own files are there too).
+    pub files: Vec<PathBuf>,
+    /// Whether the run stopped early (exit code 3).
+    pub aborted: bool,
+}
+
+/// `fuzzloop run`: validates the config, runs the two daemons, merges their outputs into the run
+/// directory, and prints the summary to `out` (progress and the daemons' messages go to stderr).
+/// The caller prints `wrote <dir>` last.
+pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, ToolError> {
+    let plan = crate::run::plan(args)?;
+    let bins = crate::run::DaemonBins::of_this_build()?;
+    let stop = fuzzloop_rt::shutdown::Shutdown::install()
+        .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
+    let console = crate::supervise::Console::stderr();
+    let outcome = crate::run::execute(&plan, &bins, &stop, &console)?;
+    summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
+    Ok(RunCommandOutcome {
+        dir: outcome.dir,
+        files: outcome.files,
         aborted: outcome.report.aborted.is_some(),
     })
 }

@@ -20,6 +20,9 @@ pub enum ToolError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The daemons could not be started, or their files not merged. Exit code 1.
+    #[error("{0}")]
+    Daemon(String),
     /// A plot could not be drawn. Exit code 1.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),

@@ -4,6 +4,9 @@
 //! - [`cli`]: the command line (clap types).
 //! - [`builtin`]: the three built-in configs, embedded from `configs/`.
 //! - [`sim`]: the in-process closed loop ([`sim::run`], [`sim::simulate`]) and its outputs.
+//! - [`run`]: the two-process loop (`fuzzloop run`): [`supervise`] starts and watches the
+//!   daemons, [`merge`] turns their files into the sim's trace and report, [`latency_plot`] draws
+//!   `latency.png`.
 //! - [`trace`]: `trace.csv`. [`report`]: `report.json`. [`plot`]: the PNG figures.
 //! - [`summary`]: the human summary and spec §7's figures. [`check`]: `check-config`.
 //! - [`commands`]: each subcommand end to end. [`error`]: the error type the binary maps to exit
@@ -14,11 +17,15 @@ pub mod check;
 pub mod cli;
 pub mod commands;
 pub mod error;
+pub mod latency_plot;
+pub mod merge;
 pub mod out_dir;
 pub mod plot;
 pub mod report;
+pub mod run;
 pub mod sim;
 pub mod summary;
+pub mod supervise;
 pub mod trace;
 
 pub use error::ToolError;

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 fn exit_code(e: &ToolError) -> u8 {
     match e {
         ToolError::Config(_) | ToolError::Usage(_) => 2,
-        ToolError::Io { .. } | ToolError::Plot(_) => 1,
+        ToolError::Io { .. } | ToolError::Plot(_) | ToolError::Daemon(_) => 1,
     }
 }
 
@@ -22,6 +22,10 @@ fn main() -> ExitCode {
     let mut stdout = std::io::stdout().lock();
     let result = match &cli.command {
         Command::Sim(args) => commands::sim(args, &mut stdout).map(|o| {
+            let _ = writeln!(stdout, "wrote {}", o.dir.display());
+            if o.aborted { 3 } else { 0 }
+        }),
+        Command::Run(args) => commands::run(args, &mut stdout).map(|o| {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
             if o.aborted { 3 } else { 0 }
         }),

@@ -362,7 +362,10 @@ pub fn run_aborted(
     merged: &MergedTrace,
     period_s: f64,
 ) -> Option<(Aborted, AbortSource)> {
-    let end_t = |t: &Trace| t.rows().last().map_or(0.0, |r| r[0] + period_s);
+    let end_t = |t: &Trace| {
+        let c = t.column_index("t").unwrap_or(0);
+        t.rows().last().map_or(0.0, |r| r[c] + period_s)
+    };
     let reached = end_t(&merged.trace);
     if let Some(role) = sup.first_death {
         let end = sup.end(role)?;

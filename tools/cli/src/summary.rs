@@ -123,6 +123,102 @@ pub fn write_summary<W: Write>(w: &mut W, r: &Report) -> io::Result<()> {
     writeln!(w)
 }
 
+/// Writes the summary of a `run` (or `lockstep`): [`write_summary`]'s part, then the latency
+/// table (p50/p90/p99/p99.9/p99.99/max per phase, in µs), the late commands and overruns, the RT
+/// settings granted and refused, each daemon's CPU and exit, and the faults.
+pub fn write_run_summary<W: Write>(w: &mut W, r: &Report) -> io::Result<()> {
+    write_summary(w, r)?;
+    if let Some(l) = &r.latency_ns {
+        writeln!(
+            w,
+            "latency (µs)     {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
+            "p50", "p90", "p99", "p99.9", "p99.99", "max", "count"
+        )?;
+        for (name, p) in l.phases() {
+            if p.count == 0 {
+                writeln!(w, "  {name:<14} (not recorded)")?;
+                continue;
+            }
+            let us = |ns: u64| ns as f64 / 1e3;
+            writeln!(
+                w,
+                "  {name:<14} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>8}",
+                us(p.p50),
+                us(p.p90),
+                us(p.p99),
+                us(p.p999),
+                us(p.p9999),
+                us(p.max),
+                p.count
+            )?;
+        }
+    }
+    if let (Some(late), Some(overruns)) = (r.late_commands, r.overruns) {
+        let pct = if r.ticks_run > 0 {
+            100.0 * late as f64 / r.ticks_run as f64
+        } else {
+            0.0
+        };
+        writeln!(
+            w,
+            "late commands: {late} of {} ticks ({pct:.3} %); overruns: {overruns}",
+            r.ticks_run
+        )?;
+    }
+    if let Some(rt) = &r.rt {
+        writeln!(
+            w,
+            "RT: cores {:?}, SCHED_FIFO {}, mlockall {}",
+            rt.cores,
+            rt.fifo_priority
+                .map_or("not in force".to_string(), |p| format!("priority {p}")),
+            if rt.mlockall { "on" } else { "off" }
+        )?;
+        for line in &rt.refused {
+            writeln!(w, "  refused: {line}")?;
+        }
+        for line in &rt.notes {
+            writeln!(w, "  note: {line}")?;
+        }
+    }
+    if let Some(d) = &r.daemons {
+        for (name, dr) in [("plant", &d.plant), ("controller", &d.controller)] {
+            writeln!(
+                w,
+                "{name}-daemon: {}, CPU {} ({:.2} s user, {:.2} s system), {} rows",
+                dr.exit,
+                dr.cpu_pct
+                    .map_or("-".to_string(), |p| format!("{p:.1} % of a core")),
+                dr.cpu_s.user,
+                dr.cpu_s.system,
+                dr.ticks
+            )?;
+        }
+    }
+    match r.faults.as_deref() {
+        None => {}
+        Some([]) => writeln!(w, "faults: none")?,
+        Some(faults) => {
+            for f in faults {
+                writeln!(
+                    w,
+                    "fault {}: {} times from tick {} (t = {} s){}",
+                    f.kind,
+                    f.count,
+                    f.first_tick,
+                    f.first_t_s,
+                    if f.detail.is_empty() {
+                        String::new()
+                    } else {
+                        format!(": {}", f.detail)
+                    }
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -627,6 +627,19 @@ pub fn supervise(
     for h in readers {
         let _ = h.join();
     }
+    // A child may be reaped before its reader threads have read its last lines: take the final
+    // status and stderr lines now that the pipes are drained.
+    {
+        let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
+        for e in running.iter_mut().filter_map(|r| r.end.as_mut()) {
+            if let Some((s, _)) = sh.status.get(e.role) {
+                e.last_status = Some(s.clone());
+            }
+            if let Some(l) = sh.last_stderr.get(e.role) {
+                e.last_stderr = Some(l.clone());
+            }
+        }
+    }
     {
         let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
         console.live(live_line(

@@ -296,7 +296,8 @@ mod tests {
             r#"status {"tick": 1, "t_s": 0.001, "p99_ns": {"y_oneway": 5, "compute": 0}, "late_commands": 0, "overruns": 0}"#
         );
         let json = board.line().unwrap();
-        let v: serde_json::Value = serde_json::from_str(json.strip_prefix("status ").unwrap()).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(json.strip_prefix("status ").unwrap()).unwrap();
         assert_eq!(v["p99_ns"]["y_oneway"], 5);
     }
 

@@ -116,27 +116,28 @@ impl Iceoryx2Options {
     pub fn config(&self) -> Result<Config, TransportError> {
         let mut config = Config::default();
         if let Some(p) = &self.prefix {
-            config.global.prefix = FileName::new(p.as_bytes()).map_err(|e| setup(
-                format!("iceoryx2 prefix {p:?}"),
-                format!("{e:?} (a file-name fragment, e.g. `fzl_test_`)"),
-            ))?;
+            config.global.prefix = FileName::new(p.as_bytes()).map_err(|e| {
+                setup(
+                    format!("iceoryx2 prefix {p:?}"),
+                    format!("{e:?} (a file-name fragment, e.g. `fzl_test_`)"),
+                )
+            })?;
         }
         if let Some(r) = &self.root {
             let mut r = r.clone();
             if !r.ends_with('/') {
                 r.push('/');
             }
-            let path = Path::new(r.as_bytes()).map_err(|e| {
-                setup(format!("iceoryx2 root path {r:?}"), format!("{e:?}"))
-            })?;
+            let path = Path::new(r.as_bytes())
+                .map_err(|e| setup(format!("iceoryx2 root path {r:?}"), format!("{e:?}")))?;
             config.global.set_root_path(&path);
         }
         Ok(config)
     }
 
     fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
-        let node_name =
-            NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), format!("{e:?}")))?;
+        let node_name = NodeName::new(name)
+            .map_err(|e| setup(format!("node name {name:?}"), format!("{e:?}")))?;
         NodeBuilder::new()
             .name(&node_name)
             .config(&self.config()?)
@@ -154,6 +155,27 @@ fn setup(what: impl Into<String>, reason: impl Into<String>) -> TransportError {
     }
 }
 
+/// How often an `open_or_create` is tried: two daemons starting together may meet a service
+/// that the other is still creating (`SystemInFlux`, "hangs in creation").
+const OPEN_ATTEMPTS: u32 = 10;
+/// The pause between two attempts.
+const OPEN_RETRY: Duration = Duration::from_millis(20);
+
+/// Tries `open` up to [`OPEN_ATTEMPTS`] times; returns the last error.
+fn retry<V, E>(mut open: impl FnMut() -> Result<V, E>) -> Result<V, E> {
+    let mut attempt = 1;
+    loop {
+        match open() {
+            Ok(v) => return Ok(v),
+            Err(e) if attempt >= OPEN_ATTEMPTS => return Err(e),
+            Err(_) => {
+                attempt += 1;
+                std::thread::sleep(OPEN_RETRY);
+            }
+        }
+    }
+}
+
 fn pubsub<T>(
     node: &Node<Svc>,
     name: &ServiceName,
@@ -162,18 +184,20 @@ fn pubsub<T>(
 where
     T: Debug + ZeroCopySend + 'static,
 {
-    settings
-        .apply(node.service_builder(name).publish_subscribe::<T>())
-        .open_or_create()
-        .map_err(|e| {
-            setup(
-                format!("service {}", name.as_str()),
-                format!(
-                    "{e:?} (a peer of another protocol version, or with other service settings, \
-                     holds it; or stale files of a killed process: see PROTOCOL.md)"
-                ),
-            )
-        })
+    retry(|| {
+        settings
+            .apply(node.service_builder(name).publish_subscribe::<T>())
+            .open_or_create()
+    })
+    .map_err(|e| {
+        setup(
+            format!("service {}", name.as_str()),
+            format!(
+                "{e:?} (a peer of another protocol version, or with other service settings, \
+                 holds it; or stale files of a killed process: see PROTOCOL.md)"
+            ),
+        )
+    })
 }
 
 fn event_service(
@@ -181,10 +205,12 @@ fn event_service(
     name: &ServiceName,
     settings: &services::EventSettings,
 ) -> Result<event::PortFactory<Svc>, TransportError> {
-    settings
-        .apply(node.service_builder(name).event())
-        .open_or_create()
-        .map_err(|e| setup(format!("service {}", name.as_str()), format!("{e:?}")))
+    retry(|| {
+        settings
+            .apply(node.service_builder(name).event())
+            .open_or_create()
+    })
+    .map_err(|e| setup(format!("service {}", name.as_str()), format!("{e:?}")))
 }
 
 fn publisher<T: Debug + ZeroCopySend + 'static>(
@@ -353,13 +379,18 @@ impl Iceoryx2Plant {
     pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
         let names = ServiceNames::new(&opts.loop_name)?;
         let node = opts.node("fuzzloop-plant")?;
-        let descriptor_svc = pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
+        let descriptor_svc =
+            pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
         let hello_svc = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
-        let output_svc = pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
+        let output_svc =
+            pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
         let command_svc = pubsub::<Command>(&node, names.command(), &services::COMMAND)?;
         let telemetry_svc = pubsub::<Telemetry>(&node, names.telemetry(), &services::TELEMETRY)?;
-        let output_event =
-            event_service(&node, names.plant_output_event(), &services::PLANT_OUTPUT_EVENT)?;
+        let output_event = event_service(
+            &node,
+            names.plant_output_event(),
+            &services::PLANT_OUTPUT_EVENT,
+        )?;
         let command_event = event_service(&node, names.command_event(), &services::COMMAND_EVENT)?;
         // The output publisher first: a second plant on the loop is refused here.
         let output_pub = publisher(&output_svc, names.plant_output(), "plant")?;
@@ -486,12 +517,17 @@ impl Iceoryx2Controller {
     pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
         let names = ServiceNames::new(&opts.loop_name)?;
         let node = opts.node("fuzzloop-controller")?;
-        let descriptor_svc = pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
+        let descriptor_svc =
+            pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
         let hello_svc = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
-        let output_svc = pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
+        let output_svc =
+            pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
         let command_svc = pubsub::<Command>(&node, names.command(), &services::COMMAND)?;
-        let output_event =
-            event_service(&node, names.plant_output_event(), &services::PLANT_OUTPUT_EVENT)?;
+        let output_event = event_service(
+            &node,
+            names.plant_output_event(),
+            &services::PLANT_OUTPUT_EVENT,
+        )?;
         let command_event = event_service(&node, names.command_event(), &services::COMMAND_EVENT)?;
         // Publishers first: a second controller on the loop is refused here.
         let hello_pub = publisher(&hello_svc, names.hello(), "controller")?;

@@ -336,7 +336,10 @@ impl Endpoint {
         // SAFETY: plain system call; the result is checked.
         let raw = unsafe { libc::socket(any.family(), libc::SOCK_DGRAM | libc::SOCK_CLOEXEC, 0) };
         if raw < 0 {
-            return Err(setup(format!("socket for {}", any.describe()), os_reason(errno())));
+            return Err(setup(
+                format!("socket for {}", any.describe()),
+                os_reason(errno()),
+            ));
         }
         // SAFETY: `raw` is a new, valid descriptor that nothing else owns.
         let fd = unsafe { OwnedFd::from_raw_fd(raw) };
@@ -499,7 +502,11 @@ impl Endpoint {
 
     /// Blocks until a datagram is queued or `timeout` passes (`ppoll`, nanosecond timeout). A
     /// signal or a socket error also returns, as a spurious wake-up.
-    pub(crate) fn block(&mut self, timeout: Duration, what: &'static str) -> Result<(), TransportError> {
+    pub(crate) fn block(
+        &mut self,
+        timeout: Duration,
+        what: &'static str,
+    ) -> Result<(), TransportError> {
         let mut pfd = libc::pollfd {
             fd: self.fd.as_raw_fd(),
             events: libc::POLLIN,
@@ -566,9 +573,15 @@ impl Role {
 }
 
 /// The per-loop directory: `<root>/fuzzloop-<loop>.<transport>/`.
-pub(crate) fn loop_dir(root: Option<&Path>, loop_name: &str, transport: &str) -> Result<PathBuf, TransportError> {
+pub(crate) fn loop_dir(
+    root: Option<&Path>,
+    loop_name: &str,
+    transport: &str,
+) -> Result<PathBuf, TransportError> {
     fuzzloop_protocol::services::check_loop_name(loop_name)?;
-    let root = root.map(Path::to_path_buf).unwrap_or_else(std::env::temp_dir);
+    let root = root
+        .map(Path::to_path_buf)
+        .unwrap_or_else(std::env::temp_dir);
     Ok(root.join(format!("fuzzloop-{loop_name}.{transport}")))
 }
 
@@ -583,7 +596,10 @@ fn alive(pid: i32) -> bool {
 
 fn read_pid(path: &Path) -> Option<i32> {
     let mut s = String::new();
-    std::fs::File::open(path).ok()?.read_to_string(&mut s).ok()?;
+    std::fs::File::open(path)
+        .ok()?
+        .read_to_string(&mut s)
+        .ok()?;
     s.trim().parse().ok()
 }
 
@@ -734,7 +750,8 @@ impl SocketPlant {
         self.data.foreign() + self.ctrl.foreign()
     }
 
-    /// Outputs dropped on send (no controller socket, or its queue full).
+    /// Outputs dropped on send, as far as the socket can tell: no controller socket (Unix), its
+    /// queue full. UDP cannot tell an absent peer (it learns it from an ICMP error afterwards).
     pub fn dropped_outputs(&self) -> u64 {
         self.data.dropped()
     }

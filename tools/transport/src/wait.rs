@@ -91,13 +91,12 @@ where
             } else {
                 (plan.spin_window_ns, expected_ns)
             };
-            let waited = SpinWait::new(window).until(clock, expected, deadline_ns, || {
-                match receive(x) {
+            let waited =
+                SpinWait::new(window).until(clock, expected, deadline_ns, || match receive(x) {
                     Ok(Some(v)) => Some(Ok(v)),
                     Ok(None) => None,
                     Err(e) => Some(Err(e)),
-                }
-            });
+                });
             match waited.value {
                 Some(Ok(v)) => Ok(Received {
                     value: Some(v),
@@ -243,7 +242,11 @@ mod tests {
             let mut f = Fake::new(&clock, u64::MAX);
             let r = run(&mut f, &plan(s), 100_000, 2_500_000);
             assert_eq!(r.value, None, "{s}");
-            assert!(r.at_ns >= 2_500_000 && r.at_ns < 2_501_000, "{s}: {}", r.at_ns);
+            assert!(
+                r.at_ns >= 2_500_000 && r.at_ns < 2_501_000,
+                "{s}: {}",
+                r.at_ns
+            );
             if s == WaitStrategy::Blocking {
                 // 1 ms slices, the last one cut at the deadline.
                 assert_eq!(

@@ -250,7 +250,9 @@ fn every_sample_type_round_trips_between_two_threads() {
         p.publish_output(&output(run_id, seq)).unwrap();
         let plan = WaitPlan::new(WaitStrategy::Blocking, Duration::from_micros(50));
         let now = clock.now_ns();
-        let r = p.wait_command(&clock, &plan, now, now + 5 * SECOND).unwrap();
+        let r = p
+            .wait_command(&clock, &plan, now, now + 5 * SECOND)
+            .unwrap();
         assert_eq!(r.value, Some(command(run_id, seq)));
         p.publish_telemetry(&telemetry(run_id, seq)).unwrap();
     }

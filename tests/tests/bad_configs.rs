@@ -1,0 +1,175 @@
+//! Bad configs (issue 6): a table of malformed configs, each one edit away from Example 1. Every
+//! one is refused with an error that names the offending field, by the in-process parser and
+//! builder (`FullConfig::from_toml` + `build_loop`, what `sim`, `run` and `check-config` call) and
+//! by the real `fuzzloop check-config FILE` (exit 2, the field in its message), and none of them
+//! panics: the in-process path runs under `catch_unwind`, and a panicking binary would exit 101.
+
+use fuzzloop_tests::{fuzzloop_bin, scratch_dir};
+use fuzzloop_tools::builtin;
+use fuzzloop_tools::sim::{FullConfig, build_loop};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::process::Command;
+
+/// One malformed config: what it is, how it is made from Example 1's text (`from` replaced by
+/// `to`; `from` must occur in the text), and the field its error must name.
+struct Case {
+    what: &'static str,
+    from: &'static str,
+    to: &'static str,
+    field: &'static str,
+}
+
+const fn case(
+    what: &'static str,
+    from: &'static str,
+    to: &'static str,
+    field: &'static str,
+) -> Case {
+    Case {
+        what,
+        from,
+        to,
+        field,
+    }
+}
+
+/// The first line of the example that the edits anchor to.
+const LOOP: &str = "name = \"example1\"     # the loop's name (service names derive from it)";
+const RUN: &str = "duration = \"20s\"";
+const SUB0: &str = "order = 2             # m_1, the subsystem's order (eq. 1)";
+const FLS0: &str = "step = 1              # backstepping step j\ninputs = [[1, 1]]     # (subsystem, state), 1-based: x̂_{1,1}";
+
+fn cases() -> Vec<Case> {
+    vec![
+        // [run]
+        case("a bare period", "period = \"1ms\"", "period = \"1\"", "period"),
+        case("a period with an unknown unit", "period = \"1ms\"", "period = \"1h\"", "period"),
+        case("a negative duration", RUN, "duration = \"-5s\"", "duration"),
+        case("a duration shorter than the period", RUN, "duration = \"0.5ms\"", "run.duration"),
+        case("a negative bound", RUN, "duration = \"20s\"\nbound = -1.0", "run.bound"),
+        case("a misspelt [run] key", RUN, "duration = \"20s\"\nperod = \"1ms\"", "perod"),
+        case("an unknown top-level key", "name = \"example1\"\n", "name = \"example1\"\ncolour = 3\n", "colour"),
+        // [loop]
+        case("a loop name with a slash", LOOP, "name = \"a/b\"", "loop.name"),
+        case("an empty loop name", LOOP, "name = \"\"", "loop.name"),
+        case("both daemons on one core", LOOP, "name = \"example1\"\nplant_core = 1\ncontroller_core = 1", "loop.controller_core"),
+        case("a command deadline past the period", LOOP, "name = \"example1\"\ncommand_deadline = 1.5", "loop.command_deadline"),
+        case("a SCHED_FIFO priority of 120", LOOP, "name = \"example1\"\nfifo_priority = 120", "loop.fifo_priority"),
+        case("a watchdog of 0 ticks", LOOP, "name = \"example1\"\nwatchdog_ticks = 0", "loop.watchdog_ticks"),
+        case("a negative watchdog", LOOP, "name = \"example1\"\nwatchdog_ticks = -3", "watchdog_ticks"),
+        case("an unknown wait strategy", LOOP, "name = \"example1\"\nwait = \"sleepy\"", "wait"),
+        case("an unknown safe command", LOOP, "name = \"example1\"\nsafe_command = { kind = \"explode\" }", "safe_command"),
+        case("a ramp without a unit", LOOP, "name = \"example1\"\nsafe_command = { kind = \"ramp\", ramp = \"50\" }", "ramp"),
+        // [controller]
+        case("an unknown method", "method = \"auto\"", "method = \"euler\"", "method"),
+        case("zero substeps", "substeps = 1 ", "substeps = 0 ", "controller.substeps"),
+        case("a subsystem of order 0", SUB0, "order = 0", "controller.subsystem[0].order"),
+        case("a non-Hurwitz observer gain", "k = [3.0, 20.0]", "k = [-3.0, 20.0]", "controller.subsystem[0].k"),
+        case("too few design gains", "c = [4.0, 10.0]", "c = [4.0]", "controller.subsystem[0].c"),
+        case("a zero adaptation gain", "gamma_bar = 6.0       # γ̄_1", "gamma_bar = 0.0       # γ̄_1", "controller.subsystem[0].gamma_bar"),
+        case("a gain written as text", "tau = 10.0            # τ_1", "tau = \"ten\"           # τ_1", "tau"),
+        case("a negative smoothing width", "varsigma = 0.01       # ς_1", "varsigma = -0.01      # ς_1", "controller.subsystem[0].varsigma"),
+        case("an infinite observer start", "xhat0 = [0.0, 0.0]    # x̂_1(0)", "xhat0 = [inf, 0.0]    # x̂_1(0)", "controller.subsystem[0].xhat0[0]"),
+        case("a membership width of 0", "width = 4.0           # w in μ", "width = 0.0           # w in μ", "controller.subsystem[0].fls[0].width"),
+        case("an FLS input of a missing subsystem", FLS0, "step = 1\ninputs = [[3, 1]]", "controller.subsystem[0].fls[0].inputs[0]"),
+        case("theta0 of the wrong length", "theta0 = [0.0, 0.0, 0.0, 0.0, 0.0]   # θ_{1,1}(0)", "theta0 = [0.0, 0.0]   # θ_{1,1}(0)", "controller.subsystem[0].fls[0].theta0"),
+        // [reference]
+        case("a NaN reference frequency", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = nan, phase = 0.0 }]   # A [-]", "reference.output[0].sines[0].omega"),
+        case("an unknown key in a sine", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0, freq = 2.0 }]", "freq"),
+        // [plant]
+        case("an unknown plant model", "model = \"example1\"", "model = \"example9\"", "plant.model"),
+        case("x0 of the wrong length", "x0 = [0.2, 0.3, 0.1, 0.1]", "x0 = [0.2, 0.3]", "plant.x0"),
+        case("a NaN in x0", "x0 = [0.2, 0.3, 0.1, 0.1]", "x0 = [nan, 0.3, 0.1, 0.1]", "plant.x0[0]"),
+        case("zero RK4 substeps", "substeps = 10 ", "substeps = 0 ", "plant.substeps"),
+        case("a dead zone of slope 0", "m_r = 2.0", "m_r = 0.0", "plant.dead_zone[0].m_r"),
+        case("a missing dead-zone key", "b_l = 2.0             # b_2l", "", "b_l"),
+        case("a plant of another order than the controller", "model = \"example1\"    # built-in", "model = \"example3\"    # built-in", "plant"),
+        // TOML itself
+        case("a key given twice", "k = [3.0, 20.0]", "k = [3.0, 20.0]\nk = [1.0, 1.0]", "k"),
+    ]
+}
+
+fn example1() -> String {
+    builtin::example(1).expect("example 1").1.to_string()
+}
+
+fn make(base: &str, c: &Case) -> String {
+    assert!(
+        base.contains(c.from),
+        "case `{}`: `{}` is not in example 1",
+        c.what,
+        c.from
+    );
+    base.replacen(c.from, c.to, 1)
+}
+
+/// The in-process path: parse strictly, then build the loop as a run would.
+fn in_process(text: &str) -> Result<(), String> {
+    let file = FullConfig::from_toml(text).map_err(|e| e.to_string())?;
+    build_loop(&file, file.run.period.as_secs_f64())
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+}
+
+#[test]
+fn the_table_is_large_enough_and_example_1_itself_is_accepted() {
+    assert!(cases().len() >= 20, "issue 6 asks for at least 20 configs");
+    assert_eq!(in_process(&example1()), Ok(()));
+}
+
+#[test]
+fn every_malformed_config_is_refused_in_process_naming_its_field() {
+    let base = example1();
+    let mut failures = Vec::new();
+    for c in cases() {
+        let text = make(&base, &c);
+        match catch_unwind(AssertUnwindSafe(|| in_process(&text))) {
+            Err(_) => failures.push(format!("{}: PANICKED", c.what)),
+            Ok(Ok(())) => failures.push(format!("{}: accepted", c.what)),
+            Ok(Err(msg)) if !msg.contains(c.field) => {
+                failures.push(format!("{}: error does not name `{}`: {msg}", c.what, c.field))
+            }
+            Ok(Err(_)) => {}
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn every_malformed_config_makes_check_config_exit_2_naming_its_field() {
+    let base = example1();
+    let dir = scratch_dir("bad-configs");
+    let bin = fuzzloop_bin();
+    let good = dir.join("good.toml");
+    std::fs::write(&good, &base).unwrap();
+    let ok = Command::new(bin)
+        .arg("check-config")
+        .arg(&good)
+        .output()
+        .unwrap();
+    assert_eq!(ok.status.code(), Some(0), "example 1 must pass check-config");
+    let mut failures = Vec::new();
+    for (i, c) in cases().iter().enumerate() {
+        let path = dir.join(format!("bad{i:02}.toml"));
+        std::fs::write(&path, make(&base, c)).unwrap();
+        let out = Command::new(bin)
+            .arg("check-config")
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        if out.status.code() != Some(2) {
+            failures.push(format!(
+                "{}: exit {:?} (101 is a panic), stderr: {stderr}",
+                c.what,
+                out.status.code()
+            ));
+        } else if !stderr.contains(c.field) {
+            failures.push(format!("{}: stderr does not name `{}`: {stderr}", c.what, c.field));
+        } else if stderr.contains("panicked") {
+            failures.push(format!("{}: panicked: {stderr}", c.what));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import gc
 import math
 import os
 import random
@@ -368,6 +369,9 @@ def parse_args(argv):
     ap.add_argument("--watchdog-ticks", type=int, default=10, metavar="K",
                     help="after K ticks in a row without a valid command, apply v = 0 (the safe "
                     "state) until commands return (default 10; off in lockstep)")
+    ap.add_argument("--core", type=int, default=0,
+                    help="pin the plant to this CPU core (default 0, loop.plant_core's default; "
+                    "-1: do not pin). A refusal is reported, not fatal")
     ap.add_argument("--substeps", type=int, default=10,
                     help="RK4 substeps per period (default 10, plant-daemon's)")
     ap.add_argument("--bound", type=float, default=1e6,
@@ -854,6 +858,11 @@ def main(argv=None) -> int:
         return 1
     iox2.set_log_level(iox2.LogLevel.Error)
 
+    if a.core >= 0:
+        try:
+            os.sched_setaffinity(0, {a.core})
+        except OSError as e:
+            say(f"cannot pin to core {a.core}: {e} (running unpinned)")
     plant = example1_plant(a.substeps)
     run_id = random.SystemRandom().getrandbits(64)
     stop = Stop()
@@ -874,11 +883,16 @@ def main(argv=None) -> int:
         code = handshake(lp, d, a, stop)
         if code != 0 or stop.requested:
             return code
+        # No garbage-collector pauses in the loop: it allocates only short-lived lists, which
+        # reference counting frees at once.
+        gc.collect()
+        gc.disable()
         if a.lockstep:
             why = r.lockstep()
         else:
             lead = max(10 * a.period, 2_000_000)
             why = r.realtime(time.monotonic_ns() + lead)
+        gc.enable()
         done = len(r.control_delay_ns) + r.late_commands
         cd = sorted(r.control_delay_ns)
         say(f"{done} ticks, {r.late_commands} late commands, {r.overruns} overruns, "

@@ -129,7 +129,11 @@ fn every_malformed_config_is_refused_in_process_naming_its_field() {
             Ok(Err(msg)) if !msg.contains(c.field) => {
                 failures.push(format!("{}: error does not name `{}`: {msg}", c.what, c.field))
             }
-            Ok(Err(_)) => {}
+            Ok(Err(m)) => {
+                if std::env::var_os("PRINT_CASES").is_some() {
+                    eprintln!("=== {}\n{m}", c.what)
+                }
+            }
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));

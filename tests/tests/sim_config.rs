@@ -53,13 +53,20 @@ fn command_line_overrides_the_run_section() {
 }
 
 #[test]
-fn semi_implicit_is_refused_for_the_third_order_example() {
-    // Spec §8: the frozen-G scheme relies on the stiffness sitting in the last step's G term, which
-    // does not hold for m = 3; the controller refuses it through `controller.method`.
+fn semi_implicit_is_checked_before_it_is_allowed_for_the_third_order_example() {
+    // Spec §8: the frozen-G scheme relies on the stiffness sitting in the last step's G term. For
+    // m = 3 the controller measures it (discretize::stiffness_figure) before allowing the scheme.
+    // With the paper's ς = 0.01 the check fails (further stiff directions of order ε̂/ς²) and the
+    // scheme is refused through `controller.method`; Example 3's own ς = 0.1 passes it.
     let mut cfg = example(3);
     cfg.file.controller.method = MethodChoice::SemiImplicit;
+    assert!(
+        build_loop(&cfg.file, 1e-3).is_ok(),
+        "Example 3 (ς = 0.1) passes the stiffness check"
+    );
+    cfg.file.controller.subsystem[0].varsigma = 0.01;
     match build_loop(&cfg.file, 1e-3) {
         Err(e) => assert_eq!(e.field(), Some("controller.method"), "{e}"),
-        Ok(_) => panic!("semi-implicit accepted for m = 3"),
+        Ok(_) => panic!("semi-implicit accepted for m = 3 with ς = 0.01"),
     }
 }

@@ -41,7 +41,11 @@ pub enum TransportKind {
 
 impl TransportKind {
     /// Every transport, the default first.
-    pub const ALL: [TransportKind; 3] = [TransportKind::Iceoryx2, TransportKind::Udp, TransportKind::Uds];
+    pub const ALL: [TransportKind; 3] = [
+        TransportKind::Iceoryx2,
+        TransportKind::Udp,
+        TransportKind::Uds,
+    ];
 
     /// The name as `--transport` and `bench.json` spell it.
     pub fn name(self) -> &'static str {
@@ -77,7 +81,11 @@ impl std::str::FromStr for TransportKind {
 
 /// Opens the plant's end of loop `loop_name` on `kind`. `listen`: the plant waits with
 /// `blocking` (iceoryx2 then creates its event listener; the sockets need nothing).
-pub fn open_plant(kind: TransportKind, loop_name: &str, listen: bool) -> Result<AnyPlant, TransportError> {
+pub fn open_plant(
+    kind: TransportKind,
+    loop_name: &str,
+    listen: bool,
+) -> Result<AnyPlant, TransportError> {
     Ok(match kind {
         TransportKind::Iceoryx2 => AnyPlant::Iceoryx2(Iceoryx2Plant::open(
             &Iceoryx2Options::from_env(loop_name).listening(listen),
@@ -103,6 +111,8 @@ pub fn open_controller(
 }
 
 /// The plant's end of any transport.
+// Opened once and held for the whole run: no Box (it would add an indirection to every call).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum AnyPlant {
     /// iceoryx2.
@@ -112,6 +122,8 @@ pub enum AnyPlant {
 }
 
 /// The controller's end of any transport.
+// Opened once and held for the whole run: no Box (it would add an indirection to every call).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum AnyController {
     /// iceoryx2.

@@ -57,7 +57,11 @@ impl Kind {
     }
     fn loop_dir(&self) -> PathBuf {
         match self {
-            Kind::Udp(o) => o.dir.clone().unwrap().join(format!("fuzzloop-{}.udp", o.loop_name)),
+            Kind::Udp(o) => o
+                .dir
+                .clone()
+                .unwrap()
+                .join(format!("fuzzloop-{}.udp", o.loop_name)),
             Kind::Uds(o) => o.loop_dir().unwrap(),
         }
     }
@@ -266,7 +270,9 @@ fn round_trip(kind: Kind) {
         p.publish_output(&output(run_id, seq)).unwrap();
         let plan = WaitPlan::new(WaitStrategy::Blocking, Duration::from_micros(50));
         let now = clock.now_ns();
-        let r = p.wait_command(&clock, &plan, now, now + 5 * SECOND).unwrap();
+        let r = p
+            .wait_command(&clock, &plan, now, now + 5 * SECOND)
+            .unwrap();
         assert_eq!(r.value, Some(command(run_id, seq)));
         p.publish_telemetry(&telemetry(run_id, seq)).unwrap();
     }
@@ -283,7 +289,11 @@ fn round_trip(kind: Kind) {
     to_controller.send("done").unwrap();
     controller.join().unwrap();
     drop(recorder);
-    assert!(!kind.loop_dir().exists(), "{} left behind", kind.loop_dir().display());
+    assert!(
+        !kind.loop_dir().exists(),
+        "{} left behind",
+        kind.loop_dir().display()
+    );
 }
 
 #[test]

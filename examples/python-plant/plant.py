@@ -253,6 +253,30 @@ class Example1:
         return [x[0], x[2]]
 
 
+class Arm:
+    """The worked example of configs/README.md (n = 1, m = 2): a motor-driven arm, angle x1 [rad]
+    and angular velocity x2 [rad/s], with gravity, viscous friction and a bounded disturbance:
+
+        x'1 = x2
+        x'2 = -4.9 sin(x1) - 0.5 x2 + u + 0.1 sin(x1 x2)
+
+    y = x1. Its controller config is examples/python-plant/arm-controller.toml.
+    """
+
+    name = "arm-py"
+    orders = [2]
+    signal_names = (["angle"], ["torque"])
+
+    @staticmethod
+    def derivative(_t: float, x: list, u: list) -> list:
+        x1, x2 = x[0], x[1]
+        return [x2, -4.9 * math.sin(x1) - 0.5 * x2 + u[0] + 0.1 * math.sin(x1 * x2)]
+
+    @staticmethod
+    def output(x: list) -> list:
+        return [x[0]]
+
+
 class DeadZone:
     """Eq. (2): u = m_r (v - b_r) for v >= b_r; 0 for -b_l < v < b_r; m_l (v + b_l) for v <= -b_l."""
 
@@ -314,6 +338,16 @@ def example1_plant(substeps: int) -> Plant:
     )
 
 
+def arm_plant(substeps: int) -> Plant:
+    """The worked example's arm: x(0) = (0.3 rad, 0), an amplifier dead zone the controller does
+    not know."""
+    return Plant(Arm(), x0=[0.3, 0.0], dead_zones=[DeadZone(1.2, 1.0, 0.5, 0.4)],
+                 substeps=substeps)
+
+
+MODELS = {"example1": example1_plant, "arm": arm_plant}
+
+
 # --------------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------------
@@ -345,6 +379,9 @@ def parse_args(argv):
         description="A fuzzloop plant (Example 1) in Python over iceoryx2: it owns the clock and "
         "closes the loop with controller-daemon.",
     )
+    ap.add_argument("--model", choices=sorted(MODELS), default="example1",
+                    help="the plant: example1 (Tong & Li, Example 1; default) or arm (the worked "
+                    "example of configs/README.md, n = 1)")
     ap.add_argument("--loop-name", default="example1",
                     help="the loop name; services are fuzzloop/<loop>/... (default example1, "
                     "controller-daemon --example 1's)")
@@ -863,7 +900,7 @@ def main(argv=None) -> int:
             os.sched_setaffinity(0, {a.core})
         except OSError as e:
             say(f"cannot pin to core {a.core}: {e} (running unpinned)")
-    plant = example1_plant(a.substeps)
+    plant = MODELS[a.model](a.substeps)
     run_id = random.SystemRandom().getrandbits(64)
     stop = Stop()
     listen = a.lockstep or a.wait == "blocking"

@@ -59,7 +59,7 @@ fn cases() -> Vec<Case> {
         case("a negative watchdog", LOOP, "name = \"example1\"\nwatchdog_ticks = -3", "watchdog_ticks"),
         case("an unknown wait strategy", LOOP, "name = \"example1\"\nwait = \"sleepy\"", "wait"),
         case("an unknown safe command", LOOP, "name = \"example1\"\nsafe_command = { kind = \"explode\" }", "safe_command"),
-        case("a ramp without a unit", LOOP, "name = \"example1\"\nsafe_command = { kind = \"ramp\", ramp = \"50\" }", "ramp"),
+        case("a ramp without a unit", LOOP, "name = \"example1\"\nsafe_command = { kind = \"ramp\", ramp = \"50\" }", "safe_command"),
         // [controller]
         case("an unknown method", "method = \"auto\"", "method = \"euler\"", "method"),
         case("zero substeps", "substeps = 1 ", "substeps = 0 ", "controller.substeps"),
@@ -75,7 +75,7 @@ fn cases() -> Vec<Case> {
         case("theta0 of the wrong length", "theta0 = [0.0, 0.0, 0.0, 0.0, 0.0]   # θ_{1,1}(0)", "theta0 = [0.0, 0.0]   # θ_{1,1}(0)", "controller.subsystem[0].fls[0].theta0"),
         // [reference]
         case("a NaN reference frequency", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = nan, phase = 0.0 }]   # A [-]", "reference.output[0].sines[0].omega"),
-        case("an unknown key in a sine", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0, freq = 2.0 }]", "freq"),
+        case("an unknown key in a sine", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0, freq = 2.0 }]   # A [-]", "freq"),
         // [plant]
         case("an unknown plant model", "model = \"example1\"", "model = \"example9\"", "plant.model"),
         case("x0 of the wrong length", "x0 = [0.2, 0.3, 0.1, 0.1]", "x0 = [0.2, 0.3]", "plant.x0"),
@@ -83,7 +83,8 @@ fn cases() -> Vec<Case> {
         case("zero RK4 substeps", "substeps = 10 ", "substeps = 0 ", "plant.substeps"),
         case("a dead zone of slope 0", "m_r = 2.0", "m_r = 0.0", "plant.dead_zone[0].m_r"),
         case("a missing dead-zone key", "b_l = 2.0             # b_2l", "", "b_l"),
-        case("a plant of another order than the controller", "model = \"example1\"    # built-in", "model = \"example3\"    # built-in", "plant"),
+        case("a third-order model with example 1's x0", "model = \"example1\"    # built-in", "model = \"example3\"    # built-in", "plant.x0"),
+        case("an unknown [plant] key", "substeps = 10 ", "integrator = \"euler\"\nsubsteps = 10 ", "integrator"),
         // TOML itself
         case("a key given twice", "k = [3.0, 20.0]", "k = [3.0, 20.0]\nk = [1.0, 1.0]", "k"),
     ]
@@ -101,6 +102,21 @@ fn make(base: &str, c: &Case) -> String {
         c.from
     );
     base.replacen(c.from, c.to, 1)
+}
+
+/// Whether an error message names `field`: a dotted path (`plant.x0[0]`) must appear as it is
+/// (what [`fuzzloop_rt::config::ConfigError::Invalid`] prints); a bare key is named by the TOML
+/// parser, either quoted (`` unknown field `perod` ``, `` missing field `b_l` ``) or as the key of
+/// the source line it shows (`12 | wait = "sleepy"`).
+fn names(msg: &str, field: &str) -> bool {
+    if field.contains(['.', '[']) {
+        return msg.contains(field);
+    }
+    msg.contains(&format!("`{field}`"))
+        || msg.lines().any(|l| {
+            l.split_once('|')
+                .is_some_and(|(_, src)| src.trim_start().starts_with(&format!("{field} =")))
+        })
 }
 
 /// The in-process path: parse strictly, then build the loop as a run would.
@@ -126,14 +142,10 @@ fn every_malformed_config_is_refused_in_process_naming_its_field() {
         match catch_unwind(AssertUnwindSafe(|| in_process(&text))) {
             Err(_) => failures.push(format!("{}: PANICKED", c.what)),
             Ok(Ok(())) => failures.push(format!("{}: accepted", c.what)),
-            Ok(Err(msg)) if !msg.contains(c.field) => {
+            Ok(Err(msg)) if !names(&msg, c.field) => {
                 failures.push(format!("{}: error does not name `{}`: {msg}", c.what, c.field))
             }
-            Ok(Err(m)) => {
-                if std::env::var_os("PRINT_CASES").is_some() {
-                    eprintln!("=== {}\n{m}", c.what)
-                }
-            }
+            Ok(Err(_)) => {}
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -168,7 +180,7 @@ fn every_malformed_config_makes_check_config_exit_2_naming_its_field() {
                 c.what,
                 out.status.code()
             ));
-        } else if !stderr.contains(c.field) {
+        } else if !names(&stderr, c.field) {
             failures.push(format!("{}: stderr does not name `{}`: {stderr}", c.what, c.field));
         } else if stderr.contains("panicked") {
             failures.push(format!("{}: panicked: {stderr}", c.what));

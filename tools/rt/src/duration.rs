@@ -85,13 +85,46 @@ pub fn format_duration(d: Duration) -> String {
 /// serde support: a `Duration` field written as `"1ms"` in TOML.
 pub mod serde_duration {
     use super::{format_duration, parse_duration};
-    use serde::{Deserialize, Deserializer, Serializer};
+    use serde::{Deserializer, Serializer};
     use std::time::Duration;
 
-    /// Deserializes a duration string such as `"1ms"`.
+    /// Deserializes a duration string such as `"1ms"`. A bare number (`period = 1`) is refused
+    /// with a message that says how to write it and which units exist.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
-        let s = String::deserialize(d)?;
-        parse_duration(&s).map_err(serde::de::Error::custom)
+        struct DurationVisitor;
+
+        fn bare<E: serde::de::Error>(v: impl std::fmt::Display) -> E {
+            E::custom(format!(
+                "a bare number ({v}) is not a duration: write a string with a unit, e.g. \"1ms\" \
+                 (units: ns, us, ms, s, m)"
+            ))
+        }
+
+        impl serde::de::Visitor<'_> for DurationVisitor {
+            type Value = Duration;
+
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a duration string with a unit, e.g. \"1ms\"")
+            }
+
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Duration, E> {
+                parse_duration(s).map_err(E::custom)
+            }
+
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Duration, E> {
+                Err(bare(v))
+            }
+
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Duration, E> {
+                Err(bare(v))
+            }
+
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Duration, E> {
+                Err(bare(v))
+            }
+        }
+
+        d.deserialize_any(DurationVisitor)
     }
 
     /// Serializes a duration in its shortest exact unit.
@@ -149,6 +182,28 @@ mod tests {
             Err(DurationError::Malformed(_))
         ));
         let msg = parse_duration("5").unwrap_err().to_string();
+        assert!(msg.contains("ns, us, ms, s, m"), "{msg}");
+    }
+
+    #[test]
+    fn config_values_need_a_unit_and_say_so() {
+        #[derive(Debug, serde::Deserialize)]
+        struct T {
+            #[serde(with = "serde_duration")]
+            d: Duration,
+        }
+        let t: T = toml::from_str("d = \"0.5ms\"").unwrap();
+        assert_eq!(t.d, Duration::from_micros(500));
+        for bad in ["d = 1", "d = 0.5"] {
+            let msg = toml::from_str::<T>(bad).unwrap_err().to_string();
+            assert!(
+                msg.contains("is not a duration")
+                    && msg.contains("\"1ms\"")
+                    && msg.contains("ns, us"),
+                "{bad}: {msg}"
+            );
+        }
+        let msg = toml::from_str::<T>("d = \"1\"").unwrap_err().to_string();
         assert!(msg.contains("ns, us, ms, s, m"), "{msg}");
     }
 

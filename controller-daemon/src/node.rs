@@ -149,6 +149,10 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     let granted = apply_rt(s.loop_cfg.fifo_priority, s.loop_cfg.mlockall);
     let mut rt = RtReport::new(vec![core], &granted);
     rt.refused.extend(refused_pin);
+    // The default 50 µs timer slack would eat the spin window (fuzzloop_rt::process).
+    if let Err(e) = fuzzloop_rt::process::set_timer_slack_ns(1) {
+        rt.refused.push(e);
+    }
     for r in &rt.refused {
         eprintln!("controller-daemon: {r}");
     }

@@ -1,6 +1,12 @@
 //! Helpers shared by fuzzloop's integration tests: running the built-in examples in-process with a
 //! chosen period and method, error figures over a time window, comparing a run against a finer
 //! reference run, and finding (or building) the `fuzzloop` binary for command-line tests.
+//! [`run`] has the helpers of the two-process tests (`fuzzloop run` over real iceoryx2).
+
+pub mod run;
+
+pub mod daemon;
+pub mod inject;
 
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_tools::sim::{self, LoadedConfig, SimOutcome, SimSettings};
@@ -93,16 +99,12 @@ pub fn within_rel(actual: f64, expected: f64, tol: f64) -> bool {
 pub fn fuzzloop_bin() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test executable path");
-        let profile_dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("target/<profile>/deps/<test>")
-            .to_path_buf();
+        let profile_dir = profile_dir();
         let bin = profile_dir.join(format!("fuzzloop{}", std::env::consts::EXE_SUFFIX));
-        if std::env::var_os("CARGO").is_some() {
-            build_fuzzloop(&profile_dir);
-        }
+        cargo_build(
+            &profile_dir,
+            &["-p", "fuzzloop-tools", "--bin", "fuzzloop"],
+        );
         assert!(
             bin.exists(),
             "{} is missing; build it with `cargo build -p fuzzloop-tools`",
@@ -112,39 +114,46 @@ pub fn fuzzloop_bin() -> &'static Path {
     })
 }
 
-fn build_fuzzloop(profile_dir: &Path) {
+/// `target/<profile>/`, the directory of this build's binaries (the test executable runs from
+/// `target/<profile>/deps/`).
+pub fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>")
+        .to_path_buf()
+}
+
+/// Under cargo (`CARGO` set), runs `cargo build --quiet <args>` for this profile, bounded by a
+/// timeout; a no-op outside cargo. See [`fuzzloop_bin`] for why tests build binaries themselves.
+pub fn cargo_build(profile_dir: &Path, args: &[&str]) {
     let Some(cargo) = std::env::var_os("CARGO") else {
         return;
     };
     let mut cmd = Command::new(cargo);
-    cmd.args([
-        "build",
-        "--quiet",
-        "-p",
-        "fuzzloop-tools",
-        "--bin",
-        "fuzzloop",
-    ]);
+    cmd.args(["build", "--quiet"]).args(args);
     if profile_dir.file_name().is_some_and(|p| p == "release") {
         cmd.arg("--release");
     }
     let mut child = cmd
         .spawn()
-        .unwrap_or_else(|e| panic!("cannot run cargo to build fuzzloop: {e}"));
+        .unwrap_or_else(|e| panic!("cannot run cargo to build {}: {e}", args.join(" ")));
     let start = Instant::now();
     loop {
         match child.try_wait() {
             Ok(Some(status)) => {
                 assert!(
                     status.success(),
-                    "cargo build -p fuzzloop-tools failed: {status}"
+                    "cargo build {} failed: {status}",
+                    args.join(" ")
                 );
                 return;
             }
             Ok(None) if start.elapsed() > Duration::from_secs(600) => {
                 let _ = child.kill();
                 panic!(
-                    "building fuzzloop took over 10 minutes (a cargo lock?); build it first with `cargo build -p fuzzloop-tools`"
+                    "cargo build {} took over 10 minutes (a cargo lock?); build it first",
+                    args.join(" ")
                 );
             }
             Ok(None) => std::thread::sleep(Duration::from_millis(200)),

@@ -1,15 +1,32 @@
-//! `fuzzloop check-config FILE`: parse a config strictly (all sections typed), build the controller
-//! and the plant exactly as a run would, check that they fit together, and print what was checked.
+//! `fuzzloop check-config FILE`: parse a config strictly, build the controller (and the simulated
+//! plant, when the file has a `[plant]`) exactly as a run would, check that they fit together, and
+//! print what was checked.
+//!
+//! A config without `[plant]` is a controller config for an external plant (issue 5): it is
+//! checked as `controller-daemon` and `fuzzloop run --plant external` read it, and the output says
+//! what the plant must announce in its descriptor (outputs, inputs, period).
 
 use crate::sim::{FullConfig, build_loop, load_path};
-use fuzzloop_rt::config::{ConfigError, SafeCommand};
+use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
+use fuzzloop_controller::control::Controller;
+use fuzzloop_rt::config::{ConfigError, ConfigFile, SafeCommand};
 use fuzzloop_rt::duration::format_duration;
 use std::io::{self, Write};
 use std::path::Path;
 
+/// A config as the controller side reads it: every section but `[plant]` typed, `[plant]`
+/// optional and opaque (an external plant needs none).
+pub type ControllerConfig = ConfigFile<ControllerSection, ReferenceSection, Option<toml::Value>>;
+
 fn list(xs: &[f64]) -> String {
     let items: Vec<String> = xs.iter().map(|x| format!("{x}")).collect();
     format!("[{}]", items.join(", "))
+}
+
+/// Builds the controller of a controller-side config at its `run.period`. Errors name the field.
+pub fn build_controller(f: &ControllerConfig) -> Result<Controller, ConfigError> {
+    let params = build_params(&f.controller, &f.reference)?;
+    Controller::new(&params, f.run.period.as_secs_f64())
 }
 
 /// Checks the config at `path` and writes the checked parameters to `w`. A bad config is a
@@ -18,6 +35,30 @@ pub fn check_config<W: Write>(
     path: &Path,
     w: &mut W,
 ) -> Result<Result<(), ConfigError>, io::Error> {
+    let ctl = match ControllerConfig::from_path(path) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    if ctl.plant.is_none() {
+        let c = match build_controller(&ctl) {
+            Ok(c) => c,
+            Err(e) => return Ok(Err(e)),
+        };
+        write_common(w, &ctl, path, &c)?;
+        let n = c.n();
+        writeln!(
+            w,
+            "[plant]      none: this is a controller config for an external plant (`fuzzloop run --plant external`, `controller-daemon`)"
+        )?;
+        writeln!(
+            w,
+            "ok: the plant must announce protocol version {}, {n} outputs, {n} inputs and period_ns = {} on loop `{}` (PROTOCOL.md)",
+            fuzzloop_protocol::PROTOCOL_VERSION,
+            ctl.run.period.as_nanos(),
+            ctl.loop_.name
+        )?;
+        return Ok(Ok(()));
+    }
     let cfg = match load_path(path) {
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
@@ -30,11 +71,11 @@ pub fn check_config<W: Write>(
     Ok(Ok(()))
 }
 
-fn write_checked<W: Write>(
+fn write_common<W: Write, P>(
     w: &mut W,
-    f: &FullConfig,
+    f: &ConfigFile<ControllerSection, ReferenceSection, P>,
     path: &Path,
-    lp: &crate::sim::ClosedLoop,
+    c: &Controller,
 ) -> io::Result<()> {
     let run = &f.run;
     writeln!(w, "config {} (name \"{}\")", path.display(), f.name)?;
@@ -68,7 +109,6 @@ fn write_checked<W: Write>(
             SafeCommand::Ramp { ramp } => format!("ramp to zero over {}", format_duration(ramp)),
         }
     )?;
-    let c = &lp.controller;
     let p = c.params();
     writeln!(w, "[reference]")?;
     for (i, r) in p.reference().outputs.iter().enumerate() {
@@ -126,6 +166,16 @@ fn write_checked<W: Write>(
             }
         }
     }
+    Ok(())
+}
+
+fn write_checked<W: Write>(
+    w: &mut W,
+    f: &FullConfig,
+    path: &Path,
+    lp: &crate::sim::ClosedLoop,
+) -> io::Result<()> {
+    write_common(w, f, path, &lp.controller)?;
     let pl = &lp.plant;
     writeln!(
         w,

@@ -26,6 +26,9 @@ pub enum Command {
     Run(RunArgs),
     /// Validate a config file strictly and print the checked parameters.
     CheckConfig(CheckConfigArgs),
+    /// Run the real-time loop for a long time (default 10 minutes), sample both daemons' memory,
+    /// open file descriptors and latency every 10 s, and report their trend (soak.json).
+    Soak(crate::soak::SoakArgs),
 }
 
 /// Which config a run uses: a built-in example or a file (neither: Example 1).
@@ -190,7 +193,10 @@ mod tests {
         assert!(r.lockstep);
         assert_eq!(r.wait.map(WaitStrategy::from), Some(WaitStrategy::Blocking));
         assert_eq!(r.loop_name.as_deref(), Some("t-1"));
-        assert_eq!((r.plant, r.transport), (PlantArg::Sim, TransportArg::Iceoryx2));
+        assert_eq!(
+            (r.plant, r.transport),
+            (PlantArg::Sim, TransportArg::Iceoryx2)
+        );
         assert_eq!((r.choice.example, r.duration, r.period), (None, None, None));
         let cli = Cli::try_parse_from(["fuzzloop", "check-config", "f.toml"]).unwrap();
         assert!(matches!(cli.command, Command::CheckConfig(_)));

@@ -109,8 +109,7 @@ pub fn nines_label(nines: f64) -> String {
     match k as u32 {
         0 => "0%".into(),
         1 => "90%".into(),
-        n => format!("99.{}%", "9".repeat(n as usize - 2))
-            .replace("99.%", "99%"),
+        n => format!("99.{}%", "9".repeat(n as usize - 2)).replace("99.%", "99%"),
     }
 }
 
@@ -181,24 +180,42 @@ pub fn plot_latency(dir: &Path, data: &LatencyData, title: &str) -> Result<PathB
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 
+/// One phase's line: name, colour, (nines, µs) points, and its histogram.
+struct PhaseLine<'a> {
+    name: &'static str,
+    color: RGBColor,
+    pts: Vec<(f64, f64)>,
+    hist: &'a Histogram<u64>,
+}
+
+/// Which figure of an interval a step line shows.
+type Pick = fn(&IntervalPoint) -> u64;
+
 fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result<(), PlotError> {
-    let lines: Vec<(&str, RGBColor, Vec<(f64, f64)>, &Histogram<u64>)> = PHASE_COLORS
+    let lines: Vec<PhaseLine<'_>> = PHASE_COLORS
         .iter()
         .filter_map(|(name, color)| {
-            let h = data.phases.get(*name)?;
-            let pts = distribution(h);
-            (!pts.is_empty()).then_some((*name, *color, pts, h))
+            let hist = data.phases.get(*name)?;
+            let pts = distribution(hist);
+            (!pts.is_empty()).then_some(PhaseLine {
+                name,
+                color: *color,
+                pts,
+                hist,
+            })
         })
         .collect();
     let top = lines
         .iter()
-        .filter_map(|l| l.2.last().map(|p| p.0))
+        .filter_map(|l| l.pts.last().map(|p| p.0))
         .fold(1.0f64, f64::max)
         .ceil();
+    // The range from the median on (x >= log10 2): the minimum of a phase can be a clock-offset
+    // artefact of a few ns that would squash the rest; lower values are drawn at the bottom edge.
     let (ylo, yhi) = log_range(
         lines
             .iter()
-            .flat_map(|l| l.2.iter().map(|p| p.1))
+            .flat_map(|l| l.pts.iter().filter(|p| p.0 >= 2f64.log10()).map(|p| p.1))
             .chain(data.command_deadline_ns.map(|d| d as f64 / 1e3)),
     );
     let mut chart = ChartBuilder::on(area)
@@ -207,6 +224,7 @@ fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result
             ("sans-serif", 17),
         )
         .margin(12)
+        .margin_right(40)
         .x_label_area_size(42)
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..top, (ylo..yhi).log_scale())
@@ -233,10 +251,19 @@ fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result
                 BLACK.mix(0.6).stroke_width(1),
             ))
             .map_err(|e| err(path, e))?
-            .label(format!("command deadline {}", crate::supervise::short_ns(d)))
+            .label(format!(
+                "command deadline {}",
+                crate::supervise::short_ns(d)
+            ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.mix(0.6)));
     }
-    for (name, color, pts, h) in &lines {
+    for PhaseLine {
+        name,
+        color,
+        pts,
+        hist: h,
+    } in &lines
+    {
         let color = *color;
         let p99 = h.value_at_quantile(0.99);
         // Two one-pixel lines a pixel apart read better than plotters' polygonised wide strokes.
@@ -244,7 +271,7 @@ fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result
             let shift = 1.0 + 0.004 * w as f64;
             let series = chart
                 .draw_series(LineSeries::new(
-                    pts.iter().map(|&(x, y)| (x, y * shift)),
+                    pts.iter().map(|&(x, y)| (x, (y * shift).clamp(ylo, yhi))),
                     color.stroke_width(1),
                 ))
                 .map_err(|e| err(path, e))?;
@@ -273,11 +300,7 @@ fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result
     Ok(())
 }
 
-fn draw_delay_over_time(
-    area: &Area<'_>,
-    path: &Path,
-    data: &LatencyData,
-) -> Result<(), PlotError> {
+fn draw_delay_over_time(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result<(), PlotError> {
     let pts = &data.control_delay;
     let t_end = pts
         .iter()
@@ -336,7 +359,7 @@ fn draw_delay_over_time(
             })
             .collect()
     };
-    let series: [(&str, fn(&IntervalPoint) -> u64, RGBColor); 3] = [
+    let series: [(&str, Pick, RGBColor); 3] = [
         ("max", |p| p.max, RGBColor(214, 39, 40)),
         ("p99", |p| p.p99, RGBColor(255, 127, 14)),
         ("p50", |p| p.p50, RGBColor(31, 119, 180)),
@@ -346,14 +369,16 @@ fn draw_delay_over_time(
             .draw_series(LineSeries::new(step(f), color.stroke_width(2)))
             .map_err(|e| err(path, e))?
             .label(format!("{label} per interval"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
     }
     chart
         .configure_series_labels()
         .label_font(("sans-serif", 15))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
-        .position(SeriesLabelPosition::UpperRight)
+        .position(SeriesLabelPosition::LowerRight)
         .draw()
         .map_err(|e| err(path, e))?;
     Ok(())

@@ -30,6 +30,10 @@ fn main() -> ExitCode {
             if o.aborted { 3 } else { 0 }
         }),
         Command::CheckConfig(args) => commands::check_config(args, &mut stdout).map(|()| 0),
+        Command::Soak(args) => fuzzloop_tools::soak::soak(args, &mut stdout).map(|o| {
+            let _ = writeln!(stdout, "wrote {}", o.dir.display());
+            if o.aborted { 3 } else { 0 }
+        }),
     };
     match result {
         Ok(code) => ExitCode::from(code),

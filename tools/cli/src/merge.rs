@@ -539,7 +539,11 @@ pub fn fill_run_fields(
     let mut faults = aggregate_faults([
         (
             "plant",
-            plant.summary.as_ref().map_or(&empty, |s| &s.faults).as_slice(),
+            plant
+                .summary
+                .as_ref()
+                .map_or(&empty, |s| &s.faults)
+                .as_slice(),
         ),
         (
             "controller",
@@ -593,7 +597,12 @@ pub fn merge(
     reference: &mut dyn FnMut(f64, &mut [f64]),
     orders: &[usize],
 ) -> Result<Merged, MergeError> {
-    let trace = merge_trace(orders, plant.csv.as_ref(), controller.csv.as_ref(), reference)?;
+    let trace = merge_trace(
+        orders,
+        plant.csv.as_ref(),
+        controller.csv.as_ref(),
+        reference,
+    )?;
     let aborted = run_aborted(sup, plant, controller, &trace, info.period_s);
     let (aborted, source) = match aborted {
         Some((a, s)) => (Some(a), Some(s)),
@@ -690,9 +699,15 @@ mod tests {
             ["t", "yr1", "y1", "x11", "x12", "xh11", "xh12", "v1", "u1"]
         );
         assert_eq!(m.trace.len(), 4);
-        assert_eq!(m.trace.row(1), [0.001, 0.01, 0.6, 0.6, 0.1, 0.4, 0.05, 2.0, 1.5]);
+        assert_eq!(
+            m.trace.row(1),
+            [0.001, 0.01, 0.6, 0.6, 0.1, 0.4, 0.05, 2.0, 1.5]
+        );
         // seq 2: y_r from the reference, x̂ held from seq 1, v and u as the plant applied them.
-        assert_eq!(m.trace.row(2), [0.002, 0.02, 0.7, 0.7, 0.2, 0.4, 0.05, 2.0, 1.5]);
+        assert_eq!(
+            m.trace.row(2),
+            [0.002, 0.02, 0.7, 0.7, 0.2, 0.4, 0.05, 2.0, 1.5]
+        );
         assert_eq!((m.rows_without_controller, calls), (1, 1));
         assert!(trace_within_bound(&m, 1e6));
         assert!(!trace_within_bound(&m, 0.5));
@@ -722,7 +737,12 @@ mod tests {
         let f = aggregate_faults([("plant", p.as_slice()), ("controller", c.as_slice())]);
         assert_eq!(f.len(), 2);
         assert_eq!(
-            (f[0].kind.as_str(), f[0].count, f[0].first_tick, f[0].ticks_to_safe),
+            (
+                f[0].kind.as_str(),
+                f[0].count,
+                f[0].first_tick,
+                f[0].ticks_to_safe
+            ),
             ("stale_sample", 5, 5, Some(4))
         );
         assert_eq!(f[0].first_t_s, 0.005);
@@ -806,7 +826,11 @@ mod tests {
         let m = merge(&info(), &p, &c, &s, &mut |_, yr| yr.fill(0.0), &[2]).unwrap();
         let a = m.report.aborted.as_ref().unwrap();
         assert_eq!(a.reason, "plant died: killed by signal 9 (SIGKILL)");
-        assert!((a.t_s - 0.004).abs() < 1e-12, "after the last sample: {}", a.t_s);
+        assert!(
+            (a.t_s - 0.004).abs() < 1e-12,
+            "after the last sample: {}",
+            a.t_s
+        );
         assert!(m.report.bounded, "a death is not an unbounded state");
         assert_eq!(m.abort_source, Some(AbortSource::Died("plant".into())));
         // late commands from the plant's last status line
@@ -818,7 +842,9 @@ mod tests {
 
     #[test]
     fn a_dead_controller_is_dated_by_the_plants_late_commands() {
-        let p = csv("seq,t,y1,x11,v1,u1,late\n0,0,0,0,0,0,0\n1,0.001,0,0,0,0,0\n2,0.002,0,0,0,0,1\n3,0.003,0,0,0,0,1\n");
+        let p = csv(
+            "seq,t,y1,x11,v1,u1,late\n0,0,0,0,0,0,0\n1,0.001,0,0,0,0,0\n2,0.002,0,0,0,0,1\n3,0.003,0,0,0,0,1\n",
+        );
         assert_eq!(died_controller_t(&p, 0.001), Some(0.002));
         let p = csv("seq,t,y1,x11,v1,u1,late\n0,0,0,0,0,0,1\n1,0.001,0,0,0,0,0\n");
         assert_eq!(died_controller_t(&p, 0.001), Some(0.002));

@@ -266,6 +266,11 @@ pub fn plot_run(
     let t = trace.column(layout.t());
     let t_end = t.last().copied().unwrap_or(0.0).max(1e-9);
     let t_clip = clip_time(t_end);
+    // For captions: 0.4999 s (a 5 s run whose last tick is at 4.999 s), not 0.49989999999999996.
+    let t_clip_s = {
+        let s = format!("{t_clip:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    };
     let range = (0.0, t_end);
     let suffixes = layout.state_suffixes();
 
@@ -311,7 +316,7 @@ pub fn plot_run(
             panel(
                 &bottom,
                 &path,
-                &format!("tracking error y{n} - y{n}r (y range from t >= {t_clip} s)"),
+                &format!("tracking error y{n} - y{n}r (y range from t >= {t_clip_s} s)"),
                 &format!("y{n} - y{n}r"),
                 range,
                 y_range(&[(&t, &e, t_clip)]),
@@ -348,7 +353,7 @@ pub fn plot_run(
                         &root,
                         &path,
                         &format!(
-                            "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip} s)"
+                            "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip_s} s)"
                         ),
                         &format!("x{s}, xh{s}"),
                         range,
@@ -407,7 +412,7 @@ pub fn plot_run(
             &areas[0],
             &path,
             &format!(
-                "commands v (y range from t >= {t_clip} s; the start, clipped here, peaks at |v| = {peak:.1})"
+                "commands v (y range from t >= {t_clip_s} s; the start, clipped here, peaks at |v| = {peak:.1})"
             ),
             "v",
             range,
@@ -438,7 +443,7 @@ pub fn plot_run(
             panel(
                 &areas[2],
                 &path,
-                &format!("plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip} s)"),
+                &format!("plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip_s} s)"),
                 "u",
                 range,
                 y_range(&tail),

@@ -168,10 +168,9 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
             .into());
         }
     }
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| out_dir::default_out_dir(if args.lockstep { "lockstep" } else { "run" }));
+    let out = args.out.clone().unwrap_or_else(|| {
+        out_dir::default_out_dir(if args.lockstep { "lockstep" } else { "run" })
+    });
     Ok(RunPlan {
         orders: lp.plant.orders().to_vec(),
         method: lp.controller.method().to_string(),
@@ -296,6 +295,7 @@ pub fn execute(
             dir: dir.clone(),
             duration: plan.settings.duration,
             lockstep: plan.lockstep,
+            kill_after: supervise::kill_after(plan.settings.ticks()),
         },
         stop,
         console,
@@ -496,10 +496,10 @@ mod tests {
         std::fs::write(&f, text).unwrap();
         let e = plan(&args(&["--config", f.to_str().unwrap()])).unwrap_err();
         assert!(e.to_string().contains("controller.subsystem[0].k"), "{e}");
-        let text = builtin::example(1)
-            .unwrap()
-            .1
-            .replace("name = \"example1\"     #", "plant_core = 97\nname = \"example1\" #");
+        let text = builtin::example(1).unwrap().1.replace(
+            "name = \"example1\"     #",
+            "plant_core = 97\nname = \"example1\" #",
+        );
         std::fs::write(&f, text).unwrap();
         let e = plan(&args(&["--config", f.to_str().unwrap()])).unwrap_err();
         assert!(e.to_string().starts_with("loop.plant_core"), "{e}");

@@ -16,7 +16,7 @@
 //!   that a killed daemon's CPU is known too. When one dies, the other keeps running: it ends on
 //!   its own (the plant after N ticks, the controller on the LAST sample or when the plant is
 //!   gone) or, at the latest, at the run's deadline — the planned duration plus a grace period
-//!   after the plant's tick 0 — when it gets SIGTERM, and SIGKILL [`KILL_AFTER`] later. In
+//!   after the plant's tick 0 — when it gets SIGTERM, and SIGKILL [`kill_after`] later. In
 //!   lockstep there is no clock: the deadline moves on while the plant's status shows progress.
 //!
 //! All of this runs in the parent, off the daemons' hot paths; it may allocate and lock freely.
@@ -36,8 +36,12 @@ use std::time::{Duration, Instant};
 /// have started.
 pub const STARTUP_ALLOWANCE: Duration = Duration::from_secs(10);
 
-/// How long a child that got SIGTERM has to end before it gets SIGKILL.
-pub const KILL_AFTER: Duration = Duration::from_secs(3);
+/// How long a child that got SIGTERM has to end before it gets SIGKILL: 5 s, plus 5 µs per tick
+/// of the run, since a daemon stopped by SIGTERM still writes all its rows (a 10-minute run at
+/// 10 kHz writes 6 million).
+pub fn kill_after(ticks: u64) -> Duration {
+    Duration::from_secs(5) + Duration::from_micros(5).saturating_mul(ticks.min(u32::MAX as u64) as u32)
+}
 
 /// In lockstep, the deadline moves on while the plant's tick advanced within this long.
 pub const LOCKSTEP_PROGRESS_WINDOW: Duration = Duration::from_secs(3);
@@ -212,6 +216,8 @@ struct ConsoleState {
     tty: bool,
     live: Option<String>,
     last_plain: Option<Instant>,
+    /// The live line last printed as a plain line (not on a terminal).
+    printed: Option<String>,
     plain_every: Duration,
 }
 
@@ -228,6 +234,7 @@ impl Console {
                 tty,
                 live: None,
                 last_plain: None,
+                printed: None,
                 plain_every,
             })),
         }
@@ -257,21 +264,26 @@ impl Console {
             let _ = write!(err, "\r\x1b[2K{text}");
         } else if st.last_plain.is_none_or(|t| t.elapsed() >= st.plain_every) {
             st.last_plain = Some(Instant::now());
+            st.printed = Some(text.clone());
             let _ = writeln!(err, "{text}");
         }
         let _ = err.flush();
         st.live = Some(text);
     }
 
-    /// Ends the live line (on a terminal: leaves its last state on screen, then a newline).
+    /// Ends the live line: on a terminal it stays on screen as it is; elsewhere its last state is
+    /// printed unless it already was.
     pub fn finish(&self) {
         let mut st = self.lock();
+        let mut err = std::io::stderr().lock();
         if st.tty && st.live.is_some() {
-            let mut err = std::io::stderr().lock();
             let _ = writeln!(err);
-            let _ = err.flush();
+        } else if !st.tty && st.live.is_some() && st.live != st.printed {
+            let _ = writeln!(err, "{}", st.live.as_deref().unwrap_or(""));
         }
+        let _ = err.flush();
         st.live = None;
+        st.printed = None;
     }
 }
 
@@ -372,9 +384,8 @@ fn reader_thread<R: Read + Send + 'static>(
                             sh.plant_progress = Some((st.tick, now));
                         }
                         if sh.plant_tick0.is_none() {
-                            sh.plant_tick0 = now.checked_sub(Duration::from_secs_f64(
-                                st.t_s.clamp(0.0, 1e6),
-                            ));
+                            sh.plant_tick0 =
+                                now.checked_sub(Duration::from_secs_f64(st.t_s.clamp(0.0, 1e6)));
                         }
                     }
                     sh.status.insert(role, (st, now));
@@ -466,6 +477,8 @@ pub struct SuperviseOptions {
     pub duration: Duration,
     /// Lockstep: no clock, the deadline follows progress.
     pub lockstep: bool,
+    /// How long after SIGTERM a child gets SIGKILL ([`kill_after`]).
+    pub kill_after: Duration,
 }
 
 /// Starts the daemons in order, supervises them until both have ended (see the module docs),
@@ -499,10 +512,10 @@ pub fn supervise(
                     send_signal(r.pid, libc::SIGTERM);
                 }
                 for r in &running {
-                    // Bounded: SIGKILL after KILL_AFTER.
+                    // Bounded: SIGKILL after kill_after (nothing has run yet).
                     let t = Instant::now();
                     while try_reap(r.pid).is_none() {
-                        if t.elapsed() > KILL_AFTER {
+                        if t.elapsed() > kill_after(0) {
                             send_signal(r.pid, libc::SIGKILL);
                         }
                         std::thread::sleep(POLL);
@@ -596,12 +609,12 @@ pub fn supervise(
             }
             if let Some(t) = r.term_at
                 && !r.killed
-                && now.duration_since(t) >= KILL_AFTER
+                && now.duration_since(t) >= opts.kill_after
             {
                 console.line(&format!(
                     "fuzzloop: {} did not stop {} s after SIGTERM: SIGKILL",
                     r.spec.name(),
-                    KILL_AFTER.as_secs()
+                    opts.kill_after.as_secs()
                 ));
                 send_signal(r.pid, libc::SIGKILL);
                 r.killed = true;
@@ -768,7 +781,10 @@ mod tests {
             r#"status {"tick": 4999, "t_s": 5.000, "p99_ns": {"wake": 1830, "control_delay": 14203}, "late_commands": 2, "overruns": 1}"#,
         )
         .unwrap();
-        assert_eq!((s.tick, s.t_s, s.late_commands, s.overruns), (4999, 5.0, 2, 1));
+        assert_eq!(
+            (s.tick, s.t_s, s.late_commands, s.overruns),
+            (4999, 5.0, 2, 1)
+        );
         assert_eq!(s.p99_ns["control_delay"], 14203);
         assert!(parse_status_line("wrote runs/x").is_none());
         assert!(parse_status_line("status {broken").is_none());
@@ -847,6 +863,7 @@ mod tests {
             dir: dir.clone(),
             duration: Duration::from_millis(10),
             lockstep: false,
+            kill_after: kill_after(10),
         };
         let console = Console::new(false, Duration::from_secs(60));
         let s = supervise(

@@ -1,6 +1,12 @@
-//! Facts about the running process that a daemon reports: its CPU time ([`cpu_times`], from
+//! Facts about the running process that a daemon reports — its CPU time ([`cpu_times`], from
 //! `getrusage`) and a random 64-bit id ([`random_u64`], from `/dev/urandom`) such as the plant's
-//! `run_id`.
+//! `run_id` — and one per-thread setting every loop thread wants: [`set_timer_slack_ns`].
+//!
+//! **Timer slack.** Linux lets the expiry of a normal (SCHED_OTHER) thread's sleep slip by up to
+//! its timer slack, 50 µs by default, so that wake-ups can be coalesced. A loop that sleeps until
+//! `deadline − spin_window` then wakes up to 50 µs later than the VM's wake-up cost alone, which
+//! eats a 50 µs spin window whole. A loop thread sets its slack to 1 ns before it starts
+//! (SCHED_FIFO threads have no slack anyway).
 //!
 //! ```
 //! let before = fuzzloop_rt::process::cpu_times();
@@ -57,6 +63,29 @@ pub fn cpu_times() -> CpuTimes {
     }
 }
 
+/// Sets the calling thread's timer slack (`prctl(PR_SET_TIMERSLACK)`) to `ns` (at least 1; 0 would
+/// mean "the default"). Returns the refusal as text when the kernel refuses.
+pub fn set_timer_slack_ns(ns: u64) -> Result<(), String> {
+    let ns = ns.max(1) as libc::c_ulong;
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument; the others are ignored.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns, 0, 0, 0) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "timer slack {ns} ns refused: {}",
+            std::io::Error::last_os_error()
+        ))
+    }
+}
+
+/// The calling thread's timer slack in ns (`prctl(PR_GET_TIMERSLACK)`).
+pub fn timer_slack_ns() -> u64 {
+    // SAFETY: PR_GET_TIMERSLACK takes no argument and returns the slack.
+    let rc = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    u64::try_from(rc).unwrap_or(0)
+}
+
 /// A random u64 from `/dev/urandom`; should that fail, a hash of the time, the process id and
 /// std's per-process random hasher keys (still different per process and per call).
 pub fn random_u64() -> u64 {
@@ -92,6 +121,21 @@ mod tests {
         let pct = b.percent_since(&a, 0.05);
         assert!(pct > 0.0, "{pct}");
         assert_eq!(b.percent_since(&a, 0.0), 0.0);
+    }
+
+    #[test]
+    fn timer_slack_is_set_per_thread() {
+        std::thread::spawn(|| {
+            let before = timer_slack_ns();
+            set_timer_slack_ns(1).unwrap();
+            assert_eq!(timer_slack_ns(), 1);
+            set_timer_slack_ns(0).unwrap();
+            assert_eq!(timer_slack_ns(), 1, "0 is raised to 1");
+            set_timer_slack_ns(before).unwrap();
+            assert_eq!(timer_slack_ns(), before.max(1));
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

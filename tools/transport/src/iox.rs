@@ -4,7 +4,10 @@
 //! the names and settings of [`fuzzloop_protocol::services`]; either side may start first. Samples
 //! are sent zero-copy: `loan_uninit` a slot in the publisher's shared-memory pool,
 //! `write_payload` the `#[repr(C)]` value into it, `send` its offset to the subscribers. A
-//! receive copies the (≤ 424-byte) payload out and returns the slot at once.
+//! receive copies the (≤ 424-byte) payload out and returns the slot at once. The per-tick
+//! samples (y and v) are written into a slot loaned ahead of time, in the node's idle time
+//! (`idle`), so that the loan is off the path between the sender's `t_pub_ns` stamp and the
+//! delivery.
 //!
 //! | service                      | plant ([`Iceoryx2Plant`])  | controller ([`Iceoryx2Controller`]) |
 //! |------------------------------|----------------------------|-------------------------------------|
@@ -27,6 +30,11 @@
 //! listener's own `timed_wait` is the same event primitive (it blocks on the listener's
 //! file descriptor until a notification or the timeout), allocates nothing, and drains the
 //! pending notifications.
+//!
+//! **Allocation.** Receives, waits and notifies allocate nothing. Every send allocates once,
+//! inside iceoryx2 0.10: `loan_uninit` puts the loaned chunk's shared state in an `Rc` (48 bytes),
+//! and 0.10 has no publish path without a loan. That is a small block from the thread's malloc
+//! cache, no system call (locked too, with `mlockall`); `tests/iceoryx2_no_alloc.rs` pins it down.
 //!
 //! **Signals.** The node is created with `SignalHandlingMode::Disabled`, so iceoryx2 installs no
 //! SIGINT/SIGTERM handlers of its own: fuzzloop's `Shutdown` owns them.
@@ -56,6 +64,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::{ControllerTransport, PlantTransport, TransportError};
@@ -265,6 +274,47 @@ fn listener(
     })
 }
 
+/// A slot loaned from a publisher's shared-memory pool ahead of time.
+type Slot<T> = SampleMutUninit<Svc, core::mem::MaybeUninit<T>, ()>;
+
+/// Writes `value` into the slot loaned ahead of time by [`preload`] (or a fresh loan) and sends
+/// it. The loan — a pool allocation and, in iceoryx2 0.10, a small heap block — thereby happens
+/// in the node's idle time, not between the caller's `t_pub_ns` stamp and the send: on a VM whose
+/// vCPU slept since the last tick, a cold loan costs microseconds.
+#[inline]
+fn send_preloaned<T: Debug + ZeroCopySend + Copy + 'static>(
+    p: &Publisher<Svc, T, ()>,
+    slot: &mut Option<Slot<T>>,
+    value: T,
+    what: &'static str,
+) -> Result<(), TransportError> {
+    let s = match slot.take() {
+        Some(s) => s,
+        None => p.loan_uninit().map_err(|e| TransportError::Send {
+            what,
+            reason: format!("loan: {e:?}"),
+        })?,
+    };
+    s.write_payload(value)
+        .send()
+        .map(|_| ())
+        .map_err(|e| TransportError::Send {
+            what,
+            reason: format!("{e:?}"),
+        })
+}
+
+/// Loans the slot of the next send, if it is not loaned yet. A failed loan is not an error here:
+/// the send loans again and reports it.
+fn preload<T: Debug + ZeroCopySend + Copy + 'static>(
+    p: &Publisher<Svc, T, ()>,
+    slot: &mut Option<Slot<T>>,
+) {
+    if slot.is_none() {
+        *slot = p.loan_uninit().ok();
+    }
+}
+
 /// Loans a slot, writes `value` into it and sends it (the zero-copy path).
 #[inline]
 fn send<T: Debug + ZeroCopySend + Copy + 'static>(
@@ -346,6 +396,7 @@ fn block(
 ///
 /// Field order is drop order: ports, then services, then the node.
 pub struct Iceoryx2Plant {
+    output_slot: Option<Slot<PlantOutput>>,
     descriptor_pub: Publisher<Svc, PlantDescriptor, ()>,
     hello_sub: Subscriber<Svc, ControllerHello, ()>,
     output_pub: Publisher<Svc, PlantOutput, ()>,
@@ -405,6 +456,7 @@ impl Iceoryx2Plant {
             None
         };
         Ok(Iceoryx2Plant {
+            output_slot: None,
             descriptor_pub,
             hello_sub,
             output_pub,
@@ -462,7 +514,7 @@ impl PlantTransport for Iceoryx2Plant {
 
     #[inline]
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
-        send(&self.output_pub, *y, "PlantOutput")?;
+        send_preloaned(&self.output_pub, &mut self.output_slot, *y, "PlantOutput")?;
         notify(&self.output_notifier, "PlantOutput")
     }
 
@@ -479,12 +531,18 @@ impl PlantTransport for Iceoryx2Plant {
     fn publish_telemetry(&mut self, t: &Telemetry) -> Result<(), TransportError> {
         send(&self.telemetry_pub, *t, "Telemetry")
     }
+
+    fn idle(&mut self) -> Result<(), TransportError> {
+        preload(&self.output_pub, &mut self.output_slot);
+        Ok(())
+    }
 }
 
 /// The controller's end of a loop over iceoryx2. It never opens the telemetry service.
 ///
 /// Field order is drop order: ports, then services, then the node.
 pub struct Iceoryx2Controller {
+    command_slot: Option<Slot<Command>>,
     hello_pub: Publisher<Svc, ControllerHello, ()>,
     descriptor_sub: Subscriber<Svc, PlantDescriptor, ()>,
     command_pub: Publisher<Svc, Command, ()>,
@@ -541,6 +599,7 @@ impl Iceoryx2Controller {
             None
         };
         Ok(Iceoryx2Controller {
+            command_slot: None,
             hello_pub,
             descriptor_sub,
             command_pub,
@@ -592,7 +651,12 @@ impl ControllerTransport for Iceoryx2Controller {
 
     #[inline]
     fn publish_command(&mut self, c: &Command) -> Result<(), TransportError> {
-        send(&self.command_pub, *c, "Command")?;
+        send_preloaned(&self.command_pub, &mut self.command_slot, *c, "Command")?;
         notify(&self.command_notifier, "Command")
+    }
+
+    fn idle(&mut self) -> Result<(), TransportError> {
+        preload(&self.command_pub, &mut self.command_slot);
+        Ok(())
     }
 }

@@ -131,6 +131,12 @@ pub trait PlantTransport {
     /// Publishes the plant's true state of the tick, for recorders.
     fn publish_telemetry(&mut self, t: &Telemetry) -> Result<(), TransportError>;
 
+    /// Called once per tick when the tick's work is done and nothing is awaited: a transport may
+    /// prepare its next send here (iceoryx2 loans the next y slot). Default: nothing.
+    fn idle(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+
     /// Waits for a command with `plan`'s strategy: expected around `expected_ns`, given up at
     /// `deadline_ns` (see [`wait::receive`]).
     fn wait_command<C: Clock + ?Sized>(
@@ -179,6 +185,12 @@ pub trait ControllerTransport {
 
     /// Publishes v_k. The caller has stamped `t_pub_ns` just before the call.
     fn publish_command(&mut self, c: &Command) -> Result<(), TransportError>;
+
+    /// Called once per sample when the command is out and its bookkeeping done: a transport may
+    /// prepare its next send here (iceoryx2 loans the next v slot). Default: nothing.
+    fn idle(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
 
     /// Waits for a sample with `plan`'s strategy (see [`wait::receive`]).
     fn wait_output<C: Clock + ?Sized>(

@@ -1,0 +1,200 @@
+//! The Python plant (`examples/python-plant/plant.py`, PyPI `iceoryx2==0.10.0`) closes the loop
+//! with the Rust `controller-daemon` over real iceoryx2 shared memory.
+//!
+//! - **Lockstep equals `sim`.** Example 1 for 3 s: every value of the plant (y, x, v, u) and of
+//!   the controller (y_r, x̂, v) equals an in-process `fuzzloop sim` of the same config to
+//!   |a − b| ≤ 1e-12 · max(1, |b|). (It is in fact bit-exact: `plant.py` evaluates the model,
+//!   the dead zone and RK4 in plant-daemon's floating-point order, and Python's `math.sin` is the
+//!   same C library function as Rust's `f64::sin`. The tolerance allows a reordering.)
+//! - **Real time tracks.** Example 1 for 5 s at 1 kHz, the plant owning the clock: both exit 0,
+//!   every value stays finite and within `run.bound`, at least half of the ticks got their
+//!   command in time, and over the last half every output's RMS tracking error is at most 3× the
+//!   `sim` figure over the same window. The machine is noisy (other builds share the two cores),
+//!   so latency figures are not asserted; the benchmark reports them.
+//! - **The worked example** of `configs/README.md` (a controller config with no `[plant]`, n = 1)
+//!   tracks the Python arm in lockstep: tail error within 0.05 rad.
+//!
+//! Skipped, with a message, when `python3 -c "import iceoryx2"` fails (`.ci/run` installs it;
+//! `FUZZLOOP_PYTHON` may name another interpreter).
+
+mod external_common;
+
+use std::time::Duration;
+
+use external_common::{CoreLock, Csv, World, finish, json, python, repo, spawn};
+use fuzzloop_tests::{example, run_config};
+
+/// Runs controller-daemon and plant.py together; returns both finished, and the directory of the
+/// controller's files.
+fn pair(
+    w: &World,
+    py: &str,
+    controller_args: &[&str],
+    plant_args: &[&str],
+    limit: Duration,
+) -> (external_common::Done, external_common::Done) {
+    let mut cmd = w.bin("controller-daemon");
+    cmd.args(controller_args)
+        .args(["--plant-timeout", "30s", "--loop-name", &w.name])
+        .arg("--out")
+        .arg(w.dir.join("out"));
+    let controller = spawn(cmd);
+    let plant = spawn(w.python_plant(py, plant_args));
+    let p = finish(plant, "plant.py", limit);
+    let c = finish(controller, "controller-daemon", limit);
+    assert_eq!(
+        (p.code(), c.code()),
+        (Some(0), Some(0)),
+        "exit codes\nplant.py stderr:\n{}\ncontroller stderr:\n{}",
+        p.stderr,
+        c.stderr
+    );
+    assert!(w.leftovers().is_empty(), "left behind: {:?}", w.leftovers());
+    (p, c)
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * b.abs().max(1.0)
+}
+
+#[test]
+fn the_python_plant_in_lockstep_equals_sim() {
+    let Some(py) = python() else { return };
+    let _cores = CoreLock::take();
+    let w = World::new("pylock");
+    let csv = w.dir.join("plant.csv");
+    let csv_arg = csv.to_string_lossy().into_owned();
+    pair(
+        &w,
+        &py,
+        &["--example", "1", "--lockstep", "--duration", "3s"],
+        &["--lockstep", "--duration", "3s", "--csv", &csv_arg],
+        Duration::from_secs(120),
+    );
+    let plant = Csv::read(&csv);
+    let ctl = Csv::read(&w.dir.join("out/controller.csv"));
+    let sim = run_config(
+        &example(1),
+        Duration::from_millis(1),
+        Some(Duration::from_secs(3)),
+    );
+    let (l, tr) = (&sim.layout, &sim.trace);
+    assert_eq!((plant.rows.len(), ctl.rows.len(), tr.len()), (3000, 3000, 3000));
+    let mut checked = 0;
+    for name in tr.columns() {
+        let (file, col) = if name.starts_with("xh") || name.starts_with("yr") {
+            (&ctl, ctl.col(name))
+        } else {
+            (&plant, plant.col(name))
+        };
+        let want = tr.column(tr.column_index(name).unwrap());
+        for (k, (a, b)) in col.iter().zip(&want).enumerate() {
+            assert!(
+                close(*a, *b),
+                "{name} at tick {k}: {a} (IPC) vs {b} (sim); columns {:?}",
+                file.names
+            );
+        }
+        checked += 1;
+    }
+    // t, 2 yr, 2 y, 4 x, 4 xh, 2 v, 2 u; and the controller's v equals what the plant applied.
+    assert_eq!(checked, 1 + 2 * l.n() + 2 * l.n_states() + 2 * l.n());
+    assert_eq!(ctl.col("v1"), plant.col("v1"));
+    assert_eq!(json(&w.dir.join("out/controller.json"))["mode"], "lockstep");
+}
+
+fn tail_rms(t: &[f64], y: &[f64], yr: &[f64], from: f64) -> f64 {
+    let e: Vec<f64> = t
+        .iter()
+        .zip(y.iter().zip(yr))
+        .filter(|(t, _)| **t >= from)
+        .map(|(_, (y, r))| y - r)
+        .collect();
+    (e.iter().map(|e| e * e).sum::<f64>() / e.len() as f64).sqrt()
+}
+
+#[test]
+fn the_python_plant_in_real_time_stays_bounded_and_tracks() {
+    let Some(py) = python() else { return };
+    let _cores = CoreLock::take();
+    let w = World::new("pyrt");
+    let csv = w.dir.join("plant.csv");
+    let csv_arg = csv.to_string_lossy().into_owned();
+    let (p, _) = pair(
+        &w,
+        &py,
+        &["--example", "1", "--duration", "5s"],
+        &["--duration", "5s", "--csv", &csv_arg],
+        Duration::from_secs(120),
+    );
+    let plant = Csv::read(&csv);
+    assert_eq!(plant.rows.len(), 5000, "every tick is in the plant's trace");
+    let bound = 1e6;
+    for name in ["x11", "x12", "x21", "x22", "v1", "v2"] {
+        assert!(
+            plant.col(name).iter().all(|v| v.is_finite() && v.abs() <= bound),
+            "{name} left the bound"
+        );
+    }
+    let late: f64 = plant.col("late").iter().sum();
+    assert!(
+        late < 0.5 * 5000.0,
+        "{late} of 5000 ticks had no command in time\n{}",
+        p.stderr
+    );
+    let ctl = Csv::read(&w.dir.join("out/controller.csv"));
+    let sim = run_config(
+        &example(1),
+        Duration::from_millis(1),
+        Some(Duration::from_secs(5)),
+    );
+    let (l, tr) = (&sim.layout, &sim.trace);
+    let t_sim = tr.column(l.t());
+    for i in 0..2 {
+        let got = tail_rms(
+            &ctl.col("t"),
+            &ctl.col(&format!("y{}", i + 1)),
+            &ctl.col(&format!("yr{}", i + 1)),
+            2.5,
+        );
+        let want = tail_rms(&t_sim, &tr.column(l.y(i)), &tr.column(l.yr(i)), 2.5);
+        assert!(
+            got <= 3.0 * want,
+            "y{}: tail RMS error {got} against sim's {want}",
+            i + 1
+        );
+    }
+}
+
+#[test]
+fn the_worked_example_controller_tracks_the_python_arm() {
+    let Some(py) = python() else { return };
+    let _cores = CoreLock::take();
+    let w = World::new("pyarm");
+    let config = repo().join("examples/python-plant/arm-controller.toml");
+    let config = config.to_string_lossy().into_owned();
+    pair(
+        &w,
+        &py,
+        &["--config", &config, "--lockstep", "--duration", "10s"],
+        &["--model", "arm", "--lockstep", "--duration", "10s"],
+        Duration::from_secs(180),
+    );
+    let ctl = Csv::read(&w.dir.join("out/controller.csv"));
+    assert_eq!(ctl.rows.len(), 10_000);
+    let (t, y, yr) = (ctl.col("t"), ctl.col("y1"), ctl.col("yr1"));
+    let worst = t
+        .iter()
+        .zip(y.iter().zip(&yr))
+        .filter(|(t, _)| **t >= 5.0)
+        .map(|(_, (y, r))| (y - r).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 0.05, "tail |y - y_r| up to {worst} rad");
+    let v_tail = t
+        .iter()
+        .zip(ctl.col("v1"))
+        .filter(|(t, _)| **t >= 5.0)
+        .map(|(_, v)| v.abs())
+        .fold(0.0, f64::max);
+    assert!(v_tail < 10.0, "tail |v| up to {v_tail}");
+}

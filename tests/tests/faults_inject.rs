@@ -1,0 +1,309 @@
+//! Fault injection (issue 6, item 3): a test publisher sends each kind of bad sample to a real
+//! daemon over real iceoryx2 shared memory, and every one is rejected, counted under its reason,
+//! aggregated into one `bad_sample` fault, and never applied. No NaN and no injected value reaches
+//! any trace.
+//!
+//! - bad commands into a `plant-daemon`, whose controller is the injector
+//!   ([`FakeController`], answering with a real controller);
+//! - bad plant outputs into a `controller-daemon`, whose plant is the injector ([`FakePlant`],
+//!   a real `PlantSim` on the injector's clock);
+//! - a plant that stalls for 3 K periods and comes back: the controller reports `plant_lost`
+//!   (alive, only slow), freezes its adaptation, and resumes.
+//!
+//! The period is 2 ms (a 1 ms command budget), so that the injector, an unpinned test thread,
+//! answers in time; the accounting of a bad command that arrives after its tick is exact anyway.
+
+use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_FROZEN;
+use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
+use fuzzloop_protocol::{Command, PlantOutput};
+use fuzzloop_rt::clock::monotonic_ns;
+use fuzzloop_tests::daemon::{CoreLock, Csv, World, fault, json};
+use fuzzloop_tests::inject::{BadCommand, BadOutput, FakeController, FakePlant, MARKER};
+use fuzzloop_tests::example;
+use fuzzloop_tools::sim::build_loop;
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+const PERIOD: &str = "2ms";
+const PERIOD_NS: u64 = 2_000_000;
+const PERIOD_S: f64 = 0.002;
+/// The plant's and the controller's watchdog (the config default).
+const K: u64 = 10;
+
+fn counts(v: &serde_json::Value) -> BTreeMap<String, u64> {
+    v.as_object()
+        .map(|m| {
+            m.iter()
+                .map(|(k, v)| (k.clone(), v.as_u64().unwrap_or(0)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The `bad_sample` fault must sum the rejections and name every reason with its count.
+fn check_bad_sample_fault(summary: &serde_json::Value, rejected: &BTreeMap<String, u64>) {
+    let total: u64 = rejected.values().sum();
+    let f = fault(summary, "bad_sample").unwrap_or_else(|| panic!("no bad_sample fault: {summary}"));
+    assert_eq!(f["count"], total, "{f}");
+    let detail = f["detail"].as_str().unwrap_or_default();
+    for (reason, n) in rejected.iter().filter(|(_, n)| **n > 0) {
+        assert!(
+            detail.contains(&format!("{reason} {n}")),
+            "detail `{detail}` lacks `{reason} {n}`"
+        );
+    }
+    assert!(f["first_tick"].as_u64().is_some(), "{f}");
+    let kinds: Vec<&str> = summary["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f["kind"].as_str())
+        .collect();
+    assert_eq!(
+        kinds.iter().filter(|k| **k == "bad_sample").count(),
+        1,
+        "one entry per kind: {kinds:?}"
+    );
+}
+
+#[test]
+fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
+    let _cores = CoreLock::take();
+    let w = World::new("badcmd");
+    let out = w.out("plant");
+    let mut plant = w.daemon(
+        "plant-daemon",
+        &out,
+        &["--example", "1", "--period", PERIOD, "--duration", "3s"],
+    );
+    let mut fc = FakeController::connect(&w.options(), 2, PERIOD_NS, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("injector: {e}\nplant stderr:\n{}", plant.stderr()));
+    let mut lp = build_loop(&example(1).file, PERIOD_S).unwrap();
+    // Three rounds of every kind, one kind every 7 ticks from tick 100.
+    let schedule = |k: u64| -> Option<BadCommand> {
+        let n = BadCommand::ALL.len() as u64;
+        (k >= 100 && (k - 100) % 7 == 0 && (k - 100) / 7 < 3 * n)
+            .then(|| BadCommand::ALL[((k - 100) / 7 % n) as usize])
+    };
+    let mut injected: Vec<(u64, BadCommand)> = Vec::new();
+    let mut v = [0.0; 2];
+    loop {
+        let y = fc
+            .next_output(Duration::from_secs(5))
+            .unwrap()
+            .unwrap_or_else(|| panic!("no output from the plant\n{}", plant.stderr()));
+        lp.controller.step(y.t_plant_s, &y.y[..2], &mut v).unwrap();
+        let good = fc.answer(&y, &v);
+        let bad = schedule(y.seq);
+        if let Some(b) = bad.filter(|b| !b.after_good()) {
+            fc.send(&b.make(&good)).unwrap();
+        }
+        fc.send(&good).unwrap();
+        if let Some(b) = bad.filter(|b| b.after_good()) {
+            fc.send(&b.make(&good)).unwrap();
+        }
+        if let Some(b) = bad {
+            injected.push((y.seq, b));
+        }
+        if y.flags & OUTPUT_FLAG_LAST != 0 {
+            break;
+        }
+    }
+    let done = plant.finish(Duration::from_secs(20));
+    assert_eq!(done.code(), Some(0), "plant stderr:\n{}", done.stderr);
+    let pj = json(&out, "plant");
+    let csv = Csv::read(&out.join("plant.csv"));
+    let late = csv.col("late");
+    // A duplicate counts as one only when the good command of its tick was applied (otherwise
+    // both are late answers, discarded as stale).
+    let mut want: BTreeMap<String, u64> = BTreeMap::new();
+    let mut stale_floor = 0;
+    for (k, b) in &injected {
+        match b.reason() {
+            Some("duplicate") if late[*k as usize] != 0.0 => stale_floor += 1,
+            Some(r) => *want.entry(r.to_string()).or_default() += 1,
+            None => stale_floor += 1,
+        }
+    }
+    let rejected = counts(&pj["rejected"]);
+    for (reason, n) in &want {
+        assert_eq!(
+            rejected.get(reason).copied().unwrap_or(0),
+            *n,
+            "reason {reason}: rejected {rejected:?}, injected {want:?}"
+        );
+    }
+    assert_eq!(
+        rejected.values().sum::<u64>(),
+        want.values().sum::<u64>(),
+        "nothing else rejected: {rejected:?}"
+    );
+    assert!(
+        pj["stale_commands"].as_u64().unwrap() >= stale_floor,
+        "every late answer counted as stale: {}",
+        pj["stale_commands"]
+    );
+    check_bad_sample_fault(&pj, &rejected);
+    // Never applied: no NaN anywhere in plant.csv, and the injected value never in v.
+    assert_eq!(csv.non_finite(), vec![], "non-finite cells in plant.csv");
+    for j in ["v1", "v2"] {
+        assert!(
+            !csv.col(j).contains(&MARKER),
+            "an injected command reached the plant ({j})"
+        );
+    }
+    // The injector answered in time: the plant never went to its safe state.
+    assert!(fault(&pj, "controller_lost").is_none(), "{}", pj["faults"]);
+}
+
+#[test]
+fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller() {
+    let _cores = CoreLock::take();
+    let w = World::new("badout");
+    let out = w.out("controller");
+    let mut ctl = w.daemon(
+        "controller-daemon",
+        &out,
+        &[
+            "--example", "1", "--period", PERIOD, "--duration", "3s", "--wait", "spin",
+        ],
+    );
+    let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
+    let run_id = 0x1234_5678_9abc_def0;
+    let d = fuzzloop_plant::node::handshake::descriptor(
+        &plant,
+        run_id,
+        PERIOD_NS,
+        PERIOD_NS / 2,
+        K as u32,
+        false,
+    )
+    .unwrap();
+    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let ticks = 1500u64;
+    let schedule = |k: u64| -> Option<BadOutput> {
+        let n = BadOutput::ALL.len() as u64;
+        (k >= 100 && (k - 100) % 7 == 0 && (k - 100) / 7 < 3 * n)
+            .then(|| BadOutput::ALL[((k - 100) / 7 % n) as usize])
+    };
+    let mut want: BTreeMap<String, u64> = BTreeMap::new();
+    let mut prev: Vec<PlantOutput> = Vec::new();
+    let mut seen: Vec<Command> = Vec::new();
+    let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+    let mut answered = 0;
+    for k in 0..ticks {
+        FakePlant::sleep_until(fp.deadline_ns(k));
+        plant.output(&mut y);
+        let good = fp.output(k, &y, k + 1 == ticks);
+        if let Some(b) = schedule(k) {
+            fp.publish(&b.make(&good, &prev)).unwrap();
+            *want.entry(b.reason().to_string()).or_default() += 1;
+        }
+        fp.publish(&good).unwrap();
+        prev.push(good);
+        let until = fp.deadline_ns(k) + 3 * PERIOD_NS / 4;
+        if let Some(c) = fp.command_for(k, until, &mut seen).unwrap() {
+            v.copy_from_slice(&c.v[..2]);
+            answered += 1;
+        }
+        plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
+    }
+    // The LAST sample's answer may come after its wait: collect it.
+    let _ = fp.command_for(ticks - 1, monotonic_ns() + 500_000_000, &mut seen);
+    let done = ctl.finish(Duration::from_secs(20));
+    assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
+    assert!(answered > ticks * 9 / 10, "only {answered} of {ticks} answered in time");
+    let cj = json(&out, "controller");
+    let rejected = counts(&cj["rejected"]);
+    assert_eq!(
+        rejected.iter().filter(|(_, n)| **n > 0).map(|(k, n)| (k.clone(), *n)).collect::<BTreeMap<_, _>>(),
+        want,
+        "rejected by reason"
+    );
+    check_bad_sample_fault(&cj, &rejected);
+    // No bad sample reached the controller: every command is finite and answers a good sample.
+    for c in &seen {
+        assert!(c.inputs().iter().all(|v| v.is_finite()), "{c:?}");
+        assert_eq!(c.run_id, run_id, "{c:?}");
+        assert!(c.seq < ticks, "a command answers an injected future sample: {c:?}");
+    }
+    let csv = Csv::read(&out.join("controller.csv"));
+    assert_eq!(csv.non_finite(), vec![], "non-finite cells in controller.csv");
+    for col in ["y1", "y2"] {
+        assert!(!csv.col(col).contains(&MARKER), "an injected {col} reached the controller");
+    }
+    assert!(fault(&cj, "plant_lost").is_none(), "{}", cj["faults"]);
+}
+
+#[test]
+fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
+    let _cores = CoreLock::take();
+    let w = World::new("stall");
+    let out = w.out("controller");
+    let mut ctl = w.daemon(
+        "controller-daemon",
+        &out,
+        &[
+            "--example", "1", "--period", PERIOD, "--duration", "2s", "--wait", "spin",
+        ],
+    );
+    let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
+    let run_id = 0x0bad_cafe;
+    let d = fuzzloop_plant::node::handshake::descriptor(
+        &plant,
+        run_id,
+        PERIOD_NS,
+        PERIOD_NS / 2,
+        K as u32,
+        false,
+    )
+    .unwrap();
+    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let ticks = 800u64;
+    // Ticks 300..330 are never published: 30 periods of silence, 3 K.
+    let stalled = 300..330u64;
+    let mut seen: Vec<Command> = Vec::new();
+    let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+    let mut answers: BTreeMap<u64, Command> = BTreeMap::new();
+    for k in 0..ticks {
+        FakePlant::sleep_until(fp.deadline_ns(k));
+        plant.output(&mut y);
+        if !stalled.contains(&k) {
+            fp.publish(&fp.output(k, &y, k + 1 == ticks)).unwrap();
+            let until = fp.deadline_ns(k) + 3 * PERIOD_NS / 4;
+            if let Some(c) = fp.command_for(k, until, &mut seen).unwrap() {
+                v.copy_from_slice(&c.v[..2]);
+                answers.insert(k, c);
+            }
+        }
+        plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
+    }
+    let _ = fp.command_for(ticks - 1, monotonic_ns() + 500_000_000, &mut seen);
+    for c in &seen {
+        answers.insert(c.seq, *c);
+    }
+    let done = ctl.finish(Duration::from_secs(20));
+    assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
+    let cj = json(&out, "controller");
+    let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("no plant_lost: {}", cj["faults"]));
+    assert_eq!(f["count"], 1, "{f}");
+    let detail = f["detail"].as_str().unwrap();
+    assert!(detail.contains("alive"), "the plant was only slow: {detail}");
+    // The watchdog tripped K periods after the last sample before the stall (299).
+    let first = f["first_tick"].as_u64().unwrap();
+    assert!((299 + K..=299 + K + 1).contains(&first), "first_tick {first}: {f}");
+    // Before the stall, nothing frozen; after it, the first K answers carry the frozen flag, then
+    // adaptation resumes.
+    let frozen = |k: u64| answers.get(&k).map(|c| c.flags & COMMAND_FLAG_FROZEN != 0);
+    assert!((200..300).all(|k| frozen(k) != Some(true)), "frozen before the stall");
+    let after: Vec<u64> = answers.keys().copied().filter(|k| *k >= 330).collect();
+    assert!(after.len() > 400, "the loop resumed: {} answers after the stall", after.len());
+    for k in after.iter().take(K as usize) {
+        assert_eq!(frozen(*k), Some(true), "answer {k} right after the stall is not frozen");
+    }
+    for k in after.iter().skip(K as usize) {
+        assert_eq!(frozen(*k), Some(false), "answer {k}: adaptation did not resume");
+    }
+}

@@ -1,0 +1,200 @@
+//! The handshake refuses a plant whose protocol version, dimensions or period differ from the
+//! controller's config (PROTOCOL.md section 3), against the real `controller-daemon` over real
+//! iceoryx2 shared memory.
+//!
+//! A fake plant in this test process (the transport's plant end, no loop behind it) publishes a
+//! hand-made descriptor. For each mismatch the test checks both sides:
+//! - the controller exits 3, prints the one-line message on stderr, writes
+//!   `aborted.reason = "protocol_mismatch: <message>"` in `controller.json`, answers no sample
+//!   (0 ticks, no row in `controller.csv`) and does not panic;
+//! - the fake plant receives a refusing hello for its run id with the right `mismatch` bits, and
+//!   the plant-side message rebuilt from that hello (`Mismatch::from_hello`) is the same line.
+//!
+//! A last test does the same with the Python plant (`plant.py --period 2ms`), whose own message
+//! must be the same line too; it is skipped, with a message, when Python lacks `iceoryx2`.
+
+mod external_common;
+
+use std::time::{Duration, Instant};
+
+use external_common::{CoreLock, Done, World, finish, json, python, spawn};
+use fuzzloop_protocol::handshake::{
+    MISMATCH_INPUTS, MISMATCH_OUTPUTS, MISMATCH_PERIOD, MISMATCH_VERSION, Mismatch,
+};
+use fuzzloop_protocol::{
+    ControllerHello, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, encode_name,
+};
+use fuzzloop_transport::PlantTransport;
+use fuzzloop_transport::iox::{Iceoryx2Options, Iceoryx2Plant};
+
+/// A plausible descriptor of an Example-1-like plant without telemetry.
+fn descriptor(version: u32, n: u32, period_ns: u64) -> PlantDescriptor {
+    let mut d = PlantDescriptor {
+        protocol_version: version,
+        flags: 0,
+        run_id: 0x5eed_0000_0000_0000 | u64::from(std::process::id()),
+        period_ns,
+        command_budget_ns: period_ns / 2,
+        n_outputs: n,
+        n_inputs: n,
+        n_states: 0,
+        watchdog_ticks: 10,
+        plant_name: encode_name("fake-plant").unwrap(),
+        ..Default::default()
+    };
+    for i in 0..n as usize {
+        d.signal_names[i] = encode_name(&format!("y{}", i + 1)).unwrap();
+        d.signal_names[MAX_OUTPUTS + i] = encode_name(&format!("v{}", i + 1)).unwrap();
+    }
+    d
+}
+
+/// Starts `controller-daemon --example 1` in `w`, publishes `d` from a fake plant until a hello
+/// for its run id arrives, and returns that hello and the finished controller.
+fn refuse(w: &World, d: &PlantDescriptor) -> (ControllerHello, Done) {
+    let out = w.dir.join("out");
+    let mut cmd = w.bin("controller-daemon");
+    cmd.args(["--example", "1", "--plant-timeout", "20s", "--loop-name", &w.name])
+        .arg("--out")
+        .arg(&out);
+    let controller = spawn(cmd);
+    let opts = Iceoryx2Options {
+        prefix: Some(w.prefix.clone()),
+        root: Some(w.root_env()),
+        ..Iceoryx2Options::new(&w.name)
+    };
+    let mut plant = Iceoryx2Plant::open(&opts).expect("the fake plant opens the loop");
+    plant.publish_descriptor(d).unwrap();
+    let t0 = Instant::now();
+    let mut last_send = Instant::now();
+    let hello = loop {
+        if let Some(h) = plant.receive_hello().unwrap()
+            && h.run_id == d.run_id
+        {
+            break h;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no hello from the controller within 20 s"
+        );
+        plant.refresh().unwrap();
+        if last_send.elapsed() >= Duration::from_millis(100) {
+            plant.publish_descriptor(d).unwrap();
+            last_send = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    // Leave, as a refused plant does; the controller then stops.
+    drop(plant);
+    let done = finish(controller, "controller-daemon", Duration::from_secs(20));
+    (hello, done)
+}
+
+/// Both sides' view of one refusal.
+fn check_refusal(test: &str, d: PlantDescriptor, bits: u32, message: &str) {
+    let _cores = CoreLock::take();
+    let w = World::new(test);
+    let (hello, c) = refuse(&w, &d);
+
+    // The plant's side.
+    assert!(!hello.accepts(d.run_id), "{test}: the hello must refuse");
+    assert_eq!(hello.mismatch, bits, "{test}: mismatch bits");
+    let m = Mismatch::from_hello(&hello, &d).expect("a refusal for this run");
+    assert_eq!(m.to_string(), message, "{test}: the plant's message");
+
+    // The controller's side.
+    assert_eq!(c.code(), Some(3), "{test}: exit code; stderr:\n{}", c.stderr);
+    assert!(
+        c.stderr.lines().any(|l| l == format!("controller-daemon: {message}")),
+        "{test}: the controller prints the message; stderr:\n{}",
+        c.stderr
+    );
+    assert!(!c.stderr.contains("panicked"), "{test}: {}", c.stderr);
+    let summary = json(&w.dir.join("out/controller.json"));
+    assert_eq!(
+        summary["aborted"]["reason"],
+        format!("protocol_mismatch: {message}"),
+        "{test}"
+    );
+    assert_eq!(summary["ticks"], 0, "{test}: no sample was answered");
+    let csv = std::fs::read_to_string(w.dir.join("out/controller.csv")).unwrap_or_default();
+    assert!(
+        csv.lines().count() <= 1,
+        "{test}: controller.csv has rows:\n{csv}"
+    );
+    assert!(
+        w.leftovers().is_empty(),
+        "{test}: files left behind: {:?}",
+        w.leftovers()
+    );
+}
+
+#[test]
+fn a_wrong_protocol_version_is_refused_alone() {
+    // Another version: its other fields mean nothing, so only the version is reported, even
+    // though the dimensions differ too.
+    check_refusal(
+        "version",
+        descriptor(PROTOCOL_VERSION + 1, 1, 1_000_000),
+        MISMATCH_VERSION,
+        &format!(
+            "protocol mismatch, the loop does not start: protocol version: plant {}, controller {PROTOCOL_VERSION}",
+            PROTOCOL_VERSION + 1
+        ),
+    );
+}
+
+#[test]
+fn wrong_dimensions_are_refused() {
+    check_refusal(
+        "dims",
+        descriptor(PROTOCOL_VERSION, 1, 1_000_000),
+        MISMATCH_OUTPUTS | MISMATCH_INPUTS,
+        "protocol mismatch, the loop does not start: outputs: plant 1, controller 2; inputs: plant 1, controller 2",
+    );
+}
+
+#[test]
+fn a_wrong_period_is_refused() {
+    check_refusal(
+        "period",
+        descriptor(PROTOCOL_VERSION, 2, 2_000_000),
+        MISMATCH_PERIOD,
+        "protocol mismatch, the loop does not start: period: plant 2000000 ns, controller 1000000 ns",
+    );
+}
+
+#[test]
+fn the_python_plant_is_refused_with_the_same_message_on_both_sides() {
+    let Some(py) = python() else { return };
+    let _cores = CoreLock::take();
+    let w = World::new("pyperiod");
+    let message =
+        "protocol mismatch, the loop does not start: period: plant 2000000 ns, controller 1000000 ns";
+    let mut cmd = w.bin("controller-daemon");
+    cmd.args(["--example", "1", "--plant-timeout", "20s", "--loop-name", &w.name])
+        .arg("--out")
+        .arg(w.dir.join("out"));
+    let controller = spawn(cmd);
+    let plant = spawn(w.python_plant(
+        &py,
+        &["--period", "2ms", "--duration", "1s", "--controller-timeout", "20s"],
+    ));
+    let p = finish(plant, "plant.py", Duration::from_secs(30));
+    let c = finish(controller, "controller-daemon", Duration::from_secs(30));
+    assert_eq!(p.code(), Some(3), "plant.py stderr:\n{}", p.stderr);
+    assert!(
+        p.stderr.lines().any(|l| l == format!("plant.py: {message}")),
+        "plant.py stderr:\n{}",
+        p.stderr
+    );
+    assert!(!p.stderr.contains("Traceback"), "{}", p.stderr);
+    assert_eq!(c.code(), Some(3), "controller stderr:\n{}", c.stderr);
+    assert!(
+        c.stderr.lines().any(|l| l == format!("controller-daemon: {message}")),
+        "controller stderr:\n{}",
+        c.stderr
+    );
+    assert_eq!(json(&w.dir.join("out/controller.json"))["ticks"], 0);
+    assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
+}

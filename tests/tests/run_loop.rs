@@ -1,0 +1,456 @@
+//! `fuzzloop run` end to end: the real `plant-daemon` and `controller-daemon`, started by the real
+//! `fuzzloop` as its child processes, closing the loop over real iceoryx2 shared memory (no mock
+//! transport). Issue 3's acceptance tests:
+//!
+//! - a lockstep run equals `fuzzloop sim` with the same config to 1e-9 in every trace column;
+//! - a real-time 1 kHz run of Example 1 stays bounded, and its tail RMS tracking error is within
+//!   2× of sim's over the same window (no timing assertion: the machine is noisy);
+//! - `report.json` holds every field contract.md names for `run`;
+//! - no shared-memory files are left after a clean stop, at the end of the run or on SIGINT;
+//! - a killed daemon (SIGKILL to the plant) makes `run` exit 3 with `aborted` set and its files
+//!   written.
+//!
+//! Every test has its own loop name, iceoryx2 prefix and root ([`Isolation`]), so that the tests
+//! never meet each other or a loop a user runs. The daemons pin cores 0 and 1, so the tests are in
+//! this one binary and take [`SERIAL`] in turn.
+
+use fuzzloop_tests::run::{
+    Finished, Isolation, Running, children_named, is_global_mgmt, missing_run_fields, poll_until,
+    read_report, run_to_end,
+};
+use fuzzloop_tools::sim::{self, SimSettings};
+use fuzzloop_tools::trace::Trace;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::time::Duration;
+
+/// One loop at a time: the daemons pin cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Long enough for a few seconds of loop, start-up, the merge and the plots on a loaded machine.
+const TIMEOUT: Duration = Duration::from_secs(180);
+
+fn out_dir(iso: &Isolation) -> PathBuf {
+    iso.dir.join("out")
+}
+
+fn path_arg(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+fn expect_exit(f: &Finished, code: i32) {
+    assert_eq!(
+        f.code(),
+        Some(code),
+        "fuzzloop run ended with {:?}\nstdout:\n{}\nstderr:\n{}",
+        f.status,
+        f.stdout,
+        f.stderr
+    );
+}
+
+/// The in-process `sim` of the run's effective config (`DIR/config.toml`), same period and
+/// duration.
+fn sim_of(dir: &Path) -> sim::SimOutcome {
+    let cfg = sim::load_path(&dir.join("config.toml")).expect("the run's config.toml parses");
+    let settings = SimSettings::new(&cfg.file, None, None).expect("settings");
+    sim::run(&cfg, &settings).expect("sim runs")
+}
+
+/// RMS of y_i − y_{i,r} over the rows with t ≥ `from`.
+fn tail_rms(t: &Trace, i: usize, from: f64) -> f64 {
+    let (ty, tyr, tt) = (
+        t.column_index(&format!("y{i}")).unwrap(),
+        t.column_index(&format!("yr{i}")).unwrap(),
+        t.column_index("t").unwrap(),
+    );
+    let e: Vec<f64> = t
+        .rows()
+        .filter(|r| r[tt] >= from - 1e-9)
+        .map(|r| r[ty] - r[tyr])
+        .collect();
+    assert!(!e.is_empty(), "no rows after t = {from}");
+    (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+}
+
+/// Tong & Li's Example 1 (spec tong-li.md §6, paper Section V, the run of Figs. 2–8) in lockstep
+/// for its first 3 s: every column of trace.csv equals `fuzzloop sim` on the same config to 1e-9.
+/// This is the regression test that the IPC path changes nothing.
+#[test]
+fn lockstep_run_equals_sim() {
+    let _g = serial();
+    let iso = Isolation::new("lockstep");
+    let out = out_dir(&iso);
+    let f = run_to_end(
+        iso.fuzzloop_run(&[
+            "--example",
+            "1",
+            "--lockstep",
+            "--duration",
+            "3s",
+            "--no-plots",
+            "--out",
+            path_arg(&out),
+        ]),
+        TIMEOUT,
+    );
+    expect_exit(&f, 0);
+    assert_eq!(f.last_line(), format!("wrote {}", out.display()));
+    assert!(
+        f.stdout.contains("fuzzloop lockstep: example1"),
+        "{}",
+        f.stdout
+    );
+
+    let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
+    let sim = sim_of(&out);
+    assert_eq!(run.columns(), sim.trace.columns(), "the sim's columns");
+    assert_eq!(run.len(), 3000);
+    assert_eq!(sim.trace.len(), 3000);
+    let mut worst = (0.0f64, String::new());
+    for (c, name) in run.columns().iter().enumerate() {
+        for (k, (a, b)) in run.rows().zip(sim.trace.rows()).enumerate() {
+            let d = (a[c] - b[c]).abs();
+            assert!(
+                d <= 1e-9,
+                "column {name}, tick {k}: run {} vs sim {} (|diff| {d:e})",
+                a[c],
+                b[c]
+            );
+            if d > worst.0 {
+                worst = (d, name.clone());
+            }
+        }
+    }
+    eprintln!(
+        "lockstep vs sim: largest difference {:e} ({})",
+        worst.0, worst.1
+    );
+
+    let r = read_report(&out);
+    assert_eq!(r["mode"], "lockstep");
+    assert_eq!(r["ticks_run"], 3000);
+    assert!(r["aborted"].is_null() && r["bounded"] == true);
+    assert_eq!(r["late_commands"], 0, "lockstep waits for every command");
+    assert_eq!(r["overruns"], 0);
+    assert_eq!(missing_run_fields(&r), Vec::<String>::new());
+    // The run's error figures are the sim's.
+    for i in 0..2 {
+        let a = r["outputs"][i]["rms_err"].as_f64().unwrap();
+        let b = sim.report.outputs[i].rms_err.unwrap();
+        assert!((a - b).abs() <= 1e-9, "y{} rms {a} vs sim {b}", i + 1);
+    }
+    iso.cleanup();
+}
+
+/// The 4 s real-time run shared by the tests that read it (one run, two tests' checks).
+struct RealTime {
+    finished: Finished,
+    out: PathBuf,
+}
+
+fn realtime_run() -> &'static RealTime {
+    static RUN: OnceLock<RealTime> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let iso = Isolation::new("realtime");
+        let out = out_dir(&iso);
+        let finished = run_to_end(
+            iso.fuzzloop_run(&[
+                "--example",
+                "1",
+                "--period",
+                "1ms",
+                "--duration",
+                "4s",
+                "--out",
+                path_arg(&out),
+            ]),
+            TIMEOUT,
+        );
+        // The directory stays until the test binary ends: both tests read it.
+        RealTime { finished, out }
+    })
+}
+
+/// Example 1 at 1 kHz in real time for 4 s: bounded, and the RMS tracking error over the last
+/// half is within 2× of `sim`'s over the same window. Timing is not asserted (the figures of a
+/// noisy 2-core VM belong to the benchmark), only that the loop ran every tick and recorded them.
+#[test]
+fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
+    let _g = serial();
+    let rt = realtime_run();
+    expect_exit(&rt.finished, 0);
+    let r = read_report(&rt.out);
+    assert_eq!(r["mode"], "run");
+    assert!(r["aborted"].is_null(), "{}", r["aborted"]);
+    assert_eq!(r["bounded"], true);
+    assert_eq!(r["ticks_run"], 4000);
+    let run = Trace::read_csv_file(&rt.out.join("trace.csv")).expect("trace.csv");
+    assert_eq!(run.len(), 4000);
+    let sim = sim_of(&rt.out);
+    for i in 1..=2 {
+        let (a, b) = (tail_rms(&run, i, 2.0), tail_rms(&sim.trace, i, 2.0));
+        eprintln!("y{i}: tail RMS run {a:.5}, sim {b:.5}");
+        assert!(a.is_finite() && a <= 2.0 * b, "y{i}: run {a} > 2 × sim {b}");
+        let reported = r["outputs"][i - 1]["rms_err"].as_f64().unwrap();
+        assert!(
+            (reported - a).abs() <= 1e-12,
+            "report {reported} vs trace {a}"
+        );
+    }
+    // Every tick's wake-up was recorded; every command that arrived was timed.
+    let ticks = 4000u64;
+    let wake = r["latency_ns"]["wake"]["count"].as_u64().unwrap();
+    let delay = r["latency_ns"]["control_delay"]["count"].as_u64().unwrap();
+    let late = r["late_commands"].as_u64().unwrap();
+    assert!(wake > 0 && wake <= ticks, "wake count {wake}");
+    assert!(delay > 0 && delay <= ticks, "control_delay count {delay}");
+    assert!(late < ticks, "late commands {late}");
+}
+
+/// report.json of a real-time run holds every field contract.md names for `run`, the daemons'
+/// files are there, and `run` wrote the sim's plots plus the latency plot.
+#[test]
+fn the_report_holds_every_run_field_and_the_plots_are_drawn() {
+    let _g = serial();
+    let rt = realtime_run();
+    expect_exit(&rt.finished, 0);
+    let r = read_report(&rt.out);
+    assert_eq!(missing_run_fields(&r), Vec::<String>::new(), "{r:#}");
+    assert_eq!(r["example"], "example1");
+    assert_eq!(r["window_s"], serde_json::json!([2.0, 4.0]));
+    let cores = r["rt"]["cores"].as_array().unwrap();
+    assert_eq!(cores.len(), 2, "plant and controller cores: {cores:?}");
+    assert_eq!(r["daemons"]["plant"]["exit"], "exit status 0");
+    assert_eq!(r["daemons"]["controller"]["exit"], "exit status 0");
+    for f in [
+        "config.toml",
+        "trace.csv",
+        "report.json",
+        "plant.csv",
+        "plant.json",
+        "plant.hlog",
+        "controller.csv",
+        "controller.json",
+        "controller.hlog",
+        "plant.log",
+        "controller.log",
+        "y1.png",
+        "y2.png",
+        "x11.png",
+        "commands.png",
+        "latency.png",
+    ] {
+        assert!(
+            rt.out.join(f).is_file(),
+            "{f} missing in {}",
+            rt.out.display()
+        );
+    }
+    // The summary on stdout: the latency table and the last line.
+    let out = &rt.finished.stdout;
+    for part in [
+        "latency (µs)",
+        "control_delay",
+        "late commands:",
+        "controller-daemon:",
+    ] {
+        assert!(out.contains(part), "{part} missing from:\n{out}");
+    }
+    assert_eq!(
+        rt.finished.last_line(),
+        format!("wrote {}", rt.out.display())
+    );
+}
+
+/// After a run that ends by itself, none of the loop's iceoryx2 files remain: no `/dev/shm`
+/// segment with the test's prefix (but iceoryx2's per-prefix management file) and no file under
+/// its root. The files are looked for while the loop runs too, so that the check cannot pass
+/// because they were never where it looks.
+#[test]
+fn no_shared_memory_files_are_left_after_a_clean_stop() {
+    let _g = serial();
+    let iso = Isolation::new("cleanstop");
+    let out = out_dir(&iso);
+    assert_eq!(iso.shm_entries(), Vec::<String>::new());
+    let run = Running::spawn(iso.fuzzloop_run(&[
+        "--duration",
+        "2s",
+        "--no-plots",
+        "--out",
+        path_arg(&out),
+    ]));
+    let seen = poll_until(Duration::from_secs(60), || {
+        let shm: Vec<String> = iso
+            .shm_entries()
+            .into_iter()
+            .filter(|n| !is_global_mgmt(n))
+            .collect();
+        let root = iso.root_files();
+        (!shm.is_empty() && !root.is_empty()).then_some((shm.len(), root.len()))
+    });
+    let f = run.wait(TIMEOUT);
+    expect_exit(&f, 0);
+    let (shm, root) =
+        seen.expect("the loop's iceoryx2 files never appeared under the test's prefix and root");
+    eprintln!("while running: {shm} /dev/shm segments, {root} files under the root");
+    let left: Vec<String> = iso
+        .shm_entries()
+        .into_iter()
+        .filter(|n| !is_global_mgmt(n))
+        .collect();
+    assert_eq!(left, Vec::<String>::new(), "shared memory left in /dev/shm");
+    assert_eq!(
+        iso.root_files(),
+        Vec::<PathBuf>::new(),
+        "files left under the iceoryx2 root"
+    );
+    iso.cleanup();
+}
+
+fn kill(sig: libc::c_int, pid: u32) {
+    // SAFETY: kill(2) on a live child or grandchild of this test, with a valid signal.
+    let rc = unsafe { libc::kill(pid as libc::pid_t, sig) };
+    assert_eq!(
+        rc,
+        0,
+        "kill({pid}, {sig}): {}",
+        std::io::Error::last_os_error()
+    );
+}
+
+/// SIGINT to `fuzzloop run` is forwarded: both daemons stop cleanly (exit 0), write their files,
+/// leave no shared memory, and `run` merges what there is and exits 3 ("stopped early").
+#[test]
+fn sigint_stops_both_daemons_cleanly() {
+    let _g = serial();
+    let iso = Isolation::new("sigint");
+    let out = out_dir(&iso);
+    let run = Running::spawn(iso.fuzzloop_run(&[
+        "--duration",
+        "60s",
+        "--no-plots",
+        "--out",
+        path_arg(&out),
+    ]));
+    let pid = run.pid();
+    // Once both daemons run and the loop's files exist, give the loop a second of ticks.
+    let started = poll_until(Duration::from_secs(60), || {
+        let up = !children_named(pid, "plant-daemon").is_empty()
+            && !children_named(pid, "controller-daem").is_empty()
+            && iso.shm_entries().iter().any(|n| !is_global_mgmt(n));
+        up.then_some(())
+    });
+    assert!(started.is_some(), "the daemons did not start");
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(libc::SIGINT, pid);
+    let f = run.wait(TIMEOUT);
+    expect_exit(&f, 3);
+    let r = read_report(&out);
+    let reason = r["aborted"]["reason"].as_str().unwrap_or_default();
+    assert!(reason.starts_with("interrupted"), "{reason}");
+    assert_eq!(r["daemons"]["plant"]["exit"], "exit status 0", "{r:#}");
+    assert_eq!(r["daemons"]["controller"]["exit"], "exit status 0");
+    let ticks = r["ticks_run"].as_u64().unwrap();
+    assert!(ticks > 0 && ticks < 60_000, "ticks_run {ticks}");
+    assert_eq!(missing_run_fields(&r), Vec::<String>::new());
+    let left: Vec<String> = iso
+        .shm_entries()
+        .into_iter()
+        .filter(|n| !is_global_mgmt(n))
+        .collect();
+    assert_eq!(
+        left,
+        Vec::<String>::new(),
+        "shared memory left after SIGINT"
+    );
+    assert_eq!(iso.root_files(), Vec::<PathBuf>::new());
+    iso.cleanup();
+}
+
+/// SIGKILL to the plant daemon mid-run: `run` keeps the controller until it ends, then writes
+/// trace.csv and report.json with `aborted` naming the dead daemon, and exits 3 (contract.md).
+#[test]
+fn a_killed_plant_makes_run_exit_3_with_aborted_set() {
+    let _g = serial();
+    let iso = Isolation::new("killplant");
+    let out = out_dir(&iso);
+    let run = Running::spawn(iso.fuzzloop_run(&[
+        "--duration",
+        "3s",
+        "--no-plots",
+        "--out",
+        path_arg(&out),
+    ]));
+    let pid = run.pid();
+    let plant = poll_until(Duration::from_secs(60), || {
+        let p = children_named(pid, "plant-daemon");
+        (!p.is_empty() && iso.shm_entries().iter().any(|n| !is_global_mgmt(n))).then(|| p[0])
+    })
+    .expect("the plant daemon did not start");
+    std::thread::sleep(Duration::from_millis(1000));
+    kill(libc::SIGKILL, plant);
+    let f = run.wait(TIMEOUT);
+    expect_exit(&f, 3);
+    assert_eq!(f.last_line(), format!("wrote {}", out.display()));
+    assert!(out.join("trace.csv").is_file() && out.join("report.json").is_file());
+    let r = read_report(&out);
+    let reason = r["aborted"]["reason"].as_str().unwrap_or_default();
+    assert_eq!(reason, "plant died: killed by signal 9 (SIGKILL)");
+    let t_s = r["aborted"]["t_s"].as_f64().unwrap();
+    assert!(t_s > 0.0 && t_s < 3.0, "aborted.t_s {t_s}");
+    assert_eq!(
+        r["daemons"]["plant"]["exit"],
+        "killed by signal 9 (SIGKILL)"
+    );
+    let faults = r["faults"].as_array().unwrap();
+    assert!(
+        faults
+            .iter()
+            .any(|f| f["kind"] == "daemon_died" && f["count"] == 1),
+        "{faults:?}"
+    );
+    assert_eq!(missing_run_fields(&r), Vec::<String>::new());
+    // The controller's rows up to the kill are in the trace (without true state: the plant wrote
+    // no plant.csv).
+    let trace = Trace::read_csv_file(&out.join("trace.csv")).unwrap();
+    assert!(!trace.is_empty());
+    assert!(trace.column_index("x11").is_none() && trace.column_index("xh11").is_some());
+    // The killed plant's iceoryx2 files cannot be removed by iceoryx2 itself (issue 6 cleans up
+    // dead nodes); remove them with the test's prefix and root.
+    iso.cleanup();
+}
+
+/// A bad command line or config is refused with exit 2 and a message naming the field, before
+/// anything is started or written (contract.md).
+#[test]
+fn a_bad_config_is_refused_before_anything_starts() {
+    let iso = Isolation::new("badconfig");
+    let out = out_dir(&iso);
+    let mut cmd = std::process::Command::new(&fuzzloop_tests::run::run_bins().fuzzloop);
+    cmd.args(["run", "--loop-name", "no/slash", "--out", path_arg(&out)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let f = run_to_end(cmd, TIMEOUT);
+    expect_exit(&f, 2);
+    assert!(f.stderr.contains("--loop-name"), "{}", f.stderr);
+    let cfg = iso.dir.join("bad.toml");
+    let text = fuzzloop_rt::builtin::example(1)
+        .unwrap()
+        .1
+        .replace("[loop]", "[loop]\ncontroller_core = 0");
+    std::fs::write(&cfg, text).unwrap();
+    let f = run_to_end(
+        iso.fuzzloop_run(&["--config", path_arg(&cfg), "--out", path_arg(&out)]),
+        TIMEOUT,
+    );
+    expect_exit(&f, 2);
+    assert!(f.stderr.contains("loop.controller_core"), "{}", f.stderr);
+    assert!(!out.exists(), "nothing may be written for a refused config");
+    assert_eq!(iso.shm_entries(), Vec::<String>::new());
+    iso.cleanup();
+}

@@ -1,0 +1,921 @@
+//! `fuzzloop bench`: iceoryx2 against UDP and Unix datagram sockets, side by side in one run
+//! (issue 4).
+//!
+//! One invocation runs, on the same two cores and with the same settings:
+//!
+//! 1. **(c) the timer baseline** ([`baseline`]): a bare [`Ticker`](fuzzloop_rt::ticker::Ticker)
+//!    loop on the plant's core with no IPC — first with the loop's hybrid sleep-then-spin wait
+//!    (`wake`), then sleeping only, as cyclictest does (`wake_sleep_only`). It shows how much of
+//!    the loop's jitter is the kernel's (the VM's vCPU wake-up) and how much is the loop's.
+//! 2. **(a) the transport floor** ([`pingpong`]): a ping-pong of one sample between two pinned
+//!    processes (`fuzzloop bench-peer --role ping|pong`, this binary itself) for every transport
+//!    and wait strategy, paced at the loop's period, n round trips: `rtt`, `one_way = rtt/2`,
+//!    and the one-way latencies measured on the shared `CLOCK_MONOTONIC` (`y_oneway`,
+//!    `v_oneway`).
+//! 3. **(b) the closed loop** ([`loops`]): Example 1 at `--period` as `fuzzloop run` runs it
+//!    (the same library calls: both daemons as child processes, `--transport`, `--wait`), for
+//!    every transport and wait, `--rounds` times in interleaved order (A B C … A B C …), so that
+//!    a drift in the machine's speed hits every pair alike. The rounds of a pair are merged.
+//! 4. **the rate sweep** (`--sweep-period 2ms,1ms,…`): the default loop (`iceoryx2-predict`) at
+//!    each period: late commands and the control delay.
+//!
+//! Then it prints one table ([`table`]) — per transport-wait pair and phase p50/p90/p99/p99.9/
+//! p99.99/max, the ratio to `iceoryx2` with the same wait and to the default `iceoryx2-predict`,
+//! the CPU of each pair — and issue 4's targets as measured ratios, and writes into `--out`:
+//! `bench.json` (contract.md's shape, plus a few added fields), `bench.md` (the tables),
+//! `bench-percentiles.png` ([`plot`]), and the HdrHistogram logs (`hlog/*.hlog`, the standard
+//! interval-log format; `hlog/*.hgrm`, HdrHistogram's percentile-distribution text that its
+//! online plotter reads). Every loop run's own directory (`loop/<pair>/round-<r>/`) keeps the
+//! daemons' files. Before it starts it prints how long the whole run will take.
+
+pub mod baseline;
+pub mod hist;
+pub mod loops;
+pub mod peer;
+pub mod pingpong;
+pub mod plot;
+pub mod table;
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use clap::{Args, ValueEnum};
+use fuzzloop_rt::affinity::RtReport;
+use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_rt::duration::format_duration;
+use fuzzloop_rt::latency::Percentiles;
+use fuzzloop_transport::select::TransportKind;
+use serde::Serialize;
+
+use crate::cli::{WaitArg, parse_duration_arg};
+use crate::error::ToolError;
+
+/// The SCHED_FIFO priority every bench process asks for with `--rt`.
+pub const RT_PRIORITY: i32 = 80;
+
+/// `fuzzloop bench`.
+#[derive(Debug, Clone, Args, Default)]
+pub struct BenchArgs {
+    /// How long each closed-loop run lasts, with a unit; default 10s (--quick: 500ms).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub duration: Option<Duration>,
+    /// The loop period T, also the ping-pong's pace; default 1ms.
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    pub period: Option<Duration>,
+    /// The plant's core and the controller's core (ping on the first, pong on the second),
+    /// `A,B`; default: Example 1's `loop.plant_core,loop.controller_core` (0,1).
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub cores: Option<Vec<usize>>,
+    /// The transports, in this order; default iceoryx2,udp,uds.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = clap::value_parser!(TransportKind))]
+    pub transports: Option<Vec<TransportKind>>,
+    /// The wait strategies, in this order; default spin,predict,blocking.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_enum)]
+    pub waits: Option<Vec<WaitArg>>,
+    /// SCHED_FIFO 80 and mlockall for every process (refusals are reported, not fatal).
+    #[arg(long)]
+    pub rt: bool,
+    /// Where to write; default runs/bench-<UTC timestamp>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// A short smoke run (for CI): 300 round trips, 0.5 s loops, one round, 0.2 s baselines.
+    #[arg(long)]
+    pub quick: bool,
+    /// Also run the default loop (iceoryx2-predict) at each of these periods:
+    /// `2ms,1ms,500us,200us,100us`.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_duration_arg)]
+    pub sweep_period: Option<Vec<Duration>>,
+    /// How many interleaved rounds of closed-loop runs; default 2 (--quick: 1).
+    #[arg(long, value_name = "N")]
+    pub rounds: Option<u32>,
+    /// Ping-pong round trips per pair; default 5000 (--quick: 300).
+    #[arg(long, value_name = "N")]
+    pub pingpong_n: Option<u64>,
+    /// How long each of the four timer baseline modes runs; default 3s (--quick: 200ms).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub baseline_duration: Option<Duration>,
+    /// The spin window of every hybrid wait; default Example 1's `loop.spin_window` (50us).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub spin_window: Option<Duration>,
+    /// Skip the closed-loop runs (only the baseline and the ping-pong floor).
+    #[arg(long)]
+    pub no_loops: bool,
+}
+
+/// The role of a `fuzzloop bench-peer` process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PeerRole {
+    /// The ping-pong's initiator (the plant's side of the transport), on the plant's core.
+    Ping,
+    /// The ping-pong's echo (the controller's side), on the controller's core.
+    Pong,
+    /// The timer baseline.
+    Timer,
+}
+
+/// `fuzzloop bench-peer` (hidden): one process of the benchmark, started by `bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchPeerArgs {
+    /// Which process this is.
+    #[arg(long, value_enum)]
+    pub role: PeerRole,
+    /// The transport (ping, pong).
+    #[arg(long, default_value = "iceoryx2", value_parser = clap::value_parser!(TransportKind))]
+    pub transport: TransportKind,
+    /// The wait strategy (ping, pong).
+    #[arg(long, value_enum, default_value_t = WaitArg::Predict)]
+    pub wait: WaitArg,
+    /// The loop name ping and pong meet on.
+    #[arg(long, default_value = "bench")]
+    pub loop_name: String,
+    /// The core to pin to.
+    #[arg(long, default_value_t = 0)]
+    pub core: usize,
+    /// Round trips (ping).
+    #[arg(long, default_value_t = 1000)]
+    pub n: u64,
+    /// The ping's pace, and the timer's period.
+    #[arg(long, value_parser = parse_duration_arg, default_value = "1ms")]
+    pub interval: Duration,
+    /// The spin window of the hybrid waits.
+    #[arg(long, value_parser = parse_duration_arg, default_value = "50us")]
+    pub spin_window: Duration,
+    /// How long each timer mode runs (timer).
+    #[arg(long, value_parser = parse_duration_arg, default_value = "5s")]
+    pub duration: Duration,
+    /// SCHED_FIFO and mlockall.
+    #[arg(long)]
+    pub rt: bool,
+    /// The HdrHistogram log to write (ping, timer); a `.json` beside it gets the counts.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// A transport and a wait strategy: `iceoryx2-predict`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pair {
+    /// The transport.
+    pub transport: TransportKind,
+    /// The wait strategy.
+    pub wait: WaitStrategy,
+}
+
+impl Pair {
+    /// The default loop: `iceoryx2-predict`.
+    pub const DEFAULT: Pair = Pair {
+        transport: TransportKind::Iceoryx2,
+        wait: WaitStrategy::Predict,
+    };
+
+    /// `<transport>-<wait>`, as bench.json's keys.
+    pub fn key(&self) -> String {
+        format!("{}-{}", self.transport, self.wait)
+    }
+
+    /// iceoryx2 with this pair's wait.
+    pub fn iceoryx2_same_wait(&self) -> Pair {
+        Pair {
+            transport: TransportKind::Iceoryx2,
+            wait: self.wait,
+        }
+    }
+}
+
+/// `WaitArg` (the command line's) to the config's `WaitStrategy`, and back.
+pub fn wait_arg(w: WaitStrategy) -> WaitArg {
+    match w {
+        WaitStrategy::Spin => WaitArg::Spin,
+        WaitStrategy::Predict => WaitArg::Predict,
+        WaitStrategy::Blocking => WaitArg::Blocking,
+    }
+}
+
+/// Everything `bench` will do, resolved from the command line.
+#[derive(Debug, Clone)]
+pub struct BenchPlan {
+    /// The output directory.
+    pub out: PathBuf,
+    /// The loop period (and the ping-pong pace).
+    pub period: Duration,
+    /// Each loop run's length.
+    pub duration: Duration,
+    /// Plant (ping, timer) core, controller (pong) core.
+    pub cores: [usize; 2],
+    /// Transports × waits, in the order given.
+    pub pairs: Vec<Pair>,
+    /// Interleaved loop rounds.
+    pub rounds: u32,
+    /// Ping-pong round trips per pair.
+    pub pingpong_n: u64,
+    /// Each timer baseline mode's length.
+    pub baseline: Duration,
+    /// The spin window.
+    pub spin_window: Duration,
+    /// `--rt`.
+    pub rt: bool,
+    /// `--quick`.
+    pub quick: bool,
+    /// `--sweep-period`.
+    pub sweep: Vec<Duration>,
+    /// `--no-loops`.
+    pub no_loops: bool,
+}
+
+/// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
+/// estimate.
+const LOOP_OVERHEAD_S: f64 = 1.5;
+/// Start-up of one ping-pong pair.
+const PINGPONG_OVERHEAD_S: f64 = 0.6;
+
+impl BenchPlan {
+    /// Resolves the command line (defaults, `--quick`), checking it. Errors name the flag.
+    pub fn new(a: &BenchArgs) -> Result<Self, ToolError> {
+        let q = a.quick;
+        let (_, example) = crate::builtin::example(1)
+            .ok_or_else(|| ToolError::Usage("the built-in Example 1 is missing".into()))?;
+        let file = crate::sim::FullConfig::from_toml(example)?;
+        let cores = match a.cores.as_deref() {
+            None => [file.loop_.plant_core, file.loop_.controller_core],
+            Some([p, c]) if p != c => [*p, *c],
+            Some(other) => {
+                return Err(ToolError::Usage(format!(
+                    "--cores: expected two different cores `A,B` (plant, controller), got {other:?}"
+                )));
+            }
+        };
+        let available = fuzzloop_rt::affinity::available_cores();
+        for c in cores {
+            if !available.is_empty() && !available.contains(&c) {
+                return Err(ToolError::Usage(format!(
+                    "--cores: core {c} does not exist; the available cores are {available:?}"
+                )));
+            }
+        }
+        let transports = a
+            .transports
+            .clone()
+            .unwrap_or_else(|| TransportKind::ALL.to_vec());
+        let waits: Vec<WaitStrategy> = a
+            .waits
+            .clone()
+            .unwrap_or_else(|| vec![WaitArg::Spin, WaitArg::Predict, WaitArg::Blocking])
+            .into_iter()
+            .map(WaitStrategy::from)
+            .collect();
+        let mut pairs = Vec::new();
+        for &transport in &transports {
+            for &wait in &waits {
+                let p = Pair { transport, wait };
+                if !pairs.contains(&p) {
+                    pairs.push(p);
+                }
+            }
+        }
+        if pairs.is_empty() {
+            return Err(ToolError::Usage(
+                "--transports / --waits: nothing to run".into(),
+            ));
+        }
+        let period = a.period.unwrap_or(Duration::from_millis(1));
+        let duration = a
+            .duration
+            .unwrap_or(if q { Duration::from_millis(500) } else { Duration::from_secs(10) });
+        if duration < period * 10 {
+            return Err(ToolError::Usage(format!(
+                "--duration: must be at least 10 periods ({}), got {}",
+                format_duration(period * 10),
+                format_duration(duration)
+            )));
+        }
+        let spin_window = a.spin_window.unwrap_or(file.loop_.spin_window);
+        if spin_window >= period {
+            return Err(ToolError::Usage(format!(
+                "--spin-window: {} must be shorter than the period {}",
+                format_duration(spin_window),
+                format_duration(period)
+            )));
+        }
+        let sweep = a.sweep_period.clone().unwrap_or_default();
+        if let Some(p) = sweep.iter().find(|p| p.is_zero() || duration < **p * 10) {
+            return Err(ToolError::Usage(format!(
+                "--sweep-period: {} does not fit 10 times into --duration {}",
+                format_duration(*p),
+                format_duration(duration)
+            )));
+        }
+        let rounds = a.rounds.unwrap_or(if q { 1 } else { 2 });
+        if rounds == 0 {
+            return Err(ToolError::Usage("--rounds: must be at least 1".into()));
+        }
+        let pingpong_n = a.pingpong_n.unwrap_or(if q { 300 } else { 5_000 });
+        if pingpong_n == 0 {
+            return Err(ToolError::Usage("--pingpong-n: must be at least 1".into()));
+        }
+        Ok(BenchPlan {
+            out: a
+                .out
+                .clone()
+                .unwrap_or_else(|| crate::out_dir::default_out_dir("bench")),
+            period,
+            duration,
+            cores,
+            pairs,
+            rounds,
+            pingpong_n,
+            baseline: a.baseline_duration.unwrap_or(if q {
+                Duration::from_millis(200)
+            } else {
+                Duration::from_secs(3)
+            }),
+            spin_window,
+            rt: a.rt,
+            quick: q,
+            sweep,
+            no_loops: a.no_loops,
+        })
+    }
+
+    /// Ping-pong warm-up round trips (not recorded).
+    pub fn warmup(&self) -> u64 {
+        (self.pingpong_n / 10).clamp(10, 200)
+    }
+
+    /// How long the whole run should take, in seconds: (baseline, ping-pong, loops, sweep).
+    pub fn estimate_s(&self) -> [f64; 4] {
+        let n = self.pairs.len() as f64;
+        let baseline = 4.0 * self.baseline.as_secs_f64() + 0.3;
+        let pingpong = n
+            * ((self.pingpong_n + self.warmup()) as f64 * self.period.as_secs_f64()
+                + PINGPONG_OVERHEAD_S);
+        let loops = if self.no_loops {
+            0.0
+        } else {
+            n * self.rounds as f64 * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S)
+        };
+        let sweep = self.sweep.len() as f64 * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S);
+        [baseline, pingpong, loops, sweep]
+    }
+
+    /// The RT arguments of a config (`loop.fifo_priority`, `loop.mlockall`).
+    pub fn fifo(&self) -> Option<i32> {
+        self.rt.then_some(RT_PRIORITY)
+    }
+}
+
+/// `machine` of bench.json.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Machine {
+    /// Online CPUs.
+    pub cpus: usize,
+    /// `/proc/cpuinfo`'s model name.
+    pub cpu_model: String,
+    /// `uname -r`.
+    pub kernel: String,
+    /// `/proc/sys/kernel/sched_rt_runtime_us` / `sched_rt_period_us` (an addition).
+    pub rt_throttle_us: Option<[i64; 2]>,
+}
+
+impl Machine {
+    /// This machine.
+    pub fn this() -> Self {
+        let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let cpu_model = cpuinfo
+            .lines()
+            .find_map(|l| {
+                let (k, v) = l.split_once(':')?;
+                (k.trim() == "model name").then(|| v.trim().to_string())
+            })
+            .unwrap_or_else(|| "unknown".into());
+        let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+            .map(|s| s.trim().to_string())
+            .unwrap_or_else(|_| "unknown".into());
+        let cpus = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        Machine {
+            cpus,
+            cpu_model,
+            kernel,
+            rt_throttle_us: fuzzloop_rt::affinity::RtThrottle::read()
+                .map(|t| [t.runtime_us, t.period_us]),
+        }
+    }
+}
+
+/// `settings` of bench.json.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Settings {
+    /// The loop period T.
+    pub period_s: f64,
+    /// Each loop run's length.
+    pub duration_s_per_loop: f64,
+    /// Plant core, controller core.
+    pub cores: [usize; 2],
+    /// What the loop daemons were granted (merged over every run).
+    pub rt: RtReport,
+    /// Additions: the rest of the plan.
+    pub rounds: u32,
+    /// Ping-pong round trips per pair (after the warm-up).
+    pub pingpong_n: u64,
+    /// The ping-pong's pace (= the period).
+    pub pingpong_interval_s: f64,
+    /// The spin window of every hybrid wait.
+    pub spin_window_s: f64,
+    /// Each timer baseline mode's length.
+    pub baseline_duration_s: f64,
+    /// The pairs, in run order.
+    pub pairs: Vec<String>,
+    /// `--quick`.
+    pub quick: bool,
+    /// The command line.
+    pub command: String,
+    /// When it started (UTC).
+    pub started_utc: String,
+    /// How long it took.
+    pub wall_s: f64,
+}
+
+/// One pair's ping-pong in bench.json.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PingPongResult {
+    /// Round trip: the ping's publish to its receipt of the echo.
+    pub rtt: Percentiles,
+    /// rtt / 2.
+    pub one_way: Percentiles,
+    /// Addition: ping publish → pong receive, on the shared CLOCK_MONOTONIC.
+    pub y_oneway: Percentiles,
+    /// Addition: pong publish → ping receive.
+    pub v_oneway: Percentiles,
+    /// Addition: round trips that got no echo within 0.9 periods.
+    pub lost: u64,
+}
+
+/// CPU of the two daemons of a loop, % of one core.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct CpuPct {
+    /// plant-daemon.
+    pub plant: f64,
+    /// controller-daemon.
+    pub controller: f64,
+}
+
+/// One pair's closed loop in bench.json (its rounds merged).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LoopResult {
+    /// Plant wake-up lateness.
+    pub wake: Percentiles,
+    /// Plant publish → controller receive.
+    pub y_oneway: Percentiles,
+    /// Controller step.
+    pub compute: Percentiles,
+    /// Controller publish → plant receive.
+    pub v_oneway: Percentiles,
+    /// Deadline → command at the plant.
+    pub control_delay: Percentiles,
+    /// Ticks whose command came too late, over all rounds.
+    pub late_commands: u64,
+    /// Ticks, over all rounds.
+    pub ticks: u64,
+    /// CPU of each daemon over its wall time (all rounds).
+    pub cpu_pct: CpuPct,
+    /// Addition: overruns over all rounds.
+    pub overruns: u64,
+    /// Addition: the runs merged here (their directories, relative to --out).
+    pub runs: Vec<String>,
+    /// Addition: runs that stopped early, with the reason.
+    pub aborted: Vec<String>,
+}
+
+/// `timer_baseline` of bench.json.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TimerBaseline {
+    /// Ticker wake-up lateness with the loop's hybrid sleep-then-spin.
+    pub wake: Percentiles,
+    /// Addition: the same ticker sleeping only (no spin window): the kernel's wake-up, as
+    /// cyclictest measures it.
+    pub wake_sleep_only: Percentiles,
+    /// Addition: `wake` with the thread's timer slack at 1 ns instead of the default 50 µs.
+    pub wake_timerslack_1ns: Percentiles,
+    /// Addition: `wake_sleep_only` with the timer slack at 1 ns: the VM's bare wake-up cost.
+    pub wake_sleep_only_timerslack_1ns: Percentiles,
+}
+
+/// One period of the sweep.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SweepPoint {
+    /// The period.
+    pub period_s: f64,
+    /// Late commands.
+    pub late_commands: u64,
+    /// Ticks.
+    pub ticks: u64,
+    /// Deadline → command at the plant.
+    pub control_delay: Percentiles,
+    /// Addition: late_commands / ticks, %.
+    pub late_pct: f64,
+    /// Addition: overruns.
+    pub overruns: u64,
+    /// Addition: the run stopped early, with the reason.
+    pub aborted: Option<String>,
+}
+
+/// One of issue 4's targets, as measured.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Target {
+    /// What is compared (`ping-pong one_way p50, udp-spin / iceoryx2-spin`).
+    pub name: String,
+    /// The measured figure (a ratio, or µs, or %).
+    pub value: Option<f64>,
+    /// The target, in words (`>= 5`).
+    pub target: String,
+    /// Whether it was met (`None`: not measured in this run).
+    pub met: Option<bool>,
+}
+
+/// `bench.json`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BenchReport {
+    /// The machine.
+    pub machine: Machine,
+    /// The settings.
+    pub settings: Settings,
+    /// The transport floor, by pair.
+    pub pingpong: BTreeMap<String, PingPongResult>,
+    /// The closed loop, by pair.
+    #[serde(rename = "loop")]
+    pub loops: BTreeMap<String, LoopResult>,
+    /// The timer baseline.
+    pub timer_baseline: TimerBaseline,
+    /// The rate sweep, when asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<Vec<SweepPoint>>,
+    /// Addition: issue 4's targets, as measured.
+    pub targets: Vec<Target>,
+}
+
+/// What `fuzzloop bench` did.
+#[derive(Debug, Clone)]
+pub struct BenchOutcome {
+    /// The output directory.
+    pub dir: PathBuf,
+    /// bench.json's content.
+    pub report: BenchReport,
+    /// The files written.
+    pub files: Vec<PathBuf>,
+}
+
+/// Where the bench's processes come from: the running `fuzzloop` (for `bench-peer`) and the
+/// daemons of the same build.
+#[derive(Debug, Clone)]
+pub struct Binaries {
+    /// `fuzzloop` itself.
+    pub fuzzloop: PathBuf,
+    /// The daemons.
+    pub daemons: crate::run::DaemonBins,
+}
+
+impl Binaries {
+    /// The binaries of this build. `fuzzloop`: the running executable, or (from a test binary)
+    /// the `fuzzloop` beside it.
+    pub fn of_this_build() -> Result<Self, ToolError> {
+        let exe = std::env::current_exe()
+            .map_err(|e| ToolError::Daemon(format!("cannot locate fuzzloop itself: {e}")))?;
+        let fuzzloop = if exe.file_stem().is_some_and(|s| s == "fuzzloop") {
+            exe
+        } else {
+            crate::supervise::sibling_binary("fuzzloop").map_err(ToolError::Daemon)?
+        };
+        Ok(Binaries {
+            fuzzloop,
+            daemons: crate::run::DaemonBins::of_this_build()?,
+        })
+    }
+}
+
+/// Formats seconds as `4 min 20 s` or `35 s`.
+pub fn human_s(s: f64) -> String {
+    let s = s.round() as u64;
+    if s >= 60 {
+        format!("{} min {:02} s", s / 60, s % 60)
+    } else {
+        format!("{s} s")
+    }
+}
+
+fn progress(out: &mut dyn Write, text: &str) {
+    let _ = writeln!(out, "{text}");
+    let _ = out.flush();
+}
+
+/// Runs the whole benchmark (module docs) and writes its files. Progress goes to `out`; the
+/// caller prints `wrote <dir>` last.
+pub fn run(
+    args: &BenchArgs,
+    command: &str,
+    bins: &Binaries,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<BenchOutcome, ToolError> {
+    let plan = BenchPlan::new(args)?;
+    let dir = plan.out.clone();
+    std::fs::create_dir_all(dir.join("hlog")).map_err(|e| ToolError::io(&dir, e))?;
+    let started = std::time::Instant::now();
+    let started_utc = crate::out_dir::utc_stamp(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+    );
+    let [tb, tp, tl, ts] = plan.estimate_s();
+    progress(
+        out,
+        &format!(
+            "fuzzloop bench: {} pairs ({}), cores {},{}, T = {}{}; this will take about {} \
+             (timer baseline {}, ping-pong {} x {} round trips {}, closed loop {} x {} round(s) \
+             of {} {}{})",
+            plan.pairs.len(),
+            plan.pairs.iter().map(Pair::key).collect::<Vec<_>>().join(" "),
+            plan.cores[0],
+            plan.cores[1],
+            format_duration(plan.period),
+            if plan.rt { ", --rt" } else { "" },
+            human_s(tb + tp + tl + ts),
+            human_s(tb),
+            plan.pairs.len(),
+            plan.pingpong_n,
+            human_s(tp),
+            plan.pairs.len(),
+            plan.rounds,
+            format_duration(plan.duration),
+            human_s(tl),
+            if plan.sweep.is_empty() {
+                String::new()
+            } else {
+                format!(", sweep of {} periods {}", plan.sweep.len(), human_s(ts))
+            }
+        ),
+    );
+
+    // (c) the timer baseline, first, on a quiet machine.
+    progress(out, "[1/4] timer baseline (no IPC) ...");
+    let timer = baseline::run(&plan, bins, &dir)?;
+    check_stop(stop)?;
+
+    // (a) the floor.
+    let mut pingpong = BTreeMap::new();
+    let mut pingpong_hists = BTreeMap::new();
+    for (i, pair) in plan.pairs.iter().enumerate() {
+        progress(
+            out,
+            &format!("[2/4] ping-pong {} ({}/{}) ...", pair.key(), i + 1, plan.pairs.len()),
+        );
+        let r = pingpong::run_pair(&plan, bins, *pair, &dir)?;
+        pingpong.insert(pair.key(), r.result);
+        pingpong_hists.insert(pair.key(), r.hists);
+        check_stop(stop)?;
+    }
+
+    // (b) the closed loops, interleaved.
+    let mut loop_runs: BTreeMap<String, loops::PairRuns> = BTreeMap::new();
+    let mut rt = None::<RtReport>;
+    if !plan.no_loops {
+        let config = loops::write_config(&plan, &dir)?;
+        for round in 0..plan.rounds {
+            for (i, pair) in plan.pairs.iter().enumerate() {
+                progress(
+                    out,
+                    &format!(
+                        "[3/4] loop {} round {}/{} ({}/{}) ...",
+                        pair.key(),
+                        round + 1,
+                        plan.rounds,
+                        i + 1,
+                        plan.pairs.len()
+                    ),
+                );
+                let run = loops::run_one(
+                    &plan,
+                    bins,
+                    &config,
+                    *pair,
+                    plan.period,
+                    &format!("loop/{}/round-{}", pair.key(), round + 1),
+                    &dir,
+                    stop,
+                )?;
+                rt = Some(match rt {
+                    None => run.rt.clone(),
+                    Some(r) => r.merge(&run.rt),
+                });
+                loop_runs.entry(pair.key()).or_default().add(run);
+                check_stop(stop)?;
+            }
+        }
+    }
+
+    // The rate sweep.
+    let mut sweep = None;
+    if !plan.sweep.is_empty() {
+        let config = loops::write_config(&plan, &dir)?;
+        let mut points = Vec::new();
+        for (i, period) in plan.sweep.iter().enumerate() {
+            progress(
+                out,
+                &format!(
+                    "[4/4] sweep {} at T = {} ({}/{}) ...",
+                    Pair::DEFAULT.key(),
+                    format_duration(*period),
+                    i + 1,
+                    plan.sweep.len()
+                ),
+            );
+            let run = loops::run_one(
+                &plan,
+                bins,
+                &config,
+                Pair::DEFAULT,
+                *period,
+                &format!("sweep/{}", format_duration(*period)),
+                &dir,
+                stop,
+            )?;
+            points.push(run.sweep_point(*period));
+            check_stop(stop)?;
+        }
+        sweep = Some(points);
+    }
+
+    let loops_json: BTreeMap<String, LoopResult> = loop_runs
+        .iter()
+        .map(|(k, r)| (k.clone(), r.result()))
+        .collect();
+    let settings = Settings {
+        period_s: plan.period.as_secs_f64(),
+        duration_s_per_loop: plan.duration.as_secs_f64(),
+        cores: plan.cores,
+        rt: rt.unwrap_or_else(|| RtReport {
+            cores: plan.cores.to_vec(),
+            ..Default::default()
+        }),
+        rounds: plan.rounds,
+        pingpong_n: plan.pingpong_n,
+        pingpong_interval_s: plan.period.as_secs_f64(),
+        spin_window_s: plan.spin_window.as_secs_f64(),
+        baseline_duration_s: plan.baseline.as_secs_f64(),
+        pairs: plan.pairs.iter().map(Pair::key).collect(),
+        quick: plan.quick,
+        command: command.to_string(),
+        started_utc,
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    let mut report = BenchReport {
+        machine: Machine::this(),
+        settings,
+        pingpong,
+        loops: loops_json,
+        timer_baseline: timer.result.clone(),
+        sweep,
+        targets: Vec::new(),
+    };
+    report.targets = table::targets(&report);
+
+    let mut files = Vec::new();
+    let json_path = dir.join("bench.json");
+    let json = serde_json::to_string_pretty(&report).map_err(|e| ToolError::Daemon(e.to_string()))?;
+    std::fs::write(&json_path, format!("{json}\n")).map_err(|e| ToolError::io(&json_path, e))?;
+    files.push(json_path);
+    files.extend(hist::write_logs(&dir, &timer.hists, &pingpong_hists, &loop_runs)?);
+    let md = table::markdown(&report);
+    let md_path = dir.join("bench.md");
+    std::fs::write(&md_path, &md).map_err(|e| ToolError::io(&md_path, e))?;
+    files.push(md_path);
+    let curves: Vec<plot::Curve> = plan
+        .pairs
+        .iter()
+        .filter_map(|p| {
+            loop_runs.get(&p.key()).map(|r| plot::Curve {
+                pair: *p,
+                hist: r.hist("control_delay"),
+            })
+        })
+        .collect();
+    let png = plot::plot_percentiles(
+        &dir.join("bench-percentiles.png"),
+        &curves,
+        timer.hists.get("wake"),
+        &format!(
+            "{} CPUs, kernel {}, T = {}, {} x {} per pair",
+            report.machine.cpus,
+            report.machine.kernel,
+            format_duration(plan.period),
+            plan.rounds,
+            format_duration(plan.duration)
+        ),
+    )?;
+    files.push(png);
+    progress(out, "");
+    progress(out, &md);
+    Ok(BenchOutcome {
+        dir,
+        report,
+        files,
+    })
+}
+
+fn check_stop(stop: &fuzzloop_rt::shutdown::Shutdown) -> Result<(), ToolError> {
+    if stop.requested() {
+        Err(ToolError::Daemon(
+            "fuzzloop bench: interrupted; the files of the parts that finished are in the output \
+             directory, bench.json is not written"
+                .into(),
+        ))
+    } else {
+        Ok(())
+    }
+}
+
+/// `bench-peer`: runs one process of the benchmark.
+pub fn run_peer(args: &BenchPeerArgs) -> Result<(), ToolError> {
+    peer::run(args)
+}
+
+/// The directory part of `p` relative to `base`, for bench.json.
+pub(crate) fn relative(p: &Path, base: &Path) -> String {
+    p.strip_prefix(base).unwrap_or(p).display().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(args: &[&str]) -> Result<BenchPlan, ToolError> {
+        #[derive(clap::Parser)]
+        struct T {
+            #[command(flatten)]
+            b: BenchArgs,
+        }
+        let t = <T as clap::Parser>::try_parse_from(std::iter::once("bench").chain(args.iter().copied()))
+            .map_err(|e| ToolError::Usage(e.to_string()))?;
+        BenchPlan::new(&t.b)
+    }
+
+    #[test]
+    fn the_default_full_run_fits_in_five_minutes() {
+        let p = plan(&[]).unwrap();
+        assert_eq!(p.pairs.len(), 9);
+        assert_eq!(p.pairs[0].key(), "iceoryx2-spin");
+        assert_eq!(p.pairs[8].key(), "uds-blocking");
+        let total: f64 = p.estimate_s().iter().sum();
+        assert!(total <= 5.0 * 60.0, "{total} s");
+        let q = plan(&["--quick"]).unwrap();
+        let total: f64 = q.estimate_s().iter().sum();
+        assert!(total <= 30.0, "{total} s");
+    }
+
+    #[test]
+    fn flags_are_parsed_and_checked() {
+        let p = plan(&[
+            "--transports",
+            "udp,iceoryx2",
+            "--waits",
+            "blocking",
+            "--cores",
+            "1,0",
+            "--period",
+            "500us",
+            "--sweep-period",
+            "2ms,100us",
+            "--rt",
+        ])
+        .unwrap();
+        let keys: Vec<String> = p.pairs.iter().map(Pair::key).collect();
+        assert_eq!(keys, ["udp-blocking", "iceoryx2-blocking"]);
+        assert_eq!(p.cores, [1, 0]);
+        assert_eq!(p.period, Duration::from_micros(500));
+        assert_eq!(p.sweep, [Duration::from_millis(2), Duration::from_micros(100)]);
+        assert_eq!(p.fifo(), Some(RT_PRIORITY));
+        assert!(plan(&["--transports", "tcp"]).is_err());
+        assert!(plan(&["--cores", "0,0"]).is_err());
+        assert!(plan(&["--cores", "0"]).is_err());
+        assert!(plan(&["--cores", "0,99"]).is_err());
+        assert!(plan(&["--period", "1"]).is_err(), "a bare number");
+        assert!(plan(&["--duration", "5ms"]).is_err());
+        assert!(plan(&["--spin-window", "2ms"]).is_err());
+        assert!(plan(&["--rounds", "0"]).is_err());
+    }
+
+    #[test]
+    fn pairs_name_themselves_as_bench_json_does() {
+        let p = Pair {
+            transport: TransportKind::Udp,
+            wait: WaitStrategy::Blocking,
+        };
+        assert_eq!(p.key(), "udp-blocking");
+        assert_eq!(p.iceoryx2_same_wait().key(), "iceoryx2-blocking");
+        assert_eq!(Pair::DEFAULT.key(), "iceoryx2-predict");
+        assert_eq!(human_s(35.2), "35 s");
+        assert_eq!(human_s(260.0), "4 min 20 s");
+    }
+}

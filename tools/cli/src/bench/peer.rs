@@ -1,0 +1,352 @@
+//! `fuzzloop bench-peer`: the processes of the ping-pong floor and of the timer baseline, run
+//! by `bench` as children of its own (never by hand).
+//!
+//! **ping** (the plant's side of the transport, on the plant's core): publishes a
+//! [`PlantOutput`] at every grid point `start + k·interval` (the plant's ticker and hybrid wait),
+//! then waits for the echo with the pair's wait strategy, as the plant waits for its command
+//! (`spin` and `predict` spin at once: the echo is due within microseconds; `blocking` blocks in
+//! the transport). It records per round trip:
+//!
+//! - `rtt`: its publish stamp → the echo's receipt;
+//! - `one_way`: rtt / 2;
+//! - `y_oneway`: its publish stamp → the pong's receive stamp (both on `CLOCK_MONOTONIC`);
+//! - `v_oneway`: the pong's publish stamp → its receipt.
+//!
+//! **pong** (the controller's side, on the controller's core): waits for each sample with the
+//! pair's strategy exactly as the controller does (`predict`: sleep until the next grid point
+//! minus the spin window, then spin) and answers at once with a [`Command`] that echoes `seq`
+//! and carries its two stamps.
+//!
+//! The two meet with a minimal handshake over the same transport (descriptor, hello; the
+//! protocol's checks are not needed here), and the ping's last sample has `OUTPUT_FLAG_LAST`.
+//!
+//! **timer**: the baseline ([`super::baseline`]).
+//!
+//! Nothing in the measured loops allocates: the histograms and raw buffers are sized before.
+
+use std::path::Path;
+use std::time::Duration;
+
+use fuzzloop_protocol::controller_to_plant::HELLO_ACCEPTED;
+use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
+use fuzzloop_protocol::{Command, ControllerHello, PROTOCOL_VERSION, PlantDescriptor, PlantOutput};
+use fuzzloop_rt::affinity::{RtReport, apply_rt, pin_to_core};
+use fuzzloop_rt::clock::{Clock, MonotonicClock, duration_ns};
+use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_rt::latency::{IntervalLogOptions, LatencySet};
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::wait::sleep_then_spin_until;
+use fuzzloop_transport::select::{open_controller, open_plant};
+use fuzzloop_transport::{ControllerTransport, PlantTransport, TransportError, WaitPlan};
+use serde::{Deserialize, Serialize};
+
+use super::{BenchPeerArgs, PeerRole, RT_PRIORITY};
+use crate::error::ToolError;
+
+/// How long ping and pong wait for each other before giving up.
+const MEET_TIMEOUT_NS: u64 = 15_000_000_000;
+/// The ping-pong's phases, in the log's tag order.
+pub const PINGPONG_PHASES: [&str; 4] = ["rtt", "one_way", "y_oneway", "v_oneway"];
+/// The baseline's phases (see [`super::baseline`]).
+pub const TIMER_PHASES: [&str; 4] = [
+    "wake",
+    "wake_sleep_only",
+    "wake_timerslack_1ns",
+    "wake_sleep_only_timerslack_1ns",
+];
+
+/// What a peer writes beside its log (`<log>.json`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct PeerSummary {
+    /// `ping` or `timer`.
+    pub role: String,
+    /// Round trips (or ticks) recorded.
+    pub recorded: u64,
+    /// Round trips without an echo in time (ping); overruns (timer).
+    pub lost: u64,
+    /// What the kernel granted.
+    pub rt: RtReport,
+    /// CPU time of this process over its wall time, %.
+    pub cpu_pct: f64,
+}
+
+fn transport_err(e: TransportError) -> ToolError {
+    ToolError::Daemon(format!("bench-peer: {e}"))
+}
+
+/// Pins to `core` and asks for the RT settings; refusals are reported, not fatal.
+pub fn set_up(core: usize, rt: bool) -> Result<RtReport, ToolError> {
+    pin_to_core(core).map_err(|e| ToolError::Usage(format!("--core {core}: {e}")))?;
+    let granted = if rt {
+        apply_rt(Some(RT_PRIORITY), true)
+    } else {
+        apply_rt(None, false)
+    };
+    for r in &granted.refused {
+        eprintln!("bench-peer: {r}");
+    }
+    Ok(RtReport::new(vec![core], &granted))
+}
+
+/// Runs the peer `args.role`.
+pub fn run(args: &BenchPeerArgs) -> Result<(), ToolError> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    match args.role {
+        PeerRole::Ping => ping(args),
+        PeerRole::Pong => pong(args),
+        PeerRole::Timer => super::baseline::timer_peer(args),
+    }
+}
+
+fn out_path(args: &BenchPeerArgs) -> Result<&Path, ToolError> {
+    args.out
+        .as_deref()
+        .ok_or_else(|| ToolError::Usage("bench-peer: --out is required for this role".into()))
+}
+
+/// Writes `set` as an interval log at `path` and the summary at `path.json`.
+pub fn write_results(
+    path: &Path,
+    set: &LatencySet,
+    start_ns: u64,
+    summary: &PeerSummary,
+) -> Result<(), ToolError> {
+    let mut opts = IntervalLogOptions::new(start_ns);
+    opts.comments
+        .push(format!("fuzzloop bench-peer --role {}", summary.role));
+    set.write_interval_log_file(path, &opts)
+        .map_err(|e| ToolError::Daemon(format!("{}: {e}", path.display())))?;
+    let json_path = path.with_extension("json");
+    let json = serde_json::to_string_pretty(summary).map_err(|e| ToolError::Daemon(e.to_string()))?;
+    std::fs::write(&json_path, json).map_err(|e| ToolError::io(&json_path, e))
+}
+
+fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
+    let path = out_path(args)?.to_path_buf();
+    let rt = set_up(args.core, args.rt)?;
+    let wait = WaitStrategy::from(args.wait);
+    let blocking = wait == WaitStrategy::Blocking;
+    let mut t = open_plant(args.transport, &args.loop_name, blocking).map_err(transport_err)?;
+    let stop = Shutdown::install().map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let clock = MonotonicClock;
+    let interval_ns = duration_ns(args.interval).max(1);
+    let spin_ns = duration_ns(args.spin_window);
+    let warmup = (args.n / 10).clamp(10, 200);
+    let total = warmup + args.n;
+    let mut set = LatencySet::new(&PINGPONG_PHASES, 1_000_000_000, args.n as usize)
+        .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let ids: Vec<_> = PINGPONG_PHASES
+        .iter()
+        .map(|p| set.id(p).expect("named above"))
+        .collect();
+
+    // Meet the pong: descriptor (re-sent every 20 ms) until an accepting hello.
+    let run_id = fuzzloop_rt::process::random_u64();
+    let d = PlantDescriptor {
+        protocol_version: PROTOCOL_VERSION,
+        run_id,
+        period_ns: interval_ns,
+        command_budget_ns: interval_ns / 2,
+        n_outputs: 1,
+        n_inputs: 1,
+        ..Default::default()
+    };
+    let t0 = clock.now_ns();
+    let mut sent = 0;
+    loop {
+        if stop.requested() {
+            return Ok(());
+        }
+        let now = clock.now_ns();
+        if now - t0 > MEET_TIMEOUT_NS {
+            return Err(ToolError::Daemon(format!(
+                "bench-peer ping: no pong on {} loop `{}` within 15 s",
+                args.transport, args.loop_name
+            )));
+        }
+        if now >= sent {
+            t.publish_descriptor(&d).map_err(transport_err)?;
+            sent = now + 20_000_000;
+        }
+        t.refresh().map_err(transport_err)?;
+        if let Some(h) = t.receive_hello().map_err(transport_err)?
+            && h.accepts(run_id)
+            && t.controller_connected().map_err(transport_err)?
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+
+    let cpu0 = fuzzloop_rt::process::cpu_times();
+    let plan = WaitPlan::new(wait, args.spin_window);
+    let start_ns = clock.now_ns() + 20 * interval_ns.max(1_000_000);
+    let timeout_ns = interval_ns * 9 / 10;
+    let mut lost = 0;
+    let mut k = 0;
+    while k < total && !stop.requested() {
+        let deadline = start_ns + k * interval_ns;
+        sleep_then_spin_until(&clock, deadline, spin_ns);
+        let mut y = PlantOutput {
+            run_id,
+            seq: k,
+            t_plant_s: 0.0,
+            deadline_ns: deadline,
+            n_outputs: 1,
+            ..Default::default()
+        };
+        y.t_pub_ns = clock.now_ns();
+        t.publish_output(&y).map_err(transport_err)?;
+        let until = y.t_pub_ns + timeout_ns;
+        loop {
+            let r = t
+                .wait_command(&clock, &plan, y.t_pub_ns, until)
+                .map_err(transport_err)?;
+            match r.value {
+                Some(c) if c.seq == k && c.run_id == run_id => {
+                    if k >= warmup {
+                        let rtt = r.at_ns - y.t_pub_ns;
+                        set.record(ids[0], deadline, rtt);
+                        set.record(ids[1], deadline, rtt / 2);
+                        set.record(ids[2], deadline, c.t_recv_ns.saturating_sub(y.t_pub_ns));
+                        set.record(ids[3], deadline, r.at_ns.saturating_sub(c.t_pub_ns));
+                    }
+                    break;
+                }
+                // A late echo of an earlier sample: not this one.
+                Some(_) => {}
+                None => {
+                    if k >= warmup {
+                        lost += 1;
+                    }
+                    break;
+                }
+            }
+        }
+        k += 1;
+    }
+    let wall_s = (clock.now_ns() - start_ns) as f64 * 1e-9;
+    let cpu_pct = fuzzloop_rt::process::cpu_times().percent_since(&cpu0, wall_s);
+    // Tell the pong to stop (re-sent: a LAST that is lost would leave it waiting).
+    let last = PlantOutput {
+        run_id,
+        seq: total,
+        flags: OUTPUT_FLAG_LAST,
+        n_outputs: 1,
+        t_pub_ns: clock.now_ns(),
+        ..Default::default()
+    };
+    for _ in 0..3 {
+        t.publish_output(&last).map_err(transport_err)?;
+        let now = clock.now_ns();
+        let r = t
+            .wait_command(&clock, &WaitPlan::new(WaitStrategy::Blocking, Duration::ZERO), now, now + 50_000_000)
+            .map_err(transport_err)?;
+        if r.value.is_some_and(|c| c.seq == total) {
+            break;
+        }
+    }
+    drop(t);
+    let summary = PeerSummary {
+        role: "ping".into(),
+        recorded: set.get("rtt").map(|p| p.histogram().count()).unwrap_or(0),
+        lost,
+        rt,
+        cpu_pct,
+    };
+    write_results(&path, &set, start_ns, &summary)
+}
+
+fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
+    let _rt = set_up(args.core, args.rt)?;
+    let wait = WaitStrategy::from(args.wait);
+    let blocking = wait == WaitStrategy::Blocking;
+    let mut t = open_controller(args.transport, &args.loop_name, blocking).map_err(transport_err)?;
+    let stop = Shutdown::install().map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let clock = MonotonicClock;
+    let interval_ns = duration_ns(args.interval).max(1);
+    let t0 = clock.now_ns();
+    let d = loop {
+        if stop.requested() {
+            return Ok(());
+        }
+        if clock.now_ns() - t0 > MEET_TIMEOUT_NS {
+            return Err(ToolError::Daemon(format!(
+                "bench-peer pong: no ping on {} loop `{}` within 15 s",
+                args.transport, args.loop_name
+            )));
+        }
+        if let Some(d) = t.receive_descriptor().map_err(transport_err)? {
+            break d;
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    };
+    let hello = ControllerHello {
+        protocol_version: PROTOCOL_VERSION,
+        status: HELLO_ACCEPTED,
+        run_id: d.run_id,
+        controller_id: fuzzloop_rt::process::random_u64(),
+        period_ns: d.period_ns,
+        n_outputs: 1,
+        n_inputs: 1,
+        ..Default::default()
+    };
+    t.publish_hello(&hello).map_err(transport_err)?;
+
+    let plan = WaitPlan::new(wait, args.spin_window);
+    // Until the first sample the grid is unknown: spin (or block) for it.
+    let first = WaitPlan::new(
+        if blocking { WaitStrategy::Blocking } else { WaitStrategy::Spin },
+        Duration::ZERO,
+    );
+    let mut expected: Option<u64> = None;
+    let mut last_seen = clock.now_ns();
+    loop {
+        if stop.requested() {
+            return Ok(());
+        }
+        let now = clock.now_ns();
+        let r = match expected {
+            Some(mut e) => {
+                // The ping's grid: a grid point well past is not waited for.
+                while e + interval_ns / 2 <= now {
+                    e += interval_ns;
+                }
+                expected = Some(e);
+                t.wait_output(&clock, &plan, e, e + interval_ns / 2)
+            }
+            None => t.wait_output(&clock, &first, now, now + 100_000_000),
+        }
+        .map_err(transport_err)?;
+        let Some(y) = r.value else {
+            let now = clock.now_ns();
+            if expected.is_none() {
+                // Our hello may have been sent before the ping listened: answer again.
+                if t.receive_descriptor().map_err(transport_err)?.is_some() {
+                    t.publish_hello(&hello).map_err(transport_err)?;
+                }
+            }
+            if now - last_seen > MEET_TIMEOUT_NS || !t.peer_present().map_err(transport_err)? {
+                return Ok(());
+            }
+            continue;
+        };
+        if y.run_id != d.run_id {
+            continue;
+        }
+        let c = Command {
+            run_id: y.run_id,
+            seq: y.seq,
+            t_recv_ns: r.at_ns,
+            t_pub_ns: clock.now_ns(),
+            n_inputs: 1,
+            ..Default::default()
+        };
+        t.publish_command(&c).map_err(transport_err)?;
+        last_seen = r.at_ns;
+        if y.flags & OUTPUT_FLAG_LAST != 0 {
+            return Ok(());
+        }
+        expected = Some(y.deadline_ns + interval_ns);
+    }
+}

@@ -93,7 +93,12 @@ impl ControllerTransport for Plant {
             t_pub_ns: fuzzloop_rt::clock::monotonic_ns(),
             deadline_ns: 1_000_000_000 + k * T_NS,
             n_outputs: 2,
-            flags: OUTPUT_FLAG_LOCKSTEP | if k + 1 == self.ticks { OUTPUT_FLAG_LAST } else { 0 },
+            flags: OUTPUT_FLAG_LOCKSTEP
+                | if k + 1 == self.ticks {
+                    OUTPUT_FLAG_LAST
+                } else {
+                    0
+                },
             ..Default::default()
         };
         y.y[0] = (k as f64 * 1e-3).sin() * 0.5;
@@ -123,9 +128,15 @@ fn the_controller_loop_allocates_nothing_per_sample() {
         .map(|k| params.state_name(k))
         .collect();
     let ticks = 2_500;
-    let mut lp =
-        ControllerLoop::new(controller, names, 1e6, ticks, 1e-3, StatusBoard::new(&["a", "b"]))
-            .unwrap();
+    let mut lp = ControllerLoop::new(
+        controller,
+        names,
+        1e6,
+        ticks,
+        1e-3,
+        StatusBoard::new(&["a", "b"]),
+    )
+    .unwrap();
     let d = PlantDescriptor {
         protocol_version: PROTOCOL_VERSION,
         flags: DESCRIPTOR_FLAG_LOCKSTEP,

@@ -376,7 +376,8 @@ def parse_duration_ns(text: str) -> int:
 
 def parse_args(argv):
     ap = argparse.ArgumentParser(
-        description="A fuzzloop plant (Example 1) in Python over iceoryx2: it owns the clock and "
+        description="A fuzzloop plant (Example 1, or the worked example's arm) in Python over "
+        "iceoryx2: it owns the clock and "
         "closes the loop with controller-daemon.",
     )
     ap.add_argument("--model", choices=sorted(MODELS), default="example1",
@@ -532,7 +533,10 @@ class Loop:
         publisher.loan_uninit().write_payload(value).send()
 
     def close(self) -> None:
-        """Ports first, then services, then the node: iceoryx2 then removes our files."""
+        """Ports first, then services, then the node: iceoryx2 then removes our files. A sample
+        still queued when its publisher goes is lost, so a recorder gets 50 ms to drain the last
+        telemetry first (PROTOCOL.md section 8)."""
+        time.sleep(0.05)
         ports = [self.listener, self.notifier, self.command_sub, self.hello_sub,
                  self.telemetry_pub, self.descriptor_pub, self.output_pub]
         for p in ports:

@@ -111,7 +111,15 @@ fn plant_loop(ticks: u64) -> PlantLoop {
     let file: fuzzloop_plant::node::cli::PlantConfigFile =
         fuzzloop_rt::config::ConfigFile::from_toml(text).unwrap();
     let plant = PlantSim::from_section(&file.plant).unwrap();
-    PlantLoop::new(plant, 42, ticks, 1e-3, 1e6, StatusBoard::new(&["a", "b", "c"])).unwrap()
+    PlantLoop::new(
+        plant,
+        42,
+        ticks,
+        1e-3,
+        1e6,
+        StatusBoard::new(&["a", "b", "c"]),
+    )
+    .unwrap()
 }
 
 fn armed<T>(f: impl FnOnce() -> T) -> (T, u64) {
@@ -133,11 +141,18 @@ fn the_plant_loops_allocate_nothing_per_tick() {
     let (end, allocations) = armed(|| lp.run_lockstep(&mut t, 1_000_000, &stop).unwrap());
     assert_eq!(end, LoopEnd::Finished);
     assert_eq!(allocations, 0, "lockstep allocated");
-    assert_eq!((lp.rows.len(), t.outputs, t.telemetry), (1_500, 1_500, 1_500));
+    assert_eq!(
+        (lp.rows.len(), t.outputs, t.telemetry),
+        (1_500, 1_500, 1_500)
+    );
     assert_eq!(lp.late_commands, 0);
 
     // Real time at 1 kHz for 1.2 s, every wait strategy.
-    for wait in [WaitStrategy::Spin, WaitStrategy::Predict, WaitStrategy::Blocking] {
+    for wait in [
+        WaitStrategy::Spin,
+        WaitStrategy::Predict,
+        WaitStrategy::Blocking,
+    ] {
         let mut lp = plant_loop(1_200);
         let mut t = Echo::default();
         let timing = LoopTiming {

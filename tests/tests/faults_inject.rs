@@ -3,15 +3,17 @@
 //! aggregated into one `bad_sample` fault, and never applied. No NaN and no injected value reaches
 //! any trace.
 //!
-//! - bad commands into a `plant-daemon`, whose controller is the injector
-//!   ([`FakeController`], answering with a real controller);
-//! - bad plant outputs into a `controller-daemon`, whose plant is the injector ([`FakePlant`],
-//!   a real `PlantSim` on the injector's clock);
-//! - a plant that stalls for 3 K periods and comes back: the controller reports `plant_lost`
-//!   (alive, only slow), freezes its adaptation, and resumes.
-//!
-//! The period is 2 ms (a 1 ms command budget), so that the injector, an unpinned test thread,
-//! answers in time; the accounting of a bad command that arrives after its tick is exact anyway.
+//! - bad commands into a `plant-daemon` in lockstep, whose controller is the injector
+//!   ([`FakeController`], answering with a real controller). Lockstep makes the plant wait for
+//!   every command however slow the (unpinned, possibly preempted) test thread is, so every bad
+//!   command meets the plant at a known tick; the rules are the same as in real time;
+//! - bad plant outputs into a real-time `controller-daemon`, whose plant is the injector
+//!   ([`FakePlant`], a real `PlantSim` on the injector's clock, waiting for each answer so that
+//!   a preempted test thread cannot make the loop diverge). The controller's watchdog is set to
+//!   1000 periods there: this test is about samples, not silences;
+//! - a plant that stalls for 4 K periods and comes back: the controller reports `plant_lost`
+//!   (alive, only slow), freezes its adaptation for K samples, and resumes. Its period is 10 ms,
+//!   so that only the deliberate stall trips the 100 ms watchdog.
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_FROZEN;
 use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
@@ -27,6 +29,8 @@ use std::time::Duration;
 const PERIOD: &str = "2ms";
 const PERIOD_NS: u64 = 2_000_000;
 const PERIOD_S: f64 = 0.002;
+/// How long the injector waits for the daemon's answer to a good sample.
+const ANSWER_WAIT_NS: u64 = 2_000_000_000;
 /// The plant's and the controller's watchdog (the config default).
 const K: u64 = 10;
 
@@ -71,10 +75,10 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
     let _cores = CoreLock::take();
     let w = World::new("badcmd");
     let out = w.out("plant");
-    let mut plant = w.daemon(
+    let plant = w.daemon(
         "plant-daemon",
         &out,
-        &["--example", "1", "--period", PERIOD, "--duration", "3s"],
+        &["--example", "1", "--period", PERIOD, "--duration", "3s", "--lockstep"],
     );
     let mut fc = FakeController::connect(&w.options(), 2, PERIOD_NS, Duration::from_secs(20))
         .unwrap_or_else(|e| panic!("injector: {e}\nplant stderr:\n{}", plant.stderr()));
@@ -114,15 +118,14 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
     let pj = json(&out, "plant");
     let csv = Csv::read(&out.join("plant.csv"));
     let late = csv.col("late");
-    // A duplicate counts as one only when the good command of its tick was applied (otherwise
-    // both are late answers, discarded as stale).
+    // Lockstep: every good command was applied at its tick.
+    assert!(late.iter().all(|l| *l == 0.0), "a good command was not applied");
     let mut want: BTreeMap<String, u64> = BTreeMap::new();
-    let mut stale_floor = 0;
-    for (k, b) in &injected {
+    let mut stale = 0;
+    for (_, b) in &injected {
         match b.reason() {
-            Some("duplicate") if late[*k as usize] != 0.0 => stale_floor += 1,
             Some(r) => *want.entry(r.to_string()).or_default() += 1,
-            None => stale_floor += 1,
+            None => stale += 1,
         }
     }
     let rejected = counts(&pj["rejected"]);
@@ -138,11 +141,7 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
         want.values().sum::<u64>(),
         "nothing else rejected: {rejected:?}"
     );
-    assert!(
-        pj["stale_commands"].as_u64().unwrap() >= stale_floor,
-        "every late answer counted as stale: {}",
-        pj["stale_commands"]
-    );
+    assert_eq!(pj["stale_commands"], stale, "late answers are stale, not rejected");
     check_bad_sample_fault(&pj, &rejected);
     // Never applied: no NaN anywhere in plant.csv, and the injected value never in v.
     assert_eq!(csv.non_finite(), vec![], "non-finite cells in plant.csv");
@@ -152,7 +151,7 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
             "an injected command reached the plant ({j})"
         );
     }
-    // The injector answered in time: the plant never went to its safe state.
+    // Lockstep: the watchdog is off.
     assert!(fault(&pj, "controller_lost").is_none(), "{}", pj["faults"]);
 }
 
@@ -161,11 +160,25 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
     let _cores = CoreLock::take();
     let w = World::new("badout");
     let out = w.out("controller");
-    let mut ctl = w.daemon(
+    let config = w.out("watchdog-1000.toml");
+    let text = fuzzloop_tools::builtin::example(1).unwrap().1.replace(
+        "[loop]                # parsed by fuzzloop-rt; defaults otherwise",
+        "[loop]\nwatchdog_ticks = 1000",
+    );
+    assert!(text.contains("watchdog_ticks = 1000"));
+    std::fs::write(&config, text).unwrap();
+    let ctl = w.daemon(
         "controller-daemon",
         &out,
         &[
-            "--example", "1", "--period", PERIOD, "--duration", "3s", "--wait", "spin",
+            "--config",
+            config.to_str().unwrap(),
+            "--period",
+            PERIOD,
+            "--duration",
+            "3s",
+            "--wait",
+            "spin",
         ],
     );
     let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
@@ -202,18 +215,16 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
         }
         fp.publish(&good).unwrap();
         prev.push(good);
-        let until = fp.deadline_ns(k) + 3 * PERIOD_NS / 4;
+        let until = monotonic_ns() + ANSWER_WAIT_NS;
         if let Some(c) = fp.command_for(k, until, &mut seen).unwrap() {
             v.copy_from_slice(&c.v[..2]);
             answered += 1;
         }
         plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
     }
-    // The LAST sample's answer may come after its wait: collect it.
-    let _ = fp.command_for(ticks - 1, monotonic_ns() + 500_000_000, &mut seen);
     let done = ctl.finish(Duration::from_secs(20));
     assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
-    assert!(answered > ticks * 9 / 10, "only {answered} of {ticks} answered in time");
+    assert_eq!(answered, ticks, "every good sample answered");
     let cj = json(&out, "controller");
     let rejected = counts(&cj["rejected"]);
     assert_eq!(
@@ -241,29 +252,30 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
     let _cores = CoreLock::take();
     let w = World::new("stall");
     let out = w.out("controller");
-    let mut ctl = w.daemon(
+    let ctl = w.daemon(
         "controller-daemon",
         &out,
         &[
-            "--example", "1", "--period", PERIOD, "--duration", "2s", "--wait", "spin",
+            "--example", "1", "--period", "10ms", "--duration", "3s", "--wait", "spin",
         ],
     );
-    let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
+    let (period_ns, period_s) = (10_000_000, 0.01);
+    let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
     let run_id = 0x0bad_cafe;
     let d = fuzzloop_plant::node::handshake::descriptor(
         &plant,
         run_id,
-        PERIOD_NS,
-        PERIOD_NS / 2,
+        period_ns,
+        period_ns / 2,
         K as u32,
         false,
     )
     .unwrap();
     let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
         .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
-    let ticks = 800u64;
-    // Ticks 300..330 are never published: 30 periods of silence, 3 K.
-    let stalled = 300..330u64;
+    let ticks = 300u64;
+    // Ticks 100..140 are never published: 40 periods of silence, 4 K.
+    let stalled = 100..140u64;
     let mut seen: Vec<Command> = Vec::new();
     let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
     let mut answers: BTreeMap<u64, Command> = BTreeMap::new();
@@ -272,17 +284,13 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
         plant.output(&mut y);
         if !stalled.contains(&k) {
             fp.publish(&fp.output(k, &y, k + 1 == ticks)).unwrap();
-            let until = fp.deadline_ns(k) + 3 * PERIOD_NS / 4;
+            let until = monotonic_ns() + ANSWER_WAIT_NS;
             if let Some(c) = fp.command_for(k, until, &mut seen).unwrap() {
                 v.copy_from_slice(&c.v[..2]);
                 answers.insert(k, c);
             }
         }
-        plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
-    }
-    let _ = fp.command_for(ticks - 1, monotonic_ns() + 500_000_000, &mut seen);
-    for c in &seen {
-        answers.insert(c.seq, *c);
+        plant.advance(k as f64 * period_s, period_s, &v, &mut u);
     }
     let done = ctl.finish(Duration::from_secs(20));
     assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
@@ -291,15 +299,15 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
     assert_eq!(f["count"], 1, "{f}");
     let detail = f["detail"].as_str().unwrap();
     assert!(detail.contains("alive"), "the plant was only slow: {detail}");
-    // The watchdog tripped K periods after the last sample before the stall (299).
+    // The watchdog tripped K periods after the last sample before the stall (99).
     let first = f["first_tick"].as_u64().unwrap();
-    assert!((299 + K..=299 + K + 1).contains(&first), "first_tick {first}: {f}");
+    assert!((99 + K..=99 + K + 1).contains(&first), "first_tick {first}: {f}");
     // Before the stall, nothing frozen; after it, the first K answers carry the frozen flag, then
     // adaptation resumes.
     let frozen = |k: u64| answers.get(&k).map(|c| c.flags & COMMAND_FLAG_FROZEN != 0);
-    assert!((200..300).all(|k| frozen(k) != Some(true)), "frozen before the stall");
-    let after: Vec<u64> = answers.keys().copied().filter(|k| *k >= 330).collect();
-    assert!(after.len() > 400, "the loop resumed: {} answers after the stall", after.len());
+    assert!((0..100).all(|k| frozen(k) == Some(false)), "frozen before the stall");
+    let after: Vec<u64> = answers.keys().copied().filter(|k| *k >= 140).collect();
+    assert_eq!(after.len(), 160, "the loop resumed: every sample after the stall answered");
     for k in after.iter().take(K as usize) {
         assert_eq!(frozen(*k), Some(true), "answer {k} right after the stall is not frozen");
     }

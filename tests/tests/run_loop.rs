@@ -21,7 +21,7 @@ use fuzzloop_tests::run::{
 use fuzzloop_tools::sim::{self, SimSettings};
 use fuzzloop_tools::trace::Trace;
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Mutex, MutexGuard};
 use std::time::Duration;
 
 /// One loop at a time: the daemons pin cores.
@@ -147,33 +147,23 @@ fn lockstep_run_equals_sim() {
     iso.cleanup();
 }
 
-/// The 4 s real-time run shared by the tests that read it (one run, two tests' checks).
-struct RealTime {
-    finished: Finished,
-    out: PathBuf,
-}
-
-fn realtime_run() -> &'static RealTime {
-    static RUN: OnceLock<RealTime> = OnceLock::new();
-    RUN.get_or_init(|| {
-        let iso = Isolation::new("realtime");
-        let out = out_dir(&iso);
-        let finished = run_to_end(
-            iso.fuzzloop_run(&[
-                "--example",
-                "1",
-                "--period",
-                "1ms",
-                "--duration",
-                "4s",
-                "--out",
-                path_arg(&out),
-            ]),
-            TIMEOUT,
-        );
-        // The directory stays until the test binary ends: both tests read it.
-        RealTime { finished, out }
-    })
+/// `fuzzloop run --example 1 --period 1ms --duration <duration>` in real time, with plots.
+fn realtime_run(iso: &Isolation, duration: &str) -> (Finished, PathBuf) {
+    let out = out_dir(iso);
+    let finished = run_to_end(
+        iso.fuzzloop_run(&[
+            "--example",
+            "1",
+            "--period",
+            "1ms",
+            "--duration",
+            duration,
+            "--out",
+            path_arg(&out),
+        ]),
+        TIMEOUT,
+    );
+    (finished, out)
 }
 
 /// Example 1 at 1 kHz in real time for 4 s: bounded, and the RMS tracking error over the last
@@ -182,16 +172,17 @@ fn realtime_run() -> &'static RealTime {
 #[test]
 fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
     let _g = serial();
-    let rt = realtime_run();
-    expect_exit(&rt.finished, 0);
-    let r = read_report(&rt.out);
+    let iso = Isolation::new("realtime");
+    let (finished, out) = realtime_run(&iso, "4s");
+    expect_exit(&finished, 0);
+    let r = read_report(&out);
     assert_eq!(r["mode"], "run");
     assert!(r["aborted"].is_null(), "{}", r["aborted"]);
     assert_eq!(r["bounded"], true);
     assert_eq!(r["ticks_run"], 4000);
-    let run = Trace::read_csv_file(&rt.out.join("trace.csv")).expect("trace.csv");
+    let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
     assert_eq!(run.len(), 4000);
-    let sim = sim_of(&rt.out);
+    let sim = sim_of(&out);
     for i in 1..=2 {
         let (a, b) = (tail_rms(&run, i, 2.0), tail_rms(&sim.trace, i, 2.0));
         eprintln!("y{i}: tail RMS run {a:.5}, sim {b:.5}");
@@ -210,6 +201,7 @@ fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
     assert!(wake > 0 && wake <= ticks, "wake count {wake}");
     assert!(delay > 0 && delay <= ticks, "control_delay count {delay}");
     assert!(late < ticks, "late commands {late}");
+    iso.cleanup();
 }
 
 /// report.json of a real-time run holds every field contract.md names for `run`, the daemons'
@@ -217,12 +209,13 @@ fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
 #[test]
 fn the_report_holds_every_run_field_and_the_plots_are_drawn() {
     let _g = serial();
-    let rt = realtime_run();
-    expect_exit(&rt.finished, 0);
-    let r = read_report(&rt.out);
+    let iso = Isolation::new("report");
+    let (finished, out) = realtime_run(&iso, "2s");
+    expect_exit(&finished, 0);
+    let r = read_report(&out);
     assert_eq!(missing_run_fields(&r), Vec::<String>::new(), "{r:#}");
     assert_eq!(r["example"], "example1");
-    assert_eq!(r["window_s"], serde_json::json!([2.0, 4.0]));
+    assert_eq!(r["window_s"], serde_json::json!([1.0, 2.0]));
     let cores = r["rt"]["cores"].as_array().unwrap();
     assert_eq!(cores.len(), 2, "plant and controller cores: {cores:?}");
     assert_eq!(r["daemons"]["plant"]["exit"], "exit status 0");
@@ -245,26 +238,20 @@ fn the_report_holds_every_run_field_and_the_plots_are_drawn() {
         "commands.png",
         "latency.png",
     ] {
-        assert!(
-            rt.out.join(f).is_file(),
-            "{f} missing in {}",
-            rt.out.display()
-        );
+        assert!(out.join(f).is_file(), "{f} missing in {}", out.display());
     }
     // The summary on stdout: the latency table and the last line.
-    let out = &rt.finished.stdout;
+    let text = &finished.stdout;
     for part in [
         "latency (µs)",
         "control_delay",
         "late commands:",
         "controller-daemon:",
     ] {
-        assert!(out.contains(part), "{part} missing from:\n{out}");
+        assert!(text.contains(part), "{part} missing from:\n{text}");
     }
-    assert_eq!(
-        rt.finished.last_line(),
-        format!("wrote {}", rt.out.display())
-    );
+    assert_eq!(finished.last_line(), format!("wrote {}", out.display()));
+    iso.cleanup();
 }
 
 /// After a run that ends by itself, none of the loop's iceoryx2 files remain: no `/dev/shm`

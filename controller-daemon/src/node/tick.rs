@@ -3,9 +3,10 @@
 //! Per sample:
 //!
 //! 1. wait for it with the configured strategy: `predict` sleeps until the plant's next publish
-//!    instant (the previous sample's deadline + T) minus `loop.spin_window`, then spins until the
-//!    sample or the plant's command deadline for that tick (after which an answer is useless);
-//!    then it moves on to the next grid point. `spin` polls all the time; `blocking` sleeps in the
+//!    instant (the previous sample's deadline + T) minus `loop.spin_window`, warms the caches up
+//!    with one evaluation of the law (scratch only), then spins until the sample or the plant's
+//!    command deadline for that tick (after which an answer is useless); then it moves on to the
+//!    next grid point. `spin` polls all the time; `blocking` sleeps in the
 //!    transport's event wait. The first sample, whose instant is not known yet, is spun for
 //!    (`blocking`: waited for). In lockstep every wait is `blocking`, with no deadline;
 //! 2. drain the queue to the newest sample (older ones are `superseded`), stamp the receive time,
@@ -101,6 +102,9 @@ pub struct ControllerLoop {
     v: [f64; MAX_INPUTS],
     xhat: Vec<f64>,
     last_t_s: f64,
+    last_y: [f64; MAX_OUTPUTS],
+    warm_v: [f64; MAX_INPUTS],
+    warm_g: [f64; MAX_INPUTS],
 }
 
 /// What the loop needs to know about the accepted plant and the wait.
@@ -160,6 +164,9 @@ impl ControllerLoop {
             yr: [0.0; MAX_OUTPUTS],
             v: [0.0; MAX_INPUTS],
             last_t_s: 0.0,
+            last_y: [0.0; MAX_OUTPUTS],
+            warm_v: [0.0; MAX_INPUTS],
+            warm_g: [0.0; MAX_INPUTS],
         })
     }
 
@@ -312,6 +319,44 @@ impl ControllerLoop {
         }
     }
 
+    /// The `predict` wait with a cache warm-up: take a sample that is already queued; else sleep
+    /// until `expected − spin_window`, then evaluate the control law once at the current state
+    /// ([`Controller::law_command`]: scratch only, the state does not move) so that the step's
+    /// code and data are in cache again after the sleep, then spin until the sample or `due_ns`.
+    ///
+    /// On this VM a vCPU that slept for most of a millisecond comes back with cold caches: the
+    /// first step after the wake-up costs 3–4× a warm one. The warm-up runs inside the spin
+    /// window, which the wait would spend spinning anyway.
+    fn predict<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        clock: &MonotonicClock,
+        spin: &WaitPlan,
+        expected_ns: u64,
+        due_ns: u64,
+        spin_window_ns: u64,
+    ) -> Result<fuzzloop_transport::Received<PlantOutput>, TransportError> {
+        if let Some(y) = t.receive_output()? {
+            return Ok(fuzzloop_transport::Received {
+                value: Some(y),
+                at_ns: clock.now_ns(),
+            });
+        }
+        let wake_ns = expected_ns.saturating_sub(spin_window_ns).min(due_ns);
+        if wake_ns > clock.now_ns() {
+            clock.sleep_until_ns(wake_ns);
+            let n = self.n;
+            let t_s = self.last_t_s + self.controller.period();
+            self.controller.law_command(
+                t_s,
+                &self.last_y[..n],
+                &mut self.warm_v[..n],
+                &mut self.warm_g[..n],
+            );
+        }
+        t.wait_output(clock, spin, expected_ns, due_ns)
+    }
+
     /// The loop (see the module docs).
     pub fn run<T: ControllerTransport>(
         &mut self,
@@ -340,6 +385,7 @@ impl ControllerLoop {
             },
             std::time::Duration::ZERO,
         );
+        let spin_plan = WaitPlan::new(WaitStrategy::Spin, std::time::Duration::ZERO);
         let (y_oneway, compute) = (self.ids[0], self.ids[1]);
         let n = self.n;
         let mut last: Option<LastOutput> = None;
@@ -356,12 +402,19 @@ impl ControllerLoop {
                     while expected_ns + d.command_budget_ns <= now {
                         expected_ns += period_ns;
                     }
-                    t.wait_output(
-                        &clock,
-                        &plan,
-                        expected_ns,
-                        expected_ns + d.command_budget_ns,
-                    )?
+                    let due_ns = expected_ns + d.command_budget_ns;
+                    if strategy == WaitStrategy::Predict {
+                        self.predict(
+                            t,
+                            &clock,
+                            &spin_plan,
+                            expected_ns,
+                            due_ns,
+                            setup.spin_window_ns,
+                        )?
+                    } else {
+                        t.wait_output(&clock, &plan, expected_ns, due_ns)?
+                    }
                 }
                 Some(_) => t.wait_output(&clock, &plan, now, now + slice_ns)?,
                 None => t.wait_output(&clock, &first_plan, now, now + slice_ns)?,
@@ -446,6 +499,7 @@ impl ControllerLoop {
                 seq: y.seq,
                 deadline_ns: y.deadline_ns,
             });
+            self.last_y[..n].copy_from_slice(&y.y[..n]);
             expected_ns = y.deadline_ns + period_ns;
             last_recv_ns = t_recv;
             self.last_t_s = y.t_plant_s;
@@ -453,6 +507,8 @@ impl ControllerLoop {
                 return Ok(LoopEnd::Aborted(a));
             }
             self.status(y.seq, y.t_plant_s);
+            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+            t.idle()?;
             if last_sample {
                 return Ok(LoopEnd::Finished);
             }

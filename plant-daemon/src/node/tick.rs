@@ -429,6 +429,8 @@ impl PlantLoop {
                 return Ok(LoopEnd::Aborted(a));
             }
             self.once_a_second(t, k)?;
+            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+            t.idle()?;
         }
         if !last_sent {
             // The ticker skipped past the last tick: still tell the controller the run is over.
@@ -513,6 +515,8 @@ impl PlantLoop {
                 return Ok(LoopEnd::Aborted(a));
             }
             self.once_a_second(t, k)?;
+            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+            t.idle()?;
             if stopping {
                 return Ok(LoopEnd::Stopped);
             }

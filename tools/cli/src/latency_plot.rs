@@ -311,6 +311,8 @@ fn draw_delay_over_time(area: &Area<'_>, path: &Path, data: &LatencyData) -> Res
             .flat_map(|p| [p.p50 as f64 / 1e3, p.max as f64 / 1e3])
             .chain(data.command_deadline_ns.map(|d| d as f64 / 1e3)),
     );
+    // One more decade at the bottom, for the legend (the lines stay above it).
+    let ylo = ylo / 10.0;
     let interval = pts.first().map_or(1.0, |p| p.duration_s);
     let mut chart = ChartBuilder::on(area)
         .caption(

@@ -471,11 +471,12 @@ fn daemon_report(d: &DaemonOutput, end: Option<&ChildEnd>) -> DaemonReport {
     let s = d.summary.clone().unwrap_or_default();
     let wall_s = s.wall_s.or(end.map(|e| e.lifetime_s));
     let cpu_s = s.cpu_s.or(end.map(|e| e.cpu)).unwrap_or_default();
-    let cpu_pct = s.cpu_pct.or_else(|| {
-        wall_s
-            .filter(|w| *w > 0.0)
-            .map(|w| 100.0 * cpu_s.total() / w)
-    });
+    // The same measure for both daemons: their CPU time over their wall time (the controller's
+    // own `cpu_pct`, over the loop only, is used only when there is no wall time).
+    let cpu_pct = wall_s
+        .filter(|w| *w > 0.0)
+        .map(|w| 100.0 * cpu_s.total() / w)
+        .or(s.cpu_pct);
     DaemonReport {
         exit: end.map_or("not started".into(), |e| e.exit.describe()),
         exit_code: end.and_then(|e| e.exit.code()),
@@ -809,7 +810,11 @@ mod tests {
         assert_eq!(rt.refused, ["plant: SCHED_FIFO 80 refused"]);
         assert_eq!(r.faults.as_deref(), Some(&[][..]));
         let d = r.daemons.as_ref().unwrap();
-        assert_eq!(d.controller.cpu_pct, Some(7.5));
+        assert_eq!(
+            d.controller.cpu_pct,
+            Some(30.0),
+            "wait4's CPU over the lifetime"
+        );
         assert_eq!(d.plant.exit, "exit status 0");
         // The plant's CPU comes from wait4 when its summary has none: 0.6 s over 2 s.
         assert!((d.plant.cpu_pct.unwrap() - 30.0).abs() < 1e-9);

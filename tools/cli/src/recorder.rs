@@ -318,7 +318,10 @@ mod tests {
         shape.n_states = 2;
         r.take(&shape);
         r.take(&sample(7, 3, TELEMETRY_FLAG_HELD));
-        assert_eq!((r.samples.len(), r.foreign, r.rejected, r.held()), (2, 1, 2, 1));
+        assert_eq!(
+            (r.samples.len(), r.foreign, r.rejected, r.held()),
+            (2, 1, 2, 1)
+        );
         assert!(r.fits(&[3]) && !r.fits(&[2, 1]) && !r.fits(&[2]));
     }
 
@@ -342,7 +345,10 @@ mod tests {
         assert_eq!(p.len(), 3, "sorted by seq, the repeated seq 1 kept once");
         assert_eq!(p.row(0), [0.0, 0.0, 0.25, 0.0, 10.0, 20.0, -1.0, -0.5, 0.0]);
         // seq 1: no controller row, y = x_{1,1}; the first sample of seq 1 was held.
-        assert_eq!(p.row(1), [1.0, 0.001, 1.0, 1.0, 11.0, 20.0, -1.0, -0.5, 1.0]);
+        assert_eq!(
+            p.row(1),
+            [1.0, 0.001, 1.0, 1.0, 11.0, 20.0, -1.0, -0.5, 1.0]
+        );
         assert_eq!(p.row(2)[2], 2.5);
         assert!(r.plant_trace(&[2, 1], Some(&ctl)).is_none());
         let t = r.telemetry_trace();
@@ -381,14 +387,20 @@ mod tests {
             for k in 0..50 {
                 publisher.send_copy(sample(9, k, 0)).unwrap();
             }
+            // Samples still queued when their publisher goes are lost: a plant keeps its
+            // telemetry publisher a moment after the last sample (PROTOCOL.md section 8).
+            std::thread::sleep(Duration::from_millis(50));
         }
         let r = rec.stop();
         assert_eq!((r.run_id, r.samples.len()), (Some(9), 50));
         assert_eq!(r.samples[49].seq, 49);
         let _ = std::fs::remove_dir_all(&root);
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
-            if e
-                .file_name()
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if e.file_name()
                 .to_string_lossy()
                 .starts_with(opts.prefix.as_deref().unwrap_or("-"))
             {

@@ -178,7 +178,7 @@ pub struct DaemonReport {
     /// CPU time of the process: the daemon's own figure (getrusage at the end of its loop), or,
     /// when it wrote none, what the parent's `wait4` reported.
     pub cpu_s: CpuTimes,
-    /// `cpu_s` over the daemon's wall time, in % of one core.
+    /// `cpu_s` over `wall_s`, in % of one core.
     pub cpu_pct: Option<f64>,
     /// The daemon's wall time (handshake to end of loop; the process lifetime if it wrote no
     /// summary), in seconds.

@@ -40,7 +40,8 @@ pub const STARTUP_ALLOWANCE: Duration = Duration::from_secs(10);
 /// of the run, since a daemon stopped by SIGTERM still writes all its rows (a 10-minute run at
 /// 10 kHz writes 6 million).
 pub fn kill_after(ticks: u64) -> Duration {
-    Duration::from_secs(5) + Duration::from_micros(5).saturating_mul(ticks.min(u32::MAX as u64) as u32)
+    Duration::from_secs(5)
+        + Duration::from_micros(5).saturating_mul(ticks.min(u32::MAX as u64) as u32)
 }
 
 /// In lockstep, the deadline moves on while the plant's tick advanced within this long.
@@ -261,7 +262,10 @@ impl Console {
         let mut st = self.lock();
         let mut err = std::io::stderr().lock();
         if st.tty {
-            let _ = write!(err, "\r\x1b[2K{text}");
+            // A line wider than the terminal would wrap, and `\r` would redraw only its last row.
+            let width = terminal_width().unwrap_or(usize::MAX).saturating_sub(1);
+            let shown: String = text.chars().take(width).collect();
+            let _ = write!(err, "\r\x1b[2K{shown}");
         } else if st.last_plain.is_none_or(|t| t.elapsed() >= st.plain_every) {
             st.last_plain = Some(Instant::now());
             st.printed = Some(text.clone());
@@ -285,6 +289,14 @@ impl Console {
         st.live = None;
         st.printed = None;
     }
+}
+
+/// The width of the terminal on stderr, if it is one.
+fn terminal_width() -> Option<usize> {
+    // SAFETY: TIOCGWINSZ writes a winsize into the zeroed struct we pass; fd 2 is stderr.
+    let mut ws: libc::winsize = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::ioctl(libc::STDERR_FILENO, libc::TIOCGWINSZ, &mut ws) };
+    (rc == 0 && ws.ws_col > 0).then_some(usize::from(ws.ws_col))
 }
 
 /// The latest status line of each daemon, shared with the reader threads.

@@ -225,7 +225,7 @@ pub struct BenchPlan {
 
 /// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
 /// estimate.
-const LOOP_OVERHEAD_S: f64 = 1.5;
+const LOOP_OVERHEAD_S: f64 = 0.5;
 /// Start-up of one ping-pong pair.
 const PINGPONG_OVERHEAD_S: f64 = 0.6;
 

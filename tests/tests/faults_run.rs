@@ -1,0 +1,93 @@
+//! `fuzzloop run` when one of its daemons is killed with `kill -9` (issue 6, item 2, and
+//! contract.md's Processes section): the survivor keeps running until the planned end, its safe
+//! behaviour is recorded, and `run` writes report.json with every fault and `aborted`, and exits
+//! with 3.
+
+use fuzzloop_tests::daemon::{CoreLock, Daemon, World, children_of, comm_of, fault, json};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// The watchdog (the config default).
+const K: u64 = 10;
+
+fn start_run(w: &World, out: &Path) -> Daemon {
+    let mut c = w.command("fuzzloop");
+    c.args(["run", "--example", "1", "--duration", "4s", "--no-plots"])
+        .args(["--loop-name", &w.name, "--out"])
+        .arg(out);
+    Daemon::spawn("fuzzloop run", c)
+}
+
+/// The pid of `run`'s child named `comm` (the kernel keeps 15 bytes of it), once it exists.
+fn child(run: &mut Daemon, comm: &str) -> u32 {
+    let comm = &comm[..comm.len().min(15)];
+    let t0 = Instant::now();
+    loop {
+        if let Some(p) = children_of(run.pid())
+            .into_iter()
+            .find(|p| comm_of(*p).as_deref() == Some(comm))
+        {
+            return p;
+        }
+        assert!(run.running(), "fuzzloop run ended early:\n{}", run.stderr());
+        assert!(t0.elapsed() < Duration::from_secs(30), "no {comm} child");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn kill9(pid: u32) {
+    // SAFETY: kill(2) on a pid we just found among our child's children, still running.
+    let rc = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    assert_eq!(rc, 0, "kill -9 {pid}");
+}
+
+#[test]
+fn run_keeps_the_plant_running_after_the_controller_is_killed_and_reports_it() {
+    let _cores = CoreLock::take();
+    let w = World::new("runkc");
+    let out = w.out("run");
+    let mut run = start_run(&w, &out);
+    let ctl = child(&mut run, "controller-daemon");
+    let _plant = child(&mut run, "plant-daemon");
+    // The live line shows the plant's progress; kill the controller 1.5 s into the run.
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(1500));
+    kill9(ctl);
+    let d = run.finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(3), "exit 3 after a daemon died:\n{}", d.stderr);
+    assert!(d.stdout.trim_end().ends_with(&format!("wrote {}", out.display())), "{}", d.stdout);
+    let report = json(&out, "report");
+    assert!(report["aborted"].is_object(), "aborted: {}", report["aborted"]);
+    let lost = fault(&report, "controller_lost").unwrap_or_else(|| panic!("{}", report["faults"]));
+    assert!(lost["ticks_to_safe"].as_u64().unwrap() <= K + 1, "{lost}");
+    assert!(lost["detail"].as_str().unwrap().contains("dead"), "{lost}");
+    assert!(fault(&report, "daemon_died").is_some(), "{}", report["faults"]);
+    // The survivor ran to the planned end, in its safe state.
+    let pj = json(&out, "plant");
+    assert_eq!(pj["ticks"], 4000, "the plant kept running");
+    assert!(pj["aborted"].is_null(), "{}", pj["aborted"]);
+}
+
+#[test]
+fn run_keeps_the_controller_waiting_after_the_plant_is_killed_and_reports_it() {
+    let _cores = CoreLock::take();
+    let w = World::new("runkp");
+    let out = w.out("run");
+    let mut run = start_run(&w, &out);
+    let _ctl = child(&mut run, "controller-daemon");
+    let plant = child(&mut run, "plant-daemon");
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(1500));
+    kill9(plant);
+    let d = run.finish(Duration::from_secs(90));
+    assert_eq!(d.code(), Some(3), "exit 3 after a daemon died:\n{}", d.stderr);
+    let report = json(&out, "report");
+    assert!(report["aborted"].is_object(), "aborted: {}", report["aborted"]);
+    let lost = fault(&report, "plant_lost").unwrap_or_else(|| panic!("{}", report["faults"]));
+    assert!(lost["detail"].as_str().unwrap().contains("dead"), "{lost}");
+    assert!(fault(&report, "daemon_died").is_some(), "{}", report["faults"]);
+    // The controller waited for a new plant until `run` stopped it at the end, and wrote its
+    // files.
+    let cj = json(&out, "controller");
+    assert_eq!(cj["stopped_by"], "SIGTERM", "{cj}");
+}

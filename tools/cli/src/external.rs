@@ -1,0 +1,377 @@
+//! `fuzzloop run --plant external`: the controller as `run`'s only child, and the plant the
+//! user's own process (a hardware driver, a simulator, `examples/python-plant/plant.py`).
+//!
+//! 1. **Plan** ([`plan`]): the config is read as the controller side reads it
+//!    ([`ControllerConfig`]: `[plant]` optional and ignored), the command line's overrides are
+//!    written into `DIR/config.toml` as for the simulated plant, and the controller is built and
+//!    checked. A bad value exits 2, naming the field.
+//! 2. **Recorder** ([`crate::recorder`]): the `telemetry` subscriber is created before the
+//!    controller starts, so whatever true state the plant publishes is recorded from its first
+//!    tick. The controller itself never subscribes to it (output feedback).
+//! 3. **Controller** ([`crate::supervise`]): `controller-daemon` with `--plant-timeout`
+//!    (`run --plant-timeout`, default 60 s): it waits that long for a descriptor and stops with
+//!    `plant_timeout: ...` (exit 3) when none comes. `run` says on stderr what it waits for and
+//!    how to start the Python example. The deadline follows the controller's progress: the plant
+//!    may start late, and may run in lockstep or in real time.
+//! 4. **Merge** ([`crate::merge`]): with telemetry that fits the controller's orders, the trace
+//!    gets the true state (`x..`, `u..`) from it and y from the controller's rows, and
+//!    `telemetry.csv` holds the raw samples. Without, the trace has no `x..`/`u..` columns,
+//!    `report.json` has `"observer": null`, and the plots show y, y_r, x̂ and v and leave the
+//!    observer error out. `report.json` has `"mode": "external"`. `late_commands` are the ticks
+//!    the plant's telemetry flags as held (without telemetry: the commands the controller
+//!    published after the plant's command deadline); `overruns` are the sample numbers the
+//!    controller never received.
+
+use crate::check::{ControllerConfig, build_controller};
+use crate::cli::RunArgs;
+use crate::error::ToolError;
+use crate::latency_plot::{self, LatencyData};
+use crate::merge::{self, DaemonOutput, DaemonSummary};
+use crate::recorder::{Recorder, Recording};
+use crate::report::RunInfo;
+use crate::run::{DaemonBins, RunOutcome, effective_config};
+use crate::sim::ConfigSource;
+use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions};
+use crate::trace::TraceLayout;
+use crate::{builtin, out_dir, plot};
+use fuzzloop_controller::control::Controller;
+use fuzzloop_rt::config::{ConfigError, WaitStrategy};
+use fuzzloop_rt::duration::format_duration;
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_transport::iox::{ENV_PREFIX, ENV_ROOT, Iceoryx2Options};
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// A validated external-plant run, ready to start.
+#[derive(Debug, Clone)]
+pub struct ExternalPlan {
+    /// The effective config, as the controller reads it.
+    pub file: ControllerConfig,
+    /// Where the config came from.
+    pub source: ConfigSource,
+    /// Its text, as written to `DIR/config.toml`.
+    pub config_text: String,
+    /// The period T.
+    pub period: Duration,
+    /// The planned duration D.
+    pub duration: Duration,
+    /// `--lockstep` (the plant decides; this is what `run` expects).
+    pub lockstep: bool,
+    /// The controller's wait strategy.
+    pub wait: WaitStrategy,
+    /// How long the controller waits for the plant to announce itself.
+    pub plant_timeout: Duration,
+    /// The run directory.
+    pub out: PathBuf,
+    /// Draw the PNGs.
+    pub plots: bool,
+    /// The controller's subsystem orders.
+    pub orders: Vec<usize>,
+    /// The controller's discretization.
+    pub method: String,
+}
+
+impl ExternalPlan {
+    /// N = round(D / T).
+    pub fn ticks(&self) -> u64 {
+        (self.duration.as_secs_f64() / self.period.as_secs_f64()).round() as u64
+    }
+
+    /// The loop name.
+    pub fn loop_name(&self) -> &str {
+        &self.file.loop_.name
+    }
+}
+
+fn config_text(args: &RunArgs) -> Result<(ConfigSource, String), ConfigError> {
+    match (&args.choice.config, args.choice.example) {
+        (Some(path), _) => {
+            let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
+            Ok((ConfigSource::File(path.clone()), text))
+        }
+        (None, n) => {
+            let n = n.unwrap_or(1);
+            let (name, text) = builtin::example(n).ok_or_else(|| {
+                ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
+            })?;
+            Ok((ConfigSource::Builtin(name), text.to_string()))
+        }
+    }
+}
+
+/// Reads and validates everything before anything is started.
+pub fn plan(args: &RunArgs, plant_timeout: Duration) -> Result<ExternalPlan, ToolError> {
+    let (source, text) = config_text(args)?;
+    // The file as the user wrote it first, so that its errors are the user's lines.
+    ControllerConfig::from_toml(&text)?;
+    let config_text = effective_config(&text, &source, args)?;
+    let file = ControllerConfig::from_toml(&config_text)?;
+    let controller = build_controller(&file)?;
+    let cores = fuzzloop_rt::affinity::available_cores();
+    let core = file.loop_.controller_core;
+    if !cores.is_empty() && !cores.contains(&core) {
+        return Err(ConfigError::invalid(
+            "loop.controller_core",
+            format!("core {core} does not exist; the available cores are {cores:?}"),
+        )
+        .into());
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| out_dir::default_out_dir("external"));
+    Ok(ExternalPlan {
+        orders: controller.orders().to_vec(),
+        method: controller.method().to_string(),
+        period: file.run.period,
+        duration: file.run.duration,
+        wait: file.loop_.wait,
+        lockstep: args.lockstep,
+        plant_timeout,
+        plots: !args.no_plots,
+        out,
+        source,
+        config_text,
+        file,
+    })
+}
+
+/// The controller's command line.
+pub fn controller_spec(plan: &ExternalPlan, bins: &DaemonBins) -> DaemonSpec {
+    let dir = &plan.out;
+    let mut args: Vec<OsString> = vec![
+        "--config".into(),
+        dir.join("config.toml").into(),
+        "--out".into(),
+        dir.clone().into(),
+        "--period".into(),
+        format_duration(plan.period).into(),
+        "--duration".into(),
+        format_duration(plan.duration).into(),
+        "--loop-name".into(),
+        plan.loop_name().into(),
+        "--wait".into(),
+        plan.wait.to_string().into(),
+        "--plant-timeout".into(),
+        format_duration(plan.plant_timeout).into(),
+    ];
+    if plan.lockstep {
+        args.push("--lockstep".into());
+    }
+    DaemonSpec {
+        role: "controller",
+        program: bins.controller.clone(),
+        args,
+    }
+}
+
+/// How to start the Python example on this loop, for the waiting message.
+fn hint(plan: &ExternalPlan) -> String {
+    let n = plan.orders.len();
+    let mut s = format!(
+        "fuzzloop run: waiting up to {} for a plant to announce itself on loop `{}` \
+         (protocol version {}, {n} outputs, {n} inputs, period_ns {}",
+        format_duration(plan.plant_timeout),
+        plan.loop_name(),
+        fuzzloop_protocol::PROTOCOL_VERSION,
+        plan.period.as_nanos()
+    );
+    let env = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+    match (env(ENV_PREFIX), env(ENV_ROOT)) {
+        (None, None) => s += "; iceoryx2 defaults",
+        (p, r) => {
+            s += &format!(
+                "; iceoryx2 prefix {}, root {}",
+                p.as_deref().unwrap_or("iox2_"),
+                r.as_deref().unwrap_or("/tmp/iceoryx2/")
+            )
+        }
+    }
+    s += "). Start your plant now (PROTOCOL.md), e.g. `python3 examples/python-plant/plant.py";
+    if plan.loop_name() != "example1" {
+        s += &format!(" --loop-name {}", plan.loop_name());
+    }
+    if plan.lockstep {
+        s += " --lockstep";
+    }
+    s += "`";
+    s
+}
+
+/// Starts the recorder and the controller, supervises the controller, and merges.
+pub fn execute(
+    plan: &ExternalPlan,
+    bins: &DaemonBins,
+    stop: &Shutdown,
+    console: &Console,
+) -> Result<RunOutcome, ToolError> {
+    let dir = &plan.out;
+    std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
+    let cfg_path = dir.join("config.toml");
+    std::fs::write(&cfg_path, &plan.config_text).map_err(|e| ToolError::io(&cfg_path, e))?;
+    for f in [
+        "plant.csv",
+        "plant.json",
+        "plant.hlog",
+        "controller.csv",
+        "controller.json",
+        "controller.hlog",
+        "telemetry.csv",
+    ] {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+    console.line(&format!(
+        "fuzzloop run: {} (external plant{}), T = {}, {} = {} ticks, loop `{}`, wait {}, into {}",
+        plan.source.label(),
+        if plan.lockstep { ", lockstep" } else { "" },
+        format_duration(plan.period),
+        format_duration(plan.duration),
+        plan.ticks(),
+        plan.loop_name(),
+        plan.wait,
+        dir.display()
+    ));
+    let recorder = Recorder::start(&Iceoryx2Options::from_env(plan.loop_name()))
+        .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    console.line(&hint(plan));
+    let sup = supervise::supervise(
+        &[controller_spec(plan, bins)],
+        &SuperviseOptions {
+            dir: dir.clone(),
+            duration: plan.duration,
+            // The plant's clock is not ours: the deadline follows the controller's progress.
+            lockstep: true,
+            startup: plan.plant_timeout + Duration::from_secs(5),
+        },
+        stop,
+        console,
+    );
+    let recording = recorder.stop();
+    let sup = sup.map_err(|e| ToolError::Daemon(e.to_string()))?;
+    merge_and_write(plan, sup, &recording, console)
+}
+
+/// Merges the controller's files and the recording, and writes trace.csv, report.json,
+/// telemetry.csv and the plots.
+pub fn merge_and_write(
+    plan: &ExternalPlan,
+    sup: supervise::Supervision,
+    recording: &Recording,
+    console: &Console,
+) -> Result<RunOutcome, ToolError> {
+    let dir = &plan.out;
+    let controller_out = merge::read_daemon(dir, "controller");
+    let ctl_summary = controller_out.summary.clone().unwrap_or_default();
+    let mut files = vec![dir.join("config.toml")];
+    if !recording.samples.is_empty() {
+        let p = dir.join("telemetry.csv");
+        recording
+            .telemetry_trace()
+            .write_csv_file(&p)
+            .map_err(|e| ToolError::io(&p, e))?;
+        files.push(p);
+    }
+    let plant_trace = recording.plant_trace(&plan.orders, controller_out.csv.as_ref());
+    if plant_trace.is_none() && !recording.samples.is_empty() {
+        console.line(&format!(
+            "fuzzloop run: the plant's telemetry has {} states and {} inputs, the controller {} and {}: \
+             recorded in telemetry.csv, left out of the trace",
+            recording.n_states,
+            recording.n_inputs,
+            plan.orders.iter().sum::<usize>(),
+            plan.orders.len()
+        ));
+    }
+    let telemetry = plant_trace.is_some();
+    let plant_out = DaemonOutput {
+        role: "plant".into(),
+        summary: telemetry.then(|| DaemonSummary {
+            run_id: recording.run_id.unwrap_or(0),
+            mode: "external".into(),
+            late_commands: recording.held(),
+            overruns: ctl_summary.overruns,
+            ..Default::default()
+        }),
+        csv: plant_trace,
+        hlog: None,
+        files: Vec::new(),
+        problems: Vec::new(),
+    };
+    let info = RunInfo {
+        mode: "external".into(),
+        example: plan.source.example(),
+        config: plan.source.label(),
+        name: plan.file.name.clone(),
+        method: plan.method.clone(),
+        period_s: plan.period.as_secs_f64(),
+        duration_s: plan.duration.as_secs_f64(),
+        ticks: plan.ticks(),
+        bound: plan.file.run.bound,
+    };
+    let reference: Controller = build_controller(&plan.file)?;
+    let mut yr = |t: f64, out: &mut [f64]| reference.reference(t, out);
+    let merged = merge::merge(&info, &plant_out, &controller_out, &sup, &mut yr, &plan.orders)
+        .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let mut report = merged.report;
+    if !telemetry {
+        // No telemetry: the controller's own view.
+        report.late_commands = Some(ctl_summary.late_commands);
+        report.overruns = Some(ctl_summary.overruns);
+    }
+    if let Some(d) = report.daemons.as_mut() {
+        d.plant.exit = "external: not a child of run".into();
+        d.plant.log = String::new();
+        d.plant.files = if telemetry {
+            vec!["telemetry.csv".into()]
+        } else {
+            Vec::new()
+        };
+    }
+    report.wall_time_s = Some(sup.wall_s);
+    report.loop_name = Some(plan.loop_name().to_string());
+    report.wait = Some(plan.wait.to_string());
+
+    let trace_path = dir.join("trace.csv");
+    merged
+        .trace
+        .trace
+        .write_csv_file(&trace_path)
+        .map_err(|e| ToolError::io(&trace_path, e))?;
+    let report_path = dir.join("report.json");
+    report
+        .write_file(&report_path)
+        .map_err(|e| ToolError::io(&report_path, e))?;
+    files.push(trace_path);
+    files.push(report_path);
+    if plan.plots {
+        let layout: &TraceLayout = &merged.trace.layout;
+        let title = format!(
+            "{} external, {}, T = {}",
+            report.example.as_deref().unwrap_or(&report.name),
+            report.method,
+            format_duration(plan.period)
+        );
+        let info = plot::PlotInfo {
+            title: title.clone(),
+            first_figure: report.example.as_deref().and_then(builtin::first_figure),
+        };
+        files.extend(plot::plot_run(dir, layout, &merged.trace.trace, &info)?);
+        let logs: Vec<_> = controller_out.hlog.iter().collect();
+        let deadline_ns = (!plan.lockstep).then(|| {
+            (plan.file.loop_.command_deadline * plan.period.as_nanos() as f64).round() as u64
+        });
+        let data = LatencyData::from_logs(&logs, deadline_ns);
+        files.push(latency_plot::plot_latency(dir, &data, &title)?);
+    }
+    Ok(RunOutcome {
+        dir: dir.clone(),
+        files,
+        report,
+        abort_source: merged.abort_source,
+        supervision: sup,
+    })
+}

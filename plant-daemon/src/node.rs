@@ -1,4 +1,4 @@
-//! The plant node: a [`PlantSim`](crate::plant::PlantSim) closed over IPC with a controller.
+//! The plant node: a [`crate::plant::PlantSim`] closed over IPC with a controller.
 //!
 //! `plant-daemon` is [`run`] on its parsed command line. The node owns the clock. In order:
 //!

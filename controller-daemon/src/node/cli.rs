@@ -19,7 +19,7 @@ pub type ControllerConfigFile = ConfigFile<ControllerSection, ReferenceSection, 
 /// announce itself, checks the plant's descriptor against its config, then answers every sample
 /// y_k with the command v_k.
 #[derive(Debug, Clone, Parser, Default)]
-#[command(name = "controller-daemon", version, about, long_about = None)]
+#[command(name = "controller-daemon", version)]
 pub struct ControllerArgs {
     /// A TOML config file (see configs/). With neither --config nor --example: Example 1.
     #[arg(long, value_name = "FILE", conflicts_with = "example")]
@@ -28,7 +28,7 @@ pub struct ControllerArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
     pub example: Option<u8>,
     /// Where to write controller.csv, controller.hlog and controller.json; default
-    /// runs/<mode>-<UTC timestamp>/.
+    /// `runs/<mode>-<UTC timestamp>/`.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period. Must equal

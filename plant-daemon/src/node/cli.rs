@@ -16,7 +16,7 @@ pub type PlantConfigFile = ConfigFile<toml::Value, toml::Value, PlantSection>;
 /// publishes y at the deadline, waits for the controller's command, and integrates its model
 /// with the command held through the dead zone.
 #[derive(Debug, Clone, Parser, Default)]
-#[command(name = "plant-daemon", version, about, long_about = None)]
+#[command(name = "plant-daemon", version)]
 pub struct PlantArgs {
     /// A TOML config file (see configs/). With neither --config nor --example: Example 1.
     #[arg(long, value_name = "FILE", conflicts_with = "example")]
@@ -24,7 +24,7 @@ pub struct PlantArgs {
     /// A built-in config: 1, 2 or 3.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
     pub example: Option<u8>,
-    /// Where to write plant.csv, plant.hlog and plant.json; default runs/<mode>-<UTC timestamp>/.
+    /// Where to write plant.csv, plant.hlog and plant.json; default `runs/<mode>-<UTC timestamp>/`.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period.

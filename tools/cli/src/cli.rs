@@ -21,7 +21,7 @@ pub enum Command {
     /// and plots.
     Sim(SimArgs),
     /// Run the real-time loop: start plant-daemon and controller-daemon as child processes over
-    /// iceoryx2 shared memory, show progress, and merge their outputs into trace.csv, report.json
+    /// iceoryx2 shared memory (or UDP / Unix datagram sockets: --transport), show progress, and merge their outputs into trace.csv, report.json
     /// and plots (with a latency plot).
     Run(RunArgs),
     /// Validate a config file strictly and print the checked parameters.
@@ -29,6 +29,13 @@ pub enum Command {
     /// Run the real-time loop for a long time (default 10 minutes), sample both daemons' memory,
     /// open file descriptors and latency every 10 s, and report their trend (soak.json).
     Soak(crate::soak::SoakArgs),
+    /// Measure latency: the timer baseline, the ping-pong floor of every transport and wait
+    /// strategy, and the closed loop over iceoryx2, UDP and Unix datagram sockets side by side;
+    /// print one table, write bench.json, HdrHistogram logs and a percentile plot.
+    Bench(crate::bench::BenchArgs),
+    /// One process of `fuzzloop bench` (started by it, not by hand).
+    #[command(hide = true)]
+    BenchPeer(crate::bench::BenchPeerArgs),
 }
 
 /// Which config a run uses: a built-in example or a file (neither: Example 1).
@@ -69,7 +76,8 @@ pub enum WaitArg {
     Spin,
     /// Sleep until shortly before the expected sample, then spin (the default).
     Predict,
-    /// The transport's blocking receive (an iceoryx2 event): low CPU, higher latency.
+    /// The transport's blocking receive (an iceoryx2 event, or a blocking socket read): low CPU,
+    /// higher latency.
     Blocking,
 }
 
@@ -83,22 +91,50 @@ impl From<WaitArg> for WaitStrategy {
     }
 }
 
-/// Which plant `run` closes the loop with. Only the simulated plant (plant-daemon) exists so far;
-/// an external plant (issue 5) will be another value.
+/// Which plant `run` closes the loop with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
 pub enum PlantArg {
     /// plant-daemon: the config's simulated plant.
     #[default]
     Sim,
+    /// Your own plant process (PROTOCOL.md; e.g. examples/python-plant/plant.py): `run` starts
+    /// only controller-daemon, records the plant's telemetry, and waits `--plant-timeout` for the
+    /// plant to announce itself. The config needs no [plant].
+    External,
 }
 
-/// Which transport the daemons use. Only iceoryx2 shared memory exists so far; UDP and Unix
-/// datagrams (issue 4) will be other values.
+/// Which transport the daemons use (`fuzzloop_transport::select`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
 pub enum TransportArg {
-    /// iceoryx2 zero-copy shared memory.
+    /// iceoryx2 zero-copy shared memory (the default).
     #[default]
     Iceoryx2,
+    /// UDP datagrams on 127.0.0.1 (the samples' bytes; ports from the loop name).
+    Udp,
+    /// Unix datagram sockets in /tmp/fuzzloop-<loop>.uds/.
+    Uds,
+}
+
+impl From<TransportArg> for fuzzloop_transport::select::TransportKind {
+    fn from(t: TransportArg) -> Self {
+        use fuzzloop_transport::select::TransportKind;
+        match t {
+            TransportArg::Iceoryx2 => TransportKind::Iceoryx2,
+            TransportArg::Udp => TransportKind::Udp,
+            TransportArg::Uds => TransportKind::Uds,
+        }
+    }
+}
+
+impl From<fuzzloop_transport::select::TransportKind> for TransportArg {
+    fn from(t: fuzzloop_transport::select::TransportKind) -> Self {
+        use fuzzloop_transport::select::TransportKind;
+        match t {
+            TransportKind::Iceoryx2 => TransportArg::Iceoryx2,
+            TransportKind::Udp => TransportArg::Udp,
+            TransportKind::Uds => TransportArg::Uds,
+        }
+    }
 }
 
 /// `fuzzloop run`.
@@ -125,10 +161,15 @@ pub struct RunArgs {
     /// The loop name the daemons meet on (service names derive from it); default: loop.name.
     #[arg(long, value_name = "NAME")]
     pub loop_name: Option<String>,
-    /// The plant: `sim` (plant-daemon). Issue 5 adds an external plant.
+    /// The plant: `sim` (plant-daemon, the config's [plant]) or `external` (your own process,
+    /// started separately; see PROTOCOL.md).
     #[arg(long, value_enum, default_value_t = PlantArg::Sim)]
     pub plant: PlantArg,
-    /// The transport: `iceoryx2`. Issue 4 adds UDP and Unix datagrams.
+    /// With `--plant external`: how long to wait for the plant to announce itself (and the
+    /// longest silence of a running plant); default 60s.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub plant_timeout: Option<Duration>,
+    /// The transport the daemons exchange samples over: iceoryx2, udp or uds.
     #[arg(long, value_enum, default_value_t = TransportArg::Iceoryx2)]
     pub transport: TransportArg,
     /// Do not draw the PNG plots.
@@ -214,6 +255,46 @@ mod tests {
         let e = Cli::try_parse_from(["fuzzloop", "run", "--duration", "20"]).unwrap_err();
         assert!(e.to_string().contains("ns, us, ms, s, m"), "{e}");
         assert!(Cli::try_parse_from(["fuzzloop", "run", "--wait", "sleep"]).is_err());
-        assert!(Cli::try_parse_from(["fuzzloop", "run", "--transport", "udp"]).is_err());
+        assert!(Cli::try_parse_from(["fuzzloop", "run", "--transport", "tcp"]).is_err());
+    }
+
+    #[test]
+    fn parses_the_transports_and_bench() {
+        for (name, t) in [
+            ("iceoryx2", TransportArg::Iceoryx2),
+            ("udp", TransportArg::Udp),
+            ("uds", TransportArg::Uds),
+        ] {
+            let cli = Cli::try_parse_from(["fuzzloop", "run", "--transport", name]).unwrap();
+            let Command::Run(r) = cli.command else {
+                panic!("not run")
+            };
+            assert_eq!(r.transport, t);
+            let kind = fuzzloop_transport::select::TransportKind::from(t);
+            assert_eq!(kind.name(), name);
+            assert_eq!(TransportArg::from(kind), t);
+        }
+        let cli = Cli::try_parse_from([
+            "fuzzloop",
+            "bench",
+            "--quick",
+            "--transports",
+            "udp,uds",
+            "--waits",
+            "spin,blocking",
+            "--sweep-period",
+            "1ms,100us",
+        ])
+        .unwrap();
+        let Command::Bench(b) = cli.command else {
+            panic!("not bench")
+        };
+        assert!(b.quick);
+        assert_eq!(b.transports.map(|t| t.len()), Some(2));
+        assert_eq!(b.sweep_period.map(|p| p.len()), Some(2));
+        // The peer subcommand exists but is hidden from the help.
+        assert!(Cli::try_parse_from(["fuzzloop", "bench-peer", "--role", "timer"]).is_ok());
+        let help = <Cli as clap::CommandFactory>::command().render_help().to_string();
+        assert!(help.contains("bench") && !help.contains("bench-peer"), "{help}");
     }
 }

@@ -52,12 +52,59 @@ pub struct RunCommandOutcome {
 /// directory, and prints the summary to `out` (progress and the daemons' messages go to stderr).
 /// The caller prints `wrote <dir>` last.
 pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, ToolError> {
+    if args.plant == crate::cli::PlantArg::External {
+        return run_external(args, out);
+    }
+    if args.plant_timeout.is_some() {
+        return Err(fuzzloop_rt::config::ConfigError::invalid(
+            "--plant-timeout",
+            "applies only with --plant external (the simulated plant is started by run itself)",
+        )
+        .into());
+    }
     let plan = crate::run::plan(args)?;
     let bins = crate::run::DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
     let console = crate::supervise::Console::stderr();
     let outcome = crate::run::execute(&plan, &bins, &stop, &console)?;
+    summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
+    Ok(RunCommandOutcome {
+        dir: outcome.dir,
+        files: outcome.files,
+        aborted: outcome.report.aborted.is_some(),
+    })
+}
+
+/// `fuzzloop bench`: the whole benchmark (see [`crate::bench`]); the tables go to `out`. The
+/// caller prints `wrote <dir>` last.
+pub fn bench<W: Write>(
+    args: &crate::bench::BenchArgs,
+    out: &mut W,
+) -> Result<crate::bench::BenchOutcome, ToolError> {
+    let bins = crate::bench::Binaries::of_this_build()?;
+    let stop = fuzzloop_rt::shutdown::Shutdown::install()
+        .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
+    let command = std::iter::once("fuzzloop".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+    crate::bench::run(args, &command, &bins, &stop, out)
+}
+
+/// The default of `--plant-timeout`.
+pub const DEFAULT_PLANT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// `fuzzloop run --plant external`: only the controller runs as a child; the user starts the
+/// plant ([`crate::external`]).
+fn run_external<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, ToolError> {
+    let timeout = args.plant_timeout.unwrap_or(DEFAULT_PLANT_TIMEOUT);
+    let plan = crate::external::plan(args, timeout)?;
+    let bins = crate::run::DaemonBins::of_this_build()?;
+    let stop = fuzzloop_rt::shutdown::Shutdown::install()
+        .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
+    let console = crate::supervise::Console::stderr();
+    let outcome = crate::external::execute(&plan, &bins, &stop, &console)?;
     summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
     Ok(RunCommandOutcome {
         dir: outcome.dir,

@@ -18,9 +18,10 @@
 //!    `telemetry.csv` holds the raw samples. Without, the trace has no `x..`/`u..` columns,
 //!    `report.json` has `"observer": null`, and the plots show y, y_r, x̂ and v and leave the
 //!    observer error out. `report.json` has `"mode": "external"`. `late_commands` are the ticks
-//!    the plant's telemetry flags as held (without telemetry: the commands the controller
-//!    published after the plant's command deadline); `overruns` are the sample numbers the
-//!    controller never received.
+//!    the plant's telemetry flags as held; without telemetry, the controller's estimate: the
+//!    commands it published after the plant's command deadline plus the samples it never
+//!    answered. `overruns` are the sample numbers the controller never received (the plant
+//!    skipped them, or a newer sample superseded them).
 
 use crate::check::{ControllerConfig, build_controller};
 use crate::cli::RunArgs;
@@ -245,6 +246,7 @@ pub fn execute(
             duration: plan.duration,
             // The plant's clock is not ours: the deadline follows the controller's progress.
             lockstep: true,
+            kill_after: supervise::kill_after(plan.ticks()),
             startup: plan.plant_timeout + Duration::from_secs(5),
         },
         stop,
@@ -318,8 +320,9 @@ pub fn merge_and_write(
         .map_err(|e| ToolError::Daemon(e.to_string()))?;
     let mut report = merged.report;
     if !telemetry {
-        // No telemetry: the controller's own view.
-        report.late_commands = Some(ctl_summary.late_commands);
+        // No telemetry: the controller's own view. A tick whose sample it never answered (its
+        // `overruns`, the skipped sequence numbers) has no command either.
+        report.late_commands = Some(ctl_summary.late_commands + ctl_summary.overruns);
         report.overruns = Some(ctl_summary.overruns);
     }
     if let Some(d) = report.daemons.as_mut() {

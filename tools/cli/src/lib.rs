@@ -6,20 +6,20 @@
 //! - [`sim`]: the in-process closed loop ([`sim::run`], [`sim::simulate`]) and its outputs.
 //! - [`run`]: the two-process loop (`fuzzloop run`): [`supervise`] starts and watches the
 //!   daemons, [`merge`] turns their files into the sim's trace and report, [`latency_plot`] draws
-//!   `latency.png`. [`recorder`] records an external plant's telemetry.
+//!   `latency.png`. [`external`] is `run --plant external`, whose [`recorder`] records the plant's telemetry.
 //! - [`trace`]: `trace.csv`. [`report`]: `report.json`. [`plot`]: the PNG figures.
 //! - [`soak`]: `fuzzloop soak`, the run watched for drift (memory, descriptors, latency).
 //! - [`summary`]: the human summary and spec §7's figures. [`check`]: `check-config`.
 //! - [`commands`]: each subcommand end to end. [`error`]: the error type the binary maps to exit
 //!   codes.
 
-#[cfg(feature = "bench-wip")]
 pub mod bench;
 pub mod builtin;
 pub mod check;
 pub mod cli;
 pub mod commands;
 pub mod error;
+pub mod external;
 pub mod latency_plot;
 pub mod merge;
 pub mod out_dir;

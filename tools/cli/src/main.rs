@@ -34,6 +34,11 @@ fn main() -> ExitCode {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
             if o.aborted { 3 } else { 0 }
         }),
+        Command::Bench(args) => commands::bench(args, &mut stdout).map(|o| {
+            let _ = writeln!(stdout, "wrote {}", o.dir.display());
+            0
+        }),
+        Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| 0),
     };
     match result {
         Ok(code) => ExitCode::from(code),

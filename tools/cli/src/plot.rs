@@ -250,7 +250,8 @@ fn start_window(t: &[f64], v: &[Vec<f64>], tail_max: f64, t_clip: f64) -> f64 {
 
 /// Draws every figure of a run into `dir` and returns the files written:
 /// `y<i>.png` (output and reference, with the tracking error below), `x<ij>.png` (estimate and
-/// true state, when the true state is recorded) and `commands.png` (v over the run, v over the
+/// true state, when the true state is recorded; `xh<ij>.png`, the estimate alone, when it is
+/// not) and `commands.png` (v over the run, v over the
 /// start at full scale, and u = DZ(v)). The files come in the paper's order: for each subsystem
 /// y_i then its states, the commands last.
 pub fn plot_run(
@@ -378,6 +379,38 @@ pub fn plot_run(
                     root.present().map_err(|e| err(&path, e))?;
                 }
                 written.push(path);
+            } else {
+                // No true state (an external plant without telemetry): the estimate alone, and
+                // no observer error, rather than a zero one.
+                let s = &suffixes[state];
+                let xh = trace.column(layout.xh(state));
+                let path = dir.join(format!("xh{s}.png"));
+                {
+                    let root = figure(
+                        &path,
+                        PANEL_HEIGHT + 50,
+                        &headline(&format!("observer estimate xh{s}"), info, offset),
+                    )?;
+                    panel(
+                        &root,
+                        &path,
+                        &format!(
+                            "xh{s} (eq. 21); the plant publishes no true state, so no x{s} and no observer error (y range after {t_clip_s} s)"
+                        ),
+                        &format!("xh{s}"),
+                        range,
+                        y_range(&[(&t, &xh, t_clip)]),
+                        &[Line {
+                            label: format!("xh{s} (observer)"),
+                            t: &t,
+                            y: &xh,
+                            color: EST_COLOR,
+                            width: 1,
+                        }],
+                    )?;
+                    root.present().map_err(|e| err(&path, e))?;
+                }
+                written.push(path);
             }
             offset += 1;
             state += 1;
@@ -469,6 +502,32 @@ mod tests {
         assert!(e.len() <= 200);
         assert!(e.iter().any(|p| p.1 == 100.0));
         assert!(e.windows(2).all(|w| w[0].0 <= w[1].0));
+    }
+
+    #[test]
+    fn without_true_state_the_estimates_are_drawn_alone() {
+        let layout = TraceLayout::new(&[2], false);
+        let mut trace = Trace::with_layout(&layout, 200);
+        for k in 0..200 {
+            let t = k as f64 * 1e-2;
+            // t, yr1, y1, xh11, xh12, v1
+            trace.push(&[t, t.sin(), t.sin() + 0.01, t.sin(), t.cos(), -t.sin()]);
+        }
+        let dir = std::env::temp_dir().join(format!("fuzzloop-plot-xh-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let info = PlotInfo {
+            title: "test".into(),
+            first_figure: None,
+        };
+        let files = plot_run(&dir, &layout, &trace, &info).unwrap();
+        let names: Vec<String> = files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["y1.png", "xh11.png", "xh12.png", "commands.png"]);
+        assert!(files.iter().all(|f| f.exists()));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

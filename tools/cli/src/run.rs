@@ -63,6 +63,8 @@ pub struct RunPlan {
     pub orders: Vec<usize>,
     /// The controller's discretization.
     pub method: String,
+    /// The transport the daemons meet over (`--transport`).
+    pub transport: fuzzloop_transport::select::TransportKind,
 }
 
 impl RunPlan {
@@ -147,6 +149,17 @@ pub fn effective_config(
 /// Reads and validates everything before anything is started (see the module docs).
 pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
     let (source, text) = config_text(args)?;
+    // A controller config for the user's own plant has no [plant]: say what to do.
+    if let Ok(c) = crate::check::ControllerConfig::from_toml(&text)
+        && c.plant.is_none()
+    {
+        return Err(ConfigError::invalid(
+            "plant",
+            "the config has no [plant] section, which `fuzzloop run` needs to simulate the plant; \
+             to close the loop with your own plant process, use `fuzzloop run --plant external`",
+        )
+        .into());
+    }
     // The file as the user wrote it first, so that its errors are the user's lines.
     let original = FullConfig::from_toml(&text)?;
     // Period and duration checked against each other naming the command line's flags.
@@ -182,6 +195,7 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
         lockstep: args.lockstep,
         out,
         plots: !args.no_plots,
+        transport: args.transport.into(),
     })
 }
 
@@ -207,6 +221,12 @@ pub fn daemon_specs(plan: &RunPlan, bins: &DaemonBins) -> Vec<DaemonSpec> {
         }
         if plan.lockstep {
             a.push("--lockstep".into());
+        }
+        // Only when it is not the daemons' default, so that the default command lines stay as
+        // they were.
+        if plan.transport != fuzzloop_transport::select::TransportKind::Iceoryx2 {
+            a.push("--transport".into());
+            a.push(plan.transport.name().into());
         }
         a
     };
@@ -278,13 +298,14 @@ pub fn execute(
         }
     }
     console.line(&format!(
-        "fuzzloop run: {} ({}), T = {}, {} = {} ticks, loop `{}`, wait {}, into {}",
+        "fuzzloop run: {} ({}), T = {}, {} = {} ticks, loop `{}`, {}, wait {}, into {}",
         plan.cfg.source.label(),
         plan.mode(),
         format_duration(plan.settings.period),
         format_duration(plan.settings.duration),
         plan.settings.ticks(),
         plan.loop_name,
+        plan.transport,
         plan.wait,
         dir.display()
     ));
@@ -296,6 +317,7 @@ pub fn execute(
             duration: plan.settings.duration,
             lockstep: plan.lockstep,
             kill_after: supervise::kill_after(plan.settings.ticks()),
+            startup: supervise::STARTUP_ALLOWANCE,
         },
         stop,
         console,

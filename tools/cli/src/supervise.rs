@@ -18,6 +18,8 @@
 //!   gone) or, at the latest, at the run's deadline — the planned duration plus a grace period
 //!   after the plant's tick 0 — when it gets SIGTERM, and SIGKILL [`kill_after`] later. In
 //!   lockstep there is no clock: the deadline moves on while the plant's status shows progress.
+//!   With an external plant (not a child), the controller's status lines stand in for the
+//!   plant's, and [`SuperviseOptions::startup`] allows for a plant started by hand.
 //!
 //! All of this runs in the parent, off the daemons' hot paths; it may allocate and lock freely.
 
@@ -308,6 +310,9 @@ struct Shared {
     plant_progress: Option<(u64, Instant)>,
     /// The plant's tick 0 on the parent's clock, estimated from its first status line.
     plant_tick0: Option<Instant>,
+    /// Whose status lines give the run's clock: the plant's, or the controller's when the plant
+    /// is not a child (an external plant).
+    clock_role: &'static str,
 }
 
 /// Formats a latency for the live line: `850ns`, `14.2us`, `1.3ms`.
@@ -391,7 +396,7 @@ fn reader_thread<R: Read + Send + 'static>(
                 if is_stdout && let Some(st) = parse_status_line(&line) {
                     let now = Instant::now();
                     let mut sh = shared.lock().unwrap_or_else(|p| p.into_inner());
-                    if role == "plant" {
+                    if role == sh.clock_role {
                         if sh.plant_progress.is_none_or(|(k, _)| st.tick > k) {
                             sh.plant_progress = Some((st.tick, now));
                         }
@@ -491,6 +496,9 @@ pub struct SuperviseOptions {
     pub lockstep: bool,
     /// How long after SIGTERM a child gets SIGKILL ([`kill_after`]).
     pub kill_after: Duration,
+    /// How long the daemons may take to start and shake hands ([`STARTUP_ALLOWANCE`]; longer
+    /// for an external plant, which a user may start by hand).
+    pub startup: Duration,
 }
 
 /// Starts the daemons in order, supervises them until both have ended (see the module docs),
@@ -504,7 +512,14 @@ pub fn supervise(
     stop: &fuzzloop_rt::shutdown::Shutdown,
     console: &Console,
 ) -> Result<Supervision, SpawnError> {
-    let shared = Arc::new(Mutex::new(Shared::default()));
+    let shared = Arc::new(Mutex::new(Shared {
+        clock_role: if specs.iter().any(|s| s.role == "plant") {
+            "plant"
+        } else {
+            "controller"
+        },
+        ..Shared::default()
+    }));
     let t0 = Instant::now();
     let mut running: Vec<Running> = Vec::new();
     let mut readers = Vec::new();
@@ -595,9 +610,9 @@ pub fn supervise(
         let deadline = {
             let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
             let base = if opts.lockstep {
-                t0 + STARTUP_ALLOWANCE
+                t0 + opts.startup
             } else {
-                sh.plant_tick0.unwrap_or(t0 + STARTUP_ALLOWANCE)
+                sh.plant_tick0.unwrap_or(t0 + opts.startup)
             };
             let mut d = base + opts.duration + grace(opts.duration);
             if opts.lockstep
@@ -876,6 +891,7 @@ mod tests {
             duration: Duration::from_millis(10),
             lockstep: false,
             kill_after: kill_after(10),
+            startup: STARTUP_ALLOWANCE,
         };
         let console = Console::new(false, Duration::from_secs(60));
         let s = supervise(

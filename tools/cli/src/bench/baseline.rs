@@ -1,19 +1,19 @@
 //! (c) The timer baseline, cyclictest-style: a bare timer loop on the plant's core, no IPC.
 //!
 //! The peer process (`bench-peer --role timer`) pins itself to the plant's core, takes the same RT
-//! settings as the loop, and runs the plant's [`Ticker`] (drift-free grid, `Skip` policy, the
-//! plant's late tolerance) twice, `--baseline-duration` each, recording every tick's wake-up
-//! lateness (woke − deadline):
+//! settings as the loop (and, as the daemons do, a timer slack of 1 ns), and runs the plant's
+//! [`Ticker`] (drift-free grid, `Skip` policy, the plant's late tolerance) in four modes,
+//! `--baseline-duration` each, recording every tick's wake-up lateness (woke − deadline):
 //!
 //! - `wake`: with the loop's hybrid wait (sleep until deadline − spin window, then spin): what
 //!   the plant's `wake` phase would be with nothing else to do;
 //! - `wake_sleep_only`: sleeping to the deadline, no spin (what cyclictest measures): the VM's
 //!   own wake-up cost, which every `blocking` wait pays on every sample;
-//! - `wake_timerslack_1ns`, `wake_sleep_only_timerslack_1ns`: the same two with the thread's
-//!   timer slack set to 1 ns (`prctl(PR_SET_TIMERSLACK, 1)`). A SCHED_OTHER thread's sleeps
-//!   (`clock_nanosleep`, `ppoll`) may end up to its timer slack — 50 µs by default — after the
-//!   asked-for instant, and on an idle core they do; a SCHED_FIFO thread has no slack. These two
-//!   show what the default slack costs a loop that runs without `--rt`.
+//! - `wake_default_slack`, `wake_sleep_only_default_slack`: the same two with the thread's
+//!   default timer slack (50 µs). A SCHED_OTHER thread's sleeps (`clock_nanosleep`, `ppoll`) may
+//!   end up to its timer slack after the asked-for instant, and on an idle core they do; this is
+//!   what a loop pays that does not set its slack (the daemons set 1 ns; a SCHED_FIFO thread has
+//!   none).
 //!
 //! The loop's `wake` against the first shows what the loop adds; the second against the first
 //! shows what the spin window hides.
@@ -71,8 +71,8 @@ pub fn run(plan: &BenchPlan, bins: &Binaries, dir: &Path) -> Result<Baseline, To
         result: TimerBaseline {
             wake: p("wake"),
             wake_sleep_only: p("wake_sleep_only"),
-            wake_timerslack_1ns: p("wake_timerslack_1ns"),
-            wake_sleep_only_timerslack_1ns: p("wake_sleep_only_timerslack_1ns"),
+            wake_default_slack: p("wake_default_slack"),
+            wake_sleep_only_default_slack: p("wake_sleep_only_default_slack"),
         },
         hists,
     })
@@ -97,12 +97,12 @@ pub fn timer_peer(args: &BenchPeerArgs) -> Result<(), ToolError> {
     let mut overruns = 0;
     let mut next_start = start_ns;
     let window = duration_ns(args.spin_window);
-    // (phase, spin window, timer slack in ns: 0 = the thread's default).
+    // (phase, spin window, timer slack in ns: 0 = the thread's default, 50 µs).
     let modes = [
-        (TIMER_PHASES[0], window, 0),
-        (TIMER_PHASES[1], 0, 0),
-        (TIMER_PHASES[2], window, 1),
-        (TIMER_PHASES[3], 0, 1),
+        (TIMER_PHASES[0], window, 1),
+        (TIMER_PHASES[1], 0, 1),
+        (TIMER_PHASES[2], window, 0),
+        (TIMER_PHASES[3], 0, 0),
     ];
     for (phase, window_ns, slack) in modes {
         // SAFETY: PR_SET_TIMERSLACK takes a plain integer (0 restores the default).

@@ -17,7 +17,6 @@ use fuzzloop_rt::affinity::RtReport;
 use fuzzloop_rt::duration::format_duration;
 use fuzzloop_rt::latency::PHASES;
 use fuzzloop_rt::shutdown::Shutdown;
-use fuzzloop_transport::select::TransportKind;
 
 use super::hist::{self, Hist};
 use super::{BenchPlan, Binaries, CpuPct, LoopResult, Pair, SweepPoint, relative, wait_arg};
@@ -165,16 +164,6 @@ pub fn write_config(plan: &BenchPlan, dir: &Path) -> Result<PathBuf, ToolError> 
     Ok(path)
 }
 
-/// The `--transport` value of `fuzzloop run` for `k`.
-pub fn transport_arg(k: TransportKind) -> Result<TransportArg, ToolError> {
-    match k {
-        TransportKind::Iceoryx2 => Ok(TransportArg::Iceoryx2),
-        other => Err(ToolError::Usage(format!(
-            "--transports: `fuzzloop run` does not carry --transport {other} yet"
-        ))),
-    }
-}
-
 /// Runs `pair`'s loop once at `period` into `dir/rel` and reads its figures.
 #[allow(clippy::too_many_arguments)]
 pub fn run_one(
@@ -205,7 +194,8 @@ pub fn run_one(
         wait: Some(wait_arg(pair.wait)),
         loop_name: Some(loop_name),
         plant: PlantArg::Sim,
-        transport: transport_arg(pair.transport)?,
+        plant_timeout: None,
+        transport: TransportArg::from(pair.transport),
         no_plots: true,
     };
     let run_plan = crate::run::plan(&args)?;

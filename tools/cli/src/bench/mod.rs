@@ -491,15 +491,16 @@ pub struct LoopResult {
 /// `timer_baseline` of bench.json.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct TimerBaseline {
-    /// Ticker wake-up lateness with the loop's hybrid sleep-then-spin.
+    /// Ticker wake-up lateness with the loop's hybrid sleep-then-spin (timer slack 1 ns, as the
+    /// daemons).
     pub wake: Percentiles,
     /// Addition: the same ticker sleeping only (no spin window): the kernel's wake-up, as
     /// cyclictest measures it.
     pub wake_sleep_only: Percentiles,
-    /// Addition: `wake` with the thread's timer slack at 1 ns instead of the default 50 µs.
-    pub wake_timerslack_1ns: Percentiles,
-    /// Addition: `wake_sleep_only` with the timer slack at 1 ns: the VM's bare wake-up cost.
-    pub wake_sleep_only_timerslack_1ns: Percentiles,
+    /// Addition: `wake` with the thread's default timer slack (50 µs) instead of the daemons' 1 ns.
+    pub wake_default_slack: Percentiles,
+    /// Addition: `wake_sleep_only` with the default timer slack.
+    pub wake_sleep_only_default_slack: Percentiles,
 }
 
 /// One period of the sweep.

@@ -51,8 +51,8 @@ pub const PINGPONG_PHASES: [&str; 4] = ["rtt", "one_way", "y_oneway", "v_oneway"
 pub const TIMER_PHASES: [&str; 4] = [
     "wake",
     "wake_sleep_only",
-    "wake_timerslack_1ns",
-    "wake_sleep_only_timerslack_1ns",
+    "wake_default_slack",
+    "wake_sleep_only_default_slack",
 ];
 
 /// What a peer writes beside its log (`<log>.json`).
@@ -74,7 +74,8 @@ fn transport_err(e: TransportError) -> ToolError {
     ToolError::Daemon(format!("bench-peer: {e}"))
 }
 
-/// Pins to `core` and asks for the RT settings; refusals are reported, not fatal.
+/// Pins to `core`, asks for the RT settings and sets the timer slack to 1 ns, as the daemons
+/// do; refusals are reported, not fatal.
 pub fn set_up(core: usize, rt: bool) -> Result<RtReport, ToolError> {
     pin_to_core(core).map_err(|e| ToolError::Usage(format!("--core {core}: {e}")))?;
     let granted = if rt {
@@ -82,10 +83,14 @@ pub fn set_up(core: usize, rt: bool) -> Result<RtReport, ToolError> {
     } else {
         apply_rt(None, false)
     };
-    for r in &granted.refused {
+    let mut report = RtReport::new(vec![core], &granted);
+    if let Err(e) = fuzzloop_rt::process::set_timer_slack_ns(1) {
+        report.refused.push(e);
+    }
+    for r in &report.refused {
         eprintln!("bench-peer: {r}");
     }
-    Ok(RtReport::new(vec![core], &granted))
+    Ok(report)
 }
 
 /// Runs the peer `args.role`.

@@ -216,24 +216,24 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| hybrid sleep + spin ({} µs window), default timer slack (as the loop) | {} |",
+        "| hybrid sleep + spin ({} µs window), as the loop | {} |",
         st.spin_window_s * 1e6,
         cells(&r.timer_baseline.wake)
     );
     let _ = writeln!(
         s,
-        "| sleep only (cyclictest) | {} |",
+        "| sleep only (cyclictest): the VM's wake-up | {} |",
         cells(&r.timer_baseline.wake_sleep_only)
     );
     let _ = writeln!(
         s,
-        "| hybrid, timer slack 1 ns | {} |",
-        cells(&r.timer_baseline.wake_timerslack_1ns)
+        "| hybrid, default 50 µs timer slack | {} |",
+        cells(&r.timer_baseline.wake_default_slack)
     );
     let _ = writeln!(
         s,
-        "| sleep only, timer slack 1 ns | {} |",
-        cells(&r.timer_baseline.wake_sleep_only_timerslack_1ns)
+        "| sleep only, default 50 µs timer slack | {} |",
+        cells(&r.timer_baseline.wake_sleep_only_default_slack)
     );
 
     if let Some(sweep) = &r.sweep {

@@ -7,8 +7,8 @@
 //!    apply `--period`, `--duration`, `--loop-name`, `--wait`; build the controller. A bad value
 //!    exits with 2 and a message naming the field.
 //! 2. **Pin and RT**: pin the loop thread to `loop.controller_core`, ask for the opt-in RT
-//!    settings (refusals reported in `controller.json`'s `rt`, never fatal); open the transport
-//!    (every port, the data ports included, before any hello); install the SIGINT/SIGTERM handler;
+//!    settings (refusals reported in `controller.json`'s `rt`, never fatal); open the `--transport`
+//!    (iceoryx2 by default, or UDP / Unix datagram sockets; every port, the data ports included, before any hello); install the SIGINT/SIGTERM handler;
 //!    allocate everything the loop touches.
 //! 3. **Handshake** ([`handshake`]): wait up to `--plant-timeout` for a plant's descriptor (exit
 //!    3, `plant_timeout: ...`, when none comes), check it against the config and answer. A
@@ -43,7 +43,6 @@ use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
-use fuzzloop_transport::iox::{Iceoryx2Controller, Iceoryx2Options};
 use fuzzloop_transport::{ControllerTransport, TransportError};
 
 pub use cli::{ControllerArgs, ControllerSettings};
@@ -158,8 +157,9 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     }
 
     let listen = s.lockstep || s.loop_cfg.wait == WaitStrategy::Blocking;
-    let opts = Iceoryx2Options::from_env(&s.loop_cfg.name).listening(listen);
-    let mut transport = Iceoryx2Controller::open(&opts)?;
+    // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
+    let mut transport =
+        fuzzloop_transport::select::open_controller(args.transport, &s.loop_cfg.name, listen)?;
     let stop = Shutdown::install()?;
 
     let controller_id = fuzzloop_rt::process::random_u64();

@@ -6,32 +6,10 @@ mod common;
 use common::*;
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_controller::control::Controller;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn a_thousand_steps_allocate_nothing() {
@@ -54,7 +32,7 @@ fn a_thousand_steps_allocate_nothing() {
         let mut dc = vec![0.0; ctl.state().len()];
         // Warm up (first-touch, lazy statics).
         ctl.step(0.0, &y, &mut v).unwrap();
-        let before = ALLOCS.load(Ordering::SeqCst);
+        let before = thread_allocations();
         for k in 1..=1000 {
             let t = k as f64 * 1e-3;
             ctl.reference(t, &mut yr);
@@ -74,7 +52,7 @@ fn a_thousand_steps_allocate_nothing() {
         }
         ctl.set_adaptation_frozen(false);
         ctl.reset();
-        let after = ALLOCS.load(Ordering::SeqCst);
+        let after = thread_allocations();
         assert_eq!(
             after - before,
             0,

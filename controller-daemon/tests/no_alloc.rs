@@ -3,9 +3,7 @@
 //! one is answered) under a counting global allocator, armed only on the loop's thread while the
 //! loop runs. The loop over real iceoryx2 is tested in `daemons.rs`.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use std::time::Duration;
 
 use fuzzloop_controller::node::cli::ControllerConfigFile;
@@ -20,40 +18,8 @@ use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::{ControllerTransport, TransportError};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards every call to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 const RUN: u64 = 7;
 const T_NS: u64 = 1_000_000;
@@ -162,11 +128,9 @@ fn the_controller_loop_allocates_nothing_per_sample() {
         answered: 0,
     };
     let stop = Shutdown::manual();
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
+    let before = thread_allocations();
     let end = lp.run(&mut plant, &setup, &stop).unwrap();
-    ARMED.with(|a| a.set(false));
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocations = thread_allocations() - before;
     assert_eq!(end, LoopEnd::Finished);
     assert_eq!(allocations, 0, "the controller loop allocated");
     assert_eq!((plant.answered, lp.rows.len() as u64), (ticks, ticks));

@@ -7,8 +7,8 @@
 //!    a message naming the field.
 //! 2. **Pin and RT**: pin the loop thread to `loop.plant_core`, ask for the opt-in RT settings
 //!    (`loop.fifo_priority`, `loop.mlockall`); refusals are reported in `plant.json`'s `rt`, never
-//!    fatal. Then open the transport (iceoryx2: the node and every service of loop `loop.name`),
-//!    install the SIGINT/SIGTERM handler, and allocate everything the loop touches.
+//!    fatal. Then open the `--transport` (iceoryx2, the default: the node and every service of
+//!    loop `loop.name`; or UDP / Unix datagram sockets, `fuzzloop_transport::select`), install the SIGINT/SIGTERM handler, and allocate everything the loop touches.
 //! 3. **Handshake** ([`handshake`]): draw a random `run_id`, publish the descriptor (re-published
 //!    every 100 ms until a controller answers). A refusal stops the node with exit 3 and
 //!    `aborted.reason = "protocol_mismatch: ..."`; the loop does not start. After an accepted
@@ -38,7 +38,6 @@ use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
-use fuzzloop_transport::iox::{Iceoryx2Options, Iceoryx2Plant};
 use fuzzloop_transport::{PlantTransport, TransportError};
 
 pub use cli::{PlantArgs, PlantSettings};
@@ -161,9 +160,12 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     } else {
         s.loop_cfg.wait
     };
-    let opts =
-        Iceoryx2Options::from_env(&s.loop_cfg.name).listening(wait == WaitStrategy::Blocking);
-    let mut transport = Iceoryx2Plant::open(&opts)?;
+    // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
+    let mut transport = fuzzloop_transport::select::open_plant(
+        args.transport,
+        &s.loop_cfg.name,
+        wait == WaitStrategy::Blocking,
+    )?;
     // After the iceoryx2 node, so that ours are the handlers in place.
     let stop = Shutdown::install()?;
 

@@ -5,9 +5,7 @@
 //! The transport here is a test double of the seam, not an IPC test: the loops over real
 //! iceoryx2 are tested in `controller-daemon/tests/daemons.rs`.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use std::time::Duration;
 
 use fuzzloop_plant::node::tick::{LoopEnd, LoopTiming, PlantLoop};
@@ -18,40 +16,8 @@ use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::{PlantTransport, TransportError};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards every call to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// A controller in memory: answers the last published sample with v = (0.5, -0.5).
 #[derive(Default)]
@@ -123,11 +89,9 @@ fn plant_loop(ticks: u64) -> PlantLoop {
 }
 
 fn armed<T>(f: impl FnOnce() -> T) -> (T, u64) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
+    let before = thread_allocations();
     let r = f();
-    ARMED.with(|a| a.set(false));
-    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    (r, thread_allocations() - before)
 }
 
 #[test]

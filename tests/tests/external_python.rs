@@ -13,6 +13,11 @@
 //!   so latency figures are not asserted; the benchmark reports them.
 //! - **The worked example** of `configs/README.md` (a controller config with no `[plant]`, n = 1)
 //!   tracks the Python arm in lockstep: tail error within 0.05 rad.
+//! - **`fuzzloop run --plant external`** with the Python plant: in lockstep, `trace.csv` (true
+//!   state from the telemetry `run` records) equals `sim` to the same 1e-12; in real time
+//!   without telemetry, `trace.csv` has no `x..`/`u..` columns, `report.json` has
+//!   `"observer": null` and `"mode": "external"`, the plots show the estimates alone
+//!   (`xh*.png`, no `x*.png`), and the loop stays bounded and tracks as above.
 //!
 //! Skipped, with a message, when `python3 -c "import iceoryx2"` fails (`.ci/run` installs it;
 //! `FUZZLOOP_PYTHON` may name another interpreter).
@@ -197,4 +202,104 @@ fn the_worked_example_controller_tracks_the_python_arm() {
         .map(|(_, v)| v.abs())
         .fold(0.0, f64::max);
     assert!(v_tail < 10.0, "tail |v| up to {v_tail}");
+}
+
+/// `fuzzloop run --plant external` with `run_args`, and plant.py with `plant_args`.
+fn run_external(
+    w: &World,
+    py: &str,
+    run_args: &[&str],
+    plant_args: &[&str],
+) -> (std::path::PathBuf, external_common::Done) {
+    let out = w.dir.join("run");
+    let mut cmd = w.bin("fuzzloop");
+    cmd.args(["run", "--plant", "external", "--loop-name", &w.name])
+        .args(run_args)
+        .arg("--out")
+        .arg(&out);
+    let run = spawn(cmd);
+    let plant = spawn(w.python_plant(py, plant_args));
+    let p = finish(plant, "plant.py", Duration::from_secs(120));
+    let r = finish(run, "fuzzloop run", Duration::from_secs(120));
+    assert_eq!(
+        (p.code(), r.code()),
+        (Some(0), Some(0)),
+        "plant.py stderr:\n{}\nrun stderr:\n{}",
+        p.stderr,
+        r.stderr
+    );
+    assert!(w.leftovers().is_empty(), "left behind: {:?}", w.leftovers());
+    (out, r)
+}
+
+#[test]
+fn run_external_with_the_python_plant_in_lockstep_equals_sim() {
+    let Some(py) = python() else { return };
+    let _cores = CoreLock::take();
+    let w = World::new("runpylock");
+    let (out, _) = run_external(
+        &w,
+        &py,
+        &["--example", "1", "--lockstep", "--duration", "3s", "--no-plots"],
+        &["--lockstep", "--duration", "3s"],
+    );
+    let report = json(&out.join("report.json"));
+    assert_eq!(report["mode"], "external");
+    assert!(report["observer"].is_array());
+    assert_eq!(report["late_commands"], 0);
+    let trace = Csv::read(&out.join("trace.csv"));
+    let sim = run_config(
+        &example(1),
+        Duration::from_millis(1),
+        Some(Duration::from_secs(3)),
+    );
+    let tr = &sim.trace;
+    assert_eq!(trace.names, tr.columns());
+    assert_eq!(trace.rows.len(), tr.len());
+    for (c, name) in tr.columns().iter().enumerate() {
+        for (k, (a, b)) in trace.col(name).iter().zip(tr.column(c)).enumerate() {
+            assert!(close(*a, b), "{name} at tick {k}: {a} (external) vs {b} (sim)");
+        }
+    }
+}
+
+#[test]
+fn run_external_without_telemetry_reports_no_true_state_and_tracks() {
+    let Some(py) = python() else { return };
+    let _cores = CoreLock::take();
+    let w = World::new("runpyrt");
+    let (out, _) = run_external(
+        &w,
+        &py,
+        &["--example", "1", "--duration", "5s"],
+        &["--no-telemetry", "--duration", "5s"],
+    );
+    let report = json(&out.join("report.json"));
+    assert_eq!(report["mode"], "external");
+    assert!(report["observer"].is_null(), "{}", report["observer"]);
+    assert_eq!(report["bounded"], true);
+    assert!(report["aborted"].is_null(), "{}", report["aborted"]);
+    let late = report["late_commands"].as_u64().unwrap();
+    assert!(late < 2500, "{late} of 5000 ticks without a command in time");
+    let trace = Csv::read(&out.join("trace.csv"));
+    assert_eq!(
+        trace.names,
+        ["t", "yr1", "y1", "yr2", "y2", "xh11", "xh12", "xh21", "xh22", "v1", "v2"],
+        "no x.. and no u.. columns, not zeros"
+    );
+    for f in ["y1.png", "xh11.png", "xh22.png", "commands.png", "latency.png"] {
+        assert!(out.join(f).exists(), "{f} is missing");
+    }
+    assert!(!out.join("x11.png").exists(), "no true-state plot without a true state");
+    let sim = run_config(
+        &example(1),
+        Duration::from_millis(1),
+        Some(Duration::from_secs(5)),
+    );
+    let (l, tr) = (&sim.layout, &sim.trace);
+    for (i, o) in report["outputs"].as_array().unwrap().iter().enumerate() {
+        let got = o["rms_err"].as_f64().unwrap();
+        let want = tail_rms(&tr.column(l.t()), &tr.column(l.y(i)), &tr.column(l.yr(i)), 2.5);
+        assert!(got <= 3.0 * want, "y{}: tail RMS error {got} against sim's {want}", i + 1);
+    }
 }

@@ -52,6 +52,9 @@ pub struct ControllerArgs {
     /// of the plant before it is taken for gone).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "30s")]
     pub plant_timeout: Duration,
+    /// The transport to the plant: iceoryx2 (shared memory), udp or uds.
+    #[arg(long, value_name = "TRANSPORT", default_value = "iceoryx2", value_parser = clap::value_parser!(fuzzloop_transport::select::TransportKind))]
+    pub transport: fuzzloop_transport::select::TransportKind,
 }
 
 /// clap's value parser for durations (a bare number is refused with the list of units).

@@ -39,6 +39,9 @@ pub struct PlantArgs {
     /// The loop name (service names derive from it); default: the config's loop.name.
     #[arg(long, value_name = "NAME")]
     pub loop_name: Option<String>,
+    /// The transport to the controller: iceoryx2 (shared memory), udp or uds.
+    #[arg(long, value_name = "TRANSPORT", default_value = "iceoryx2", value_parser = clap::value_parser!(fuzzloop_transport::select::TransportKind))]
+    pub transport: fuzzloop_transport::select::TransportKind,
 }
 
 /// clap's value parser for durations (a bare number is refused with the list of units).

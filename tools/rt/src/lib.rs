@@ -74,6 +74,7 @@
 //! ```
 
 pub mod affinity;
+pub mod alloc_count;
 pub mod builtin;
 pub mod clock;
 pub mod config;

@@ -9,9 +9,7 @@
 //! without a loan (`send_copy` loans too). The test pins that down: at most one allocation per
 //! send, none anywhere else; if an iceoryx2 upgrade adds any, it fails.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use std::time::Duration;
 
 use fuzzloop_protocol::{Command, PlantOutput, Telemetry};
@@ -20,40 +18,8 @@ use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_transport::iox::{Iceoryx2Controller, Iceoryx2Options, Iceoryx2Plant};
 use fuzzloop_transport::{ControllerTransport, PlantTransport, WaitPlan};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards every call to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn iceoryx2_round_trips_allocate_only_its_one_rc_per_send() {
@@ -90,8 +56,7 @@ fn iceoryx2_round_trips_allocate_only_its_one_rc_per_send() {
 
     let spin = WaitPlan::new(WaitStrategy::Spin, Duration::ZERO);
     let predict = WaitPlan::new(WaitStrategy::Predict, Duration::from_micros(50));
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
+    let before = thread_allocations();
     let mut ok = 0u64;
     for k in 1..=1_000u64 {
         let y = PlantOutput {
@@ -123,8 +88,7 @@ fn iceoryx2_round_trips_allocate_only_its_one_rc_per_send() {
             ok += 1;
         }
     }
-    ARMED.with(|a| a.set(false));
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocations = thread_allocations() - before;
     assert_eq!(ok, 1_000);
     // Three sends per round trip (y, v, telemetry): iceoryx2's one Rc per loan, nothing else.
     assert!(

@@ -22,6 +22,8 @@ use crate::supervise::short_ns;
 
 const WIDTH: u32 = 1400;
 const HEIGHT: u32 = 860;
+/// The lowest latency drawn, µs.
+const FLOOR_US: f64 = 0.1;
 
 /// One pair's curve.
 #[derive(Debug, Clone)]
@@ -65,10 +67,18 @@ pub fn plot_percentiles(
 ) -> Result<PathBuf, PlotError> {
     let lines: Vec<(&Curve, Vec<(f64, f64)>)> = curves
         .iter()
-        .map(|c| (c, distribution(&c.hist)))
+        .map(|c| {
+            let pts = distribution(&c.hist);
+            (c, pts.into_iter().map(|(x, y)| (x, y.max(FLOOR_US))).collect::<Vec<_>>())
+        })
         .filter(|(_, pts)| !pts.is_empty())
         .collect();
-    let base_pts = baseline.map(distribution).unwrap_or_default();
+    let base_pts: Vec<(f64, f64)> = baseline
+        .map(distribution)
+        .unwrap_or_default()
+        .into_iter()
+        .map(|(x, y)| (x, y.max(FLOOR_US)))
+        .collect();
     let all = || {
         lines
             .iter()
@@ -86,7 +96,8 @@ pub fn plot_percentiles(
     if !lo.is_finite() {
         (lo, hi) = (0.1, 10.0);
     }
-    let ylo = 10f64.powf(lo.log10().floor());
+    // Below 0.1 µs is the spin's own resolution (a wake-up on the deadline): drawn at the floor.
+    let ylo = 10f64.powf(lo.max(FLOOR_US).log10().floor());
     let yhi = 10f64.powf(hi.log10().ceil()).max(ylo * 10.0);
     {
         let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();

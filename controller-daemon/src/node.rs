@@ -198,7 +198,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
         HandshakeEnd::Stopped => LoopEnd::Stopped,
         HandshakeEnd::TimedOut => {
             let reason = format!(
-                "plant_timeout: no plant announced itself on loop `{}` within {} (is plant-daemon running with the same loop name?)",
+                "plant_timeout: no plant announced itself on loop `{}` within {} (is the plant, plant-daemon or your own, running with the same loop name and the same FUZZLOOP_IOX_PREFIX / FUZZLOOP_IOX_ROOT? see protocol/PROTOCOL.md)",
                 s.loop_cfg.name,
                 fuzzloop_rt::duration::format_duration(s.plant_timeout)
             );
@@ -246,6 +246,9 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
                 spin_window_ns: duration_ns(s.loop_cfg.spin_window),
                 plant_timeout_ns: duration_ns(s.plant_timeout),
             };
+            // The watchdog (issue 6): K periods without a sample freeze the adaptation; a new
+            // plant must match what the handshake checked. Off in lockstep.
+            lp.set_watchdog(s.loop_cfg.watchdog_ticks, expected, controller_id);
             lp.run(&mut transport, &setup, &stop)?
         }
     };
@@ -274,9 +277,14 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
             a.t_s, a.reason
         );
     }
+    // After a new plant was picked up, the summary's run is the latest.
+    if let Some(&latest) = lp.run_ids().last() {
+        run_id = latest;
+    }
     let summary = ControllerSummary {
         role: "controller",
         run_id,
+        run_ids: lp.run_ids().to_vec(),
         controller_id,
         mode,
         ticks: lp.rows.len() as u64,
@@ -295,6 +303,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
             0.0
         },
         faults: lp.faults(),
+        watchdog: lp.watchdog_report(),
         aborted,
         method,
         plant: plant_name,

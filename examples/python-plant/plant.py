@@ -322,8 +322,13 @@ class Plant:
         u = [dz.apply(vi) for dz, vi in zip(self.dead_zones, v)]
         h = period_s / self.substeps
         x = self.x
-        for s in range(self.substeps):
-            x = rk4_step(self.model.derivative, t_k + s * h, h, x, u)
+        try:
+            for s in range(self.substeps):
+                x = rk4_step(self.model.derivative, t_k + s * h, h, x, u)
+        except (ValueError, OverflowError):
+            # Python's math raises where Rust's f64 gives NaN (sin(inf)): the state is not
+            # finite, and the bound check stops the run cleanly.
+            x = [math.nan] * len(x)
         self.x = x
         return u
 
@@ -784,8 +789,10 @@ class Runner:
         if self.rows is not None:
             self.rows.append((k, t_k, y, x, list(self.v), u, int(held)))
         for i, xi in enumerate(self.plant.x):
-            if not (math.isfinite(xi) and abs(xi) <= self.a.bound):
-                return f"plant state {i} = {xi!r} at t = {self.t(k + 1)} s is outside +-{self.a.bound:g}"
+            if not math.isfinite(xi):
+                return f"plant state x[{i}] is not finite ({xi!r}) at t = {self.t(k + 1)} s"
+            if abs(xi) > self.a.bound:
+                return f"plant state x[{i}] = {xi!r} at t = {self.t(k + 1)} s is outside +-{self.a.bound:g}"
         return None
 
     def realtime(self, start_ns: int):

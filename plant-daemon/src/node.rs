@@ -218,6 +218,9 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
                 lead_ns / 1_000_000
             );
             let wall_start = SystemTime::now() + Duration::from_nanos(lead_ns);
+            lp.note_controller(h.controller_id);
+            // The watchdog (issue 6): K from the descriptor (0 in lockstep: off).
+            lp.set_watchdog(d.watchdog_ticks, s.loop_cfg.safe_command, d);
             let end = if s.lockstep {
                 lp.run_lockstep(&mut transport, period_ns, &stop)?
             } else {
@@ -235,6 +238,9 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     let wall_s = (monotonic_ns() - wall0) as f64 * 1e-9;
     let cpu = fuzzloop_rt::process::cpu_times();
     let transport_name = transport.name();
+    // A telemetry sample not yet taken is lost with its publisher: give a recorder (`fuzzloop
+    // run --plant external`) a moment to drain the last ones (PROTOCOL.md section 8).
+    std::thread::sleep(Duration::from_millis(50));
     // Drop the iceoryx2 objects now, so that no shared-memory files outlive the loop.
     drop(transport);
     printer.stop();
@@ -265,6 +271,8 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         cpu_s: cpu,
         wall_s,
         faults: lp.faults(),
+        watchdog: lp.watchdog_report(),
+        controller_ids: lp.controller_ids[..lp.n_controllers].to_vec(),
         aborted,
         plant: model,
         config: s.config_label.clone(),

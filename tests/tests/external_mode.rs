@@ -25,15 +25,24 @@ fn controller_daemon_alone_gives_up_on_a_missing_plant_with_a_clear_message() {
     let _cores = CoreLock::take();
     let w = World::new("ctltimeout");
     let mut cmd = w.bin("controller-daemon");
-    cmd.args(["--example", "1", "--plant-timeout", "1s", "--loop-name", &w.name])
-        .arg("--out")
-        .arg(w.dir.join("out"));
+    cmd.args([
+        "--example",
+        "1",
+        "--plant-timeout",
+        "1s",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(w.dir.join("out"));
     let c = finish(spawn(cmd), "controller-daemon", Duration::from_secs(30));
     assert_eq!(c.code(), Some(3), "{}", c.stderr);
     assert!(
         c.stderr.contains("waiting for a plant")
-            && c.stderr
-                .contains(&format!("no plant announced itself on loop `{}` within 1s", w.name)),
+            && c.stderr.contains(&format!(
+                "no plant announced itself on loop `{}` within 1s",
+                w.name
+            )),
         "{}",
         c.stderr
     );
@@ -67,9 +76,10 @@ fn run_external_gives_up_on_a_missing_plant_and_still_reports() {
     assert_eq!(r.code(), Some(3), "{}", r.stderr);
     // run says what it waits for, and how to start the example plant.
     assert!(
-        r.stderr
-            .contains(&format!("waiting up to 1s for a plant to announce itself on loop `{}`", w.name))
-            && r.stderr.contains("examples/python-plant/plant.py"),
+        r.stderr.contains(&format!(
+            "waiting up to 1s for a plant to announce itself on loop `{}`",
+            w.name
+        )) && r.stderr.contains("examples/python-plant/plant.py"),
         "{}",
         r.stderr
     );
@@ -111,7 +121,15 @@ fn plant_daemon_as_an_external_plant_in_lockstep_equals_sim_with_its_telemetry()
     let run = spawn(cmd);
     let mut plant = w.bin("plant-daemon");
     plant
-        .args(["--example", "1", "--lockstep", "--duration", "3s", "--loop-name", &w.name])
+        .args([
+            "--example",
+            "1",
+            "--lockstep",
+            "--duration",
+            "3s",
+            "--loop-name",
+            &w.name,
+        ])
         .arg("--out")
         .arg(w.dir.join("plant"));
     let p = finish(spawn(plant), "plant-daemon", Duration::from_secs(90));
@@ -125,10 +143,16 @@ fn plant_daemon_as_an_external_plant_in_lockstep_equals_sim_with_its_telemetry()
     );
     let report = json(&out.join("report.json"));
     assert_eq!(report["mode"], "external");
-    assert!(report["observer"].is_array(), "telemetry gives the observer error");
+    assert!(
+        report["observer"].is_array(),
+        "telemetry gives the observer error"
+    );
     assert_eq!(report["late_commands"], 0);
     assert!(out.join("telemetry.csv").exists());
-    assert!(!out.join("plant.csv").exists(), "the external plant's files are its own");
+    assert!(
+        !out.join("plant.csv").exists(),
+        "the external plant's files are its own"
+    );
 
     let trace = Csv::read(&out.join("trace.csv"));
     let sim = run_config(
@@ -137,11 +161,18 @@ fn plant_daemon_as_an_external_plant_in_lockstep_equals_sim_with_its_telemetry()
         Some(Duration::from_secs(3)),
     );
     let tr = &sim.trace;
-    assert_eq!(trace.names, tr.columns(), "the sim's columns, true state included");
+    assert_eq!(
+        trace.names,
+        tr.columns(),
+        "the sim's columns, true state included"
+    );
     assert_eq!(trace.rows.len(), tr.len());
     for (c, name) in tr.columns().iter().enumerate() {
         for (k, (a, b)) in trace.col(name).iter().zip(tr.column(c)).enumerate() {
-            assert!(close(*a, b), "{name} at tick {k}: {a} (external) vs {b} (sim)");
+            assert!(
+                close(*a, b),
+                "{name} at tick {k}: {a} (external) vs {b} (sim)"
+            );
         }
     }
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
@@ -157,7 +188,10 @@ fn the_command_line_points_to_the_external_mode() {
         .unwrap();
     let err = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(2), "{err}");
-    assert!(err.contains("--plant-timeout") && err.contains("--plant external"), "{err}");
+    assert!(
+        err.contains("--plant-timeout") && err.contains("--plant external"),
+        "{err}"
+    );
 
     let arm = repo().join("examples/python-plant/arm-controller.toml");
     let r = w
@@ -192,7 +226,10 @@ fn the_worked_example_is_the_file_and_check_config_accepts_it() {
         .skip_while(|l| l.starts_with('#'))
         .map(|l| format!("{l}\n"))
         .collect();
-    assert_eq!(block, file_body, "configs/README.md's worked example differs from the file");
+    assert_eq!(
+        block, file_body,
+        "configs/README.md's worked example differs from the file"
+    );
 
     let w = World::new("extcheck");
     let r = w

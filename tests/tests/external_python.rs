@@ -84,7 +84,10 @@ fn the_python_plant_in_lockstep_equals_sim() {
         Some(Duration::from_secs(3)),
     );
     let (l, tr) = (&sim.layout, &sim.trace);
-    assert_eq!((plant.rows.len(), ctl.rows.len(), tr.len()), (3000, 3000, 3000));
+    assert_eq!(
+        (plant.rows.len(), ctl.rows.len(), tr.len()),
+        (3000, 3000, 3000)
+    );
     let mut checked = 0;
     for name in tr.columns() {
         let (file, col) = if name.starts_with("xh") || name.starts_with("yr") {
@@ -137,7 +140,10 @@ fn the_python_plant_in_real_time_stays_bounded_and_tracks() {
     let bound = 1e6;
     for name in ["x11", "x12", "x21", "x22", "v1", "v2"] {
         assert!(
-            plant.col(name).iter().all(|v| v.is_finite() && v.abs() <= bound),
+            plant
+                .col(name)
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= bound),
             "{name} left the bound"
         );
     }
@@ -240,7 +246,14 @@ fn run_external_with_the_python_plant_in_lockstep_equals_sim() {
     let (out, _) = run_external(
         &w,
         &py,
-        &["--example", "1", "--lockstep", "--duration", "3s", "--no-plots"],
+        &[
+            "--example",
+            "1",
+            "--lockstep",
+            "--duration",
+            "3s",
+            "--no-plots",
+        ],
         &["--lockstep", "--duration", "3s"],
     );
     let report = json(&out.join("report.json"));
@@ -258,7 +271,10 @@ fn run_external_with_the_python_plant_in_lockstep_equals_sim() {
     assert_eq!(trace.rows.len(), tr.len());
     for (c, name) in tr.columns().iter().enumerate() {
         for (k, (a, b)) in trace.col(name).iter().zip(tr.column(c)).enumerate() {
-            assert!(close(*a, b), "{name} at tick {k}: {a} (external) vs {b} (sim)");
+            assert!(
+                close(*a, b),
+                "{name} at tick {k}: {a} (external) vs {b} (sim)"
+            );
         }
     }
 }
@@ -280,17 +296,31 @@ fn run_external_without_telemetry_reports_no_true_state_and_tracks() {
     assert_eq!(report["bounded"], true);
     assert!(report["aborted"].is_null(), "{}", report["aborted"]);
     let late = report["late_commands"].as_u64().unwrap();
-    assert!(late < 2500, "{late} of 5000 ticks without a command in time");
+    assert!(
+        late < 2500,
+        "{late} of 5000 ticks without a command in time"
+    );
     let trace = Csv::read(&out.join("trace.csv"));
     assert_eq!(
         trace.names,
-        ["t", "yr1", "y1", "yr2", "y2", "xh11", "xh12", "xh21", "xh22", "v1", "v2"],
+        [
+            "t", "yr1", "y1", "yr2", "y2", "xh11", "xh12", "xh21", "xh22", "v1", "v2"
+        ],
         "no x.. and no u.. columns, not zeros"
     );
-    for f in ["y1.png", "xh11.png", "xh22.png", "commands.png", "latency.png"] {
+    for f in [
+        "y1.png",
+        "xh11.png",
+        "xh22.png",
+        "commands.png",
+        "latency.png",
+    ] {
         assert!(out.join(f).exists(), "{f} is missing");
     }
-    assert!(!out.join("x11.png").exists(), "no true-state plot without a true state");
+    assert!(
+        !out.join("x11.png").exists(),
+        "no true-state plot without a true state"
+    );
     let sim = run_config(
         &example(1),
         Duration::from_millis(1),
@@ -299,7 +329,16 @@ fn run_external_without_telemetry_reports_no_true_state_and_tracks() {
     let (l, tr) = (&sim.layout, &sim.trace);
     for (i, o) in report["outputs"].as_array().unwrap().iter().enumerate() {
         let got = o["rms_err"].as_f64().unwrap();
-        let want = tail_rms(&tr.column(l.t()), &tr.column(l.y(i)), &tr.column(l.yr(i)), 2.5);
-        assert!(got <= 3.0 * want, "y{}: tail RMS error {got} against sim's {want}", i + 1);
+        let want = tail_rms(
+            &tr.column(l.t()),
+            &tr.column(l.y(i)),
+            &tr.column(l.yr(i)),
+            2.5,
+        );
+        assert!(
+            got <= 3.0 * want,
+            "y{}: tail RMS error {got} against sim's {want}",
+            i + 1
+        );
     }
 }

@@ -54,9 +54,16 @@ fn descriptor(version: u32, n: u32, period_ns: u64) -> PlantDescriptor {
 fn refuse(w: &World, d: &PlantDescriptor) -> (ControllerHello, Done) {
     let out = w.dir.join("out");
     let mut cmd = w.bin("controller-daemon");
-    cmd.args(["--example", "1", "--plant-timeout", "20s", "--loop-name", &w.name])
-        .arg("--out")
-        .arg(&out);
+    cmd.args([
+        "--example",
+        "1",
+        "--plant-timeout",
+        "20s",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(&out);
     let controller = spawn(cmd);
     let opts = Iceoryx2Options {
         prefix: Some(w.prefix.clone()),
@@ -103,9 +110,16 @@ fn check_refusal(test: &str, d: PlantDescriptor, bits: u32, message: &str) {
     assert_eq!(m.to_string(), message, "{test}: the plant's message");
 
     // The controller's side.
-    assert_eq!(c.code(), Some(3), "{test}: exit code; stderr:\n{}", c.stderr);
+    assert_eq!(
+        c.code(),
+        Some(3),
+        "{test}: exit code; stderr:\n{}",
+        c.stderr
+    );
     assert!(
-        c.stderr.lines().any(|l| l == format!("controller-daemon: {message}")),
+        c.stderr
+            .lines()
+            .any(|l| l == format!("controller-daemon: {message}")),
         "{test}: the controller prints the message; stderr:\n{}",
         c.stderr
     );
@@ -169,29 +183,46 @@ fn the_python_plant_is_refused_with_the_same_message_on_both_sides() {
     let Some(py) = python() else { return };
     let _cores = CoreLock::take();
     let w = World::new("pyperiod");
-    let message =
-        "protocol mismatch, the loop does not start: period: plant 2000000 ns, controller 1000000 ns";
+    let message = "protocol mismatch, the loop does not start: period: plant 2000000 ns, controller 1000000 ns";
     let mut cmd = w.bin("controller-daemon");
-    cmd.args(["--example", "1", "--plant-timeout", "20s", "--loop-name", &w.name])
-        .arg("--out")
-        .arg(w.dir.join("out"));
+    cmd.args([
+        "--example",
+        "1",
+        "--plant-timeout",
+        "20s",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(w.dir.join("out"));
     let controller = spawn(cmd);
     let plant = spawn(w.python_plant(
         &py,
-        &["--period", "2ms", "--duration", "1s", "--controller-timeout", "20s"],
+        &[
+            "--period",
+            "2ms",
+            "--duration",
+            "1s",
+            "--controller-timeout",
+            "20s",
+        ],
     ));
     let p = finish(plant, "plant.py", Duration::from_secs(30));
     let c = finish(controller, "controller-daemon", Duration::from_secs(30));
     assert_eq!(p.code(), Some(3), "plant.py stderr:\n{}", p.stderr);
     assert!(
-        p.stderr.lines().any(|l| l == format!("plant.py: {message}")),
+        p.stderr
+            .lines()
+            .any(|l| l == format!("plant.py: {message}")),
         "plant.py stderr:\n{}",
         p.stderr
     );
     assert!(!p.stderr.contains("Traceback"), "{}", p.stderr);
     assert_eq!(c.code(), Some(3), "controller stderr:\n{}", c.stderr);
     assert!(
-        c.stderr.lines().any(|l| l == format!("controller-daemon: {message}")),
+        c.stderr
+            .lines()
+            .any(|l| l == format!("controller-daemon: {message}")),
         "controller stderr:\n{}",
         c.stderr
     );

@@ -12,8 +12,9 @@ use crate::config::{ControllerSection, ReferenceSection, build_params};
 use crate::control::Controller;
 
 /// The config as the controller reads it: its own `[controller]` and `[reference]` strictly,
-/// `[plant]` opaque.
-pub type ControllerConfigFile = ConfigFile<ControllerSection, ReferenceSection, toml::Value>;
+/// `[plant]` opaque and optional (a config for an external plant has none).
+pub type ControllerConfigFile =
+    ConfigFile<ControllerSection, ReferenceSection, Option<toml::Value>>;
 
 /// controller-daemon: the Tong–Li controller of a fuzzloop loop. It waits for a plant to
 /// announce itself, checks the plant's descriptor against its config, then answers every sample
@@ -177,6 +178,16 @@ impl ControllerSettings {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn transport_is_chosen_on_the_command_line() {
+        use fuzzloop_transport::select::TransportKind;
+        assert_eq!(parse(&[]).unwrap().transport, TransportKind::Iceoryx2);
+        assert_eq!(parse(&["--transport", "udp"]).unwrap().transport, TransportKind::Udp);
+        assert_eq!(parse(&["--transport", "uds"]).unwrap().transport, TransportKind::Uds);
+        let e = parse(&["--transport", "tcp"]).unwrap_err();
+        assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
+    }
 
     fn parse(args: &[&str]) -> Result<ControllerArgs, clap::Error> {
         ControllerArgs::try_parse_from(

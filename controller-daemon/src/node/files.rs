@@ -140,8 +140,11 @@ pub struct Aborted {
 pub struct ControllerSummary {
     /// `"controller"`.
     pub role: &'static str,
-    /// The plant's run id from the accepted (or refused) descriptor; 0 without one.
+    /// The plant's run id from the accepted (or refused) descriptor; 0 without one. After a new
+    /// plant was picked up, the latest.
     pub run_id: u64,
+    /// Every plant run accepted, in order (more than one after a plant was restarted).
+    pub run_ids: Vec<u64>,
     /// This controller's random id (sent in its hello).
     pub controller_id: u64,
     /// `"run"` or `"lockstep"` (the plant's descriptor decides).
@@ -170,8 +173,12 @@ pub struct ControllerSummary {
     pub wall_s: f64,
     /// CPU time over wall time from the first sample to the end of the loop, in % of one core.
     pub cpu_pct: f64,
-    /// Aggregated faults (issue 6); empty for now.
+    /// Aggregated faults, one entry per kind (`bad_sample`, `plant_lost`), as contract.md's
+    /// `faults`.
     pub faults: Vec<serde_json::Value>,
+    /// Every trip of the watchdog kept: tick, last seq, what the transport said about the plant
+    /// (`peer`: dead, alive, gone, unknown), the seq it resumed at, a new plant's run id.
+    pub watchdog: Vec<serde_json::Value>,
     /// Set when the run stopped early.
     pub aborted: Option<Aborted>,
     /// The controller's discretization (`semi-implicit`, `rosenbrock`).

@@ -9,31 +9,47 @@
 //!    next grid point. `spin` polls all the time; `blocking` sleeps in the
 //!    transport's event wait. The first sample, whose instant is not known yet, is spun for
 //!    (`blocking`: waited for). In lockstep every wait is `blocking`, with no deadline;
-//! 2. drain the queue to the newest sample (older ones are `superseded`), stamp the receive time,
-//!    and check it: `PlantOutput::check`, the count, and the echo rules (`classify_output`: run id,
-//!    duplicate, old, future). A rejected sample is counted and never touches the controller;
+//! 2. drain the queue, stamping each sample's receive time and checking every one:
+//!    `PlantOutput::check`, the count, and the echo rules (`classify_output`: run id, duplicate,
+//!    old, future). A rejected sample is counted by reason and never touches the controller; of
+//!    the valid ones the newest is answered, older ones are `superseded`;
 //! 3. record `y_oneway` = receive − t_pub_ns; copy x̂ (before the step) into the row;
 //! 4. `Controller::step(t_k = sample.t_plant_s, y, v)`, timed as `compute`;
 //! 5. publish `Command{run_id, seq (echo), t_recv_ns, t_pub_ns, compute_ns, v}`;
 //! 6. store the row (with y_r(t_k), computed after the publish), check the state against
 //!    `run.bound`, and stop after the plant's LAST sample.
 //!
-//! The plant is taken for gone when its output publisher disappears, or when no sample came for
-//! `--plant-timeout` (the hook for issue 6's watchdogs: [`ControllerLoop::plant_silent`]).
-//! Nothing here allocates, locks or prints.
+//! **The watchdog** (issue 6; real time only, armed with [`ControllerLoop::set_watchdog`]): when
+//! no valid sample came for K periods (`loop.watchdog_ticks`), the controller freezes its
+//! adaptation (θ, ε̂ stop changing; commands carry `COMMAND_FLAG_FROZEN`), asks the transport
+//! whether the plant is dead or only slow (iceoryx2's dead-node detection, which also removes a
+//! dead plant's resources), reports `plant_lost`, and waits:
+//! - samples of the same run come back: they are answered at once, and the adaptation resumes
+//!   after K of them;
+//! - a new plant (a descriptor with another `run_id`) announces itself: it is checked as at the
+//!   handshake and answered with a hello; the observer is reset (x̂ ← x̂(0): the old estimate
+//!   described the dead plant's state), θ and ε̂ are kept, and the adaptation resumes K samples
+//!   after its first;
+//! - nothing comes for `--plant-timeout`: the loop stops (`plant_gone`).
+//!
+//! Without the watchdog (lockstep) the plant is taken for gone when its output publisher
+//! disappears, or when no sample came for `--plant-timeout` ([`ControllerLoop::plant_silent`]).
+//! Nothing here allocates, locks or prints, except when the watchdog trips or the plant comes
+//! back (a fault: the peer query reads iceoryx2's node files, and a line goes to stderr).
 
-use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
-use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
+use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
+use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
+use fuzzloop_protocol::plant_to_controller::{DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST};
 use fuzzloop_protocol::sequence::{LastOutput, OutputMatch, classify_output};
 use fuzzloop_protocol::{
-    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput,
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput, SampleError,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::latency::{LatencySet, PhaseId};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::{StatusBoard, StatusUpdate};
-use fuzzloop_transport::{ControllerTransport, TransportError, WaitPlan};
+use fuzzloop_transport::{ControllerTransport, PeerState, TransportError, WaitPlan};
 
 use super::files::{Aborted, ControllerRows};
 use crate::control::Controller;
@@ -41,8 +57,16 @@ use crate::control::Controller;
 /// The latency phases the controller records, in this order.
 pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
 
-/// Reasons a sample is rejected, as `controller.json`'s `rejected` names them.
-pub const REJECT_REASONS: [&str; 6] = [
+/// Reasons a sample is rejected, as `controller.json`'s `rejected` names them: a NaN or
+/// infinite y or t (`non_finite`), `n_outputs` outside 1..=MAX_OUTPUTS (`count_out_of_range`),
+/// an unknown flag bit (`unknown_flags`), another check of `PlantOutput::check` (`invalid`),
+/// `n_outputs` not the controller's (`wrong_count`), another run's id (`foreign_run`), the last
+/// sequence number again (`duplicate`), an older one (`old`), timestamps that cannot be real
+/// (`future`).
+pub const REJECT_REASONS: [&str; 9] = [
+    "non_finite",
+    "count_out_of_range",
+    "unknown_flags",
     "invalid",
     "wrong_count",
     "foreign_run",
@@ -50,12 +74,46 @@ pub const REJECT_REASONS: [&str; 6] = [
     "old",
     "future",
 ];
-const INVALID: usize = 0;
-const WRONG_COUNT: usize = 1;
-const FOREIGN_RUN: usize = 2;
-const DUPLICATE: usize = 3;
-const OLD: usize = 4;
-const FUTURE: usize = 5;
+const NON_FINITE: usize = 0;
+const COUNT_OUT_OF_RANGE: usize = 1;
+const UNKNOWN_FLAGS: usize = 2;
+const INVALID: usize = 3;
+const WRONG_COUNT: usize = 4;
+const FOREIGN_RUN: usize = 5;
+const DUPLICATE: usize = 6;
+const OLD: usize = 7;
+const FUTURE: usize = 8;
+
+/// The `rejected` index of a [`SampleError`].
+fn reason_of(e: &SampleError) -> usize {
+    match e {
+        SampleError::NonFinite { .. } => NON_FINITE,
+        SampleError::CountOutOfRange { .. } => COUNT_OUT_OF_RANGE,
+        SampleError::UnknownFlags { .. } => UNKNOWN_FLAGS,
+        SampleError::Invalid { .. } => INVALID,
+    }
+}
+
+/// How many `plant_lost` events the controller keeps the details of (the last slot always holds
+/// the latest).
+pub const LOSSES_KEPT: usize = 8;
+
+/// One trip of the controller's watchdog.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Loss {
+    /// The tick it tripped at: the last sample's seq + K.
+    pub tick: u64,
+    /// Its plant time.
+    pub t_s: f64,
+    /// The last valid sample's seq.
+    pub last_seq: u64,
+    /// What the transport said about the plant.
+    pub peer: PeerState,
+    /// The seq of the first sample answered again.
+    pub resumed_seq: Option<u64>,
+    /// The run id of a new plant picked up meanwhile.
+    pub picked_up: Option<u64>,
+}
 
 /// How the loop ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,6 +148,23 @@ pub struct ControllerLoop {
     pub rejected: [u64; REJECT_REASONS.len()],
     /// Sequence number and plant time of the first rejected sample.
     pub first_rejected: Option<(u64, f64)>,
+    /// Watchdog trips so far (`plant_lost`).
+    pub losses: u64,
+    /// The first [`LOSSES_KEPT`] trips (the last slot: the latest).
+    pub loss_log: [Option<Loss>; LOSSES_KEPT],
+    /// The plant runs accepted, in order (at most 8 kept): more than one after a new plant was
+    /// picked up.
+    pub run_ids: [u64; 8],
+    /// How many of `run_ids` are set.
+    pub n_runs: usize,
+    /// K; 0 = off.
+    watchdog_ticks: u64,
+    /// What the config expects of a plant (to check a new one), and this controller's id.
+    expected: Option<(Expected, u64)>,
+    /// The watchdog tripped and no valid sample came since.
+    lost: bool,
+    /// Samples still to answer, after the plant came back, before the adaptation resumes.
+    resume_left: u64,
     /// The first sample's receive instant (0 before it), for the CPU figure.
     pub first_recv_ns: u64,
     /// The interval log's start: the first sample's deadline.
@@ -155,6 +230,14 @@ impl ControllerLoop {
             superseded: 0,
             rejected: [0; REJECT_REASONS.len()],
             first_rejected: None,
+            losses: 0,
+            loss_log: [None; LOSSES_KEPT],
+            run_ids: [0; 8],
+            n_runs: 0,
+            watchdog_ticks: 0,
+            expected: None,
+            lost: false,
+            resume_left: 0,
             first_recv_ns: 0,
             start_ns: 0,
             board,
@@ -182,6 +265,158 @@ impl ControllerLoop {
     /// The plant time of the last sample answered.
     pub fn last_t_s(&self) -> f64 {
         self.last_t_s
+    }
+
+    /// Arms the watchdog (real time only; lockstep ignores it): K = `watchdog_ticks` periods
+    /// (0 = off), what a new plant must match (`expected`), and this controller's id for the
+    /// hello that answers it.
+    pub fn set_watchdog(&mut self, watchdog_ticks: u32, expected: Expected, controller_id: u64) {
+        self.watchdog_ticks = u64::from(watchdog_ticks);
+        self.expected = Some((expected, controller_id));
+    }
+
+    /// The plant runs accepted, in order.
+    pub fn run_ids(&self) -> &[u64] {
+        &self.run_ids[..self.n_runs]
+    }
+
+    fn note_run(&mut self, run_id: u64) {
+        if self.n_runs < self.run_ids.len() && !self.run_ids().contains(&run_id) {
+            self.run_ids[self.n_runs] = run_id;
+            self.n_runs += 1;
+        }
+    }
+
+    fn latest_loss(&mut self) -> Option<&mut Loss> {
+        let slot = (self.losses.checked_sub(1)? as usize).min(LOSSES_KEPT - 1);
+        self.loss_log[slot].as_mut()
+    }
+
+    /// The watchdog trips: freeze the adaptation, ask whether the plant is dead or only slow,
+    /// say so. Once per trip.
+    fn trip<T: ControllerTransport>(&mut self, t: &mut T, last: LastOutput, period_s: f64) {
+        self.lost = true;
+        self.resume_left = 0;
+        self.controller.set_adaptation_frozen(true);
+        let k = self.watchdog_ticks;
+        let peer = t.peer_state().unwrap_or(PeerState::Unknown);
+        let loss = Loss {
+            tick: last.seq + k,
+            t_s: self.last_t_s + k as f64 * period_s,
+            last_seq: last.seq,
+            peer,
+            resumed_seq: None,
+            picked_up: None,
+        };
+        let slot = (self.losses as usize).min(LOSSES_KEPT - 1);
+        self.loss_log[slot] = Some(loss);
+        self.losses += 1;
+        eprintln!(
+            "controller-daemon: plant_lost at tick {} (t = {:.3} s): no sample for {k} periods; adaptation frozen; the plant is {peer}; waiting for it or a new plant",
+            loss.tick, loss.t_s
+        );
+    }
+
+    /// A new plant's descriptor while the plant is lost: check it as the handshake does and
+    /// answer. Accepted: the observer is reset, and the hello to keep re-sending is returned.
+    fn take_new_plant<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        nd: &PlantDescriptor,
+        lockstep: bool,
+    ) -> Result<Option<ControllerHello>, TransportError> {
+        let Some((expected, controller_id)) = self.expected else {
+            return Ok(None);
+        };
+        if (nd.flags & DESCRIPTOR_FLAG_LOCKSTEP != 0) != lockstep {
+            return Ok(None);
+        }
+        let result = check_descriptor(nd, &expected);
+        let hello = handshake::hello(nd, &expected, controller_id, &result);
+        t.publish_hello(&hello)?;
+        if let Err(m) = result {
+            eprintln!("controller-daemon: refused a new plant: {m}");
+            return Ok(None);
+        }
+        self.controller.reset_observer();
+        self.note_run(nd.run_id);
+        if let Some(l) = self.latest_loss() {
+            l.picked_up = Some(nd.run_id);
+        }
+        eprintln!(
+            "controller-daemon: picked up plant `{}`, run {:#018x}; observer reset, adaptation frozen until {} samples",
+            nd.name().unwrap_or("?"),
+            nd.run_id,
+            self.watchdog_ticks
+        );
+        Ok(Some(hello))
+    }
+
+    /// The first valid sample after a trip: the loop runs again; the adaptation resumes after K
+    /// samples.
+    fn resume(&mut self, seq: u64, run_id: u64) {
+        self.lost = false;
+        self.resume_left = self.watchdog_ticks;
+        if let Some(l) = self.latest_loss() {
+            l.resumed_seq = Some(seq);
+        }
+        eprintln!(
+            "controller-daemon: plant run {run_id:#018x} answered again at seq {seq}; adaptation resumes after {} samples",
+            self.watchdog_ticks
+        );
+    }
+
+    /// The rejected counts as text: `non_finite 3, foreign_run 1` (the reasons with a count).
+    pub fn rejected_text(&self) -> String {
+        REJECT_REASONS
+            .iter()
+            .zip(self.rejected)
+            .filter(|(_, n)| *n > 0)
+            .map(|(r, n)| format!("{r} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// The trips kept, in order.
+    pub fn losses_kept(&self) -> impl Iterator<Item = &Loss> {
+        self.loss_log.iter().flatten()
+    }
+
+    fn loss_text(&self, l: &Loss) -> String {
+        let mut s = format!(
+            "tick {} (t = {:.3} s): no sample for {} periods since seq {}; adaptation froze; the plant is {}",
+            l.tick, l.t_s, self.watchdog_ticks, l.last_seq, l.peer
+        );
+        if let Some(r) = l.picked_up {
+            s += &format!("; picked up a new plant, run {r:#018x} (observer reset)");
+        }
+        match l.resumed_seq {
+            Some(q) => {
+                s += &format!(
+                    "; answered again from seq {q}, adaptation after {} more samples",
+                    self.watchdog_ticks
+                )
+            }
+            None => s += "; no plant came back",
+        }
+        s
+    }
+
+    /// controller.json's `watchdog`: every trip kept.
+    pub fn watchdog_report(&self) -> Vec<serde_json::Value> {
+        self.losses_kept()
+            .map(|l| {
+                serde_json::json!({
+                    "tick": l.tick,
+                    "t_s": l.t_s,
+                    "last_seq": l.last_seq,
+                    "peer": l.peer.label(),
+                    "peer_detail": l.peer.to_string(),
+                    "resumed_seq": l.resumed_seq,
+                    "picked_up_run_id": l.picked_up,
+                })
+            })
+            .collect()
     }
 
     /// The "plant is gone" rule, the hook for issue 6's watchdog: its output publisher left, or
@@ -262,21 +497,43 @@ impl ControllerLoop {
         ok
     }
 
-    /// The `faults` of controller.json: one aggregated `bad_sample` entry when samples were
-    /// rejected.
+    /// The `faults` of controller.json, one entry per kind: `bad_sample` (rejected samples,
+    /// counts per reason in the detail) and `plant_lost` (watchdog trips; `ticks_to_safe` = K,
+    /// the periods until the adaptation froze).
     pub fn faults(&self) -> Vec<serde_json::Value> {
+        let mut out = Vec::new();
         let count: u64 = self.rejected.iter().sum();
-        match self.first_rejected {
-            Some((seq, t_s)) if count > 0 => vec![serde_json::json!({
+        if let Some((seq, t_s)) = self.first_rejected
+            && count > 0
+        {
+            out.push(serde_json::json!({
                 "kind": "bad_sample",
                 "count": count,
                 "first_tick": seq,
                 "first_t_s": if t_s.is_finite() { t_s } else { 0.0 },
                 "ticks_to_safe": null,
-                "detail": format!("samples rejected without touching the controller: {:?}", self.rejected_map()),
-            })],
-            _ => Vec::new(),
+                "detail": format!("samples rejected without touching the controller: {}", self.rejected_text()),
+            }));
         }
+        if let Some(first) = self.loss_log[0] {
+            let mut detail: Vec<String> = self.losses_kept().map(|l| self.loss_text(l)).collect();
+            if self.losses as usize > LOSSES_KEPT {
+                detail.push(format!(
+                    "{} trips in all, the first {} and the last shown",
+                    self.losses,
+                    LOSSES_KEPT - 1
+                ));
+            }
+            out.push(serde_json::json!({
+                "kind": "plant_lost",
+                "count": self.losses,
+                "first_tick": first.tick,
+                "first_t_s": first.t_s,
+                "ticks_to_safe": self.watchdog_ticks,
+                "detail": detail.join("; "),
+            }));
+        }
+        out
     }
 
     #[inline]
@@ -287,8 +544,8 @@ impl ControllerLoop {
         last: Option<LastOutput>,
         now_ns: u64,
     ) -> bool {
-        if y.check().is_err() {
-            self.rejected[INVALID] += 1;
+        if let Err(e) = y.check() {
+            self.rejected[reason_of(&e)] += 1;
             return false;
         }
         if y.n_outputs as usize != self.n {
@@ -365,8 +622,11 @@ impl ControllerLoop {
         stop: &Shutdown,
     ) -> Result<LoopEnd, TransportError> {
         let clock = MonotonicClock;
-        let d = &setup.descriptor;
+        // The plant being served: a new one replaces it after a loss.
+        let mut d = setup.descriptor;
+        let mut hello = setup.hello;
         let period_ns = d.period_ns;
+        let period_s = period_ns as f64 * 1e-9;
         let slice_ns = 100_000_000;
         let strategy = if setup.lockstep {
             WaitStrategy::Blocking
@@ -386,8 +646,15 @@ impl ControllerLoop {
             std::time::Duration::ZERO,
         );
         let spin_plan = WaitPlan::new(WaitStrategy::Spin, std::time::Duration::ZERO);
+        // The watchdog is a real-time rule.
+        let watchdog_ns = if setup.lockstep {
+            0
+        } else {
+            self.watchdog_ticks * period_ns
+        };
         let (y_oneway, compute) = (self.ids[0], self.ids[1]);
         let n = self.n;
+        self.note_run(d.run_id);
         let mut last: Option<LastOutput> = None;
         let mut expected_ns = 0u64;
         let mut last_recv_ns = clock.now_ns();
@@ -419,17 +686,50 @@ impl ControllerLoop {
                 Some(_) => t.wait_output(&clock, &plan, now, now + slice_ns)?,
                 None => t.wait_output(&clock, &first_plan, now, now + slice_ns)?,
             };
-            let Some(mut y) = r.value else {
+            let Some(first) = r.value else {
                 let now = clock.now_ns();
-                if last.is_none() {
-                    // The plant re-publishes its descriptor until it sees our hello: answer again.
-                    if let Some(again) = t.receive_descriptor()?
-                        && again.run_id == d.run_id
+                let descriptor = if self.lost || last.is_none() {
+                    t.receive_descriptor()?
+                } else {
+                    None
+                };
+                if let Some(nd) = descriptor {
+                    if nd.run_id == d.run_id {
+                        // The plant re-publishes its descriptor until it sees our hello: answer
+                        // again (before its first sample).
+                        if last.is_none() {
+                            t.publish_hello(&hello)?;
+                        }
+                    } else if self.lost
+                        && let Some(h) = self.take_new_plant(t, &nd, setup.lockstep)?
                     {
-                        t.publish_hello(&setup.hello)?;
+                        // A new plant announced itself while ours was lost.
+                        d = nd;
+                        hello = h;
+                        last = None;
+                        expected_ns = 0;
+                        last_recv_ns = now;
                     }
                 }
-                if let Some(why) = Self::plant_silent(t, now, last_recv_ns, setup.plant_timeout_ns)?
+                if watchdog_ns > 0 {
+                    if let Some(l) = last
+                        && !self.lost
+                        && now.saturating_sub(last_recv_ns) >= watchdog_ns
+                    {
+                        self.trip(t, l, period_s);
+                    }
+                    // Lost (or never heard) for the whole --plant-timeout: give up.
+                    if now.saturating_sub(last_recv_ns) >= setup.plant_timeout_ns {
+                        return Ok(LoopEnd::Aborted(Aborted {
+                            reason: format!(
+                                "plant_gone: no sample for {:.1} s (--plant-timeout), and no new plant",
+                                (now - last_recv_ns) as f64 * 1e-9
+                            ),
+                            t_s: self.last_t_s,
+                        }));
+                    }
+                } else if let Some(why) =
+                    Self::plant_silent(t, now, last_recv_ns, setup.plant_timeout_ns)?
                 {
                     return Ok(LoopEnd::Aborted(Aborted {
                         reason: why,
@@ -438,17 +738,32 @@ impl ControllerLoop {
                 }
                 continue;
             };
-            let mut t_recv = r.at_ns;
-            while let Some(newer) = t.receive_output()? {
-                self.superseded += 1;
-                y = newer;
-                t_recv = clock.now_ns();
+            // Drain the queue: every sample is checked; the newest valid one is answered.
+            let mut best: Option<(PlantOutput, u64)> = None;
+            let mut check_last = last;
+            let mut next = Some((first, r.at_ns));
+            while let Some((y, at)) = next {
+                if self.accept(&y, &d, check_last, at) {
+                    if best.is_some() {
+                        self.superseded += 1;
+                    }
+                    best = Some((y, at));
+                    check_last = Some(LastOutput {
+                        seq: y.seq,
+                        deadline_ns: y.deadline_ns,
+                    });
+                }
+                next = t.receive_output()?.map(|y| (y, clock.now_ns()));
             }
-            if !self.accept(&y, d, last, t_recv) {
+            let Some((y, t_recv)) = best else {
                 continue;
+            };
+            if self.lost {
+                self.resume(y.seq, d.run_id);
             }
             // x̂ as the controller has it when it computes this command.
             self.xhat.copy_from_slice(self.controller.xhat());
+            let frozen = self.controller.adaptation_frozen();
             let t0 = clock.now_ns();
             if let Err(e) = self
                 .controller
@@ -468,7 +783,8 @@ impl ControllerLoop {
                 t_pub_ns: 0,
                 compute_ns: t1 - t0,
                 n_inputs: n as u32,
-                flags: if last_sample { COMMAND_FLAG_LAST } else { 0 },
+                flags: if last_sample { COMMAND_FLAG_LAST } else { 0 }
+                    | if frozen { COMMAND_FLAG_FROZEN } else { 0 },
                 v: [0.0; MAX_INPUTS],
             };
             cmd.v[..n].copy_from_slice(&self.v[..n]);
@@ -476,6 +792,12 @@ impl ControllerLoop {
             t.publish_command(&cmd)?;
 
             // Off the critical path: bookkeeping.
+            if self.resume_left > 0 {
+                self.resume_left -= 1;
+                if self.resume_left == 0 {
+                    self.controller.set_adaptation_frozen(false);
+                }
+            }
             if self.first_recv_ns == 0 {
                 self.first_recv_ns = t_recv;
                 self.start_ns = y.deadline_ns;

@@ -170,8 +170,15 @@ pub struct PlantSummary {
     pub cpu_s: CpuTimes,
     /// Wall time from the start of the handshake to the end of the loop, in seconds.
     pub wall_s: f64,
-    /// Aggregated faults (issue 6); empty for now.
+    /// Aggregated faults, one entry per kind (`bad_sample`, `controller_lost`), as contract.md's
+    /// `faults`.
     pub faults: Vec<serde_json::Value>,
+    /// Every trip of the watchdog kept: tick, last valid tick, `ticks_to_safe`, what the
+    /// transport said about the controller (`peer`: dead, alive, gone, unknown), recovery tick.
+    pub watchdog: Vec<serde_json::Value>,
+    /// The controllers that answered this plant (their `controller_id`s, in order): more than one
+    /// after a controller was restarted.
+    pub controller_ids: Vec<u64>,
     /// Set when the run stopped early.
     pub aborted: Option<Aborted>,
     /// The plant model's name.

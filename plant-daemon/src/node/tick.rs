@@ -11,7 +11,17 @@
 //!    fails its checks or the echo rules is rejected and counted, never applied; one for an earlier
 //!    tick is stale and discarded. On arrival record `v_oneway` = receive − cmd.t_pub_ns and
 //!    `control_delay` = receive − t_k;
-//! 4. no valid command in time: hold the previous one, count the tick in `late_commands`;
+//! 4. no valid command in time: hold the previous one, count the tick in `late_commands`. The
+//!    **watchdog** (issue 6) counts such ticks: at the K-th in a row (`loop.watchdog_ticks`) the
+//!    plant applies its safe command (`loop.safe_command`: v = 0, or a linear ramp from the last
+//!    command to 0) and stays in the safe state — outputs flagged `OUTPUT_FLAG_SAFE_STATE`,
+//!    telemetry `TELEMETRY_FLAG_SAFE` — until a valid command answers again. At the tick it
+//!    trips, after the tick's work, it asks the transport whether the controller is dead or only
+//!    slow (iceoryx2's dead-node detection, which also removes a dead controller's resources) and
+//!    says so on stderr; while safe it re-sends its descriptor every
+//!    `DESCRIPTOR_RESEND_PERIOD_MS`, so that a controller started by hand finds it, and notes the
+//!    hellos of new controllers. Ticks the ticker skipped do not count (the plant itself was
+//!    late, not the controller);
 //! 5. advance the plant over [t_k, t_{k+1}] with v held through the dead zone, store the row,
 //!    publish telemetry, check the state against `run.bound`.
 //!
@@ -21,20 +31,27 @@
 //! echo rules check it), `wake` is not recorded, and `control_delay` runs from the publish of y_k.
 //!
 //! Nothing here allocates, locks (beyond iceoryx2's uncontended internals) or prints: the rows,
-//! the histograms and the status board were all allocated before the loop.
+//! the histograms and the status board were all allocated before the loop. The one exception
+//! is the tick at which the watchdog trips (a fault): the peer query reads iceoryx2's node files,
+//! and one line goes to stderr.
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
-use fuzzloop_protocol::plant_to_controller::{OUTPUT_FLAG_LAST, OUTPUT_FLAG_LOCKSTEP};
-use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
+use fuzzloop_protocol::plant_to_controller::{
+    OUTPUT_FLAG_LAST, OUTPUT_FLAG_LOCKSTEP, OUTPUT_FLAG_SAFE_STATE,
+};
+use fuzzloop_protocol::plant_to_recorder::{TELEMETRY_FLAG_HELD, TELEMETRY_FLAG_SAFE};
 use fuzzloop_protocol::sequence::{CommandMatch, classify_command};
-use fuzzloop_protocol::{Command, MAX_OUTPUTS, MAX_STATES, PlantOutput, Telemetry};
+use fuzzloop_protocol::services::DESCRIPTOR_RESEND_PERIOD_MS;
+use fuzzloop_protocol::{
+    Command, MAX_OUTPUTS, MAX_STATES, PlantDescriptor, PlantOutput, SampleError, Telemetry,
+};
 use fuzzloop_rt::clock::{Clock, MonotonicClock};
-use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_rt::config::{SafeCommand, WaitStrategy};
 use fuzzloop_rt::latency::{LatencySet, PhaseId};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::{StatusBoard, StatusUpdate};
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
-use fuzzloop_transport::{PlantTransport, TransportError, WaitPlan};
+use fuzzloop_transport::{PeerState, PlantTransport, TransportError, WaitPlan};
 
 use super::files::{Aborted, PlantRows};
 use crate::plant::PlantSim;
@@ -42,19 +59,67 @@ use crate::plant::PlantSim;
 /// The latency phases the plant records, in this order.
 pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
 
-/// Reasons a command is rejected (never applied), as `plant.json`'s `rejected` names them.
-pub const REJECT_REASONS: [&str; 5] = [
+/// Reasons a command is rejected (never applied), as `plant.json`'s `rejected` names them: a
+/// NaN or infinite v (`non_finite`), `n_inputs` outside 1..=MAX_INPUTS (`count_out_of_range`),
+/// an unknown flag bit (`unknown_flags`), another check of `Command::check` (`invalid`),
+/// `n_inputs` not the plant's (`wrong_count`), another run's id (`foreign_run`), a tick never
+/// published (`future_seq`), a second command for a tick that has one (`duplicate`).
+pub const REJECT_REASONS: [&str; 8] = [
+    "non_finite",
+    "count_out_of_range",
+    "unknown_flags",
     "invalid",
     "wrong_count",
     "foreign_run",
     "future_seq",
     "duplicate",
 ];
-const INVALID: usize = 0;
-const WRONG_COUNT: usize = 1;
-const FOREIGN_RUN: usize = 2;
-const FUTURE_SEQ: usize = 3;
-const DUPLICATE: usize = 4;
+const NON_FINITE: usize = 0;
+const COUNT_OUT_OF_RANGE: usize = 1;
+const UNKNOWN_FLAGS: usize = 2;
+const INVALID: usize = 3;
+const WRONG_COUNT: usize = 4;
+const FOREIGN_RUN: usize = 5;
+const FUTURE_SEQ: usize = 6;
+const DUPLICATE: usize = 7;
+
+/// The `rejected` index of a [`SampleError`].
+fn reason_of(e: &SampleError) -> usize {
+    match e {
+        SampleError::NonFinite { .. } => NON_FINITE,
+        SampleError::CountOutOfRange { .. } => COUNT_OUT_OF_RANGE,
+        SampleError::UnknownFlags { .. } => UNKNOWN_FLAGS,
+        SampleError::Invalid { .. } => INVALID,
+    }
+}
+
+/// How many watchdog trips the plant keeps the details of (the count is exact beyond it; the
+/// last slot always holds the latest trip).
+pub const TRIPS_KEPT: usize = 8;
+
+/// One trip of the plant's watchdog.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trip {
+    /// The tick from which the safe command applied.
+    pub tick: u64,
+    /// The last tick whose command was valid (`None`: none yet).
+    pub last_valid: Option<u64>,
+    /// Ticks from the last valid command until the safe command applied (K, the watchdog).
+    pub ticks_to_safe: u64,
+    /// What the transport said about the controller.
+    pub peer: PeerState,
+    /// The tick at which a valid command answered again and the safe state ended.
+    pub recovered: Option<u64>,
+}
+
+/// The plant's safe state while it lasts.
+#[derive(Debug, Clone, Copy)]
+struct Safe {
+    /// The tick it began.
+    since: u64,
+    /// The command held when it began (the ramp's start).
+    v0: [f64; MAX_OUTPUTS],
+}
 
 /// The ticker's late tolerance: a deadline that passed at most this long before the previous tick
 /// ended is fired late instead of skipped, so a tick body that overruns by a few hundred
@@ -115,8 +180,26 @@ pub struct PlantLoop {
     /// Tick 0's instant on the monotonic clock (real or virtual).
     pub start_ns: u64,
     /// The controller sent its last command (`COMMAND_FLAG_LAST`): from then on the plant holds
-    /// its safe command (v = 0) without waiting. The hook for issue 6's safe state.
+    /// its safe command (v = 0) without waiting.
     pub controller_done: bool,
+    /// Watchdog trips so far (`controller_lost`).
+    pub trips: u64,
+    /// The first [`TRIPS_KEPT`] trips (the last slot: the latest).
+    pub trip_log: [Option<Trip>; TRIPS_KEPT],
+    /// The controllers that answered this plant's descriptor, in order (at most 8 kept).
+    pub controller_ids: [u64; 8],
+    /// How many of `controller_ids` are set.
+    pub n_controllers: usize,
+    /// K, `loop.watchdog_ticks`; 0 = off (lockstep, or not armed).
+    watchdog_ticks: u64,
+    safe_command: SafeCommand,
+    /// The descriptor, re-sent while the plant is in its safe state.
+    descriptor: Option<PlantDescriptor>,
+    /// Consecutive ticks without a valid command.
+    misses: u64,
+    last_valid: Option<u64>,
+    last_applied_seq: Option<u64>,
+    safe: Option<Safe>,
     board: StatusBoard,
     status_every: u64,
     ids: [PhaseId; 3],
@@ -161,6 +244,17 @@ impl PlantLoop {
             first_rejected_tick: None,
             start_ns: 0,
             controller_done: false,
+            trips: 0,
+            trip_log: [None; TRIPS_KEPT],
+            controller_ids: [0; 8],
+            n_controllers: 0,
+            watchdog_ticks: 0,
+            safe_command: SafeCommand::Zero,
+            descriptor: None,
+            misses: 0,
+            last_valid: None,
+            last_applied_seq: None,
+            safe: None,
             board,
             status_every: ((1.0 / period_s).round() as u64).max(1),
             ids,
@@ -181,8 +275,150 @@ impl PlantLoop {
             .collect()
     }
 
+    /// Arms the watchdog for the real-time loop: K = `watchdog_ticks` (0 = off), the safe
+    /// command, and the descriptor to re-send while safe. Not armed, the plant only holds.
+    pub fn set_watchdog(
+        &mut self,
+        watchdog_ticks: u32,
+        safe_command: SafeCommand,
+        descriptor: PlantDescriptor,
+    ) {
+        self.watchdog_ticks = u64::from(watchdog_ticks);
+        self.safe_command = safe_command;
+        self.descriptor = Some(descriptor);
+    }
+
+    /// Notes a controller that answered the descriptor (the handshake's, or a later one).
+    /// Returns false when it was known already.
+    pub fn note_controller(&mut self, id: u64) -> bool {
+        if self.controller_ids[..self.n_controllers].contains(&id) {
+            return false;
+        }
+        if self.n_controllers < self.controller_ids.len() {
+            self.controller_ids[self.n_controllers] = id;
+            self.n_controllers += 1;
+        }
+        true
+    }
+
+    /// Whether the plant is in its safe state.
+    pub fn in_safe_state(&self) -> bool {
+        self.safe.is_some()
+    }
+
     fn t(&self, k: u64) -> f64 {
         k as f64 * self.period_s
+    }
+
+    /// The safe command of tick k into `v` (the safe state began at `s.since`): 0, or the ramp
+    /// v0·max(0, 1 − (k − since + 1)/R) with R = the ramp's length in ticks.
+    fn set_safe_v(&mut self, k: u64) {
+        let Some(s) = self.safe else { return };
+        let n = self.n;
+        match self.safe_command {
+            SafeCommand::Zero => self.v[..n].fill(0.0),
+            SafeCommand::Ramp { ramp } => {
+                let r = (ramp.as_secs_f64() / self.period_s).round().max(1.0);
+                let f = (1.0 - (k - s.since + 1) as f64 / r).max(0.0);
+                for (v, v0) in self.v[..n].iter_mut().zip(&s.v0[..n]) {
+                    *v = v0 * f;
+                }
+            }
+        }
+    }
+
+    /// The watchdog after tick k's wait: `held` = no valid command came. Leaves the safe state
+    /// on a valid command; counts misses; enters the safe state at the K-th; sets the safe
+    /// command while safe. Returns true at the tick it trips.
+    #[inline]
+    fn watchdog(&mut self, k: u64, held: bool) -> bool {
+        if !held {
+            if self.safe.take().is_some() {
+                let slot = ((self.trips - 1) as usize).min(TRIPS_KEPT - 1);
+                if let Some(t) = self.trip_log[slot].as_mut() {
+                    t.recovered = Some(k);
+                }
+            }
+            self.misses = 0;
+            self.last_valid = Some(k);
+            return false;
+        }
+        if self.watchdog_ticks == 0 || self.controller_done {
+            return false;
+        }
+        self.misses += 1;
+        let mut tripped = false;
+        if self.safe.is_none() && self.misses >= self.watchdog_ticks {
+            self.safe = Some(Safe {
+                since: k,
+                v0: self.v,
+            });
+            let slot = (self.trips as usize).min(TRIPS_KEPT - 1);
+            self.trip_log[slot] = Some(Trip {
+                tick: k,
+                last_valid: self.last_valid,
+                ticks_to_safe: self.last_valid.map_or(k + 1, |j| k - j),
+                peer: PeerState::Unknown,
+                recovered: None,
+            });
+            self.trips += 1;
+            tripped = true;
+        }
+        if self.safe.is_some() {
+            self.set_safe_v(k);
+        }
+        tripped
+    }
+
+    /// After the tick at which the watchdog tripped: ask whether the controller is dead or only
+    /// slow (the transport's dead-node detection; a dead one's resources are removed) and say
+    /// so. Off the hot path: once per trip.
+    fn on_trip<T: PlantTransport>(&mut self, t: &mut T, k: u64) {
+        let peer = t.peer_state().unwrap_or(PeerState::Unknown);
+        let slot = ((self.trips - 1) as usize).min(TRIPS_KEPT - 1);
+        if let Some(tr) = self.trip_log[slot].as_mut() {
+            tr.peer = peer;
+        }
+        eprintln!(
+            "plant-daemon: controller_lost at tick {k} (t = {:.3} s): no valid command for {} ticks; safe command {} applied; the controller is {peer}",
+            self.t(k),
+            self.watchdog_ticks,
+            self.safe_label()
+        );
+    }
+
+    fn safe_label(&self) -> String {
+        match self.safe_command {
+            SafeCommand::Zero => "zero".to_string(),
+            SafeCommand::Ramp { ramp } => format!(
+                "ramp to zero over {}",
+                fuzzloop_rt::duration::format_duration(ramp)
+            ),
+        }
+    }
+
+    /// While safe, every `DESCRIPTOR_RESEND_PERIOD_MS`: re-send the descriptor (and refresh, so
+    /// that a controller started by hand receives it), and note the hellos of new controllers.
+    fn while_safe<T: PlantTransport>(&mut self, t: &mut T, k: u64) -> Result<(), TransportError> {
+        let Some(s) = self.safe else { return Ok(()) };
+        let every = ((DESCRIPTOR_RESEND_PERIOD_MS as f64 * 1e-3 / self.period_s).round() as u64)
+            .max(1);
+        if !(k - s.since).is_multiple_of(every) {
+            return Ok(());
+        }
+        if let Some(d) = self.descriptor {
+            t.publish_descriptor(&d)?;
+            t.refresh()?;
+        }
+        while let Some(h) = t.receive_hello()? {
+            if h.accepts(self.run_id) && self.note_controller(h.controller_id) {
+                eprintln!(
+                    "plant-daemon: controller {:#018x} answered the descriptor at tick {k}",
+                    h.controller_id
+                );
+            }
+        }
+        Ok(())
     }
 
     /// y_k and x_k (before advancing) into the scratch buffers.
@@ -208,16 +444,25 @@ impl PlantLoop {
 
     #[inline]
     fn classify(&mut self, cmd: &Command, k: u64) -> bool {
-        if cmd.check().is_err() {
-            self.rejected[INVALID] += 1;
+        if let Err(e) = cmd.check() {
+            self.rejected[reason_of(&e)] += 1;
             return false;
         }
         if cmd.n_inputs as usize != self.n {
             self.rejected[WRONG_COUNT] += 1;
             return false;
         }
+        // A second command for the tick whose command was applied: seen at a later tick, the
+        // echo rule alone would take it for a late answer.
+        if cmd.run_id == self.run_id && Some(cmd.seq) == self.last_applied_seq {
+            self.rejected[DUPLICATE] += 1;
+            return false;
+        }
         match classify_command(cmd, self.run_id, Some(k), false) {
-            CommandMatch::Current => true,
+            CommandMatch::Current => {
+                self.last_applied_seq = Some(k);
+                true
+            }
             CommandMatch::Late { .. } => {
                 self.stale_commands += 1;
                 false
@@ -266,7 +511,12 @@ impl PlantLoop {
             t_plant_s: t_k,
             n_states: ns as u32,
             n_inputs: n as u32,
-            flags: if held { TELEMETRY_FLAG_HELD } else { 0 },
+            flags: if held { TELEMETRY_FLAG_HELD } else { 0 }
+                | if self.safe.is_some() {
+                    TELEMETRY_FLAG_SAFE
+                } else {
+                    0
+                },
             ..Default::default()
         };
         tel.x[..ns].copy_from_slice(&self.x[..ns]);
@@ -318,23 +568,103 @@ impl PlantLoop {
         Ok(())
     }
 
-    /// The `faults` of plant.json: one aggregated `bad_sample` entry when commands were rejected.
+    /// The rejected counts as text: `non_finite 3, foreign_run 1` (the reasons with a count).
+    pub fn rejected_text(&self) -> String {
+        REJECT_REASONS
+            .iter()
+            .zip(self.rejected)
+            .filter(|(_, n)| *n > 0)
+            .map(|(r, n)| format!("{r} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// The trips kept, in order.
+    pub fn trips_kept(&self) -> impl Iterator<Item = &Trip> {
+        self.trip_log.iter().flatten()
+    }
+
+    fn trip_text(&self, tr: &Trip) -> String {
+        let since = match tr.last_valid {
+            Some(j) => format!("since tick {j}"),
+            None => "since the start".to_string(),
+        };
+        let end = match tr.recovered {
+            Some(r) => format!("recovered at tick {r} (t = {:.3} s)", self.t(r)),
+            None => "not recovered by the end of the run".to_string(),
+        };
+        format!(
+            "tick {} (t = {:.3} s): no valid command {since}; safe command {} after {} ticks; the controller is {}; {end}",
+            tr.tick,
+            self.t(tr.tick),
+            self.safe_label(),
+            tr.ticks_to_safe,
+            tr.peer
+        )
+    }
+
+    /// plant.json's `watchdog`: every trip kept, with the controller's state.
+    pub fn watchdog_report(&self) -> Vec<serde_json::Value> {
+        self.trips_kept()
+            .map(|tr| {
+                serde_json::json!({
+                    "tick": tr.tick,
+                    "t_s": self.t(tr.tick),
+                    "last_valid_tick": tr.last_valid,
+                    "ticks_to_safe": tr.ticks_to_safe,
+                    "peer": tr.peer.label(),
+                    "peer_detail": tr.peer.to_string(),
+                    "recovered_tick": tr.recovered,
+                })
+            })
+            .collect()
+    }
+
+    /// The `faults` of plant.json, one entry per kind: `bad_sample` (rejected commands, counts
+    /// per reason in the detail) and `controller_lost` (watchdog trips).
     pub fn faults(&self) -> Vec<serde_json::Value> {
+        let mut out = Vec::new();
         let count: u64 = self.rejected.iter().sum();
-        match self.first_rejected_tick {
-            Some(k) if count > 0 => vec![serde_json::json!({
+        if let Some(k) = self.first_rejected_tick
+            && count > 0
+        {
+            out.push(serde_json::json!({
                 "kind": "bad_sample",
                 "count": count,
                 "first_tick": k,
                 "first_t_s": self.t(k),
                 "ticks_to_safe": null,
-                "detail": format!("commands rejected and never applied: {:?}", self.rejected_map()),
-            })],
-            _ => Vec::new(),
+                "detail": format!("commands rejected and never applied: {}", self.rejected_text()),
+            }));
         }
+        if let Some(first) = self.trip_log[0] {
+            let mut detail: Vec<String> = self.trips_kept().map(|t| self.trip_text(t)).collect();
+            if self.trips as usize > TRIPS_KEPT {
+                detail.push(format!(
+                    "{} trips in all, the first {} and the last shown",
+                    self.trips,
+                    TRIPS_KEPT - 1
+                ));
+            }
+            out.push(serde_json::json!({
+                "kind": "controller_lost",
+                "count": self.trips,
+                "first_tick": first.tick,
+                "first_t_s": self.t(first.tick),
+                "ticks_to_safe": self.trips_kept().map(|t| t.ticks_to_safe).max(),
+                "detail": detail.join("; "),
+            }));
+        }
+        out
     }
 
     fn output(&self, k: u64, deadline_ns: u64, flags: u32) -> PlantOutput {
+        let flags = flags
+            | if self.safe.is_some() {
+                OUTPUT_FLAG_SAFE_STATE
+            } else {
+                0
+            };
         let mut y = PlantOutput {
             run_id: self.run_id,
             seq: k,
@@ -376,6 +706,7 @@ impl PlantLoop {
             for j in first..tick.index.min(self.ticks) {
                 self.overruns += 1;
                 self.read_plant();
+                self.set_safe_v(j);
                 if let Some(a) = self.finish_tick(t, j, true)? {
                     return Ok(LoopEnd::Aborted(a));
                 }
@@ -425,9 +756,14 @@ impl PlantLoop {
             if held {
                 self.late_commands += 1;
             }
+            let tripped = self.watchdog(k, held);
             if let Some(a) = self.finish_tick(t, k, held)? {
                 return Ok(LoopEnd::Aborted(a));
             }
+            if tripped {
+                self.on_trip(t, k);
+            }
+            self.while_safe(t, k)?;
             self.once_a_second(t, k)?;
             // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
             t.idle()?;

@@ -172,7 +172,11 @@ impl World {
     /// under its root.
     pub fn leftovers(&self) -> Vec<String> {
         let mut left = Vec::new();
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             let n = e.file_name().to_string_lossy().into_owned();
             if n.starts_with(&self.prefix) && !n.ends_with(".global_mgmt") {
                 left.push(n);
@@ -195,7 +199,11 @@ impl World {
 impl Drop for World {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.root);
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             if e.file_name().to_string_lossy().starts_with(&self.prefix) {
                 let _ = std::fs::remove_file(e.path());
             }
@@ -250,8 +258,8 @@ pub fn finish(mut child: Child, what: &str, limit: Duration) -> Done {
 
 /// Reads a JSON file.
 pub fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
 }
 

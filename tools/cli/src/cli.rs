@@ -244,6 +244,26 @@ mod tests {
     }
 
     #[test]
+    fn parses_the_external_plant() {
+        let cli = Cli::try_parse_from([
+            "fuzzloop",
+            "run",
+            "--plant",
+            "external",
+            "--plant-timeout",
+            "2m",
+        ])
+        .unwrap();
+        let Command::Run(r) = cli.command else {
+            panic!("not run")
+        };
+        assert_eq!(r.plant, PlantArg::External);
+        assert_eq!(r.plant_timeout, Some(Duration::from_secs(120)));
+        assert!(Cli::try_parse_from(["fuzzloop", "run", "--plant", "hardware"]).is_err());
+        assert!(Cli::try_parse_from(["fuzzloop", "run", "--plant-timeout", "60"]).is_err());
+    }
+
+    #[test]
     fn refuses_bare_numbers_bad_examples_and_both_choices() {
         let e = Cli::try_parse_from(["fuzzloop", "sim", "--period", "1"]).unwrap_err();
         assert!(e.to_string().contains("ns, us, ms, s, m"), "{e}");
@@ -294,7 +314,12 @@ mod tests {
         assert_eq!(b.sweep_period.map(|p| p.len()), Some(2));
         // The peer subcommand exists but is hidden from the help.
         assert!(Cli::try_parse_from(["fuzzloop", "bench-peer", "--role", "timer"]).is_ok());
-        let help = <Cli as clap::CommandFactory>::command().render_help().to_string();
-        assert!(help.contains("bench") && !help.contains("bench-peer"), "{help}");
+        let help = <Cli as clap::CommandFactory>::command()
+            .render_help()
+            .to_string();
+        assert!(
+            help.contains("bench") && !help.contains("bench-peer"),
+            "{help}"
+        );
     }
 }

@@ -316,8 +316,15 @@ pub fn merge_and_write(
     };
     let reference: Controller = build_controller(&plan.file)?;
     let mut yr = |t: f64, out: &mut [f64]| reference.reference(t, out);
-    let merged = merge::merge(&info, &plant_out, &controller_out, &sup, &mut yr, &plan.orders)
-        .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let merged = merge::merge(
+        &info,
+        &plant_out,
+        &controller_out,
+        &sup,
+        &mut yr,
+        &plan.orders,
+    )
+    .map_err(|e| ToolError::Daemon(e.to_string()))?;
     let mut report = merged.report;
     if !telemetry {
         // No telemetry: the controller's own view. A tick whose sample it never answered (its

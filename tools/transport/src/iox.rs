@@ -67,7 +67,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::{ControllerTransport, PlantTransport, TransportError};
+use crate::{ControllerTransport, PeerState, PlantTransport, TransportError};
 
 /// The environment variable the daemons read for [`Iceoryx2Options::prefix`].
 pub const ENV_PREFIX: &str = "FUZZLOOP_IOX_PREFIX";
@@ -222,22 +222,91 @@ fn event_service(
     .map_err(|e| setup(format!("service {}", name.as_str()), format!("{e:?}")))
 }
 
+/// The state of the node that holds the publisher of `svc` — the peer, for the side that
+/// subscribes — from iceoryx2's dead-node detection (its monitor token). A dead publisher node's
+/// stale resources are removed (`try_cleanup_dead_nodes`). Reads the service's node files and
+/// allocates: call it when a watchdog trips, never per tick.
+fn publisher_state<T: Debug + ZeroCopySend + 'static>(
+    svc: &PubSub<T>,
+) -> Result<PeerState, TransportError> {
+    use iceoryx2::node::{NodeDetails, NodeState, NodeView};
+    let mut ids = Vec::new();
+    svc.dynamic_config().list_publishers(|p| {
+        ids.push(p.node_id);
+        CallbackProgression::Continue
+    });
+    if ids.is_empty() {
+        return Ok(PeerState::Gone);
+    }
+    let pid = |d: &Option<NodeDetails>| d.as_ref().map(|d| d.process_id().value() as u32);
+    let (mut dead, mut alive, mut unknown) = (None, None, false);
+    svc.nodes(|state| {
+        if ids.contains(state.node_id()) {
+            match &state {
+                NodeState::Dead(v) => dead = Some(pid(v.details())),
+                NodeState::Alive(v) => alive = Some(pid(v.details())),
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => unknown = true,
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::Receive {
+        what: "the node list",
+        reason: format!("{e:?}"),
+    })?;
+    if let Some(pid) = dead {
+        let c = svc.try_cleanup_dead_nodes();
+        return Ok(PeerState::Dead {
+            pid,
+            cleaned: c.cleanups > 0,
+        });
+    }
+    Ok(match (alive, unknown) {
+        (Some(pid), _) => PeerState::Alive { pid },
+        (None, true) => PeerState::Unknown,
+        (None, false) => PeerState::Gone,
+    })
+}
+
+/// Creates the one publisher of `svc`. A second plant or controller on a loop is refused here
+/// with [`TransportError::Busy`], naming the loop and the process that holds it; a holder that
+/// is dead is cleaned up and the creation tried once more.
 fn publisher<T: Debug + ZeroCopySend + 'static>(
     svc: &PubSub<T>,
     name: &ServiceName,
     who: &str,
 ) -> Result<Publisher<Svc, T, ()>, TransportError> {
     use iceoryx2::port::publisher::PublisherCreateError;
-    svc.publisher_builder().create().map_err(|e| match e {
-        PublisherCreateError::ExceedsMaxSupportedPublishers => TransportError::Busy {
-            what: format!("another {who} already runs on this loop"),
-            reason: format!(
-                "{} has its one publisher; stop it, or give this loop another name (--loop-name)",
-                name.as_str()
-            ),
-        },
-        e => setup(format!("publisher on {}", name.as_str()), e.to_string()),
-    })
+    let mut cleaned = false;
+    loop {
+        match svc.publisher_builder().create() {
+            Ok(p) => return Ok(p),
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                let holder = publisher_state(svc).unwrap_or(PeerState::Unknown);
+                if matches!(holder, PeerState::Dead { .. }) && !cleaned {
+                    cleaned = true;
+                    continue;
+                }
+                // `fuzzloop/<loop>/<what>`
+                let loop_name = name.as_str().split('/').nth(1).unwrap_or("?");
+                let pid = match holder {
+                    PeerState::Alive { pid: Some(p) } | PeerState::Dead { pid: Some(p), .. } => {
+                        format!(" (pid {p})")
+                    }
+                    _ => String::new(),
+                };
+                return Err(TransportError::Busy {
+                    what: format!("another {who} already runs on loop `{loop_name}`{pid}"),
+                    reason: format!(
+                        "{} has its one publisher; stop that {who}, or give this loop another \
+                         name (--loop-name)",
+                        name.as_str()
+                    ),
+                });
+            }
+            Err(e) => return Err(setup(format!("publisher on {}", name.as_str()), e.to_string())),
+        }
+    }
 }
 
 fn subscriber<T: Debug + ZeroCopySend + 'static>(
@@ -512,6 +581,10 @@ impl PlantTransport for Iceoryx2Plant {
         Ok(self.command_svc.dynamic_config().number_of_publishers() > 0)
     }
 
+    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
+        publisher_state(&self.command_svc)
+    }
+
     #[inline]
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
         send_preloaned(&self.output_pub, &mut self.output_slot, *y, "PlantOutput")?;
@@ -638,6 +711,10 @@ impl ControllerTransport for Iceoryx2Controller {
 
     fn peer_present(&mut self) -> Result<bool, TransportError> {
         Ok(self.output_svc.dynamic_config().number_of_publishers() > 0)
+    }
+
+    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
+        publisher_state(&self.output_svc)
     }
 
     #[inline]

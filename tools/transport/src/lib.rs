@@ -41,6 +41,80 @@ pub mod wait;
 
 pub use wait::{Received, WaitPlan};
 
+/// What a transport can tell about the peer when a watchdog trips (issue 6): dead, alive but
+/// silent, or gone. iceoryx2 answers from its dead-node detection ([`iox`]); a transport that
+/// cannot tell answers from [`PlantTransport::peer_present`] alone.
+///
+/// `Copy` and without heap data, so that a loop can keep a few of them for its report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerState {
+    /// The peer's process is gone without cleaning up (killed, crashed). `cleaned`: its stale
+    /// resources were removed now.
+    Dead {
+        /// The peer's process id, when the transport knows it.
+        pid: Option<u32>,
+        /// Whether its stale resources were removed.
+        cleaned: bool,
+    },
+    /// The peer's process is alive: it is only slow, or stalled.
+    Alive {
+        /// The peer's process id, when the transport knows it.
+        pid: Option<u32>,
+    },
+    /// No peer is attached any more (it left cleanly, or was never there).
+    Gone,
+    /// The transport cannot tell (another user's process, or no liveness information).
+    Unknown,
+}
+
+impl PeerState {
+    /// `dead`, `alive`, `gone` or `unknown`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            PeerState::Dead { .. } => "dead",
+            PeerState::Alive { .. } => "alive",
+            PeerState::Gone => "gone",
+            PeerState::Unknown => "unknown",
+        }
+    }
+
+    /// From [`PlantTransport::peer_present`] / [`ControllerTransport::peer_present`] alone: the
+    /// answer of a transport without dead-node detection.
+    pub fn from_presence(present: bool) -> Self {
+        if present {
+            PeerState::Alive { pid: None }
+        } else {
+            PeerState::Gone
+        }
+    }
+}
+
+impl std::fmt::Display for PeerState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let pid = |f: &mut std::fmt::Formatter<'_>, p: &Option<u32>| match p {
+            Some(p) => write!(f, " (pid {p})"),
+            None => Ok(()),
+        };
+        match self {
+            PeerState::Dead { pid: p, cleaned } => {
+                f.write_str("dead")?;
+                pid(f, p)?;
+                if *cleaned {
+                    f.write_str(", its stale resources removed")?;
+                }
+                Ok(())
+            }
+            PeerState::Alive { pid: p } => {
+                f.write_str("alive")?;
+                pid(f, p)?;
+                f.write_str(", only slow or stalled")
+            }
+            PeerState::Gone => f.write_str("gone (no peer attached)"),
+            PeerState::Unknown => f.write_str("unknown (the transport cannot tell)"),
+        }
+    }
+}
+
 /// Why a transport could not be set up, or could not send or receive.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TransportError {
@@ -118,6 +192,13 @@ pub trait PlantTransport {
     /// (issue 6 builds the watchdogs on it). A transport that cannot tell returns `true`.
     fn peer_present(&mut self) -> Result<bool, TransportError>;
 
+    /// Whether the controller is dead or only slow, asked when the plant's watchdog trips (never
+    /// per tick: iceoryx2 reads its node files). Removes a dead controller's stale resources.
+    /// Default: from [`peer_present`](Self::peer_present).
+    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
+        Ok(PeerState::from_presence(self.peer_present()?))
+    }
+
     /// Publishes y_k. The caller has stamped `t_pub_ns` just before the call.
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError>;
 
@@ -176,6 +257,13 @@ pub trait ControllerTransport {
     /// Whether a plant still holds its end of the output channel: the peer-liveness hook. A
     /// transport that cannot tell returns `true`.
     fn peer_present(&mut self) -> Result<bool, TransportError>;
+
+    /// Whether the plant is dead or only slow, asked when the controller's watchdog trips (never
+    /// per sample). Removes a dead plant's stale resources. Default: from
+    /// [`peer_present`](Self::peer_present).
+    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
+        Ok(PeerState::from_presence(self.peer_present()?))
+    }
 
     /// The next queued [`PlantOutput`], oldest first, or `None`. Never blocks.
     fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError>;

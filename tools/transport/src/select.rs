@@ -160,6 +160,9 @@ impl PlantTransport for AnyPlant {
     fn peer_present(&mut self) -> Result<bool, TransportError> {
         delegate!(self, AnyPlant, t => t.peer_present())
     }
+    fn peer_state(&mut self) -> Result<crate::PeerState, TransportError> {
+        delegate!(self, AnyPlant, t => t.peer_state())
+    }
     #[inline]
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
         delegate!(self, AnyPlant, t => t.publish_output(y))
@@ -189,6 +192,9 @@ impl ControllerTransport for AnyController {
     }
     fn peer_present(&mut self) -> Result<bool, TransportError> {
         delegate!(self, AnyController, t => t.peer_present())
+    }
+    fn peer_state(&mut self) -> Result<crate::PeerState, TransportError> {
+        delegate!(self, AnyController, t => t.peer_state())
     }
     #[inline]
     fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError> {

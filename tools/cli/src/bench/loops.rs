@@ -177,11 +177,12 @@ pub fn run_one(
     stop: &Shutdown,
 ) -> Result<LoopRun, ToolError> {
     let out = dir.join(rel);
-    let loop_name = format!(
-        "bench-{}-{}",
-        std::process::id(),
-        rel.replace(['/', '.'], "-")
-    );
+    // Short (a Unix socket path has 107 bytes): `b<pid>-uds-spin-r1`, `b<pid>-sweep-500us`.
+    let short = rel
+        .trim_start_matches("loop/")
+        .replace("round-", "r")
+        .replace(['/', '.'], "-");
+    let loop_name = format!("b{}-{short}", std::process::id());
     let args = RunArgs {
         choice: ConfigChoice {
             example: None,

@@ -706,6 +706,9 @@ pub fn run(
                     &dir,
                     stop,
                 )?;
+                if let Some(a) = &run.aborted {
+                    progress(out, &format!("      WARNING: this run stopped early: {a}"));
+                }
                 rt = Some(match rt {
                     None => run.rt.clone(),
                     Some(r) => r.merge(&run.rt),
@@ -742,6 +745,9 @@ pub fn run(
                 &dir,
                 stop,
             )?;
+            if let Some(a) = &run.aborted {
+                progress(out, &format!("      WARNING: this run stopped early: {a}"));
+            }
             points.push(run.sweep_point(*period));
             check_stop(stop)?;
         }

@@ -113,7 +113,7 @@ pub fn run_pair(
     dir: &Path,
 ) -> Result<PairPingPong, ToolError> {
     let key = pair.key();
-    let loop_name = format!("bench-pp-{}-{key}", std::process::id());
+    let loop_name = format!("b{}-pp-{key}", std::process::id());
     let log = dir.join("hlog").join(format!("pingpong-{key}.hlog"));
     let _ = std::fs::remove_file(&log);
     let mut pong_args = common_args(plan, pair, &loop_name, plan.cores[1]);

@@ -186,7 +186,8 @@ pub fn plot_percentiles(
             .label_font(("sans-serif", 16))
             .background_style(WHITE.mix(0.9))
             .border_style(BLACK.mix(0.4))
-            .position(SeriesLabelPosition::UpperLeft)
+            // The tails rise to the right: the lower right is where no curve is.
+            .position(SeriesLabelPosition::LowerRight)
             .margin(12)
             .draw()
             .map_err(|e| err(path, e))?;

@@ -1,0 +1,177 @@
+//! `fuzzloop bench --quick` end to end, as CI runs it (issue 4's acceptance): the real `fuzzloop`
+//! starts its `bench-peer` processes and the real daemons over iceoryx2, UDP and Unix datagram
+//! sockets. The test checks that every transport-wait pair produced counts and percentiles in
+//! every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
+//! written, and that no socket or shared-memory file is left behind. It checks no speed figure:
+//! the machines are noisy.
+
+use fuzzloop_rt::latency::read_interval_log_file;
+use fuzzloop_tests::run::{Isolation, is_global_mgmt, run_bins, run_to_end};
+use fuzzloop_transport::socket::ENV_SOCKET_DIR;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// One bench at a time: its processes pin cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// A short socket directory of the test's own (a Unix socket path has at most 107 bytes; the
+/// scratch directory's path is too long for it).
+fn socket_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fzb{}{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const PAIRS: [&str; 9] = [
+    "iceoryx2-spin",
+    "iceoryx2-predict",
+    "iceoryx2-blocking",
+    "udp-spin",
+    "udp-predict",
+    "udp-blocking",
+    "uds-spin",
+    "uds-predict",
+    "uds-blocking",
+];
+const P_KEYS: [&str; 7] = ["p50", "p90", "p99", "p999", "p9999", "max", "count"];
+
+/// A P object with every key, a positive count, and percentiles that rise (p50 > 0).
+fn check_p(v: &Value, what: &str) {
+    for k in P_KEYS {
+        assert!(v[k].as_u64().is_some(), "{what}.{k} missing or not an integer: {v}");
+    }
+    assert!(v["count"].as_u64().unwrap() > 0, "{what}: no samples: {v}");
+    assert!(v["p50"].as_u64().unwrap() > 0, "{what}: p50 is 0: {v}");
+    let q: Vec<u64> = P_KEYS[..6].iter().map(|k| v[k].as_u64().unwrap()).collect();
+    assert!(q.windows(2).all(|w| w[0] <= w[1]), "{what}: not monotonic: {v}");
+}
+
+fn bench(iso: &Isolation, sockets: &Path, args: &[&str]) -> Value {
+    let out = iso.dir.join("bench");
+    let mut cmd = Command::new(&run_bins().fuzzloop);
+    cmd.arg("bench")
+        .args(["--out", out.to_str().unwrap()])
+        .args(args)
+        .env(fuzzloop_tests::run::ENV_PREFIX, &iso.prefix)
+        .env(fuzzloop_tests::run::ENV_ROOT, &iso.root)
+        .env(ENV_SOCKET_DIR, sockets)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let f = run_to_end(cmd, Duration::from_secs(240));
+    assert_eq!(
+        f.code(),
+        Some(0),
+        "fuzzloop bench failed\nstdout:\n{}\nstderr:\n{}",
+        f.stdout,
+        f.stderr
+    );
+    assert_eq!(f.last_line(), format!("wrote {}", out.display()));
+    assert!(f.stdout.contains("this will take about"), "{}", f.stdout);
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let v: Value = serde_json::from_str(&text).expect("bench.json parses");
+    // The table was printed and written.
+    assert!(f.stdout.contains("| pair | phase | p50 |"), "{}", f.stdout);
+    assert!(out.join("bench.md").is_file());
+    let png = std::fs::read(out.join("bench-percentiles.png")).expect("the plot");
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
+    v
+}
+
+#[test]
+fn bench_quick_measures_every_transport_and_wait() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let iso = Isolation::new("bench_smoke");
+    let sockets = socket_dir("q");
+    let v = bench(&iso, &sockets, &["--quick"]);
+    let out = iso.dir.join("bench");
+
+    for k in ["cpus", "cpu_model", "kernel"] {
+        assert!(!v["machine"][k].is_null(), "machine.{k}");
+    }
+    let s = &v["settings"];
+    assert_eq!(s["period_s"].as_f64(), Some(0.001));
+    assert!(s["duration_s_per_loop"].as_f64().unwrap() > 0.0);
+    assert_eq!(s["cores"].as_array().map(|c| c.len()), Some(2));
+    for k in ["cores", "fifo_priority", "mlockall", "refused"] {
+        assert!(s["rt"].get(k).is_some(), "settings.rt.{k}");
+    }
+
+    assert_eq!(v["pingpong"].as_object().unwrap().len(), 9);
+    assert_eq!(v["loop"].as_object().unwrap().len(), 9);
+    for pair in PAIRS {
+        let pp = &v["pingpong"][pair];
+        check_p(&pp["rtt"], &format!("pingpong.{pair}.rtt"));
+        check_p(&pp["one_way"], &format!("pingpong.{pair}.one_way"));
+        let l = &v["loop"][pair];
+        for phase in ["wake", "y_oneway", "compute", "v_oneway", "control_delay"] {
+            check_p(&l[phase], &format!("loop.{pair}.{phase}"));
+        }
+        assert!(l["ticks"].as_u64().unwrap() > 0, "{pair}: {l}");
+        assert!(l["late_commands"].as_u64().is_some(), "{pair}");
+        for who in ["plant", "controller"] {
+            assert!(
+                l["cpu_pct"][who].as_f64().is_some_and(|c| c > 0.0),
+                "loop.{pair}.cpu_pct.{who}: {l}"
+            );
+        }
+        let log = out.join("hlog").join(format!("pingpong-{pair}.hlog"));
+        let tags = read_interval_log_file(&log).unwrap().percentiles_by_tag().unwrap();
+        assert_eq!(tags["rtt"].count, pp["rtt"]["count"].as_u64().unwrap(), "{pair}");
+        let log = out.join("hlog").join(format!("loop-{pair}.hlog"));
+        let tags = read_interval_log_file(&log).unwrap().percentiles_by_tag().unwrap();
+        assert_eq!(
+            tags["control_delay"].count,
+            l["control_delay"]["count"].as_u64().unwrap(),
+            "{pair}"
+        );
+    }
+    check_p(&v["timer_baseline"]["wake"], "timer_baseline.wake");
+    assert!(v.get("sweep").is_none(), "no sweep was asked for");
+    assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
+
+    // Nothing left behind: the socket directories and the loops' shared memory.
+    let left: Vec<_> = std::fs::read_dir(&sockets).unwrap().flatten().map(|e| e.path()).collect();
+    assert!(left.is_empty(), "socket files left: {left:?}");
+    let shm: Vec<String> = iso.shm_entries().into_iter().filter(|n| !is_global_mgmt(n)).collect();
+    assert!(shm.is_empty(), "shared memory left: {shm:?}");
+    let _ = std::fs::remove_dir_all(&sockets);
+    iso.cleanup();
+}
+
+#[test]
+fn bench_sweep_reports_each_period() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let iso = Isolation::new("bench_sweep");
+    let sockets = socket_dir("s");
+    let v = bench(
+        &iso,
+        &sockets,
+        &[
+            "--quick",
+            "--transports",
+            "iceoryx2",
+            "--waits",
+            "predict",
+            "--no-loops",
+            "--sweep-period",
+            "1ms,500us",
+        ],
+    );
+    let sweep = v["sweep"].as_array().expect("sweep");
+    assert_eq!(sweep.len(), 2);
+    for (p, period) in sweep.iter().zip([0.001, 0.0005]) {
+        assert_eq!(p["period_s"].as_f64(), Some(period));
+        assert!(p["ticks"].as_u64().unwrap() > 0, "{p}");
+        assert!(p["late_commands"].as_u64().is_some(), "{p}");
+        check_p(&p["control_delay"], "sweep.control_delay");
+    }
+    assert_eq!(v["pingpong"].as_object().unwrap().len(), 1);
+    assert!(v["loop"].as_object().unwrap().is_empty());
+    let _ = std::fs::remove_dir_all(&sockets);
+    iso.cleanup();
+}

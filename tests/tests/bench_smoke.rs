@@ -42,12 +42,18 @@ const P_KEYS: [&str; 7] = ["p50", "p90", "p99", "p999", "p9999", "max", "count"]
 /// A P object with every key, a positive count, and percentiles that rise (p50 > 0).
 fn check_p(v: &Value, what: &str) {
     for k in P_KEYS {
-        assert!(v[k].as_u64().is_some(), "{what}.{k} missing or not an integer: {v}");
+        assert!(
+            v[k].as_u64().is_some(),
+            "{what}.{k} missing or not an integer: {v}"
+        );
     }
     assert!(v["count"].as_u64().unwrap() > 0, "{what}: no samples: {v}");
     assert!(v["p50"].as_u64().unwrap() > 0, "{what}: p50 is 0: {v}");
     let q: Vec<u64> = P_KEYS[..6].iter().map(|k| v[k].as_u64().unwrap()).collect();
-    assert!(q.windows(2).all(|w| w[0] <= w[1]), "{what}: not monotonic: {v}");
+    assert!(
+        q.windows(2).all(|w| w[0] <= w[1]),
+        "{what}: not monotonic: {v}"
+    );
 }
 
 fn bench(iso: &Isolation, sockets: &Path, args: &[&str]) -> Value {
@@ -120,10 +126,20 @@ fn bench_quick_measures_every_transport_and_wait() {
             );
         }
         let log = out.join("hlog").join(format!("pingpong-{pair}.hlog"));
-        let tags = read_interval_log_file(&log).unwrap().percentiles_by_tag().unwrap();
-        assert_eq!(tags["rtt"].count, pp["rtt"]["count"].as_u64().unwrap(), "{pair}");
+        let tags = read_interval_log_file(&log)
+            .unwrap()
+            .percentiles_by_tag()
+            .unwrap();
+        assert_eq!(
+            tags["rtt"].count,
+            pp["rtt"]["count"].as_u64().unwrap(),
+            "{pair}"
+        );
         let log = out.join("hlog").join(format!("loop-{pair}.hlog"));
-        let tags = read_interval_log_file(&log).unwrap().percentiles_by_tag().unwrap();
+        let tags = read_interval_log_file(&log)
+            .unwrap()
+            .percentiles_by_tag()
+            .unwrap();
         assert_eq!(
             tags["control_delay"].count,
             l["control_delay"]["count"].as_u64().unwrap(),
@@ -135,9 +151,17 @@ fn bench_quick_measures_every_transport_and_wait() {
     assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
 
     // Nothing left behind: the socket directories and the loops' shared memory.
-    let left: Vec<_> = std::fs::read_dir(&sockets).unwrap().flatten().map(|e| e.path()).collect();
+    let left: Vec<_> = std::fs::read_dir(&sockets)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
     assert!(left.is_empty(), "socket files left: {left:?}");
-    let shm: Vec<String> = iso.shm_entries().into_iter().filter(|n| !is_global_mgmt(n)).collect();
+    let shm: Vec<String> = iso
+        .shm_entries()
+        .into_iter()
+        .filter(|n| !is_global_mgmt(n))
+        .collect();
     assert!(shm.is_empty(), "shared memory left: {shm:?}");
     let _ = std::fs::remove_dir_all(&sockets);
     iso.cleanup();

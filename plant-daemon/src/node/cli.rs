@@ -144,8 +144,14 @@ mod tests {
     fn transport_is_chosen_on_the_command_line() {
         use fuzzloop_transport::select::TransportKind;
         assert_eq!(parse(&[]).unwrap().transport, TransportKind::Iceoryx2);
-        assert_eq!(parse(&["--transport", "udp"]).unwrap().transport, TransportKind::Udp);
-        assert_eq!(parse(&["--transport", "uds"]).unwrap().transport, TransportKind::Uds);
+        assert_eq!(
+            parse(&["--transport", "udp"]).unwrap().transport,
+            TransportKind::Udp
+        );
+        assert_eq!(
+            parse(&["--transport", "uds"]).unwrap().transport,
+            TransportKind::Uds
+        );
         let e = parse(&["--transport", "tcp"]).unwrap_err();
         assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
     }

@@ -356,14 +356,34 @@ mod tests {
         assert_eq!(t.len(), 4);
     }
 
+    /// Removes a test's iceoryx2 root and `/dev/shm` files, also when the test fails.
+    struct Cleanup(std::path::PathBuf, String);
+
+    impl Drop for Cleanup {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+            for e in std::fs::read_dir("/dev/shm")
+                .into_iter()
+                .flatten()
+                .flatten()
+            {
+                if e.file_name().to_string_lossy().starts_with(&self.1) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+
     #[test]
     fn the_recorder_receives_what_a_plant_publishes() {
         let tag = format!("{}", std::process::id());
         let root = std::env::temp_dir().join(format!("fzlrec-{tag}"));
+        let prefix = format!("fzlrec_{tag}_");
+        let _cleanup = Cleanup(root.clone(), prefix.clone());
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).unwrap();
         let opts = Iceoryx2Options {
-            prefix: Some(format!("fzlrec_{tag}_")),
+            prefix: Some(prefix),
             root: Some(format!("{}/", root.display())),
             ..Iceoryx2Options::new(&format!("rec-{tag}"))
         };
@@ -394,18 +414,5 @@ mod tests {
         let r = rec.stop();
         assert_eq!((r.run_id, r.samples.len()), (Some(9), 50));
         assert_eq!(r.samples[49].seq, 49);
-        let _ = std::fs::remove_dir_all(&root);
-        for e in std::fs::read_dir("/dev/shm")
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            if e.file_name()
-                .to_string_lossy()
-                .starts_with(opts.prefix.as_deref().unwrap_or("-"))
-            {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
     }
 }

@@ -113,11 +113,17 @@ pub fn write_logs(
     std::fs::create_dir_all(&hdir).map_err(|e| ToolError::io(&hdir, e))?;
     let mut files = Vec::new();
     for (phase, h) in timer {
-        files.push(write_hgrm(&hdir.join(format!("timer-baseline-{phase}.hgrm")), h)?);
+        files.push(write_hgrm(
+            &hdir.join(format!("timer-baseline-{phase}.hgrm")),
+            h,
+        )?);
     }
     for (pair, hists) in pingpong {
         if let Some(h) = hists.get("one_way") {
-            files.push(write_hgrm(&hdir.join(format!("pingpong-{pair}-one_way.hgrm")), h)?);
+            files.push(write_hgrm(
+                &hdir.join(format!("pingpong-{pair}-one_way.hgrm")),
+                h,
+            )?);
         }
     }
     for (pair, runs) in loops {
@@ -181,7 +187,10 @@ mod tests {
             .unwrap();
         let cols: Vec<&str> = last_data.split_whitespace().collect();
         assert_eq!(cols[2], "1000", "{last_data}");
-        assert!((cols[0].parse::<f64>().unwrap() - 1000.0).abs() < 1.0, "{last_data}");
+        assert!(
+            (cols[0].parse::<f64>().unwrap() - 1000.0).abs() < 1.0,
+            "{last_data}"
+        );
         assert!(text.contains("Total count    =         1000"), "{text}");
         let mut a = empty();
         add(&mut a, &h);

@@ -98,10 +98,9 @@ impl PairRuns {
         let p = |k: &str| hist::percentiles(&self.hist(k));
         let sum = |f: &dyn Fn(&LoopRun) -> u64| self.runs.iter().map(f).sum::<u64>();
         let pct = |i: usize| {
-            let (cpu, wall) = self
-                .runs
-                .iter()
-                .fold((0.0, 0.0), |(c, w), r| (c + r.cpu_wall[i].0, w + r.cpu_wall[i].1));
+            let (cpu, wall) = self.runs.iter().fold((0.0, 0.0), |(c, w), r| {
+                (c + r.cpu_wall[i].0, w + r.cpu_wall[i].1)
+            });
             if wall > 0.0 { 100.0 * cpu / wall } else { 0.0 }
         };
         LoopResult {
@@ -145,9 +144,24 @@ pub fn write_config(plan: &BenchPlan, dir: &Path) -> Result<PathBuf, ToolError> 
     let mut doc: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| ToolError::Usage(format!("Example 1: {e}")))?;
-    set(&mut doc, "loop", "plant_core", (plan.cores[0] as i64).into());
-    set(&mut doc, "loop", "controller_core", (plan.cores[1] as i64).into());
-    set(&mut doc, "loop", "spin_window", format_duration(plan.spin_window).into());
+    set(
+        &mut doc,
+        "loop",
+        "plant_core",
+        (plan.cores[0] as i64).into(),
+    );
+    set(
+        &mut doc,
+        "loop",
+        "controller_core",
+        (plan.cores[1] as i64).into(),
+    );
+    set(
+        &mut doc,
+        "loop",
+        "spin_window",
+        format_duration(plan.spin_window).into(),
+    );
     if let Some(p) = plan.fifo() {
         set(&mut doc, "loop", "fifo_priority", i64::from(p).into());
     }
@@ -221,7 +235,10 @@ pub fn run_one(
     let cpu_wall = match &report.daemons {
         Some(d) => [
             (d.plant.cpu_s.total(), d.plant.wall_s.unwrap_or(0.0)),
-            (d.controller.cpu_s.total(), d.controller.wall_s.unwrap_or(0.0)),
+            (
+                d.controller.cpu_s.total(),
+                d.controller.wall_s.unwrap_or(0.0),
+            ),
         ],
         None => [(0.0, 0.0); 2],
     };

@@ -279,9 +279,11 @@ impl BenchPlan {
             ));
         }
         let period = a.period.unwrap_or(Duration::from_millis(1));
-        let duration = a
-            .duration
-            .unwrap_or(if q { Duration::from_millis(500) } else { Duration::from_secs(10) });
+        let duration = a.duration.unwrap_or(if q {
+            Duration::from_millis(500)
+        } else {
+            Duration::from_secs(10)
+        });
         if duration < period * 10 {
             return Err(ToolError::Usage(format!(
                 "--duration: must be at least 10 periods ({}), got {}",
@@ -637,7 +639,11 @@ pub fn run(
              (timer baseline {}, ping-pong {} x {} round trips {}, closed loop {} x {} round(s) \
              of {} {}{})",
             plan.pairs.len(),
-            plan.pairs.iter().map(Pair::key).collect::<Vec<_>>().join(" "),
+            plan.pairs
+                .iter()
+                .map(Pair::key)
+                .collect::<Vec<_>>()
+                .join(" "),
             plan.cores[0],
             plan.cores[1],
             format_duration(plan.period),
@@ -670,7 +676,12 @@ pub fn run(
     for (i, pair) in plan.pairs.iter().enumerate() {
         progress(
             out,
-            &format!("[2/4] ping-pong {} ({}/{}) ...", pair.key(), i + 1, plan.pairs.len()),
+            &format!(
+                "[2/4] ping-pong {} ({}/{}) ...",
+                pair.key(),
+                i + 1,
+                plan.pairs.len()
+            ),
         );
         let r = pingpong::run_pair(&plan, bins, *pair, &dir)?;
         pingpong.insert(pair.key(), r.result);
@@ -790,10 +801,16 @@ pub fn run(
 
     let mut files = Vec::new();
     let json_path = dir.join("bench.json");
-    let json = serde_json::to_string_pretty(&report).map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(&report).map_err(|e| ToolError::Daemon(e.to_string()))?;
     std::fs::write(&json_path, format!("{json}\n")).map_err(|e| ToolError::io(&json_path, e))?;
     files.push(json_path);
-    files.extend(hist::write_logs(&dir, &timer.hists, &pingpong_hists, &loop_runs)?);
+    files.extend(hist::write_logs(
+        &dir,
+        &timer.hists,
+        &pingpong_hists,
+        &loop_runs,
+    )?);
     let md = table::markdown(&report);
     let md_path = dir.join("bench.md");
     std::fs::write(&md_path, &md).map_err(|e| ToolError::io(&md_path, e))?;
@@ -824,11 +841,7 @@ pub fn run(
     files.push(png);
     progress(out, "");
     progress(out, &md);
-    Ok(BenchOutcome {
-        dir,
-        report,
-        files,
-    })
+    Ok(BenchOutcome { dir, report, files })
 }
 
 fn check_stop(stop: &fuzzloop_rt::shutdown::Shutdown) -> Result<(), ToolError> {
@@ -863,8 +876,10 @@ mod tests {
             #[command(flatten)]
             b: BenchArgs,
         }
-        let t = <T as clap::Parser>::try_parse_from(std::iter::once("bench").chain(args.iter().copied()))
-            .map_err(|e| ToolError::Usage(e.to_string()))?;
+        let t = <T as clap::Parser>::try_parse_from(
+            std::iter::once("bench").chain(args.iter().copied()),
+        )
+        .map_err(|e| ToolError::Usage(e.to_string()))?;
         BenchPlan::new(&t.b)
     }
 
@@ -901,7 +916,10 @@ mod tests {
         assert_eq!(keys, ["udp-blocking", "iceoryx2-blocking"]);
         assert_eq!(p.cores, [1, 0]);
         assert_eq!(p.period, Duration::from_micros(500));
-        assert_eq!(p.sweep, [Duration::from_millis(2), Duration::from_micros(100)]);
+        assert_eq!(
+            p.sweep,
+            [Duration::from_millis(2), Duration::from_micros(100)]
+        );
         assert_eq!(p.fifo(), Some(RT_PRIORITY));
         assert!(plan(&["--transports", "tcp"]).is_err());
         assert!(plan(&["--cores", "0,0"]).is_err());

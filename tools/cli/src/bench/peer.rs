@@ -122,7 +122,8 @@ pub fn write_results(
     set.write_interval_log_file(path, &opts)
         .map_err(|e| ToolError::Daemon(format!("{}: {e}", path.display())))?;
     let json_path = path.with_extension("json");
-    let json = serde_json::to_string_pretty(summary).map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(summary).map_err(|e| ToolError::Daemon(e.to_string()))?;
     std::fs::write(&json_path, json).map_err(|e| ToolError::io(&json_path, e))
 }
 
@@ -245,7 +246,12 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
         t.publish_output(&last).map_err(transport_err)?;
         let now = clock.now_ns();
         let r = t
-            .wait_command(&clock, &WaitPlan::new(WaitStrategy::Blocking, Duration::ZERO), now, now + 50_000_000)
+            .wait_command(
+                &clock,
+                &WaitPlan::new(WaitStrategy::Blocking, Duration::ZERO),
+                now,
+                now + 50_000_000,
+            )
             .map_err(transport_err)?;
         if r.value.is_some_and(|c| c.seq == total) {
             break;
@@ -266,7 +272,8 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
     let _rt = set_up(args.core, args.rt)?;
     let wait = WaitStrategy::from(args.wait);
     let blocking = wait == WaitStrategy::Blocking;
-    let mut t = open_controller(args.transport, &args.loop_name, blocking).map_err(transport_err)?;
+    let mut t =
+        open_controller(args.transport, &args.loop_name, blocking).map_err(transport_err)?;
     let stop = Shutdown::install().map_err(|e| ToolError::Daemon(e.to_string()))?;
     let clock = MonotonicClock;
     let interval_ns = duration_ns(args.interval).max(1);
@@ -301,7 +308,11 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
     let plan = WaitPlan::new(wait, args.spin_window);
     // Until the first sample the grid is unknown: spin (or block) for it.
     let first = WaitPlan::new(
-        if blocking { WaitStrategy::Blocking } else { WaitStrategy::Spin },
+        if blocking {
+            WaitStrategy::Blocking
+        } else {
+            WaitStrategy::Spin
+        },
         Duration::ZERO,
     );
     let mut expected: Option<u64> = None;

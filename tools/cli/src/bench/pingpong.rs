@@ -118,7 +118,13 @@ pub fn run_pair(
     let _ = std::fs::remove_file(&log);
     let mut pong_args = common_args(plan, pair, &loop_name, plan.cores[1]);
     pong_args.extend(["--n".to_string(), plan.pingpong_n.to_string()]);
-    let mut pong = spawn_peer(bins, PeerRole::Pong, &pong_args, dir, &format!("pong-{key}"))?;
+    let mut pong = spawn_peer(
+        bins,
+        PeerRole::Pong,
+        &pong_args,
+        dir,
+        &format!("pong-{key}"),
+    )?;
     let mut ping_args = common_args(plan, pair, &loop_name, plan.cores[0]);
     ping_args.extend([
         "--n".to_string(),
@@ -126,7 +132,13 @@ pub fn run_pair(
         "--out".into(),
         log.display().to_string(),
     ]);
-    let mut ping = match spawn_peer(bins, PeerRole::Ping, &ping_args, dir, &format!("ping-{key}")) {
+    let mut ping = match spawn_peer(
+        bins,
+        PeerRole::Ping,
+        &ping_args,
+        dir,
+        &format!("ping-{key}"),
+    ) {
         Ok(c) => c,
         Err(e) => {
             let _ = pong.kill();

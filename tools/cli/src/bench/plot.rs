@@ -69,7 +69,12 @@ pub fn plot_percentiles(
         .iter()
         .map(|c| {
             let pts = distribution(&c.hist);
-            (c, pts.into_iter().map(|(x, y)| (x, y.max(FLOOR_US))).collect::<Vec<_>>())
+            (
+                c,
+                pts.into_iter()
+                    .map(|(x, y)| (x, y.max(FLOOR_US)))
+                    .collect::<Vec<_>>(),
+            )
         })
         .filter(|(_, pts)| !pts.is_empty())
         .collect();
@@ -138,7 +143,10 @@ pub fn plot_percentiles(
         if let (Some(h), false) = (baseline, base_pts.is_empty()) {
             let grey = RGBColor(120, 120, 120);
             chart
-                .draw_series(LineSeries::new(base_pts.iter().copied(), grey.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    base_pts.iter().copied(),
+                    grey.stroke_width(2),
+                ))
                 .map_err(|e| err(path, e))?
                 .label(legend_text("timer baseline, wake (no IPC)", h))
                 .legend(move |(x, y)| {

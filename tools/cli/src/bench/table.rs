@@ -109,7 +109,10 @@ pub fn markdown(r: &BenchReport) -> String {
         st.duration_s_per_loop,
         st.pingpong_n,
         st.baseline_duration_s,
-        st.rt.fifo_priority.map(|p| p.to_string()).unwrap_or_else(|| "no".into()),
+        st.rt
+            .fifo_priority
+            .map(|p| p.to_string())
+            .unwrap_or_else(|| "no".into()),
         if st.rt.mlockall { "yes" } else { "no" },
         if st.rt.refused.is_empty() {
             String::new()
@@ -126,15 +129,30 @@ pub fn markdown(r: &BenchReport) -> String {
 
     let pairs: Vec<Pair> = st.pairs.iter().filter_map(|k| parse_pair(k)).collect();
 
-    let _ = writeln!(s, "### (a) Transport floor: ping-pong of one sample, two pinned processes\n");
+    let _ = writeln!(
+        s,
+        "### (a) Transport floor: ping-pong of one sample, two pinned processes\n"
+    );
     let _ = writeln!(s, "{HEADER}\n{RULE}");
     for pair in &pairs {
-        let Some(pp) = r.pingpong.get(&pair.key()) else { continue };
+        let Some(pp) = r.pingpong.get(&pair.key()) else {
+            continue;
+        };
         let same = r.pingpong.get(&pair.iceoryx2_same_wait().key());
         let def = r.pingpong.get(&Pair::DEFAULT.key());
         for (phase, p, sp, dp) in [
-            ("one_way = rtt/2", &pp.one_way, same.map(|x| &x.one_way), def.map(|x| &x.one_way)),
-            ("y_oneway", &pp.y_oneway, same.map(|x| &x.y_oneway), def.map(|x| &x.y_oneway)),
+            (
+                "one_way = rtt/2",
+                &pp.one_way,
+                same.map(|x| &x.one_way),
+                def.map(|x| &x.one_way),
+            ),
+            (
+                "y_oneway",
+                &pp.y_oneway,
+                same.map(|x| &x.y_oneway),
+                def.map(|x| &x.y_oneway),
+            ),
             ("rtt", &pp.rtt, same.map(|x| &x.rtt), def.map(|x| &x.rtt)),
         ] {
             let _ = writeln!(
@@ -162,7 +180,9 @@ pub fn markdown(r: &BenchReport) -> String {
             .get(&Pair::DEFAULT.key())
             .map(|l| l.cpu_pct.plant + l.cpu_pct.controller);
         for pair in &pairs {
-            let Some(l) = r.loops.get(&pair.key()) else { continue };
+            let Some(l) = r.loops.get(&pair.key()) else {
+                continue;
+            };
             let total = l.cpu_pct.plant + l.cpu_pct.controller;
             let _ = writeln!(
                 s,
@@ -182,7 +202,9 @@ pub fn markdown(r: &BenchReport) -> String {
         }
         let _ = writeln!(s, "\n{HEADER}\n{RULE}");
         for pair in &pairs {
-            let Some(l) = r.loops.get(&pair.key()) else { continue };
+            let Some(l) = r.loops.get(&pair.key()) else {
+                continue;
+            };
             let same = r.loops.get(&pair.iceoryx2_same_wait().key());
             let def = r.loops.get(&Pair::DEFAULT.key());
             let phases: [(&str, Phase); 5] = [
@@ -264,14 +286,21 @@ pub fn markdown(r: &BenchReport) -> String {
     }
 
     let _ = writeln!(s, "\n### Issue 4's targets, as measured in this run\n");
-    let _ = writeln!(s, "| target | measured | wanted | met |\n|---|---:|---|---|");
+    let _ = writeln!(
+        s,
+        "| target | measured | wanted | met |\n|---|---:|---|---|"
+    );
     for t in &r.targets {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} |",
             t.name,
             t.value
-                .map(|v| if v >= 100.0 { format!("{v:.0}") } else { format!("{v:.2}") })
+                .map(|v| if v >= 100.0 {
+                    format!("{v:.0}")
+                } else {
+                    format!("{v:.2}")
+                })
                 .unwrap_or_else(|| "not measured".into()),
             t.target,
             match t.met {
@@ -308,19 +337,28 @@ pub fn targets(r: &BenchReport) -> Vec<Target> {
             let o = format!("{other}-{wait}");
             t.push(target(
                 format!("ping-pong one_way p50, {o} / {iox}"),
-                div(pp(&o).map(|x| x.one_way.p50), pp(&iox).map(|x| x.one_way.p50)),
+                div(
+                    pp(&o).map(|x| x.one_way.p50),
+                    pp(&iox).map(|x| x.one_way.p50),
+                ),
                 wanted,
                 |v| v >= want,
             ));
             t.push(target(
                 format!("loop y_oneway p50, {o} / {iox}"),
-                div(lp(&o).map(|x| x.y_oneway.p50), lp(&iox).map(|x| x.y_oneway.p50)),
+                div(
+                    lp(&o).map(|x| x.y_oneway.p50),
+                    lp(&iox).map(|x| x.y_oneway.p50),
+                ),
                 wanted,
                 |v| v >= want,
             ));
             t.push(target(
                 format!("loop v_oneway p50, {o} / {iox}"),
-                div(lp(&o).map(|x| x.v_oneway.p50), lp(&iox).map(|x| x.v_oneway.p50)),
+                div(
+                    lp(&o).map(|x| x.v_oneway.p50),
+                    lp(&iox).map(|x| x.v_oneway.p50),
+                ),
                 wanted,
                 |v| v >= want,
             ));
@@ -350,7 +388,10 @@ pub fn targets(r: &BenchReport) -> Vec<Target> {
         let k = format!("iceoryx2-{wait}");
         t.push(target(
             format!("near the floor: loop y_oneway p50 / ping-pong one_way p50, {k}"),
-            div(lp(&k).map(|x| x.y_oneway.p50), pp(&k).map(|x| x.one_way.p50)),
+            div(
+                lp(&k).map(|x| x.y_oneway.p50),
+                pp(&k).map(|x| x.one_way.p50),
+            ),
             "<= 3",
             |v| v <= 3.0,
         ));
@@ -360,7 +401,11 @@ pub fn targets(r: &BenchReport) -> Vec<Target> {
     t.push(target(
         format!(
             "{def} control_delay p99, µs{}",
-            if at_1khz { " (1 kHz)" } else { " (not at 1 kHz: T differs)" }
+            if at_1khz {
+                " (1 kHz)"
+            } else {
+                " (not at 1 kHz: T differs)"
+            }
         ),
         cd.filter(|p| p.count > 0).map(|p| p.p99 as f64 / 1e3),
         "<= 20",
@@ -429,7 +474,10 @@ mod tests {
         assert_eq!(ratios(&a, None), "–");
         assert_eq!(ratios(&a, Some(&Percentiles::default())), "–");
         assert_eq!(fmt_ratio(Some(42.4)), "42");
-        assert_eq!(parse_pair("udp-blocking").map(|p| p.key()).as_deref(), Some("udp-blocking"));
+        assert_eq!(
+            parse_pair("udp-blocking").map(|p| p.key()).as_deref(),
+            Some("udp-blocking")
+        );
         assert_eq!(parse_pair("tcp-spin"), None);
     }
 }

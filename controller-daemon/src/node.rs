@@ -6,10 +6,12 @@
 //! 1. **Set-up** ([`cli`]): read the config (`--config FILE` or `--example N`, default Example 1),
 //!    apply `--period`, `--duration`, `--loop-name`, `--wait`; build the controller. A bad value
 //!    exits with 2 and a message naming the field.
-//! 2. **Pin and RT**: pin the loop thread to `loop.controller_core`, ask for the opt-in RT
-//!    settings (refusals reported in `controller.json`'s `rt`, never fatal); open the `--transport`
-//!    (iceoryx2 by default, or UDP / Unix datagram sockets; every port, the data ports included, before any hello); install the SIGINT/SIGTERM handler;
-//!    allocate everything the loop touches.
+//! 2. **Transport, pin and RT**: open the `--transport` (iceoryx2 by default, or UDP / Unix
+//!    datagram sockets; every port, the data ports included, before any hello) — a second
+//!    controller on the loop is refused here, before it touches the loop's core; then pin the
+//!    loop thread to `loop.controller_core` and ask for the opt-in RT settings (refusals reported
+//!    in `controller.json`'s `rt`, never fatal); install the SIGINT/SIGTERM handler; allocate
+//!    everything the loop touches.
 //! 3. **Handshake** ([`handshake`]): wait up to `--plant-timeout` for a plant's descriptor (exit
 //!    3, `plant_timeout: ...`, when none comes), check it against the config and answer. A
 //!    mismatch is refused with one message on both sides, exit 3 with `aborted.reason =
@@ -132,6 +134,13 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     let board = StatusBoard::new(&CONTROLLER_PHASES);
     let printer = board.spawn_printer(Duration::from_millis(250))?;
 
+    let listen = s.lockstep || s.loop_cfg.wait == WaitStrategy::Blocking;
+    // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
+    let mut transport =
+        fuzzloop_transport::select::open_controller(args.transport, &s.loop_cfg.name, listen)?;
+
+    // Pin and RT only now: a daemon refused by the transport (another controller on the loop)
+    // never touched the loop's core.
     let core = s.loop_cfg.controller_core;
     let mut refused_pin = None;
     match pin_to_core(core) {
@@ -155,11 +164,6 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     for r in &rt.refused {
         eprintln!("controller-daemon: {r}");
     }
-
-    let listen = s.lockstep || s.loop_cfg.wait == WaitStrategy::Blocking;
-    // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
-    let mut transport =
-        fuzzloop_transport::select::open_controller(args.transport, &s.loop_cfg.name, listen)?;
     let stop = Shutdown::install()?;
 
     let controller_id = fuzzloop_rt::process::random_u64();
@@ -252,6 +256,8 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
             lp.run(&mut transport, &setup, &stop)?
         }
     };
+    // A watchdog trip's question about the plant may still be in flight: wait for it.
+    lp.settle(&mut transport)?;
     let end_ns = monotonic_ns();
     let cpu = fuzzloop_rt::process::cpu_times();
     let transport_name = transport.name();

@@ -5,10 +5,13 @@
 //! 1. **Set-up** ([`cli`]): read the config (`--config FILE` or `--example N`, default Example 1),
 //!    apply `--period`, `--duration`, `--loop-name`; build the plant. A bad value exits with 2 and
 //!    a message naming the field.
-//! 2. **Pin and RT**: pin the loop thread to `loop.plant_core`, ask for the opt-in RT settings
-//!    (`loop.fifo_priority`, `loop.mlockall`); refusals are reported in `plant.json`'s `rt`, never
-//!    fatal. Then open the `--transport` (iceoryx2, the default: the node and every service of
-//!    loop `loop.name`; or UDP / Unix datagram sockets, `fuzzloop_transport::select`), install the SIGINT/SIGTERM handler, and allocate everything the loop touches.
+//! 2. **Transport, pin and RT**: open the `--transport` (iceoryx2, the default: the node and
+//!    every service of loop `loop.name`; or UDP / Unix datagram sockets,
+//!    `fuzzloop_transport::select`) — a second plant on the loop is refused here, before it
+//!    touches the loop's core; then pin the loop thread to `loop.plant_core` and ask for the
+//!    opt-in RT settings (`loop.fifo_priority`, `loop.mlockall`; refusals are reported in
+//!    `plant.json`'s `rt`, never fatal); install the SIGINT/SIGTERM handler, and allocate
+//!    everything the loop touches.
 //! 3. **Handshake** ([`handshake`]): draw a random `run_id`, publish the descriptor (re-published
 //!    every 100 ms until a controller answers). A refusal stops the node with exit 3 and
 //!    `aborted.reason = "protocol_mismatch: ..."`; the loop does not start. After an accepted
@@ -131,6 +134,20 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     let board = StatusBoard::new(&PLANT_PHASES);
     let printer = board.spawn_printer(Duration::from_millis(250))?;
 
+    let wait = if s.lockstep {
+        WaitStrategy::Blocking
+    } else {
+        s.loop_cfg.wait
+    };
+    // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
+    let mut transport = fuzzloop_transport::select::open_plant(
+        args.transport,
+        &s.loop_cfg.name,
+        wait == WaitStrategy::Blocking,
+    )?;
+
+    // Pin and RT only now: a daemon refused by the transport (another plant on the loop)
+    // never touched the loop's core.
     let core = s.loop_cfg.plant_core;
     let mut refused_pin = None;
     match pin_to_core(core) {
@@ -154,18 +171,6 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     for r in &rt.refused {
         eprintln!("plant-daemon: {r}");
     }
-
-    let wait = if s.lockstep {
-        WaitStrategy::Blocking
-    } else {
-        s.loop_cfg.wait
-    };
-    // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
-    let mut transport = fuzzloop_transport::select::open_plant(
-        args.transport,
-        &s.loop_cfg.name,
-        wait == WaitStrategy::Blocking,
-    )?;
     // After the iceoryx2 node, so that ours are the handlers in place.
     let stop = Shutdown::install()?;
 
@@ -235,6 +240,8 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
             (end, wall_start)
         }
     };
+    // A watchdog trip's question about the controller may still be in flight: wait for it.
+    lp.settle(&mut transport)?;
     let wall_s = (monotonic_ns() - wall0) as f64 * 1e-9;
     let cpu = fuzzloop_rt::process::cpu_times();
     let transport_name = transport.name();

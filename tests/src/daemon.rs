@@ -161,7 +161,11 @@ impl World {
     /// under its root.
     pub fn leftovers(&self) -> Vec<String> {
         let mut left = Vec::new();
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             let n = e.file_name().to_string_lossy().into_owned();
             if n.starts_with(&self.prefix) && !n.ends_with(".global_mgmt") {
                 left.push(n);
@@ -184,7 +188,11 @@ impl World {
 impl Drop for World {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.root);
-        for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
             if e.file_name().to_string_lossy().starts_with(&self.prefix) {
                 let _ = std::fs::remove_file(e.path());
             }
@@ -258,8 +266,16 @@ impl Daemon {
             .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
         let out = Arc::new(Mutex::new(Output::default()));
         let readers = vec![
-            reader(child.stdout.take().expect("piped stdout"), out.clone(), true),
-            reader(child.stderr.take().expect("piped stderr"), out.clone(), false),
+            reader(
+                child.stdout.take().expect("piped stdout"),
+                out.clone(),
+                true,
+            ),
+            reader(
+                child.stderr.take().expect("piped stderr"),
+                out.clone(),
+                false,
+            ),
         ];
         Daemon {
             name: name.to_string(),
@@ -299,7 +315,12 @@ impl Daemon {
 
     /// Waits until `pred` holds for its latest status line or its stderr, for at most `limit`.
     /// Panics (with its stderr) when it does not, or when the process ended first.
-    pub fn wait_for(&mut self, what: &str, limit: Duration, pred: impl Fn(Option<&StatusLine>, &[String]) -> bool) {
+    pub fn wait_for(
+        &mut self,
+        what: &str,
+        limit: Duration,
+        pred: impl Fn(Option<&StatusLine>, &[String]) -> bool,
+    ) {
         let t0 = Instant::now();
         loop {
             {

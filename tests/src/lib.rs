@@ -101,10 +101,7 @@ pub fn fuzzloop_bin() -> &'static Path {
     BIN.get_or_init(|| {
         let profile_dir = profile_dir();
         let bin = profile_dir.join(format!("fuzzloop{}", std::env::consts::EXE_SUFFIX));
-        cargo_build(
-            &profile_dir,
-            &["-p", "fuzzloop-tools", "--bin", "fuzzloop"],
-        );
+        cargo_build(&profile_dir, &["-p", "fuzzloop-tools", "--bin", "fuzzloop"]);
         assert!(
             bin.exists(),
             "{} is missing; build it with `cargo build -p fuzzloop-tools`",

@@ -42,51 +42,241 @@ const FLS0: &str = "step = 1              # backstepping step j\ninputs = [[1, 1
 fn cases() -> Vec<Case> {
     vec![
         // [run]
-        case("a bare period", "period = \"1ms\"", "period = \"1\"", "period"),
-        case("a period with an unknown unit", "period = \"1ms\"", "period = \"1h\"", "period"),
+        case(
+            "a bare period",
+            "period = \"1ms\"",
+            "period = \"1\"",
+            "period",
+        ),
+        case(
+            "a period with an unknown unit",
+            "period = \"1ms\"",
+            "period = \"1h\"",
+            "period",
+        ),
         case("a negative duration", RUN, "duration = \"-5s\"", "duration"),
-        case("a duration shorter than the period", RUN, "duration = \"0.5ms\"", "run.duration"),
-        case("a negative bound", RUN, "duration = \"20s\"\nbound = -1.0", "run.bound"),
-        case("a misspelt [run] key", RUN, "duration = \"20s\"\nperod = \"1ms\"", "perod"),
-        case("an unknown top-level key", "name = \"example1\"\n", "name = \"example1\"\ncolour = 3\n", "colour"),
+        case(
+            "a duration shorter than the period",
+            RUN,
+            "duration = \"0.5ms\"",
+            "run.duration",
+        ),
+        case(
+            "a negative bound",
+            RUN,
+            "duration = \"20s\"\nbound = -1.0",
+            "run.bound",
+        ),
+        case(
+            "a misspelt [run] key",
+            RUN,
+            "duration = \"20s\"\nperod = \"1ms\"",
+            "perod",
+        ),
+        case(
+            "an unknown top-level key",
+            "name = \"example1\"\n",
+            "name = \"example1\"\ncolour = 3\n",
+            "colour",
+        ),
         // [loop]
-        case("a loop name with a slash", LOOP, "name = \"a/b\"", "loop.name"),
+        case(
+            "a loop name with a slash",
+            LOOP,
+            "name = \"a/b\"",
+            "loop.name",
+        ),
         case("an empty loop name", LOOP, "name = \"\"", "loop.name"),
-        case("both daemons on one core", LOOP, "name = \"example1\"\nplant_core = 1\ncontroller_core = 1", "loop.controller_core"),
-        case("a command deadline past the period", LOOP, "name = \"example1\"\ncommand_deadline = 1.5", "loop.command_deadline"),
-        case("a SCHED_FIFO priority of 120", LOOP, "name = \"example1\"\nfifo_priority = 120", "loop.fifo_priority"),
-        case("a watchdog of 0 ticks", LOOP, "name = \"example1\"\nwatchdog_ticks = 0", "loop.watchdog_ticks"),
-        case("a negative watchdog", LOOP, "name = \"example1\"\nwatchdog_ticks = -3", "watchdog_ticks"),
-        case("an unknown wait strategy", LOOP, "name = \"example1\"\nwait = \"sleepy\"", "wait"),
-        case("an unknown safe command", LOOP, "name = \"example1\"\nsafe_command = { kind = \"explode\" }", "safe_command"),
-        case("a ramp without a unit", LOOP, "name = \"example1\"\nsafe_command = { kind = \"ramp\", ramp = \"50\" }", "safe_command"),
+        case(
+            "both daemons on one core",
+            LOOP,
+            "name = \"example1\"\nplant_core = 1\ncontroller_core = 1",
+            "loop.controller_core",
+        ),
+        case(
+            "a command deadline past the period",
+            LOOP,
+            "name = \"example1\"\ncommand_deadline = 1.5",
+            "loop.command_deadline",
+        ),
+        case(
+            "a SCHED_FIFO priority of 120",
+            LOOP,
+            "name = \"example1\"\nfifo_priority = 120",
+            "loop.fifo_priority",
+        ),
+        case(
+            "a watchdog of 0 ticks",
+            LOOP,
+            "name = \"example1\"\nwatchdog_ticks = 0",
+            "loop.watchdog_ticks",
+        ),
+        case(
+            "a negative watchdog",
+            LOOP,
+            "name = \"example1\"\nwatchdog_ticks = -3",
+            "watchdog_ticks",
+        ),
+        case(
+            "an unknown wait strategy",
+            LOOP,
+            "name = \"example1\"\nwait = \"sleepy\"",
+            "wait",
+        ),
+        case(
+            "an unknown safe command",
+            LOOP,
+            "name = \"example1\"\nsafe_command = { kind = \"explode\" }",
+            "safe_command",
+        ),
+        case(
+            "a ramp without a unit",
+            LOOP,
+            "name = \"example1\"\nsafe_command = { kind = \"ramp\", ramp = \"50\" }",
+            "safe_command",
+        ),
         // [controller]
-        case("an unknown method", "method = \"auto\"", "method = \"euler\"", "method"),
-        case("zero substeps", "substeps = 1 ", "substeps = 0 ", "controller.substeps"),
-        case("a subsystem of order 0", SUB0, "order = 0", "controller.subsystem[0].order"),
-        case("a non-Hurwitz observer gain", "k = [3.0, 20.0]", "k = [-3.0, 20.0]", "controller.subsystem[0].k"),
-        case("too few design gains", "c = [4.0, 10.0]", "c = [4.0]", "controller.subsystem[0].c"),
-        case("a zero adaptation gain", "gamma_bar = 6.0       # γ̄_1", "gamma_bar = 0.0       # γ̄_1", "controller.subsystem[0].gamma_bar"),
-        case("a gain written as text", "tau = 10.0            # τ_1", "tau = \"ten\"           # τ_1", "tau"),
-        case("a negative smoothing width", "varsigma = 0.01       # ς_1", "varsigma = -0.01      # ς_1", "controller.subsystem[0].varsigma"),
-        case("an infinite observer start", "xhat0 = [0.0, 0.0]    # x̂_1(0)", "xhat0 = [inf, 0.0]    # x̂_1(0)", "controller.subsystem[0].xhat0[0]"),
-        case("a membership width of 0", "width = 4.0           # w in μ", "width = 0.0           # w in μ", "controller.subsystem[0].fls[0].width"),
-        case("an FLS input of a missing subsystem", FLS0, "step = 1\ninputs = [[3, 1]]", "controller.subsystem[0].fls[0].inputs[0]"),
-        case("theta0 of the wrong length", "theta0 = [0.0, 0.0, 0.0, 0.0, 0.0]   # θ_{1,1}(0)", "theta0 = [0.0, 0.0]   # θ_{1,1}(0)", "controller.subsystem[0].fls[0].theta0"),
+        case(
+            "an unknown method",
+            "method = \"auto\"",
+            "method = \"euler\"",
+            "method",
+        ),
+        case(
+            "zero substeps",
+            "substeps = 1 ",
+            "substeps = 0 ",
+            "controller.substeps",
+        ),
+        case(
+            "a subsystem of order 0",
+            SUB0,
+            "order = 0",
+            "controller.subsystem[0].order",
+        ),
+        case(
+            "a non-Hurwitz observer gain",
+            "k = [3.0, 20.0]",
+            "k = [-3.0, 20.0]",
+            "controller.subsystem[0].k",
+        ),
+        case(
+            "too few design gains",
+            "c = [4.0, 10.0]",
+            "c = [4.0]",
+            "controller.subsystem[0].c",
+        ),
+        case(
+            "a zero adaptation gain",
+            "gamma_bar = 6.0       # γ̄_1",
+            "gamma_bar = 0.0       # γ̄_1",
+            "controller.subsystem[0].gamma_bar",
+        ),
+        case(
+            "a gain written as text",
+            "tau = 10.0            # τ_1",
+            "tau = \"ten\"           # τ_1",
+            "tau",
+        ),
+        case(
+            "a negative smoothing width",
+            "varsigma = 0.01       # ς_1",
+            "varsigma = -0.01      # ς_1",
+            "controller.subsystem[0].varsigma",
+        ),
+        case(
+            "an infinite observer start",
+            "xhat0 = [0.0, 0.0]    # x̂_1(0)",
+            "xhat0 = [inf, 0.0]    # x̂_1(0)",
+            "controller.subsystem[0].xhat0[0]",
+        ),
+        case(
+            "a membership width of 0",
+            "width = 4.0           # w in μ",
+            "width = 0.0           # w in μ",
+            "controller.subsystem[0].fls[0].width",
+        ),
+        case(
+            "an FLS input of a missing subsystem",
+            FLS0,
+            "step = 1\ninputs = [[3, 1]]",
+            "controller.subsystem[0].fls[0].inputs[0]",
+        ),
+        case(
+            "theta0 of the wrong length",
+            "theta0 = [0.0, 0.0, 0.0, 0.0, 0.0]   # θ_{1,1}(0)",
+            "theta0 = [0.0, 0.0]   # θ_{1,1}(0)",
+            "controller.subsystem[0].fls[0].theta0",
+        ),
         // [reference]
-        case("a NaN reference frequency", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = nan, phase = 0.0 }]   # A [-]", "reference.output[0].sines[0].omega"),
-        case("an unknown key in a sine", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]", "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0, freq = 2.0 }]   # A [-]", "freq"),
+        case(
+            "a NaN reference frequency",
+            "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]",
+            "sines = [{ amplitude = 1.0, omega = nan, phase = 0.0 }]   # A [-]",
+            "reference.output[0].sines[0].omega",
+        ),
+        case(
+            "an unknown key in a sine",
+            "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0 }]   # A [-]",
+            "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0, freq = 2.0 }]   # A [-]",
+            "freq",
+        ),
         // [plant]
-        case("an unknown plant model", "model = \"example1\"", "model = \"example9\"", "plant.model"),
-        case("x0 of the wrong length", "x0 = [0.2, 0.3, 0.1, 0.1]", "x0 = [0.2, 0.3]", "plant.x0"),
-        case("a NaN in x0", "x0 = [0.2, 0.3, 0.1, 0.1]", "x0 = [nan, 0.3, 0.1, 0.1]", "plant.x0[0]"),
-        case("zero RK4 substeps", "substeps = 10 ", "substeps = 0 ", "plant.substeps"),
-        case("a dead zone of slope 0", "m_r = 2.0", "m_r = 0.0", "plant.dead_zone[0].m_r"),
-        case("a missing dead-zone key", "b_l = 2.0             # b_2l", "", "b_l"),
-        case("a third-order model with example 1's x0", "model = \"example1\"    # built-in", "model = \"example3\"    # built-in", "plant.x0"),
-        case("an unknown [plant] key", "substeps = 10 ", "integrator = \"euler\"\nsubsteps = 10 ", "integrator"),
+        case(
+            "an unknown plant model",
+            "model = \"example1\"",
+            "model = \"example9\"",
+            "plant.model",
+        ),
+        case(
+            "x0 of the wrong length",
+            "x0 = [0.2, 0.3, 0.1, 0.1]",
+            "x0 = [0.2, 0.3]",
+            "plant.x0",
+        ),
+        case(
+            "a NaN in x0",
+            "x0 = [0.2, 0.3, 0.1, 0.1]",
+            "x0 = [nan, 0.3, 0.1, 0.1]",
+            "plant.x0[0]",
+        ),
+        case(
+            "zero RK4 substeps",
+            "substeps = 10 ",
+            "substeps = 0 ",
+            "plant.substeps",
+        ),
+        case(
+            "a dead zone of slope 0",
+            "m_r = 2.0",
+            "m_r = 0.0",
+            "plant.dead_zone[0].m_r",
+        ),
+        case(
+            "a missing dead-zone key",
+            "b_l = 2.0             # b_2l",
+            "",
+            "b_l",
+        ),
+        case(
+            "a third-order model with example 1's x0",
+            "model = \"example1\"    # built-in",
+            "model = \"example3\"    # built-in",
+            "plant.x0",
+        ),
+        case(
+            "an unknown [plant] key",
+            "substeps = 10 ",
+            "integrator = \"euler\"\nsubsteps = 10 ",
+            "integrator",
+        ),
         // TOML itself
-        case("a key given twice", "k = [3.0, 20.0]", "k = [3.0, 20.0]\nk = [1.0, 1.0]", "k"),
+        case(
+            "a key given twice",
+            "k = [3.0, 20.0]",
+            "k = [3.0, 20.0]\nk = [1.0, 1.0]",
+            "k",
+        ),
     ]
 }
 
@@ -142,9 +332,10 @@ fn every_malformed_config_is_refused_in_process_naming_its_field() {
         match catch_unwind(AssertUnwindSafe(|| in_process(&text))) {
             Err(_) => failures.push(format!("{}: PANICKED", c.what)),
             Ok(Ok(())) => failures.push(format!("{}: accepted", c.what)),
-            Ok(Err(msg)) if !names(&msg, c.field) => {
-                failures.push(format!("{}: error does not name `{}`: {msg}", c.what, c.field))
-            }
+            Ok(Err(msg)) if !names(&msg, c.field) => failures.push(format!(
+                "{}: error does not name `{}`: {msg}",
+                c.what, c.field
+            )),
             Ok(Err(_)) => {}
         }
     }
@@ -163,7 +354,11 @@ fn every_malformed_config_makes_check_config_exit_2_naming_its_field() {
         .arg(&good)
         .output()
         .unwrap();
-    assert_eq!(ok.status.code(), Some(0), "example 1 must pass check-config");
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "example 1 must pass check-config"
+    );
     let mut failures = Vec::new();
     for (i, c) in cases().iter().enumerate() {
         let path = dir.join(format!("bad{i:02}.toml"));
@@ -181,7 +376,10 @@ fn every_malformed_config_makes_check_config_exit_2_naming_its_field() {
                 out.status.code()
             ));
         } else if !names(&stderr, c.field) {
-            failures.push(format!("{}: stderr does not name `{}`: {stderr}", c.what, c.field));
+            failures.push(format!(
+                "{}: stderr does not name `{}`: {stderr}",
+                c.what, c.field
+            ));
         } else if stderr.contains("panicked") {
             failures.push(format!("{}: panicked: {stderr}", c.what));
         }

@@ -146,7 +146,15 @@ fn bench_quick_measures_every_transport_and_wait() {
             "{pair}"
         );
     }
+    for t in ["iceoryx2", "udp", "uds"] {
+        let hot = &v["pingpong_hot"][format!("{t}-spin")];
+        check_p(&hot["one_way"], &format!("pingpong_hot.{t}-spin.one_way"));
+    }
     check_p(&v["timer_baseline"]["wake"], "timer_baseline.wake");
+    check_p(
+        &v["timer_baseline"]["wake_sleep_only"],
+        "timer_baseline.wake_sleep_only",
+    );
     assert!(v.get("sweep").is_none(), "no sweep was asked for");
     assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
 

@@ -13,15 +13,17 @@
 //!   1000 periods there: this test is about samples, not silences;
 //! - a plant that stalls for 4 K periods and comes back: the controller reports `plant_lost`
 //!   (alive, only slow), freezes its adaptation for K samples, and resumes. Its period is 10 ms,
-//!   so that only the deliberate stall trips the 100 ms watchdog.
+//!   so that only the deliberate stall trips the 100 ms watchdog;
+//! - a plant that leaves cleanly without a LAST sample: the controller finds its publisher gone
+//!   and stops (`plant_gone`, exit 3) instead of waiting for a successor.
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_FROZEN;
 use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
 use fuzzloop_protocol::{Command, PlantOutput};
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_tests::daemon::{CoreLock, Csv, World, fault, json};
-use fuzzloop_tests::inject::{BadCommand, BadOutput, FakeController, FakePlant, MARKER};
 use fuzzloop_tests::example;
+use fuzzloop_tests::inject::{BadCommand, BadOutput, FakeController, FakePlant, MARKER};
 use fuzzloop_tools::sim::build_loop;
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -47,7 +49,8 @@ fn counts(v: &serde_json::Value) -> BTreeMap<String, u64> {
 /// The `bad_sample` fault must sum the rejections and name every reason with its count.
 fn check_bad_sample_fault(summary: &serde_json::Value, rejected: &BTreeMap<String, u64>) {
     let total: u64 = rejected.values().sum();
-    let f = fault(summary, "bad_sample").unwrap_or_else(|| panic!("no bad_sample fault: {summary}"));
+    let f =
+        fault(summary, "bad_sample").unwrap_or_else(|| panic!("no bad_sample fault: {summary}"));
     assert_eq!(f["count"], total, "{f}");
     let detail = f["detail"].as_str().unwrap_or_default();
     for (reason, n) in rejected.iter().filter(|(_, n)| **n > 0) {
@@ -78,7 +81,15 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
     let plant = w.daemon(
         "plant-daemon",
         &out,
-        &["--example", "1", "--period", PERIOD, "--duration", "3s", "--lockstep"],
+        &[
+            "--example",
+            "1",
+            "--period",
+            PERIOD,
+            "--duration",
+            "3s",
+            "--lockstep",
+        ],
     );
     let mut fc = FakeController::connect(&w.options(), 2, PERIOD_NS, Duration::from_secs(20))
         .unwrap_or_else(|e| panic!("injector: {e}\nplant stderr:\n{}", plant.stderr()));
@@ -86,7 +97,7 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
     // Three rounds of every kind, one kind every 7 ticks from tick 100.
     let schedule = |k: u64| -> Option<BadCommand> {
         let n = BadCommand::ALL.len() as u64;
-        (k >= 100 && (k - 100) % 7 == 0 && (k - 100) / 7 < 3 * n)
+        (k >= 100 && (k - 100).is_multiple_of(7) && (k - 100) / 7 < 3 * n)
             .then(|| BadCommand::ALL[((k - 100) / 7 % n) as usize])
     };
     let mut injected: Vec<(u64, BadCommand)> = Vec::new();
@@ -119,7 +130,10 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
     let csv = Csv::read(&out.join("plant.csv"));
     let late = csv.col("late");
     // Lockstep: every good command was applied at its tick.
-    assert!(late.iter().all(|l| *l == 0.0), "a good command was not applied");
+    assert!(
+        late.iter().all(|l| *l == 0.0),
+        "a good command was not applied"
+    );
     let mut want: BTreeMap<String, u64> = BTreeMap::new();
     let mut stale = 0;
     for (_, b) in &injected {
@@ -141,7 +155,10 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
         want.values().sum::<u64>(),
         "nothing else rejected: {rejected:?}"
     );
-    assert_eq!(pj["stale_commands"], stale, "late answers are stale, not rejected");
+    assert_eq!(
+        pj["stale_commands"], stale,
+        "late answers are stale, not rejected"
+    );
     check_bad_sample_fault(&pj, &rejected);
     // Never applied: no NaN anywhere in plant.csv, and the injected value never in v.
     assert_eq!(csv.non_finite(), vec![], "non-finite cells in plant.csv");
@@ -197,7 +214,7 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
     let ticks = 1500u64;
     let schedule = |k: u64| -> Option<BadOutput> {
         let n = BadOutput::ALL.len() as u64;
-        (k >= 100 && (k - 100) % 7 == 0 && (k - 100) / 7 < 3 * n)
+        (k >= 100 && (k - 100).is_multiple_of(7) && (k - 100) / 7 < 3 * n)
             .then(|| BadOutput::ALL[((k - 100) / 7 % n) as usize])
     };
     let mut want: BTreeMap<String, u64> = BTreeMap::new();
@@ -228,7 +245,11 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
     let cj = json(&out, "controller");
     let rejected = counts(&cj["rejected"]);
     assert_eq!(
-        rejected.iter().filter(|(_, n)| **n > 0).map(|(k, n)| (k.clone(), *n)).collect::<BTreeMap<_, _>>(),
+        rejected
+            .iter()
+            .filter(|(_, n)| **n > 0)
+            .map(|(k, n)| (k.clone(), *n))
+            .collect::<BTreeMap<_, _>>(),
         want,
         "rejected by reason"
     );
@@ -237,12 +258,22 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
     for c in &seen {
         assert!(c.inputs().iter().all(|v| v.is_finite()), "{c:?}");
         assert_eq!(c.run_id, run_id, "{c:?}");
-        assert!(c.seq < ticks, "a command answers an injected future sample: {c:?}");
+        assert!(
+            c.seq < ticks,
+            "a command answers an injected future sample: {c:?}"
+        );
     }
     let csv = Csv::read(&out.join("controller.csv"));
-    assert_eq!(csv.non_finite(), vec![], "non-finite cells in controller.csv");
+    assert_eq!(
+        csv.non_finite(),
+        vec![],
+        "non-finite cells in controller.csv"
+    );
     for col in ["y1", "y2"] {
-        assert!(!csv.col(col).contains(&MARKER), "an injected {col} reached the controller");
+        assert!(
+            !csv.col(col).contains(&MARKER),
+            "an injected {col} reached the controller"
+        );
     }
     assert!(fault(&cj, "plant_lost").is_none(), "{}", cj["faults"]);
 }
@@ -256,7 +287,14 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
         "controller-daemon",
         &out,
         &[
-            "--example", "1", "--period", "10ms", "--duration", "3s", "--wait", "spin",
+            "--example",
+            "1",
+            "--period",
+            "10ms",
+            "--duration",
+            "3s",
+            "--wait",
+            "spin",
         ],
     );
     let (period_ns, period_s) = (10_000_000, 0.01);
@@ -298,20 +336,99 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
     let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("no plant_lost: {}", cj["faults"]));
     assert_eq!(f["count"], 1, "{f}");
     let detail = f["detail"].as_str().unwrap();
-    assert!(detail.contains("alive"), "the plant was only slow: {detail}");
+    assert!(
+        detail.contains("alive"),
+        "the plant was only slow: {detail}"
+    );
     // The watchdog tripped K periods after the last sample before the stall (99).
     let first = f["first_tick"].as_u64().unwrap();
-    assert!((99 + K..=99 + K + 1).contains(&first), "first_tick {first}: {f}");
+    assert!(
+        (99 + K..=99 + K + 1).contains(&first),
+        "first_tick {first}: {f}"
+    );
     // Before the stall, nothing frozen; after it, the first K answers carry the frozen flag, then
     // adaptation resumes.
     let frozen = |k: u64| answers.get(&k).map(|c| c.flags & COMMAND_FLAG_FROZEN != 0);
-    assert!((0..100).all(|k| frozen(k) == Some(false)), "frozen before the stall");
+    assert!(
+        (0..100).all(|k| frozen(k) == Some(false)),
+        "frozen before the stall"
+    );
     let after: Vec<u64> = answers.keys().copied().filter(|k| *k >= 140).collect();
-    assert_eq!(after.len(), 160, "the loop resumed: every sample after the stall answered");
+    assert_eq!(
+        after.len(),
+        160,
+        "the loop resumed: every sample after the stall answered"
+    );
     for k in after.iter().take(K as usize) {
-        assert_eq!(frozen(*k), Some(true), "answer {k} right after the stall is not frozen");
+        assert_eq!(
+            frozen(*k),
+            Some(true),
+            "answer {k} right after the stall is not frozen"
+        );
     }
     for k in after.iter().skip(K as usize) {
-        assert_eq!(frozen(*k), Some(false), "answer {k}: adaptation did not resume");
+        assert_eq!(
+            frozen(*k),
+            Some(false),
+            "answer {k}: adaptation did not resume"
+        );
     }
+}
+
+#[test]
+fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
+    let _cores = CoreLock::take();
+    let w = World::new("leave");
+    let out = w.out("controller");
+    let ctl = w.daemon(
+        "controller-daemon",
+        &out,
+        &[
+            "--example",
+            "1",
+            "--period",
+            "10ms",
+            "--duration",
+            "3s",
+            "--wait",
+            "spin",
+        ],
+    );
+    let (period_ns, period_s) = (10_000_000, 0.01);
+    let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
+    let d = fuzzloop_plant::node::handshake::descriptor(
+        &plant,
+        0x1ea7e,
+        period_ns,
+        period_ns / 2,
+        K as u32,
+        false,
+    )
+    .unwrap();
+    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let mut seen = Vec::new();
+    let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+    for k in 0..50 {
+        FakePlant::sleep_until(fp.deadline_ns(k));
+        plant.output(&mut y);
+        fp.publish(&fp.output(k, &y, false)).unwrap();
+        if let Some(c) = fp
+            .command_for(k, monotonic_ns() + ANSWER_WAIT_NS, &mut seen)
+            .unwrap()
+        {
+            v.copy_from_slice(&c.v[..2]);
+        }
+        plant.advance(k as f64 * period_s, period_s, &v, &mut u);
+    }
+    // A clean exit without a LAST sample: the ports go, nothing is left to wait for.
+    drop(fp);
+    let done = ctl.finish(Duration::from_secs(20));
+    assert_eq!(done.code(), Some(3), "controller stderr:\n{}", done.stderr);
+    let cj = json(&out, "controller");
+    let reason = cj["aborted"]["reason"].as_str().unwrap_or_default();
+    assert!(reason.starts_with("plant_gone"), "{reason}");
+    let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("{}", cj["faults"]));
+    assert!(f["detail"].as_str().unwrap().contains("gone"), "{f}");
+    assert_eq!(cj["ticks"], 50);
 }

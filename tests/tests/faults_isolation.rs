@@ -18,10 +18,17 @@ fn a_second_controller_or_plant_on_a_loop_is_refused_and_the_loop_runs_on() {
     let _cores = CoreLock::take();
     let w = World::new("second");
     let (po, co) = (w.out("plant"), w.out("ctl"));
-    let ctl = w.daemon("controller-daemon", &co, &["--example", "1", "--duration", "4s"]);
+    let ctl = w.daemon(
+        "controller-daemon",
+        &co,
+        &["--example", "1", "--duration", "4s"],
+    );
     let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "4s"]);
     plant.wait_for_time(1.0, sec(30));
-    for (bin, role) in [("controller-daemon", "controller"), ("plant-daemon", "plant")] {
+    for (bin, role) in [
+        ("controller-daemon", "controller"),
+        ("plant-daemon", "plant"),
+    ] {
         let out = w.out(&format!("second-{role}"));
         let second = w.daemon(bin, &out, &["--example", "1", "--duration", "4s"]);
         let d = second.finish(sec(20));
@@ -32,7 +39,11 @@ fn a_second_controller_or_plant_on_a_loop_is_refused_and_the_loop_runs_on() {
             "second {role}: unclear refusal: {}",
             d.stderr
         );
-        assert!(msg.contains("--loop-name"), "says how to get out: {}", d.stderr);
+        assert!(
+            msg.contains("--loop-name"),
+            "says how to get out: {}",
+            d.stderr
+        );
         assert!(!msg.contains("panicked"), "{}", d.stderr);
         assert!(
             !out.join(format!("{role}.json")).exists(),
@@ -41,30 +52,55 @@ fn a_second_controller_or_plant_on_a_loop_is_refused_and_the_loop_runs_on() {
     }
     let p = plant.finish(sec(30));
     let c = ctl.finish(sec(30));
-    assert_eq!((p.code(), c.code()), (Some(0), Some(0)), "{}\n{}", p.stderr, c.stderr);
+    assert_eq!(
+        (p.code(), c.code()),
+        (Some(0), Some(0)),
+        "{}\n{}",
+        p.stderr,
+        c.stderr
+    );
     let (pj, cj) = (json(&po, "plant"), json(&co, "controller"));
     assert_eq!(pj["ticks"], 4000);
     for s in [&pj, &cj] {
         assert!(fault(s, "bad_sample").is_none(), "{}", s["faults"]);
-        assert!(fault(s, "controller_lost").is_none(), "{}", s["faults"]);
-        assert!(fault(s, "plant_lost").is_none(), "{}", s["faults"]);
+        // A watchdog trip here can only be a stall of a loaded machine (the peer `alive`):
+        // the refused newcomers took nothing away from the loop.
+        for trip in s["watchdog"].as_array().unwrap() {
+            assert_eq!(trip["peer"], "alive", "{trip}");
+        }
     }
     assert_eq!(pj["run_id"], cj["run_id"]);
 }
 
 fn lockstep_run(w: &World, example: &str, out: &std::path::Path) -> Daemon {
     let mut c = w.command("fuzzloop");
-    c.args(["run", "--lockstep", "--no-plots", "--duration", "2s", "--example", example])
-        .args(["--loop-name", &w.name, "--out"])
-        .arg(out);
+    c.args([
+        "run",
+        "--lockstep",
+        "--no-plots",
+        "--duration",
+        "2s",
+        "--example",
+        example,
+    ])
+    .args(["--loop-name", &w.name, "--out"])
+    .arg(out);
     Daemon::spawn("fuzzloop", c)
 }
 
 fn sim(w: &World, example: &str, out: &std::path::Path) {
     let d = Daemon::spawn("fuzzloop", {
         let mut c = w.command("fuzzloop");
-        c.args(["sim", "--no-plots", "--duration", "2s", "--example", example, "--out"])
-            .arg(out);
+        c.args([
+            "sim",
+            "--no-plots",
+            "--duration",
+            "2s",
+            "--example",
+            example,
+            "--out",
+        ])
+        .arg(out);
         c
     })
     .finish(sec(60));
@@ -88,18 +124,39 @@ fn two_loops_with_different_names_run_at_once_with_independent_traces() {
     for (run, ex) in [(&ra, "1"), (&rb, "2")] {
         let s = a.out(&format!("sim-{ex}"));
         sim(&a, ex, &s);
-        let (got, want) = (Csv::read(&run.join("trace.csv")), Csv::read(&s.join("trace.csv")));
+        let (got, want) = (
+            Csv::read(&run.join("trace.csv")),
+            Csv::read(&s.join("trace.csv")),
+        );
         assert_eq!(got.rows.len(), want.rows.len(), "example {ex}: rows");
-        for name in want.names.iter().filter(|n| n.starts_with('y') || n.starts_with('v') || n.starts_with('x')) {
+        for name in want
+            .names
+            .iter()
+            .filter(|n| n.starts_with('y') || n.starts_with('v') || n.starts_with('x'))
+        {
             let (g, w) = (got.col(name), want.col(name));
-            let worst = g.iter().zip(&w).map(|(g, w)| (g - w).abs()).fold(0.0, f64::max);
-            assert!(worst <= 1e-9, "example {ex}, {name}: differs from sim by {worst}");
+            let worst = g
+                .iter()
+                .zip(&w)
+                .map(|(g, w)| (g - w).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= 1e-9,
+                "example {ex}, {name}: differs from sim by {worst}"
+            );
         }
         let pj = json(run, "plant");
         let cj = json(run, "controller");
-        assert_eq!(pj["run_id"], cj["run_id"], "each controller served its own plant");
+        assert_eq!(
+            pj["run_id"], cj["run_id"],
+            "each controller served its own plant"
+        );
         for s in [&pj, &cj] {
-            assert!(fault(s, "bad_sample").is_none(), "crosstalk: {}", s["faults"]);
+            assert!(
+                fault(s, "bad_sample").is_none(),
+                "crosstalk: {}",
+                s["faults"]
+            );
         }
     }
 }

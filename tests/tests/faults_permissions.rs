@@ -35,12 +35,12 @@ fn a_running_loop_s_shared_memory_and_files_are_owner_only() {
     let _cores = CoreLock::take();
     let w = World::new("perm");
     let (po, co) = (w.out("plant"), w.out("ctl"));
-    let mut ctl = w.daemon("controller-daemon", &co, &["--example", "1", "--duration", "3s"]);
-    let mut plant = w.daemon(
-        "plant-daemon",
-        &po,
+    let mut ctl = w.daemon(
+        "controller-daemon",
+        &co,
         &["--example", "1", "--duration", "3s"],
     );
+    let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "3s"]);
     plant.wait_for_time(1.0, Duration::from_secs(30));
     ctl.wait_for_time(1.0, Duration::from_secs(5));
     let mut shm = Vec::new();
@@ -52,8 +52,17 @@ fn a_running_loop_s_shared_memory_and_files_are_owner_only() {
     }
     let mut files = Vec::new();
     walk(&w.root, &mut files);
-    let (p, c) = (plant.finish(Duration::from_secs(30)), ctl.finish(Duration::from_secs(30)));
-    assert_eq!((p.code(), c.code()), (Some(0), Some(0)), "{}\n{}", p.stderr, c.stderr);
+    let (p, c) = (
+        plant.finish(Duration::from_secs(30)),
+        ctl.finish(Duration::from_secs(30)),
+    );
+    assert_eq!(
+        (p.code(), c.code()),
+        (Some(0), Some(0)),
+        "{}\n{}",
+        p.stderr,
+        c.stderr
+    );
 
     assert!(shm.len() >= 10, "the loop's segments: {shm:?}");
     let mut open = Vec::new();
@@ -65,14 +74,21 @@ fn a_running_loop_s_shared_memory_and_files_are_owner_only() {
             open.push(format!("/dev/shm/{n} {m:o}"));
         }
     }
-    assert!(files.iter().any(|(_, _, d)| !d), "the root's files: {files:?}");
+    assert!(
+        files.iter().any(|(_, _, d)| !d),
+        "the root's files: {files:?}"
+    );
     for (p, m, is_dir) in &files {
         let allowed = if *is_dir { 0o750 } else { 0o700 };
         if m & !allowed & 0o777 != 0 {
             open.push(format!("{p} {m:o}"));
         }
     }
-    assert!(open.is_empty(), "open to group or others:\n{}", open.join("\n"));
+    assert!(
+        open.is_empty(),
+        "open to group or others:\n{}",
+        open.join("\n")
+    );
 }
 
 #[test]
@@ -100,13 +116,24 @@ fn another_user_cannot_join_a_loop_even_through_a_world_writable_root() {
     as_nobody
         .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
         .arg(bin)
-        .args(["--example", "1", "--duration", "3s", "--plant-timeout", "2s"])
+        .args([
+            "--example",
+            "1",
+            "--duration",
+            "3s",
+            "--plant-timeout",
+            "2s",
+        ])
         .args(["--loop-name", &w.name, "--out"])
         .arg(&out)
-        .envs(c.get_envs().filter_map(|(k, v)| v.map(|v| (k.to_owned(), v.to_owned()))))
+        .envs(
+            c.get_envs()
+                .filter_map(|(k, v)| v.map(|v| (k.to_owned(), v.to_owned()))),
+        )
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped());
-    let intruder = Daemon::spawn("controller-daemon as nobody", as_nobody).finish(Duration::from_secs(30));
+    let intruder =
+        Daemon::spawn("controller-daemon as nobody", as_nobody).finish(Duration::from_secs(30));
     assert_ne!(intruder.code(), Some(0), "{}", intruder.stderr);
     let msg = intruder.stderr.to_lowercase();
     assert!(

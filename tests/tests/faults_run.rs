@@ -2,6 +2,10 @@
 //! contract.md's Processes section): the survivor keeps running until the planned end, its safe
 //! behaviour is recorded, and `run` writes report.json with every fault and `aborted`, and exits
 //! with 3.
+//!
+//! The controller is killed 2 s into a 3 s run: Example 1's simulated plant is open-loop
+//! unstable, and with its safe command v = 0 it leaves every bound about 1.5 s later (a finite
+//! escape; the plant then stops early, as it should). One second of safe state stays bounded.
 
 use fuzzloop_tests::daemon::{CoreLock, Daemon, World, children_of, comm_of, fault, json};
 use std::path::Path;
@@ -12,7 +16,7 @@ const K: u64 = 10;
 
 fn start_run(w: &World, out: &Path) -> Daemon {
     let mut c = w.command("fuzzloop");
-    c.args(["run", "--example", "1", "--duration", "4s", "--no-plots"])
+    c.args(["run", "--example", "1", "--duration", "3s", "--no-plots"])
         .args(["--loop-name", &w.name, "--out"])
         .arg(out);
     Daemon::spawn("fuzzloop run", c)
@@ -49,22 +53,45 @@ fn run_keeps_the_plant_running_after_the_controller_is_killed_and_reports_it() {
     let mut run = start_run(&w, &out);
     let ctl = child(&mut run, "controller-daemon");
     let _plant = child(&mut run, "plant-daemon");
-    // The live line shows the plant's progress; kill the controller 1.5 s into the run.
+    // Tick 0 comes 10 ms after the plant's `accepted`: kill the controller 2 s into the run.
     run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(Duration::from_millis(2000));
     kill9(ctl);
     let d = run.finish(Duration::from_secs(60));
-    assert_eq!(d.code(), Some(3), "exit 3 after a daemon died:\n{}", d.stderr);
-    assert!(d.stdout.trim_end().ends_with(&format!("wrote {}", out.display())), "{}", d.stdout);
+    assert_eq!(
+        d.code(),
+        Some(3),
+        "exit 3 after a daemon died:\n{}",
+        d.stderr
+    );
+    assert!(
+        d.stdout
+            .trim_end()
+            .ends_with(&format!("wrote {}", out.display())),
+        "{}",
+        d.stdout
+    );
     let report = json(&out, "report");
-    assert!(report["aborted"].is_object(), "aborted: {}", report["aborted"]);
+    assert!(
+        report["aborted"].is_object(),
+        "aborted: {}",
+        report["aborted"]
+    );
     let lost = fault(&report, "controller_lost").unwrap_or_else(|| panic!("{}", report["faults"]));
     assert!(lost["ticks_to_safe"].as_u64().unwrap() <= K + 1, "{lost}");
     assert!(lost["detail"].as_str().unwrap().contains("dead"), "{lost}");
-    assert!(fault(&report, "daemon_died").is_some(), "{}", report["faults"]);
+    assert!(
+        fault(&report, "daemon_died").is_some(),
+        "{}",
+        report["faults"]
+    );
     // The survivor ran to the planned end, in its safe state.
     let pj = json(&out, "plant");
-    assert_eq!(pj["ticks"], 4000, "the plant kept running");
+    assert_eq!(
+        pj["ticks"], 3000,
+        "the plant kept running: {pj}\n{}",
+        d.stderr
+    );
     assert!(pj["aborted"].is_null(), "{}", pj["aborted"]);
 }
 
@@ -80,12 +107,25 @@ fn run_keeps_the_controller_waiting_after_the_plant_is_killed_and_reports_it() {
     std::thread::sleep(Duration::from_millis(1500));
     kill9(plant);
     let d = run.finish(Duration::from_secs(90));
-    assert_eq!(d.code(), Some(3), "exit 3 after a daemon died:\n{}", d.stderr);
+    assert_eq!(
+        d.code(),
+        Some(3),
+        "exit 3 after a daemon died:\n{}",
+        d.stderr
+    );
     let report = json(&out, "report");
-    assert!(report["aborted"].is_object(), "aborted: {}", report["aborted"]);
+    assert!(
+        report["aborted"].is_object(),
+        "aborted: {}",
+        report["aborted"]
+    );
     let lost = fault(&report, "plant_lost").unwrap_or_else(|| panic!("{}", report["faults"]));
     assert!(lost["detail"].as_str().unwrap().contains("dead"), "{lost}");
-    assert!(fault(&report, "daemon_died").is_some(), "{}", report["faults"]);
+    assert!(
+        fault(&report, "daemon_died").is_some(),
+        "{}",
+        report["faults"]
+    );
     // The controller waited for a new plant until `run` stopped it at the end, and wrote its
     // files.
     let cj = json(&out, "controller");

@@ -17,6 +17,18 @@ use std::time::Duration;
 /// The watchdog (the config default).
 const K: usize = 10;
 
+/// The one trip of a daemon's `watchdog` list whose peer was found dead. Other trips may exist
+/// on a loaded machine (a peer that stalled for more than K periods: `alive`); they must say so.
+fn the_dead_trip(summary: &serde_json::Value) -> serde_json::Value {
+    let trips = summary["watchdog"].as_array().expect("watchdog list");
+    let dead: Vec<&serde_json::Value> = trips.iter().filter(|t| t["peer"] == "dead").collect();
+    assert_eq!(dead.len(), 1, "one dead peer: {trips:?}");
+    for t in trips.iter().filter(|t| t["peer"] != "dead") {
+        assert_eq!(t["peer"], "alive", "a stall, not a death: {t}");
+    }
+    dead[0].clone()
+}
+
 fn sec(s: u64) -> Duration {
     Duration::from_secs(s)
 }
@@ -27,7 +39,11 @@ fn tracking_error(csv: &Csv, t0: f64, t1: f64) -> f64 {
     let ys = [csv.col("y1"), csv.col("y2")];
     (0..t.len())
         .filter(|&r| t[r] >= t0 && t[r] <= t1)
-        .map(|r| ys.iter().map(|y| (y[r] - t[r].sin()).abs()).fold(0.0, f64::max))
+        .map(|r| {
+            ys.iter()
+                .map(|y| (y[r] - t[r].sin()).abs())
+                .fold(0.0, f64::max)
+        })
         .fold(0.0, f64::max)
 }
 
@@ -37,14 +53,22 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     let w = World::new("killctl");
     let (po, c1, c2) = (w.out("plant"), w.out("ctl1"), w.out("ctl2"));
     let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "9s"]);
-    let mut ctl = w.daemon("controller-daemon", &c1, &["--example", "1", "--duration", "9s"]);
+    let mut ctl = w.daemon(
+        "controller-daemon",
+        &c1,
+        &["--example", "1", "--duration", "9s"],
+    );
     plant.wait_for_time(2.0, sec(30));
     ctl.kill9();
     drop(ctl);
     plant.wait_for_stderr("controller_lost", sec(5));
     // Let the plant sit in its safe state for a while, then restart the controller by hand.
-    std::thread::sleep(Duration::from_millis(700));
-    let ctl2 = w.daemon("controller-daemon", &c2, &["--example", "1", "--duration", "9s"]);
+    std::thread::sleep(Duration::from_millis(500));
+    let ctl2 = w.daemon(
+        "controller-daemon",
+        &c2,
+        &["--example", "1", "--duration", "9s"],
+    );
     let p = plant.finish(sec(30));
     let c = ctl2.finish(sec(30));
     assert_eq!(p.code(), Some(0), "plant:\n{}", p.stderr);
@@ -53,37 +77,69 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     let pj = json(&po, "plant");
     assert_eq!(pj["ticks"], 9000, "the plant ran all its ticks");
     let f = fault(&pj, "controller_lost").unwrap_or_else(|| panic!("{}", pj["faults"]));
-    assert_eq!(f["count"], 1, "{f}");
     let tts = f["ticks_to_safe"].as_u64().expect("ticks_to_safe");
     assert!(tts as usize <= K + 1, "safe after {tts} ticks: {f}");
     let detail = f["detail"].as_str().unwrap();
     assert!(detail.contains("dead"), "dead-node detection: {detail}");
-    assert!(detail.contains("recovered"), "the plant left its safe state: {detail}");
+    assert!(
+        detail.contains("recovered"),
+        "the plant left its safe state: {detail}"
+    );
+    let trip = the_dead_trip(&pj);
+    assert!(trip["recovered_tick"].is_u64(), "{trip}");
+    assert_eq!(trip["ticks_to_safe"], tts, "{trip}");
 
     // plant.csv: the last applied command before the gap, the held ones, then v = 0 exactly.
     let csv = Csv::read(&po.join("plant.csv"));
     let late = csv.col("late");
     let (v1, v2) = (csv.col("v1"), csv.col("v2"));
-    let first_tick = f["first_tick"].as_u64().unwrap() as usize;
-    let last_ok = (0..first_tick).rev().find(|&k| late[k] == 0.0).unwrap();
+    let trip_tick = trip["tick"].as_u64().unwrap() as usize;
+    let last_ok = trip["last_valid_tick"].as_u64().unwrap() as usize;
+    assert_eq!(late[last_ok], 0.0, "tick {last_ok} applied a command");
+    assert!(
+        (last_ok + 1..trip_tick).all(|k| late[k] != 0.0),
+        "no valid command in between"
+    );
     let safe = (last_ok + 1..late.len())
         .find(|&k| v1[k] == 0.0 && v2[k] == 0.0)
         .expect("a safe command");
-    assert!(safe - last_ok <= K + 1, "safe at tick {safe}, last valid {last_ok}");
+    assert_eq!(
+        safe, trip_tick,
+        "the trace shows the safe command from the trip's tick"
+    );
+    assert!(
+        safe - last_ok <= K + 1,
+        "safe at tick {safe}, last valid {last_ok}"
+    );
     assert_eq!(safe - last_ok, tts as usize, "report and trace agree");
     for k in last_ok + 1..safe {
-        assert_eq!((v1[k], v2[k]), (v1[last_ok], v2[last_ok]), "tick {k} holds the last command");
+        assert_eq!(
+            (v1[k], v2[k]),
+            (v1[last_ok], v2[last_ok]),
+            "tick {k} holds the last command"
+        );
     }
     // The safe state lasts until the second controller answers, then commands apply again.
-    let back = (safe..late.len()).find(|&k| late[k] == 0.0).expect("the loop resumed");
-    assert!((safe..back).all(|k| v1[k] == 0.0 && v2[k] == 0.0), "v = 0 while safe");
-    assert!(back - safe > 500, "safe for {} ticks only", back - safe);
+    let back = (safe..late.len())
+        .find(|&k| late[k] == 0.0)
+        .expect("the loop resumed");
+    assert!(
+        (safe..back).all(|k| v1[k] == 0.0 && v2[k] == 0.0),
+        "v = 0 while safe"
+    );
+    assert!(back - safe > 400, "safe for {} ticks only", back - safe);
     let resumed = late[back..].iter().filter(|l| **l == 0.0).count();
-    assert!(resumed > (late.len() - back) * 9 / 10, "answered after the restart: {resumed}");
+    assert!(
+        resumed > (late.len() - back) * 9 / 10,
+        "answered after the restart: {resumed}"
+    );
     // Tracking recovers: over the run's last 2 s the error is as small as in a normal run.
     let t_end = 9.0;
     let err = tracking_error(&csv, t_end - 2.0, t_end);
-    assert!(err < 0.15, "tracking error {err} over the last 2 s after the restart");
+    assert!(
+        err < 0.15,
+        "tracking error {err} over the last 2 s after the restart"
+    );
     assert!(csv.non_finite().is_empty());
     // The second controller joined the same plant run.
     let cj = json(&c2, "controller");
@@ -95,7 +151,11 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
     let _cores = CoreLock::take();
     let w = World::new("killplant");
     let (co, p1, p2) = (w.out("ctl"), w.out("plant1"), w.out("plant2"));
-    let mut ctl = w.daemon("controller-daemon", &co, &["--example", "1", "--duration", "8s"]);
+    let mut ctl = w.daemon(
+        "controller-daemon",
+        &co,
+        &["--example", "1", "--duration", "8s"],
+    );
     let mut plant = w.daemon("plant-daemon", &p1, &["--example", "1", "--duration", "8s"]);
     plant.wait_for_time(2.0, sec(30));
     plant.kill9();
@@ -110,20 +170,32 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
 
     let cj = json(&co, "controller");
     let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("{}", cj["faults"]));
-    assert_eq!(f["count"], 1, "{f}");
     let detail = f["detail"].as_str().unwrap();
     assert!(detail.contains("dead"), "dead-node detection: {detail}");
     assert!(detail.contains("froze"), "adaptation frozen: {detail}");
+    let trip = the_dead_trip(&cj);
+    assert!(
+        trip["resumed_seq"].is_u64(),
+        "the new plant was answered: {trip}"
+    );
     // It accepted two plant runs, the second one the new plant's.
     let pj = json(&p2, "plant");
     let runs = cj["run_ids"].as_array().expect("run_ids");
     assert_eq!(runs.len(), 2, "{runs:?}");
     assert_eq!(runs[1], pj["run_id"]);
-    assert_eq!(cj["run_id"], pj["run_id"], "the summary's run is the last one");
+    assert_eq!(trip["picked_up_run_id"], pj["run_id"], "{trip}");
+    assert_eq!(
+        cj["run_id"], pj["run_id"],
+        "the summary's run is the last one"
+    );
     // The new plant ran normally.
     assert_eq!(pj["ticks"], 3000);
     assert!(fault(&pj, "controller_lost").is_none(), "{}", pj["faults"]);
-    assert!(pj["late_commands"].as_u64().unwrap() < 150, "{}", pj["late_commands"]);
+    assert!(
+        pj["late_commands"].as_u64().unwrap() < 150,
+        "{}",
+        pj["late_commands"]
+    );
     // The observer was reset for the new plant: x̂ at its first sample is x̂(0) = 0.
     let csv = Csv::read(&co.join("controller.csv"));
     let seq = csv.col("seq");
@@ -131,7 +203,11 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
         .find(|&r| seq[r] < seq[r - 1])
         .expect("controller.csv shows the second run");
     for x in ["xh11", "xh12", "xh21", "xh22"] {
-        assert_eq!(csv.col(x)[restart], 0.0, "{x} at the new plant's first sample");
+        assert_eq!(
+            csv.col(x)[restart],
+            0.0,
+            "{x} at the new plant's first sample"
+        );
         assert_ne!(csv.col(x)[restart - 1], 0.0, "{x} before the reset");
     }
     assert!(csv.non_finite().is_empty());

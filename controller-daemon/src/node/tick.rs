@@ -30,12 +30,16 @@
 //!   handshake and answered with a hello; the observer is reset (x̂ ← x̂(0): the old estimate
 //!   described the dead plant's state), θ and ε̂ are kept, and the adaptation resumes K samples
 //!   after its first;
+//! - the plant's output publisher is gone (it left cleanly, without a LAST sample): the loop
+//!   stops (`plant_gone`); a dead plant's publisher does not count as gone, its successor is
+//!   waited for;
 //! - nothing comes for `--plant-timeout`: the loop stops (`plant_gone`).
 //!
 //! Without the watchdog (lockstep) the plant is taken for gone when its output publisher
 //! disappears, or when no sample came for `--plant-timeout` ([`ControllerLoop::plant_silent`]).
-//! Nothing here allocates, locks or prints, except when the watchdog trips or the plant comes
-//! back (a fault: the peer query reads iceoryx2's node files, and a line goes to stderr).
+//! Nothing here allocates, locks or prints, except around a watchdog trip (a fault: a line goes
+//! to stderr when it trips, when the transport's helper thread has answered the peer question,
+//! and when the plant comes back).
 
 use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
 use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
@@ -165,6 +169,10 @@ pub struct ControllerLoop {
     lost: bool,
     /// Samples still to answer, after the plant came back, before the adaptation resumes.
     resume_left: u64,
+    /// The loss slot whose peer answer is awaited, and when it was asked.
+    peer_pending: Option<(usize, u64)>,
+    /// The last answer about a lost plant was `gone`: it left cleanly, without a LAST sample.
+    peer_left: bool,
     /// The first sample's receive instant (0 before it), for the CPU figure.
     pub first_recv_ns: u64,
     /// The interval log's start: the first sample's deadline.
@@ -238,6 +246,8 @@ impl ControllerLoop {
             expected: None,
             lost: false,
             resume_left: 0,
+            peer_pending: None,
+            peer_left: false,
             first_recv_ns: 0,
             start_ns: 0,
             board,
@@ -292,19 +302,19 @@ impl ControllerLoop {
         self.loss_log[slot].as_mut()
     }
 
-    /// The watchdog trips: freeze the adaptation, ask whether the plant is dead or only slow,
-    /// say so. Once per trip.
+    /// The watchdog trips: freeze the adaptation, say so, and ask whether the plant is dead or
+    /// only slow (answered off the loop thread, see [`poll_peer`](Self::poll_peer)). Once per
+    /// trip.
     fn trip<T: ControllerTransport>(&mut self, t: &mut T, last: LastOutput, period_s: f64) {
         self.lost = true;
         self.resume_left = 0;
         self.controller.set_adaptation_frozen(true);
         let k = self.watchdog_ticks;
-        let peer = t.peer_state().unwrap_or(PeerState::Unknown);
         let loss = Loss {
             tick: last.seq + k,
             t_s: self.last_t_s + k as f64 * period_s,
             last_seq: last.seq,
-            peer,
+            peer: PeerState::Unknown,
             resumed_seq: None,
             picked_up: None,
         };
@@ -312,9 +322,42 @@ impl ControllerLoop {
         self.loss_log[slot] = Some(loss);
         self.losses += 1;
         eprintln!(
-            "controller-daemon: plant_lost at tick {} (t = {:.3} s): no sample for {k} periods; adaptation frozen; the plant is {peer}; waiting for it or a new plant",
+            "controller-daemon: plant_lost at tick {} (t = {:.3} s): no sample for {k} periods; adaptation frozen; waiting for the plant or a new one",
             loss.tick, loss.t_s
         );
+        match t.ask_peer_state() {
+            Ok(()) => self.peer_pending = Some((slot, fuzzloop_rt::clock::monotonic_ns())),
+            Err(e) => eprintln!("controller-daemon: cannot ask whether the plant is dead: {e}"),
+        }
+    }
+
+    /// The transport's answer to the last peer question, if it came. Never blocks.
+    fn poll_peer<T: ControllerTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
+        let Some((slot, asked_ns)) = self.peer_pending else {
+            return Ok(());
+        };
+        if let Some(peer) = t.poll_peer_state()? {
+            self.peer_pending = None;
+            self.peer_left = peer == PeerState::Gone;
+            if let Some(l) = self.loss_log[slot].as_mut() {
+                l.peer = peer;
+            }
+            eprintln!(
+                "controller-daemon: the plant is {peer} (iceoryx2's dead-node detection answered in {:.1} ms)",
+                (fuzzloop_rt::clock::monotonic_ns() - asked_ns) as f64 * 1e-6
+            );
+        }
+        Ok(())
+    }
+
+    /// After the loop: waits (at most 1 s) for a peer answer still pending, for the report.
+    pub fn settle<T: ControllerTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
+        let until = fuzzloop_rt::clock::monotonic_ns() + 1_000_000_000;
+        while self.peer_pending.is_some() && fuzzloop_rt::clock::monotonic_ns() < until {
+            self.poll_peer(t)?;
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        Ok(())
     }
 
     /// A new plant's descriptor while the plant is lost: check it as the handshake does and
@@ -339,6 +382,7 @@ impl ControllerLoop {
             return Ok(None);
         }
         self.controller.reset_observer();
+        self.peer_left = false;
         self.note_run(nd.run_id);
         if let Some(l) = self.latest_loss() {
             l.picked_up = Some(nd.run_id);
@@ -356,6 +400,7 @@ impl ControllerLoop {
     /// samples.
     fn resume(&mut self, seq: u64, run_id: u64) {
         self.lost = false;
+        self.peer_left = false;
         self.resume_left = self.watchdog_ticks;
         if let Some(l) = self.latest_loss() {
             l.resumed_seq = Some(seq);
@@ -711,12 +756,20 @@ impl ControllerLoop {
                         last_recv_ns = now;
                     }
                 }
+                self.poll_peer(t)?;
                 if watchdog_ns > 0 {
                     if let Some(l) = last
                         && !self.lost
                         && now.saturating_sub(last_recv_ns) >= watchdog_ns
                     {
                         self.trip(t, l, period_s);
+                    }
+                    // The plant left cleanly without a LAST sample: nothing to wait for.
+                    if self.lost && self.peer_left {
+                        return Ok(LoopEnd::Aborted(Aborted {
+                            reason: "plant_gone: the plant's output publisher left the loop without a LAST sample".into(),
+                            t_s: self.last_t_s,
+                        }));
                     }
                     // Lost (or never heard) for the whole --plant-timeout: give up.
                     if now.saturating_sub(last_recv_ns) >= setup.plant_timeout_ns {
@@ -760,6 +813,9 @@ impl ControllerLoop {
             };
             if self.lost {
                 self.resume(y.seq, d.run_id);
+            }
+            if self.peer_pending.is_some() {
+                self.poll_peer(t)?;
             }
             // x̂ as the controller has it when it computes this command.
             self.xhat.copy_from_slice(self.controller.xhat());

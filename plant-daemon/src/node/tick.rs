@@ -18,10 +18,11 @@
 //!    telemetry `TELEMETRY_FLAG_SAFE` — until a valid command answers again. At the tick it
 //!    trips, after the tick's work, it asks the transport whether the controller is dead or only
 //!    slow (iceoryx2's dead-node detection, which also removes a dead controller's resources) and
-//!    says so on stderr; while safe it re-sends its descriptor every
+//!    says so on stderr (the transport answers from a helper thread, a few ticks later: the query
+//!    takes milliseconds); while safe it re-sends its descriptor every
 //!    `DESCRIPTOR_RESEND_PERIOD_MS`, so that a controller started by hand finds it, and notes the
-//!    hellos of new controllers. Ticks the ticker skipped do not count (the plant itself was
-//!    late, not the controller);
+//!    hellos of new controllers. Ticks the ticker skipped count too: the safe state is never
+//!    more than K ticks after the last valid command;
 //! 5. advance the plant over [t_k, t_{k+1}] with v held through the dead zone, store the row,
 //!    publish telemetry, check the state against `run.bound`.
 //!
@@ -32,8 +33,8 @@
 //!
 //! Nothing here allocates, locks (beyond iceoryx2's uncontended internals) or prints: the rows,
 //! the histograms and the status board were all allocated before the loop. The one exception
-//! is the tick at which the watchdog trips (a fault): the peer query reads iceoryx2's node files,
-//! and one line goes to stderr.
+//! is a watchdog trip (a fault): one line goes to stderr when it trips and one when the peer's
+//! state is known.
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::plant_to_controller::{
@@ -200,6 +201,8 @@ pub struct PlantLoop {
     last_valid: Option<u64>,
     last_applied_seq: Option<u64>,
     safe: Option<Safe>,
+    /// The trip slot whose peer answer is awaited, and when it was asked.
+    peer_pending: Option<(usize, u64)>,
     board: StatusBoard,
     status_every: u64,
     ids: [PhaseId; 3],
@@ -255,6 +258,7 @@ impl PlantLoop {
             last_valid: None,
             last_applied_seq: None,
             safe: None,
+            peer_pending: None,
             board,
             status_every: ((1.0 / period_s).round() as u64).max(1),
             ids,
@@ -370,21 +374,49 @@ impl PlantLoop {
         tripped
     }
 
-    /// After the tick at which the watchdog tripped: ask whether the controller is dead or only
-    /// slow (the transport's dead-node detection; a dead one's resources are removed) and say
-    /// so. Off the hot path: once per trip.
+    /// After the tick at which the watchdog tripped: say so, and ask the transport whether the
+    /// controller is dead or only slow (answered off the loop thread; see
+    /// [`poll_peer`](Self::poll_peer)).
     fn on_trip<T: PlantTransport>(&mut self, t: &mut T, k: u64) {
-        let peer = t.peer_state().unwrap_or(PeerState::Unknown);
         let slot = ((self.trips - 1) as usize).min(TRIPS_KEPT - 1);
-        if let Some(tr) = self.trip_log[slot].as_mut() {
-            tr.peer = peer;
-        }
         eprintln!(
-            "plant-daemon: controller_lost at tick {k} (t = {:.3} s): no valid command for {} ticks; safe command {} applied; the controller is {peer}",
+            "plant-daemon: controller_lost at tick {k} (t = {:.3} s): no valid command for {} ticks; safe command {} applied",
             self.t(k),
             self.watchdog_ticks,
             self.safe_label()
         );
+        match t.ask_peer_state() {
+            Ok(()) => self.peer_pending = Some((slot, fuzzloop_rt::clock::monotonic_ns())),
+            Err(e) => eprintln!("plant-daemon: cannot ask whether the controller is dead: {e}"),
+        }
+    }
+
+    /// In the slack after a tick: the transport's answer to the last peer question, if it came.
+    fn poll_peer<T: PlantTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
+        let Some((slot, asked_ns)) = self.peer_pending else {
+            return Ok(());
+        };
+        if let Some(peer) = t.poll_peer_state()? {
+            self.peer_pending = None;
+            if let Some(tr) = self.trip_log[slot].as_mut() {
+                tr.peer = peer;
+            }
+            eprintln!(
+                "plant-daemon: the controller is {peer} (iceoryx2's dead-node detection answered in {:.1} ms)",
+                (fuzzloop_rt::clock::monotonic_ns() - asked_ns) as f64 * 1e-6
+            );
+        }
+        Ok(())
+    }
+
+    /// After the loop: waits (at most 1 s) for a peer answer still pending, for the report.
+    pub fn settle<T: PlantTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
+        let until = fuzzloop_rt::clock::monotonic_ns() + 1_000_000_000;
+        while self.peer_pending.is_some() && fuzzloop_rt::clock::monotonic_ns() < until {
+            self.poll_peer(t)?;
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        Ok(())
     }
 
     fn safe_label(&self) -> String {
@@ -401,8 +433,8 @@ impl PlantLoop {
     /// that a controller started by hand receives it), and note the hellos of new controllers.
     fn while_safe<T: PlantTransport>(&mut self, t: &mut T, k: u64) -> Result<(), TransportError> {
         let Some(s) = self.safe else { return Ok(()) };
-        let every = ((DESCRIPTOR_RESEND_PERIOD_MS as f64 * 1e-3 / self.period_s).round() as u64)
-            .max(1);
+        let every =
+            ((DESCRIPTOR_RESEND_PERIOD_MS as f64 * 1e-3 / self.period_s).round() as u64).max(1);
         if !(k - s.since).is_multiple_of(every) {
             return Ok(());
         }
@@ -706,9 +738,14 @@ impl PlantLoop {
             for j in first..tick.index.min(self.ticks) {
                 self.overruns += 1;
                 self.read_plant();
-                self.set_safe_v(j);
+                // A skipped tick has no valid command either: it counts, so that the safe state
+                // is never more than K ticks away from the last valid command.
+                let tripped = self.watchdog(j, true);
                 if let Some(a) = self.finish_tick(t, j, true)? {
                     return Ok(LoopEnd::Aborted(a));
+                }
+                if tripped {
+                    self.on_trip(t, j);
                 }
             }
             let k = tick.index;
@@ -763,6 +800,7 @@ impl PlantLoop {
             if tripped {
                 self.on_trip(t, k);
             }
+            self.poll_peer(t)?;
             self.while_safe(t, k)?;
             self.once_a_second(t, k)?;
             // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).

@@ -8,6 +8,9 @@
 //! - open file descriptors, the entries of `/proc/<pid>/fd`;
 //! - CPU time, `utime + stime` of `/proc/<pid>/stat`, as a percentage of one core over the window.
 //!
+//! (No sample is taken in the last half interval of the planned duration, when the daemons may
+//! already be tearing down.)
+//!
 //! At the end it reads the daemons' latency interval logs (`plant.hlog`, `controller.hlog`, one
 //! interval per second) and cuts them into the same windows: p50, p99, p99.9 and max of every
 //! phase per window. Then it fits a least-squares line through each series and reports its slope
@@ -376,7 +379,10 @@ fn run_args(args: &SoakArgs, out: PathBuf) -> RunArgs {
 }
 
 fn command_line(args: &SoakArgs) -> String {
-    let mut c = format!("fuzzloop soak --duration {}", format_duration(args.duration));
+    let mut c = format!(
+        "fuzzloop soak --duration {}",
+        format_duration(args.duration)
+    );
     if let Some(n) = args.choice.example {
         c += &format!(" --example {n}");
     }
@@ -395,8 +401,15 @@ fn command_line(args: &SoakArgs) -> String {
     c
 }
 
-/// Samples both daemons every `every` until `done` says the run is over.
-fn sample_loop(every: Duration, done: &dyn Fn() -> bool, console: &Console) -> Vec<SoakSample> {
+/// Samples both daemons every `every` until `done` says the run is over. No sample is taken
+/// after `until` (since the start): the daemons' teardown (ports dropped, helper threads joined)
+/// must not read as a trend.
+fn sample_loop(
+    every: Duration,
+    until: Duration,
+    done: &dyn Fn() -> bool,
+    console: &Console,
+) -> Vec<SoakSample> {
     let t0 = Instant::now();
     let mut samples: Vec<SoakSample> = Vec::new();
     let mut prev: BTreeMap<String, (u32, f64, f64)> = BTreeMap::new();
@@ -408,6 +421,9 @@ fn sample_loop(every: Duration, done: &dyn Fn() -> bool, console: &Console) -> V
         }
         next += every;
         let t_s = t0.elapsed().as_secs_f64();
+        if t_s > until.as_secs_f64() {
+            continue;
+        }
         let mut daemons = BTreeMap::new();
         for (role, comm) in DAEMONS {
             let Some(&pid) = own_children_named(comm).first() else {
@@ -448,11 +464,23 @@ fn sample_loop(every: Duration, done: &dyn Fn() -> bool, console: &Console) -> V
     samples
 }
 
+/// A value as the summary prints it: whole numbers without decimals, others with one.
+fn short(v: f64) -> String {
+    if v.fract() == 0.0 {
+        format!("{v}")
+    } else {
+        format!("{v:.1}")
+    }
+}
+
 fn fmt_fit(f: Option<&Fit>, unit: &str) -> String {
     match f {
         Some(f) => format!(
-            "{:>10.3} {unit}/min  ({} → {}, {} points)",
-            f.per_min, f.first, f.last, f.points
+            "{:>12.1} {unit}/min  (first {}, last {}, {} points)",
+            f.per_min,
+            short(f.first),
+            short(f.last),
+            f.points
         ),
         None => "(too few points)".into(),
     }
@@ -485,7 +513,13 @@ pub fn write_summary<W: Write>(w: &mut W, r: &SoakReport) -> std::io::Result<()>
             writeln!(w, "  max {phase:<14} {}", fmt_fit(Some(f), "ns"))?;
         }
     }
-    for k in ["ticks_run", "late_commands", "overruns", "bounded", "aborted"] {
+    for k in [
+        "ticks_run",
+        "late_commands",
+        "overruns",
+        "bounded",
+        "aborted",
+    ] {
         writeln!(w, "{k}: {}", r.run[k])?;
     }
     Ok(())
@@ -515,8 +549,12 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
                 finished.store(true, std::sync::atomic::Ordering::Release);
                 r
             });
+            // The run ends at least `duration` after the start; the last half interval is left
+            // out.
+            let until = args.duration.saturating_sub(args.every / 2);
             let samples = sample_loop(
                 args.every,
+                until,
                 &|| finished.load(std::sync::atomic::Ordering::Acquire),
                 &console,
             );
@@ -568,7 +606,8 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
         run,
     };
     let path = outcome.dir.join("soak.json");
-    let json = serde_json::to_string_pretty(&report).map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(&report).map_err(|e| ToolError::Daemon(e.to_string()))?;
     std::fs::write(&path, json + "\n").map_err(|e| ToolError::io(&path, e))?;
     write_summary(out, &report).map_err(|e| ToolError::io(&outcome.dir, e))?;
     Ok(SoakOutcome {
@@ -584,7 +623,9 @@ mod tests {
 
     #[test]
     fn fits_a_line_per_minute() {
-        let pts: Vec<(f64, f64)> = (0..7).map(|i| (10.0 * i as f64, 100.0 + 3.0 * i as f64)).collect();
+        let pts: Vec<(f64, f64)> = (0..7)
+            .map(|i| (10.0 * i as f64, 100.0 + 3.0 * i as f64))
+            .collect();
         let f = fit(&pts).unwrap();
         // 3 per 10 s = 18 per minute.
         assert!((f.per_min - 18.0).abs() < 1e-9, "{f:?}");

@@ -45,6 +45,19 @@
 //! `global.root-path` (default `/tmp/iceoryx2/`). The daemons read them from the environment
 //! variables [`ENV_PREFIX`] and [`ENV_ROOT`] ([`Iceoryx2Options::from_env`]).
 //!
+//! **A second plant or controller** on a loop is refused when it creates its first publisher
+//! (`max_publishers = 1`): [`TransportError::Busy`] names the loop and the pid of the process that
+//! holds it. A holder found dead is cleaned up and the creation tried once more.
+//!
+//! **Dead or only slow** (issue 6). Each end runs a small helper thread with an iceoryx2 node of
+//! its own that opens the one service whose publisher is the peer (`command` for the plant,
+//! `plant-output` for the controller). When a watchdog trips, the loop thread asks it
+//! ([`PlantTransport::ask_peer_state`]) and polls for the answer later: the helper looks up the
+//! node that holds the peer's publisher, asks iceoryx2 whether its process is alive (its monitor
+//! token) and, if it is dead, removes its stale resources (`try_cleanup_dead_nodes`). That reads
+//! node files and takes 1–10 ms here, so it never runs on the loop thread. The helper leaves the
+//! loop's core and the real-time scheduler to the loop thread.
+//!
 //! **Clean stop.** Dropping the transport drops the ports, then the services, then the node;
 //! iceoryx2 then removes the node's files and, when the last node of a service leaves, the
 //! service's. Only iceoryx2's tiny per-prefix `..._node.0_10_0.global_mgmt` file stays in
@@ -199,12 +212,25 @@ where
             .open_or_create()
     })
     .map_err(|e| {
+        use iceoryx2::service::builder::publish_subscribe::{
+            PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+        };
+        let hint = match e {
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::InsufficientPermissions,
+            ) => {
+                "another OS user's loop holds this name: iceoryx2 keeps a loop's shared memory \
+                 and files owner-only (docs/faults.md, Permissions); use another loop name, or \
+                 your own FUZZLOOP_IOX_ROOT and FUZZLOOP_IOX_PREFIX"
+            }
+            _ => {
+                "a peer of another protocol version, or with other service settings, holds it; \
+                 or stale files of a killed process: see PROTOCOL.md"
+            }
+        };
         setup(
             format!("service {}", name.as_str()),
-            format!(
-                "{e:?} (a peer of another protocol version, or with other service settings, \
-                 holds it; or stale files of a killed process: see PROTOCOL.md)"
-            ),
+            format!("{e:?} ({hint})"),
         )
     })
 }
@@ -268,6 +294,132 @@ fn publisher_state<T: Debug + ZeroCopySend + 'static>(
     })
 }
 
+/// Lets the calling thread run on every core but its parent's, under the normal scheduler: a
+/// helper thread spawned by the pinned (maybe SCHED_FIFO) loop thread inherits both, and must not
+/// take the loop's core when it works.
+fn unpin_this_thread() {
+    let all = fuzzloop_rt::affinity::available_cores();
+    // SAFETY: plain libc calls on the calling thread (pid 0) with a zero-initialised cpu_set_t of
+    // the right size; failures leave the thread as it was.
+    unsafe {
+        let mut now: libc::cpu_set_t = std::mem::zeroed();
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        let have_now = libc::sched_getaffinity(0, size, &mut now) == 0;
+        let mut any = false;
+        for &c in &all {
+            if !(have_now && libc::CPU_ISSET(c, &now)) {
+                libc::CPU_SET(c, &mut set);
+                any = true;
+            }
+        }
+        if !any {
+            for &c in &all {
+                libc::CPU_SET(c, &mut set);
+                any = true;
+            }
+        }
+        if any {
+            libc::sched_setaffinity(0, size, &set);
+        }
+        let normal = libc::sched_param { sched_priority: 0 };
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &normal);
+    }
+}
+
+/// Answers "is the peer dead or only slow?" off the loop thread: a helper thread with an
+/// iceoryx2 node of its own, which opens the one service whose publisher is the peer and runs
+/// [`publisher_state`] when asked (a few milliseconds: it reads node files and removes a dead
+/// peer's resources). The loop thread asks and polls through two one-slot channels, which
+/// neither block nor allocate. Dropping it ends the thread, which drops its port and node.
+struct PeerMonitor {
+    ask: Option<std::sync::mpsc::SyncSender<()>>,
+    answer: std::sync::mpsc::Receiver<PeerState>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl PeerMonitor {
+    fn spawn<T: Debug + ZeroCopySend + 'static>(
+        opts: &Iceoryx2Options,
+        service: &ServiceName,
+        settings: PubSubSettings,
+        role: &'static str,
+    ) -> Result<Self, TransportError> {
+        use std::sync::mpsc::sync_channel;
+        let (ask_tx, ask_rx) = sync_channel::<()>(1);
+        let (answer_tx, answer_rx) = sync_channel::<PeerState>(1);
+        let (ready_tx, ready_rx) = sync_channel::<Result<(), TransportError>>(1);
+        let opts = opts.clone();
+        let service = *service;
+        let thread = std::thread::Builder::new()
+            .name(format!("{role}-peer"))
+            .spawn(move || {
+                unpin_this_thread();
+                let node = match opts.node(&format!("fuzzloop-{role}-monitor")) {
+                    Ok(n) => n,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                let svc = match pubsub::<T>(&node, &service, &settings) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                let _ = ready_tx.send(Ok(()));
+                while ask_rx.recv().is_ok() {
+                    let state = publisher_state(&svc).unwrap_or(PeerState::Unknown);
+                    if answer_tx.send(state).is_err() {
+                        break;
+                    }
+                }
+                drop(svc);
+                drop(node);
+            })
+            .map_err(|e| setup("the peer monitor thread", e.to_string()))?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(PeerMonitor {
+                ask: Some(ask_tx),
+                answer: answer_rx,
+                thread: Some(thread),
+            }),
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                Err(e)
+            }
+            Err(_) => {
+                let _ = thread.join();
+                Err(setup("the peer monitor thread", "it ended at start"))
+            }
+        }
+    }
+
+    fn ask(&mut self) {
+        if let Some(a) = &self.ask {
+            // Full: a question is already pending; it will be answered.
+            let _ = a.try_send(());
+        }
+    }
+
+    fn poll(&mut self) -> Option<PeerState> {
+        self.answer.try_recv().ok()
+    }
+}
+
+impl Drop for PeerMonitor {
+    fn drop(&mut self) {
+        // Closing the question channel ends the thread (after an answer in progress).
+        self.ask.take();
+        while self.answer.try_recv().is_ok() {}
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// Creates the one publisher of `svc`. A second plant or controller on a loop is refused here
 /// with [`TransportError::Busy`], naming the loop and the process that holds it; a holder that
 /// is dead is cleaned up and the creation tried once more.
@@ -304,7 +456,12 @@ fn publisher<T: Debug + ZeroCopySend + 'static>(
                     ),
                 });
             }
-            Err(e) => return Err(setup(format!("publisher on {}", name.as_str()), e.to_string())),
+            Err(e) => {
+                return Err(setup(
+                    format!("publisher on {}", name.as_str()),
+                    e.to_string(),
+                ));
+            }
         }
     }
 }
@@ -465,6 +622,7 @@ fn block(
 ///
 /// Field order is drop order: ports, then services, then the node.
 pub struct Iceoryx2Plant {
+    monitor: PeerMonitor,
     output_slot: Option<Slot<PlantOutput>>,
     descriptor_pub: Publisher<Svc, PlantDescriptor, ()>,
     hello_sub: Subscriber<Svc, ControllerHello, ()>,
@@ -524,7 +682,11 @@ impl Iceoryx2Plant {
         } else {
             None
         };
+        // The controller publishes the commands: whether it is dead is asked on `command`.
+        let monitor =
+            PeerMonitor::spawn::<Command>(opts, names.command(), services::COMMAND, "plant")?;
         Ok(Iceoryx2Plant {
+            monitor,
             output_slot: None,
             descriptor_pub,
             hello_sub,
@@ -581,8 +743,13 @@ impl PlantTransport for Iceoryx2Plant {
         Ok(self.command_svc.dynamic_config().number_of_publishers() > 0)
     }
 
-    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
-        publisher_state(&self.command_svc)
+    fn ask_peer_state(&mut self) -> Result<(), TransportError> {
+        self.monitor.ask();
+        Ok(())
+    }
+
+    fn poll_peer_state(&mut self) -> Result<Option<PeerState>, TransportError> {
+        Ok(self.monitor.poll())
     }
 
     #[inline]
@@ -615,6 +782,7 @@ impl PlantTransport for Iceoryx2Plant {
 ///
 /// Field order is drop order: ports, then services, then the node.
 pub struct Iceoryx2Controller {
+    monitor: PeerMonitor,
     command_slot: Option<Slot<Command>>,
     hello_pub: Publisher<Svc, ControllerHello, ()>,
     descriptor_sub: Subscriber<Svc, PlantDescriptor, ()>,
@@ -671,7 +839,15 @@ impl Iceoryx2Controller {
         } else {
             None
         };
+        // The plant publishes the outputs: whether it is dead is asked on `plant-output`.
+        let monitor = PeerMonitor::spawn::<PlantOutput>(
+            opts,
+            names.plant_output(),
+            services::PLANT_OUTPUT,
+            "controller",
+        )?;
         Ok(Iceoryx2Controller {
+            monitor,
             command_slot: None,
             hello_pub,
             descriptor_sub,
@@ -713,8 +889,13 @@ impl ControllerTransport for Iceoryx2Controller {
         Ok(self.output_svc.dynamic_config().number_of_publishers() > 0)
     }
 
-    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
-        publisher_state(&self.output_svc)
+    fn ask_peer_state(&mut self) -> Result<(), TransportError> {
+        self.monitor.ask();
+        Ok(())
+    }
+
+    fn poll_peer_state(&mut self) -> Result<Option<PeerState>, TransportError> {
+        Ok(self.monitor.poll())
     }
 
     #[inline]

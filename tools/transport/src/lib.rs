@@ -192,11 +192,19 @@ pub trait PlantTransport {
     /// (issue 6 builds the watchdogs on it). A transport that cannot tell returns `true`.
     fn peer_present(&mut self) -> Result<bool, TransportError>;
 
-    /// Whether the controller is dead or only slow, asked when the plant's watchdog trips (never
-    /// per tick: iceoryx2 reads its node files). Removes a dead controller's stale resources.
-    /// Default: from [`peer_present`](Self::peer_present).
-    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
-        Ok(PeerState::from_presence(self.peer_present()?))
+    /// Asks whether the controller is dead or only slow, when the plant's watchdog trips. The
+    /// answer comes later from [`poll_peer_state`](Self::poll_peer_state): iceoryx2's dead-node
+    /// detection reads node files and removes a dead controller's stale resources, which takes
+    /// milliseconds, so it runs on a helper thread, never on the loop thread. Never blocks.
+    /// Default: nothing to do.
+    fn ask_peer_state(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+
+    /// The answer to the last [`ask_peer_state`](Self::ask_peer_state), once it is there. Never
+    /// blocks. Default: at once, from [`peer_present`](Self::peer_present).
+    fn poll_peer_state(&mut self) -> Result<Option<PeerState>, TransportError> {
+        Ok(Some(PeerState::from_presence(self.peer_present()?)))
     }
 
     /// Publishes y_k. The caller has stamped `t_pub_ns` just before the call.
@@ -258,11 +266,16 @@ pub trait ControllerTransport {
     /// transport that cannot tell returns `true`.
     fn peer_present(&mut self) -> Result<bool, TransportError>;
 
-    /// Whether the plant is dead or only slow, asked when the controller's watchdog trips (never
-    /// per sample). Removes a dead plant's stale resources. Default: from
-    /// [`peer_present`](Self::peer_present).
-    fn peer_state(&mut self) -> Result<PeerState, TransportError> {
-        Ok(PeerState::from_presence(self.peer_present()?))
+    /// Asks whether the plant is dead or only slow, when the controller's watchdog trips (see
+    /// [`PlantTransport::ask_peer_state`]: answered off the loop thread). Never blocks.
+    fn ask_peer_state(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+
+    /// The answer to the last [`ask_peer_state`](Self::ask_peer_state), once it is there. Never
+    /// blocks. Default: at once, from [`peer_present`](Self::peer_present).
+    fn poll_peer_state(&mut self) -> Result<Option<PeerState>, TransportError> {
+        Ok(Some(PeerState::from_presence(self.peer_present()?)))
     }
 
     /// The next queued [`PlantOutput`], oldest first, or `None`. Never blocks.

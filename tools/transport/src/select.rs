@@ -160,8 +160,11 @@ impl PlantTransport for AnyPlant {
     fn peer_present(&mut self) -> Result<bool, TransportError> {
         delegate!(self, AnyPlant, t => t.peer_present())
     }
-    fn peer_state(&mut self) -> Result<crate::PeerState, TransportError> {
-        delegate!(self, AnyPlant, t => t.peer_state())
+    fn ask_peer_state(&mut self) -> Result<(), TransportError> {
+        delegate!(self, AnyPlant, t => t.ask_peer_state())
+    }
+    fn poll_peer_state(&mut self) -> Result<Option<crate::PeerState>, TransportError> {
+        delegate!(self, AnyPlant, t => t.poll_peer_state())
     }
     #[inline]
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
@@ -193,8 +196,11 @@ impl ControllerTransport for AnyController {
     fn peer_present(&mut self) -> Result<bool, TransportError> {
         delegate!(self, AnyController, t => t.peer_present())
     }
-    fn peer_state(&mut self) -> Result<crate::PeerState, TransportError> {
-        delegate!(self, AnyController, t => t.peer_state())
+    fn ask_peer_state(&mut self) -> Result<(), TransportError> {
+        delegate!(self, AnyController, t => t.ask_peer_state())
+    }
+    fn poll_peer_state(&mut self) -> Result<Option<crate::PeerState>, TransportError> {
+        delegate!(self, AnyController, t => t.poll_peer_state())
     }
     #[inline]
     fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError> {

@@ -339,6 +339,21 @@ impl BenchPlan {
         })
     }
 
+    /// The spin pairs of the hot floor: one per transport (`<transport>-spin`).
+    pub fn hot_pairs(&self) -> Vec<Pair> {
+        let mut out: Vec<Pair> = Vec::new();
+        for p in &self.pairs {
+            let hot = Pair {
+                transport: p.transport,
+                wait: WaitStrategy::Spin,
+            };
+            if !out.contains(&hot) {
+                out.push(hot);
+            }
+        }
+        out
+    }
+
     /// Ping-pong warm-up round trips (not recorded).
     pub fn warmup(&self) -> u64 {
         (self.pingpong_n / 10).clamp(10, 200)
@@ -348,9 +363,10 @@ impl BenchPlan {
     pub fn estimate_s(&self) -> [f64; 4] {
         let n = self.pairs.len() as f64;
         let baseline = 4.0 * self.baseline.as_secs_f64() + 0.3;
-        let pingpong = n
-            * ((self.pingpong_n + self.warmup()) as f64 * self.period.as_secs_f64()
-                + PINGPONG_OVERHEAD_S);
+        let trips = (self.pingpong_n + self.warmup()) as f64;
+        let pingpong = n * (trips * self.period.as_secs_f64() + PINGPONG_OVERHEAD_S)
+            + self.hot_pairs().len() as f64
+                * (trips * pingpong::HOT_INTERVAL.as_secs_f64() + PINGPONG_OVERHEAD_S);
         let loops = if self.no_loops {
             0.0
         } else {
@@ -437,6 +453,20 @@ pub struct Settings {
     pub started_utc: String,
     /// How long it took.
     pub wall_s: f64,
+    /// `/proc/loadavg`'s 1, 5 and 15 minute load averages when it started and when it ended: how
+    /// busy the machine was with other work (this bench itself keeps about 1 to 2 busy).
+    pub loadavg: [[f64; 3]; 2],
+}
+
+/// `/proc/loadavg`'s three load averages (zeros where it cannot be read).
+pub fn loadavg() -> [f64; 3] {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let mut it = text.split_whitespace().map(|v| v.parse().unwrap_or(0.0));
+    [
+        it.next().unwrap_or(0.0),
+        it.next().unwrap_or(0.0),
+        it.next().unwrap_or(0.0),
+    ]
 }
 
 /// One pair's ping-pong in bench.json.
@@ -544,8 +574,10 @@ pub struct BenchReport {
     pub machine: Machine,
     /// The settings.
     pub settings: Settings,
-    /// The transport floor, by pair.
+    /// The transport floor, by pair, paced at the loop's period.
     pub pingpong: BTreeMap<String, PingPongResult>,
+    /// Addition: the hot floor — back to back (20 µs pace), spinning — per `<transport>-spin`.
+    pub pingpong_hot: BTreeMap<String, PingPongResult>,
     /// The closed loop, by pair.
     #[serde(rename = "loop")]
     pub loops: BTreeMap<String, LoopResult>,
@@ -625,6 +657,7 @@ pub fn run(
     let dir = plan.out.clone();
     std::fs::create_dir_all(dir.join("hlog")).map_err(|e| ToolError::io(&dir, e))?;
     let started = std::time::Instant::now();
+    let load0 = loadavg();
     let started_utc = crate::out_dir::utc_stamp(
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -683,9 +716,22 @@ pub fn run(
                 plan.pairs.len()
             ),
         );
-        let r = pingpong::run_pair(&plan, bins, *pair, &dir)?;
+        let r = pingpong::run_pair(&plan, bins, *pair, plan.period, &pair.key(), &dir)?;
         pingpong.insert(pair.key(), r.result);
         pingpong_hists.insert(pair.key(), r.hists);
+        check_stop(stop)?;
+    }
+    // The hot floor: back to back, spinning, per transport.
+    let mut pingpong_hot = BTreeMap::new();
+    for pair in plan.hot_pairs() {
+        progress(
+            out,
+            &format!("[2/4] ping-pong {} hot (back to back) ...", pair.key()),
+        );
+        let tag = format!("{}-hot", pair.key());
+        let r = pingpong::run_pair(&plan, bins, pair, pingpong::HOT_INTERVAL, &tag, &dir)?;
+        pingpong_hot.insert(pair.key(), r.result);
+        pingpong_hists.insert(tag, r.hists);
         check_stop(stop)?;
     }
 
@@ -787,11 +833,13 @@ pub fn run(
         command: command.to_string(),
         started_utc,
         wall_s: started.elapsed().as_secs_f64(),
+        loadavg: [load0, loadavg()],
     };
     let mut report = BenchReport {
         machine: Machine::this(),
         settings,
         pingpong,
+        pingpong_hot,
         loops: loops_json,
         timer_baseline: timer.result.clone(),
         sweep,

@@ -12,6 +12,10 @@
 //! - `y_oneway`: its publish stamp → the pong's receive stamp (both on `CLOCK_MONOTONIC`);
 //! - `v_oneway`: the pong's publish stamp → its receipt.
 //!
+//! Paced at the loop's period, the ping pays what the plant pays: it publishes right after a
+//! sleep, with cold caches. Paced faster than the spin window (the bench's "hot" floor, 20 µs),
+//! it never sleeps: the transport's own cost with hot caches on both sides.
+//!
 //! **pong** (the controller's side, on the controller's core): waits for each sample with the
 //! pair's strategy exactly as the controller does (`predict`: sleep until the next grid point
 //! minus the spin window, then spin) and answers at once with a [`Command`] that echoes `seq`
@@ -187,7 +191,9 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
     let cpu0 = fuzzloop_rt::process::cpu_times();
     let plan = WaitPlan::new(wait, args.spin_window);
     let start_ns = clock.now_ns() + 20 * interval_ns.max(1_000_000);
-    let timeout_ns = interval_ns * 9 / 10;
+    // An echo later than this is lost: 0.9 periods when paced at the loop's period, at least
+    // 1 ms when paced faster (the hot floor), so that its tail is measured, not cut off.
+    let timeout_ns = (interval_ns * 9 / 10).max(1_000_000);
     let mut lost = 0;
     let mut k = 0;
     while k < total && !stop.requested() {

@@ -84,7 +84,13 @@ pub fn wait_peer(child: &mut Child, name: &str, limit_s: f64) -> Result<(), Tool
 }
 
 /// The peer arguments both sides share.
-fn common_args(plan: &BenchPlan, pair: Pair, loop_name: &str, core: usize) -> Vec<String> {
+fn common_args(
+    plan: &BenchPlan,
+    pair: Pair,
+    loop_name: &str,
+    core: usize,
+    interval: Duration,
+) -> Vec<String> {
     let mut a = vec![
         "--transport".to_string(),
         pair.transport.to_string(),
@@ -95,7 +101,7 @@ fn common_args(plan: &BenchPlan, pair: Pair, loop_name: &str, core: usize) -> Ve
         "--core".into(),
         core.to_string(),
         "--interval".into(),
-        format_duration(plan.period),
+        format_duration(interval),
         "--spin-window".into(),
         format_duration(plan.spin_window),
     ];
@@ -105,18 +111,23 @@ fn common_args(plan: &BenchPlan, pair: Pair, loop_name: &str, core: usize) -> Ve
     a
 }
 
-/// Runs `pair`'s ping-pong and reads its results.
+/// The pace of the hot floor: shorter than any spin window, so the ping never sleeps.
+pub const HOT_INTERVAL: Duration = Duration::from_micros(20);
+
+/// Runs `pair`'s ping-pong paced at `interval` (the loop's period, or [`HOT_INTERVAL`]) and reads
+/// its results. `key` names its files (`pingpong-<key>.hlog`) and its loop.
 pub fn run_pair(
     plan: &BenchPlan,
     bins: &Binaries,
     pair: Pair,
+    interval: Duration,
+    key: &str,
     dir: &Path,
 ) -> Result<PairPingPong, ToolError> {
-    let key = pair.key();
     let loop_name = format!("b{}-pp-{key}", std::process::id());
     let log = dir.join("hlog").join(format!("pingpong-{key}.hlog"));
     let _ = std::fs::remove_file(&log);
-    let mut pong_args = common_args(plan, pair, &loop_name, plan.cores[1]);
+    let mut pong_args = common_args(plan, pair, &loop_name, plan.cores[1], interval);
     pong_args.extend(["--n".to_string(), plan.pingpong_n.to_string()]);
     let mut pong = spawn_peer(
         bins,
@@ -125,7 +136,7 @@ pub fn run_pair(
         dir,
         &format!("pong-{key}"),
     )?;
-    let mut ping_args = common_args(plan, pair, &loop_name, plan.cores[0]);
+    let mut ping_args = common_args(plan, pair, &loop_name, plan.cores[0], interval);
     ping_args.extend([
         "--n".to_string(),
         plan.pingpong_n.to_string(),
@@ -146,7 +157,7 @@ pub fn run_pair(
             return Err(e);
         }
     };
-    let limit = (plan.pingpong_n + plan.warmup()) as f64 * plan.period.as_secs_f64() + 40.0;
+    let limit = (plan.pingpong_n + plan.warmup()) as f64 * interval.as_secs_f64().max(1e-3) + 40.0;
     let ping_end = wait_peer(&mut ping, &format!("ping-{key}"), limit);
     let pong_end = wait_peer(&mut pong, &format!("pong-{key}"), 20.0);
     ping_end?;

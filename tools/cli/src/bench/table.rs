@@ -92,7 +92,8 @@ pub fn markdown(r: &BenchReport) -> String {
         "## fuzzloop bench, {} UTC\n\n`{}`\n\nMachine: {} CPUs, {}, kernel {}; RT throttle {}. \
          Cores {} (plant, ping, timer) and {} (controller, pong). T = {} µs, spin window {} µs, \
          loop runs {} × {} s per pair (interleaved), ping-pong {} round trips per pair at T, \
-         timer baseline 4 × {} s. RT: FIFO {}, mlockall {}{}. Took {:.0} s.\n",
+         timer baseline 4 × {} s. RT: FIFO {}, mlockall {}{}. Took {:.0} s; load average {:.2} at \
+         the start, {:.2} at the end (other work on the machine disturbs the tails).\n",
         st.started_utc,
         st.command,
         m.cpus,
@@ -119,7 +120,9 @@ pub fn markdown(r: &BenchReport) -> String {
         } else {
             format!(" (refused: {})", st.rt.refused.join("; "))
         },
-        st.wall_s
+        st.wall_s,
+        st.loadavg[0][0],
+        st.loadavg[1][0]
     );
     let _ = writeln!(
         s,
@@ -163,6 +166,29 @@ pub fn markdown(r: &BenchReport) -> String {
                 ratios(p, sp),
                 ratios(p, dp)
             );
+        }
+    }
+
+    if !r.pingpong_hot.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n### (a′) Hot floor: the same ping-pong back to back (20 µs pace), spinning, caches hot\n"
+        );
+        let _ = writeln!(s, "{HEADER}\n{RULE}");
+        let iox = r.pingpong_hot.get("iceoryx2-spin");
+        for (key, pp) in &r.pingpong_hot {
+            for (phase, p, rp) in [
+                ("one_way = rtt/2", &pp.one_way, iox.map(|x| &x.one_way)),
+                ("y_oneway", &pp.y_oneway, iox.map(|x| &x.y_oneway)),
+                ("rtt", &pp.rtt, iox.map(|x| &x.rtt)),
+            ] {
+                let _ = writeln!(
+                    s,
+                    "| {key} | {phase} | {} | {} | – |",
+                    cells(p),
+                    ratios(p, rp)
+                );
+            }
         }
     }
 
@@ -331,6 +357,19 @@ pub fn targets(r: &BenchReport) -> Vec<Target> {
         (Some(a), Some(b)) => ratio(a, b),
         _ => None,
     };
+    let hot = |k: &str| r.pingpong_hot.get(k);
+    for (other, want, wanted) in [("udp", 5.0, ">= 5"), ("uds", 3.0, ">= 3")] {
+        let o = format!("{other}-spin");
+        t.push(target(
+            format!("hot ping-pong one_way p50, {o} / iceoryx2-spin"),
+            div(
+                hot(&o).map(|x| x.one_way.p50),
+                hot("iceoryx2-spin").map(|x| x.one_way.p50),
+            ),
+            wanted,
+            |v| v >= want,
+        ));
+    }
     for wait in ["spin", "predict"] {
         let iox = format!("iceoryx2-{wait}");
         for (other, want, wanted) in [("udp", 5.0, ">= 5"), ("uds", 3.0, ">= 3")] {

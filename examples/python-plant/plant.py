@@ -806,7 +806,10 @@ class Runner:
         while k < self.ticks:
             deadline = start_ns + k * T
             now = time.monotonic_ns()
-            if now >= deadline + budget:
+            # The final tick (or the one after a stop request) is always published, however late,
+            # because it carries the LAST flag the controller stops on.
+            final = self.stop.requested or k + 1 == self.ticks
+            if now >= deadline + budget and not final:
                 self.overruns += 1
                 self.late_commands += 1
                 why = self.finish_tick(k, self.plant.output(), True)

@@ -17,13 +17,16 @@
 //! arrived or a timeout passes. The three wait strategies of `contract.md` — `spin`, `predict` and
 //! `blocking` — are written once, in [`wait`], on top of these two calls, and every transport gets
 //! them through the provided [`PlantTransport::wait_command`] and
-//! [`ControllerTransport::wait_output`]. A UDP or Unix-datagram transport (issue 4) implements the
-//! same few methods — a `recv` with `MSG_DONTWAIT`, a `recv` with `SO_RCVTIMEO` (or `poll`), and a
-//! `send` of the same `#[repr(C)]` bytes — and the nodes do not change.
+//! [`ControllerTransport::wait_output`], so the nodes do not change with the transport.
 //!
-//! [`iox`] is the iceoryx2 implementation, the default: zero-copy publish-subscribe (`loan_uninit`
-//! → `write_payload` → `send`) on the services that `fuzzloop_protocol::services` names and
-//! configures, plus the two event services for the `blocking` wait.
+//! - [`iox`] is the iceoryx2 implementation, the default: zero-copy publish-subscribe
+//!   (`loan_uninit` → `write_payload` → `send`) on the services that `fuzzloop_protocol::services`
+//!   names and configures, plus the two event services for the `blocking` wait.
+//! - [`udp`] (127.0.0.1) and [`uds`] (Unix datagram sockets), on the shared [`socket`] framing,
+//!   carry the same `#[repr(C)]` bytes: a non-blocking `recv` for `spin`/`predict`, `ppoll` with a
+//!   nanosecond timeout for `blocking`. They exist so that `fuzzloop bench` can measure what
+//!   people would otherwise use, side by side.
+//! - [`select`] chooses one by name (`--transport iceoryx2|udp|uds`).
 //!
 //! The per-tick calls allocate nothing (only an error message allocates, on the error path).
 

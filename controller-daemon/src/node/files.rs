@@ -5,42 +5,14 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use fuzzloop_rt::affinity::RtReport;
 use fuzzloop_rt::latency::Percentiles;
 use fuzzloop_rt::process::CpuTimes;
 use serde::Serialize;
 
-/// `runs/<mode>-<UTC timestamp>` for now, as contract.md says.
-pub fn default_out_dir(mode: &str) -> PathBuf {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    PathBuf::from("runs").join(format!("{mode}-{}", utc_stamp(secs)))
-}
-
-/// `YYYYMMDDTHHMMSSZ` for seconds since the Unix epoch (UTC).
-pub fn utc_stamp(unix_seconds: u64) -> String {
-    // Howard Hinnant's days-to-civil algorithm.
-    let z = (unix_seconds / 86_400) as i64 + 719_468;
-    let secs = unix_seconds % 86_400;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        secs / 3600,
-        (secs / 60) % 60,
-        secs % 60
-    )
-}
+pub use fuzzloop_rt::out_dir::{default_out_dir, utc_stamp};
 
 /// The rows of `controller.csv`, stored during the loop in memory allocated before it.
 ///
@@ -235,10 +207,5 @@ mod tests {
             String::from_utf8(out).unwrap(),
             "seq,t,yr1,yr2,y1,y2,xh11,xh12,xh21,xh22,v1,v2\n3,0.003,0.5,0.25,0.2,0.1,1,2,3,4,-1.5,2\n"
         );
-    }
-
-    #[test]
-    fn stamps() {
-        assert_eq!(utc_stamp(1_797_153_300), "20261213T091500Z");
     }
 }

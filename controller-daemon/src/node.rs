@@ -322,6 +322,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
             s.loop_cfg.wait.to_string()
         },
         rows_dropped: lp.rows.dropped(),
+        recording_bytes_per_tick: (lp.rows.bytes_per_row() + lp.latency.bytes_per_tick()) as u64,
         stopped_by: signal_name(stop.signal()),
     };
     write_outputs(&s, &lp, &summary, &orders)?;

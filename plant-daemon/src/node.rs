@@ -287,6 +287,7 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         transport: transport_name,
         wait: wait.to_string(),
         late_tolerance_ns: tick::LATE_TOLERANCE_NS,
+        recording_bytes_per_tick: (lp.rows.bytes_per_row() + lp.latency.bytes_per_tick()) as u64,
         stopped_by: signal_name(stop.signal()),
     };
     write_outputs(&s, &lp, &summary, &state_names, wall_start)?;

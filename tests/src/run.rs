@@ -101,8 +101,14 @@ impl Isolation {
     /// `fuzzloop run --loop-name <name> <args>` with the isolation's environment, stdout and stderr
     /// piped.
     pub fn fuzzloop_run(&self, args: &[&str]) -> Command {
+        self.fuzzloop("run", args)
+    }
+
+    /// `fuzzloop <sub> --loop-name <name> <args>` (`run` or `soak`) with the isolation's
+    /// environment, stdout and stderr piped.
+    pub fn fuzzloop(&self, sub: &str, args: &[&str]) -> Command {
         let mut cmd = Command::new(&run_bins().fuzzloop);
-        cmd.arg("run")
+        cmd.arg(sub)
             .args(["--loop-name", &self.loop_name])
             .args(args)
             .env(ENV_PREFIX, &self.prefix)

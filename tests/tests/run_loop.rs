@@ -10,6 +10,9 @@
 //! - a killed daemon (SIGKILL to the plant) makes `run` exit 3 with `aborted` set and its files
 //!   written.
 //!
+//! And issue 6's soak, briefly: `fuzzloop soak` samples both daemons and finds their memory,
+//! file descriptors and threads flat (the recording is pre-faulted before the first tick).
+//!
 //! Every test has its own loop name, iceoryx2 prefix and root ([`Isolation`]), so that the tests
 //! never meet each other or a loop a user runs. The daemons pin cores 0 and 1, so the tests are in
 //! this one binary and take [`SERIAL`] in turn.
@@ -439,5 +442,68 @@ fn a_bad_config_is_refused_before_anything_starts() {
     assert!(f.stderr.contains("loop.controller_core"), "{}", f.stderr);
     assert!(!out.exists(), "nothing may be written for a refused config");
     assert_eq!(iso.shm_entries(), Vec::<String>::new());
+    iso.cleanup();
+}
+
+/// Issue 6's soak, in 8 s instead of 10 minutes: `fuzzloop soak` samples both daemons every
+/// second and writes `soak.json`. Both daemons' open file descriptors and threads are flat, and
+/// their RSS does not grow with the run: its slope is under a tenth of the recording's size per
+/// tick (a daemon that faulted its recording in during the loop, or leaked per tick, would grow
+/// by about the recording's size).
+#[test]
+fn a_short_soak_finds_memory_fds_and_threads_flat() {
+    let _g = serial();
+    let iso = Isolation::new("soak");
+    let out = out_dir(&iso);
+    let f = run_to_end(
+        iso.fuzzloop(
+            "soak",
+            &[
+                "--example",
+                "1",
+                "--duration",
+                "8s",
+                "--every",
+                "1s",
+                "--no-plots",
+                "--out",
+                path_arg(&out),
+            ],
+        ),
+        TIMEOUT,
+    );
+    expect_exit(&f, 0);
+    let text = std::fs::read_to_string(out.join("soak.json")).expect("soak.json");
+    let soak: serde_json::Value = serde_json::from_str(&text).expect("soak.json parses");
+    let samples = soak["samples"].as_array().unwrap();
+    assert!(samples.len() >= 5, "{} samples", samples.len());
+    for role in ["plant", "controller"] {
+        let t = &soak["trend"][role];
+        let recording = t["recording_bytes_per_tick"].as_f64().unwrap_or(0.0);
+        assert!(recording >= 64.0, "{role}: recording {recording} B/tick");
+        let rss = t["rss_bytes_per_tick"].as_f64().expect("an RSS slope");
+        assert!(
+            rss.abs() < recording / 10.0,
+            "{role}: RSS grows {rss:.1} B/tick (recording {recording} B/tick)"
+        );
+        assert_eq!(
+            t["fds"]["per_min"].as_f64(),
+            Some(0.0),
+            "{role} fds: {}",
+            t["fds"]
+        );
+        assert_eq!(
+            t["threads"]["per_min"].as_f64(),
+            Some(0.0),
+            "{role} threads: {}",
+            t["threads"]
+        );
+        assert!(
+            t["p99_ns"].as_object().is_some_and(|m| !m.is_empty()),
+            "{role}: {t}"
+        );
+    }
+    assert_eq!(soak["run"]["bounded"], true);
+    assert!(f.stdout.contains("bytes per tick"), "{}", f.stdout);
     iso.cleanup();
 }

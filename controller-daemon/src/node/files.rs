@@ -9,6 +9,7 @@ use std::path::Path;
 
 use fuzzloop_rt::affinity::RtReport;
 use fuzzloop_rt::latency::Percentiles;
+use fuzzloop_rt::memory::prefault;
 use fuzzloop_rt::process::CpuTimes;
 use serde::Serialize;
 
@@ -32,14 +33,23 @@ impl ControllerRows {
     /// Room for `capacity` rows of a controller with `n` outputs and `n_xhat` estimates.
     pub fn new(n: usize, n_xhat: usize, capacity: usize) -> Self {
         let width = 1 + 3 * n + n_xhat;
-        ControllerRows {
+        let mut rows = ControllerRows {
             n,
             n_xhat,
             width,
             seq: Vec::with_capacity(capacity),
             values: Vec::with_capacity(capacity * width),
             dropped: 0,
-        }
+        };
+        // Mapped now, not by page faults in the loop (and RSS stays flat through the run).
+        prefault(&mut rows.seq);
+        prefault(&mut rows.values);
+        rows
+    }
+
+    /// The bytes one row takes (its share of the memory reserved before the loop).
+    pub fn bytes_per_row(&self) -> usize {
+        std::mem::size_of::<u64>() + self.width * std::mem::size_of::<f64>()
     }
 
     /// Appends a row; allocates nothing. A row beyond the capacity is counted, not stored.
@@ -167,6 +177,10 @@ pub struct ControllerSummary {
     pub wait: String,
     /// Rows that did not fit the preallocated recording.
     pub rows_dropped: u64,
+    /// The memory the loop's recording takes per tick, in bytes: a trace row plus one raw
+    /// latency sample per phase, all reserved and pre-faulted before the first tick (so RSS does
+    /// not grow with the run; `fuzzloop soak` checks it).
+    pub recording_bytes_per_tick: u64,
     /// The signal that stopped the run, if one did.
     pub stopped_by: Option<String>,
 }

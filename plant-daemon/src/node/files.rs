@@ -8,6 +8,7 @@ use std::path::Path;
 
 use fuzzloop_rt::affinity::RtReport;
 use fuzzloop_rt::latency::Percentiles;
+use fuzzloop_rt::memory::prefault;
 use fuzzloop_rt::process::CpuTimes;
 use serde::Serialize;
 
@@ -32,14 +33,26 @@ impl PlantRows {
     /// Room for `capacity` rows of a plant with `n` inputs/outputs and `n_states` states.
     pub fn new(n: usize, n_states: usize, capacity: usize) -> Self {
         let width = 1 + n + n_states + 2 * n;
-        PlantRows {
+        let mut rows = PlantRows {
             n,
             n_states,
             width,
             seq: Vec::with_capacity(capacity),
             late: Vec::with_capacity(capacity),
             values: Vec::with_capacity(capacity * width),
-        }
+        };
+        // Mapped now, not by page faults in the loop (and RSS stays flat through the run).
+        prefault(&mut rows.seq);
+        prefault(&mut rows.late);
+        prefault(&mut rows.values);
+        rows
+    }
+
+    /// The bytes one row takes (its share of the memory reserved before the loop).
+    pub fn bytes_per_row(&self) -> usize {
+        std::mem::size_of::<u64>()
+            + std::mem::size_of::<bool>()
+            + self.width * std::mem::size_of::<f64>()
     }
 
     /// Appends a row; allocates nothing. Returns false (and stores nothing) when full.
@@ -166,6 +179,10 @@ pub struct PlantSummary {
     /// The late tolerance of the ticker (ns): a deadline missed by at most this is fired late,
     /// not skipped.
     pub late_tolerance_ns: u64,
+    /// The memory the loop's recording takes per tick, in bytes: a trace row plus one raw
+    /// latency sample per phase, all reserved and pre-faulted before the first tick (so RSS does
+    /// not grow with the run; `fuzzloop soak` checks it).
+    pub recording_bytes_per_tick: u64,
     /// The signal that stopped the run, if one did (`SIGINT`, `SIGTERM`).
     pub stopped_by: Option<String>,
 }

@@ -17,12 +17,13 @@
 //! per minute ([`Trend`]), prints a table, and writes `soak.json` ([`SoakReport`]) next to the
 //! run's files.
 //!
-//! **Reading the figures.** The daemons keep the whole trace in memory allocated before the first
-//! tick (`Vec::with_capacity`), and the kernel maps its pages as the rows are written, so RSS
-//! climbs steadily by design: about the row size per tick (roughly 100–150 bytes per daemon for
-//! Example 1, 6–9 MB per minute at 1 kHz). The soak reports that as `rss_bytes_per_tick`; a leak
-//! shows as growth beyond it, or as growth that does not stop when the run ends. Open file
-//! descriptors must be flat (slope 0), and so should the windowed latencies.
+//! **Reading the figures.** The daemons keep the whole trace (a row and one raw latency sample
+//! per phase, per tick: `recording_bytes_per_tick` of their JSON, about 130–150 bytes for
+//! Example 1) in memory allocated *and pre-faulted* before the first tick
+//! ([`fuzzloop_rt::memory::prefault`]), so their RSS is at its full size from the start and
+//! must stay flat: the soak reports the slope as `rss_bytes_per_tick`, and any growth there is
+//! memory the loop takes as it runs (a leak, or pages faulted in the loop). Open file
+//! descriptors and threads must be flat (slope 0), and so should the windowed latencies.
 //!
 //! This is not part of CI (`--duration 10m` takes ten minutes); the README has a result.
 
@@ -219,8 +220,12 @@ pub fn fit(points: &[(f64, f64)]) -> Option<Fit> {
 pub struct Trend {
     /// RSS, kB per minute.
     pub rss_kb: Option<Fit>,
-    /// RSS growth per tick of the loop, in bytes (the recording's row size, when there is no leak).
+    /// RSS growth per tick of the loop, in bytes: 0 when the loop takes no memory as it runs
+    /// (its recording was reserved and pre-faulted before the first tick).
     pub rss_bytes_per_tick: Option<f64>,
+    /// The recording's size per tick, from the daemon's JSON (`recording_bytes_per_tick`):
+    /// what RSS would grow by per tick if the recording were not pre-faulted.
+    pub recording_bytes_per_tick: Option<u64>,
     /// Open file descriptors per minute.
     pub fds: Option<Fit>,
     /// Threads per minute.
@@ -357,6 +362,7 @@ pub fn trend(
             .filter(|_| ticks_per_s > 0.0)
             .map(|f| f.per_min * 1024.0 / (60.0 * ticks_per_s)),
         rss_kb,
+        recording_bytes_per_tick: None,
         fds: fit(&series(&|d| Some(d.proc.fds as f64))),
         threads: fit(&series(&|d| Some(d.proc.threads as f64))),
         cpu_pct: fit(&series(&|d| d.cpu_pct)),
@@ -501,7 +507,13 @@ pub fn write_summary<W: Write>(w: &mut W, r: &SoakReport) -> std::io::Result<()>
         writeln!(w, "{role}:")?;
         writeln!(w, "  RSS        {}", fmt_fit(t.rss_kb.as_ref(), "kB"))?;
         if let Some(b) = t.rss_bytes_per_tick {
-            writeln!(w, "             = {b:.1} bytes per tick")?;
+            match t.recording_bytes_per_tick {
+                Some(rec) => writeln!(
+                    w,
+                    "             = {b:.1} bytes per tick (the recording, {rec} B per tick, was pre-faulted at start)"
+                )?,
+                None => writeln!(w, "             = {b:.1} bytes per tick")?,
+            }
         }
         writeln!(w, "  open fds   {}", fmt_fit(t.fds.as_ref(), "fds"))?;
         writeln!(w, "  threads    {}", fmt_fit(t.threads.as_ref(), ""))?;
@@ -523,6 +535,13 @@ pub fn write_summary<W: Write>(w: &mut W, r: &SoakReport) -> std::io::Result<()>
         writeln!(w, "{k}: {}", r.run[k])?;
     }
     Ok(())
+}
+
+/// `recording_bytes_per_tick` of `<dir>/<role>.json`, if the daemon wrote it.
+fn recording_bytes_per_tick(dir: &Path, role: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join(format!("{role}.json"))).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v.get("recording_bytes_per_tick")?.as_u64()
 }
 
 /// `fuzzloop soak`: plans the run as `fuzzloop run` would (a bad config is refused before
@@ -570,10 +589,9 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
     let trend = DAEMONS
         .iter()
         .map(|(role, _)| {
-            (
-                role.to_string(),
-                self::trend(role, &samples, &windows, ticks_per_s),
-            )
+            let mut t = self::trend(role, &samples, &windows, ticks_per_s);
+            t.recording_bytes_per_tick = recording_bytes_per_tick(&outcome.dir, role);
+            (role.to_string(), t)
         })
         .collect();
     let rep = serde_json::to_value(&outcome.report).unwrap_or_default();

@@ -191,7 +191,7 @@ impl LatencyHistogram {
 }
 
 /// One raw per-tick value: when it was taken and what it was.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Sample {
     /// The instant the value belongs to (clock nanoseconds, typically the tick's deadline).
     pub at_ns: u64,
@@ -299,10 +299,13 @@ impl LatencySet {
                     reason: "given twice".into(),
                 });
             }
+            let mut samples = Vec::with_capacity(capacity);
+            // Mapped now, not by page faults in the loop.
+            crate::memory::prefault(&mut samples);
             phases.push(Phase {
                 name: name.to_string(),
                 hist: LatencyHistogram::new(max_ns)?,
-                samples: Vec::with_capacity(capacity),
+                samples,
                 dropped: 0,
             });
         }
@@ -338,6 +341,12 @@ impl LatencySet {
     /// All phases, in construction order.
     pub fn phases(&self) -> &[Phase] {
         &self.phases
+    }
+
+    /// The bytes one tick's raw samples take, one per phase (their share of the memory reserved,
+    /// and pre-faulted, before the loop).
+    pub fn bytes_per_tick(&self) -> usize {
+        self.phases.len() * std::mem::size_of::<Sample>()
     }
 
     /// Every phase's percentiles, by name (serialises as `latency_ns`).

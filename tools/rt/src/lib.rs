@@ -81,6 +81,7 @@ pub mod config;
 pub mod duration;
 pub mod error;
 pub mod latency;
+pub mod memory;
 pub mod out_dir;
 pub mod process;
 pub mod shutdown;

@@ -1,0 +1,106 @@
+//! Pre-faulting the buffers a loop records into, before the loop.
+//!
+//! A `Vec::with_capacity(n)` reserves address space; the kernel maps each 4 KiB page only when
+//! it is first written, with a page fault (and, on first touch, a zeroed page). A loop that
+//! fills its recording row by row would take one such fault every few ticks, inside the loop,
+//! and its resident memory would climb through the whole run, which hides a real leak in a
+//! soak. [`prefault`] writes one byte-sized store per page of a vector's spare capacity before
+//! the loop starts, so that every page the loop will write is already resident: the loop takes
+//! no page faults on its recording, and RSS stays flat from the first tick (the `mlockall` of
+//! `--rt` does the same, and locks the pages too).
+//!
+//! The cost is the memory itself, paid at start instead of during the run: the daemons'
+//! recordings are a fixed number of bytes per tick (their JSON says how many,
+//! `recording_bytes_per_tick`).
+
+use std::mem::MaybeUninit;
+
+/// The page size assumed for touching: the smallest the kernel uses on the supported targets.
+/// Touching more often than the real page size is harmless.
+const PAGE_BYTES: usize = 4096;
+
+/// Maps every page of `v`'s spare capacity (`v.len()..v.capacity()`) now, by writing
+/// `T::default()` into one element per page (a volatile write, so that it is not optimised
+/// away). The length and the capacity are unchanged and nothing is allocated; the elements
+/// written stay logically uninitialised (the vector's later pushes overwrite them).
+pub fn prefault<T: Copy + Default>(v: &mut Vec<T>) {
+    let size = std::mem::size_of::<T>().max(1);
+    let stride = (PAGE_BYTES / size).max(1);
+    let spare = v.spare_capacity_mut();
+    let n = spare.len();
+    let mut i = 0;
+    while i < n {
+        touch(&mut spare[i]);
+        i += stride;
+    }
+    if n > 0 {
+        touch(&mut spare[n - 1]);
+    }
+}
+
+#[inline]
+fn touch<T: Copy + Default>(slot: &mut MaybeUninit<T>) {
+    // SAFETY: `slot` is a valid, aligned, exclusively borrowed element of the vector's buffer;
+    // writing a `T` into `MaybeUninit<T>` is always allowed.
+    unsafe { std::ptr::write_volatile(slot.as_mut_ptr(), T::default()) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// How many of the pages spanning `bytes` bytes from `ptr` are resident (mincore(2)).
+    fn resident_pages(ptr: *const u8, bytes: usize) -> usize {
+        let page = PAGE_BYTES;
+        let start = (ptr as usize) & !(page - 1);
+        let end = (ptr as usize + bytes).div_ceil(page) * page;
+        let mut vec = vec![0u8; (end - start) / page];
+        // SAFETY: [start, end) is page-aligned and lies within one live allocation's pages;
+        // `vec` has one byte per page.
+        let r = unsafe { libc::mincore(start as *mut libc::c_void, end - start, vec.as_mut_ptr()) };
+        assert_eq!(r, 0, "mincore: {}", std::io::Error::last_os_error());
+        vec.iter().filter(|&&b| b & 1 == 1).count()
+    }
+
+    #[test]
+    fn leaves_length_capacity_and_contents_alone() {
+        let mut v: Vec<u64> = Vec::with_capacity(10_000);
+        v.extend([1, 2, 3]);
+        let cap = v.capacity();
+        let ptr = v.as_ptr();
+        prefault(&mut v);
+        assert_eq!(v, [1, 2, 3]);
+        assert_eq!(v.capacity(), cap);
+        assert_eq!(v.as_ptr(), ptr, "no reallocation");
+        // Full and empty vectors are fine too.
+        let mut full = vec![7u8; 5];
+        full.shrink_to_fit();
+        prefault(&mut full);
+        assert_eq!(full, [7; 5]);
+        let mut empty: Vec<f64> = Vec::new();
+        prefault(&mut empty);
+        assert!(empty.is_empty());
+    }
+
+    #[test]
+    fn makes_the_spare_capacity_resident() {
+        // 64 MiB reserved (an mmap of its own): untouched, almost none of it is resident;
+        // pre-faulted, all of it.
+        const BYTES: usize = 64 << 20;
+        let pages = BYTES / PAGE_BYTES;
+        let mut v: Vec<u64> = Vec::with_capacity(BYTES / 8);
+        let p = v.as_ptr() as *const u8;
+        let before = resident_pages(p, BYTES);
+        assert!(
+            before < pages / 4,
+            "with_capacity alone: {before} of {pages} pages resident"
+        );
+        prefault(&mut v);
+        let after = resident_pages(p, BYTES);
+        assert!(
+            after >= pages,
+            "prefault: {after} of {pages} pages resident"
+        );
+        assert!(v.is_empty());
+    }
+}

@@ -298,7 +298,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
         late_commands: lp.late_commands,
         overruns: lp.skipped,
         superseded: lp.superseded,
-        rejected: lp.rejected_map(),
+        rejected: lp.rejected.map(),
         latency_ns: lp.latency.percentiles(),
         rt,
         cpu_s: cpu,

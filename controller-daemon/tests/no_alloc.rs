@@ -134,5 +134,5 @@ fn the_controller_loop_allocates_nothing_per_sample() {
     assert_eq!(end, LoopEnd::Finished);
     assert_eq!(allocations, 0, "the controller loop allocated");
     assert_eq!((plant.answered, lp.rows.len() as u64), (ticks, ticks));
-    assert_eq!(lp.rejected.iter().sum::<u64>(), 0);
+    assert_eq!(lp.rejected.total(), 0);
 }

@@ -272,7 +272,7 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         late_commands: lp.late_commands,
         overruns: lp.overruns,
         stale_commands: lp.stale_commands,
-        rejected: lp.rejected_map(),
+        rejected: lp.rejected.map(),
         latency_ns: lp.latency.percentiles(),
         rt,
         cpu_s: cpu,

@@ -41,12 +41,13 @@
 //! to stderr when it trips, when the transport's helper thread has answered the peer question,
 //! and when the plant comes back).
 
+use fuzzloop_faults::{PeerInquiry, Rejections, TripLog};
 use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
 use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
 use fuzzloop_protocol::plant_to_controller::{DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST};
 use fuzzloop_protocol::sequence::{LastOutput, OutputMatch, classify_output};
 use fuzzloop_protocol::{
-    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput, SampleError,
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock};
 use fuzzloop_rt::config::WaitStrategy;
@@ -67,6 +68,7 @@ pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
 /// `n_outputs` not the controller's (`wrong_count`), another run's id (`foreign_run`), the last
 /// sequence number again (`duplicate`), an older one (`old`), timestamps that cannot be real
 /// (`future`).
+/// (The first four are [`fuzzloop_faults::CHECK_REASONS`].)
 pub const REJECT_REASONS: [&str; 9] = [
     "non_finite",
     "count_out_of_range",
@@ -78,25 +80,11 @@ pub const REJECT_REASONS: [&str; 9] = [
     "old",
     "future",
 ];
-const NON_FINITE: usize = 0;
-const COUNT_OUT_OF_RANGE: usize = 1;
-const UNKNOWN_FLAGS: usize = 2;
-const INVALID: usize = 3;
 const WRONG_COUNT: usize = 4;
 const FOREIGN_RUN: usize = 5;
 const DUPLICATE: usize = 6;
 const OLD: usize = 7;
 const FUTURE: usize = 8;
-
-/// The `rejected` index of a [`SampleError`].
-fn reason_of(e: &SampleError) -> usize {
-    match e {
-        SampleError::NonFinite { .. } => NON_FINITE,
-        SampleError::CountOutOfRange { .. } => COUNT_OUT_OF_RANGE,
-        SampleError::UnknownFlags { .. } => UNKNOWN_FLAGS,
-        SampleError::Invalid { .. } => INVALID,
-    }
-}
 
 /// How many `plant_lost` events the controller keeps the details of (the last slot always holds
 /// the latest).
@@ -148,14 +136,10 @@ pub struct ControllerLoop {
     pub skipped: u64,
     /// Samples dropped because a newer one was queued.
     pub superseded: u64,
-    /// Rejected samples by [`REJECT_REASONS`].
-    pub rejected: [u64; REJECT_REASONS.len()],
-    /// Sequence number and plant time of the first rejected sample.
-    pub first_rejected: Option<(u64, f64)>,
-    /// Watchdog trips so far (`plant_lost`).
-    pub losses: u64,
-    /// The first [`LOSSES_KEPT`] trips (the last slot: the latest).
-    pub loss_log: [Option<Loss>; LOSSES_KEPT],
+    /// Rejected samples by [`REJECT_REASONS`], and the seq and plant time of the first.
+    pub rejected: Rejections<{ REJECT_REASONS.len() }>,
+    /// Watchdog trips (`plant_lost`): the count, the first [`LOSSES_KEPT`] − 1 and the latest.
+    pub losses: TripLog<Loss, LOSSES_KEPT>,
     /// The plant runs accepted, in order (at most 8 kept): more than one after a new plant was
     /// picked up.
     pub run_ids: [u64; 8],
@@ -169,8 +153,8 @@ pub struct ControllerLoop {
     lost: bool,
     /// Samples still to answer, after the plant came back, before the adaptation resumes.
     resume_left: u64,
-    /// The loss slot whose peer answer is awaited, and when it was asked.
-    peer_pending: Option<(usize, u64)>,
+    /// The question about the plant of the latest trip, while unanswered.
+    peer: PeerInquiry,
     /// The last answer about a lost plant was `gone`: it left cleanly, without a LAST sample.
     peer_left: bool,
     /// The first sample's receive instant (0 before it), for the CPU figure.
@@ -236,17 +220,15 @@ impl ControllerLoop {
             late_commands: 0,
             skipped: 0,
             superseded: 0,
-            rejected: [0; REJECT_REASONS.len()],
-            first_rejected: None,
-            losses: 0,
-            loss_log: [None; LOSSES_KEPT],
+            rejected: Rejections::new(REJECT_REASONS),
+            losses: TripLog::default(),
             run_ids: [0; 8],
             n_runs: 0,
             watchdog_ticks: 0,
             expected: None,
             lost: false,
             resume_left: 0,
-            peer_pending: None,
+            peer: PeerInquiry::default(),
             peer_left: false,
             first_recv_ns: 0,
             start_ns: 0,
@@ -261,15 +243,6 @@ impl ControllerLoop {
             warm_v: [0.0; MAX_INPUTS],
             warm_g: [0.0; MAX_INPUTS],
         })
-    }
-
-    /// The rejected counts by reason, for controller.json.
-    pub fn rejected_map(&self) -> std::collections::BTreeMap<String, u64> {
-        REJECT_REASONS
-            .iter()
-            .zip(self.rejected)
-            .map(|(k, v)| (k.to_string(), v))
-            .collect()
     }
 
     /// The plant time of the last sample answered.
@@ -297,11 +270,6 @@ impl ControllerLoop {
         }
     }
 
-    fn latest_loss(&mut self) -> Option<&mut Loss> {
-        let slot = (self.losses.checked_sub(1)? as usize).min(LOSSES_KEPT - 1);
-        self.loss_log[slot].as_mut()
-    }
-
     /// The watchdog trips: freeze the adaptation, say so, and ask whether the plant is dead or
     /// only slow (answered off the loop thread, see [`poll_peer`](Self::poll_peer)). Once per
     /// trip.
@@ -318,33 +286,26 @@ impl ControllerLoop {
             resumed_seq: None,
             picked_up: None,
         };
-        let slot = (self.losses as usize).min(LOSSES_KEPT - 1);
-        self.loss_log[slot] = Some(loss);
-        self.losses += 1;
+        let slot = self.losses.push(loss);
         eprintln!(
             "controller-daemon: plant_lost at tick {} (t = {:.3} s): no sample for {k} periods; adaptation frozen; waiting for the plant or a new one",
             loss.tick, loss.t_s
         );
-        match t.ask_peer_state() {
-            Ok(()) => self.peer_pending = Some((slot, fuzzloop_rt::clock::monotonic_ns())),
-            Err(e) => eprintln!("controller-daemon: cannot ask whether the plant is dead: {e}"),
+        if let Err(e) = self.peer.ask(slot, || t.ask_peer_state()) {
+            eprintln!("controller-daemon: cannot ask whether the plant is dead: {e}");
         }
     }
 
     /// The transport's answer to the last peer question, if it came. Never blocks.
     fn poll_peer<T: ControllerTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
-        let Some((slot, asked_ns)) = self.peer_pending else {
-            return Ok(());
-        };
-        if let Some(peer) = t.poll_peer_state()? {
-            self.peer_pending = None;
-            self.peer_left = peer == PeerState::Gone;
-            if let Some(l) = self.loss_log[slot].as_mut() {
-                l.peer = peer;
+        if let Some(a) = self.peer.poll(|| t.poll_peer_state())? {
+            self.peer_left = a.peer == PeerState::Gone;
+            if let Some(l) = self.losses.get_mut(a.slot) {
+                l.peer = a.peer;
             }
             eprintln!(
-                "controller-daemon: the plant is {peer} (iceoryx2's dead-node detection answered in {:.1} ms)",
-                (fuzzloop_rt::clock::monotonic_ns() - asked_ns) as f64 * 1e-6
+                "controller-daemon: the plant is {} (iceoryx2's dead-node detection answered in {:.1} ms)",
+                a.peer, a.took_ms
             );
         }
         Ok(())
@@ -353,7 +314,7 @@ impl ControllerLoop {
     /// After the loop: waits (at most 1 s) for a peer answer still pending, for the report.
     pub fn settle<T: ControllerTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
         let until = fuzzloop_rt::clock::monotonic_ns() + 1_000_000_000;
-        while self.peer_pending.is_some() && fuzzloop_rt::clock::monotonic_ns() < until {
+        while self.peer.is_pending() && fuzzloop_rt::clock::monotonic_ns() < until {
             self.poll_peer(t)?;
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
@@ -384,7 +345,7 @@ impl ControllerLoop {
         self.controller.reset_observer();
         self.peer_left = false;
         self.note_run(nd.run_id);
-        if let Some(l) = self.latest_loss() {
+        if let Some(l) = self.losses.latest_mut() {
             l.picked_up = Some(nd.run_id);
         }
         eprintln!(
@@ -402,7 +363,7 @@ impl ControllerLoop {
         self.lost = false;
         self.peer_left = false;
         self.resume_left = self.watchdog_ticks;
-        if let Some(l) = self.latest_loss() {
+        if let Some(l) = self.losses.latest_mut() {
             l.resumed_seq = Some(seq);
         }
         eprintln!(
@@ -411,20 +372,9 @@ impl ControllerLoop {
         );
     }
 
-    /// The rejected counts as text: `non_finite 3, foreign_run 1` (the reasons with a count).
-    pub fn rejected_text(&self) -> String {
-        REJECT_REASONS
-            .iter()
-            .zip(self.rejected)
-            .filter(|(_, n)| *n > 0)
-            .map(|(r, n)| format!("{r} {n}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-
     /// The trips kept, in order.
     pub fn losses_kept(&self) -> impl Iterator<Item = &Loss> {
-        self.loss_log.iter().flatten()
+        self.losses.kept()
     }
 
     fn loss_text(&self, l: &Loss) -> String {
@@ -512,11 +462,7 @@ impl ControllerLoop {
             return;
         }
         let mut p99 = [0u64; 2];
-        for (p, id) in p99.iter_mut().zip(self.ids) {
-            if let Some(ph) = self.latency.phase(id) {
-                *p = ph.histogram().histogram().value_at_quantile(0.99);
-            }
-        }
+        self.latency.quantiles_into(&self.ids, 0.99, &mut p99);
         self.board.publish(&StatusUpdate {
             tick: seq,
             t_s,
@@ -535,52 +481,33 @@ impl ControllerLoop {
         last: Option<LastOutput>,
         now_ns: u64,
     ) -> bool {
-        let ok = self.classify(y, d, last, now_ns);
-        if !ok && self.first_rejected.is_none() {
-            self.first_rejected = Some((y.seq, y.t_plant_s));
+        match self.classify(y, d, last, now_ns) {
+            Ok(()) => true,
+            Err(reason) => {
+                self.rejected.reject(reason, y.seq, y.t_plant_s);
+                false
+            }
         }
-        ok
     }
 
     /// The `faults` of controller.json, one entry per kind: `bad_sample` (rejected samples,
     /// counts per reason in the detail) and `plant_lost` (watchdog trips; `ticks_to_safe` = K,
     /// the periods until the adaptation froze).
     pub fn faults(&self) -> Vec<serde_json::Value> {
-        let mut out = Vec::new();
-        let count: u64 = self.rejected.iter().sum();
-        if let Some((seq, t_s)) = self.first_rejected
-            && count > 0
-        {
-            out.push(serde_json::json!({
-                "kind": "bad_sample",
-                "count": count,
-                "first_tick": seq,
-                "first_t_s": if t_s.is_finite() { t_s } else { 0.0 },
-                "ticks_to_safe": null,
-                "detail": format!("samples rejected without touching the controller: {}", self.rejected_text()),
-            }));
-        }
-        if let Some(first) = self.loss_log[0] {
-            let mut detail: Vec<String> = self.losses_kept().map(|l| self.loss_text(l)).collect();
-            if self.losses as usize > LOSSES_KEPT {
-                detail.push(format!(
-                    "{} trips in all, the first {} and the last shown",
-                    self.losses,
-                    LOSSES_KEPT - 1
-                ));
-            }
-            out.push(serde_json::json!({
-                "kind": "plant_lost",
-                "count": self.losses,
-                "first_tick": first.tick,
-                "first_t_s": first.t_s,
-                "ticks_to_safe": self.watchdog_ticks,
-                "detail": detail.join("; "),
-            }));
-        }
-        out
+        let bad = self
+            .rejected
+            .fault("samples rejected without touching the controller");
+        let lost = self.losses.fault(
+            "plant_lost",
+            Some(self.watchdog_ticks),
+            |l| (l.tick, l.t_s),
+            |l| self.loss_text(l),
+        );
+        bad.into_iter().chain(lost).collect()
     }
 
+    /// `Ok`: the next sample, for the controller; `Err(reason)`: rejected, for the
+    /// [`REJECT_REASONS`] index. Counts skipped sequence numbers.
     #[inline]
     fn classify(
         &mut self,
@@ -588,36 +515,22 @@ impl ControllerLoop {
         d: &PlantDescriptor,
         last: Option<LastOutput>,
         now_ns: u64,
-    ) -> bool {
+    ) -> Result<(), usize> {
         if let Err(e) = y.check() {
-            self.rejected[reason_of(&e)] += 1;
-            return false;
+            return Err(fuzzloop_faults::check_reason(&e));
         }
         if y.n_outputs as usize != self.n {
-            self.rejected[WRONG_COUNT] += 1;
-            return false;
+            return Err(WRONG_COUNT);
         }
         match classify_output(y, d.run_id, d.period_ns, last, now_ns) {
             OutputMatch::Next { skipped } => {
                 self.skipped += skipped;
-                true
+                Ok(())
             }
-            OutputMatch::Duplicate => {
-                self.rejected[DUPLICATE] += 1;
-                false
-            }
-            OutputMatch::Old => {
-                self.rejected[OLD] += 1;
-                false
-            }
-            OutputMatch::ForeignRun => {
-                self.rejected[FOREIGN_RUN] += 1;
-                false
-            }
-            OutputMatch::Future => {
-                self.rejected[FUTURE] += 1;
-                false
-            }
+            OutputMatch::Duplicate => Err(DUPLICATE),
+            OutputMatch::Old => Err(OLD),
+            OutputMatch::ForeignRun => Err(FOREIGN_RUN),
+            OutputMatch::Future => Err(FUTURE),
         }
     }
 
@@ -814,7 +727,7 @@ impl ControllerLoop {
             if self.lost {
                 self.resume(y.seq, d.run_id);
             }
-            if self.peer_pending.is_some() {
+            if self.peer.is_pending() {
                 self.poll_peer(t)?;
             }
             // x̂ as the controller has it when it computes this command.

@@ -36,6 +36,7 @@
 //! is a watchdog trip (a fault): one line goes to stderr when it trips and one when the peer's
 //! state is known.
 
+use fuzzloop_faults::{PeerInquiry, Rejections, TripLog};
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::plant_to_controller::{
     OUTPUT_FLAG_LAST, OUTPUT_FLAG_LOCKSTEP, OUTPUT_FLAG_SAFE_STATE,
@@ -44,7 +45,7 @@ use fuzzloop_protocol::plant_to_recorder::{TELEMETRY_FLAG_HELD, TELEMETRY_FLAG_S
 use fuzzloop_protocol::sequence::{CommandMatch, classify_command};
 use fuzzloop_protocol::services::DESCRIPTOR_RESEND_PERIOD_MS;
 use fuzzloop_protocol::{
-    Command, MAX_OUTPUTS, MAX_STATES, PlantDescriptor, PlantOutput, SampleError, Telemetry,
+    Command, MAX_OUTPUTS, MAX_STATES, PlantDescriptor, PlantOutput, Telemetry,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock};
 use fuzzloop_rt::config::{SafeCommand, WaitStrategy};
@@ -65,6 +66,7 @@ pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
 /// an unknown flag bit (`unknown_flags`), another check of `Command::check` (`invalid`),
 /// `n_inputs` not the plant's (`wrong_count`), another run's id (`foreign_run`), a tick never
 /// published (`future_seq`), a second command for a tick that has one (`duplicate`).
+/// (The first four are [`fuzzloop_faults::CHECK_REASONS`].)
 pub const REJECT_REASONS: [&str; 8] = [
     "non_finite",
     "count_out_of_range",
@@ -75,24 +77,10 @@ pub const REJECT_REASONS: [&str; 8] = [
     "future_seq",
     "duplicate",
 ];
-const NON_FINITE: usize = 0;
-const COUNT_OUT_OF_RANGE: usize = 1;
-const UNKNOWN_FLAGS: usize = 2;
-const INVALID: usize = 3;
 const WRONG_COUNT: usize = 4;
 const FOREIGN_RUN: usize = 5;
 const FUTURE_SEQ: usize = 6;
 const DUPLICATE: usize = 7;
-
-/// The `rejected` index of a [`SampleError`].
-fn reason_of(e: &SampleError) -> usize {
-    match e {
-        SampleError::NonFinite { .. } => NON_FINITE,
-        SampleError::CountOutOfRange { .. } => COUNT_OUT_OF_RANGE,
-        SampleError::UnknownFlags { .. } => UNKNOWN_FLAGS,
-        SampleError::Invalid { .. } => INVALID,
-    }
-}
 
 /// How many watchdog trips the plant keeps the details of (the count is exact beyond it; the
 /// last slot always holds the latest trip).
@@ -174,19 +162,16 @@ pub struct PlantLoop {
     pub overruns: u64,
     /// Commands that arrived after their tick.
     pub stale_commands: u64,
-    /// Rejected commands by [`REJECT_REASONS`].
-    pub rejected: [u64; REJECT_REASONS.len()],
-    /// The tick at which the first command was rejected.
-    pub first_rejected_tick: Option<u64>,
+    /// Rejected commands by [`REJECT_REASONS`], and the tick of the first.
+    pub rejected: Rejections<{ REJECT_REASONS.len() }>,
     /// Tick 0's instant on the monotonic clock (real or virtual).
     pub start_ns: u64,
     /// The controller sent its last command (`COMMAND_FLAG_LAST`): from then on the plant holds
     /// its safe command (v = 0) without waiting.
     pub controller_done: bool,
-    /// Watchdog trips so far (`controller_lost`).
-    pub trips: u64,
-    /// The first [`TRIPS_KEPT`] trips (the last slot: the latest).
-    pub trip_log: [Option<Trip>; TRIPS_KEPT],
+    /// Watchdog trips (`controller_lost`): the count, the first [`TRIPS_KEPT`] − 1 and the
+    /// latest.
+    pub trips: TripLog<Trip, TRIPS_KEPT>,
     /// The controllers that answered this plant's descriptor, in order (at most 8 kept).
     pub controller_ids: [u64; 8],
     /// How many of `controller_ids` are set.
@@ -201,8 +186,8 @@ pub struct PlantLoop {
     last_valid: Option<u64>,
     last_applied_seq: Option<u64>,
     safe: Option<Safe>,
-    /// The trip slot whose peer answer is awaited, and when it was asked.
-    peer_pending: Option<(usize, u64)>,
+    /// The question about the controller of the latest trip, while unanswered.
+    peer: PeerInquiry,
     board: StatusBoard,
     status_every: u64,
     ids: [PhaseId; 3],
@@ -243,12 +228,10 @@ impl PlantLoop {
             late_commands: 0,
             overruns: 0,
             stale_commands: 0,
-            rejected: [0; REJECT_REASONS.len()],
-            first_rejected_tick: None,
+            rejected: Rejections::new(REJECT_REASONS),
             start_ns: 0,
             controller_done: false,
-            trips: 0,
-            trip_log: [None; TRIPS_KEPT],
+            trips: TripLog::default(),
             controller_ids: [0; 8],
             n_controllers: 0,
             watchdog_ticks: 0,
@@ -258,7 +241,7 @@ impl PlantLoop {
             last_valid: None,
             last_applied_seq: None,
             safe: None,
-            peer_pending: None,
+            peer: PeerInquiry::default(),
             board,
             status_every: ((1.0 / period_s).round() as u64).max(1),
             ids,
@@ -268,15 +251,6 @@ impl PlantLoop {
             v: [0.0; MAX_OUTPUTS],
             u: [0.0; MAX_OUTPUTS],
         })
-    }
-
-    /// The rejected counts by reason, for plant.json.
-    pub fn rejected_map(&self) -> std::collections::BTreeMap<String, u64> {
-        REJECT_REASONS
-            .iter()
-            .zip(self.rejected)
-            .map(|(k, v)| (k.to_string(), v))
-            .collect()
     }
 
     /// Arms the watchdog for the real-time loop: K = `watchdog_ticks` (0 = off), the safe
@@ -337,11 +311,10 @@ impl PlantLoop {
     #[inline]
     fn watchdog(&mut self, k: u64, held: bool) -> bool {
         if !held {
-            if self.safe.take().is_some() {
-                let slot = ((self.trips - 1) as usize).min(TRIPS_KEPT - 1);
-                if let Some(t) = self.trip_log[slot].as_mut() {
-                    t.recovered = Some(k);
-                }
+            if self.safe.take().is_some()
+                && let Some(t) = self.trips.latest_mut()
+            {
+                t.recovered = Some(k);
             }
             self.misses = 0;
             self.last_valid = Some(k);
@@ -357,15 +330,13 @@ impl PlantLoop {
                 since: k,
                 v0: self.v,
             });
-            let slot = (self.trips as usize).min(TRIPS_KEPT - 1);
-            self.trip_log[slot] = Some(Trip {
+            self.trips.push(Trip {
                 tick: k,
                 last_valid: self.last_valid,
                 ticks_to_safe: self.last_valid.map_or(k + 1, |j| k - j),
                 peer: PeerState::Unknown,
                 recovered: None,
             });
-            self.trips += 1;
             tripped = true;
         }
         if self.safe.is_some() {
@@ -378,32 +349,27 @@ impl PlantLoop {
     /// controller is dead or only slow (answered off the loop thread; see
     /// [`poll_peer`](Self::poll_peer)).
     fn on_trip<T: PlantTransport>(&mut self, t: &mut T, k: u64) {
-        let slot = ((self.trips - 1) as usize).min(TRIPS_KEPT - 1);
+        let slot = self.trips.latest_slot().unwrap_or(0);
         eprintln!(
             "plant-daemon: controller_lost at tick {k} (t = {:.3} s): no valid command for {} ticks; safe command {} applied",
             self.t(k),
             self.watchdog_ticks,
             self.safe_label()
         );
-        match t.ask_peer_state() {
-            Ok(()) => self.peer_pending = Some((slot, fuzzloop_rt::clock::monotonic_ns())),
-            Err(e) => eprintln!("plant-daemon: cannot ask whether the controller is dead: {e}"),
+        if let Err(e) = self.peer.ask(slot, || t.ask_peer_state()) {
+            eprintln!("plant-daemon: cannot ask whether the controller is dead: {e}");
         }
     }
 
     /// In the slack after a tick: the transport's answer to the last peer question, if it came.
     fn poll_peer<T: PlantTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
-        let Some((slot, asked_ns)) = self.peer_pending else {
-            return Ok(());
-        };
-        if let Some(peer) = t.poll_peer_state()? {
-            self.peer_pending = None;
-            if let Some(tr) = self.trip_log[slot].as_mut() {
-                tr.peer = peer;
+        if let Some(a) = self.peer.poll(|| t.poll_peer_state())? {
+            if let Some(tr) = self.trips.get_mut(a.slot) {
+                tr.peer = a.peer;
             }
             eprintln!(
-                "plant-daemon: the controller is {peer} (iceoryx2's dead-node detection answered in {:.1} ms)",
-                (fuzzloop_rt::clock::monotonic_ns() - asked_ns) as f64 * 1e-6
+                "plant-daemon: the controller is {} (iceoryx2's dead-node detection answered in {:.1} ms)",
+                a.peer, a.took_ms
             );
         }
         Ok(())
@@ -412,7 +378,7 @@ impl PlantLoop {
     /// After the loop: waits (at most 1 s) for a peer answer still pending, for the report.
     pub fn settle<T: PlantTransport>(&mut self, t: &mut T) -> Result<(), TransportError> {
         let until = fuzzloop_rt::clock::monotonic_ns() + 1_000_000_000;
-        while self.peer_pending.is_some() && fuzzloop_rt::clock::monotonic_ns() < until {
+        while self.peer.is_pending() && fuzzloop_rt::clock::monotonic_ns() < until {
             self.poll_peer(t)?;
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
@@ -465,52 +431,42 @@ impl PlantLoop {
     /// Classifies a received command for tick k: `true` to apply it; counts the others.
     #[inline]
     fn accept(&mut self, cmd: &Command, k: u64) -> bool {
-        let rejected_before: u64 = self.rejected.iter().sum();
-        let ok = self.classify(cmd, k);
-        if self.first_rejected_tick.is_none() && self.rejected.iter().sum::<u64>() > rejected_before
-        {
-            self.first_rejected_tick = Some(k);
+        match self.classify(cmd, k) {
+            Ok(apply) => apply,
+            Err(reason) => {
+                self.rejected.reject(reason, k, self.t(k));
+                false
+            }
         }
-        ok
     }
 
+    /// `Ok(true)`: apply; `Ok(false)`: a late answer, counted as stale; `Err(reason)`: rejected,
+    /// for the [`REJECT_REASONS`] index.
     #[inline]
-    fn classify(&mut self, cmd: &Command, k: u64) -> bool {
+    fn classify(&mut self, cmd: &Command, k: u64) -> Result<bool, usize> {
         if let Err(e) = cmd.check() {
-            self.rejected[reason_of(&e)] += 1;
-            return false;
+            return Err(fuzzloop_faults::check_reason(&e));
         }
         if cmd.n_inputs as usize != self.n {
-            self.rejected[WRONG_COUNT] += 1;
-            return false;
+            return Err(WRONG_COUNT);
         }
         // A second command for the tick whose command was applied: seen at a later tick, the
         // echo rule alone would take it for a late answer.
         if cmd.run_id == self.run_id && Some(cmd.seq) == self.last_applied_seq {
-            self.rejected[DUPLICATE] += 1;
-            return false;
+            return Err(DUPLICATE);
         }
         match classify_command(cmd, self.run_id, Some(k), false) {
             CommandMatch::Current => {
                 self.last_applied_seq = Some(k);
-                true
+                Ok(true)
             }
             CommandMatch::Late { .. } => {
                 self.stale_commands += 1;
-                false
+                Ok(false)
             }
-            CommandMatch::ForeignRun => {
-                self.rejected[FOREIGN_RUN] += 1;
-                false
-            }
-            CommandMatch::Future => {
-                self.rejected[FUTURE_SEQ] += 1;
-                false
-            }
-            CommandMatch::Duplicate => {
-                self.rejected[DUPLICATE] += 1;
-                false
-            }
+            CommandMatch::ForeignRun => Err(FOREIGN_RUN),
+            CommandMatch::Future => Err(FUTURE_SEQ),
+            CommandMatch::Duplicate => Err(DUPLICATE),
         }
     }
 
@@ -585,11 +541,7 @@ impl PlantLoop {
         }
         t.refresh()?;
         let mut p99 = [0u64; 3];
-        for (p, id) in p99.iter_mut().zip(self.ids) {
-            if let Some(ph) = self.latency.phase(id) {
-                *p = ph.histogram().histogram().value_at_quantile(0.99);
-            }
-        }
+        self.latency.quantiles_into(&self.ids, 0.99, &mut p99);
         self.board.publish(&StatusUpdate {
             tick: k,
             t_s: self.t(k),
@@ -600,20 +552,9 @@ impl PlantLoop {
         Ok(())
     }
 
-    /// The rejected counts as text: `non_finite 3, foreign_run 1` (the reasons with a count).
-    pub fn rejected_text(&self) -> String {
-        REJECT_REASONS
-            .iter()
-            .zip(self.rejected)
-            .filter(|(_, n)| *n > 0)
-            .map(|(r, n)| format!("{r} {n}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-
     /// The trips kept, in order.
     pub fn trips_kept(&self) -> impl Iterator<Item = &Trip> {
-        self.trip_log.iter().flatten()
+        self.trips.kept()
     }
 
     fn trip_text(&self, tr: &Trip) -> String {
@@ -655,39 +596,14 @@ impl PlantLoop {
     /// The `faults` of plant.json, one entry per kind: `bad_sample` (rejected commands, counts
     /// per reason in the detail) and `controller_lost` (watchdog trips).
     pub fn faults(&self) -> Vec<serde_json::Value> {
-        let mut out = Vec::new();
-        let count: u64 = self.rejected.iter().sum();
-        if let Some(k) = self.first_rejected_tick
-            && count > 0
-        {
-            out.push(serde_json::json!({
-                "kind": "bad_sample",
-                "count": count,
-                "first_tick": k,
-                "first_t_s": self.t(k),
-                "ticks_to_safe": null,
-                "detail": format!("commands rejected and never applied: {}", self.rejected_text()),
-            }));
-        }
-        if let Some(first) = self.trip_log[0] {
-            let mut detail: Vec<String> = self.trips_kept().map(|t| self.trip_text(t)).collect();
-            if self.trips as usize > TRIPS_KEPT {
-                detail.push(format!(
-                    "{} trips in all, the first {} and the last shown",
-                    self.trips,
-                    TRIPS_KEPT - 1
-                ));
-            }
-            out.push(serde_json::json!({
-                "kind": "controller_lost",
-                "count": self.trips,
-                "first_tick": first.tick,
-                "first_t_s": self.t(first.tick),
-                "ticks_to_safe": self.trips_kept().map(|t| t.ticks_to_safe).max(),
-                "detail": detail.join("; "),
-            }));
-        }
-        out
+        let bad = self.rejected.fault("commands rejected and never applied");
+        let lost = self.trips.fault(
+            "controller_lost",
+            self.trips_kept().map(|t| t.ticks_to_safe).max(),
+            |t| (t.tick, self.t(t.tick)),
+            |t| self.trip_text(t),
+        );
+        bad.into_iter().chain(lost).collect()
     }
 
     fn output(&self, k: u64, deadline_ns: u64, flags: u32) -> PlantOutput {

@@ -343,6 +343,16 @@ impl LatencySet {
         &self.phases
     }
 
+    /// The `q` quantile (`0.99`) of each phase in `ids` into `out` (0 for an unknown id), for a
+    /// status line; allocates nothing.
+    pub fn quantiles_into(&self, ids: &[PhaseId], q: f64, out: &mut [u64]) {
+        for (o, id) in out.iter_mut().zip(ids) {
+            *o = self
+                .phase(*id)
+                .map_or(0, |p| p.histogram().histogram().value_at_quantile(q));
+        }
+    }
+
     /// The bytes one tick's raw samples take, one per phase (their share of the memory reserved,
     /// and pre-faulted, before the loop).
     pub fn bytes_per_tick(&self) -> usize {

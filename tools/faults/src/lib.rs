@@ -1,0 +1,412 @@
+//! What both daemons count, keep and report about the faults they meet (issue 6), written once:
+//!
+//! - [`Rejections`]: samples (or commands) rejected and never applied, counted by reason; the
+//!   first four reasons are the receiver's own checks of a sample ([`SampleError`]), the rest
+//!   each side's sequence and run rules. Counting is an array increment (the hot loop).
+//! - [`TripLog`]: the watchdog's trips, counted exactly, the first `N − 1` and the latest kept
+//!   in detail, in memory allocated before the loop.
+//! - [`PeerInquiry`]: the question "is the peer dead or only slow?" asked of the transport when
+//!   a watchdog trips, and its answer collected later, off the loop thread's hot path.
+//! - [`fault_entry`]: one entry of contract.md's `faults` (`kind`, `count`, `first_tick`,
+//!   `first_t_s`, `ticks_to_safe`, `detail`), as plant.json, controller.json and report.json
+//!   carry them.
+//!
+//! Nothing here allocates per tick; the text and JSON are made after the loop (or at a trip, a
+//! fault, which already prints a line).
+
+use std::collections::BTreeMap;
+
+use fuzzloop_protocol::SampleError;
+use fuzzloop_rt::clock::monotonic_ns;
+use fuzzloop_transport::PeerState;
+
+/// The reasons of a receiver's own checks of a sample ([`SampleError`]), the first four of every
+/// [`Rejections`] table: a NaN or infinite value (`non_finite`), a count outside
+/// 1..=MAX (`count_out_of_range`), an unknown flag bit (`unknown_flags`), any other check
+/// (`invalid`).
+pub const CHECK_REASONS: [&str; 4] = [
+    "non_finite",
+    "count_out_of_range",
+    "unknown_flags",
+    "invalid",
+];
+
+/// The index in [`CHECK_REASONS`] (and so in every [`Rejections`] table) of a failed check.
+pub fn check_reason(e: &SampleError) -> usize {
+    match e {
+        SampleError::NonFinite { .. } => 0,
+        SampleError::CountOutOfRange { .. } => 1,
+        SampleError::UnknownFlags { .. } => 2,
+        SampleError::Invalid { .. } => 3,
+    }
+}
+
+/// Rejected samples by reason: `N` reasons, of which the first four are [`CHECK_REASONS`], and
+/// where the first one was seen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rejections<const N: usize> {
+    reasons: [&'static str; N],
+    counts: [u64; N],
+    first: Option<(u64, f64)>,
+}
+
+impl<const N: usize> Rejections<N> {
+    /// A table of `reasons`, all counts 0. The first four must be [`CHECK_REASONS`] (checked:
+    /// a table that breaks it is a programming error, caught by the daemons' first test).
+    pub fn new(reasons: [&'static str; N]) -> Self {
+        assert!(
+            N >= CHECK_REASONS.len() && reasons[..CHECK_REASONS.len()] == CHECK_REASONS,
+            "the first reasons must be CHECK_REASONS"
+        );
+        Rejections {
+            reasons,
+            counts: [0; N],
+            first: None,
+        }
+    }
+
+    /// Counts one rejection for reason `i` of tick (sequence number) `tick` at plant time
+    /// `t_s`. An `i` out of range counts as `invalid`. Never allocates.
+    #[inline]
+    pub fn reject(&mut self, i: usize, tick: u64, t_s: f64) {
+        let i = if i < N { i } else { 3 };
+        self.counts[i] += 1;
+        if self.first.is_none() {
+            self.first = Some((tick, if t_s.is_finite() { t_s } else { 0.0 }));
+        }
+    }
+
+    /// Counts a failed check ([`check_reason`]).
+    #[inline]
+    pub fn reject_check(&mut self, e: &SampleError, tick: u64, t_s: f64) {
+        self.reject(check_reason(e), tick, t_s);
+    }
+
+    /// All rejections.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+
+    /// The count of reason `name` (0 for a name not in the table).
+    pub fn count(&self, name: &str) -> u64 {
+        self.reasons
+            .iter()
+            .position(|r| *r == name)
+            .map_or(0, |i| self.counts[i])
+    }
+
+    /// The tick and plant time of the first rejection (a non-finite time as 0).
+    pub fn first(&self) -> Option<(u64, f64)> {
+        self.first
+    }
+
+    /// Every reason with its count, for the daemons' JSON `rejected`.
+    pub fn map(&self) -> BTreeMap<String, u64> {
+        self.reasons
+            .iter()
+            .zip(self.counts)
+            .map(|(k, v)| (k.to_string(), v))
+            .collect()
+    }
+
+    /// The reasons with a count, as text: `non_finite 3, foreign_run 1`.
+    pub fn text(&self) -> String {
+        self.reasons
+            .iter()
+            .zip(self.counts)
+            .filter(|(_, n)| *n > 0)
+            .map(|(r, n)| format!("{r} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// The `bad_sample` entry of `faults`, if anything was rejected: `what` says what was
+    /// rejected and what that means (`commands rejected and never applied`).
+    pub fn fault(&self, what: &str) -> Option<serde_json::Value> {
+        let (tick, t_s) = self.first?;
+        let count = self.total();
+        (count > 0).then(|| {
+            fault_entry(
+                "bad_sample",
+                count,
+                tick,
+                t_s,
+                None,
+                &format!("{what}: {}", self.text()),
+            )
+        })
+    }
+}
+
+/// A watchdog's trips: the count is exact; the first `N − 1` and the latest are kept (the last
+/// slot always holds the latest). `N ≥ 1`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TripLog<T: Copy, const N: usize> {
+    slots: [Option<T>; N],
+    count: u64,
+}
+
+impl<T: Copy, const N: usize> Default for TripLog<T, N> {
+    fn default() -> Self {
+        TripLog {
+            slots: [None; N],
+            count: 0,
+        }
+    }
+}
+
+impl<T: Copy, const N: usize> TripLog<T, N> {
+    /// Records a trip; returns its slot (for [`get_mut`](Self::get_mut) later). Never allocates.
+    pub fn push(&mut self, trip: T) -> usize {
+        let slot = (self.count as usize).min(N - 1);
+        self.slots[slot] = Some(trip);
+        self.count += 1;
+        slot
+    }
+
+    /// Trips so far.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The trip in `slot`.
+    pub fn get_mut(&mut self, slot: usize) -> Option<&mut T> {
+        self.slots.get_mut(slot)?.as_mut()
+    }
+
+    /// The slot of the latest trip.
+    pub fn latest_slot(&self) -> Option<usize> {
+        Some((self.count.checked_sub(1)? as usize).min(N - 1))
+    }
+
+    /// The latest trip.
+    pub fn latest_mut(&mut self) -> Option<&mut T> {
+        let slot = self.latest_slot()?;
+        self.get_mut(slot)
+    }
+
+    /// The first trip.
+    pub fn first(&self) -> Option<&T> {
+        self.slots[0].as_ref()
+    }
+
+    /// The trips kept, in order.
+    pub fn kept(&self) -> impl Iterator<Item = &T> {
+        self.slots.iter().flatten()
+    }
+
+    /// With more trips than kept: `28 trips in all, the first 7 and the last shown`.
+    pub fn truncation_note(&self) -> Option<String> {
+        (self.count as usize > N).then(|| {
+            format!(
+                "{} trips in all, the first {} and the last shown",
+                self.count,
+                N - 1
+            )
+        })
+    }
+
+    /// The `faults` entry of kind `kind` (`controller_lost`, `plant_lost`), if the watchdog
+    /// tripped: `first` gives a trip's tick and plant time, `text` its detail; the detail joins
+    /// every trip kept and the truncation note.
+    pub fn fault(
+        &self,
+        kind: &str,
+        ticks_to_safe: Option<u64>,
+        first: impl Fn(&T) -> (u64, f64),
+        text: impl Fn(&T) -> String,
+    ) -> Option<serde_json::Value> {
+        let (tick, t_s) = first(self.first()?);
+        let mut detail: Vec<String> = self.kept().map(text).collect();
+        detail.extend(self.truncation_note());
+        Some(fault_entry(
+            kind,
+            self.count,
+            tick,
+            t_s,
+            ticks_to_safe,
+            &detail.join("; "),
+        ))
+    }
+}
+
+/// One entry of contract.md's `faults`.
+pub fn fault_entry(
+    kind: &str,
+    count: u64,
+    first_tick: u64,
+    first_t_s: f64,
+    ticks_to_safe: Option<u64>,
+    detail: &str,
+) -> serde_json::Value {
+    serde_json::json!({
+        "kind": kind,
+        "count": count,
+        "first_tick": first_tick,
+        "first_t_s": first_t_s,
+        "ticks_to_safe": ticks_to_safe,
+        "detail": detail,
+    })
+}
+
+/// The peer question of a watchdog trip: asked of the transport (which answers from a helper
+/// thread: iceoryx2's dead-node detection reads node files and takes milliseconds), collected
+/// when it is there, never waited for in the loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PeerInquiry {
+    /// The trip slot the answer belongs to, and when it was asked (clock ns).
+    pending: Option<(usize, u64)>,
+}
+
+/// The answer to a [`PeerInquiry`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeerAnswer {
+    /// The trip slot it belongs to.
+    pub slot: usize,
+    /// What the transport said.
+    pub peer: PeerState,
+    /// How long the answer took, in ms.
+    pub took_ms: f64,
+}
+
+impl PeerInquiry {
+    /// Asks, for trip `slot`: `ask` is the transport's `ask_peer_state`. An error is returned
+    /// (nothing is then pending) for the caller to report.
+    pub fn ask<E>(&mut self, slot: usize, ask: impl FnOnce() -> Result<(), E>) -> Result<(), E> {
+        ask()?;
+        self.pending = Some((slot, monotonic_ns()));
+        Ok(())
+    }
+
+    /// Whether an answer is awaited.
+    pub fn is_pending(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// The answer, if it came: `poll` is the transport's `poll_peer_state` (never blocks).
+    pub fn poll<E>(
+        &mut self,
+        poll: impl FnOnce() -> Result<Option<PeerState>, E>,
+    ) -> Result<Option<PeerAnswer>, E> {
+        let Some((slot, asked_ns)) = self.pending else {
+            return Ok(None);
+        };
+        let Some(peer) = poll()? else {
+            return Ok(None);
+        };
+        self.pending = None;
+        Ok(Some(PeerAnswer {
+            slot,
+            peer,
+            took_ms: monotonic_ns().saturating_sub(asked_ns) as f64 * 1e-6,
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const REASONS: [&str; 6] = [
+        "non_finite",
+        "count_out_of_range",
+        "unknown_flags",
+        "invalid",
+        "foreign_run",
+        "duplicate",
+    ];
+
+    #[test]
+    fn rejections_count_by_reason_and_remember_the_first() {
+        let mut r = Rejections::new(REASONS);
+        assert_eq!((r.total(), r.fault("x")), (0, None));
+        r.reject_check(
+            &SampleError::NonFinite {
+                field: "v",
+                index: 0,
+            },
+            7,
+            f64::NAN,
+        );
+        r.reject(5, 9, 0.009);
+        r.reject(5, 10, 0.010);
+        r.reject(99, 11, 0.011); // out of range: counted as invalid
+        assert_eq!(r.total(), 4);
+        assert_eq!(
+            (r.count("duplicate"), r.count("invalid"), r.count("nope")),
+            (2, 1, 0)
+        );
+        assert_eq!(r.first(), Some((7, 0.0)), "a NaN time is reported as 0");
+        assert_eq!(r.text(), "non_finite 1, invalid 1, duplicate 2");
+        assert_eq!(r.map().len(), 6);
+        let f = r.fault("commands rejected and never applied").unwrap();
+        assert_eq!(f["kind"], "bad_sample");
+        assert_eq!(f["count"], 4);
+        assert_eq!(f["first_tick"], 7);
+        assert!(f["ticks_to_safe"].is_null());
+        assert_eq!(
+            f["detail"],
+            "commands rejected and never applied: non_finite 1, invalid 1, duplicate 2"
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "CHECK_REASONS")]
+    fn a_table_must_start_with_the_check_reasons() {
+        Rejections::new(["foreign_run", "a", "b", "c"]);
+    }
+
+    #[test]
+    fn the_trip_log_keeps_the_first_and_the_latest() {
+        let mut log: TripLog<u64, 3> = TripLog::default();
+        assert!(
+            log.fault("x", None, |t| (*t, 0.0), |t| t.to_string())
+                .is_none()
+        );
+        assert!(log.latest_mut().is_none() && log.latest_slot().is_none());
+        for k in [10, 20, 30, 40, 50] {
+            log.push(k);
+        }
+        assert_eq!((log.count(), log.latest_slot()), (5, Some(2)));
+        assert_eq!(log.kept().copied().collect::<Vec<_>>(), [10, 20, 50]);
+        *log.latest_mut().unwrap() += 1;
+        assert_eq!(log.first(), Some(&10));
+        let f = log
+            .fault(
+                "plant_lost",
+                Some(10),
+                |t| (*t, *t as f64 * 1e-3),
+                |t| format!("tick {t}"),
+            )
+            .unwrap();
+        assert_eq!(f["count"], 5);
+        assert_eq!(f["first_tick"], 10);
+        assert_eq!(f["ticks_to_safe"], 10);
+        assert_eq!(
+            f["detail"],
+            "tick 10; tick 20; tick 51; 5 trips in all, the first 2 and the last shown"
+        );
+    }
+
+    #[test]
+    fn the_peer_inquiry_answers_once_for_its_slot() {
+        let mut q = PeerInquiry::default();
+        assert_eq!(
+            q.poll(|| Ok::<_, ()>(Some(PeerState::Gone))),
+            Ok(None),
+            "nothing asked"
+        );
+        assert_eq!(q.ask(3, || Err("no")), Err("no"));
+        assert!(!q.is_pending());
+        q.ask(3, || Ok::<_, ()>(())).unwrap();
+        assert!(q.is_pending());
+        assert_eq!(q.poll(|| Ok::<_, ()>(None)), Ok(None), "not there yet");
+        let a = q
+            .poll(|| Ok::<_, ()>(Some(PeerState::Alive { pid: Some(5) })))
+            .unwrap()
+            .unwrap();
+        assert_eq!((a.slot, a.peer), (3, PeerState::Alive { pid: Some(5) }));
+        assert!(a.took_ms >= 0.0);
+        assert!(!q.is_pending());
+    }
+}

@@ -45,7 +45,7 @@ use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
-use fuzzloop_transport::{ControllerTransport, TransportError};
+use fuzzloop_transport::ControllerTransport;
 
 pub use cli::{ControllerArgs, ControllerSettings};
 use files::{Aborted, ControllerSummary};
@@ -53,43 +53,10 @@ use handshake::HandshakeEnd;
 use tick::{CONTROLLER_PHASES, ControllerLoop, LoopEnd, LoopSetup};
 
 /// The exit codes of contract.md.
-pub mod exit {
-    /// The run finished; its files are written.
-    pub const OK: u8 = 0;
-    /// Any other failure.
-    pub const OTHER: u8 = 1;
-    /// Bad command line or config; nothing was run.
-    pub const CONFIG: u8 = 2;
-    /// The run stopped early; the files are written, with `aborted`.
-    pub const STOPPED_EARLY: u8 = 3;
-}
+pub use fuzzloop_rt::exit;
 
-/// Why the node could not run.
-#[derive(Debug, thiserror::Error)]
-pub enum ControllerNodeError {
-    /// A bad config value or command-line argument (exit 2).
-    #[error("{0}")]
-    Config(#[from] ConfigError),
-    /// The transport could not be set up or failed (exit 1).
-    #[error("{0}")]
-    Transport(#[from] TransportError),
-    /// The loop machinery could not be set up (exit 1).
-    #[error("{0}")]
-    Rt(#[from] RtError),
-    /// A file or directory could not be written (exit 1).
-    #[error("{0}")]
-    Io(#[from] std::io::Error),
-}
-
-impl ControllerNodeError {
-    /// The process exit code for this error.
-    pub fn exit_code(&self) -> u8 {
-        match self {
-            ControllerNodeError::Config(_) => exit::CONFIG,
-            _ => exit::OTHER,
-        }
-    }
-}
+/// Why the node could not run (shared with the other daemon).
+pub type ControllerNodeError = fuzzloop_transport::node::NodeError;
 
 /// Runs the controller node and returns the process exit code; errors are printed to stderr.
 pub fn run(args: &ControllerArgs) -> ExitCode {
@@ -104,11 +71,7 @@ pub fn run(args: &ControllerArgs) -> ExitCode {
 }
 
 fn signal_name(s: Option<i32>) -> Option<String> {
-    s.map(|s| match s {
-        libc::SIGINT => "SIGINT".to_string(),
-        libc::SIGTERM => "SIGTERM".to_string(),
-        s => format!("signal {s}"),
-    })
+    s.map(|s| fuzzloop_rt::shutdown::signal_name(s).to_string())
 }
 
 /// The node, from parsed arguments to written files. Returns the exit code of a run that got as
@@ -126,9 +89,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     }
     let period_ns = duration_ns(s.period);
     let expected = Expected::new(n as u32, n as u32, period_ns);
-    std::fs::create_dir_all(&s.out).map_err(|e| {
-        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", s.out.display()))
-    })?;
+    fuzzloop_transport::node::create_out_dir(&s.out)?;
 
     // The printer thread first, so that it does not inherit the loop thread's core.
     let board = StatusBoard::new(&CONTROLLER_PHASES);

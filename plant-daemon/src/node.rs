@@ -41,7 +41,7 @@ use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
-use fuzzloop_transport::{PlantTransport, TransportError};
+use fuzzloop_transport::PlantTransport;
 
 pub use cli::{PlantArgs, PlantSettings};
 use files::{Aborted, PlantSummary};
@@ -51,43 +51,10 @@ use tick::{LoopEnd, LoopTiming, PLANT_PHASES, PlantLoop};
 use crate::plant::PlantSim;
 
 /// The exit codes of contract.md.
-pub mod exit {
-    /// The run finished; its files are written.
-    pub const OK: u8 = 0;
-    /// Any other failure.
-    pub const OTHER: u8 = 1;
-    /// Bad command line or config; nothing was run.
-    pub const CONFIG: u8 = 2;
-    /// The run stopped early; the files are written, with `aborted`.
-    pub const STOPPED_EARLY: u8 = 3;
-}
+pub use fuzzloop_rt::exit;
 
-/// Why the node could not run.
-#[derive(Debug, thiserror::Error)]
-pub enum PlantNodeError {
-    /// A bad config value or command-line argument (exit 2).
-    #[error("{0}")]
-    Config(#[from] ConfigError),
-    /// The transport could not be set up or failed (exit 1).
-    #[error("{0}")]
-    Transport(#[from] TransportError),
-    /// The loop machinery could not be set up (exit 1).
-    #[error("{0}")]
-    Rt(#[from] RtError),
-    /// A file or directory could not be written (exit 1).
-    #[error("{0}")]
-    Io(#[from] std::io::Error),
-}
-
-impl PlantNodeError {
-    /// The process exit code for this error.
-    pub fn exit_code(&self) -> u8 {
-        match self {
-            PlantNodeError::Config(_) => exit::CONFIG,
-            _ => exit::OTHER,
-        }
-    }
-}
+/// Why the node could not run (shared with the other daemon).
+pub type PlantNodeError = fuzzloop_transport::node::NodeError;
 
 /// Runs the plant node and returns the process exit code; errors are printed to stderr.
 pub fn run(args: &PlantArgs) -> ExitCode {
@@ -102,11 +69,7 @@ pub fn run(args: &PlantArgs) -> ExitCode {
 }
 
 fn signal_name(s: Option<i32>) -> Option<String> {
-    s.map(|s| match s {
-        libc::SIGINT => "SIGINT".to_string(),
-        libc::SIGTERM => "SIGTERM".to_string(),
-        s => format!("signal {s}"),
-    })
+    s.map(|s| fuzzloop_rt::shutdown::signal_name(s).to_string())
 }
 
 /// The node, from parsed arguments to written files. Returns the exit code of a run that got as
@@ -126,9 +89,7 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         s.loop_cfg.watchdog_ticks,
         s.lockstep,
     )?;
-    std::fs::create_dir_all(&s.out).map_err(|e| {
-        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", s.out.display()))
-    })?;
+    fuzzloop_transport::node::create_out_dir(&s.out)?;
 
     // The printer thread first, so that it does not inherit the loop thread's core.
     let board = StatusBoard::new(&PLANT_PHASES);

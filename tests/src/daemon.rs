@@ -76,7 +76,8 @@ impl CoreLock {
 }
 
 /// One test's isolated world: a loop name, an iceoryx2 prefix and root of its own, and a base
-/// directory for outputs. Dropping it removes the root and the prefix's `/dev/shm` files.
+/// directory for outputs. Dropping it removes the root and the prefix's `/dev/shm` files, and
+/// the base directory too unless the test is failing (its run directories are the evidence).
 #[derive(Debug)]
 pub struct World {
     /// The loop name (`--loop-name`).
@@ -87,6 +88,9 @@ pub struct World {
     pub root: PathBuf,
     /// Where the test's run directories go.
     pub base: PathBuf,
+    /// Whether dropping this world removes its files ([`with_loop_name`](Self::with_loop_name)'s
+    /// copies share the original's and leave them to it).
+    owns: bool,
 }
 
 impl World {
@@ -105,6 +109,7 @@ impl World {
             prefix: format!("fzf_{}_{}_", std::process::id(), test.replace('-', "_")),
             root,
             base,
+            owns: true,
         }
     }
 
@@ -115,6 +120,7 @@ impl World {
             prefix: self.prefix.clone(),
             root: self.root.clone(),
             base: self.base.clone(),
+            owns: false,
         }
     }
 
@@ -187,6 +193,12 @@ impl World {
 
 impl Drop for World {
     fn drop(&mut self) {
+        if !self.owns {
+            return;
+        }
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.base);
+        }
         let _ = std::fs::remove_dir_all(&self.root);
         for e in std::fs::read_dir("/dev/shm")
             .into_iter()

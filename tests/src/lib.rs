@@ -159,10 +159,48 @@ pub fn cargo_build(profile_dir: &Path, args: &[&str]) {
     }
 }
 
-/// A fresh, empty directory under the system temp dir for one test.
-pub fn scratch_dir(name: &str) -> PathBuf {
+/// A fresh, empty directory under the system temp dir for one test (the caller removes it).
+pub fn fresh_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("fuzzloop-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("create scratch dir");
     dir
+}
+
+/// A test's scratch directory ([`fresh_dir`]), removed when it goes out of scope unless the
+/// test is failing (then its files are the evidence, and the path is in the failure's output).
+#[derive(Debug)]
+pub struct ScratchDir(PathBuf);
+
+impl ScratchDir {
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for ScratchDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for ScratchDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh, empty scratch directory for one test, removed after it passes.
+pub fn scratch_dir(name: &str) -> ScratchDir {
+    ScratchDir(fresh_dir(name))
 }

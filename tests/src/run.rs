@@ -80,7 +80,7 @@ impl Isolation {
     /// A fresh isolation for `test` (letters, digits and `_` only).
     pub fn new(test: &str) -> Self {
         let pid = std::process::id();
-        let dir = crate::scratch_dir(&format!("run-{test}"));
+        let dir = crate::fresh_dir(&format!("run-{test}"));
         let root = dir.join("iox2-root");
         std::fs::create_dir_all(&root).expect("create the iceoryx2 root");
         let short: String = test

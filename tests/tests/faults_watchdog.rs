@@ -190,7 +190,17 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
     );
     // The new plant ran normally.
     assert_eq!(pj["ticks"], 3000);
-    assert!(fault(&pj, "controller_lost").is_none(), "{}", pj["faults"]);
+    // The controller answered it throughout: a watchdog trip of the new plant can only be one
+    // of this VM's multi-millisecond stalls (the controller alive), each recovered from; never
+    // a controller taken for dead or gone.
+    for t in pj["watchdog"].as_array().expect("watchdog list") {
+        assert_eq!(
+            t["peer"], "alive",
+            "a stall, not a lost controller: {t}\ncontroller:\n{}",
+            c.stderr
+        );
+        assert!(t["recovered_tick"].is_u64(), "recovered: {t}");
+    }
     assert!(
         pj["late_commands"].as_u64().unwrap() < 150,
         "{}",

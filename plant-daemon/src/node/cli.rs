@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use fuzzloop_rt::config::{ConfigError, ConfigFile, LoopConfig};
+use fuzzloop_rt::config::{ConfigError, ConfigFile, ConfigSource, LoopConfig, Overrides};
 
 use crate::config::PlantSection;
 
@@ -82,53 +82,26 @@ impl PlantSettings {
 
     /// Reads the config and applies the overrides. Every error names the field.
     pub fn from_args(args: &PlantArgs) -> Result<Self, ConfigError> {
-        let (label, file) = match (&args.config, args.example) {
-            (Some(path), _) => (
-                path.display().to_string(),
-                PlantConfigFile::from_path(path)?,
-            ),
-            (None, n) => {
-                let n = n.unwrap_or(1);
-                let (name, text) = fuzzloop_rt::builtin::example(n).ok_or_else(|| {
-                    ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
-                })?;
-                (name.to_string(), PlantConfigFile::from_toml(text)?)
-            }
-        };
-        let mut loop_cfg = file.loop_.clone();
-        if let Some(name) = &args.loop_name {
-            fuzzloop_protocol::services::check_loop_name(name)
-                .map_err(|e| ConfigError::invalid("--loop-name", e.to_string()))?;
-            loop_cfg.name = name.clone();
+        let source = ConfigSource::choose(args.config.as_deref(), args.example)?;
+        let file = PlantConfigFile::load(&source)?;
+        let r = Overrides {
+            period: args.period,
+            duration: args.duration,
+            loop_name: args.loop_name.clone(),
+            wait: None,
         }
-        let period = args.period.unwrap_or(file.run.period);
-        let duration = args.duration.unwrap_or(file.run.duration);
-        let ticks = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
-        if duration < period || ticks == 0 {
-            return Err(ConfigError::invalid(
-                if args.duration.is_some() {
-                    "--duration"
-                } else {
-                    "run.duration"
-                },
-                format!(
-                    "must be at least one period ({}), got {}",
-                    fuzzloop_rt::duration::format_duration(period),
-                    fuzzloop_rt::duration::format_duration(duration)
-                ),
-            ));
-        }
+        .apply(&file.run, &file.loop_)?;
         let out = args.out.clone().unwrap_or_else(|| {
             super::files::default_out_dir(if args.lockstep { "lockstep" } else { "run" })
         });
         Ok(PlantSettings {
-            config_label: label,
+            config_label: source.label(),
             name: file.name.clone(),
-            loop_cfg,
-            period,
-            duration,
+            loop_cfg: r.loop_cfg,
+            period: r.period,
+            duration: r.duration,
             bound: file.run.bound,
-            ticks,
+            ticks: r.ticks,
             lockstep: args.lockstep,
             out,
             plant: file.plant,

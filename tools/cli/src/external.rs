@@ -85,28 +85,9 @@ impl ExternalPlan {
     }
 }
 
-fn config_text(args: &RunArgs) -> Result<(ConfigSource, String), ConfigError> {
-    match (&args.choice.config, args.choice.example) {
-        (Some(path), _) => {
-            let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })?;
-            Ok((ConfigSource::File(path.clone()), text))
-        }
-        (None, n) => {
-            let n = n.unwrap_or(1);
-            let (name, text) = builtin::example(n).ok_or_else(|| {
-                ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
-            })?;
-            Ok((ConfigSource::Builtin(name), text.to_string()))
-        }
-    }
-}
-
 /// Reads and validates everything before anything is started.
 pub fn plan(args: &RunArgs, plant_timeout: Duration) -> Result<ExternalPlan, ToolError> {
-    let (source, text) = config_text(args)?;
+    let (source, text) = crate::run::config_text(args)?;
     // The file as the user wrote it first, so that its errors are the user's lines.
     ControllerConfig::from_toml(&text)?;
     let config_text = effective_config(&text, &source, args)?;

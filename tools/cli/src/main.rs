@@ -9,10 +9,20 @@ use fuzzloop_tools::commands;
 use std::io::Write;
 use std::process::ExitCode;
 
+use fuzzloop_rt::exit;
+
 fn exit_code(e: &ToolError) -> u8 {
     match e {
-        ToolError::Config(_) | ToolError::Usage(_) => 2,
-        ToolError::Io { .. } | ToolError::Plot(_) | ToolError::Daemon(_) => 1,
+        ToolError::Config(_) | ToolError::Usage(_) => exit::CONFIG,
+        ToolError::Io { .. } | ToolError::Plot(_) | ToolError::Daemon(_) => exit::OTHER,
+    }
+}
+
+fn ended(aborted: bool) -> u8 {
+    if aborted {
+        exit::STOPPED_EARLY
+    } else {
+        exit::OK
     }
 }
 
@@ -23,22 +33,22 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Sim(args) => commands::sim(args, &mut stdout).map(|o| {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
-            if o.aborted { 3 } else { 0 }
+            ended(o.aborted)
         }),
         Command::Run(args) => commands::run(args, &mut stdout).map(|o| {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
-            if o.aborted { 3 } else { 0 }
+            ended(o.aborted)
         }),
-        Command::CheckConfig(args) => commands::check_config(args, &mut stdout).map(|()| 0),
+        Command::CheckConfig(args) => commands::check_config(args, &mut stdout).map(|()| exit::OK),
         Command::Soak(args) => fuzzloop_tools::soak::soak(args, &mut stdout).map(|o| {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
-            if o.aborted { 3 } else { 0 }
+            ended(o.aborted)
         }),
         Command::Bench(args) => commands::bench(args, &mut stdout).map(|o| {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
-            0
+            exit::OK
         }),
-        Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| 0),
+        Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| exit::OK),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -74,23 +74,11 @@ impl RunPlan {
     }
 }
 
-fn config_text(args: &RunArgs) -> Result<(ConfigSource, String), ConfigError> {
-    match (&args.choice.config, args.choice.example) {
-        (Some(path), _) => {
-            let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })?;
-            Ok((ConfigSource::File(path.clone()), text))
-        }
-        (None, n) => {
-            let n = n.unwrap_or(1);
-            let (name, text) = builtin::example(n).ok_or_else(|| {
-                ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
-            })?;
-            Ok((ConfigSource::Builtin(name), text.to_string()))
-        }
-    }
+/// The config `--config`/`--example` chose, and its text.
+pub(crate) fn config_text(args: &RunArgs) -> Result<(ConfigSource, String), ConfigError> {
+    let source = ConfigSource::choose(args.choice.config.as_deref(), args.choice.example)?;
+    let text = source.text()?;
+    Ok((source, text))
 }
 
 /// Sets `table.key = value`, creating the table if the file has none.

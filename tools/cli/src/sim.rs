@@ -20,39 +20,15 @@ use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_par
 use fuzzloop_controller::control::Controller;
 use fuzzloop_plant::config::PlantSection;
 use fuzzloop_plant::plant::PlantSim;
-use fuzzloop_rt::config::{ConfigError, ConfigFile};
+use fuzzloop_rt::config::{ConfigError, ConfigFile, Overrides};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// A whole config file with all three domain sections typed (what `sim` and `check-config` read).
 pub type FullConfig = ConfigFile<ControllerSection, ReferenceSection, PlantSection>;
 
-/// Where a config came from.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum ConfigSource {
-    /// A built-in example (`example1`).
-    Builtin(&'static str),
-    /// A file given with `--config`.
-    File(PathBuf),
-}
-
-impl ConfigSource {
-    /// The built-in example's name (`report.json`'s `example`), `None` for a file.
-    pub fn example(&self) -> Option<String> {
-        match self {
-            ConfigSource::Builtin(name) => Some(name.to_string()),
-            ConfigSource::File(_) => None,
-        }
-    }
-
-    /// The path or the built-in name (`report.json`'s `config`).
-    pub fn label(&self) -> String {
-        match self {
-            ConfigSource::Builtin(name) => name.to_string(),
-            ConfigSource::File(p) => p.display().to_string(),
-        }
-    }
-}
+/// Where a config came from (shared with the daemons).
+pub use fuzzloop_rt::config::ConfigSource;
 
 /// A parsed config and where it came from.
 #[derive(Debug, Clone)]
@@ -65,28 +41,27 @@ pub struct LoadedConfig {
 
 /// Parses built-in example `n` (1, 2, 3).
 pub fn load_example(n: u8) -> Result<LoadedConfig, ConfigError> {
-    let (name, text) = builtin::example(n)
-        .ok_or_else(|| ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}")))?;
-    Ok(LoadedConfig {
-        file: FullConfig::from_toml(text)?,
-        source: ConfigSource::Builtin(name),
-    })
+    load_source(ConfigSource::choose(None, Some(n))?)
 }
 
 /// Parses a config file.
 pub fn load_path(path: &Path) -> Result<LoadedConfig, ConfigError> {
-    Ok(LoadedConfig {
-        file: FullConfig::from_path(path)?,
-        source: ConfigSource::File(path.to_path_buf()),
-    })
+    load_source(ConfigSource::File(path.to_path_buf()))
 }
 
 /// `--example N` or `--config FILE`; with neither, Example 1.
 pub fn load(choice: &ConfigChoice) -> Result<LoadedConfig, ConfigError> {
-    match (&choice.config, choice.example) {
-        (Some(path), _) => load_path(path),
-        (None, n) => load_example(n.unwrap_or(1)),
-    }
+    load_source(ConfigSource::choose(
+        choice.config.as_deref(),
+        choice.example,
+    )?)
+}
+
+fn load_source(source: ConfigSource) -> Result<LoadedConfig, ConfigError> {
+    Ok(LoadedConfig {
+        file: FullConfig::load(&source)?,
+        source,
+    })
 }
 
 /// The controller and the plant of one loop, built from a config and checked to match.
@@ -144,21 +119,17 @@ impl SimSettings {
         period: Option<Duration>,
         duration: Option<Duration>,
     ) -> Result<Self, ConfigError> {
+        let r = Overrides {
+            period,
+            duration,
+            ..Default::default()
+        }
+        .apply(&file.run, &file.loop_)?;
         let s = SimSettings {
-            period: period.unwrap_or(file.run.period),
-            duration: duration.unwrap_or(file.run.duration),
+            period: r.period,
+            duration: r.duration,
             bound: file.run.bound,
         };
-        if s.duration < s.period {
-            return Err(ConfigError::invalid(
-                "--duration",
-                format!(
-                    "must be at least one period ({}), got {}",
-                    fuzzloop_rt::duration::format_duration(s.period),
-                    fuzzloop_rt::duration::format_duration(s.duration)
-                ),
-            ));
-        }
         Ok(s)
     }
 

@@ -128,23 +128,7 @@ impl ExitKind {
     }
 }
 
-/// `SIGKILL` for 9, ...
-pub fn signal_name(s: i32) -> &'static str {
-    match s {
-        libc::SIGHUP => "SIGHUP",
-        libc::SIGINT => "SIGINT",
-        libc::SIGQUIT => "SIGQUIT",
-        libc::SIGILL => "SIGILL",
-        libc::SIGABRT => "SIGABRT",
-        libc::SIGBUS => "SIGBUS",
-        libc::SIGFPE => "SIGFPE",
-        libc::SIGKILL => "SIGKILL",
-        libc::SIGSEGV => "SIGSEGV",
-        libc::SIGPIPE => "SIGPIPE",
-        libc::SIGTERM => "SIGTERM",
-        _ => "signal",
-    }
-}
+pub use fuzzloop_rt::shutdown::signal_name;
 
 /// How one daemon ended, as the parent saw it.
 #[derive(Debug, Clone, PartialEq)]

@@ -20,6 +20,7 @@
 
 use crate::duration::serde_duration;
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// A config value that is wrong, with the dotted path of the field (`controller.subsystem[0].k`).
@@ -139,12 +140,147 @@ where
     }
 
     /// Reads and parses a config file.
-    pub fn from_path(path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Self::from_toml(&text)
+    pub fn from_path(path: &Path) -> Result<Self, ConfigError> {
+        Self::from_toml(&ConfigSource::File(path.to_path_buf()).text()?)
+    }
+
+    /// Reads and parses the config of `source`.
+    pub fn load(source: &ConfigSource) -> Result<Self, ConfigError> {
+        Self::from_toml(&source.text()?)
+    }
+}
+
+/// Where a config comes from: a built-in example (embedded in the binaries, see
+/// [`crate::builtin`]) or a file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ConfigSource {
+    /// A built-in example (`example1`).
+    Builtin(&'static str),
+    /// A file given with `--config`.
+    File(PathBuf),
+}
+
+impl ConfigSource {
+    /// `--config FILE` or `--example N`, as every command takes them; with neither, Example 1.
+    pub fn choose(config: Option<&Path>, example: Option<u8>) -> Result<Self, ConfigError> {
+        match (config, example) {
+            (Some(path), _) => Ok(ConfigSource::File(path.to_path_buf())),
+            (None, n) => {
+                let n = n.unwrap_or(1);
+                let (name, _) = crate::builtin::example(n).ok_or_else(|| {
+                    ConfigError::invalid("--example", format!("must be 1, 2 or 3, got {n}"))
+                })?;
+                Ok(ConfigSource::Builtin(name))
+            }
+        }
+    }
+
+    /// The config's text: the file read, or the built-in's.
+    pub fn text(&self) -> Result<String, ConfigError> {
+        match self {
+            ConfigSource::File(path) => {
+                std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })
+            }
+            ConfigSource::Builtin(name) => crate::builtin::EXAMPLES
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, text)| text.to_string())
+                .ok_or_else(|| {
+                    ConfigError::invalid("--example", format!("no built-in config `{name}`"))
+                }),
+        }
+    }
+
+    /// The built-in example's name (`report.json`'s `example`), `None` for a file.
+    pub fn example(&self) -> Option<String> {
+        match self {
+            ConfigSource::Builtin(name) => Some(name.to_string()),
+            ConfigSource::File(_) => None,
+        }
+    }
+
+    /// The path or the built-in name (`report.json`'s `config`).
+    pub fn label(&self) -> String {
+        match self {
+            ConfigSource::Builtin(name) => name.to_string(),
+            ConfigSource::File(p) => p.display().to_string(),
+        }
+    }
+}
+
+/// The command line's overrides of `[run]` and `[loop]`: `--period`, `--duration`,
+/// `--loop-name`, `--wait` (each command takes those that concern it).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// `--period`.
+    pub period: Option<Duration>,
+    /// `--duration`.
+    pub duration: Option<Duration>,
+    /// `--loop-name`.
+    pub loop_name: Option<String>,
+    /// `--wait`.
+    pub wait: Option<WaitStrategy>,
+}
+
+/// `[run]` and `[loop]` with the command line's [`Overrides`] applied and checked.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    /// `[loop]`, with `--loop-name` and `--wait` applied.
+    pub loop_cfg: LoopConfig,
+    /// The period T.
+    pub period: Duration,
+    /// The duration D.
+    pub duration: Duration,
+    /// N = round(D / T) ≥ 1.
+    pub ticks: u64,
+}
+
+impl Overrides {
+    /// Applies the overrides to `run` and `lp`. Errors name the flag (`--loop-name`,
+    /// `--duration`, `--period`) or, without one, the field (`run.duration`).
+    pub fn apply(&self, run: &RunConfig, lp: &LoopConfig) -> Result<Resolved, ConfigError> {
+        let mut loop_cfg = lp.clone();
+        if let Some(name) = &self.loop_name {
+            loop_cfg.name = name.clone();
+            loop_cfg.validate().map_err(|e| match e {
+                ConfigError::Invalid { field, message } if field == "loop.name" => {
+                    ConfigError::invalid("--loop-name", message)
+                }
+                other => other,
+            })?;
+        }
+        if let Some(w) = self.wait {
+            loop_cfg.wait = w;
+        }
+        let period = self.period.unwrap_or(run.period);
+        let duration = self.duration.unwrap_or(run.duration);
+        let ticks = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
+        if duration < period || ticks == 0 {
+            let field = if self.duration.is_some() {
+                "--duration"
+            } else if self.period.is_some() {
+                "--period"
+            } else {
+                "run.duration"
+            };
+            return Err(ConfigError::invalid(
+                field,
+                format!(
+                    "must be at least one period ({}), got {}",
+                    crate::duration::format_duration(period),
+                    crate::duration::format_duration(duration)
+                ),
+            ));
+        }
+        Ok(Resolved {
+            loop_cfg,
+            period,
+            duration,
+            ticks,
+        })
     }
 }
 
@@ -321,5 +457,74 @@ impl LoopConfig {
             return Err(ConfigError::invalid("loop.watchdog_ticks", "must be >= 1"));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_source_is_a_file_or_a_built_in() {
+        assert_eq!(
+            ConfigSource::choose(None, None).unwrap(),
+            ConfigSource::Builtin("example1")
+        );
+        let b = ConfigSource::choose(None, Some(2)).unwrap();
+        assert_eq!(
+            (b.label(), b.example()),
+            ("example2".into(), Some("example2".into()))
+        );
+        assert!(b.text().unwrap().contains("name = \"example2\""));
+        let e = ConfigSource::choose(None, Some(7)).unwrap_err();
+        assert_eq!(e.field(), Some("--example"));
+        let f = ConfigSource::choose(Some(Path::new("/nonexistent/x.toml")), Some(1)).unwrap();
+        assert_eq!(
+            (f.label(), f.example()),
+            ("/nonexistent/x.toml".into(), None)
+        );
+        assert!(
+            f.text()
+                .unwrap_err()
+                .to_string()
+                .contains("/nonexistent/x.toml")
+        );
+    }
+
+    #[test]
+    fn overrides_apply_and_name_their_flag() {
+        let run = RunConfig::default();
+        let lp = LoopConfig::default();
+        let r = Overrides::default().apply(&run, &lp).unwrap();
+        assert_eq!((r.ticks, r.loop_cfg.name.as_str()), (20_000, "fuzzloop"));
+        let o = Overrides {
+            period: Some(Duration::from_micros(500)),
+            duration: Some(Duration::from_secs(2)),
+            loop_name: Some("bench-7".into()),
+            wait: Some(WaitStrategy::Spin),
+        };
+        let r = o.apply(&run, &lp).unwrap();
+        assert_eq!(
+            (r.ticks, r.loop_cfg.name.as_str(), r.loop_cfg.wait),
+            (4_000, "bench-7", WaitStrategy::Spin)
+        );
+        let field = |o: Overrides| o.apply(&run, &lp).unwrap_err().field().map(String::from);
+        let name = |n: &str| Overrides {
+            loop_name: Some(n.into()),
+            ..Default::default()
+        };
+        assert_eq!(field(name("a/b")).as_deref(), Some("--loop-name"));
+        assert_eq!(field(name("")).as_deref(), Some("--loop-name"));
+        let long = Overrides {
+            period: Some(Duration::from_secs(30)),
+            ..Default::default()
+        };
+        assert_eq!(field(long).as_deref(), Some("--period"));
+        let short = Overrides {
+            period: Some(Duration::from_secs(1)),
+            duration: Some(Duration::from_millis(1)),
+            ..Default::default()
+        };
+        assert_eq!(field(short).as_deref(), Some("--duration"));
     }
 }

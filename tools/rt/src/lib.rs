@@ -80,6 +80,7 @@ pub mod clock;
 pub mod config;
 pub mod duration;
 pub mod error;
+pub mod exit;
 pub mod latency;
 pub mod memory;
 pub mod out_dir;

@@ -36,6 +36,7 @@ use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, 
 use fuzzloop_rt::clock::Clock;
 
 pub mod iox;
+pub mod node;
 pub mod select;
 pub mod socket;
 pub mod udp;

@@ -218,6 +218,7 @@ fn the_report_holds_every_run_field_and_the_plots_are_drawn() {
     let r = read_report(&out);
     assert_eq!(missing_run_fields(&r), Vec::<String>::new(), "{r:#}");
     assert_eq!(r["example"], "example1");
+    assert_eq!(r["transport"], "iceoryx2");
     assert_eq!(r["window_s"], serde_json::json!([1.0, 2.0]));
     let cores = r["rt"]["cores"].as_array().unwrap();
     assert_eq!(cores.len(), 2, "plant and controller cores: {cores:?}");

@@ -325,6 +325,8 @@ pub fn merge_and_write(
     report.wall_time_s = Some(sup.wall_s);
     report.loop_name = Some(plan.loop_name().to_string());
     report.wait = Some(plan.wait.to_string());
+    // The external mode is iceoryx2 only (a stranger's plant implements PROTOCOL.md).
+    report.transport = Some(fuzzloop_transport::select::TransportKind::Iceoryx2.to_string());
 
     let trace_path = dir.join("trace.csv");
     merged

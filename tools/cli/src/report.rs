@@ -71,6 +71,9 @@ pub struct Report {
     /// Run only (an addition): the controller's wait strategy (`predict`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wait: Option<String>,
+    /// Run only (an addition): the transport the daemons met over (`iceoryx2`, `udp`, `uds`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transport: Option<String>,
     /// Run only (an addition): each daemon's exit, CPU time and rejections.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub daemons: Option<Daemons>,
@@ -341,6 +344,7 @@ impl Report {
             faults: None,
             loop_name: None,
             wait: None,
+            transport: None,
             daemons: None,
         }
     }

@@ -346,6 +346,7 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
     report.wall_time_s = Some(sup.wall_s);
     report.loop_name = Some(plan.loop_name.clone());
     report.wait = Some(plan.wait.to_string());
+    report.transport = Some(plan.transport.to_string());
 
     let trace_path = dir.join("trace.csv");
     merged

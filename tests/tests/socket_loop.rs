@@ -43,7 +43,10 @@ fn lockstep_equals_sim(transport: &str) {
     );
 
     let report = fuzzloop_tests::run::read_report(&out);
-    assert_eq!(report["transport"], transport, "report.json names the transport");
+    assert_eq!(
+        report["transport"], transport,
+        "report.json names the transport"
+    );
     let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
     let cfg = sim::load_path(&out.join("config.toml")).expect("config.toml");
     let settings = SimSettings::new(&cfg.file, None, None).expect("settings");

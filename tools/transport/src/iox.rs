@@ -618,6 +618,46 @@ fn block(
     }
 }
 
+/// The node and the services both ends of a loop open (the plant adds telemetry): the
+/// handshake's descriptor and hello, the two data services and their events, by
+/// [`ServiceNames`]. Field order is drop order: the services, then the node.
+struct LoopServices {
+    output: PubSub<PlantOutput>,
+    command: PubSub<Command>,
+    descriptor: PubSub<PlantDescriptor>,
+    hello: PubSub<ControllerHello>,
+    output_event: event::PortFactory<Svc>,
+    command_event: event::PortFactory<Svc>,
+    names: ServiceNames,
+    node: Node<Svc>,
+}
+
+impl LoopServices {
+    /// Creates the node `node_name` and opens (or creates) the loop's services.
+    fn open(opts: &Iceoryx2Options, node_name: &str) -> Result<Self, TransportError> {
+        let names = ServiceNames::new(&opts.loop_name)?;
+        let node = opts.node(node_name)?;
+        Ok(LoopServices {
+            output: pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?,
+            command: pubsub::<Command>(&node, names.command(), &services::COMMAND)?,
+            descriptor: pubsub::<PlantDescriptor>(
+                &node,
+                names.descriptor(),
+                &services::DESCRIPTOR,
+            )?,
+            hello: pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?,
+            output_event: event_service(
+                &node,
+                names.plant_output_event(),
+                &services::PLANT_OUTPUT_EVENT,
+            )?,
+            command_event: event_service(&node, names.command_event(), &services::COMMAND_EVENT)?,
+            names,
+            node,
+        })
+    }
+}
+
 /// The plant's end of a loop over iceoryx2.
 ///
 /// Field order is drop order: ports, then services, then the node.
@@ -631,21 +671,14 @@ pub struct Iceoryx2Plant {
     telemetry_pub: Publisher<Svc, Telemetry, ()>,
     output_notifier: Notifier<Svc>,
     command_listener: Option<Listener<Svc>>,
-    output_svc: PubSub<PlantOutput>,
-    command_svc: PubSub<Command>,
-    _descriptor_svc: PubSub<PlantDescriptor>,
-    _hello_svc: PubSub<ControllerHello>,
     _telemetry_svc: PubSub<Telemetry>,
-    _output_event: event::PortFactory<Svc>,
-    _command_event: event::PortFactory<Svc>,
-    names: ServiceNames,
-    _node: Node<Svc>,
+    svc: LoopServices,
 }
 
 impl Debug for Iceoryx2Plant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Iceoryx2Plant")
-            .field("loop", &self.names.loop_name())
+            .field("loop", &self.svc.names.loop_name())
             .field("listening", &self.command_listener.is_some())
             .finish()
     }
@@ -655,30 +688,19 @@ impl Iceoryx2Plant {
     /// Creates the plant's node and every service and port of the loop. Fails with
     /// [`TransportError::Busy`] when another plant runs on this loop.
     pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
-        let names = ServiceNames::new(&opts.loop_name)?;
-        let node = opts.node("fuzzloop-plant")?;
-        let descriptor_svc =
-            pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
-        let hello_svc = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
-        let output_svc =
-            pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
-        let command_svc = pubsub::<Command>(&node, names.command(), &services::COMMAND)?;
-        let telemetry_svc = pubsub::<Telemetry>(&node, names.telemetry(), &services::TELEMETRY)?;
-        let output_event = event_service(
-            &node,
-            names.plant_output_event(),
-            &services::PLANT_OUTPUT_EVENT,
-        )?;
-        let command_event = event_service(&node, names.command_event(), &services::COMMAND_EVENT)?;
+        let svc = LoopServices::open(opts, "fuzzloop-plant")?;
+        let names = &svc.names;
+        let telemetry_svc =
+            pubsub::<Telemetry>(&svc.node, names.telemetry(), &services::TELEMETRY)?;
         // The output publisher first: a second plant on the loop is refused here.
-        let output_pub = publisher(&output_svc, names.plant_output(), "plant")?;
-        let descriptor_pub = publisher(&descriptor_svc, names.descriptor(), "plant")?;
+        let output_pub = publisher(&svc.output, names.plant_output(), "plant")?;
+        let descriptor_pub = publisher(&svc.descriptor, names.descriptor(), "plant")?;
         let telemetry_pub = publisher(&telemetry_svc, names.telemetry(), "plant")?;
-        let hello_sub = subscriber(&hello_svc, names.hello())?;
-        let command_sub = subscriber(&command_svc, names.command())?;
-        let output_notifier = notifier(&output_event, names.plant_output_event())?;
+        let hello_sub = subscriber(&svc.hello, names.hello())?;
+        let command_sub = subscriber(&svc.command, names.command())?;
+        let output_notifier = notifier(&svc.output_event, names.plant_output_event())?;
         let command_listener = if opts.listen {
-            Some(listener(&command_event, names.command_event())?)
+            Some(listener(&svc.command_event, names.command_event())?)
         } else {
             None
         };
@@ -695,21 +717,14 @@ impl Iceoryx2Plant {
             telemetry_pub,
             output_notifier,
             command_listener,
-            output_svc,
-            command_svc,
-            _descriptor_svc: descriptor_svc,
-            _hello_svc: hello_svc,
             _telemetry_svc: telemetry_svc,
-            _output_event: output_event,
-            _command_event: command_event,
-            names,
-            _node: node,
+            svc,
         })
     }
 
     /// The service names of this loop.
     pub fn names(&self) -> &ServiceNames {
-        &self.names
+        &self.svc.names
     }
 }
 
@@ -736,11 +751,11 @@ impl PlantTransport for Iceoryx2Plant {
     }
 
     fn controller_connected(&mut self) -> Result<bool, TransportError> {
-        Ok(self.output_svc.dynamic_config().number_of_subscribers() > 0)
+        Ok(self.svc.output.dynamic_config().number_of_subscribers() > 0)
     }
 
     fn peer_present(&mut self) -> Result<bool, TransportError> {
-        Ok(self.command_svc.dynamic_config().number_of_publishers() > 0)
+        Ok(self.svc.command.dynamic_config().number_of_publishers() > 0)
     }
 
     fn ask_peer_state(&mut self) -> Result<(), TransportError> {
@@ -790,20 +805,13 @@ pub struct Iceoryx2Controller {
     output_sub: Subscriber<Svc, PlantOutput, ()>,
     command_notifier: Notifier<Svc>,
     output_listener: Option<Listener<Svc>>,
-    output_svc: PubSub<PlantOutput>,
-    _command_svc: PubSub<Command>,
-    _descriptor_svc: PubSub<PlantDescriptor>,
-    _hello_svc: PubSub<ControllerHello>,
-    _output_event: event::PortFactory<Svc>,
-    _command_event: event::PortFactory<Svc>,
-    names: ServiceNames,
-    _node: Node<Svc>,
+    svc: LoopServices,
 }
 
 impl Debug for Iceoryx2Controller {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Iceoryx2Controller")
-            .field("loop", &self.names.loop_name())
+            .field("loop", &self.svc.names.loop_name())
             .field("listening", &self.output_listener.is_some())
             .finish()
     }
@@ -814,28 +822,16 @@ impl Iceoryx2Controller {
     /// any hello, so that the plant's first sample finds the subscriber). Fails with
     /// [`TransportError::Busy`] when another controller runs on this loop.
     pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
-        let names = ServiceNames::new(&opts.loop_name)?;
-        let node = opts.node("fuzzloop-controller")?;
-        let descriptor_svc =
-            pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
-        let hello_svc = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
-        let output_svc =
-            pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?;
-        let command_svc = pubsub::<Command>(&node, names.command(), &services::COMMAND)?;
-        let output_event = event_service(
-            &node,
-            names.plant_output_event(),
-            &services::PLANT_OUTPUT_EVENT,
-        )?;
-        let command_event = event_service(&node, names.command_event(), &services::COMMAND_EVENT)?;
+        let svc = LoopServices::open(opts, "fuzzloop-controller")?;
+        let names = &svc.names;
         // Publishers first: a second controller on the loop is refused here.
-        let hello_pub = publisher(&hello_svc, names.hello(), "controller")?;
-        let command_pub = publisher(&command_svc, names.command(), "controller")?;
-        let descriptor_sub = subscriber(&descriptor_svc, names.descriptor())?;
-        let output_sub = subscriber(&output_svc, names.plant_output())?;
-        let command_notifier = notifier(&command_event, names.command_event())?;
+        let hello_pub = publisher(&svc.hello, names.hello(), "controller")?;
+        let command_pub = publisher(&svc.command, names.command(), "controller")?;
+        let descriptor_sub = subscriber(&svc.descriptor, names.descriptor())?;
+        let output_sub = subscriber(&svc.output, names.plant_output())?;
+        let command_notifier = notifier(&svc.command_event, names.command_event())?;
         let output_listener = if opts.listen {
-            Some(listener(&output_event, names.plant_output_event())?)
+            Some(listener(&svc.output_event, names.plant_output_event())?)
         } else {
             None
         };
@@ -855,20 +851,13 @@ impl Iceoryx2Controller {
             output_sub,
             command_notifier,
             output_listener,
-            output_svc,
-            _command_svc: command_svc,
-            _descriptor_svc: descriptor_svc,
-            _hello_svc: hello_svc,
-            _output_event: output_event,
-            _command_event: command_event,
-            names,
-            _node: node,
+            svc,
         })
     }
 
     /// The service names of this loop.
     pub fn names(&self) -> &ServiceNames {
-        &self.names
+        &self.svc.names
     }
 }
 
@@ -886,7 +875,7 @@ impl ControllerTransport for Iceoryx2Controller {
     }
 
     fn peer_present(&mut self) -> Result<bool, TransportError> {
-        Ok(self.output_svc.dynamic_config().number_of_publishers() > 0)
+        Ok(self.svc.output.dynamic_config().number_of_publishers() > 0)
     }
 
     fn ask_peer_state(&mut self) -> Result<(), TransportError> {

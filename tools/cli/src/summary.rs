@@ -255,6 +255,7 @@ mod tests {
             faults: None,
             loop_name: None,
             wait: None,
+            transport: None,
             daemons: None,
         };
         let mut out = Vec::new();

@@ -1,4 +1,4 @@
-//! Real daemons for the fault tests (issue 6): the binaries built once per test process, an
+//! Real daemons for the fault, external-plant and handshake tests: the binaries built once per test process, an
 //! isolated iceoryx2 world per test (its own loop name, prefix and root), daemons started as
 //! child processes whose output is read live (status lines, stderr), killed with SIGKILL or
 //! stopped with SIGTERM by their pid, and their files read back.
@@ -97,7 +97,7 @@ impl World {
     /// A fresh world for test `test` (a short tag: it goes into file names).
     pub fn new(test: &str) -> Self {
         let tag = format!("{}-{test}", std::process::id());
-        let base = std::env::temp_dir().join(format!("fuzzloop-faults-{tag}"));
+        let base = std::env::temp_dir().join(format!("fuzzloop-world-{tag}"));
         let _ = std::fs::remove_dir_all(&base);
         std::fs::create_dir_all(&base).expect("create the base directory");
         // Short: a Unix socket path has at most 108 bytes.
@@ -145,7 +145,12 @@ impl World {
 
     /// A command for binary `bin` in this world's iceoryx2 domain (no arguments yet).
     pub fn command(&self, bin: &str) -> Command {
-        let mut c = Command::new(bin_dir().join(bin));
+        self.command_for(bin_dir().join(bin))
+    }
+
+    /// A command for any `program` (a Python interpreter, say) in this world's iceoryx2 domain.
+    pub fn command_for(&self, program: impl AsRef<std::ffi::OsStr>) -> Command {
+        let mut c = Command::new(program);
         c.env("FUZZLOOP_IOX_PREFIX", &self.prefix)
             .env("FUZZLOOP_IOX_ROOT", self.root_arg())
             .stdin(Stdio::null())

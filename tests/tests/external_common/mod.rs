@@ -1,53 +1,19 @@
 //! Helpers shared by the external-plant and handshake tests (`external_*.rs`, `handshake_*.rs`):
-//! the binaries of this build, the Python interpreter with `iceoryx2`, one isolated iceoryx2
-//! world per test (loop name, prefix, root, output directory), the cross-process lock of the
-//! tests that pin cores, and small readers for the files a run writes.
+//! the Python interpreter with `iceoryx2` and `plant.py`, and, on top of
+//! [`fuzzloop_tests::daemon`] (the binaries of this build, the cross-process core lock, one
+//! isolated iceoryx2 world per test, the CSV reader), commands for any program in a world and
+//! waiting for a plain child process.
 
 #![allow(dead_code)]
 
-use std::collections::HashMap;
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-/// The directory of this build's binaries (`target/<profile>`), with `fuzzloop`,
-/// `controller-daemon` and `plant-daemon` brought up to date once per test process.
-pub fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test executable path");
-        let dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("target/<profile>/deps/<test>")
-            .to_path_buf();
-        if let Some(cargo) = std::env::var_os("CARGO") {
-            let mut cmd = Command::new(cargo);
-            cmd.args([
-                "build",
-                "--quiet",
-                "-p",
-                "fuzzloop-controller",
-                "-p",
-                "fuzzloop-plant",
-                "-p",
-                "fuzzloop-tools",
-                "--bins",
-            ])
-            .current_dir(env!("CARGO_MANIFEST_DIR"));
-            if dir.file_name().is_some_and(|p| p == "release") {
-                cmd.arg("--release");
-            }
-            let status = cmd.status().expect("run cargo build");
-            assert!(status.success(), "cargo build of the binaries failed");
-        }
-        for b in ["fuzzloop", "controller-daemon", "plant-daemon"] {
-            assert!(dir.join(b).exists(), "{} is missing", dir.join(b).display());
-        }
-        dir
-    })
-}
+#[allow(unused_imports)] // each test file uses some of them
+pub use fuzzloop_tests::daemon::{CoreLock, Csv, Done, bin_dir};
 
 /// The repository root.
 pub fn repo() -> PathBuf {
@@ -86,77 +52,45 @@ pub fn python() -> Option<String> {
     .clone()
 }
 
-/// Holds the cross-process lock of the tests that pin cores (the daemons pin 0 and 1): the same
-/// file lock as `controller-daemon/tests/daemons.rs`, so the IPC tests run one at a time.
-pub struct CoreLock(#[allow(dead_code)] std::fs::File);
-
-impl CoreLock {
-    /// Blocks until the lock is ours.
-    pub fn take() -> Self {
-        let path = std::env::temp_dir().join("fuzzloop-cores.lock");
-        let f = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-            .unwrap();
-        f.lock()
-            .unwrap_or_else(|e| panic!("lock {}: {e}", path.display()));
-        CoreLock(f)
-    }
+/// One test's isolated world ([`fuzzloop_tests::daemon::World`]: loop name, iceoryx2 prefix and
+/// root, output directory, all removed after a passing test), with the external tests' own
+/// commands.
+pub struct World {
+    inner: fuzzloop_tests::daemon::World,
+    /// The directory for the run's files.
+    pub dir: PathBuf,
 }
 
-/// One test's isolated world: loop name, iceoryx2 prefix and root, output directory. Dropping
-/// it removes the world's iceoryx2 files and root.
-pub struct World {
-    /// The loop name.
-    pub name: String,
-    /// The iceoryx2 prefix (`FUZZLOOP_IOX_PREFIX`).
-    pub prefix: String,
-    /// The iceoryx2 root (`FUZZLOOP_IOX_ROOT`), with a final `/`.
-    pub root: PathBuf,
-    /// A scratch directory for the run's files.
-    pub dir: PathBuf,
+impl Deref for World {
+    type Target = fuzzloop_tests::daemon::World;
+    fn deref(&self) -> &Self::Target {
+        &self.inner
+    }
 }
 
 impl World {
     /// A fresh world named after the test.
     pub fn new(test: &str) -> Self {
-        let tag = format!("{}-{test}", std::process::id());
-        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("external-{tag}"));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        // Short: iceoryx2's event sockets live under the root (Unix socket paths <= 108 bytes).
-        let root = std::env::temp_dir().join(format!("fzlx-{tag}"));
-        let _ = std::fs::remove_dir_all(&root);
-        std::fs::create_dir_all(&root).unwrap();
+        let inner = fuzzloop_tests::daemon::World::new(test);
         World {
-            name: format!("x{tag}"),
-            prefix: format!("fzlx_{}_{test}_", std::process::id()),
-            root,
-            dir,
+            dir: inner.base.clone(),
+            inner,
         }
     }
 
     /// The root as the environment variable spells it.
     pub fn root_env(&self) -> String {
-        format!("{}/", self.root.display())
+        self.inner.root_arg()
     }
 
     /// A command on `program` in this world: the iceoryx2 variables set, output piped.
     pub fn command(&self, program: impl AsRef<std::ffi::OsStr>) -> Command {
-        let mut c = Command::new(program);
-        c.env("FUZZLOOP_IOX_PREFIX", &self.prefix)
-            .env("FUZZLOOP_IOX_ROOT", self.root_env())
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
-        c
+        self.inner.command_for(program)
     }
 
     /// A command on one of this build's binaries.
     pub fn bin(&self, name: &str) -> Command {
-        self.command(bin_dir().join(name))
+        self.inner.command(name)
     }
 
     /// `plant.py` with `args` and `--loop-name`, under `python`.
@@ -166,65 +100,6 @@ impl World {
             .args(args)
             .args(["--loop-name", &self.name]);
         c
-    }
-
-    /// Files of this world left in /dev/shm (iceoryx2's per-prefix `global_mgmt` file aside) or
-    /// under its root.
-    pub fn leftovers(&self) -> Vec<String> {
-        let mut left = Vec::new();
-        for e in std::fs::read_dir("/dev/shm")
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            let n = e.file_name().to_string_lossy().into_owned();
-            if n.starts_with(&self.prefix) && !n.ends_with(".global_mgmt") {
-                left.push(n);
-            }
-        }
-        fn walk(p: &Path, left: &mut Vec<String>) {
-            for e in std::fs::read_dir(p).into_iter().flatten().flatten() {
-                if e.path().is_dir() {
-                    walk(&e.path(), left);
-                } else {
-                    left.push(e.path().display().to_string());
-                }
-            }
-        }
-        walk(&self.root, &mut left);
-        left
-    }
-}
-
-impl Drop for World {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.root);
-        for e in std::fs::read_dir("/dev/shm")
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            if e.file_name().to_string_lossy().starts_with(&self.prefix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
-}
-
-/// A finished process: exit status and output.
-pub struct Done {
-    /// Its exit status.
-    pub status: ExitStatus,
-    /// Its stdout.
-    pub stdout: String,
-    /// Its stderr.
-    pub stderr: String,
-}
-
-impl Done {
-    /// The exit code (`None` when a signal killed it).
-    pub fn code(&self) -> Option<i32> {
-        self.status.code()
     }
 }
 
@@ -261,55 +136,4 @@ pub fn json(path: &Path) -> serde_json::Value {
     let text =
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
-}
-
-/// A CSV file with a header row.
-pub struct Csv {
-    /// The column names, in order.
-    pub names: Vec<String>,
-    header: HashMap<String, usize>,
-    /// The rows.
-    pub rows: Vec<Vec<f64>>,
-}
-
-impl Csv {
-    /// Reads `path`.
-    pub fn read(path: &Path) -> Self {
-        let text = std::fs::read_to_string(path)
-            .unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
-        let mut lines = text.lines();
-        let names: Vec<String> = lines
-            .next()
-            .unwrap_or_default()
-            .split(',')
-            .map(str::to_string)
-            .collect();
-        let header = names
-            .iter()
-            .enumerate()
-            .map(|(i, h)| (h.clone(), i))
-            .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-            .collect();
-        Csv {
-            names,
-            header,
-            rows,
-        }
-    }
-
-    /// Whether the file has column `name`.
-    pub fn has(&self, name: &str) -> bool {
-        self.header.contains_key(name)
-    }
-
-    /// Column `name`.
-    pub fn col(&self, name: &str) -> Vec<f64> {
-        let i = *self
-            .header
-            .get(name)
-            .unwrap_or_else(|| panic!("no column {name} in {:?}", self.names));
-        self.rows.iter().map(|r| r[i]).collect()
-    }
 }

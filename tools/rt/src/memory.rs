@@ -84,19 +84,28 @@ mod tests {
 
     #[test]
     fn makes_the_spare_capacity_resident() {
-        // 64 MiB reserved (an mmap of its own): untouched, almost none of it is resident;
-        // pre-faulted, all of it.
+        // 64 MiB reserved. The allocator may hand back memory that is already resident (freed
+        // by another test), so the pages inside it are first given back to the kernel
+        // (MADV_DONTNEED: the contents are uninitialised anyway); then none is resident, and
+        // after prefault all of them are.
         const BYTES: usize = 64 << 20;
-        let pages = BYTES / PAGE_BYTES;
         let mut v: Vec<u64> = Vec::with_capacity(BYTES / 8);
-        let p = v.as_ptr() as *const u8;
-        let before = resident_pages(p, BYTES);
+        let base = v.as_ptr() as usize;
+        let start = base.next_multiple_of(PAGE_BYTES);
+        let end = (base + BYTES) / PAGE_BYTES * PAGE_BYTES;
+        let inner = (start as *const u8, end - start);
+        let pages = (end - start) / PAGE_BYTES;
+        // SAFETY: [start, end) is page-aligned and inside the vector's own, unused buffer.
+        let r =
+            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_DONTNEED) };
+        assert_eq!(r, 0, "madvise: {}", std::io::Error::last_os_error());
+        let before = resident_pages(inner.0, inner.1);
         assert!(
             before < pages / 4,
-            "with_capacity alone: {before} of {pages} pages resident"
+            "not pre-faulted: {before} of {pages} pages resident"
         );
         prefault(&mut v);
-        let after = resident_pages(p, BYTES);
+        let after = resident_pages(inner.0, inner.1);
         assert!(
             after >= pages,
             "prefault: {after} of {pages} pages resident"

@@ -5,7 +5,6 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::Path;
 
 use fuzzloop_rt::affinity::RtReport;
 use fuzzloop_rt::latency::Percentiles;
@@ -185,18 +184,7 @@ pub struct ControllerSummary {
     pub stopped_by: Option<String>,
 }
 
-/// Writes a file through a buffer, naming the path in the error.
-pub fn write_file(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> std::io::Result<()> {
-    let f = std::fs::File::create(path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
-    let mut w = std::io::BufWriter::new(f);
-    write(&mut w)
-        .and_then(|_| w.flush())
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
-}
+pub use fuzzloop_rt::out_dir::write_file;
 
 #[cfg(test)]
 mod tests {

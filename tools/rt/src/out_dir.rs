@@ -1,6 +1,8 @@
-//! The default run directory, `runs/<mode>-<UTC timestamp>/` (contract.md).
+//! The default run directory, `runs/<mode>-<UTC timestamp>/` (contract.md), and writing the
+//! files into it.
 
-use std::path::PathBuf;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// `YYYYMMDDTHHMMSSZ` for a time given as seconds since the Unix epoch (UTC).
@@ -39,6 +41,19 @@ pub fn default_out_dir(mode: &str) -> PathBuf {
     PathBuf::from("runs").join(format!("{mode}-{}", utc_stamp(now)))
 }
 
+/// Writes a file through a buffer, naming the path in the error.
+pub fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let f = std::fs::File::create(path)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+    let mut w = std::io::BufWriter::new(f);
+    write(&mut w)
+        .and_then(|_| w.flush())
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,5 +65,20 @@ mod tests {
         assert_eq!(utc_stamp(951_827_696), "20000229T123456Z");
         // 2026-12-13 09:15:00 UTC
         assert_eq!(utc_stamp(1_797_153_300), "20261213T091500Z");
+    }
+
+    #[test]
+    fn write_file_writes_and_names_the_path_in_errors() {
+        let dir = std::env::temp_dir().join(format!("fuzzloop-outdir-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("a.txt");
+        write_file(&f, |w| writeln!(w, "x = {}", 1)).unwrap();
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "x = 1\n");
+        let bad = dir.join("no/such/dir/b.txt");
+        let e = write_file(&bad, |_| Ok(())).unwrap_err();
+        assert!(e.to_string().contains("no/such/dir/b.txt"), "{e}");
+        let e = write_file(&f, |_| Err(std::io::Error::other("full"))).unwrap_err();
+        assert!(e.to_string().contains("a.txt: full"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -38,8 +38,7 @@ use std::time::{Duration, SystemTime};
 use fuzzloop_protocol::handshake::Expected;
 use fuzzloop_protocol::plant_to_controller::DESCRIPTOR_FLAG_LOCKSTEP;
 use fuzzloop_protocol::{MAX_INPUTS, MAX_OUTPUTS};
-use fuzzloop_rt::RtError;
-use fuzzloop_rt::affinity::{RtReport, apply_rt, pin_to_core};
+use fuzzloop_rt::affinity::enter_loop_thread;
 use fuzzloop_rt::clock::{duration_ns, monotonic_ns};
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::latency::IntervalLogOptions;
@@ -60,18 +59,7 @@ pub type ControllerNodeError = fuzzloop_transport::node::NodeError;
 
 /// Runs the controller node and returns the process exit code; errors are printed to stderr.
 pub fn run(args: &ControllerArgs) -> ExitCode {
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    match run_node(args) {
-        Ok(code) => ExitCode::from(code),
-        Err(e) => {
-            eprintln!("controller-daemon: {e}");
-            ExitCode::from(e.exit_code())
-        }
-    }
-}
-
-fn signal_name(s: Option<i32>) -> Option<String> {
-    s.map(|s| fuzzloop_rt::shutdown::signal_name(s).to_string())
+    fuzzloop_transport::node::run_daemon("controller-daemon", || run_node(args))
 }
 
 /// The node, from parsed arguments to written files. Returns the exit code of a run that got as
@@ -103,25 +91,12 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     // Pin and RT only now: a daemon refused by the transport (another controller on the loop)
     // never touched the loop's core.
     let core = s.loop_cfg.controller_core;
-    let mut refused_pin = None;
-    match pin_to_core(core) {
-        Ok(()) => {}
-        Err(RtError::NoSuchCore { core, available }) => {
-            return Err(ConfigError::invalid(
-                "loop.controller_core",
-                format!("core {core} does not exist; the available cores are {available:?}"),
-            )
-            .into());
-        }
-        Err(e) => refused_pin = Some(e.to_string()),
-    }
-    let granted = apply_rt(s.loop_cfg.fifo_priority, s.loop_cfg.mlockall);
-    let mut rt = RtReport::new(vec![core], &granted);
-    rt.refused.extend(refused_pin);
-    // The default 50 µs timer slack would eat the spin window (fuzzloop_rt::process).
-    if let Err(e) = fuzzloop_rt::process::set_timer_slack_ns(1) {
-        rt.refused.push(e);
-    }
+    let rt = enter_loop_thread(
+        core,
+        "loop.controller_core",
+        s.loop_cfg.fifo_priority,
+        s.loop_cfg.mlockall,
+    )?;
     for r in &rt.refused {
         eprintln!("controller-daemon: {r}");
     }
@@ -284,7 +259,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
         },
         rows_dropped: lp.rows.dropped(),
         recording_bytes_per_tick: (lp.rows.bytes_per_row() + lp.latency.bytes_per_tick()) as u64,
-        stopped_by: signal_name(stop.signal()),
+        stopped_by: stop.signal_name().map(str::to_string),
     };
     write_outputs(&s, &lp, &summary, &orders)?;
     eprintln!(

@@ -310,9 +310,48 @@ impl RtReport {
     }
 }
 
+/// Sets up the calling thread to run a daemon's loop, as both daemons do, in this order: pinned
+/// to `core` ([`pin_to_core`]), the opt-in `SCHED_FIFO` priority and `mlockall` ([`apply_rt`]),
+/// and a 1 ns timer slack (the default 50 µs would eat the spin window, see
+/// [`crate::process::set_timer_slack_ns`]). Only a core that does not exist is an error (it
+/// names `core_field`, the config field that chose it); anything the kernel refuses is in the
+/// report's `refused` and the loop runs without it.
+pub fn enter_loop_thread(
+    core: usize,
+    core_field: &str,
+    fifo_priority: Option<i32>,
+    mlockall: bool,
+) -> Result<RtReport, crate::config::ConfigError> {
+    let mut refused_pin = None;
+    match pin_to_core(core) {
+        Ok(()) => {}
+        Err(RtError::NoSuchCore { core, available }) => {
+            return Err(crate::config::ConfigError::invalid(
+                core_field,
+                format!("core {core} does not exist; the available cores are {available:?}"),
+            ));
+        }
+        Err(e) => refused_pin = Some(e.to_string()),
+    }
+    let granted = apply_rt(fifo_priority, mlockall);
+    let mut rt = RtReport::new(vec![core], &granted);
+    rt.refused.extend(refused_pin);
+    if let Err(e) = crate::process::set_timer_slack_ns(1) {
+        rt.refused.push(e);
+    }
+    Ok(rt)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_loop_thread_on_a_core_that_does_not_exist_is_a_config_error_naming_the_field() {
+        let e = enter_loop_thread(usize::MAX, "loop.plant_core", None, false).unwrap_err();
+        assert_eq!(e.field(), Some("loop.plant_core"));
+        assert!(e.to_string().contains("does not exist"), "{e}");
+    }
 
     #[test]
     fn cpu_lists_parse() {

@@ -163,6 +163,11 @@ impl Shutdown {
             s => Some(s),
         }
     }
+
+    /// The name of [`signal`](Self::signal) (`SIGINT`, `SIGTERM`), if one asked for shutdown.
+    pub fn signal_name(&self) -> Option<&'static str> {
+        self.signal().map(signal_name)
+    }
 }
 
 /// A signal's name: `SIGKILL` for 9, `SIGTERM` for 15, ...; `signal` for one not listed.

@@ -1,6 +1,8 @@
 //! What both daemons' nodes share around the transport: the error of a node that could not run,
 //! mapped to contract.md's exit codes ([`fuzzloop_rt::exit`]).
 
+use std::process::ExitCode;
+
 use fuzzloop_rt::RtError;
 use fuzzloop_rt::config::ConfigError;
 
@@ -29,6 +31,19 @@ impl NodeError {
         match self {
             NodeError::Config(_) => fuzzloop_rt::exit::CONFIG,
             _ => fuzzloop_rt::exit::OTHER,
+        }
+    }
+}
+
+/// A daemon's `main`: iceoryx2 logs only errors (unless `IOX2_LOG_LEVEL` says otherwise), then
+/// `body` runs; its error is printed as `<daemon>: <error>` and mapped to its exit code.
+pub fn run_daemon(daemon: &str, body: impl FnOnce() -> Result<u8, NodeError>) -> ExitCode {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    match body() {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("{daemon}: {e}");
+            ExitCode::from(e.exit_code())
         }
     }
 }

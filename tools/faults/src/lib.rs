@@ -270,8 +270,8 @@ pub struct PeerAnswer {
 }
 
 impl PeerInquiry {
-    /// Asks, for trip `slot`: `ask` is the transport's `ask_peer_state`. An error is returned
-    /// (nothing is then pending) for the caller to report.
+    /// Asks, for trip `slot`: `ask` is the transport's `ask_peer_state`. Its error is returned
+    /// for the caller to report; this question is then not pending (an earlier one still is).
     pub fn ask<E>(&mut self, slot: usize, ask: impl FnOnce() -> Result<(), E>) -> Result<(), E> {
         ask()?;
         self.pending = Some((slot, monotonic_ns()));

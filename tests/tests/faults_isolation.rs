@@ -21,16 +21,16 @@ fn a_second_controller_or_plant_on_a_loop_is_refused_and_the_loop_runs_on() {
     let ctl = w.daemon(
         "controller-daemon",
         &co,
-        &["--example", "1", "--duration", "4s"],
+        &["--example", "1", "--duration", "8s"],
     );
-    let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "4s"]);
+    let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "8s"]);
     plant.wait_for_time(1.0, sec(30));
     for (bin, role) in [
         ("controller-daemon", "controller"),
         ("plant-daemon", "plant"),
     ] {
         let out = w.out(&format!("second-{role}"));
-        let second = w.daemon(bin, &out, &["--example", "1", "--duration", "4s"]);
+        let second = w.daemon(bin, &out, &["--example", "1", "--duration", "8s"]);
         let d = second.finish(sec(20));
         assert_eq!(d.code(), Some(1), "second {role}: {}", d.stderr);
         let msg = d.stderr.to_lowercase();
@@ -60,7 +60,7 @@ fn a_second_controller_or_plant_on_a_loop_is_refused_and_the_loop_runs_on() {
         c.stderr
     );
     let (pj, cj) = (json(&po, "plant"), json(&co, "controller"));
-    assert_eq!(pj["ticks"], 4000);
+    assert_eq!(pj["ticks"], 8000);
     for s in [&pj, &cj] {
         assert!(fault(s, "bad_sample").is_none(), "{}", s["faults"]);
         // A watchdog trip here can only be a stall of a loaded machine (the peer `alive`):

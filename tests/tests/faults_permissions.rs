@@ -35,14 +35,21 @@ fn a_running_loop_s_shared_memory_and_files_are_owner_only() {
     let _cores = CoreLock::take();
     let w = World::new("perm");
     let (po, co) = (w.out("plant"), w.out("ctl"));
+    // Long runs, stopped by SIGINT once the snapshot is taken: the snapshot must see the loop
+    // running, however slowly this machine starts processes or wakes this test up.
     let mut ctl = w.daemon(
         "controller-daemon",
         &co,
-        &["--example", "1", "--duration", "3s"],
+        &["--example", "1", "--duration", "60s"],
     );
-    let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "3s"]);
-    plant.wait_for_time(1.0, Duration::from_secs(30));
-    ctl.wait_for_time(1.0, Duration::from_secs(5));
+    let mut plant = w.daemon(
+        "plant-daemon",
+        &po,
+        &["--example", "1", "--duration", "60s"],
+    );
+    // The first status line is at t = 0.999 s.
+    plant.wait_for_time(0.5, Duration::from_secs(30));
+    ctl.wait_for_time(0.5, Duration::from_secs(10));
     let mut shm = Vec::new();
     for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
@@ -52,9 +59,19 @@ fn a_running_loop_s_shared_memory_and_files_are_owner_only() {
     }
     let mut files = Vec::new();
     walk(&w.root, &mut files);
+    let still_running = (plant.running(), ctl.running());
+    plant.signal(libc::SIGINT);
+    ctl.signal(libc::SIGINT);
     let (p, c) = (
         plant.finish(Duration::from_secs(30)),
         ctl.finish(Duration::from_secs(30)),
+    );
+    assert_eq!(
+        still_running,
+        (true, true),
+        "the snapshot must be of a running loop\n{}\n{}",
+        p.stderr,
+        c.stderr
     );
     assert_eq!(
         (p.code(), c.code()),
@@ -64,7 +81,14 @@ fn a_running_loop_s_shared_memory_and_files_are_owner_only() {
         c.stderr
     );
 
-    assert!(shm.len() >= 10, "the loop's segments: {shm:?}");
+    assert!(
+        shm.len() >= 10,
+        "the loop's segments: {shm:?}\nall of /dev/shm: {:?}\nplant:\n{}\ncontroller:\n{}",
+        std::fs::read_dir("/dev/shm")
+            .map(|d| d.flatten().map(|e| e.file_name()).collect::<Vec<_>>()),
+        p.stderr,
+        c.stderr
+    );
     let mut open = Vec::new();
     for (n, m) in &shm {
         if n.ends_with(".global_mgmt") {

@@ -10,7 +10,9 @@
 //!    spin at once here, the command is due within microseconds — or `blocking`). A command that
 //!    fails its checks or the echo rules is rejected and counted, never applied; one for an earlier
 //!    tick is stale and discarded. On arrival record `v_oneway` = receive − cmd.t_pub_ns and
-//!    `control_delay` = receive − t_k;
+//!    `control_delay` = receive − t_k. A stale answer to an earlier tick j is timed too
+//!    (`control_delay` = receive − t_j, once per tick; received when the plant next looks, at a
+//!    later tick's wait), so that the delay's tail holds the late ticks, not only the timely;
 //! 4. no valid command in time: hold the previous one, count the tick in `late_commands`. The
 //!    **watchdog** (issue 6) counts such ticks: at the K-th in a row (`loop.watchdog_ticks`) the
 //!    plant applies its safe command (`loop.safe_command`: v = 0, or a linear ramp from the last
@@ -162,6 +164,10 @@ pub struct PlantLoop {
     pub overruns: u64,
     /// Commands that arrived after their tick.
     pub stale_commands: u64,
+    /// The late answer just classified (its tick k), for the real-time loop to time.
+    late_answer: Option<u64>,
+    /// The latest tick whose late answer was timed: a tick is timed at most once.
+    last_timed_late: Option<u64>,
     /// Rejected commands by [`REJECT_REASONS`], and the tick of the first.
     pub rejected: Rejections<{ REJECT_REASONS.len() }>,
     /// Tick 0's instant on the monotonic clock (real or virtual).
@@ -228,6 +234,8 @@ impl PlantLoop {
             late_commands: 0,
             overruns: 0,
             stale_commands: 0,
+            late_answer: None,
+            last_timed_late: None,
             rejected: Rejections::new(REJECT_REASONS),
             start_ns: 0,
             controller_done: false,
@@ -462,6 +470,10 @@ impl PlantLoop {
             }
             CommandMatch::Late { .. } => {
                 self.stale_commands += 1;
+                if self.last_timed_late.is_none_or(|j| cmd.seq > j) {
+                    self.last_timed_late = Some(cmd.seq);
+                    self.late_answer = Some(cmd.seq);
+                }
                 Ok(false)
             }
             CommandMatch::ForeignRun => Err(FOREIGN_RUN),
@@ -686,7 +698,16 @@ impl PlantLoop {
                 loop {
                     let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
                     let Some(cmd) = r.value else { break };
-                    if self.accept(&cmd, k) {
+                    let accepted = self.accept(&cmd, k);
+                    if let Some(j) = self.late_answer.take() {
+                        // A late answer to tick j < k, discarded (tick j held its previous
+                        // command): timed all the same, from t_j to now, so that the
+                        // control delay's tail shows the late ticks and not only the timely.
+                        let t_j = ticker.deadline_ns(j);
+                        self.latency
+                            .record(control_delay, t_j, r.at_ns.saturating_sub(t_j));
+                    }
+                    if accepted {
                         self.latency.record(
                             v_oneway,
                             tick.deadline_ns,
@@ -769,7 +790,10 @@ impl PlantLoop {
                 let r = t.wait_command(&clock, &plan, now, now + slice_ns)?;
                 match r.value {
                     Some(cmd) => {
-                        if self.accept(&cmd, k) {
+                        let accepted = self.accept(&cmd, k);
+                        // Lockstep has no deadlines to be late for: nothing to time.
+                        self.late_answer = None;
+                        if accepted {
                             self.latency.record(
                                 v_oneway,
                                 deadline_ns,

@@ -1,0 +1,147 @@
+//! Late answers are counted and timed, never applied: the plant's real-time loop against an
+//! in-memory controller that withholds every 10th answer until the next tick. Each withheld tick
+//! holds its previous command (`late_commands`), its answer arrives a tick later and is discarded
+//! (`stale_commands`), and `control_delay` times it all the same, so that the delay's tail shows
+//! the late ticks and not only the timely ones.
+//!
+//! The transport is a test double of the seam, not an IPC test: the loops over real iceoryx2 are
+//! tested in `controller-daemon/tests/daemons.rs` and `tests/`.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use fuzzloop_plant::node::tick::{LoopEnd, LoopTiming, PlantLoop};
+use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
+use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::status::StatusBoard;
+use fuzzloop_transport::{PlantTransport, TransportError};
+
+/// A controller in memory that answers every sample at once, except the samples whose seq ends
+/// in 5: their answer (with a distinctive v) is delivered with the next sample's, before it.
+#[derive(Default)]
+struct Withholding {
+    queue: VecDeque<Command>,
+    withheld: Option<Command>,
+    n_withheld: u64,
+}
+
+/// The command a withheld (late) answer carries: if it were ever applied, the plant's trace
+/// would show it.
+const LATE_V: f64 = 7.0;
+
+impl PlantTransport for Withholding {
+    fn name(&self) -> &'static str {
+        "withholding"
+    }
+    fn publish_descriptor(&mut self, _: &PlantDescriptor) -> Result<(), TransportError> {
+        Ok(())
+    }
+    fn refresh(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+    fn receive_hello(&mut self) -> Result<Option<ControllerHello>, TransportError> {
+        Ok(None)
+    }
+    fn controller_connected(&mut self) -> Result<bool, TransportError> {
+        Ok(true)
+    }
+    fn peer_present(&mut self) -> Result<bool, TransportError> {
+        Ok(true)
+    }
+    fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
+        let mut c = Command {
+            run_id: y.run_id,
+            seq: y.seq,
+            t_pub_ns: y.t_pub_ns,
+            n_inputs: y.n_outputs,
+            ..Default::default()
+        };
+        if let Some(late) = self.withheld.take() {
+            self.queue.push_back(late);
+        }
+        if y.seq % 10 == 5 {
+            c.v[..2].fill(LATE_V);
+            self.withheld = Some(c);
+            self.n_withheld += 1;
+        } else {
+            self.queue.push_back(c);
+        }
+        Ok(())
+    }
+    fn receive_command(&mut self) -> Result<Option<Command>, TransportError> {
+        Ok(self.queue.pop_front())
+    }
+    fn block_for_command(&mut self, _: Duration) -> Result<(), TransportError> {
+        Ok(())
+    }
+    fn publish_telemetry(&mut self, _: &Telemetry) -> Result<(), TransportError> {
+        Ok(())
+    }
+}
+
+fn plant_loop(ticks: u64) -> PlantLoop {
+    let (_, text) = fuzzloop_rt::builtin::example(1).unwrap();
+    let file: fuzzloop_plant::node::cli::PlantConfigFile =
+        fuzzloop_rt::config::ConfigFile::from_toml(text).unwrap();
+    let plant = PlantSim::from_section(&file.plant).unwrap();
+    PlantLoop::new(
+        plant,
+        42,
+        ticks,
+        1e-3,
+        1e6,
+        StatusBoard::new(&["a", "b", "c"]),
+    )
+    .unwrap()
+}
+
+#[test]
+fn late_answers_are_held_counted_and_timed_but_never_applied() {
+    let stop = Shutdown::manual();
+    let period_ns = 1_000_000;
+    let mut lp = plant_loop(400);
+    let mut t = Withholding::default();
+    let timing = LoopTiming {
+        period_ns,
+        command_budget_ns: 500_000,
+        spin_window_ns: 50_000,
+        wait: WaitStrategy::Spin,
+    };
+    let first = fuzzloop_rt::clock::monotonic_ns() + 2_000_000;
+    let end = lp.run_realtime(&mut t, &timing, first, &stop).unwrap();
+    assert_eq!(end, LoopEnd::Finished);
+
+    // A tick the ticker skipped (this machine stalled the test) publishes nothing and so is
+    // neither withheld nor answered; every published seq ending in 5 was withheld.
+    let withheld = t.n_withheld;
+    assert!(withheld >= 30, "withheld {withheld}");
+    assert_eq!(lp.late_commands, withheld, "each withheld tick held");
+    // The last withheld answer may still be queued when the run ends (a seq ending in 5 as the
+    // last tick is impossible with 400 ticks, but a skipped successor can leave it pending).
+    let delivered = withheld - u64::from(t.withheld.is_some());
+    assert_eq!(lp.stale_commands, delivered, "each late answer discarded");
+    let id = lp.latency.id("control_delay").unwrap();
+    let cd = lp.latency.phase(id).unwrap().percentiles();
+    let timely = 400 - lp.overruns - withheld;
+    assert_eq!(cd.count, timely + delivered, "timely and late answers timed");
+    // A late answer is taken from the transport at a later tick's wait, after that tick's
+    // deadline: its delay is at least one period by construction of the ticker's grid.
+    assert!(cd.max >= period_ns, "the late answers are in the tail: {cd:?}");
+
+    // Never applied: the timely answers carry v = 0, so every row's v is 0 (columns from the
+    // end: v1, v2, u1, u2, late), and the rows flagged late are the held and skipped ticks.
+    let mut csv = Vec::new();
+    lp.rows.write_csv(&mut csv, &[]).unwrap();
+    let text = String::from_utf8(csv).unwrap();
+    let mut late_rows = 0;
+    for line in text.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        let m = c.len();
+        let v: [f64; 2] = [c[m - 5].parse().unwrap(), c[m - 4].parse().unwrap()];
+        assert_eq!(v, [0.0, 0.0], "a late answer was applied: {line}");
+        late_rows += u64::from(c[m - 1] == "1");
+    }
+    assert_eq!(late_rows, withheld + lp.overruns);
+}

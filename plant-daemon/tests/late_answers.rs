@@ -122,13 +122,19 @@ fn late_answers_are_held_counted_and_timed_but_never_applied() {
     // last tick is impossible with 400 ticks, but a skipped successor can leave it pending).
     let delivered = withheld - u64::from(t.withheld.is_some());
     assert_eq!(lp.stale_commands, delivered, "each late answer discarded");
-    let id = lp.latency.id("control_delay").unwrap();
-    let cd = lp.latency.phase(id).unwrap().percentiles();
+    let cd = lp.latency.percentiles()["control_delay"];
     let timely = 400 - lp.overruns - withheld;
-    assert_eq!(cd.count, timely + delivered, "timely and late answers timed");
+    assert_eq!(
+        cd.count,
+        timely + delivered,
+        "timely and late answers timed"
+    );
     // A late answer is taken from the transport at a later tick's wait, after that tick's
     // deadline: its delay is at least one period by construction of the ticker's grid.
-    assert!(cd.max >= period_ns, "the late answers are in the tail: {cd:?}");
+    assert!(
+        cd.max >= period_ns,
+        "the late answers are in the tail: {cd:?}"
+    );
 
     // Never applied: the timely answers carry v = 0, so every row's v is 0 (columns from the
     // end: v1, v2, u1, u2, late), and the rows flagged late are the held and skipped ticks.

@@ -423,18 +423,21 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     let late = pj["late_commands"].as_u64().unwrap();
     let overruns = pj["overruns"].as_u64().unwrap();
     // Every tick that was not skipped woke once; every tick neither skipped nor late had its
-    // command recorded; the rows of both hold the previous command (`late` = 1).
+    // command's one-way latency and control delay recorded, and each late answer that came
+    // (`stale_commands`: this controller answers a sample once) its control delay too; the
+    // rows of the late and skipped ticks hold the previous command (`late` = 1).
+    let stale = pj["stale_commands"].as_u64().unwrap();
     assert_eq!(
         pj["latency_ns"]["wake"]["count"].as_u64().unwrap(),
         1_500 - overruns
     );
     assert_eq!(
-        pj["latency_ns"]["control_delay"]["count"].as_u64().unwrap(),
+        pj["latency_ns"]["v_oneway"]["count"].as_u64().unwrap(),
         1_500 - late - overruns
     );
     assert_eq!(
-        pj["latency_ns"]["v_oneway"]["count"],
-        pj["latency_ns"]["control_delay"]["count"]
+        pj["latency_ns"]["control_delay"]["count"].as_u64().unwrap(),
+        1_500 - late - overruns + stale
     );
     let plant_csv = w.csv("plant");
     assert_eq!(

@@ -85,8 +85,11 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
 
     let listen = s.lockstep || s.loop_cfg.wait == WaitStrategy::Blocking;
     // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
-    let mut transport =
-        fuzzloop_transport::select::open_controller(args.transport, &s.loop_cfg.name, listen)?;
+    let mut transport = fuzzloop_transport::select::open_controller(
+        args.common.transport,
+        &s.loop_cfg.name,
+        listen,
+    )?;
 
     // Pin and RT only now: a daemon refused by the transport (another controller on the loop)
     // never touched the loop's core.

@@ -90,7 +90,7 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     };
     // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
     let mut transport = fuzzloop_transport::select::open_plant(
-        args.transport,
+        args.common.transport,
         &s.loop_cfg.name,
         wait == WaitStrategy::Blocking,
     )?;

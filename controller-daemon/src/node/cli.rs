@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use fuzzloop_rt::config::{
-    ConfigError, ConfigFile, ConfigSource, LoopConfig, Overrides, WaitStrategy,
-};
+use fuzzloop_rt::config::{ConfigError, ConfigFile, LoopConfig, WaitStrategy};
+use fuzzloop_rt::duration::parse_duration_arg;
+use fuzzloop_transport::node::DaemonArgs;
 
 use crate::config::{ControllerSection, ReferenceSection, build_params};
 use crate::control::Controller;
@@ -24,30 +24,12 @@ pub type ControllerConfigFile =
 #[derive(Debug, Clone, Parser, Default)]
 #[command(name = "controller-daemon", version)]
 pub struct ControllerArgs {
-    /// A TOML config file (see configs/). With neither --config nor --example: Example 1.
-    #[arg(long, value_name = "FILE", conflicts_with = "example")]
-    pub config: Option<PathBuf>,
-    /// A built-in config: 1, 2 or 3.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
-    pub example: Option<u8>,
-    /// Where to write controller.csv, controller.hlog and controller.json; default
-    /// `runs/<mode>-<UTC timestamp>/`.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-    /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period. Must equal
-    /// the plant's.
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
-    pub period: Option<Duration>,
-    /// The expected run length, with a unit (`20s`), which sizes the recording; default: the
-    /// config's run.duration. The plant's LAST sample ends the run.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
-    pub duration: Option<Duration>,
+    /// The options both daemons take.
+    #[command(flatten)]
+    pub common: DaemonArgs,
     /// Lockstep (the plant's descriptor decides; this flag only warns when they differ).
     #[arg(long)]
     pub lockstep: bool,
-    /// The loop name (service names derive from it); default: the config's loop.name.
-    #[arg(long, value_name = "NAME")]
-    pub loop_name: Option<String>,
     /// How to wait for y: spin, predict (default: the config's loop.wait) or blocking.
     #[arg(long, value_name = "WAIT", value_parser = parse_wait)]
     pub wait: Option<WaitStrategy>,
@@ -55,14 +37,6 @@ pub struct ControllerArgs {
     /// of the plant before it is taken for gone).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "30s")]
     pub plant_timeout: Duration,
-    /// The transport to the plant: iceoryx2 (shared memory), udp or uds.
-    #[arg(long, value_name = "TRANSPORT", default_value = "iceoryx2", value_parser = clap::value_parser!(fuzzloop_transport::select::TransportKind))]
-    pub transport: fuzzloop_transport::select::TransportKind,
-}
-
-/// clap's value parser for durations (a bare number is refused with the list of units).
-pub fn parse_duration_arg(s: &str) -> Result<Duration, String> {
-    fuzzloop_rt::duration::parse_duration(s).map_err(|e| e.to_string())
 }
 
 /// clap's value parser for `--wait`.
@@ -109,15 +83,12 @@ pub struct ControllerSettings {
 impl ControllerSettings {
     /// Reads the config and applies the overrides. Every error names the field.
     pub fn from_args(args: &ControllerArgs) -> Result<Self, ConfigError> {
-        let source = ConfigSource::choose(args.config.as_deref(), args.example)?;
+        let source = args.common.source()?;
         let file = ControllerConfigFile::load(&source)?;
-        let r = Overrides {
-            period: args.period,
-            duration: args.duration,
-            loop_name: args.loop_name.clone(),
-            wait: args.wait,
-        }
-        .apply(&file.run, &file.loop_)?;
+        let r = args
+            .common
+            .overrides(args.wait)
+            .apply(&file.run, &file.loop_)?;
         let mode = if args.lockstep { "lockstep" } else { "run" };
         Ok(ControllerSettings {
             config_label: source.label(),
@@ -128,10 +99,7 @@ impl ControllerSettings {
             bound: file.run.bound,
             ticks: r.ticks,
             lockstep: args.lockstep,
-            out: args
-                .out
-                .clone()
-                .unwrap_or_else(|| super::files::default_out_dir(mode)),
+            out: args.common.out_dir(mode),
             plant_timeout: args.plant_timeout,
             controller: file.controller,
             reference: file.reference,
@@ -150,22 +118,6 @@ impl ControllerSettings {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn transport_is_chosen_on_the_command_line() {
-        use fuzzloop_transport::select::TransportKind;
-        assert_eq!(parse(&[]).unwrap().transport, TransportKind::Iceoryx2);
-        assert_eq!(
-            parse(&["--transport", "udp"]).unwrap().transport,
-            TransportKind::Udp
-        );
-        assert_eq!(
-            parse(&["--transport", "uds"]).unwrap().transport,
-            TransportKind::Uds
-        );
-        let e = parse(&["--transport", "tcp"]).unwrap_err();
-        assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
-    }
 
     fn parse(args: &[&str]) -> Result<ControllerArgs, clap::Error> {
         ControllerArgs::try_parse_from(

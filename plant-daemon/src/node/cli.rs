@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use fuzzloop_rt::config::{ConfigError, ConfigFile, ConfigSource, LoopConfig, Overrides};
+use fuzzloop_rt::config::{ConfigError, ConfigFile, LoopConfig};
+use fuzzloop_transport::node::DaemonArgs;
 
 use crate::config::PlantSection;
 
@@ -18,35 +19,12 @@ pub type PlantConfigFile = ConfigFile<toml::Value, toml::Value, PlantSection>;
 #[derive(Debug, Clone, Parser, Default)]
 #[command(name = "plant-daemon", version)]
 pub struct PlantArgs {
-    /// A TOML config file (see configs/). With neither --config nor --example: Example 1.
-    #[arg(long, value_name = "FILE", conflicts_with = "example")]
-    pub config: Option<PathBuf>,
-    /// A built-in config: 1, 2 or 3.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
-    pub example: Option<u8>,
-    /// Where to write plant.csv, plant.hlog and plant.json; default `runs/<mode>-<UTC timestamp>/`.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-    /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period.
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
-    pub period: Option<Duration>,
-    /// How long to run, with a unit (`20s`); default: the config's run.duration.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
-    pub duration: Option<Duration>,
+    /// The options both daemons take.
+    #[command(flatten)]
+    pub common: DaemonArgs,
     /// Lockstep: no clock; wait for every command with no deadline (deterministic, equals `sim`).
     #[arg(long)]
     pub lockstep: bool,
-    /// The loop name (service names derive from it); default: the config's loop.name.
-    #[arg(long, value_name = "NAME")]
-    pub loop_name: Option<String>,
-    /// The transport to the controller: iceoryx2 (shared memory), udp or uds.
-    #[arg(long, value_name = "TRANSPORT", default_value = "iceoryx2", value_parser = clap::value_parser!(fuzzloop_transport::select::TransportKind))]
-    pub transport: fuzzloop_transport::select::TransportKind,
-}
-
-/// clap's value parser for durations (a bare number is refused with the list of units).
-pub fn parse_duration_arg(s: &str) -> Result<Duration, String> {
-    fuzzloop_rt::duration::parse_duration(s).map_err(|e| e.to_string())
 }
 
 /// Everything the plant node needs from the command line and the config, checked.
@@ -82,18 +60,12 @@ impl PlantSettings {
 
     /// Reads the config and applies the overrides. Every error names the field.
     pub fn from_args(args: &PlantArgs) -> Result<Self, ConfigError> {
-        let source = ConfigSource::choose(args.config.as_deref(), args.example)?;
+        let source = args.common.source()?;
         let file = PlantConfigFile::load(&source)?;
-        let r = Overrides {
-            period: args.period,
-            duration: args.duration,
-            loop_name: args.loop_name.clone(),
-            wait: None,
-        }
-        .apply(&file.run, &file.loop_)?;
-        let out = args.out.clone().unwrap_or_else(|| {
-            super::files::default_out_dir(if args.lockstep { "lockstep" } else { "run" })
-        });
+        let r = args.common.overrides(None).apply(&file.run, &file.loop_)?;
+        let out = args
+            .common
+            .out_dir(if args.lockstep { "lockstep" } else { "run" });
         Ok(PlantSettings {
             config_label: source.label(),
             name: file.name.clone(),
@@ -112,22 +84,6 @@ impl PlantSettings {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn transport_is_chosen_on_the_command_line() {
-        use fuzzloop_transport::select::TransportKind;
-        assert_eq!(parse(&[]).unwrap().transport, TransportKind::Iceoryx2);
-        assert_eq!(
-            parse(&["--transport", "udp"]).unwrap().transport,
-            TransportKind::Udp
-        );
-        assert_eq!(
-            parse(&["--transport", "uds"]).unwrap().transport,
-            TransportKind::Uds
-        );
-        let e = parse(&["--transport", "tcp"]).unwrap_err();
-        assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
-    }
 
     fn parse(args: &[&str]) -> Result<PlantArgs, clap::Error> {
         PlantArgs::try_parse_from(std::iter::once("plant-daemon").chain(args.iter().copied()))

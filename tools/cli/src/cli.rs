@@ -5,6 +5,8 @@ use fuzzloop_rt::config::WaitStrategy;
 use std::path::PathBuf;
 use std::time::Duration;
 
+pub use fuzzloop_rt::duration::parse_duration_arg;
+
 /// fuzzloop: Tong & Li's adaptive fuzzy output-feedback controller as a real-time loop.
 #[derive(Debug, Parser)]
 #[command(name = "fuzzloop", version, about, long_about = None)]
@@ -183,12 +185,6 @@ pub struct CheckConfigArgs {
     /// The TOML config file to check.
     #[arg(value_name = "FILE")]
     pub file: PathBuf,
-}
-
-/// clap's value parser for durations: `fuzzloop_rt::duration::parse_duration` (a bare number is
-/// refused with a message listing the units).
-pub fn parse_duration_arg(s: &str) -> Result<Duration, String> {
-    fuzzloop_rt::duration::parse_duration(s).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

@@ -66,6 +66,12 @@ pub fn parse_duration(text: &str) -> Result<Duration, DurationError> {
     Ok(Duration::from_nanos(nanos as u64))
 }
 
+/// [`parse_duration`] as clap's value parsers want it (the error as text): the `--period`,
+/// `--duration` and timeout options of `fuzzloop` and both daemons.
+pub fn parse_duration_arg(text: &str) -> Result<Duration, String> {
+    parse_duration(text).map_err(|e| e.to_string())
+}
+
 /// Formats a duration in the same syntax, choosing the largest unit that keeps it exact.
 pub fn format_duration(d: Duration) -> String {
     let ns = d.as_nanos();

@@ -1,12 +1,70 @@
-//! What both daemons' nodes share around the transport: the error of a node that could not run,
-//! mapped to contract.md's exit codes ([`fuzzloop_rt::exit`]).
+//! What both daemons' nodes share around the transport: the command-line options both take
+//! ([`DaemonArgs`]), the error of a node that could not run, mapped to contract.md's exit codes
+//! ([`fuzzloop_rt::exit`]), and a daemon's `main` ([`run_daemon`]).
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use fuzzloop_rt::RtError;
-use fuzzloop_rt::config::ConfigError;
+use fuzzloop_rt::config::{ConfigError, ConfigSource, Overrides, WaitStrategy};
+use fuzzloop_rt::duration::parse_duration_arg;
 
 use crate::TransportError;
+use crate::select::TransportKind;
+
+/// The options both daemons take (contract.md), flattened into each one's own `clap` parser.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct DaemonArgs {
+    /// A TOML config file (see configs/). With neither --config nor --example: Example 1.
+    #[arg(long, value_name = "FILE", conflicts_with = "example")]
+    pub config: Option<PathBuf>,
+    /// A built-in config: 1, 2 or 3.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub example: Option<u8>,
+    /// Where to write this daemon's CSV trace, HdrHistogram log and JSON summary
+    /// (`<role>.csv`, `.hlog`, `.json`); default `runs/<mode>-<UTC timestamp>/`.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period. The plant's
+    /// and the controller's must be equal (the handshake checks).
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    pub period: Option<Duration>,
+    /// The run length, with a unit (`20s`); default: the config's run.duration. The plant runs
+    /// for it; the controller sizes its recording by it and ends at the plant's LAST sample.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    pub duration: Option<Duration>,
+    /// The loop name (service names derive from it); default: the config's loop.name.
+    #[arg(long, value_name = "NAME")]
+    pub loop_name: Option<String>,
+    /// The transport between plant and controller: iceoryx2 (shared memory), udp or uds.
+    #[arg(long, value_name = "TRANSPORT", default_value = "iceoryx2", value_parser = clap::value_parser!(TransportKind))]
+    pub transport: TransportKind,
+}
+
+impl DaemonArgs {
+    /// The config these options name (`--config`, `--example`, or Example 1).
+    pub fn source(&self) -> Result<ConfigSource, ConfigError> {
+        ConfigSource::choose(self.config.as_deref(), self.example)
+    }
+
+    /// `--period`, `--duration`, `--loop-name`, and the daemon's own `--wait` if it has one.
+    pub fn overrides(&self, wait: Option<WaitStrategy>) -> Overrides {
+        Overrides {
+            period: self.period,
+            duration: self.duration,
+            loop_name: self.loop_name.clone(),
+            wait,
+        }
+    }
+
+    /// `--out`, or the default run directory of `mode` (`run`, `lockstep`).
+    pub fn out_dir(&self, mode: &str) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir(mode))
+    }
+}
 
 /// Why a daemon's node could not run.
 #[derive(Debug, thiserror::Error)]
@@ -61,6 +119,68 @@ pub fn create_out_dir(dir: &std::path::Path) -> Result<(), NodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::Parser;
+
+    /// A daemon's parser, as each daemon flattens the options.
+    #[derive(Debug, Parser)]
+    struct Daemon {
+        #[command(flatten)]
+        common: DaemonArgs,
+    }
+
+    fn parse(args: &[&str]) -> Result<DaemonArgs, clap::Error> {
+        Daemon::try_parse_from(std::iter::once("daemon").chain(args.iter().copied()))
+            .map(|d| d.common)
+    }
+
+    #[test]
+    fn transport_is_chosen_on_the_command_line() {
+        assert_eq!(parse(&[]).unwrap().transport, TransportKind::Iceoryx2);
+        assert_eq!(
+            parse(&["--transport", "udp"]).unwrap().transport,
+            TransportKind::Udp
+        );
+        assert_eq!(
+            parse(&["--transport", "uds"]).unwrap().transport,
+            TransportKind::Uds
+        );
+        let e = parse(&["--transport", "tcp"]).unwrap_err();
+        assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
+    }
+
+    #[test]
+    fn config_choice_overrides_and_out_dir() {
+        assert!(
+            parse(&["--period", "1"]).is_err(),
+            "a bare number is refused"
+        );
+        assert!(parse(&["--example", "4"]).is_err());
+        assert!(parse(&["--example", "1", "--config", "f.toml"]).is_err());
+        let a = parse(&[
+            "--example",
+            "2",
+            "--period",
+            "0.5ms",
+            "--loop-name",
+            "l",
+            "--out",
+            "x",
+        ])
+        .unwrap();
+        assert_eq!(a.source().unwrap().label(), "example2");
+        let o = a.overrides(Some(WaitStrategy::Spin));
+        assert_eq!(
+            (o.period, o.duration, o.loop_name.as_deref(), o.wait),
+            (
+                Some(Duration::from_micros(500)),
+                None,
+                Some("l"),
+                Some(WaitStrategy::Spin)
+            )
+        );
+        assert_eq!(a.out_dir("run"), PathBuf::from("x"));
+        assert!(parse(&[]).unwrap().out_dir("lockstep").starts_with("runs"));
+    }
 
     #[test]
     fn config_errors_exit_2_the_others_1() {

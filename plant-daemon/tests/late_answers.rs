@@ -4,105 +4,25 @@
 //! (`stale_commands`), and `control_delay` times it all the same, so that the delay's tail shows
 //! the late ticks and not only the timely ones.
 //!
-//! The transport is a test double of the seam, not an IPC test: the loops over real iceoryx2 are
-//! tested in `controller-daemon/tests/daemons.rs` and `tests/`.
+//! The transport is a test double of the seam (`common::MemController`), not an IPC test.
 
-use std::collections::VecDeque;
-use std::time::Duration;
+mod common;
 
-use fuzzloop_plant::node::tick::{LoopEnd, LoopTiming, PlantLoop};
-use fuzzloop_plant::plant::PlantSim;
-use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
+use common::{MemController, plant_loop};
+use fuzzloop_plant::node::tick::{LoopEnd, LoopTiming};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::shutdown::Shutdown;
-use fuzzloop_rt::status::StatusBoard;
-use fuzzloop_transport::{PlantTransport, TransportError};
-
-/// A controller in memory that answers every sample at once, except the samples whose seq ends
-/// in 5: their answer (with a distinctive v) is delivered with the next sample's, before it.
-#[derive(Default)]
-struct Withholding {
-    queue: VecDeque<Command>,
-    withheld: Option<Command>,
-    n_withheld: u64,
-}
 
 /// The command a withheld (late) answer carries: if it were ever applied, the plant's trace
 /// would show it.
 const LATE_V: f64 = 7.0;
-
-impl PlantTransport for Withholding {
-    fn name(&self) -> &'static str {
-        "withholding"
-    }
-    fn publish_descriptor(&mut self, _: &PlantDescriptor) -> Result<(), TransportError> {
-        Ok(())
-    }
-    fn refresh(&mut self) -> Result<(), TransportError> {
-        Ok(())
-    }
-    fn receive_hello(&mut self) -> Result<Option<ControllerHello>, TransportError> {
-        Ok(None)
-    }
-    fn controller_connected(&mut self) -> Result<bool, TransportError> {
-        Ok(true)
-    }
-    fn peer_present(&mut self) -> Result<bool, TransportError> {
-        Ok(true)
-    }
-    fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
-        let mut c = Command {
-            run_id: y.run_id,
-            seq: y.seq,
-            t_pub_ns: y.t_pub_ns,
-            n_inputs: y.n_outputs,
-            ..Default::default()
-        };
-        if let Some(late) = self.withheld.take() {
-            self.queue.push_back(late);
-        }
-        if y.seq % 10 == 5 {
-            c.v[..2].fill(LATE_V);
-            self.withheld = Some(c);
-            self.n_withheld += 1;
-        } else {
-            self.queue.push_back(c);
-        }
-        Ok(())
-    }
-    fn receive_command(&mut self) -> Result<Option<Command>, TransportError> {
-        Ok(self.queue.pop_front())
-    }
-    fn block_for_command(&mut self, _: Duration) -> Result<(), TransportError> {
-        Ok(())
-    }
-    fn publish_telemetry(&mut self, _: &Telemetry) -> Result<(), TransportError> {
-        Ok(())
-    }
-}
-
-fn plant_loop(ticks: u64) -> PlantLoop {
-    let (_, text) = fuzzloop_rt::builtin::example(1).unwrap();
-    let file: fuzzloop_plant::node::cli::PlantConfigFile =
-        fuzzloop_rt::config::ConfigFile::from_toml(text).unwrap();
-    let plant = PlantSim::from_section(&file.plant).unwrap();
-    PlantLoop::new(
-        plant,
-        42,
-        ticks,
-        1e-3,
-        1e6,
-        StatusBoard::new(&["a", "b", "c"]),
-    )
-    .unwrap()
-}
 
 #[test]
 fn late_answers_are_held_counted_and_timed_but_never_applied() {
     let stop = Shutdown::manual();
     let period_ns = 1_000_000;
     let mut lp = plant_loop(400);
-    let mut t = Withholding::default();
+    let mut t = MemController::answering([0.0, 0.0]).withholding(|seq| seq % 10 == 5, [LATE_V; 2]);
     let timing = LoopTiming {
         period_ns,
         command_budget_ns: 500_000,

@@ -69,17 +69,8 @@ pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
 /// sequence number again (`duplicate`), an older one (`old`), timestamps that cannot be real
 /// (`future`).
 /// (The first four are [`fuzzloop_faults::CHECK_REASONS`].)
-pub const REJECT_REASONS: [&str; 9] = [
-    "non_finite",
-    "count_out_of_range",
-    "unknown_flags",
-    "invalid",
-    "wrong_count",
-    "foreign_run",
-    "duplicate",
-    "old",
-    "future",
-];
+pub const REJECT_REASONS: [&str; 9] =
+    fuzzloop_faults::reject_reasons!["wrong_count", "foreign_run", "duplicate", "old", "future",];
 const WRONG_COUNT: usize = 4;
 const FOREIGN_RUN: usize = 5;
 const DUPLICATE: usize = 6;

@@ -69,16 +69,8 @@ pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
 /// `n_inputs` not the plant's (`wrong_count`), another run's id (`foreign_run`), a tick never
 /// published (`future_seq`), a second command for a tick that has one (`duplicate`).
 /// (The first four are [`fuzzloop_faults::CHECK_REASONS`].)
-pub const REJECT_REASONS: [&str; 8] = [
-    "non_finite",
-    "count_out_of_range",
-    "unknown_flags",
-    "invalid",
-    "wrong_count",
-    "foreign_run",
-    "future_seq",
-    "duplicate",
-];
+pub const REJECT_REASONS: [&str; 8] =
+    fuzzloop_faults::reject_reasons!["wrong_count", "foreign_run", "future_seq", "duplicate"];
 const WRONG_COUNT: usize = 4;
 const FOREIGN_RUN: usize = 5;
 const FUTURE_SEQ: usize = 6;

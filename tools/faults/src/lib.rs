@@ -31,6 +31,27 @@ pub const CHECK_REASONS: [&str; 4] = [
     "invalid",
 ];
 
+/// A daemon's table of reject reasons: [`CHECK_REASONS`], then the daemon's own `reasons`
+/// (the names its json's `rejected` uses), as the array [`Rejections::new`] takes.
+///
+/// ```
+/// const REASONS: [&str; 6] = fuzzloop_faults::reject_reasons!["wrong_count", "duplicate"];
+/// assert_eq!(REASONS[0], "non_finite");
+/// assert_eq!(REASONS[5], "duplicate");
+/// ```
+#[macro_export]
+macro_rules! reject_reasons {
+    ($($reason:literal),* $(,)?) => {
+        [
+            $crate::CHECK_REASONS[0],
+            $crate::CHECK_REASONS[1],
+            $crate::CHECK_REASONS[2],
+            $crate::CHECK_REASONS[3],
+            $($reason),*
+        ]
+    };
+}
+
 /// The index in [`CHECK_REASONS`] (and so in every [`Rejections`] table) of a failed check.
 pub fn check_reason(e: &SampleError) -> usize {
     match e {

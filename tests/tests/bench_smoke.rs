@@ -135,6 +135,15 @@ fn bench_quick_measures_every_transport_and_wait() {
             pp["rtt"]["count"].as_u64().unwrap(),
             "{pair}"
         );
+        // The loop run's directory keeps its report and logs; its per-tick traces were read
+        // and removed (no --keep-traces).
+        let run_dir = out.join("loop").join(pair).join("round-1");
+        for f in ["report.json", "plant.hlog", "controller.hlog", "plant.json"] {
+            assert!(run_dir.join(f).is_file(), "{pair}: {f} kept");
+        }
+        for f in ["trace.csv", "plant.csv", "controller.csv"] {
+            assert!(!run_dir.join(f).exists(), "{pair}: {f} removed");
+        }
         let log = out.join("hlog").join(format!("loop-{pair}.hlog"));
         let tags = read_interval_log_file(&log)
             .unwrap()

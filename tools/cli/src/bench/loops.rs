@@ -4,8 +4,9 @@
 //! own, and the bench's config (Example 1 with `--cores`, `--spin-window` and `--rt` written into
 //! `[loop]`), so that every pair runs with the same cores and settings.
 //!
-//! A run's directory (`loop/<pair>/round-<r>/`, `sweep/<period>/`) keeps everything `run` writes
-//! (report.json, trace.csv, the daemons' logs and `.hlog`s, no plots). The bench reads back the
+//! A run's directory (`loop/<pair>/round-<r>/`, `sweep/<period>/`) keeps what `run` writes
+//! (report.json, the daemons' logs, json and `.hlog`s, no plots; the per-tick traces
+//! `trace.csv`, `plant.csv`, `controller.csv` only with `--keep-traces`). The bench reads back the
 //! report (late commands, ticks, CPU of each daemon, RT settings) and both daemons' interval logs
 //! (the phases' full histograms, so that the rounds of a pair merge exactly).
 
@@ -23,6 +24,10 @@ use super::{BenchPlan, Binaries, CpuPct, LoopResult, Pair, SweepPoint, relative,
 use crate::cli::{ConfigChoice, PlantArg, RunArgs, TransportArg};
 use crate::error::ToolError;
 use crate::supervise::Console;
+
+/// The per-tick traces of a loop run (about 1 MB a second of loop at 1 kHz), removed once the
+/// run is read unless `--keep-traces`.
+pub const TRACES: [&str; 3] = ["trace.csv", "plant.csv", "controller.csv"];
 
 /// One closed-loop run's figures.
 #[derive(Debug, Clone)]
@@ -231,6 +236,12 @@ pub fn run_one(
     }
     for phase in PHASES {
         hists.entry(phase.to_string()).or_insert_with(hist::empty);
+    }
+    if !plan.keep_traces {
+        for f in TRACES {
+            // Read already; one that is missing (a run that ended early) is no error.
+            let _ = std::fs::remove_file(out.join(f));
+        }
     }
     let cpu_wall = match &report.daemons {
         Some(d) => [

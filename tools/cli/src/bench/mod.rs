@@ -26,7 +26,7 @@
 //! `bench-percentiles.png` ([`plot`]), and the HdrHistogram logs (`hlog/*.hlog`, the standard
 //! interval-log format; `hlog/*.hgrm`, HdrHistogram's percentile-distribution text that its
 //! online plotter reads). Every loop run's own directory (`loop/<pair>/round-<r>/`) keeps the
-//! daemons' files. Before it starts it prints how long the whole run will take.
+//! daemons' files, their per-tick traces only with `--keep-traces`. Before it starts it prints how long the whole run will take.
 
 pub mod baseline;
 pub mod hist;
@@ -102,6 +102,11 @@ pub struct BenchArgs {
     /// Skip the closed-loop runs (only the baseline and the ping-pong floor).
     #[arg(long)]
     pub no_loops: bool,
+    /// Keep every loop run's per-tick traces (trace.csv, plant.csv, controller.csv: about
+    /// 250 MB for a full bench). Without it they are removed once read; the reports, logs and
+    /// HdrHistogram logs stay.
+    #[arg(long)]
+    pub keep_traces: bool,
 }
 
 /// The role of a `fuzzloop bench-peer` process.
@@ -221,6 +226,8 @@ pub struct BenchPlan {
     pub sweep: Vec<Duration>,
     /// `--no-loops`.
     pub no_loops: bool,
+    /// `--keep-traces`.
+    pub keep_traces: bool,
 }
 
 /// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
@@ -336,6 +343,7 @@ impl BenchPlan {
             quick: q,
             sweep,
             no_loops: a.no_loops,
+            keep_traces: a.keep_traces,
         })
     }
 

@@ -328,18 +328,11 @@ pub fn merge_and_write(
     // The external mode is iceoryx2 only (a stranger's plant implements PROTOCOL.md).
     report.transport = Some(fuzzloop_transport::select::TransportKind::Iceoryx2.to_string());
 
-    let trace_path = dir.join("trace.csv");
-    merged
-        .trace
-        .trace
-        .write_csv_file(&trace_path)
-        .map_err(|e| ToolError::io(&trace_path, e))?;
-    let report_path = dir.join("report.json");
-    report
-        .write_file(&report_path)
-        .map_err(|e| ToolError::io(&report_path, e))?;
-    files.push(trace_path);
-    files.push(report_path);
+    files.extend(crate::report::write_trace_and_report(
+        dir,
+        &merged.trace.trace,
+        &report,
+    )?);
     if plan.plots {
         let layout: &TraceLayout = &merged.trace.layout;
         let title = format!(

@@ -361,6 +361,24 @@ impl Report {
     }
 }
 
+/// Writes a run's `trace.csv` and `report.json` into `dir` (`sim`, `run`, `run --plant
+/// external`); returns their paths.
+pub fn write_trace_and_report(
+    dir: &std::path::Path,
+    trace: &crate::trace::Trace,
+    report: &Report,
+) -> Result<[std::path::PathBuf; 2], crate::error::ToolError> {
+    let trace_path = dir.join("trace.csv");
+    trace
+        .write_csv_file(&trace_path)
+        .map_err(|e| crate::error::ToolError::io(&trace_path, e))?;
+    let report_path = dir.join("report.json");
+    report
+        .write_file(&report_path)
+        .map_err(|e| crate::error::ToolError::io(&report_path, e))?;
+    Ok([trace_path, report_path])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -348,16 +348,8 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
     report.wait = Some(plan.wait.to_string());
     report.transport = Some(plan.transport.to_string());
 
-    let trace_path = dir.join("trace.csv");
-    merged
-        .trace
-        .trace
-        .write_csv_file(&trace_path)
-        .map_err(|e| ToolError::io(&trace_path, e))?;
-    let report_path = dir.join("report.json");
-    report
-        .write_file(&report_path)
-        .map_err(|e| ToolError::io(&report_path, e))?;
+    let [trace_path, report_path] =
+        crate::report::write_trace_and_report(dir, &merged.trace.trace, &report)?;
     let mut files = vec![dir.join("config.toml"), trace_path, report_path];
     if plan.plots {
         files.extend(write_plots(

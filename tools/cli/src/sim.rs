@@ -299,17 +299,8 @@ pub fn write_outputs(
     plots: bool,
 ) -> Result<Vec<PathBuf>, ToolError> {
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
-    let trace_path = dir.join("trace.csv");
-    outcome
-        .trace
-        .write_csv_file(&trace_path)
-        .map_err(|e| ToolError::io(&trace_path, e))?;
-    let report_path = dir.join("report.json");
-    outcome
-        .report
-        .write_file(&report_path)
-        .map_err(|e| ToolError::io(&report_path, e))?;
-    let mut files = vec![trace_path, report_path];
+    let mut files =
+        crate::report::write_trace_and_report(dir, &outcome.trace, &outcome.report)?.to_vec();
     if plots {
         let r = &outcome.report;
         let info = plot::PlotInfo {

@@ -125,12 +125,7 @@ mod tests {
 
     #[test]
     fn bad_values_name_their_field() {
-        assert!(
-            parse(&["--period", "1"]).is_err(),
-            "a bare number is refused"
-        );
-        assert!(parse(&["--example", "4"]).is_err());
-        assert!(parse(&["--example", "1", "--config", "f.toml"]).is_err());
+        // (What clap refuses of the shared options: fuzzloop_transport::node's tests.)
         let e = PlantSettings::from_args(&parse(&["--loop-name", "a/b"]).unwrap()).unwrap_err();
         assert_eq!(e.field(), Some("--loop-name"));
         let e = PlantSettings::from_args(&parse(&["--period", "1s", "--duration", "1ms"]).unwrap())

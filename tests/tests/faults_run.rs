@@ -3,9 +3,10 @@
 //! behaviour is recorded, and `run` writes report.json with every fault and `aborted`, and exits
 //! with 3.
 //!
-//! The controller is killed 2 s into a 3 s run: Example 1's simulated plant is open-loop
-//! unstable, and with its safe command v = 0 it leaves every bound about 1.5 s later (a finite
-//! escape; the plant then stops early, as it should). One second of safe state stays bounded.
+//! The runs are of Example 2 (the coupled pendulums), 6 s long, with the kill about 2 s in: its
+//! plant stays bounded for seconds in its safe state (v = 0), so the test does not depend on how
+//! promptly this machine runs it. (Example 1's plant is open-loop unstable: with v = 0 it leaves
+//! every bound about 1.5 s later, a finite escape, and the plant then stops early, as it should.)
 
 use fuzzloop_tests::daemon::{CoreLock, Daemon, World, children_of, comm_of, fault, json};
 use std::path::Path;
@@ -16,7 +17,7 @@ const K: u64 = 10;
 
 fn start_run(w: &World, out: &Path) -> Daemon {
     let mut c = w.command("fuzzloop");
-    c.args(["run", "--example", "1", "--duration", "3s", "--no-plots"])
+    c.args(["run", "--example", "2", "--duration", "6s", "--no-plots"])
         .args(["--loop-name", &w.name, "--out"])
         .arg(out);
     Daemon::spawn("fuzzloop run", c)
@@ -88,7 +89,7 @@ fn run_keeps_the_plant_running_after_the_controller_is_killed_and_reports_it() {
     // The survivor ran to the planned end, in its safe state.
     let pj = json(&out, "plant");
     assert_eq!(
-        pj["ticks"], 3000,
+        pj["ticks"], 6000,
         "the plant kept running: {pj}\n{}",
         d.stderr
     );

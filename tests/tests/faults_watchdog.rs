@@ -10,6 +10,11 @@
 //!   waits; a plant started by hand (a new run id) is picked up, with the observer reset.
 //!
 //! In both cases the killed daemon's stale shared memory does not block its successor.
+//!
+//! The controller is killed on Example 2 (the coupled pendulums), whose plant stays bounded for
+//! many seconds with v = 0: the test does not depend on how quickly this machine starts the new
+//! controller. (Example 1's plant is open-loop unstable and leaves its bound about 1.5 s into
+//! the safe state.) The plant is killed on Example 1.
 
 use fuzzloop_tests::daemon::{CoreLock, Csv, World, fault, json};
 use std::time::Duration;
@@ -33,16 +38,23 @@ fn sec(s: u64) -> Duration {
     Duration::from_secs(s)
 }
 
-/// max over rows with t in [t0, t1] of max_i |y_i − sin t| (Example 1's reference is sin t).
+/// Example 2's reference (spec §6): y_1r = 5 sin t + 2 sin(t/2), y_2r = 3 cos 2t + cos t.
+fn example2_reference(t: f64) -> [f64; 2] {
+    [
+        5.0 * t.sin() + 2.0 * (0.5 * t).sin(),
+        3.0 * (2.0 * t).cos() + t.cos(),
+    ]
+}
+
+/// max over rows with t in [t0, t1] of max_i |y_i − y_ir(t)|, for Example 2.
 fn tracking_error(csv: &Csv, t0: f64, t1: f64) -> f64 {
     let t = csv.col("t");
     let ys = [csv.col("y1"), csv.col("y2")];
     (0..t.len())
         .filter(|&r| t[r] >= t0 && t[r] <= t1)
         .map(|r| {
-            ys.iter()
-                .map(|y| (y[r] - t[r].sin()).abs())
-                .fold(0.0, f64::max)
+            let yr = example2_reference(t[r]);
+            (0..2).map(|i| (ys[i][r] - yr[i]).abs()).fold(0.0, f64::max)
         })
         .fold(0.0, f64::max)
 }
@@ -52,11 +64,11 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     let _cores = CoreLock::take();
     let w = World::new("killctl");
     let (po, c1, c2) = (w.out("plant"), w.out("ctl1"), w.out("ctl2"));
-    let mut plant = w.daemon("plant-daemon", &po, &["--example", "1", "--duration", "9s"]);
+    let mut plant = w.daemon("plant-daemon", &po, &["--example", "2", "--duration", "9s"]);
     let mut ctl = w.daemon(
         "controller-daemon",
         &c1,
-        &["--example", "1", "--duration", "9s"],
+        &["--example", "2", "--duration", "9s"],
     );
     plant.wait_for_time(2.0, sec(30));
     ctl.kill9();
@@ -67,7 +79,7 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     let ctl2 = w.daemon(
         "controller-daemon",
         &c2,
-        &["--example", "1", "--duration", "9s"],
+        &["--example", "2", "--duration", "9s"],
     );
     let p = plant.finish(sec(30));
     let c = ctl2.finish(sec(30));
@@ -139,6 +151,13 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     assert!(
         err < 0.15,
         "tracking error {err} over the last 2 s after the restart"
+    );
+    // ... from an error the safe state made large (v = 0 while the reference moves on).
+    let t_of = |k: usize| csv.col("t")[k];
+    let err_safe = tracking_error(&csv, t_of(safe), t_of(back));
+    assert!(
+        err_safe > 10.0 * err,
+        "the safe state left the reference ({err_safe}), tracking came back ({err})"
     );
     assert!(csv.non_finite().is_empty());
     // The second controller joined the same plant run.

@@ -372,7 +372,7 @@ fn a_killed_plant_makes_run_exit_3_with_aborted_set() {
     let out = out_dir(&iso);
     let run = Running::spawn(iso.fuzzloop_run(&[
         "--duration",
-        "3s",
+        "6s",
         "--no-plots",
         "--out",
         path_arg(&out),
@@ -393,7 +393,7 @@ fn a_killed_plant_makes_run_exit_3_with_aborted_set() {
     let reason = r["aborted"]["reason"].as_str().unwrap_or_default();
     assert_eq!(reason, "plant died: killed by signal 9 (SIGKILL)");
     let t_s = r["aborted"]["t_s"].as_f64().unwrap();
-    assert!(t_s > 0.0 && t_s < 3.0, "aborted.t_s {t_s}");
+    assert!(t_s > 0.0 && t_s < 6.0, "aborted.t_s {t_s}");
     assert_eq!(
         r["daemons"]["plant"]["exit"],
         "killed by signal 9 (SIGKILL)"

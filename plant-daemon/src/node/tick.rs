@@ -76,6 +76,17 @@ const FOREIGN_RUN: usize = 5;
 const FUTURE_SEQ: usize = 6;
 const DUPLICATE: usize = 7;
 
+/// What to do with a received command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// It answers the current tick: apply it.
+    Apply,
+    /// The first answer to earlier tick j to arrive late: discard it, but time it.
+    LateFirst(u64),
+    /// Rejected, or a late answer to a tick already timed: discard it.
+    Discard,
+}
+
 /// How many watchdog trips the plant keeps the details of (the count is exact beyond it; the
 /// last slot always holds the latest trip).
 pub const TRIPS_KEPT: usize = 8;
@@ -156,8 +167,6 @@ pub struct PlantLoop {
     pub overruns: u64,
     /// Commands that arrived after their tick.
     pub stale_commands: u64,
-    /// The late answer just classified (its tick k), for the real-time loop to time.
-    late_answer: Option<u64>,
     /// The latest tick whose late answer was timed: a tick is timed at most once.
     last_timed_late: Option<u64>,
     /// Rejected commands by [`REJECT_REASONS`], and the tick of the first.
@@ -226,7 +235,6 @@ impl PlantLoop {
             late_commands: 0,
             overruns: 0,
             stale_commands: 0,
-            late_answer: None,
             last_timed_late: None,
             rejected: Rejections::new(REJECT_REASONS),
             start_ns: 0,
@@ -428,22 +436,22 @@ impl PlantLoop {
         self.x[..s.len()].copy_from_slice(s);
     }
 
-    /// Classifies a received command for tick k: `true` to apply it; counts the others.
+    /// Classifies a received command for tick k, and counts the ones not to apply.
     #[inline]
-    fn accept(&mut self, cmd: &Command, k: u64) -> bool {
+    fn accept(&mut self, cmd: &Command, k: u64) -> Verdict {
         match self.classify(cmd, k) {
-            Ok(apply) => apply,
+            Ok(v) => v,
             Err(reason) => {
                 self.rejected.reject(reason, k, self.t(k));
-                false
+                Verdict::Discard
             }
         }
     }
 
-    /// `Ok(true)`: apply; `Ok(false)`: a late answer, counted as stale; `Err(reason)`: rejected,
-    /// for the [`REJECT_REASONS`] index.
+    /// The [`Verdict`] on a command for tick k (a late answer counted as stale), or
+    /// `Err(reason)`: rejected, for the [`REJECT_REASONS`] index.
     #[inline]
-    fn classify(&mut self, cmd: &Command, k: u64) -> Result<bool, usize> {
+    fn classify(&mut self, cmd: &Command, k: u64) -> Result<Verdict, usize> {
         if let Err(e) = cmd.check() {
             return Err(fuzzloop_faults::check_reason(&e));
         }
@@ -458,15 +466,16 @@ impl PlantLoop {
         match classify_command(cmd, self.run_id, Some(k), false) {
             CommandMatch::Current => {
                 self.last_applied_seq = Some(k);
-                Ok(true)
+                Ok(Verdict::Apply)
             }
             CommandMatch::Late { .. } => {
                 self.stale_commands += 1;
                 if self.last_timed_late.is_none_or(|j| cmd.seq > j) {
                     self.last_timed_late = Some(cmd.seq);
-                    self.late_answer = Some(cmd.seq);
+                    Ok(Verdict::LateFirst(cmd.seq))
+                } else {
+                    Ok(Verdict::Discard)
                 }
-                Ok(false)
             }
             CommandMatch::ForeignRun => Err(FOREIGN_RUN),
             CommandMatch::Future => Err(FUTURE_SEQ),
@@ -690,8 +699,8 @@ impl PlantLoop {
                 loop {
                     let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
                     let Some(cmd) = r.value else { break };
-                    let accepted = self.accept(&cmd, k);
-                    if let Some(j) = self.late_answer.take() {
+                    let verdict = self.accept(&cmd, k);
+                    if let Verdict::LateFirst(j) = verdict {
                         // A late answer to tick j < k, discarded (tick j held its previous
                         // command): timed all the same, from t_j to now, so that the
                         // control delay's tail shows the late ticks and not only the timely.
@@ -699,7 +708,7 @@ impl PlantLoop {
                         self.latency
                             .record(control_delay, t_j, r.at_ns.saturating_sub(t_j));
                     }
-                    if accepted {
+                    if verdict == Verdict::Apply {
                         self.latency.record(
                             v_oneway,
                             tick.deadline_ns,
@@ -782,10 +791,9 @@ impl PlantLoop {
                 let r = t.wait_command(&clock, &plan, now, now + slice_ns)?;
                 match r.value {
                     Some(cmd) => {
-                        let accepted = self.accept(&cmd, k);
-                        // Lockstep has no deadlines to be late for: nothing to time.
-                        self.late_answer = None;
-                        if accepted {
+                        // Lockstep has no deadlines to be late for: a late answer is only
+                        // counted, not timed.
+                        if self.accept(&cmd, k) == Verdict::Apply {
                             self.latency.record(
                                 v_oneway,
                                 deadline_ns,

@@ -268,7 +268,7 @@ pub fn run_node(args: &ControllerArgs) -> Result<u8, ControllerNodeError> {
     eprintln!(
         "controller-daemon: {} samples answered, {} rejected, {} skipped, CPU {:.1} %",
         summary.ticks,
-        summary.rejected.values().sum::<u64>(),
+        lp.rejected.total(),
         summary.overruns,
         summary.cpu_pct
     );

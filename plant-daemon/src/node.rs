@@ -233,7 +233,7 @@ pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
         summary.late_commands,
         summary.overruns,
         summary.stale_commands,
-        summary.rejected.values().sum::<u64>()
+        lp.rejected.total()
     );
     println!("wrote {}", s.out.display());
     Ok(if summary.aborted.is_some() {

@@ -97,12 +97,6 @@ impl<const N: usize> Rejections<N> {
         }
     }
 
-    /// Counts a failed check ([`check_reason`]).
-    #[inline]
-    pub fn reject_check(&mut self, e: &SampleError, tick: u64, t_s: f64) {
-        self.reject(check_reason(e), tick, t_s);
-    }
-
     /// All rejections.
     pub fn total(&self) -> u64 {
         self.counts.iter().sum()
@@ -328,27 +322,17 @@ impl PeerInquiry {
 mod tests {
     use super::*;
 
-    const REASONS: [&str; 6] = [
-        "non_finite",
-        "count_out_of_range",
-        "unknown_flags",
-        "invalid",
-        "foreign_run",
-        "duplicate",
-    ];
+    const REASONS: [&str; 6] = reject_reasons!["foreign_run", "duplicate"];
 
     #[test]
     fn rejections_count_by_reason_and_remember_the_first() {
         let mut r = Rejections::new(REASONS);
         assert_eq!((r.total(), r.fault("x")), (0, None));
-        r.reject_check(
-            &SampleError::NonFinite {
-                field: "v",
-                index: 0,
-            },
-            7,
-            f64::NAN,
-        );
+        let nan = SampleError::NonFinite {
+            field: "v",
+            index: 0,
+        };
+        r.reject(check_reason(&nan), 7, f64::NAN);
         r.reject(5, 9, 0.009);
         r.reject(5, 10, 0.010);
         r.reject(99, 11, 0.011); // out of range: counted as invalid

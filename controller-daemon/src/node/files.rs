@@ -12,8 +12,6 @@ use fuzzloop_rt::memory::prefault;
 use fuzzloop_rt::process::CpuTimes;
 use serde::Serialize;
 
-pub use fuzzloop_rt::out_dir::{default_out_dir, utc_stamp};
-
 /// The rows of `controller.csv`, stored during the loop in memory allocated before it.
 ///
 /// Row k: the sample's seq and t, y_r(t), y as received, x̂ as the controller had it when it

@@ -11,8 +11,6 @@ use fuzzloop_rt::memory::prefault;
 use fuzzloop_rt::process::CpuTimes;
 use serde::Serialize;
 
-pub use fuzzloop_rt::out_dir::{default_out_dir, utc_stamp};
-
 /// The rows of `plant.csv`, stored during the loop in memory allocated before it.
 ///
 /// Row k holds, for tick k: y_k and x_k before the plant advances, the command v actually held

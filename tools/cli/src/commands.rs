@@ -3,7 +3,8 @@
 use crate::cli::{CheckConfigArgs, RunArgs, SimArgs};
 use crate::error::ToolError;
 use crate::sim::{self, SimSettings};
-use crate::{out_dir, summary};
+use crate::summary;
+use fuzzloop_rt::out_dir;
 use std::io::Write;
 use std::path::PathBuf;
 

@@ -22,7 +22,6 @@ pub mod error;
 pub mod external;
 pub mod latency_plot;
 pub mod merge;
-pub mod out_dir;
 pub mod plot;
 pub mod recorder;
 pub mod report;

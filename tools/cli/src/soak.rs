@@ -554,7 +554,7 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
     let dir = args
         .out
         .clone()
-        .unwrap_or_else(|| crate::out_dir::default_out_dir("soak"));
+        .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("soak"));
     let plan = run::plan(&run_args(args, dir.clone()))?;
     let bins = DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()

@@ -326,7 +326,7 @@ impl BenchPlan {
             out: a
                 .out
                 .clone()
-                .unwrap_or_else(|| crate::out_dir::default_out_dir("bench")),
+                .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("bench")),
             period,
             duration,
             cores,
@@ -666,7 +666,7 @@ pub fn run(
     std::fs::create_dir_all(dir.join("hlog")).map_err(|e| ToolError::io(&dir, e))?;
     let started = std::time::Instant::now();
     let load0 = loadavg();
-    let started_utc = crate::out_dir::utc_stamp(
+    let started_utc = fuzzloop_rt::out_dir::utc_stamp(
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_secs())

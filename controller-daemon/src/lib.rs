@@ -1,10 +1,13 @@
-//! fuzzloop-controller: the Tong–Li adaptive fuzzy output-feedback controller.
+//! fuzzloop-controller: the Tong–Li adaptive fuzzy output-feedback controller as a role of the
+//! loop runtime (`fuzzloop_node`).
 //!
 //! - [`control`]: the law and its fixed-period discretization, pure maths (no IPC, no clock, no IO).
 //! - [`config`]: the `[controller]` and `[reference]` config sections and their validation.
-//! - [`node`]: the controller node of `controller-daemon`: the handshake, the receive → step →
-//!   publish loop with its wait strategies, the latency phases and the output files.
+//! - [`role`]: the controller role: the receive → step → publish loop with its wait strategies,
+//!   its watchdog (freeze, pick up a new plant), its rows.
+//! - [`cli`]: the command line, and the daemon (the role run by `fuzzloop_node::node::run`).
 
+pub mod cli;
 pub mod config;
 pub mod control;
-pub mod node;
+pub mod role;

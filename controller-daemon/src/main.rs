@@ -1,7 +1,7 @@
-//! `controller-daemon`: the Tong–Li controller of a fuzzloop loop (see `fuzzloop_controller::node`).
+//! `controller-daemon`: the Tong–Li controller of a fuzzloop loop (see `fuzzloop_controller::role`).
 
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    fuzzloop_controller::node::run(&fuzzloop_controller::node::ControllerArgs::parse())
+    fuzzloop_controller::cli::run(&fuzzloop_controller::cli::ControllerArgs::parse())
 }

@@ -6,8 +6,9 @@
 use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use std::time::Duration;
 
-use fuzzloop_controller::node::cli::ControllerConfigFile;
-use fuzzloop_controller::node::tick::{ControllerLoop, LoopEnd, LoopSetup};
+use fuzzloop_controller::cli::{ControllerArgs, role};
+use fuzzloop_controller::role::CONTROLLER_PHASES;
+use fuzzloop_node::{DaemonArgs, LoopEnd};
 use fuzzloop_protocol::handshake::{self, Expected};
 use fuzzloop_protocol::plant_to_controller::{
     DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST, OUTPUT_FLAG_LOCKSTEP,
@@ -85,24 +86,17 @@ impl ControllerTransport for Plant {
 
 #[test]
 fn the_controller_loop_allocates_nothing_per_sample() {
-    let (_, text) = fuzzloop_rt::builtin::example(1).unwrap();
-    let file = ControllerConfigFile::from_toml(text).unwrap();
-    let params =
-        fuzzloop_controller::config::build_params(&file.controller, &file.reference).unwrap();
-    let controller = fuzzloop_controller::control::Controller::new(&params, 1e-3).unwrap();
-    let names = (0..controller.state().len())
-        .map(|k| params.state_name(k))
-        .collect();
     let ticks = 2_500;
-    let mut lp = ControllerLoop::new(
-        controller,
-        names,
-        1e6,
-        ticks,
-        1e-3,
-        StatusBoard::new(&["a", "b"]),
-    )
-    .unwrap();
+    let args = ControllerArgs {
+        common: DaemonArgs {
+            duration: Some(Duration::from_millis(ticks)),
+            ..Default::default()
+        },
+        wait: Some(WaitStrategy::Predict),
+        ..Default::default()
+    };
+    let mut r = role(&args).unwrap();
+    let mut lp = fuzzloop_node::node::new_core(&r, StatusBoard::new(&CONTROLLER_PHASES)).unwrap();
     let d = PlantDescriptor {
         protocol_version: PROTOCOL_VERSION,
         flags: DESCRIPTOR_FLAG_LOCKSTEP,
@@ -113,14 +107,7 @@ fn the_controller_loop_allocates_nothing_per_sample() {
         ..Default::default()
     };
     let expected = Expected::new(2, 2, T_NS);
-    let setup = LoopSetup {
-        descriptor: d,
-        hello: handshake::hello(&d, &expected, 1, &Ok(())),
-        lockstep: true,
-        wait: WaitStrategy::Predict,
-        spin_window_ns: 50_000,
-        plant_timeout_ns: 10_000_000_000,
-    };
+    let hello = handshake::hello(&d, &expected, 1, &Ok(()));
     let mut plant = Plant {
         next: 0,
         ticks,
@@ -129,7 +116,7 @@ fn the_controller_loop_allocates_nothing_per_sample() {
     };
     let stop = Shutdown::manual();
     let before = thread_allocations();
-    let end = lp.run(&mut plant, &setup, &stop).unwrap();
+    let end = r.run_loop(&mut plant, &mut lp, d, hello, &stop).unwrap();
     let allocations = thread_allocations() - before;
     assert_eq!(end, LoopEnd::Finished);
     assert_eq!(allocations, 0, "the controller loop allocated");

@@ -1,17 +1,19 @@
-//! fuzzloop's plants: the simulated systems the Tong–Li controller drives.
+//! fuzzloop's plant daemon: the simulated systems the Tong–Li controller drives, as a role of
+//! the loop runtime (`fuzzloop_node`).
 //!
 //! - [`plant`]: pure maths. The [`plant::Plant`] trait (the model a user implements), the
 //!   non-symmetric dead zone of eq. (2) ([`plant::DeadZone`]), a fixed-step RK4 integrator, the
 //!   paper's two examples and a third-order example ([`plant::builtin`]), and
-//!   [`plant::PlantSim`], which holds a model, its state and its dead zones and advances them over one
-//!   tick with the command held (zero-order hold). No IPC, no clock.
+//!   [`plant::PlantSim`], which holds a model, its state and its dead zones and advances them over
+//!   one tick with the command held (zero-order hold). No IPC, no clock.
 //! - [`config`]: the `[plant]` section of a config file and its validation.
-//! - [`node`]: the plant node of `plant-daemon`: the handshake, the clock-owning real-time loop
-//!   (and lockstep), the latency phases and the output files.
+//! - [`role`]: the plant role: its descriptor, its clock-owning real-time loop (and lockstep),
+//!   its safe state, its rows.
+//! - [`cli`]: the command line, and the daemon (the role run by `fuzzloop_node::node::run`).
 //!
-//! The `plant-daemon` binary wraps a [`plant::PlantSim`] in an IPC node; `fuzzloop sim` steps the very
-//! same object in-process.
+//! `fuzzloop sim` steps the very same [`plant::PlantSim`] in-process.
 
+pub mod cli;
 pub mod config;
-pub mod node;
 pub mod plant;
+pub mod role;

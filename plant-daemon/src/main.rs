@@ -1,7 +1,7 @@
-//! `plant-daemon`: the simulated plant of a fuzzloop loop (see `fuzzloop_plant::node`).
+//! `plant-daemon`: the simulated plant of a fuzzloop loop (see `fuzzloop_plant::role`).
 
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    fuzzloop_plant::node::run(&fuzzloop_plant::node::PlantArgs::parse())
+    fuzzloop_plant::cli::run(&fuzzloop_plant::cli::PlantArgs::parse())
 }

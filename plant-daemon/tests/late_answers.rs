@@ -9,7 +9,7 @@
 mod common;
 
 use common::{MemController, plant_loop};
-use fuzzloop_plant::node::tick::{LoopEnd, LoopTiming};
+use fuzzloop_node::LoopEnd;
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::shutdown::Shutdown;
 
@@ -21,16 +21,10 @@ const LATE_V: f64 = 7.0;
 fn late_answers_are_held_counted_and_timed_but_never_applied() {
     let stop = Shutdown::manual();
     let period_ns = 1_000_000;
-    let mut lp = plant_loop(400);
+    let (mut role, mut lp) = plant_loop(400, WaitStrategy::Spin);
     let mut t = MemController::answering([0.0, 0.0]).withholding(|seq| seq % 10 == 5, [LATE_V; 2]);
-    let timing = LoopTiming {
-        period_ns,
-        command_budget_ns: 500_000,
-        spin_window_ns: 50_000,
-        wait: WaitStrategy::Spin,
-    };
     let first = fuzzloop_rt::clock::monotonic_ns() + 2_000_000;
-    let end = lp.run_realtime(&mut t, &timing, first, &stop).unwrap();
+    let end = role.run_realtime(&mut t, &mut lp, first, &stop).unwrap();
     assert_eq!(end, LoopEnd::Finished);
 
     // A tick the ticker skipped (this machine stalled the test) publishes nothing and so is
@@ -41,7 +35,7 @@ fn late_answers_are_held_counted_and_timed_but_never_applied() {
     // The last withheld answer may still be queued when the run ends (a seq ending in 5 as the
     // last tick is impossible with 400 ticks, but a skipped successor can leave it pending).
     let delivered = withheld - u64::from(t.withheld.is_some());
-    assert_eq!(lp.stale_commands, delivered, "each late answer discarded");
+    assert_eq!(role.stale_commands, delivered, "each late answer discarded");
     let cd = lp.latency.percentiles()["control_delay"];
     let timely = 400 - lp.overruns - withheld;
     assert_eq!(
@@ -59,7 +53,7 @@ fn late_answers_are_held_counted_and_timed_but_never_applied() {
     // Never applied: the timely answers carry v = 0, so every row's v is 0 (columns from the
     // end: v1, v2, u1, u2, late), and the rows flagged late are the held and skipped ticks.
     let mut csv = Vec::new();
-    lp.rows.write_csv(&mut csv, &[]).unwrap();
+    lp.rows.write_csv(&mut csv).unwrap();
     let text = String::from_utf8(csv).unwrap();
     let mut late_rows = 0;
     for line in text.lines().skip(1) {

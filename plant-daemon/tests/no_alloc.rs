@@ -7,7 +7,7 @@
 mod common;
 
 use common::{MemController, plant_loop};
-use fuzzloop_plant::node::tick::{LoopEnd, LoopTiming};
+use fuzzloop_node::LoopEnd;
 use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::shutdown::Shutdown;
@@ -27,9 +27,9 @@ fn the_plant_loops_allocate_nothing_per_tick() {
 
     // Lockstep: 1500 ticks (one status update; the open loop with this constant command
     // leaves the plant's bound after 1.6 s).
-    let mut lp = plant_loop(1_500);
+    let (mut role, mut lp) = plant_loop(1_500, WaitStrategy::Blocking);
     let mut t = MemController::answering([0.5, -0.5]);
-    let (end, allocations) = armed(|| lp.run_lockstep(&mut t, 1_000_000, &stop).unwrap());
+    let (end, allocations) = armed(|| role.run_lockstep(&mut t, &mut lp, &stop).unwrap());
     assert_eq!(end, LoopEnd::Finished);
     assert_eq!(allocations, 0, "lockstep allocated");
     assert_eq!(
@@ -44,16 +44,10 @@ fn the_plant_loops_allocate_nothing_per_tick() {
         WaitStrategy::Predict,
         WaitStrategy::Blocking,
     ] {
-        let mut lp = plant_loop(1_200);
+        let (mut role, mut lp) = plant_loop(1_200, wait);
         let mut t = MemController::answering([0.5, -0.5]);
-        let timing = LoopTiming {
-            period_ns: 1_000_000,
-            command_budget_ns: 500_000,
-            spin_window_ns: 50_000,
-            wait,
-        };
         let first = fuzzloop_rt::clock::monotonic_ns() + 2_000_000;
-        let (end, allocations) = armed(|| lp.run_realtime(&mut t, &timing, first, &stop).unwrap());
+        let (end, allocations) = armed(|| role.run_realtime(&mut t, &mut lp, first, &stop).unwrap());
         assert_eq!(end, LoopEnd::Finished, "{wait}");
         assert_eq!(allocations, 0, "{wait}: the real-time loop allocated");
         assert_eq!(lp.rows.len(), 1_200, "{wait}");

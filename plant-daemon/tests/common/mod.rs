@@ -8,27 +8,32 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use fuzzloop_plant::node::tick::PlantLoop;
+use fuzzloop_node::{DaemonArgs, LoopCore, Plan};
+use fuzzloop_plant::config::PlantSection;
+use fuzzloop_plant::role::{PLANT_PHASES, PlantRole, SafeTrip};
+use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::{PlantTransport, TransportError};
 
-/// A plant loop of Example 1 for `ticks` ticks at 1 kHz (run id 42).
-pub fn plant_loop(ticks: u64) -> PlantLoop {
-    let (_, text) = fuzzloop_rt::builtin::example(1).unwrap();
-    let file: fuzzloop_plant::node::cli::PlantConfigFile =
-        fuzzloop_rt::config::ConfigFile::from_toml(text).unwrap();
+/// The plant role of Example 1 for `ticks` ticks at 1 kHz waiting with `wait` (watchdog not
+/// armed), and its loop core.
+pub fn plant_loop(ticks: u64, wait: WaitStrategy) -> (PlantRole, LoopCore<SafeTrip>) {
+    let args = DaemonArgs {
+        period: Some(Duration::from_millis(1)),
+        duration: Some(Duration::from_millis(ticks)),
+        ..Default::default()
+    };
+    let (mut plan, file) =
+        Plan::load::<toml::Value, toml::Value, PlantSection>(&args, false, Some(wait)).unwrap();
+    plan.bound = 1e6;
+    plan.loop_cfg.spin_window = Duration::from_micros(50);
+    plan.loop_cfg.command_deadline = 0.5;
     let plant = PlantSim::from_section(&file.plant).unwrap();
-    PlantLoop::new(
-        plant,
-        42,
-        ticks,
-        1e-3,
-        1e6,
-        StatusBoard::new(&["a", "b", "c"]),
-    )
-    .unwrap()
+    let role = PlantRole::new(plan, plant).unwrap();
+    let core = fuzzloop_node::node::new_core(&role, StatusBoard::new(&PLANT_PHASES)).unwrap();
+    (role, core)
 }
 
 /// A controller in memory: answers each published sample at once with `v`, except the samples

@@ -19,6 +19,10 @@ use std::collections::BTreeMap;
 use fuzzloop_protocol::SampleError;
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_transport::PeerState;
+use serde::{Deserialize, Serialize};
+
+mod abort;
+pub use abort::{AbortReason, Aborted};
 
 /// The reasons of a receiver's own checks of a sample ([`SampleError`]), the first four of every
 /// [`Rejections`] table: a NaN or infinite value (`non_finite`), a count outside
@@ -65,23 +69,28 @@ pub fn check_reason(e: &SampleError) -> usize {
 /// Rejected samples by reason: `N` reasons, of which the first four are [`CHECK_REASONS`], and
 /// where the first one was seen.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Rejections<const N: usize> {
-    reasons: [&'static str; N],
-    counts: [u64; N],
+pub struct Rejections {
+    reasons: &'static [&'static str],
+    counts: [u64; MAX_REASONS],
     first: Option<(u64, f64)>,
 }
 
-impl<const N: usize> Rejections<N> {
+/// The most reasons a [`Rejections`] can count.
+pub const MAX_REASONS: usize = 16;
+
+impl Rejections {
     /// A table of `reasons`, all counts 0. The first four must be [`CHECK_REASONS`] (checked:
     /// a table that breaks it is a programming error, caught by the daemons' first test).
-    pub fn new(reasons: [&'static str; N]) -> Self {
+    pub fn new(reasons: &'static [&'static str]) -> Self {
         assert!(
-            N >= CHECK_REASONS.len() && reasons[..CHECK_REASONS.len()] == CHECK_REASONS,
-            "the first reasons must be CHECK_REASONS"
+            reasons.len() >= CHECK_REASONS.len()
+                && reasons.len() <= MAX_REASONS
+                && reasons[..CHECK_REASONS.len()] == CHECK_REASONS,
+            "the first reasons must be CHECK_REASONS, and there are at most MAX_REASONS"
         );
         Rejections {
             reasons,
-            counts: [0; N],
+            counts: [0; MAX_REASONS],
             first: None,
         }
     }
@@ -90,7 +99,7 @@ impl<const N: usize> Rejections<N> {
     /// `t_s`. An `i` out of range counts as `invalid`. Never allocates.
     #[inline]
     pub fn reject(&mut self, i: usize, tick: u64, t_s: f64) {
-        let i = if i < N { i } else { 3 };
+        let i = if i < self.reasons.len() { i } else { 3 };
         self.counts[i] += 1;
         if self.first.is_none() {
             self.first = Some((tick, if t_s.is_finite() { t_s } else { 0.0 }));
@@ -137,12 +146,12 @@ impl<const N: usize> Rejections<N> {
 
     /// The `bad_sample` entry of `faults`, if anything was rejected: `what` says what was
     /// rejected and what that means (`commands rejected and never applied`).
-    pub fn fault(&self, what: &str) -> Option<serde_json::Value> {
+    pub fn fault(&self, what: &str) -> Option<Fault> {
         let (tick, t_s) = self.first?;
         let count = self.total();
         (count > 0).then(|| {
             fault_entry(
-                "bad_sample",
+                FaultKind::BadSample,
                 count,
                 tick,
                 t_s,
@@ -226,11 +235,11 @@ impl<T: Copy, const N: usize> TripLog<T, N> {
     /// every trip kept and the truncation note.
     pub fn fault(
         &self,
-        kind: &str,
+        kind: FaultKind,
         ticks_to_safe: Option<u64>,
         first: impl Fn(&T) -> (u64, f64),
         text: impl Fn(&T) -> String,
-    ) -> Option<serde_json::Value> {
+    ) -> Option<Fault> {
         let (tick, t_s) = first(self.first()?);
         let mut detail: Vec<String> = self.kept().map(text).collect();
         detail.extend(self.truncation_note());
@@ -245,23 +254,72 @@ impl<T: Copy, const N: usize> TripLog<T, N> {
     }
 }
 
+/// One entry of contract.md's `faults`, as plant.json, controller.json and report.json carry it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// What happened.
+    pub kind: FaultKind,
+    /// How often.
+    pub count: u64,
+    /// The first tick it happened at.
+    pub first_tick: u64,
+    /// That tick's time.
+    pub first_t_s: f64,
+    /// Ticks from the first occurrence to the safe state, where there is one.
+    pub ticks_to_safe: Option<u64>,
+    /// Free text: counts by reason, every trip kept.
+    pub detail: String,
+}
+
+/// The kinds of [`Fault`] (contract.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// Samples or commands rejected and never applied.
+    BadSample,
+    /// The controller's watchdog: no sample for K periods.
+    PlantLost,
+    /// The plant's watchdog: no valid command for K ticks.
+    ControllerLost,
+    /// A daemon died without writing its files (the supervisor or `merge` saw it).
+    DaemonDied,
+}
+
+impl FaultKind {
+    /// The name contract.md gives it (`bad_sample`).
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::BadSample => "bad_sample",
+            FaultKind::PlantLost => "plant_lost",
+            FaultKind::ControllerLost => "controller_lost",
+            FaultKind::DaemonDied => "daemon_died",
+        }
+    }
+}
+
+impl std::fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// One entry of contract.md's `faults`.
 pub fn fault_entry(
-    kind: &str,
+    kind: FaultKind,
     count: u64,
     first_tick: u64,
     first_t_s: f64,
     ticks_to_safe: Option<u64>,
     detail: &str,
-) -> serde_json::Value {
-    serde_json::json!({
-        "kind": kind,
-        "count": count,
-        "first_tick": first_tick,
-        "first_t_s": first_t_s,
-        "ticks_to_safe": ticks_to_safe,
-        "detail": detail,
-    })
+) -> Fault {
+    Fault {
+        kind,
+        count,
+        first_tick,
+        first_t_s,
+        ticks_to_safe,
+        detail: detail.to_string(),
+    }
 }
 
 /// The peer question of a watchdog trip: asked of the transport (which answers from a helper
@@ -326,7 +384,7 @@ mod tests {
 
     #[test]
     fn rejections_count_by_reason_and_remember_the_first() {
-        let mut r = Rejections::new(REASONS);
+        let mut r = Rejections::new(&REASONS);
         assert_eq!((r.total(), r.fault("x")), (0, None));
         let nan = SampleError::NonFinite {
             field: "v",
@@ -345,12 +403,10 @@ mod tests {
         assert_eq!(r.text(), "non_finite 1, invalid 1, duplicate 2");
         assert_eq!(r.map().len(), 6);
         let f = r.fault("commands rejected and never applied").unwrap();
-        assert_eq!(f["kind"], "bad_sample");
-        assert_eq!(f["count"], 4);
-        assert_eq!(f["first_tick"], 7);
-        assert!(f["ticks_to_safe"].is_null());
+        assert_eq!(f.kind, FaultKind::BadSample);
+        assert_eq!((f.count, f.first_tick, f.ticks_to_safe), (4, 7, None));
         assert_eq!(
-            f["detail"],
+            f.detail,
             "commands rejected and never applied: non_finite 1, invalid 1, duplicate 2"
         );
     }
@@ -358,14 +414,14 @@ mod tests {
     #[test]
     #[should_panic(expected = "CHECK_REASONS")]
     fn a_table_must_start_with_the_check_reasons() {
-        Rejections::new(["foreign_run", "a", "b", "c"]);
+        Rejections::new(&["foreign_run", "a", "b", "c"]);
     }
 
     #[test]
     fn the_trip_log_keeps_the_first_and_the_latest() {
         let mut log: TripLog<u64, 3> = TripLog::default();
         assert!(
-            log.fault("x", None, |t| (*t, 0.0), |t| t.to_string())
+            log.fault(FaultKind::PlantLost, None, |t| (*t, 0.0), |t| t.to_string())
                 .is_none()
         );
         assert!(log.latest_mut().is_none() && log.latest_slot().is_none());
@@ -378,17 +434,17 @@ mod tests {
         assert_eq!(log.first(), Some(&10));
         let f = log
             .fault(
-                "plant_lost",
+                FaultKind::PlantLost,
                 Some(10),
                 |t| (*t, *t as f64 * 1e-3),
                 |t| format!("tick {t}"),
             )
             .unwrap();
-        assert_eq!(f["count"], 5);
-        assert_eq!(f["first_tick"], 10);
-        assert_eq!(f["ticks_to_safe"], 10);
+        assert_eq!((f.count, f.first_tick, f.ticks_to_safe), (5, 10, Some(10)));
+        let json = serde_json::to_value(&f).unwrap();
+        assert_eq!(json["kind"], "plant_lost");
         assert_eq!(
-            f["detail"],
+            f.detail,
             "tick 10; tick 20; tick 51; 5 trips in all, the first 2 and the last shown"
         );
     }

@@ -36,7 +36,6 @@ use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, 
 use fuzzloop_rt::clock::Clock;
 
 pub mod iox;
-pub mod node;
 pub mod select;
 pub mod socket;
 pub mod udp;

@@ -10,8 +10,8 @@ use fuzzloop_rt::RtError;
 use fuzzloop_rt::config::{ConfigError, ConfigSource, Overrides, WaitStrategy};
 use fuzzloop_rt::duration::parse_duration_arg;
 
-use crate::TransportError;
-use crate::select::TransportKind;
+use fuzzloop_transport::TransportError;
+use fuzzloop_transport::select::TransportKind;
 
 /// The options both daemons take (contract.md), flattened into each one's own `clap` parser.
 #[derive(Debug, Clone, Default, clap::Args)]

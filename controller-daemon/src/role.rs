@@ -1,0 +1,826 @@
+//! The controller role: the pure [`Controller`] plugged into the loop runtime (`fuzzloop_node`),
+//! driven by the plant's samples as they arrive.
+//!
+//! Per sample:
+//!
+//! 1. wait for it with the configured strategy: `predict` sleeps until the plant's next publish
+//!    instant (the previous sample's deadline + T) minus `loop.spin_window`, warms the caches up
+//!    with one evaluation of the law (scratch only), then spins until the sample or the plant's
+//!    command deadline for that tick (after which an answer is useless), then moves on to the
+//!    next grid point. `spin` polls all the time; `blocking` sleeps in the transport's event
+//!    wait. The first sample, whose instant is not known yet, is spun for (`blocking`: waited
+//!    for). In lockstep every wait is `blocking`, with no deadline;
+//! 2. drain the queue, checking every sample: `PlantOutput::check`, the count, and the echo rules
+//!    (`classify_output`: run id, duplicate, old, future). A rejected sample is counted by reason
+//!    and never touches the controller; of the valid ones the newest is answered, older ones are
+//!    `superseded`;
+//! 3. record `y_oneway` = receive − t_pub_ns; copy x̂ (before the step) into the row;
+//! 4. `Controller::step(t_k = sample.t_plant_s, y, v)`, timed as `compute`;
+//! 5. publish `Command{run_id, seq (echo), t_recv_ns, t_pub_ns, compute_ns, v}`;
+//! 6. store the row (with y_r(t_k), computed after the publish), check the state against
+//!    `run.bound`, and stop after the plant's LAST sample.
+//!
+//! **The watchdog** (real time only): when no valid sample came for K periods
+//! (`loop.watchdog_ticks`), the controller freezes its adaptation (θ, ε̂ stop changing; commands
+//! carry `COMMAND_FLAG_FROZEN`), asks the transport whether the plant is dead or only slow,
+//! reports `plant_lost`, and waits:
+//! - samples of the same run come back: they are answered at once, and the adaptation resumes
+//!   after K of them;
+//! - a new plant (a descriptor with another `run_id`) announces itself: it is checked as at the
+//!   handshake and answered; the observer is reset (x̂ ← x̂(0)), θ and ε̂ are kept, and the
+//!   adaptation resumes K samples after its first;
+//! - the plant's output publisher is gone (it left cleanly, without a LAST sample): `plant_gone`;
+//! - nothing comes for `--plant-timeout`: `plant_gone`.
+//!
+//! Without the watchdog (lockstep) the plant is taken for gone when its output publisher
+//! disappears, or when no sample came for `--plant-timeout`. Nothing here allocates, locks or
+//! prints per sample; a watchdog trip (a fault) prints a line.
+
+use std::time::Duration;
+
+use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
+use fuzzloop_node::files::{ControllerFields, ControllerLoss, Mode};
+use fuzzloop_node::handshake::{ControllerEnd, controller_side};
+use fuzzloop_node::loop_core::bound_abort;
+use fuzzloop_node::{LoopCore, LoopEnd, Plan, Role, Trip};
+use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
+use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
+use fuzzloop_protocol::plant_to_controller::{DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST};
+use fuzzloop_protocol::sequence::{LastOutput, OutputMatch, classify_output};
+use fuzzloop_protocol::{
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput,
+};
+use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
+use fuzzloop_rt::config::{ConfigError, WaitStrategy};
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_transport::select::AnyController;
+use fuzzloop_transport::{ControllerTransport, PeerState, Received, TransportError, WaitPlan};
+
+use crate::control::Controller;
+
+/// The latency phases the controller records, in this order.
+pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
+const Y_ONEWAY: usize = 0;
+const COMPUTE: usize = 1;
+
+/// Reasons a sample is rejected, as `controller.json`'s `rejected` names them: the four of
+/// [`fuzzloop_faults::CHECK_REASONS`], then `n_outputs` not the controller's (`wrong_count`),
+/// another run's id (`foreign_run`), the last sequence number again (`duplicate`), an older one
+/// (`old`), timestamps that cannot be real (`future`).
+pub const REJECT_REASONS: [&str; 9] =
+    fuzzloop_faults::reject_reasons!["wrong_count", "foreign_run", "duplicate", "old", "future",];
+const WRONG_COUNT: usize = 4;
+const FOREIGN_RUN: usize = 5;
+const DUPLICATE: usize = 6;
+const OLD: usize = 7;
+const FUTURE: usize = 8;
+
+/// How many plant runs controller.json keeps.
+const RUNS_KEPT: usize = 8;
+
+/// One trip of the controller's watchdog (`plant_lost`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Loss {
+    /// The tick it tripped at: the last sample's seq + K.
+    pub tick: u64,
+    /// Its plant time.
+    pub t_s: f64,
+    /// The last valid sample's seq.
+    pub last_seq: u64,
+    /// What the transport said about the plant.
+    pub peer: PeerState,
+    /// The seq of the first sample answered again.
+    pub resumed_seq: Option<u64>,
+    /// The run id of a new plant picked up meanwhile.
+    pub picked_up: Option<u64>,
+}
+
+impl Trip for Loss {
+    fn set_peer(&mut self, peer: PeerState) {
+        self.peer = peer;
+    }
+}
+
+/// The controller role: the controller and its loop's own state.
+pub struct ControllerRole {
+    plan: Plan,
+    /// The controller.
+    pub controller: Controller,
+    state_names: Vec<String>,
+    /// What the config expects of a plant.
+    pub expected: Expected,
+    /// This controller's random id (sent in its hello).
+    pub controller_id: u64,
+    /// `--plant-timeout`.
+    pub plant_timeout: Duration,
+    /// Samples dropped because a newer one was queued.
+    pub superseded: u64,
+    run_ids: Vec<u64>,
+    /// The run id of the descriptor the handshake answered (accepted or refused).
+    handshake_run_id: u64,
+    plant_name: Option<String>,
+    mode: Mode,
+    /// K; 0 = off.
+    watchdog_ticks: u64,
+    /// The watchdog tripped and no valid sample came since.
+    lost: bool,
+    /// Samples still to answer, after the plant came back, before the adaptation resumes.
+    resume_left: u64,
+    /// The last answer about a lost plant was `gone`: it left cleanly.
+    peer_left: bool,
+    n: usize,
+    yr: [f64; MAX_OUTPUTS],
+    v: [f64; MAX_INPUTS],
+    xhat: Vec<f64>,
+    last_t_s: f64,
+    last_y: [f64; MAX_OUTPUTS],
+    warm_v: [f64; MAX_INPUTS],
+    warm_g: [f64; MAX_INPUTS],
+}
+
+impl ControllerRole {
+    /// The role for `controller` as `plan` says. Refuses (naming `controller.subsystem`) more
+    /// subsystems than the protocol carries.
+    pub fn new(
+        plan: Plan,
+        controller: Controller,
+        state_names: Vec<String>,
+        plant_timeout: Duration,
+    ) -> Result<Self, ConfigError> {
+        let n = controller.n();
+        if n > MAX_OUTPUTS.min(MAX_INPUTS) {
+            return Err(ConfigError::invalid(
+                "controller.subsystem",
+                format!("{n} subsystems; the protocol carries at most {MAX_OUTPUTS} outputs and {MAX_INPUTS} inputs"),
+            ));
+        }
+        Ok(ControllerRole {
+            expected: Expected::new(n as u32, n as u32, plan.period_ns),
+            controller_id: fuzzloop_rt::process::random_u64(),
+            xhat: vec![0.0; controller.xhat().len()],
+            mode: plan.mode(),
+            plan,
+            controller,
+            state_names,
+            plant_timeout,
+            superseded: 0,
+            run_ids: Vec::with_capacity(RUNS_KEPT),
+            handshake_run_id: 0,
+            plant_name: None,
+            watchdog_ticks: 0,
+            lost: false,
+            resume_left: 0,
+            peer_left: false,
+            n,
+            yr: [0.0; MAX_OUTPUTS],
+            v: [0.0; MAX_INPUTS],
+            last_t_s: 0.0,
+            last_y: [0.0; MAX_OUTPUTS],
+            warm_v: [0.0; MAX_INPUTS],
+            warm_g: [0.0; MAX_INPUTS],
+        })
+    }
+
+    /// Arms the watchdog (real time only; lockstep ignores it): K = `loop.watchdog_ticks`.
+    pub fn arm_watchdog(&mut self) {
+        self.watchdog_ticks = u64::from(self.plan.loop_cfg.watchdog_ticks);
+    }
+
+    /// The plant runs accepted, in order.
+    pub fn run_ids(&self) -> &[u64] {
+        &self.run_ids
+    }
+
+    fn note_run(&mut self, run_id: u64) {
+        if self.run_ids.len() < RUNS_KEPT && !self.run_ids.contains(&run_id) {
+            self.run_ids.push(run_id);
+        }
+    }
+
+    /// The watchdog trips: freeze the adaptation, say so, and ask whether the plant is dead or
+    /// only slow. Once per trip.
+    fn trip<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+        last: LastOutput,
+    ) {
+        self.lost = true;
+        self.resume_left = 0;
+        self.controller.set_adaptation_frozen(true);
+        let k = self.watchdog_ticks;
+        let loss = Loss {
+            tick: last.seq + k,
+            t_s: self.last_t_s + k as f64 * self.plan.period_s(),
+            last_seq: last.seq,
+            peer: PeerState::Unknown,
+            resumed_seq: None,
+            picked_up: None,
+        };
+        core.trip(
+            loss,
+            format_args!(
+                "plant_lost at tick {} (t = {:.3} s): no sample for {k} periods; adaptation frozen; waiting for the plant or a new one",
+                loss.tick, loss.t_s
+            ),
+            || t.ask_peer_state(),
+        );
+    }
+
+    /// The transport's answer about a lost plant, if it came. Never blocks.
+    fn poll_peer<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+    ) -> Result<(), TransportError> {
+        if let Some(a) = core.poll_peer(|| t.poll_peer_state())? {
+            self.peer_left = a.peer == PeerState::Gone;
+        }
+        Ok(())
+    }
+
+    /// A new plant's descriptor while the plant is lost: check it as the handshake does and
+    /// answer. Accepted: the observer is reset, and the hello to keep re-sending is returned.
+    fn take_new_plant<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+        nd: &PlantDescriptor,
+        lockstep: bool,
+    ) -> Result<Option<ControllerHello>, TransportError> {
+        if (nd.flags & DESCRIPTOR_FLAG_LOCKSTEP != 0) != lockstep {
+            return Ok(None);
+        }
+        let result = check_descriptor(nd, &self.expected);
+        let hello = handshake::hello(nd, &self.expected, self.controller_id, &result);
+        t.publish_hello(&hello)?;
+        if let Err(m) = result {
+            eprintln!("controller-daemon: refused a new plant: {m}");
+            return Ok(None);
+        }
+        self.controller.reset_observer();
+        self.peer_left = false;
+        self.note_run(nd.run_id);
+        if let Some(l) = core.trips.latest_mut() {
+            l.picked_up = Some(nd.run_id);
+        }
+        eprintln!(
+            "controller-daemon: picked up plant `{}`, run {:#018x}; observer reset, adaptation frozen until {} samples",
+            nd.name().unwrap_or("?"),
+            nd.run_id,
+            self.watchdog_ticks
+        );
+        Ok(Some(hello))
+    }
+
+    /// The first valid sample after a trip: the adaptation resumes after K samples.
+    fn resume(&mut self, core: &mut LoopCore<Loss>, seq: u64, run_id: u64) {
+        self.lost = false;
+        self.peer_left = false;
+        self.resume_left = self.watchdog_ticks;
+        if let Some(l) = core.trips.latest_mut() {
+            l.resumed_seq = Some(seq);
+        }
+        eprintln!(
+            "controller-daemon: plant run {run_id:#018x} answered again at seq {seq}; adaptation resumes after {} samples",
+            self.watchdog_ticks
+        );
+    }
+
+    /// The "plant is gone" rule without the watchdog: its output publisher left, or no sample
+    /// came for `timeout_ns` since `since_ns`.
+    fn plant_silent<T: ControllerTransport>(
+        t: &mut T,
+        now_ns: u64,
+        since_ns: u64,
+        timeout_ns: u64,
+    ) -> Result<Option<AbortReason>, TransportError> {
+        if !t.peer_present()? {
+            return Ok(Some(AbortReason::PlantGone(
+                "the plant's output publisher left the loop without a LAST sample".into(),
+            )));
+        }
+        if now_ns.saturating_sub(since_ns) >= timeout_ns {
+            return Ok(Some(AbortReason::PlantGone(format!(
+                "no sample for {} s (--plant-timeout)",
+                (now_ns - since_ns) as f64 * 1e-9
+            ))));
+        }
+        Ok(None)
+    }
+
+    /// `Ok`: the next sample, for the controller; `Err(reason)`: rejected. Counts skipped
+    /// sequence numbers as overruns.
+    #[inline]
+    fn classify(
+        &self,
+        core: &mut LoopCore<Loss>,
+        y: &PlantOutput,
+        d: &PlantDescriptor,
+        last: Option<LastOutput>,
+        now_ns: u64,
+    ) -> Result<(), usize> {
+        if let Err(e) = y.check() {
+            return Err(fuzzloop_faults::check_reason(&e));
+        }
+        if y.n_outputs as usize != self.n {
+            return Err(WRONG_COUNT);
+        }
+        match classify_output(y, d.run_id, d.period_ns, last, now_ns) {
+            OutputMatch::Next { skipped } => {
+                core.overruns += skipped;
+                Ok(())
+            }
+            OutputMatch::Duplicate => Err(DUPLICATE),
+            OutputMatch::Old => Err(OLD),
+            OutputMatch::ForeignRun => Err(FOREIGN_RUN),
+            OutputMatch::Future => Err(FUTURE),
+        }
+    }
+
+    /// The `predict` wait with a cache warm-up: take a sample that is already queued; else sleep
+    /// until `expected − spin_window`, evaluate the law once at the current state
+    /// ([`Controller::law_command`]: scratch only) so that the step's code and data are in cache
+    /// again after the sleep (a vCPU that slept for most of a millisecond comes back with cold
+    /// caches: the first step costs 3–4× a warm one), then spin until the sample or `due_ns`.
+    fn predict<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        clock: &MonotonicClock,
+        expected_ns: u64,
+        due_ns: u64,
+    ) -> Result<Received<PlantOutput>, TransportError> {
+        if let Some(y) = t.receive_output()? {
+            return Ok(Received {
+                value: Some(y),
+                at_ns: clock.now_ns(),
+            });
+        }
+        let spin_window_ns = fuzzloop_rt::clock::duration_ns(self.plan.loop_cfg.spin_window);
+        let wake_ns = expected_ns.saturating_sub(spin_window_ns).min(due_ns);
+        if wake_ns > clock.now_ns() {
+            clock.sleep_until_ns(wake_ns);
+            let n = self.n;
+            let t_s = self.last_t_s + self.controller.period();
+            self.controller.law_command(
+                t_s,
+                &self.last_y[..n],
+                &mut self.warm_v[..n],
+                &mut self.warm_g[..n],
+            );
+        }
+        let spin = WaitPlan::new(WaitStrategy::Spin, Duration::ZERO);
+        t.wait_output(clock, &spin, expected_ns, due_ns)
+    }
+
+    /// The loop (see the module docs), serving the plant of `descriptor` answered by `hello`.
+    pub fn run_loop<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+        descriptor: PlantDescriptor,
+        hello: ControllerHello,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        let clock = MonotonicClock;
+        let lockstep = descriptor.flags & DESCRIPTOR_FLAG_LOCKSTEP != 0;
+        // The plant being served: a new one replaces it after a loss.
+        let mut d = descriptor;
+        let mut hello = hello;
+        let period_ns = d.period_ns;
+        let slice_ns = 100_000_000;
+        let plant_timeout_ns = fuzzloop_rt::clock::duration_ns(self.plant_timeout);
+        let strategy = if lockstep {
+            WaitStrategy::Blocking
+        } else {
+            self.plan.loop_cfg.wait
+        };
+        let plan = WaitPlan::new(strategy, self.plan.loop_cfg.spin_window);
+        let first_plan = WaitPlan::new(
+            if strategy == WaitStrategy::Blocking {
+                WaitStrategy::Blocking
+            } else {
+                WaitStrategy::Spin
+            },
+            Duration::ZERO,
+        );
+        // The watchdog is a real-time rule.
+        let watchdog_ns = if lockstep {
+            0
+        } else {
+            self.watchdog_ticks * period_ns
+        };
+        let n = self.n;
+        self.note_run(d.run_id);
+        let mut last: Option<LastOutput> = None;
+        let mut expected_ns = 0u64;
+        let mut last_recv_ns = clock.now_ns();
+        loop {
+            if stop.requested() {
+                return Ok(LoopEnd::Stopped);
+            }
+            let now = clock.now_ns();
+            let r = match last {
+                Some(_) if !lockstep => {
+                    // The plant's grid: skip grid points whose answer would already be too late.
+                    while expected_ns + d.command_budget_ns <= now {
+                        expected_ns += period_ns;
+                    }
+                    let due_ns = expected_ns + d.command_budget_ns;
+                    if strategy == WaitStrategy::Predict {
+                        self.predict(t, &clock, expected_ns, due_ns)?
+                    } else {
+                        t.wait_output(&clock, &plan, expected_ns, due_ns)?
+                    }
+                }
+                Some(_) => t.wait_output(&clock, &plan, now, now + slice_ns)?,
+                None => t.wait_output(&clock, &first_plan, now, now + slice_ns)?,
+            };
+            let Some(first) = r.value else {
+                let now = clock.now_ns();
+                let descriptor = if self.lost || last.is_none() {
+                    t.receive_descriptor()?
+                } else {
+                    None
+                };
+                if let Some(nd) = descriptor {
+                    if nd.run_id == d.run_id {
+                        // The plant re-publishes its descriptor until it sees our hello: answer
+                        // again (before its first sample).
+                        if last.is_none() {
+                            t.publish_hello(&hello)?;
+                        }
+                    } else if self.lost
+                        && let Some(h) = self.take_new_plant(t, core, &nd, lockstep)?
+                    {
+                        // A new plant announced itself while ours was lost.
+                        d = nd;
+                        hello = h;
+                        last = None;
+                        expected_ns = 0;
+                        last_recv_ns = now;
+                    }
+                }
+                self.poll_peer(t, core)?;
+                let last_t_s = self.last_t_s;
+                let gone = |detail: String| {
+                    Ok(LoopEnd::Aborted(Aborted::new(
+                        AbortReason::PlantGone(detail),
+                        last_t_s,
+                    )))
+                };
+                if watchdog_ns > 0 {
+                    if let Some(l) = last
+                        && !self.lost
+                        && now.saturating_sub(last_recv_ns) >= watchdog_ns
+                    {
+                        self.trip(t, core, l);
+                    }
+                    // The plant left cleanly without a LAST sample: nothing to wait for.
+                    if self.lost && self.peer_left {
+                        return gone(
+                            "the plant's output publisher left the loop without a LAST sample"
+                                .into(),
+                        );
+                    }
+                    // Lost (or never heard) for the whole --plant-timeout: give up.
+                    if now.saturating_sub(last_recv_ns) >= plant_timeout_ns {
+                        return gone(format!(
+                            "no sample for {:.1} s (--plant-timeout), and no new plant",
+                            (now - last_recv_ns) as f64 * 1e-9
+                        ));
+                    }
+                } else if let Some(why) =
+                    Self::plant_silent(t, now, last_recv_ns, plant_timeout_ns)?
+                {
+                    return Ok(LoopEnd::Aborted(Aborted::new(why, self.last_t_s)));
+                }
+                continue;
+            };
+            // Drain the queue: every sample is checked; the newest valid one is answered.
+            let mut best: Option<(PlantOutput, u64)> = None;
+            let mut check_last = last;
+            let mut next = Some((first, r.at_ns));
+            while let Some((y, at)) = next {
+                match self.classify(core, &y, &d, check_last, at) {
+                    Ok(()) => {
+                        if best.is_some() {
+                            self.superseded += 1;
+                        }
+                        best = Some((y, at));
+                        check_last = Some(LastOutput {
+                            seq: y.seq,
+                            deadline_ns: y.deadline_ns,
+                        });
+                    }
+                    Err(reason) => core.reject(reason, y.seq, y.t_plant_s),
+                }
+                next = t.receive_output()?.map(|y| (y, clock.now_ns()));
+            }
+            let Some((y, t_recv)) = best else {
+                continue;
+            };
+            if self.lost {
+                self.resume(core, y.seq, d.run_id);
+            }
+            if core.peer_pending() {
+                self.poll_peer(t, core)?;
+            }
+            // x̂ as the controller has it when it computes this command.
+            self.xhat.copy_from_slice(self.controller.xhat());
+            let frozen = self.controller.adaptation_frozen();
+            let t0 = clock.now_ns();
+            if let Err(e) = self
+                .controller
+                .step(y.t_plant_s, &y.y[..n], &mut self.v[..n])
+            {
+                return Ok(LoopEnd::Aborted(Aborted::new(
+                    AbortReason::Unbounded(format!("controller step failed: {e}")),
+                    y.t_plant_s,
+                )));
+            }
+            let t1 = clock.now_ns();
+            let last_sample = y.flags & OUTPUT_FLAG_LAST != 0;
+            let mut cmd = Command {
+                run_id: d.run_id,
+                seq: y.seq,
+                t_recv_ns: t_recv,
+                t_pub_ns: 0,
+                compute_ns: t1 - t0,
+                n_inputs: n as u32,
+                flags: if last_sample { COMMAND_FLAG_LAST } else { 0 }
+                    | if frozen { COMMAND_FLAG_FROZEN } else { 0 },
+                v: [0.0; MAX_INPUTS],
+            };
+            cmd.v[..n].copy_from_slice(&self.v[..n]);
+            cmd.t_pub_ns = clock.now_ns();
+            t.publish_command(&cmd)?;
+
+            // Off the critical path: bookkeeping.
+            if self.resume_left > 0 {
+                self.resume_left -= 1;
+                if self.resume_left == 0 {
+                    self.controller.set_adaptation_frozen(false);
+                }
+            }
+            if core.first_ns == 0 {
+                core.first_ns = t_recv;
+                core.start_ns = y.deadline_ns;
+            }
+            core.record(Y_ONEWAY, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
+            core.record(COMPUTE, y.deadline_ns, t1 - t0);
+            self.controller.reference(y.t_plant_s, &mut self.yr[..n]);
+            core.rows.push(
+                y.seq,
+                &[
+                    &[y.t_plant_s],
+                    &self.yr[..n],
+                    &y.y[..n],
+                    &self.xhat,
+                    &self.v[..n],
+                ],
+                false,
+            );
+            if !lockstep && cmd.t_pub_ns > y.deadline_ns + d.command_budget_ns {
+                core.late_commands += 1;
+            }
+            last = Some(LastOutput {
+                seq: y.seq,
+                deadline_ns: y.deadline_ns,
+            });
+            self.last_y[..n].copy_from_slice(&y.y[..n]);
+            expected_ns = y.deadline_ns + period_ns;
+            last_recv_ns = t_recv;
+            self.last_t_s = y.t_plant_s;
+            let names = &self.state_names;
+            if let Some(a) = bound_abort(
+                "controller",
+                self.controller.state(),
+                self.plan.bound,
+                y.t_plant_s,
+                |i| {
+                    names
+                        .get(i)
+                        .cloned()
+                        .unwrap_or_else(|| format!("state[{i}]"))
+                },
+            ) {
+                return Ok(LoopEnd::Aborted(a));
+            }
+            core.status(y.seq, y.t_plant_s);
+            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+            t.idle()?;
+            if last_sample {
+                return Ok(LoopEnd::Finished);
+            }
+        }
+    }
+
+    fn loss_text(&self, l: &Loss) -> String {
+        let mut s = format!(
+            "tick {} (t = {:.3} s): no sample for {} periods since seq {}; adaptation froze; the plant is {}",
+            l.tick, l.t_s, self.watchdog_ticks, l.last_seq, l.peer
+        );
+        if let Some(r) = l.picked_up {
+            s += &format!("; picked up a new plant, run {r:#018x} (observer reset)");
+        }
+        match l.resumed_seq {
+            Some(q) => {
+                s += &format!(
+                    "; answered again from seq {q}, adaptation after {} more samples",
+                    self.watchdog_ticks
+                )
+            }
+            None => s += "; no plant came back",
+        }
+        s
+    }
+}
+
+impl Role for ControllerRole {
+    const DAEMON: &'static str = "controller-daemon";
+    const ROLE: &'static str = "controller";
+    const PEER: &'static str = "plant";
+    const CORE_FIELD: &'static str = "loop.controller_core";
+    const PHASES: &'static [&'static str] = &CONTROLLER_PHASES;
+    const REJECT_REASONS: &'static [&'static str] = &REJECT_REASONS;
+    type Link = AnyController;
+    type Trip = Loss;
+    type Fields = ControllerFields;
+    type Entry = ControllerLoss;
+
+    fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    fn core(&self) -> usize {
+        self.plan.loop_cfg.controller_core
+    }
+
+    fn csv_header(&self) -> (Vec<String>, Option<&'static str>) {
+        let n = self.n;
+        let mut h = vec!["t".to_string()];
+        h.extend((1..=n).map(|i| format!("yr{i}")));
+        h.extend((1..=n).map(|i| format!("y{i}")));
+        for (i, &m) in self.controller.orders().iter().enumerate() {
+            h.extend((1..=m).map(|j| format!("xh{}{j}", i + 1)));
+        }
+        h.extend((1..=n).map(|i| format!("v{i}")));
+        (h, None)
+    }
+
+    fn capacity(&self) -> usize {
+        // Room for the run's ticks, and a margin for a plant that runs a little longer.
+        (self.plan.ticks + self.plan.ticks / 10 + 16) as usize
+    }
+
+    fn open(&self) -> Result<AnyController, TransportError> {
+        // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
+        fuzzloop_transport::select::open_controller(
+            self.plan.transport,
+            &self.plan.loop_cfg.name,
+            self.plan.wait() == WaitStrategy::Blocking,
+        )
+    }
+
+    fn run(
+        &mut self,
+        link: &mut AnyController,
+        core: &mut LoopCore<Loss>,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        let loop_name = self.plan.loop_cfg.name.clone();
+        eprintln!(
+            "controller-daemon: {} ({}) on loop `{loop_name}`, wait {}, core {}; waiting for a plant (up to {})",
+            self.plan.name,
+            self.controller.method(),
+            self.plan.loop_cfg.wait,
+            self.core(),
+            fuzzloop_rt::duration::format_duration(self.plant_timeout)
+        );
+        let expected = self.expected;
+        let hs = controller_side(
+            link,
+            &expected,
+            self.controller_id,
+            self.plant_timeout,
+            stop,
+            &loop_name,
+        )?;
+        match hs {
+            ControllerEnd::Stopped => Ok(LoopEnd::Stopped),
+            ControllerEnd::TimedOut => Ok(LoopEnd::Aborted(Aborted::new(
+                AbortReason::PlantTimeout(format!(
+                    "no plant announced itself on loop `{loop_name}` within {} (is the plant, plant-daemon or your own, running with the same loop name and the same FUZZLOOP_IOX_PREFIX / FUZZLOOP_IOX_ROOT? see protocol/PROTOCOL.md)",
+                    fuzzloop_rt::duration::format_duration(self.plant_timeout)
+                )),
+                0.0,
+            ))),
+            ControllerEnd::Refused(d, m) => {
+                self.handshake_run_id = d.run_id;
+                self.plant_name = d.name().map(str::to_string);
+                eprintln!("controller-daemon: {m}");
+                // Linger until the plant has read the refusal and left (at most 2 s).
+                let until = monotonic_ns() + 2_000_000_000;
+                while monotonic_ns() < until && link.peer_present()? && !stop.requested() {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Ok(LoopEnd::Aborted(Aborted::new(
+                    AbortReason::ProtocolMismatch(m.to_string()),
+                    0.0,
+                )))
+            }
+            ControllerEnd::Accepted(d, hello) => {
+                self.handshake_run_id = d.run_id;
+                self.plant_name = d.name().map(str::to_string);
+                let lockstep = d.flags & DESCRIPTOR_FLAG_LOCKSTEP != 0;
+                if lockstep != self.plan.lockstep {
+                    eprintln!(
+                        "controller-daemon: note: the plant runs {}; following it",
+                        if lockstep {
+                            "in lockstep"
+                        } else {
+                            "in real time"
+                        }
+                    );
+                }
+                self.mode = Mode::of(lockstep);
+                eprintln!(
+                    "controller-daemon: accepted plant `{}`, run {:#018x}",
+                    self.plant_name.as_deref().unwrap_or("?"),
+                    d.run_id
+                );
+                // The watchdog: K periods without a sample freeze the adaptation; a new plant
+                // must match what the handshake checked. Off in lockstep.
+                self.arm_watchdog();
+                self.run_loop(link, core, d, hello, stop)
+            }
+        }
+    }
+
+    fn poll_peer(link: &mut AnyController) -> Result<Option<PeerState>, TransportError> {
+        link.poll_peer_state()
+    }
+
+    fn link_name(link: &AnyController) -> &'static str {
+        link.name()
+    }
+
+    fn run_id(&self) -> u64 {
+        // After a new plant was picked up, the latest.
+        self.run_ids
+            .last()
+            .copied()
+            .unwrap_or(self.handshake_run_id)
+    }
+
+    fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    fn watchdog_fault(&self, core: &LoopCore<Loss>) -> Option<Fault> {
+        core.trips.fault(
+            FaultKind::PlantLost,
+            Some(self.watchdog_ticks),
+            |l| (l.tick, l.t_s),
+            |l| self.loss_text(l),
+        )
+    }
+
+    fn watchdog_entries(&self, core: &LoopCore<Loss>) -> Vec<ControllerLoss> {
+        core.trips
+            .kept()
+            .map(|l| ControllerLoss {
+                tick: l.tick,
+                t_s: l.t_s,
+                last_seq: l.last_seq,
+                peer: l.peer.label().to_string(),
+                peer_detail: l.peer.to_string(),
+                resumed_seq: l.resumed_seq,
+                picked_up_run_id: l.picked_up,
+            })
+            .collect()
+    }
+
+    fn fields(&self, _core: &LoopCore<Loss>) -> ControllerFields {
+        ControllerFields {
+            run_ids: self.run_ids.clone(),
+            controller_id: self.controller_id,
+            superseded: self.superseded,
+            method: self.controller.method().to_string(),
+            plant: self.plant_name.clone(),
+        }
+    }
+
+    fn rejected_what(&self) -> &'static str {
+        "samples rejected without touching the controller"
+    }
+
+    fn final_counts(&self, core: &LoopCore<Loss>) -> String {
+        format!(
+            "{} skipped, {} superseded",
+            core.overruns,
+            self.superseded
+        )
+    }
+}

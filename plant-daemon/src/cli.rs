@@ -1,0 +1,108 @@
+//! `plant-daemon`'s command line: the options both daemons take (`fuzzloop_node::DaemonArgs`)
+//! and `--lockstep`; and the daemon itself, the plant role run by the loop runtime.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use fuzzloop_node::{DaemonArgs, NodeError, Plan};
+
+use crate::config::PlantSection;
+use crate::plant::PlantSim;
+use crate::role::PlantRole;
+
+/// The config file as the plant reads it: `[plant]` strictly, the controller's sections opaque.
+pub type PlantConfigFile = fuzzloop_rt::config::ConfigFile<toml::Value, toml::Value, PlantSection>;
+
+/// `plant-daemon`: the simulated plant of a fuzzloop loop. It owns the clock.
+#[derive(Debug, Clone, Parser, Default)]
+#[command(name = "plant-daemon", version)]
+pub struct PlantArgs {
+    /// The options both daemons take.
+    #[command(flatten)]
+    pub common: DaemonArgs,
+    /// Run without a clock: publish y_{k+1} as soon as command k is applied.
+    #[arg(long)]
+    pub lockstep: bool,
+}
+
+/// The role `args` describe: the config read once into a [`Plan`] and the plant built from it.
+pub fn role(args: &PlantArgs) -> Result<PlantRole, NodeError> {
+    let (plan, file) = Plan::load::<toml::Value, toml::Value, PlantSection>(
+        &args.common,
+        args.lockstep,
+        None,
+    )?;
+    let plant = PlantSim::from_section(&file.plant)?;
+    Ok(PlantRole::new(plan, plant)?)
+}
+
+/// Runs the plant daemon and returns its exit code; errors are printed to stderr.
+pub fn run(args: &PlantArgs) -> ExitCode {
+    fuzzloop_node::daemon::run_daemon("plant-daemon", || {
+        fuzzloop_node::node::run(&mut role(args)?)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn parse(args: &[&str]) -> Result<PlantArgs, clap::Error> {
+        PlantArgs::try_parse_from(std::iter::once("plant-daemon").chain(args.iter().copied()))
+    }
+
+    #[test]
+    fn defaults_to_example_1_with_its_loop() {
+        let r = role(&parse(&[]).unwrap()).unwrap();
+        let p = fuzzloop_node::Role::plan(&r);
+        assert_eq!(p.config_label, "example1");
+        assert_eq!(p.loop_cfg.name, "example1");
+        assert_eq!(p.ticks, 20_000);
+        assert_eq!(p.mode().name(), "run");
+        assert!(p.out.starts_with("runs"));
+        assert_eq!(r.descriptor().watchdog_ticks, p.loop_cfg.watchdog_ticks);
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let a = parse(&[
+            "--example",
+            "2",
+            "--period",
+            "0.5ms",
+            "--duration",
+            "2s",
+            "--loop-name",
+            "bench-7",
+            "--lockstep",
+            "--out",
+            "x",
+        ])
+        .unwrap();
+        let r = role(&a).unwrap();
+        let p = fuzzloop_node::Role::plan(&r);
+        assert_eq!(
+            (p.ticks, p.loop_cfg.name.as_str(), p.mode().name()),
+            (4_000, "bench-7", "lockstep")
+        );
+        assert_eq!(p.out, PathBuf::from("x"));
+        assert_eq!(r.descriptor().watchdog_ticks, 0, "no watchdog in lockstep");
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        // (What clap refuses of the shared options: fuzzloop_node::daemon's tests.)
+        let field = |a: &[&str]| match role(&parse(a).unwrap()) {
+            Err(NodeError::Config(e)) => e,
+            other => panic!("{:?}", other.err()),
+        };
+        assert_eq!(field(&["--loop-name", "a/b"]).field(), Some("--loop-name"));
+        assert_eq!(
+            field(&["--period", "1s", "--duration", "1ms"]).field(),
+            Some("--duration")
+        );
+        let e = field(&["--config", "/nonexistent.toml"]);
+        assert!(e.to_string().contains("/nonexistent.toml"), "{e}");
+    }
+}

@@ -1,0 +1,908 @@
+//! The plant role: a [`PlantSim`] plugged into the loop runtime (`fuzzloop_node`). The plant owns
+//! the clock.
+//!
+//! Real time, tick k (deadline t_k = start + k·T on the drift-free [`Ticker`], policy `Skip`):
+//!
+//! 1. wake at t_k (sleep, then spin for `loop.spin_window`); record `wake` = woke − t_k. If the
+//!    ticker skipped grid points (the previous tick overran them), integrate each of them first
+//!    with the held command (a row with `late = 1`), and count them in `overruns`;
+//! 2. read y_k, publish `PlantOutput{seq: k, deadline_ns: t_k, t_pub_ns: now, ..}`;
+//! 3. wait for the command answering k until t_k + `command_deadline`·T. A command that fails its
+//!    checks or the echo rules is rejected and counted, never applied; one for an earlier tick is
+//!    stale and discarded, but the first late answer to tick j is timed (`control_delay` =
+//!    receive − t_j), so that the delay's tail holds the late ticks, not only the timely. On
+//!    arrival record `v_oneway` = receive − cmd.t_pub_ns and `control_delay` = receive − t_k;
+//! 4. no valid command in time: hold the previous one, count the tick in `late_commands`. The
+//!    **watchdog** counts such ticks: at the K-th in a row (`loop.watchdog_ticks`) the plant
+//!    applies its safe command (`loop.safe_command`: v = 0, or a linear ramp from the last command
+//!    to 0) and stays safe — outputs flagged `OUTPUT_FLAG_SAFE_STATE`, telemetry
+//!    `TELEMETRY_FLAG_SAFE` — until a valid command answers again. At the trip it asks the
+//!    transport whether the controller is dead or only slow; while safe it re-sends its
+//!    descriptor every `DESCRIPTOR_RESEND_PERIOD_MS` and notes the hellos of new controllers.
+//!    Skipped ticks count too: the safe state is never more than K ticks after the last valid
+//!    command;
+//! 5. advance the plant over [t_k, t_{k+1}] with v held through the dead zone, store the row,
+//!    publish telemetry, check the state against `run.bound`.
+//!
+//! Lockstep: the same steps without a clock or deadline: y_{k+1} is published as soon as command
+//! k is applied; the wait blocks in 100 ms slices, checking SIGINT/SIGTERM and whether the
+//! controller is still there. `deadline_ns` is on a virtual grid start + k·T, `wake` is not
+//! recorded, and `control_delay` runs from the publish of y_k.
+//!
+//! Nothing here allocates, locks or prints per tick; a watchdog trip (a fault) prints a line.
+
+use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
+use fuzzloop_node::files::{PlantFields, PlantTrip};
+use fuzzloop_node::handshake::{PlantEnd, plant_side};
+use fuzzloop_node::loop_core::bound_abort;
+use fuzzloop_node::{LoopCore, LoopEnd, Plan, Role, Trip};
+use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
+use fuzzloop_protocol::handshake::Mismatch;
+use fuzzloop_protocol::plant_to_controller::{
+    DESCRIPTOR_FLAG_LOCKSTEP, DESCRIPTOR_FLAG_TELEMETRY, OUTPUT_FLAG_LAST, OUTPUT_FLAG_LOCKSTEP,
+    OUTPUT_FLAG_SAFE_STATE,
+};
+use fuzzloop_protocol::plant_to_recorder::{TELEMETRY_FLAG_HELD, TELEMETRY_FLAG_SAFE};
+use fuzzloop_protocol::sequence::{CommandMatch, classify_command};
+use fuzzloop_protocol::services::DESCRIPTOR_RESEND_PERIOD_MS;
+use fuzzloop_protocol::{
+    Command, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PROTOCOL_VERSION, PlantDescriptor, PlantOutput,
+    Telemetry, encode_name,
+};
+use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
+use fuzzloop_rt::config::{ConfigError, SafeCommand, WaitStrategy};
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
+use fuzzloop_transport::select::AnyPlant;
+use fuzzloop_transport::{PeerState, PlantTransport, TransportError, WaitPlan};
+
+use crate::plant::PlantSim;
+
+/// The latency phases the plant records, in this order.
+pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
+const WAKE: usize = 0;
+const V_ONEWAY: usize = 1;
+const CONTROL_DELAY: usize = 2;
+
+/// Reasons a command is rejected (never applied), as `plant.json`'s `rejected` names them: the
+/// four of [`fuzzloop_faults::CHECK_REASONS`], then `n_inputs` not the plant's (`wrong_count`),
+/// another run's id (`foreign_run`), a tick never published (`future_seq`), a second command for
+/// a tick that has one (`duplicate`).
+pub const REJECT_REASONS: [&str; 8] =
+    fuzzloop_faults::reject_reasons!["wrong_count", "foreign_run", "future_seq", "duplicate"];
+const WRONG_COUNT: usize = 4;
+const FOREIGN_RUN: usize = 5;
+const FUTURE_SEQ: usize = 6;
+const DUPLICATE: usize = 7;
+
+/// The ticker's late tolerance: a deadline that passed at most this long before the previous
+/// tick ended is fired late instead of skipped (far below the period, far above the jitter of
+/// the end of a tick body).
+pub const LATE_TOLERANCE_NS: u64 = 5_000;
+
+/// What to do with a received command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// It answers the current tick: apply it.
+    Apply,
+    /// The first answer to earlier tick j to arrive late: discard it, but time it.
+    LateFirst(u64),
+    /// Rejected, or a late answer to a tick already timed: discard it.
+    Discard,
+}
+
+/// One trip of the plant's watchdog (`controller_lost`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafeTrip {
+    /// The tick from which the safe command applied.
+    pub tick: u64,
+    /// The last tick whose command was valid (`None`: none yet).
+    pub last_valid: Option<u64>,
+    /// Ticks from the last valid command until the safe command applied.
+    pub ticks_to_safe: u64,
+    /// What the transport said about the controller.
+    pub peer: PeerState,
+    /// The tick at which a valid command answered again.
+    pub recovered: Option<u64>,
+}
+
+impl Trip for SafeTrip {
+    fn set_peer(&mut self, peer: PeerState) {
+        self.peer = peer;
+    }
+}
+
+/// The plant's safe state while it lasts.
+#[derive(Debug, Clone, Copy)]
+struct Safe {
+    since: u64,
+    /// The command held when it began (the ramp's start).
+    v0: [f64; MAX_OUTPUTS],
+}
+
+/// The plant role: the plant, its descriptor, and its loop's own state.
+pub struct PlantRole {
+    plan: Plan,
+    /// The plant.
+    pub plant: PlantSim,
+    /// This run's id.
+    pub run_id: u64,
+    descriptor: PlantDescriptor,
+    state_names: Vec<String>,
+    /// Commands that arrived after their tick.
+    pub stale_commands: u64,
+    last_timed_late: Option<u64>,
+    /// The controller sent its last command (`COMMAND_FLAG_LAST`): from then on the plant holds
+    /// v = 0 without waiting.
+    pub controller_done: bool,
+    controller_ids: Vec<u64>,
+    /// K; 0 = off (lockstep, or not armed).
+    watchdog_ticks: u64,
+    misses: u64,
+    last_valid: Option<u64>,
+    last_applied_seq: Option<u64>,
+    safe: Option<Safe>,
+    n: usize,
+    y: [f64; MAX_OUTPUTS],
+    x: [f64; MAX_STATES],
+    v: [f64; MAX_INPUTS],
+    u: [f64; MAX_INPUTS],
+}
+
+/// How many controller ids plant.json keeps.
+const CONTROLLERS_KEPT: usize = 8;
+
+impl PlantRole {
+    /// The role for `plant` as `plan` says; checks the plant against the protocol's sizes
+    /// (naming `plant.model`) and draws the run id.
+    pub fn new(plan: Plan, plant: PlantSim) -> Result<Self, ConfigError> {
+        let run_id = fuzzloop_rt::process::random_u64();
+        let period_ns = plan.period_ns;
+        // The command deadline, strictly inside the period.
+        let budget_ns = ((plan.loop_cfg.command_deadline * period_ns as f64).round() as u64)
+            .clamp(1, period_ns.saturating_sub(1).max(1));
+        let descriptor = descriptor(
+            &plant,
+            run_id,
+            period_ns,
+            budget_ns,
+            plan.loop_cfg.watchdog_ticks,
+            plan.lockstep,
+        )?;
+        Ok(PlantRole {
+            state_names: plant.state_names(),
+            n: plant.n_inputs(),
+            plan,
+            plant,
+            run_id,
+            descriptor,
+            stale_commands: 0,
+            last_timed_late: None,
+            controller_done: false,
+            controller_ids: Vec::with_capacity(CONTROLLERS_KEPT),
+            watchdog_ticks: 0,
+            misses: 0,
+            last_valid: None,
+            last_applied_seq: None,
+            safe: None,
+            y: [0.0; MAX_OUTPUTS],
+            x: [0.0; MAX_STATES],
+            v: [0.0; MAX_INPUTS],
+            u: [0.0; MAX_INPUTS],
+        })
+    }
+
+    /// The descriptor the plant announces itself with.
+    pub fn descriptor(&self) -> &PlantDescriptor {
+        &self.descriptor
+    }
+
+    /// Arms the watchdog for the real-time loop with K from the descriptor (0 in lockstep).
+    pub fn arm_watchdog(&mut self) {
+        self.watchdog_ticks = u64::from(self.descriptor.watchdog_ticks);
+    }
+
+    /// Notes a controller that answered the descriptor; false when it was known already.
+    pub fn note_controller(&mut self, id: u64) -> bool {
+        if self.controller_ids.contains(&id) {
+            return false;
+        }
+        if self.controller_ids.len() < CONTROLLERS_KEPT {
+            self.controller_ids.push(id);
+        }
+        true
+    }
+
+    /// Whether the plant is in its safe state.
+    pub fn in_safe_state(&self) -> bool {
+        self.safe.is_some()
+    }
+
+    fn t(&self, k: u64) -> f64 {
+        k as f64 * self.plan.period_s()
+    }
+
+    fn safe_label(&self) -> String {
+        match self.plan.loop_cfg.safe_command {
+            SafeCommand::Zero => "zero".to_string(),
+            SafeCommand::Ramp { ramp } => format!(
+                "ramp to zero over {}",
+                fuzzloop_rt::duration::format_duration(ramp)
+            ),
+        }
+    }
+
+    /// The safe command of tick k into `v`: 0, or the ramp v0·max(0, 1 − (k − since + 1)/R) with
+    /// R = the ramp's length in ticks.
+    fn set_safe_v(&mut self, k: u64) {
+        let Some(s) = self.safe else { return };
+        let n = self.n;
+        match self.plan.loop_cfg.safe_command {
+            SafeCommand::Zero => self.v[..n].fill(0.0),
+            SafeCommand::Ramp { ramp } => {
+                let r = (ramp.as_secs_f64() / self.plan.period_s()).round().max(1.0);
+                let f = (1.0 - (k - s.since + 1) as f64 / r).max(0.0);
+                for (v, v0) in self.v[..n].iter_mut().zip(&s.v0[..n]) {
+                    *v = v0 * f;
+                }
+            }
+        }
+    }
+
+    /// The watchdog after tick k's wait (`held`: no valid command came). Leaves the safe state
+    /// on a valid command; enters it at the K-th miss; sets the safe command while safe. Returns
+    /// the trip at the tick it trips.
+    #[inline]
+    fn watchdog(&mut self, core: &mut LoopCore<SafeTrip>, k: u64, held: bool) -> Option<SafeTrip> {
+        if !held {
+            if self.safe.take().is_some()
+                && let Some(t) = core.trips.latest_mut()
+            {
+                t.recovered = Some(k);
+            }
+            self.misses = 0;
+            self.last_valid = Some(k);
+            return None;
+        }
+        if self.watchdog_ticks == 0 || self.controller_done {
+            return None;
+        }
+        self.misses += 1;
+        let mut tripped = None;
+        if self.safe.is_none() && self.misses >= self.watchdog_ticks {
+            self.safe = Some(Safe {
+                since: k,
+                v0: self.v,
+            });
+            tripped = Some(SafeTrip {
+                tick: k,
+                last_valid: self.last_valid,
+                ticks_to_safe: self.last_valid.map_or(k + 1, |j| k - j),
+                peer: PeerState::Unknown,
+                recovered: None,
+            });
+        }
+        if self.safe.is_some() {
+            self.set_safe_v(k);
+        }
+        tripped
+    }
+
+    /// After the tick the watchdog tripped at: say so and ask about the controller.
+    fn on_trip<T: PlantTransport>(
+        &self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        trip: SafeTrip,
+    ) {
+        core.trip(
+            trip,
+            format_args!(
+                "controller_lost at tick {} (t = {:.3} s): no valid command for {} ticks; safe command {} applied",
+                trip.tick,
+                self.t(trip.tick),
+                self.watchdog_ticks,
+                self.safe_label()
+            ),
+            || t.ask_peer_state(),
+        );
+    }
+
+    /// While safe, every `DESCRIPTOR_RESEND_PERIOD_MS`: re-send the descriptor (and refresh, so
+    /// that a controller started by hand receives it), and note the hellos of new controllers.
+    fn while_safe<T: PlantTransport>(&mut self, t: &mut T, k: u64) -> Result<(), TransportError> {
+        let Some(s) = self.safe else { return Ok(()) };
+        let every = ((DESCRIPTOR_RESEND_PERIOD_MS as f64 * 1e-3 / self.plan.period_s()).round()
+            as u64)
+            .max(1);
+        if !(k - s.since).is_multiple_of(every) {
+            return Ok(());
+        }
+        t.publish_descriptor(&self.descriptor)?;
+        t.refresh()?;
+        while let Some(h) = t.receive_hello()? {
+            if h.accepts(self.run_id) && self.note_controller(h.controller_id) {
+                eprintln!(
+                    "plant-daemon: controller {:#018x} answered the descriptor at tick {k}",
+                    h.controller_id
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// y_k and x_k (before advancing) into the scratch buffers.
+    #[inline]
+    fn read_plant(&mut self) {
+        let n = self.n;
+        self.plant.output(&mut self.y[..n]);
+        let s = self.plant.state();
+        self.x[..s.len()].copy_from_slice(s);
+    }
+
+    /// The [`Verdict`] on a command for tick k; a rejected one is counted.
+    #[inline]
+    fn accept(&mut self, core: &mut LoopCore<SafeTrip>, cmd: &Command, k: u64) -> Verdict {
+        match self.classify(cmd, k) {
+            Ok(v) => v,
+            Err(reason) => {
+                core.reject(reason, k, self.t(k));
+                Verdict::Discard
+            }
+        }
+    }
+
+    #[inline]
+    fn classify(&mut self, cmd: &Command, k: u64) -> Result<Verdict, usize> {
+        if let Err(e) = cmd.check() {
+            return Err(fuzzloop_faults::check_reason(&e));
+        }
+        if cmd.n_inputs as usize != self.n {
+            return Err(WRONG_COUNT);
+        }
+        // A second command for the tick whose command was applied: seen at a later tick, the
+        // echo rule alone would take it for a late answer.
+        if cmd.run_id == self.run_id && Some(cmd.seq) == self.last_applied_seq {
+            return Err(DUPLICATE);
+        }
+        match classify_command(cmd, self.run_id, Some(k), false) {
+            CommandMatch::Current => {
+                self.last_applied_seq = Some(k);
+                Ok(Verdict::Apply)
+            }
+            CommandMatch::Late { .. } => {
+                self.stale_commands += 1;
+                if self.last_timed_late.is_none_or(|j| cmd.seq > j) {
+                    self.last_timed_late = Some(cmd.seq);
+                    Ok(Verdict::LateFirst(cmd.seq))
+                } else {
+                    Ok(Verdict::Discard)
+                }
+            }
+            CommandMatch::ForeignRun => Err(FOREIGN_RUN),
+            CommandMatch::Future => Err(FUTURE_SEQ),
+            CommandMatch::Duplicate => Err(DUPLICATE),
+        }
+    }
+
+    /// Applies the command over [t_k, t_{k+1}], stores the row, publishes telemetry and checks
+    /// the state. `x`/`y` hold tick k's values (from [`read_plant`](Self::read_plant)).
+    #[inline]
+    fn finish_tick<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        k: u64,
+        held: bool,
+    ) -> Result<Option<Aborted>, TransportError> {
+        let n = self.n;
+        let ns = self.plant.state_len();
+        let t_k = self.t(k);
+        self.plant
+            .advance(t_k, self.plan.period_s(), &self.v[..n], &mut self.u[..n]);
+        core.rows.push(
+            k,
+            &[
+                &[t_k],
+                &self.y[..n],
+                &self.x[..ns],
+                &self.v[..n],
+                &self.u[..n],
+            ],
+            held,
+        );
+        let mut tel = Telemetry {
+            run_id: self.run_id,
+            seq: k,
+            t_plant_s: t_k,
+            n_states: ns as u32,
+            n_inputs: n as u32,
+            flags: if held { TELEMETRY_FLAG_HELD } else { 0 }
+                | if self.safe.is_some() {
+                    TELEMETRY_FLAG_SAFE
+                } else {
+                    0
+                },
+            ..Default::default()
+        };
+        tel.x[..ns].copy_from_slice(&self.x[..ns]);
+        tel.v[..n].copy_from_slice(&self.v[..n]);
+        tel.u[..n].copy_from_slice(&self.u[..n]);
+        t.publish_telemetry(&tel)?;
+        let names = &self.state_names;
+        Ok(bound_abort(
+            "plant",
+            self.plant.state(),
+            self.plan.bound,
+            self.t(k + 1),
+            |i| names[i].clone(),
+        ))
+    }
+
+    /// Once a second: the status line, and the descriptor publisher's connections updated, so
+    /// that a controller started later still receives the descriptor (PROTOCOL.md, section 3).
+    fn once_a_second<T: PlantTransport>(
+        &self,
+        t: &mut T,
+        core: &LoopCore<SafeTrip>,
+        k: u64,
+    ) -> Result<(), TransportError> {
+        if core.status(k, self.t(k)) {
+            t.refresh()?;
+        }
+        Ok(())
+    }
+
+    fn output(&self, k: u64, deadline_ns: u64, flags: u32) -> PlantOutput {
+        let flags = flags
+            | if self.safe.is_some() {
+                OUTPUT_FLAG_SAFE_STATE
+            } else {
+                0
+            };
+        let mut y = PlantOutput {
+            run_id: self.run_id,
+            seq: k,
+            t_plant_s: self.t(k),
+            t_pub_ns: 0,
+            deadline_ns,
+            n_outputs: self.n as u32,
+            flags,
+            y: [0.0; MAX_OUTPUTS],
+        };
+        y.y[..self.n].copy_from_slice(&self.y[..self.n]);
+        y
+    }
+
+    /// A tick the watchdog may trip at: the tick's work, then the trip's line and question.
+    #[inline]
+    fn finish_and_watch<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        k: u64,
+        held: bool,
+    ) -> Result<Option<Aborted>, TransportError> {
+        let tripped = self.watchdog(core, k, held);
+        if let Some(a) = self.finish_tick(t, core, k, held)? {
+            return Ok(Some(a));
+        }
+        if let Some(trip) = tripped {
+            self.on_trip(t, core, trip);
+        }
+        Ok(None)
+    }
+
+    /// The real-time loop (see the module docs). `first_tick_ns` is tick 0's deadline.
+    pub fn run_realtime<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        first_tick_ns: u64,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        let clock = MonotonicClock;
+        let plan = WaitPlan::new(self.plan.loop_cfg.wait, std::time::Duration::ZERO);
+        let budget_ns = self.descriptor.command_budget_ns;
+        let spin_window_ns = fuzzloop_rt::clock::duration_ns(self.plan.loop_cfg.spin_window);
+        let ticks = self.plan.ticks;
+        core.start_ns = first_tick_ns;
+        core.first_ns = first_tick_ns;
+        let mut ticker = Ticker::new(first_tick_ns, self.plan.period_ns, OverrunPolicy::Skip)
+            .map_err(|e| TransportError::Setup {
+                what: "the ticker".into(),
+                reason: e.to_string(),
+            })?
+            .with_late_tolerance(LATE_TOLERANCE_NS);
+        let mut last_sent = false;
+        while ticker.next_index() < ticks && !last_sent {
+            let stopping = stop.requested();
+            let tick = ticker.wait(&clock, spin_window_ns);
+            // Grid points the previous tick overran: integrated with the held command. They
+            // have no valid command either, so they count toward the watchdog.
+            for j in tick.index - tick.skipped..tick.index.min(ticks) {
+                core.overruns += 1;
+                self.read_plant();
+                if let Some(a) = self.finish_and_watch(t, core, j, true)? {
+                    return Ok(LoopEnd::Aborted(a));
+                }
+            }
+            let k = tick.index;
+            if k >= ticks {
+                break;
+            }
+            core.record(WAKE, tick.deadline_ns, tick.lateness_ns());
+            self.read_plant();
+            last_sent = stopping || k + 1 == ticks;
+            let mut y = self.output(
+                k,
+                tick.deadline_ns,
+                if last_sent { OUTPUT_FLAG_LAST } else { 0 },
+            );
+            y.t_pub_ns = clock.now_ns();
+            t.publish_output(&y)?;
+
+            let mut held = true;
+            if !self.controller_done {
+                let due_ns = tick.deadline_ns + budget_ns;
+                loop {
+                    let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
+                    let Some(cmd) = r.value else { break };
+                    match self.accept(core, &cmd, k) {
+                        Verdict::LateFirst(j) => {
+                            // Discarded (tick j held its previous command), but timed from t_j.
+                            let t_j = ticker.deadline_ns(j);
+                            core.record(CONTROL_DELAY, t_j, r.at_ns.saturating_sub(t_j));
+                        }
+                        Verdict::Apply => {
+                            core.record(
+                                V_ONEWAY,
+                                tick.deadline_ns,
+                                r.at_ns.saturating_sub(cmd.t_pub_ns),
+                            );
+                            core.record(CONTROL_DELAY, tick.deadline_ns, r.at_ns - tick.deadline_ns);
+                            self.apply(&cmd);
+                            held = false;
+                            break;
+                        }
+                        Verdict::Discard => {}
+                    }
+                }
+            } else {
+                self.v.fill(0.0);
+            }
+            if held {
+                core.late_commands += 1;
+            }
+            if let Some(a) = self.finish_and_watch(t, core, k, held)? {
+                return Ok(LoopEnd::Aborted(a));
+            }
+            core.poll_peer(|| t.poll_peer_state())?;
+            self.while_safe(t, k)?;
+            self.once_a_second(t, core, k)?;
+            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+            t.idle()?;
+        }
+        if !last_sent {
+            // The ticker skipped past the last tick: still tell the controller the run is over.
+            self.read_plant();
+            let mut y = self.output(ticks, ticker.deadline_ns(ticks), OUTPUT_FLAG_LAST);
+            y.t_pub_ns = clock.now_ns().max(y.deadline_ns);
+            t.publish_output(&y)?;
+        }
+        Ok(
+            if stop.requested() && (core.rows.len() as u64) < ticks {
+                LoopEnd::Stopped
+            } else {
+                LoopEnd::Finished
+            },
+        )
+    }
+
+    #[inline]
+    fn apply(&mut self, cmd: &Command) {
+        self.v[..self.n].copy_from_slice(&cmd.v[..self.n]);
+        self.controller_done = cmd.flags & COMMAND_FLAG_LAST != 0;
+    }
+
+    /// The lockstep loop (see the module docs).
+    pub fn run_lockstep<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        let clock = MonotonicClock;
+        let plan = WaitPlan::new(WaitStrategy::Blocking, std::time::Duration::ZERO);
+        let slice_ns = 100_000_000;
+        core.start_ns = clock.now_ns();
+        core.first_ns = core.start_ns;
+        for k in 0..self.plan.ticks {
+            let stopping = stop.requested();
+            let last = stopping || k + 1 == self.plan.ticks;
+            let deadline_ns = core.start_ns + k * self.plan.period_ns;
+            self.read_plant();
+            let flags = OUTPUT_FLAG_LOCKSTEP | if last { OUTPUT_FLAG_LAST } else { 0 };
+            let mut y = self.output(k, deadline_ns, flags);
+            y.t_pub_ns = clock.now_ns();
+            t.publish_output(&y)?;
+            let mut held = self.controller_done;
+            if self.controller_done {
+                self.v.fill(0.0);
+            }
+            while !self.controller_done {
+                let now = clock.now_ns();
+                let r = t.wait_command(&clock, &plan, now, now + slice_ns)?;
+                match r.value {
+                    // Lockstep has no deadlines to be late for: a late answer is only counted.
+                    Some(cmd) => {
+                        if self.accept(core, &cmd, k) == Verdict::Apply {
+                            core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                            core.record(CONTROL_DELAY, deadline_ns, r.at_ns - y.t_pub_ns);
+                            self.apply(&cmd);
+                            held = false;
+                            break;
+                        }
+                    }
+                    None => {
+                        if stop.requested() {
+                            return Ok(LoopEnd::Stopped);
+                        }
+                        if !t.peer_present()? {
+                            return Ok(LoopEnd::Aborted(Aborted::new(
+                                AbortReason::ControllerGone(format!(
+                                    "the controller left the loop while tick {k} waited for its command"
+                                )),
+                                self.t(k),
+                            )));
+                        }
+                    }
+                }
+            }
+            if held {
+                core.late_commands += 1;
+            }
+            if let Some(a) = self.finish_tick(t, core, k, held)? {
+                return Ok(LoopEnd::Aborted(a));
+            }
+            self.once_a_second(t, core, k)?;
+            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+            t.idle()?;
+            if stopping {
+                return Ok(LoopEnd::Stopped);
+            }
+        }
+        Ok(LoopEnd::Finished)
+    }
+
+    fn trip_text(&self, tr: &SafeTrip) -> String {
+        let since = match tr.last_valid {
+            Some(j) => format!("since tick {j}"),
+            None => "since the start".to_string(),
+        };
+        let end = match tr.recovered {
+            Some(r) => format!("recovered at tick {r} (t = {:.3} s)", self.t(r)),
+            None => "not recovered by the end of the run".to_string(),
+        };
+        format!(
+            "tick {} (t = {:.3} s): no valid command {since}; safe command {} after {} ticks; the controller is {}; {end}",
+            tr.tick,
+            self.t(tr.tick),
+            self.safe_label(),
+            tr.ticks_to_safe,
+            tr.peer
+        )
+    }
+}
+
+impl Role for PlantRole {
+    const DAEMON: &'static str = "plant-daemon";
+    const ROLE: &'static str = "plant";
+    const PEER: &'static str = "controller";
+    const CORE_FIELD: &'static str = "loop.plant_core";
+    const PHASES: &'static [&'static str] = &PLANT_PHASES;
+    const REJECT_REASONS: &'static [&'static str] = &REJECT_REASONS;
+    type Link = AnyPlant;
+    type Trip = SafeTrip;
+    type Fields = PlantFields;
+    type Entry = PlantTrip;
+
+    fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    fn core(&self) -> usize {
+        self.plan.loop_cfg.plant_core
+    }
+
+    fn csv_header(&self) -> (Vec<String>, Option<&'static str>) {
+        let n = self.n;
+        let mut h = vec!["t".to_string()];
+        h.extend((1..=n).map(|i| format!("y{i}")));
+        h.extend(self.state_names.iter().cloned());
+        h.extend((1..=n).map(|i| format!("v{i}")));
+        h.extend((1..=n).map(|i| format!("u{i}")));
+        (h, Some("late"))
+    }
+
+    fn capacity(&self) -> usize {
+        self.plan.ticks as usize
+    }
+
+    fn open(&self) -> Result<AnyPlant, TransportError> {
+        // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
+        fuzzloop_transport::select::open_plant(
+            self.plan.transport,
+            &self.plan.loop_cfg.name,
+            self.plan.wait() == WaitStrategy::Blocking,
+        )
+    }
+
+    fn run(
+        &mut self,
+        link: &mut AnyPlant,
+        core: &mut LoopCore<SafeTrip>,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError> {
+        eprintln!(
+            "plant-daemon: {} on loop `{}`, run {:#018x}, {} ticks of {} ({}), core {}; waiting for a controller",
+            self.plant.model().name(),
+            self.plan.loop_cfg.name,
+            self.run_id,
+            self.plan.ticks,
+            fuzzloop_rt::duration::format_duration(self.plan.period()),
+            self.plan.mode(),
+            self.core()
+        );
+        let d = self.descriptor;
+        match plant_side(link, &d, stop, &self.plan.loop_cfg.name)? {
+            PlantEnd::Refused(m) => {
+                eprintln!("plant-daemon: {m}");
+                Ok(refused(&m))
+            }
+            PlantEnd::Stopped => Ok(LoopEnd::Stopped),
+            PlantEnd::Accepted(h) => {
+                let lead_ns = (10 * self.plan.period_ns).max(2_000_000);
+                eprintln!(
+                    "plant-daemon: accepted by controller {:#018x}; tick 0 in {} ms",
+                    h.controller_id,
+                    lead_ns / 1_000_000
+                );
+                self.note_controller(h.controller_id);
+                // The watchdog: K from the descriptor (0 in lockstep: off).
+                self.arm_watchdog();
+                if self.plan.lockstep {
+                    self.run_lockstep(link, core, stop)
+                } else {
+                    self.run_realtime(link, core, monotonic_ns() + lead_ns, stop)
+                }
+            }
+        }
+    }
+
+    fn poll_peer(link: &mut AnyPlant) -> Result<Option<PeerState>, TransportError> {
+        link.poll_peer_state()
+    }
+
+    fn link_name(link: &AnyPlant) -> &'static str {
+        link.name()
+    }
+
+    fn before_close(&mut self, _link: &mut AnyPlant) {
+        // A telemetry sample not yet taken is lost with its publisher: give a recorder
+        // (`fuzzloop run --plant external`) a moment to drain the last ones (PROTOCOL.md §8).
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+
+    fn run_id(&self) -> u64 {
+        self.run_id
+    }
+
+    fn watchdog_fault(&self, core: &LoopCore<SafeTrip>) -> Option<Fault> {
+        core.trips.fault(
+            FaultKind::ControllerLost,
+            core.trips.kept().map(|t| t.ticks_to_safe).max(),
+            |t| (t.tick, self.t(t.tick)),
+            |t| self.trip_text(t),
+        )
+    }
+
+    fn watchdog_entries(&self, core: &LoopCore<SafeTrip>) -> Vec<PlantTrip> {
+        core.trips
+            .kept()
+            .map(|tr| PlantTrip {
+                tick: tr.tick,
+                t_s: self.t(tr.tick),
+                last_valid_tick: tr.last_valid,
+                ticks_to_safe: tr.ticks_to_safe,
+                peer: tr.peer.label().to_string(),
+                peer_detail: tr.peer.to_string(),
+                recovered_tick: tr.recovered,
+            })
+            .collect()
+    }
+
+    fn fields(&self, _core: &LoopCore<SafeTrip>) -> PlantFields {
+        PlantFields {
+            ticks_planned: self.plan.ticks,
+            stale_commands: self.stale_commands,
+            controller_ids: self.controller_ids.clone(),
+            plant: self.plant.model().name().to_string(),
+            late_tolerance_ns: LATE_TOLERANCE_NS,
+        }
+    }
+
+    fn rejected_what(&self) -> &'static str {
+        "commands rejected and never applied"
+    }
+
+    fn final_counts(&self, core: &LoopCore<SafeTrip>) -> String {
+        format!(
+            "{} late commands, {} overruns, {} stale",
+            core.late_commands, core.overruns, self.stale_commands
+        )
+    }
+}
+
+fn refused(m: &Mismatch) -> LoopEnd {
+    LoopEnd::Aborted(Aborted::new(
+        AbortReason::ProtocolMismatch(m.to_string()),
+        0.0,
+    ))
+}
+
+/// The descriptor of `plant` for run `run_id`. Refuses (naming `plant.model`) a plant larger than
+/// the protocol's fixed sizes.
+pub fn descriptor(
+    plant: &PlantSim,
+    run_id: u64,
+    period_ns: u64,
+    command_budget_ns: u64,
+    watchdog_ticks: u32,
+    lockstep: bool,
+) -> Result<PlantDescriptor, ConfigError> {
+    let n = plant.n_inputs();
+    let n_states = plant.state_len();
+    let name = plant.model().name();
+    if n > MAX_OUTPUTS.min(MAX_INPUTS) || n_states > MAX_STATES {
+        return Err(ConfigError::invalid(
+            "plant.model",
+            format!(
+                "`{name}` has {n} inputs/outputs and {n_states} states; the protocol carries at most \
+                 {MAX_OUTPUTS} outputs, {MAX_INPUTS} inputs and {MAX_STATES} states"
+            ),
+        ));
+    }
+    let mut d = PlantDescriptor {
+        protocol_version: PROTOCOL_VERSION,
+        flags: DESCRIPTOR_FLAG_TELEMETRY
+            | if lockstep {
+                DESCRIPTOR_FLAG_LOCKSTEP
+            } else {
+                0
+            },
+        run_id,
+        period_ns,
+        command_budget_ns,
+        n_outputs: n as u32,
+        n_inputs: n as u32,
+        n_states: n_states as u32,
+        watchdog_ticks: if lockstep { 0 } else { watchdog_ticks },
+        plant_name: encode_name(name).map_err(|e| {
+            ConfigError::invalid(
+                "plant.model",
+                format!("the name `{name}` cannot be sent: {e}"),
+            )
+        })?,
+        ..Default::default()
+    };
+    for (i, &m) in plant.orders().iter().enumerate() {
+        d.state_orders[i] = m as u32;
+    }
+    for i in 0..n {
+        // "y1".."y8" and "v1".."v8" always fit the 16-byte field.
+        d.signal_names[i] = encode_name(&format!("y{}", i + 1)).unwrap_or_default();
+        d.signal_names[MAX_OUTPUTS + i] = encode_name(&format!("v{}", i + 1)).unwrap_or_default();
+    }
+    Ok(d)
+}

@@ -1,0 +1,363 @@
+//! The node sequence, once for both daemons, and the [`Role`] a daemon plugs into it.
+//!
+//! [`run`] takes a role and does, in order:
+//!
+//! 1. the run directory (`--out`), and the status printer thread (before pinning, so that it
+//!    does not inherit the loop thread's core);
+//! 2. the role's end of the transport ([`Role::open`]): a second plant or controller on the loop
+//!    is refused here, before it touches the loop's core;
+//! 3. the loop thread: pinned to the role's core, the opt-in RT settings (refusals reported in
+//!    the summary's `rt`, never fatal), a 1 ns timer slack; the SIGINT/SIGTERM handler (after the
+//!    iceoryx2 node, so that ours are the handlers in place);
+//! 4. everything the loop touches, allocated and pre-faulted ([`LoopCore::new`]);
+//! 5. the role's handshake and loop ([`Role::run`]);
+//! 6. the watchdog's question about the peer, if still in flight ([`LoopCore::settle`]); the
+//!    transport closed, so that no shared-memory files outlive the loop;
+//! 7. the files: `<role>.csv`, `<role>.hlog`, `<role>.json` ([`crate::files`]), written also when
+//!    the loop stopped early; the last line on stdout is `wrote <dir>`.
+//!
+//! Exit codes (contract.md): 0 finished (also after SIGINT/SIGTERM), 2 bad command line or
+//! config, 3 stopped early, 1 anything else.
+
+use std::path::PathBuf;
+use std::time::{Duration, SystemTime};
+
+use fuzzloop_faults::{Aborted, Fault};
+use fuzzloop_rt::affinity::enter_loop_thread;
+use fuzzloop_rt::clock::monotonic_ns;
+use fuzzloop_rt::config::{ConfigError, ConfigFile, LoopConfig, WaitStrategy};
+use fuzzloop_rt::exit;
+use fuzzloop_rt::latency::IntervalLogOptions;
+use fuzzloop_rt::out_dir::write_file;
+use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::status::StatusBoard;
+use fuzzloop_transport::{PeerState, TransportError};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::loop_core::{CoreSpec, LoopCore, Trip};
+use crate::daemon::{DaemonArgs, NodeError, create_out_dir};
+use crate::files::{Mode, SCHEMA_VERSION, Summary};
+
+/// What both daemons resolve from their command line and config: the config file with the
+/// overrides applied and checked, once. The period is integer nanoseconds from here to the maths.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The config's path or built-in name.
+    pub config_label: String,
+    /// The config's `name`.
+    pub name: String,
+    /// `[loop]`, with `--loop-name` and `--wait` applied.
+    pub loop_cfg: LoopConfig,
+    /// T in ns.
+    pub period_ns: u64,
+    /// N.
+    pub ticks: u64,
+    /// `run.bound`.
+    pub bound: f64,
+    /// `--lockstep`.
+    pub lockstep: bool,
+    /// The run directory.
+    pub out: PathBuf,
+    /// `--transport`.
+    pub transport: fuzzloop_transport::select::TransportKind,
+}
+
+impl Plan {
+    /// Reads the config that `args` names (the role's sections typed `C`, `R`, `P`), applies the
+    /// overrides, and returns the plan with the file.
+    pub fn load<C, R, P>(
+        args: &DaemonArgs,
+        lockstep: bool,
+        wait: Option<WaitStrategy>,
+    ) -> Result<(Plan, ConfigFile<C, R, P>), ConfigError>
+    where
+        C: DeserializeOwned,
+        R: DeserializeOwned,
+        P: DeserializeOwned,
+    {
+        let source = args.source()?;
+        let file = ConfigFile::<C, R, P>::load(&source)?;
+        let r = args.overrides(wait).apply(&file.run, &file.loop_)?;
+        let plan = Plan {
+            config_label: source.label(),
+            name: file.name.clone(),
+            loop_cfg: r.loop_cfg,
+            period_ns: fuzzloop_rt::clock::duration_ns(r.period),
+            ticks: r.ticks,
+            bound: file.run.bound,
+            lockstep,
+            out: args.out_dir(Mode::of(lockstep).name()),
+            transport: args.transport,
+        };
+        Ok((plan, file))
+    }
+
+    /// T in seconds (the maths boundary).
+    pub fn period_s(&self) -> f64 {
+        self.period_ns as f64 * 1e-9
+    }
+
+    /// T.
+    pub fn period(&self) -> Duration {
+        Duration::from_nanos(self.period_ns)
+    }
+
+    /// `run` or `lockstep`.
+    pub fn mode(&self) -> Mode {
+        Mode::of(self.lockstep)
+    }
+
+    /// How the loop waits: `blocking` in lockstep, else `loop.wait`.
+    pub fn wait(&self) -> WaitStrategy {
+        if self.lockstep {
+            WaitStrategy::Blocking
+        } else {
+            self.loop_cfg.wait
+        }
+    }
+}
+
+/// How a role's loop ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LoopEnd {
+    /// The run's last tick (plant) or the plant's LAST sample (controller).
+    Finished,
+    /// SIGINT/SIGTERM.
+    Stopped,
+    /// The peer went away or refused, or a state or command became unusable.
+    Aborted(Aborted),
+}
+
+/// A daemon, as the node sequence sees it: its names, its end of the transport, its handshake
+/// and loop, and what it adds to the summary file.
+pub trait Role {
+    /// The daemon's name in messages (`plant-daemon`).
+    const DAEMON: &'static str;
+    /// The role: the summary's `role` and the files' stem (`plant` → plant.csv, plant.hlog,
+    /// plant.json).
+    const ROLE: &'static str;
+    /// The peer in messages (`controller`).
+    const PEER: &'static str;
+    /// The config field of the core the loop is pinned to (`loop.plant_core`).
+    const CORE_FIELD: &'static str;
+    /// The latency phases recorded.
+    const PHASES: &'static [&'static str];
+    /// The reasons a received sample is rejected (`fuzzloop_faults::reject_reasons!`).
+    const REJECT_REASONS: &'static [&'static str];
+
+    /// The role's end of the transport.
+    type Link;
+    /// A watchdog trip as the loop records it.
+    type Trip: Trip;
+    /// The role's own summary fields.
+    type Fields: Serialize;
+    /// A watchdog trip as the summary lists it.
+    type Entry: Serialize;
+
+    /// The resolved settings.
+    fn plan(&self) -> &Plan;
+    /// The core the loop thread is pinned to.
+    fn core(&self) -> usize;
+    /// The CSV's columns after `seq`, and its flag column.
+    fn csv_header(&self) -> (Vec<String>, Option<&'static str>);
+    /// Rows to reserve.
+    fn capacity(&self) -> usize;
+    /// Opens the role's end of the loop.
+    fn open(&self) -> Result<Self::Link, TransportError>;
+    /// The handshake and the loop.
+    fn run(
+        &mut self,
+        link: &mut Self::Link,
+        core: &mut LoopCore<Self::Trip>,
+        stop: &Shutdown,
+    ) -> Result<LoopEnd, TransportError>;
+    /// The transport's answer to a pending peer question (never blocks).
+    fn poll_peer(link: &mut Self::Link) -> Result<Option<PeerState>, TransportError>;
+    /// The transport's name (`iceoryx2`).
+    fn link_name(link: &Self::Link) -> &'static str;
+    /// Called after the loop, before the transport closes.
+    fn before_close(&mut self, _link: &mut Self::Link) {}
+    /// The plant's run id for the summary.
+    fn run_id(&self) -> u64;
+    /// How the loop ran (the controller follows the plant's descriptor).
+    fn mode(&self) -> Mode {
+        self.plan().mode()
+    }
+    /// The `faults` of the summary beyond the rejections: the watchdog's.
+    fn watchdog_fault(&self, core: &LoopCore<Self::Trip>) -> Option<Fault>;
+    /// The summary's `watchdog`: every trip kept.
+    fn watchdog_entries(&self, core: &LoopCore<Self::Trip>) -> Vec<Self::Entry>;
+    /// The role's own fields.
+    fn fields(&self, core: &LoopCore<Self::Trip>) -> Self::Fields;
+    /// What the rejected samples are, in the `bad_sample` fault (`commands rejected and never
+    /// applied`).
+    fn rejected_what(&self) -> &'static str;
+    /// The counts of the last stderr line after the ticks (`12 late commands, 0 overruns`).
+    fn final_counts(&self, core: &LoopCore<Self::Trip>) -> String;
+}
+
+/// Everything `role`'s loop touches, allocated and pre-faulted (the node sequence's step 4; tests
+/// that drive a role's loop over an in-memory transport call it too).
+pub fn new_core<R: Role>(
+    role: &R,
+    board: StatusBoard,
+) -> Result<LoopCore<R::Trip>, fuzzloop_rt::RtError> {
+    let (header, flag) = role.csv_header();
+    LoopCore::new(
+        CoreSpec {
+            daemon: R::DAEMON,
+            peer: R::PEER,
+            phases: R::PHASES,
+            reasons: R::REJECT_REASONS,
+            header,
+            flag,
+            capacity: role.capacity(),
+            period_s: role.plan().period_s(),
+        },
+        board,
+    )
+}
+
+/// Runs a role (see the module docs) and returns the exit code of a run that got as far as the
+/// transport.
+pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
+    let plan = role.plan().clone();
+    create_out_dir(&plan.out)?;
+    let board = StatusBoard::new(R::PHASES);
+    let printer = board.spawn_printer(Duration::from_millis(250))?;
+
+    let mut link = role.open()?;
+    // Pin and RT only now: a daemon refused by the transport never touched the loop's core.
+    let rt = enter_loop_thread(
+        role.core(),
+        R::CORE_FIELD,
+        plan.loop_cfg.fifo_priority,
+        plan.loop_cfg.mlockall,
+    )?;
+    for r in &rt.refused {
+        eprintln!("{}: {r}", R::DAEMON);
+    }
+    let stop = Shutdown::install()?;
+    let mut core = new_core(role, board)?;
+    let wall0 = monotonic_ns();
+    let end = role.run(&mut link, &mut core, &stop)?;
+    // A watchdog trip's question about the peer may still be in flight: wait for it.
+    core.settle(|| R::poll_peer(&mut link))?;
+    let end_ns = monotonic_ns();
+    let cpu = fuzzloop_rt::process::cpu_times();
+    let transport = R::link_name(&link);
+    role.before_close(&mut link);
+    // Drop the iceoryx2 objects now, so that no shared-memory files outlive the loop.
+    drop(link);
+    printer.stop();
+
+    let aborted = match end {
+        LoopEnd::Aborted(a) => Some(a),
+        _ => None,
+    };
+    if let Some(a) = &aborted {
+        eprintln!(
+            "{}: stopped early at t = {} s: {}",
+            R::DAEMON,
+            a.t_s,
+            a.reason
+        );
+    }
+    let wall_s = end_ns.saturating_sub(wall0) as f64 * 1e-9;
+    // CPU over the loop only: the handshake's waiting is excluded (approximately: it polls once
+    // a millisecond).
+    let loop_s = if core.first_ns > 0 {
+        end_ns.saturating_sub(core.first_ns) as f64 * 1e-9
+    } else {
+        wall_s
+    };
+    let mode = role.mode();
+    let faults = core
+        .rejected
+        .fault(role.rejected_what())
+        .into_iter()
+        .chain(role.watchdog_fault(&core))
+        .collect();
+    let summary = Summary {
+        schema_version: SCHEMA_VERSION,
+        role: R::ROLE.to_string(),
+        run_id: role.run_id(),
+        mode,
+        ticks: core.rows.len() as u64,
+        period_s: plan.period_s(),
+        late_commands: core.late_commands,
+        overruns: core.overruns,
+        rejected: core.rejected.map(),
+        latency_ns: core.latency.percentiles(),
+        rt,
+        cpu_s: cpu,
+        wall_s,
+        cpu_pct: if loop_s > 0.0 {
+            100.0 * cpu.total() / loop_s
+        } else {
+            0.0
+        },
+        faults,
+        watchdog: role.watchdog_entries(&core),
+        aborted,
+        config: plan.config_label.clone(),
+        loop_name: plan.loop_cfg.name.clone(),
+        transport: transport.to_string(),
+        wait: if mode == Mode::Lockstep {
+            WaitStrategy::Blocking.to_string()
+        } else {
+            plan.loop_cfg.wait.to_string()
+        },
+        rows_dropped: core.rows.dropped(),
+        recording_bytes_per_tick: core.recording_bytes_per_tick(),
+        stopped_by: stop.signal_name().map(str::to_string),
+        fields: role.fields(&core),
+    };
+    write_outputs::<R>(&plan, &core, &summary)?;
+    eprintln!(
+        "{}: {} ticks, {}, {} rejected, CPU {:.1} %",
+        R::DAEMON,
+        summary.ticks,
+        role.final_counts(&core),
+        core.rejected.total(),
+        summary.cpu_pct
+    );
+    println!("wrote {}", plan.out.display());
+    Ok(if summary.aborted.is_some() {
+        exit::STOPPED_EARLY
+    } else {
+        exit::OK
+    })
+}
+
+fn write_outputs<R: Role>(
+    plan: &Plan,
+    core: &LoopCore<R::Trip>,
+    summary: &Summary<R::Fields, R::Entry>,
+) -> Result<(), NodeError> {
+    let dir = &plan.out;
+    let file = |ext: &str| dir.join(format!("{}.{ext}", R::ROLE));
+    write_file(&file("csv"), |w| core.rows.write_csv(w))?;
+    let mut opts = IntervalLogOptions::new(core.start_ns);
+    // The wall time of the first deadline, as close as the two clocks allow.
+    let ago = monotonic_ns().saturating_sub(core.start_ns);
+    opts.wall_start = Some(
+        SystemTime::now()
+            .checked_sub(Duration::from_nanos(if core.start_ns > 0 { ago } else { 0 }))
+            .unwrap_or(SystemTime::UNIX_EPOCH),
+    );
+    opts.comments.push(format!(
+        "{}, config {}, loop {}, run {:#018x}, mode {}",
+        R::DAEMON,
+        plan.config_label,
+        plan.loop_cfg.name,
+        summary.run_id,
+        summary.mode
+    ));
+    core.latency
+        .write_interval_log_file(&file("hlog"), &opts)?;
+    let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+    write_file(&file("json"), |w| writeln!(w, "{json}"))?;
+    Ok(())
+}

@@ -186,6 +186,9 @@ run_loop() {
     daemon "$second" || src=$?
     wait "$first_pid" || frc=$?
     first_pid=
+    # iceoryx2 leaves its 16-byte global management segment behind by design; this run's prefix
+    # is its own, so remove it.
+    if [[ -d /dev/shm ]]; then rm -f /dev/shm/"$FUZZLOOP_IOX_PREFIX"*; fi
     (( src == 0 )) || die "$tag: $second-daemon exited with $src (see $dir/$second.stderr)"
     (( frc == 0 )) || die "$tag: $first-daemon exited with $frc (see $dir/$first.stderr)"
     for role in plant controller; do
@@ -202,6 +205,9 @@ fmt() { sed -e ':a' -e 's/\([0-9]\)\([0-9]\{3\}\)\($\|[,.]\)/\1,\2\3/' -e 'ta' <
 
 declare -A marginals=([controller]="" [plant]="")
 echo "callgrind-cost: $bin, example $EXAMPLE, lockstep, T = ${PERIOD_US} us, $TICKS1 and $TICKS2 ticks; $(valgrind --version)"
+for b in controller-daemon plant-daemon; do
+    echo "callgrind-cost: $b: sha256 $(sha256sum "$bin/$b" | cut -c1-16), built $(date -u -r "$bin/$b" +%FT%TZ)"
+done
 echo "callgrind-cost: scratch directory $work"
 for r in $(seq 1 "$REPEAT"); do
     for ticks in "$TICKS1" "$TICKS2"; do

@@ -12,11 +12,13 @@ use fuzzloop_rt::duration::parse_duration_arg;
 
 use crate::config::{ControllerSection, ReferenceSection, build_params};
 use crate::control::Controller;
-use crate::role::ControllerRole;
+use crate::model::TongLi;
+use fuzzloop_node::ControllerRole;
 
 /// The config file as the controller reads it: `[controller]` and `[reference]` strictly, the
 /// plant's section opaque (and optional: an external plant needs none).
-pub type ControllerConfigFile = ConfigFile<ControllerSection, ReferenceSection, Option<toml::Value>>;
+pub type ControllerConfigFile =
+    ConfigFile<ControllerSection, ReferenceSection, Option<toml::Value>>;
 
 /// `controller-daemon`: the Tong–Li controller of a fuzzloop loop.
 #[derive(Debug, Clone, Parser, Default)]
@@ -50,7 +52,7 @@ pub fn parse_wait(s: &str) -> Result<WaitStrategy, String> {
 
 /// The role `args` describe: the config read once into a [`Plan`] and the controller built from
 /// it.
-pub fn role(args: &ControllerArgs) -> Result<ControllerRole, NodeError> {
+pub fn role(args: &ControllerArgs) -> Result<ControllerRole<TongLi>, NodeError> {
     let (plan, file) = Plan::load::<ControllerSection, ReferenceSection, Option<toml::Value>>(
         &args.common,
         args.lockstep,
@@ -63,7 +65,7 @@ pub fn role(args: &ControllerArgs) -> Result<ControllerRole, NodeError> {
         .collect();
     Ok(ControllerRole::new(
         plan,
-        controller,
+        TongLi(controller),
         names,
         args.plant_timeout,
     )?)
@@ -115,8 +117,11 @@ mod tests {
         .unwrap();
         let r = role(&a).unwrap();
         assert_eq!(r.plan().loop_cfg.wait, WaitStrategy::Blocking);
-        assert_eq!((r.plan().ticks, r.plan().loop_cfg.name.as_str()), (500, "x-1"));
-        assert_eq!(r.controller.n(), 1);
+        assert_eq!(
+            (r.plan().ticks, r.plan().loop_cfg.name.as_str()),
+            (500, "x-1")
+        );
+        assert_eq!(r.controller.0.n(), 1);
         assert_eq!(r.expected.period_ns, 2_000_000);
     }
 

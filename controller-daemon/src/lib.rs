@@ -3,11 +3,12 @@
 //!
 //! - [`control`]: the law and its fixed-period discretization, pure maths (no IPC, no clock, no IO).
 //! - [`config`]: the `[controller]` and `[reference]` config sections and their validation.
-//! - [`role`]: the controller role: the receive → step → publish loop with its wait strategies,
-//!   its watchdog (freeze, pick up a new plant), its rows.
-//! - [`cli`]: the command line, and the daemon (the role run by `fuzzloop_node::node::run`).
+//! - [`model`]: the law behind the runtime's seam ([`model::TongLi`], a
+//!   `fuzzloop_node::ControlLaw`).
+//! - [`cli`]: the command line, and the daemon: the runtime's controller end
+//!   (`fuzzloop_node::ControllerRole`) over the Tong–Li law, run by `fuzzloop_node::node::run`.
 
 pub mod cli;
 pub mod config;
 pub mod control;
-pub mod role;
+pub mod model;

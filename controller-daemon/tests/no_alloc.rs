@@ -7,7 +7,7 @@ use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use std::time::Duration;
 
 use fuzzloop_controller::cli::{ControllerArgs, role};
-use fuzzloop_controller::role::CONTROLLER_PHASES;
+use fuzzloop_node::controller_end::CONTROLLER_PHASES;
 use fuzzloop_node::{DaemonArgs, LoopEnd};
 use fuzzloop_protocol::handshake::{self, Expected};
 use fuzzloop_protocol::plant_to_controller::{

@@ -7,8 +7,9 @@ use clap::Parser;
 use fuzzloop_node::{DaemonArgs, NodeError, Plan};
 
 use crate::config::PlantSection;
+use crate::model::Simulated;
 use crate::plant::PlantSim;
-use crate::role::PlantRole;
+use fuzzloop_node::PlantRole;
 
 /// The config file as the plant reads it: `[plant]` strictly, the controller's sections opaque.
 pub type PlantConfigFile = fuzzloop_rt::config::ConfigFile<toml::Value, toml::Value, PlantSection>;
@@ -26,14 +27,11 @@ pub struct PlantArgs {
 }
 
 /// The role `args` describe: the config read once into a [`Plan`] and the plant built from it.
-pub fn role(args: &PlantArgs) -> Result<PlantRole, NodeError> {
-    let (plan, file) = Plan::load::<toml::Value, toml::Value, PlantSection>(
-        &args.common,
-        args.lockstep,
-        None,
-    )?;
+pub fn role(args: &PlantArgs) -> Result<PlantRole<Simulated>, NodeError> {
+    let (plan, file) =
+        Plan::load::<toml::Value, toml::Value, PlantSection>(&args.common, args.lockstep, None)?;
     let plant = PlantSim::from_section(&file.plant)?;
-    Ok(PlantRole::new(plan, plant)?)
+    Ok(PlantRole::new(plan, Simulated(plant))?)
 }
 
 /// Runs the plant daemon and returns its exit code; errors are printed to stderr.

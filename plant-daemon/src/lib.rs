@@ -7,13 +7,14 @@
 //!   [`plant::PlantSim`], which holds a model, its state and its dead zones and advances them over
 //!   one tick with the command held (zero-order hold). No IPC, no clock.
 //! - [`config`]: the `[plant]` section of a config file and its validation.
-//! - [`role`]: the plant role: its descriptor, its clock-owning real-time loop (and lockstep),
-//!   its safe state, its rows.
-//! - [`cli`]: the command line, and the daemon (the role run by `fuzzloop_node::node::run`).
+//! - [`model`]: the plant behind the runtime's seam ([`model::Simulated`], a
+//!   `fuzzloop_node::PlantModel`).
+//! - [`cli`]: the command line, and the daemon: the runtime's plant end
+//!   (`fuzzloop_node::PlantRole`) over the simulated plant, run by `fuzzloop_node::node::run`.
 //!
 //! `fuzzloop sim` steps the very same [`plant::PlantSim`] in-process.
 
 pub mod cli;
 pub mod config;
+pub mod model;
 pub mod plant;
-pub mod role;

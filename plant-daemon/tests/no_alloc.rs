@@ -47,7 +47,8 @@ fn the_plant_loops_allocate_nothing_per_tick() {
         let (mut role, mut lp) = plant_loop(1_200, wait);
         let mut t = MemController::answering([0.5, -0.5]);
         let first = fuzzloop_rt::clock::monotonic_ns() + 2_000_000;
-        let (end, allocations) = armed(|| role.run_realtime(&mut t, &mut lp, first, &stop).unwrap());
+        let (end, allocations) =
+            armed(|| role.run_realtime(&mut t, &mut lp, first, &stop).unwrap());
         assert_eq!(end, LoopEnd::Finished, "{wait}");
         assert_eq!(allocations, 0, "{wait}: the real-time loop allocated");
         assert_eq!(lp.rows.len(), 1_200, "{wait}");

@@ -200,8 +200,9 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
     );
     let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
     let run_id = 0x1234_5678_9abc_def0;
-    let d = fuzzloop_plant::role::descriptor(
-        &plant,
+    let d = fuzzloop_node::plant_end::descriptor(
+        plant.model().name(),
+        plant.orders(),
         run_id,
         PERIOD_NS,
         PERIOD_NS / 2,
@@ -300,8 +301,9 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
     let (period_ns, period_s) = (10_000_000, 0.01);
     let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
     let run_id = 0x0bad_cafe;
-    let d = fuzzloop_plant::role::descriptor(
-        &plant,
+    let d = fuzzloop_node::plant_end::descriptor(
+        plant.model().name(),
+        plant.orders(),
         run_id,
         period_ns,
         period_ns / 2,
@@ -396,8 +398,9 @@ fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
     );
     let (period_ns, period_s) = (10_000_000, 0.01);
     let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
-    let d = fuzzloop_plant::role::descriptor(
-        &plant,
+    let d = fuzzloop_node::plant_end::descriptor(
+        plant.model().name(),
+        plant.orders(),
         0x1ea7e,
         period_ns,
         period_ns / 2,

@@ -8,18 +8,19 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use fuzzloop_node::plant_end::{PLANT_PHASES, PlantRole, SafeTrip};
 use fuzzloop_node::{DaemonArgs, LoopCore, Plan};
 use fuzzloop_plant::config::PlantSection;
-use fuzzloop_plant::role::{PLANT_PHASES, PlantRole, SafeTrip};
-use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_plant::model::Simulated;
 use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
+use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::{PlantTransport, TransportError};
 
 /// The plant role of Example 1 for `ticks` ticks at 1 kHz waiting with `wait` (watchdog not
 /// armed), and its loop core.
-pub fn plant_loop(ticks: u64, wait: WaitStrategy) -> (PlantRole, LoopCore<SafeTrip>) {
+pub fn plant_loop(ticks: u64, wait: WaitStrategy) -> (PlantRole<Simulated>, LoopCore<SafeTrip>) {
     let args = DaemonArgs {
         period: Some(Duration::from_millis(1)),
         duration: Some(Duration::from_millis(ticks)),
@@ -31,7 +32,7 @@ pub fn plant_loop(ticks: u64, wait: WaitStrategy) -> (PlantRole, LoopCore<SafeTr
     plan.loop_cfg.spin_window = Duration::from_micros(50);
     plan.loop_cfg.command_deadline = 0.5;
     let plant = PlantSim::from_section(&file.plant).unwrap();
-    let role = PlantRole::new(plan, plant).unwrap();
+    let role = PlantRole::new(plan, Simulated(plant)).unwrap();
     let core = fuzzloop_node::node::new_core(&role, StatusBoard::new(&PLANT_PHASES)).unwrap();
     (role, core)
 }

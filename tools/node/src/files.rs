@@ -324,7 +324,10 @@ mod tests {
         let text = serde_json::to_string_pretty(&s).unwrap();
         let json: serde_json::Value = serde_json::from_str(&text).unwrap();
         assert_eq!(json["schema_version"], SCHEMA_VERSION);
-        assert_eq!(json["ticks_planned"], 100, "role fields are at the top level");
+        assert_eq!(
+            json["ticks_planned"], 100,
+            "role fields are at the top level"
+        );
         assert_eq!(json["mode"], "run");
         assert_eq!(json["aborted"]["reason"], "controller_gone: left");
         assert_eq!(json["faults"][0]["kind"], "bad_sample");

@@ -9,22 +9,33 @@
 //! - [`loop_core`]: what every loop keeps while it runs ([`LoopCore`]): latency phases, CSV rows,
 //!   rejection counts, watchdog trips with the dead-or-slow question, counters, the status line,
 //!   and the `run.bound` rule;
-//! - [`handshake`]: both ends of the handshake;
+//! - [`plant_end`] and [`controller_end`]: the two ends of a loop, each a [`Role`]: the plant's
+//!   clock-owning loop (and lockstep) with its watchdog and safe state, the controller's
+//!   arrival-driven loop with its waits, its watchdog and the pick-up of a new plant;
+//! - [`model`]: the seam to the maths: [`PlantModel`] and [`ControlLaw`];
+//! - [`handshake`]: both sides of the handshake;
 //! - [`rows`]: the preallocated rows of a daemon's CSV;
 //! - [`files`]: the typed summary files (`plant.json`, `controller.json`), written by the daemons
 //!   and read by `fuzzloop merge` and the tests with the same types;
 //! - [`daemon`]: the options both daemons take, their error and exit code, their `main`.
 //!
-//! A role keeps only what is its own: the plant is driven by the ticker, the controller by
-//! arrivals; each gives its per-tick step, its safe behaviour and its rows.
+//! A daemon is its maths behind [`PlantModel`] or [`ControlLaw`], its config schema and its
+//! command line: the plant end is driven by the ticker, the controller end by arrivals, and the
+//! maths gives the per-tick step.
 
-pub mod loop_core;
+pub mod controller_end;
 pub mod daemon;
 pub mod files;
 pub mod handshake;
+pub mod loop_core;
+pub mod model;
 pub mod node;
+pub mod plant_end;
 pub mod rows;
 
-pub use loop_core::{LoopCore, Trip};
+pub use controller_end::ControllerRole;
 pub use daemon::{DaemonArgs, NodeError};
+pub use loop_core::{LoopCore, Trip};
+pub use model::{ControlLaw, PlantModel};
 pub use node::{LoopEnd, Plan, Role};
+pub use plant_end::PlantRole;

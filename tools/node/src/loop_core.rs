@@ -8,7 +8,7 @@
 //! [`LoopCore::reject`], [`LoopCore::status`], [`Rows::push`]) allocate nothing. A watchdog trip
 //! (a fault) prints one line to stderr, and one when the transport has answered about the peer.
 
-use fuzzloop_faults::{Aborted, AbortReason, PeerAnswer, PeerInquiry, Rejections, TripLog};
+use fuzzloop_faults::{AbortReason, Aborted, PeerAnswer, PeerInquiry, Rejections, TripLog};
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_rt::latency::{LatencySet, PhaseId};
 use fuzzloop_rt::status::{StatusBoard, StatusUpdate};
@@ -215,7 +215,9 @@ pub fn bound_abort(
     t_s: f64,
     name: impl FnOnce(usize) -> String,
 ) -> Option<Aborted> {
-    let i = state.iter().position(|v| !v.is_finite() || v.abs() > bound)?;
+    let i = state
+        .iter()
+        .position(|v| !v.is_finite() || v.abs() > bound)?;
     let name = name(i);
     let reason = if state[i].is_finite() {
         format!(

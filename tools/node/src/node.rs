@@ -35,9 +35,9 @@ use fuzzloop_transport::{PeerState, TransportError};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::loop_core::{CoreSpec, LoopCore, Trip};
 use crate::daemon::{DaemonArgs, NodeError, create_out_dir};
 use crate::files::{Mode, SCHEMA_VERSION, Summary};
+use crate::loop_core::{CoreSpec, LoopCore, Trip};
 
 /// What both daemons resolve from their command line and config: the config file with the
 /// overrides applied and checked, once. The period is integer nanoseconds from here to the maths.
@@ -344,7 +344,11 @@ fn write_outputs<R: Role>(
     let ago = monotonic_ns().saturating_sub(core.start_ns);
     opts.wall_start = Some(
         SystemTime::now()
-            .checked_sub(Duration::from_nanos(if core.start_ns > 0 { ago } else { 0 }))
+            .checked_sub(Duration::from_nanos(if core.start_ns > 0 {
+                ago
+            } else {
+                0
+            }))
             .unwrap_or(SystemTime::UNIX_EPOCH),
     );
     opts.comments.push(format!(
@@ -355,8 +359,7 @@ fn write_outputs<R: Role>(
         summary.run_id,
         summary.mode
     ));
-    core.latency
-        .write_interval_log_file(&file("hlog"), &opts)?;
+    core.latency.write_interval_log_file(&file("hlog"), &opts)?;
     let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
     write_file(&file("json"), |w| writeln!(w, "{json}"))?;
     Ok(())

@@ -1,5 +1,7 @@
-//! The plant role: a [`PlantSim`] plugged into the loop runtime (`fuzzloop_node`). The plant owns
-//! the clock.
+//! The plant end of a loop: any [`PlantModel`] (plant-daemon's simulated plant) plugged into the
+//! runtime as a [`Role`]. The plant owns the clock; the model gives the step (advance over one
+//! period with the command held), its state and outputs; the rows, the telemetry, the checks of
+//! the commands, the watchdog and the safe state are the end's.
 //!
 //! Real time, tick k (deadline t_k = start + k·T on the drift-free [`Ticker`], policy `Skip`):
 //!
@@ -31,11 +33,12 @@
 //!
 //! Nothing here allocates, locks or prints per tick; a watchdog trip (a fault) prints a line.
 
+use crate::files::{PlantFields, PlantTrip};
+use crate::handshake::{PlantEnd, plant_side};
+use crate::loop_core::bound_abort;
+use crate::model::PlantModel;
+use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
-use fuzzloop_node::files::{PlantFields, PlantTrip};
-use fuzzloop_node::handshake::{PlantEnd, plant_side};
-use fuzzloop_node::loop_core::bound_abort;
-use fuzzloop_node::{LoopCore, LoopEnd, Plan, Role, Trip};
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::handshake::Mismatch;
 use fuzzloop_protocol::plant_to_controller::{
@@ -55,8 +58,6 @@ use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
 use fuzzloop_transport::select::AnyPlant;
 use fuzzloop_transport::{PeerState, PlantTransport, TransportError, WaitPlan};
-
-use crate::plant::PlantSim;
 
 /// The latency phases the plant records, in this order.
 pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
@@ -121,10 +122,10 @@ struct Safe {
 }
 
 /// The plant role: the plant, its descriptor, and its loop's own state.
-pub struct PlantRole {
+pub struct PlantRole<M: PlantModel> {
     plan: Plan,
     /// The plant.
-    pub plant: PlantSim,
+    pub plant: M,
     /// This run's id.
     pub run_id: u64,
     descriptor: PlantDescriptor,
@@ -152,17 +153,18 @@ pub struct PlantRole {
 /// How many controller ids plant.json keeps.
 const CONTROLLERS_KEPT: usize = 8;
 
-impl PlantRole {
+impl<M: PlantModel> PlantRole<M> {
     /// The role for `plant` as `plan` says; checks the plant against the protocol's sizes
     /// (naming `plant.model`) and draws the run id.
-    pub fn new(plan: Plan, plant: PlantSim) -> Result<Self, ConfigError> {
+    pub fn new(plan: Plan, plant: M) -> Result<Self, ConfigError> {
         let run_id = fuzzloop_rt::process::random_u64();
         let period_ns = plan.period_ns;
         // The command deadline, strictly inside the period.
         let budget_ns = ((plan.loop_cfg.command_deadline * period_ns as f64).round() as u64)
             .clamp(1, period_ns.saturating_sub(1).max(1));
         let descriptor = descriptor(
-            &plant,
+            plant.name(),
+            plant.orders(),
             run_id,
             period_ns,
             budget_ns,
@@ -171,7 +173,7 @@ impl PlantRole {
         )?;
         Ok(PlantRole {
             state_names: plant.state_names(),
-            n: plant.n_inputs(),
+            n: plant.orders().len(),
             plan,
             plant,
             run_id,
@@ -289,12 +291,7 @@ impl PlantRole {
     }
 
     /// After the tick the watchdog tripped at: say so and ask about the controller.
-    fn on_trip<T: PlantTransport>(
-        &self,
-        t: &mut T,
-        core: &mut LoopCore<SafeTrip>,
-        trip: SafeTrip,
-    ) {
+    fn on_trip<T: PlantTransport>(&self, t: &mut T, core: &mut LoopCore<SafeTrip>, trip: SafeTrip) {
         core.trip(
             trip,
             format_args!(
@@ -396,7 +393,7 @@ impl PlantRole {
         held: bool,
     ) -> Result<Option<Aborted>, TransportError> {
         let n = self.n;
-        let ns = self.plant.state_len();
+        let ns = self.plant.state().len();
         let t_k = self.t(k);
         self.plant
             .advance(t_k, self.plan.period_s(), &self.v[..n], &mut self.u[..n]);
@@ -560,7 +557,11 @@ impl PlantRole {
                                 tick.deadline_ns,
                                 r.at_ns.saturating_sub(cmd.t_pub_ns),
                             );
-                            core.record(CONTROL_DELAY, tick.deadline_ns, r.at_ns - tick.deadline_ns);
+                            core.record(
+                                CONTROL_DELAY,
+                                tick.deadline_ns,
+                                r.at_ns - tick.deadline_ns,
+                            );
                             self.apply(&cmd);
                             held = false;
                             break;
@@ -590,13 +591,11 @@ impl PlantRole {
             y.t_pub_ns = clock.now_ns().max(y.deadline_ns);
             t.publish_output(&y)?;
         }
-        Ok(
-            if stop.requested() && (core.rows.len() as u64) < ticks {
-                LoopEnd::Stopped
-            } else {
-                LoopEnd::Finished
-            },
-        )
+        Ok(if stop.requested() && (core.rows.len() as u64) < ticks {
+            LoopEnd::Stopped
+        } else {
+            LoopEnd::Finished
+        })
     }
 
     #[inline]
@@ -637,7 +636,11 @@ impl PlantRole {
                     // Lockstep has no deadlines to be late for: a late answer is only counted.
                     Some(cmd) => {
                         if self.accept(core, &cmd, k) == Verdict::Apply {
-                            core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                            core.record(
+                                V_ONEWAY,
+                                deadline_ns,
+                                r.at_ns.saturating_sub(cmd.t_pub_ns),
+                            );
                             core.record(CONTROL_DELAY, deadline_ns, r.at_ns - y.t_pub_ns);
                             self.apply(&cmd);
                             held = false;
@@ -695,7 +698,7 @@ impl PlantRole {
     }
 }
 
-impl Role for PlantRole {
+impl<M: PlantModel> Role for PlantRole<M> {
     const DAEMON: &'static str = "plant-daemon";
     const ROLE: &'static str = "plant";
     const PEER: &'static str = "controller";
@@ -746,7 +749,7 @@ impl Role for PlantRole {
     ) -> Result<LoopEnd, TransportError> {
         eprintln!(
             "plant-daemon: {} on loop `{}`, run {:#018x}, {} ticks of {} ({}), core {}; waiting for a controller",
-            self.plant.model().name(),
+            self.plant.name(),
             self.plan.loop_cfg.name,
             self.run_id,
             self.plan.ticks,
@@ -827,7 +830,7 @@ impl Role for PlantRole {
             ticks_planned: self.plan.ticks,
             stale_commands: self.stale_commands,
             controller_ids: self.controller_ids.clone(),
-            plant: self.plant.model().name().to_string(),
+            plant: self.plant.name().to_string(),
             late_tolerance_ns: LATE_TOLERANCE_NS,
         }
     }
@@ -851,19 +854,19 @@ fn refused(m: &Mismatch) -> LoopEnd {
     ))
 }
 
-/// The descriptor of `plant` for run `run_id`. Refuses (naming `plant.model`) a plant larger than
-/// the protocol's fixed sizes.
+/// The descriptor of a plant model `name` of subsystem orders `orders`, for run `run_id`. Refuses
+/// (naming `plant.model`) a plant larger than the protocol's fixed sizes.
 pub fn descriptor(
-    plant: &PlantSim,
+    name: &str,
+    orders: &[usize],
     run_id: u64,
     period_ns: u64,
     command_budget_ns: u64,
     watchdog_ticks: u32,
     lockstep: bool,
 ) -> Result<PlantDescriptor, ConfigError> {
-    let n = plant.n_inputs();
-    let n_states = plant.state_len();
-    let name = plant.model().name();
+    let n = orders.len();
+    let n_states: usize = orders.iter().sum();
     if n > MAX_OUTPUTS.min(MAX_INPUTS) || n_states > MAX_STATES {
         return Err(ConfigError::invalid(
             "plant.model",
@@ -896,7 +899,7 @@ pub fn descriptor(
         })?,
         ..Default::default()
     };
-    for (i, &m) in plant.orders().iter().enumerate() {
+    for (i, &m) in orders.iter().enumerate() {
         d.state_orders[i] = m as u32;
     }
     for i in 0..n {

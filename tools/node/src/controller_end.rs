@@ -1,5 +1,7 @@
-//! The controller role: the pure [`Controller`] plugged into the loop runtime (`fuzzloop_node`),
-//! driven by the plant's samples as they arrive.
+//! The controller end of a loop: any [`ControlLaw`] (controller-daemon's Tong–Li controller)
+//! plugged into the runtime as a [`Role`], driven by the plant's samples as they arrive. The law
+//! gives the step, its observer and adaptation hooks and y_r; the waits, the checks of the
+//! samples, the watchdog and the rows are the end's.
 //!
 //! Per sample:
 //!
@@ -15,7 +17,7 @@
 //!    and never touches the controller; of the valid ones the newest is answered, older ones are
 //!    `superseded`;
 //! 3. record `y_oneway` = receive − t_pub_ns; copy x̂ (before the step) into the row;
-//! 4. `Controller::step(t_k = sample.t_plant_s, y, v)`, timed as `compute`;
+//! 4. `ControlLaw::step(t_k = sample.t_plant_s, y, v)`, timed as `compute`;
 //! 5. publish `Command{run_id, seq (echo), t_recv_ns, t_pub_ns, compute_ns, v}`;
 //! 6. store the row (with y_r(t_k), computed after the publish), check the state against
 //!    `run.bound`, and stop after the plant's LAST sample.
@@ -38,11 +40,12 @@
 
 use std::time::Duration;
 
+use crate::files::{ControllerFields, ControllerLoss, Mode};
+use crate::handshake::{ControllerEnd, controller_side};
+use crate::loop_core::bound_abort;
+use crate::model::ControlLaw;
+use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
-use fuzzloop_node::files::{ControllerFields, ControllerLoss, Mode};
-use fuzzloop_node::handshake::{ControllerEnd, controller_side};
-use fuzzloop_node::loop_core::bound_abort;
-use fuzzloop_node::{LoopCore, LoopEnd, Plan, Role, Trip};
 use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
 use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
 use fuzzloop_protocol::plant_to_controller::{DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST};
@@ -55,8 +58,6 @@ use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_transport::select::AnyController;
 use fuzzloop_transport::{ControllerTransport, PeerState, Received, TransportError, WaitPlan};
-
-use crate::control::Controller;
 
 /// The latency phases the controller records, in this order.
 pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
@@ -102,10 +103,10 @@ impl Trip for Loss {
 }
 
 /// The controller role: the controller and its loop's own state.
-pub struct ControllerRole {
+pub struct ControllerRole<L: ControlLaw> {
     plan: Plan,
     /// The controller.
-    pub controller: Controller,
+    pub controller: L,
     state_names: Vec<String>,
     /// What the config expects of a plant.
     pub expected: Expected,
@@ -138,20 +139,22 @@ pub struct ControllerRole {
     warm_g: [f64; MAX_INPUTS],
 }
 
-impl ControllerRole {
+impl<L: ControlLaw> ControllerRole<L> {
     /// The role for `controller` as `plan` says. Refuses (naming `controller.subsystem`) more
     /// subsystems than the protocol carries.
     pub fn new(
         plan: Plan,
-        controller: Controller,
+        controller: L,
         state_names: Vec<String>,
         plant_timeout: Duration,
     ) -> Result<Self, ConfigError> {
-        let n = controller.n();
+        let n = controller.orders().len();
         if n > MAX_OUTPUTS.min(MAX_INPUTS) {
             return Err(ConfigError::invalid(
                 "controller.subsystem",
-                format!("{n} subsystems; the protocol carries at most {MAX_OUTPUTS} outputs and {MAX_INPUTS} inputs"),
+                format!(
+                    "{n} subsystems; the protocol carries at most {MAX_OUTPUTS} outputs and {MAX_INPUTS} inputs"
+                ),
             ));
         }
         Ok(ControllerRole {
@@ -340,7 +343,7 @@ impl ControllerRole {
 
     /// The `predict` wait with a cache warm-up: take a sample that is already queued; else sleep
     /// until `expected − spin_window`, evaluate the law once at the current state
-    /// ([`Controller::law_command`]: scratch only) so that the step's code and data are in cache
+    /// ([`ControlLaw::warm_up`]: scratch only) so that the step's code and data are in cache
     /// again after the sleep (a vCPU that slept for most of a millisecond comes back with cold
     /// caches: the first step costs 3–4× a warm one), then spin until the sample or `due_ns`.
     fn predict<T: ControllerTransport>(
@@ -361,8 +364,8 @@ impl ControllerRole {
         if wake_ns > clock.now_ns() {
             clock.sleep_until_ns(wake_ns);
             let n = self.n;
-            let t_s = self.last_t_s + self.controller.period();
-            self.controller.law_command(
+            let t_s = self.last_t_s + self.plan.period_s();
+            self.controller.warm_up(
                 t_s,
                 &self.last_y[..n],
                 &mut self.warm_v[..n],
@@ -637,7 +640,7 @@ impl ControllerRole {
     }
 }
 
-impl Role for ControllerRole {
+impl<L: ControlLaw> Role for ControllerRole<L> {
     const DAEMON: &'static str = "controller-daemon";
     const ROLE: &'static str = "controller";
     const PEER: &'static str = "plant";
@@ -817,10 +820,6 @@ impl Role for ControllerRole {
     }
 
     fn final_counts(&self, core: &LoopCore<Loss>) -> String {
-        format!(
-            "{} skipped, {} superseded",
-            core.overruns,
-            self.superseded
-        )
+        format!("{} skipped, {} superseded", core.overruns, self.superseded)
     }
 }

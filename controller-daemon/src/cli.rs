@@ -73,9 +73,7 @@ pub fn role(args: &ControllerArgs) -> Result<ControllerRole<TongLi>, NodeError> 
 
 /// Runs the controller daemon and returns its exit code; errors are printed to stderr.
 pub fn run(args: &ControllerArgs) -> ExitCode {
-    fuzzloop_node::daemon::run_daemon("controller-daemon", || {
-        fuzzloop_node::node::run(&mut role(args)?)
-    })
+    fuzzloop_node::node::main(|| role(args))
 }
 
 #[cfg(test)]

@@ -36,9 +36,7 @@ pub fn role(args: &PlantArgs) -> Result<PlantRole<Simulated>, NodeError> {
 
 /// Runs the plant daemon and returns its exit code; errors are printed to stderr.
 pub fn run(args: &PlantArgs) -> ExitCode {
-    fuzzloop_node::daemon::run_daemon("plant-daemon", || {
-        fuzzloop_node::node::run(&mut role(args)?)
-    })
+    fuzzloop_node::node::main(|| role(args))
 }
 
 #[cfg(test)]

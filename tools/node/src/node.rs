@@ -197,6 +197,12 @@ pub trait Role {
     fn final_counts(&self, core: &LoopCore<Self::Trip>) -> String;
 }
 
+/// A daemon's `main`: builds the role (a bad config exits 2), runs it ([`run`]), and maps an
+/// error to its exit code after printing it.
+pub fn main<R: Role>(role: impl FnOnce() -> Result<R, NodeError>) -> std::process::ExitCode {
+    crate::daemon::run_daemon(R::DAEMON, || run(&mut role()?))
+}
+
 /// Everything `role`'s loop touches, allocated and pre-faulted (the node sequence's step 4; tests
 /// that drive a role's loop over an in-memory transport call it too).
 pub fn new_core<R: Role>(

@@ -12,7 +12,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use fuzzloop_controller::config::{
     ControllerSection, MethodChoice, ReferenceSection, build_params,
 };
-use fuzzloop_controller::control::{Controller, ControllerParams};
+use fuzzloop_law::{Controller, ControllerParams};
 use fuzzloop_plant::config::PlantSection;
 use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_rt::config::ConfigFile;

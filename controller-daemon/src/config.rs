@@ -31,15 +31,20 @@
 //! field: wrong dimensions, orders outside 2..=[`MAX_ORDER`], non-positive gains or widths, NaN/inf,
 //! observer gains that are not Hurwitz (Routh–Hurwitz), FLS inputs out of range, an FLS of a step
 //! j < m_i with inputs outside x̂̄_{i,j} (spec §2), duplicate or out-of-range steps, and a reference
-//! count that differs from the subsystem count. It never panics. Whether `semi-implicit` may be used
-//! for an order above 2 depends on the period, so that check is made by
-//! [`crate::control::Controller::new`] (it also reports through `controller.method`).
+//! count that differs from the subsystem count. It never panics. It checks everything with the TOML
+//! field names before it hands the numbers to fuzzloop-law's constructors (`StepFls::new`,
+//! `SubsystemParams::new`, `ControllerParams::new`), which check them again for their own callers.
+//! Whether `semi-implicit` may be used for an order above 2 depends on the period, so that check is
+//! made by [`fuzzloop_law::Controller::new`] (it also reports through `controller.method`);
+//! [`build_controller`] calls it and wraps its [`ParamError`] into a [`ConfigError`].
 
-use crate::control::fls::Fls;
-use crate::control::params::{
-    ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemParams,
+use fuzzloop_law::fls::Fls;
+use fuzzloop_law::params::{
+    ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemDesign, SubsystemParams,
+    hurwitz_failure,
 };
-use crate::control::reference::{RefSignal, Reference, Sine};
+use fuzzloop_law::reference::{RefSignal, Reference, Sine};
+use fuzzloop_law::{Controller, ParamError};
 use fuzzloop_rt::config::{ConfigError, finite, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
@@ -161,6 +166,22 @@ pub struct SineSection {
     pub phase: f64,
 }
 
+/// A [`ParamError`] of fuzzloop-law as the [`ConfigError`] it stands for: the same field and the
+/// same message (both display as `field: reason`).
+pub fn param_error(e: ParamError) -> ConfigError {
+    let (field, reason) = e.into_parts();
+    ConfigError::invalid(field, reason)
+}
+
+/// The controller for validated `params` stepping every `period_s` seconds
+/// ([`Controller::new`]); its refusals (`run.period`, `controller.method`) as [`ConfigError`]s.
+pub fn build_controller(
+    params: &ControllerParams,
+    period_s: f64,
+) -> Result<Controller, ConfigError> {
+    Controller::new(params, period_s).map_err(param_error)
+}
+
 /// Checks the two sections and builds the validated parameters.
 pub fn build_params(
     c: &ControllerSection,
@@ -201,9 +222,7 @@ pub fn build_params(
             format!("must be 1..={MAX_SUBSTEPS}, got {substeps}"),
         ));
     }
-    Ok(ControllerParams::assemble(
-        subs, reference, method, substeps,
-    ))
+    ControllerParams::new(subs, reference, method, substeps).map_err(param_error)
 }
 
 fn check_order(field: &str, m: usize) -> Result<usize, ConfigError> {
@@ -219,7 +238,7 @@ fn check_order(field: &str, m: usize) -> Result<usize, ConfigError> {
     }
 }
 
-fn gains(field: &str, v: &[f64], m: usize) -> Result<[f64; MAX_ORDER], ConfigError> {
+fn gains(field: &str, v: &[f64], m: usize) -> Result<Vec<f64>, ConfigError> {
     if v.len() != m {
         return Err(ConfigError::invalid(
             field,
@@ -229,35 +248,10 @@ fn gains(field: &str, v: &[f64], m: usize) -> Result<[f64; MAX_ORDER], ConfigErr
             ),
         ));
     }
-    let mut out = [0.0; MAX_ORDER];
     for (q, x) in v.iter().enumerate() {
-        out[q] = positive(&format!("{field}[{q}]"), *x)?;
+        positive(&format!("{field}[{q}]"), *x)?;
     }
-    Ok(out)
-}
-
-/// Routh–Hurwitz for s^m + k1 s^(m-1) + .. + km, m = 2..=4, with every k > 0 already checked.
-fn hurwitz_failure(k: &[f64]) -> Option<String> {
-    match k.len() {
-        2 => None,
-        3 => {
-            let (k1, k2, k3) = (k[0], k[1], k[2]);
-            (k1 * k2 <= k3).then(|| format!("needs k1·k2 > k3, got {} <= {k3}", k1 * k2))
-        }
-        4 => {
-            let (k1, k2, k3, k4) = (k[0], k[1], k[2], k[3]);
-            let lhs = k1 * k2 * k3;
-            let rhs = k3 * k3 + k1 * k1 * k4;
-            if k1 * k2 <= k3 {
-                Some(format!("needs k1·k2 > k3, got {} <= {k3}", k1 * k2))
-            } else if lhs <= rhs {
-                Some(format!("needs k1·k2·k3 > k3² + k1²·k4, got {lhs} <= {rhs}"))
-            } else {
-                None
-            }
-        }
-        _ => None,
-    }
+    Ok(v.to_vec())
 }
 
 fn build_subsystem(
@@ -268,7 +262,7 @@ fn build_subsystem(
     let p = format!("controller.subsystem[{i}]");
     let m = orders[i];
     let k = gains(&format!("{p}.k"), &s.k, m)?;
-    if let Some(why) = hurwitz_failure(&k[..m]) {
+    if let Some(why) = hurwitz_failure(&k) {
         return Err(ConfigError::invalid(
             format!("{p}.k"),
             format!(
@@ -317,7 +311,7 @@ fn build_subsystem(
         }
         let st = build_fls(&fp, i, f, m, orders)?;
         if f.step < m {
-            diff_theta += st.fls.n_rules();
+            diff_theta += st.fls().n_rules();
             if diff_theta > MAX_DIFF_THETA {
                 return Err(ConfigError::invalid(
                     format!("{fp}.centers"),
@@ -329,7 +323,7 @@ fn build_subsystem(
         }
         steps[f.step - 1] = Some(st);
     }
-    Ok(SubsystemParams {
+    SubsystemParams::new(SubsystemDesign {
         order: m,
         k,
         c,
@@ -340,9 +334,8 @@ fn build_subsystem(
         xhat0,
         eps_hat0,
         steps,
-        xhat_off: 0,
-        eps_off: 0,
     })
+    .map_err(|e| param_error(e.within(&p)))
 }
 
 fn build_fls(
@@ -478,23 +471,9 @@ fn build_fls(
             v.clone()
         }
     };
-    let fls = Fls::new(n_in, centers, widths).map_err(|e| match e {
-        ConfigError::Invalid { message, .. } => {
-            ConfigError::invalid(format!("{fp}.centers"), message)
-        }
-        other => other,
-    })?;
-    Ok(StepFls {
-        fls,
-        inputs,
-        local: Vec::new(),
-        global: Vec::new(),
-        gamma,
-        sigma,
-        theta0,
-        theta_local: 0,
-        theta_global: 0,
-    })
+    let fls = Fls::new(n_in, centers, widths)
+        .map_err(|e| ConfigError::invalid(format!("{fp}.centers"), e.into_parts().1))?;
+    StepFls::new(fls, inputs, gamma, sigma, theta0).map_err(|e| param_error(e.within(fp)))
 }
 
 fn build_reference(r: &ReferenceSection, n: usize) -> Result<Reference, ConfigError> {
@@ -735,16 +714,6 @@ width = 4.0
                 .starts_with("parse:")
         );
         assert!(field_of(&edited("omega = 1.0", "omega = 1.0, phi = 0.0")).starts_with("parse:"));
-    }
-
-    #[test]
-    fn hurwitz_check_for_higher_orders() {
-        assert!(hurwitz_failure(&[1.0, 1.0, 1.0]).is_some()); // k1 k2 = k3
-        assert!(hurwitz_failure(&[6.0, 11.0, 6.0]).is_none()); // (s+1)(s+2)(s+3)
-        assert!(hurwitz_failure(&[10.0, 35.0, 50.0, 24.0]).is_none()); // (s+1)(s+2)(s+3)(s+4)
-        assert!(hurwitz_failure(&[1.0, 1.0, 0.5, 1.0]).is_some());
-        // Against the companion matrix: s^3 + s^2 + 4 s + 30 has roots -3.6 and 1.3 ± 2.5i.
-        assert!(hurwitz_failure(&[1.0, 4.0, 30.0]).is_some());
     }
 
     #[test]

@@ -7,8 +7,8 @@ mod common;
 
 use common::*;
 use fuzzloop_controller::config::build_params;
-use fuzzloop_controller::control::law::{Law, Vars};
-use fuzzloop_controller::control::{Controller, ControllerParams, MAX_ORDER};
+use fuzzloop_law::law::{Law, Vars};
+use fuzzloop_law::{Controller, ControllerParams, MAX_ORDER};
 use num_dual::Dual64;
 
 /// A deterministic pseudo-random number in [-1, 1).

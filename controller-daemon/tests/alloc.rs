@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use fuzzloop_controller::config::MethodChoice;
-use fuzzloop_controller::control::Controller;
+use fuzzloop_law::Controller;
 use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 
 #[global_allocator]

@@ -12,7 +12,7 @@ mod common;
 
 use common::*;
 use fuzzloop_controller::config::{MethodChoice, build_params};
-use fuzzloop_controller::control::{Controller, Method, StepError, stiffness_figure};
+use fuzzloop_law::{Controller, Method, StepError, stiffness_figure};
 
 /// Spec §7: (max, RMS) tail tracking error per output, continuous time.
 fn spec_tracking(ex: usize) -> [(f64, f64); 2] {
@@ -182,7 +182,7 @@ fn semi_implicit_for_example3_is_allowed_only_where_the_stiffness_check_passes()
     let fig = stiffness_figure(&p, 1e-3);
     assert!(!fig.passes() && fig.ratio() > 10.0, "{fig:?}");
     let err = Controller::new(&p, 1e-3).unwrap_err();
-    assert_eq!(err.field(), Some("controller.method"));
+    assert_eq!(err.field(), "controller.method");
     let msg = err.to_string();
     assert!(
         msg.contains("rosenbrock") && msg.contains("ρ(I + hDJ)"),

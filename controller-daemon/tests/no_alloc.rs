@@ -89,7 +89,7 @@ fn the_controller_loop_allocates_nothing_per_sample() {
     let file = ControllerConfigFile::from_toml(text).unwrap();
     let params =
         fuzzloop_controller::config::build_params(&file.controller, &file.reference).unwrap();
-    let controller = fuzzloop_controller::control::Controller::new(&params, 1e-3).unwrap();
+    let controller = fuzzloop_law::Controller::new(&params, 1e-3).unwrap();
     let names = (0..controller.state().len())
         .map(|k| params.state_name(k))
         .collect();

@@ -4,7 +4,7 @@
 //! all three built-in examples (both discretizations).
 
 use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
-use fuzzloop_controller::control::Controller;
+use fuzzloop_law::Controller;
 use fuzzloop_plant::config::PlantSection;
 use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_rt::config::ConfigFile;

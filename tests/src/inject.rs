@@ -5,7 +5,7 @@
 //! only publisher of what it injects:
 //! - [`FakeController`] is the controller of a loop whose plant is a real `plant-daemon`: it
 //!   answers every `PlantOutput` with a good [`Command`] computed by a real
-//!   [`Controller`](fuzzloop_controller::control::Controller), and injects [`BadCommand`]s;
+//!   [`Controller`](fuzzloop_law::Controller), and injects [`BadCommand`]s;
 //! - [`FakePlant`] is the plant of a loop whose controller is a real `controller-daemon`: it
 //!   ticks a real [`PlantSim`] on its own clock with the daemon's commands, and injects
 //!   [`BadOutput`]s.

@@ -109,7 +109,7 @@ impl ControllerSettings {
     /// The controller for this config at this period, and the names of its state entries.
     pub fn build(&self) -> Result<(Controller, Vec<String>), ConfigError> {
         let params = build_params(&self.controller, &self.reference)?;
-        let c = Controller::new(&params, self.period.as_secs_f64())?;
+        let c = crate::config::build_controller(&params, self.period.as_secs_f64())?;
         let names = (0..c.state().len()).map(|k| params.state_name(k)).collect();
         Ok((c, names))
     }

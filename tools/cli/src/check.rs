@@ -7,8 +7,10 @@
 //! what the plant must announce in its descriptor (outputs, inputs, period).
 
 use crate::sim::{FullConfig, build_loop, load_path};
-use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
-use fuzzloop_controller::control::Controller;
+use fuzzloop_controller::config::{
+    ControllerSection, ReferenceSection, build_controller as controller_at, build_params,
+};
+use fuzzloop_law::Controller;
 use fuzzloop_rt::config::{ConfigError, ConfigFile, SafeCommand};
 use fuzzloop_rt::duration::format_duration;
 use std::io::{self, Write};
@@ -26,7 +28,7 @@ fn list(xs: &[f64]) -> String {
 /// Builds the controller of a controller-side config at its `run.period`. Errors name the field.
 pub fn build_controller(f: &ControllerConfig) -> Result<Controller, ConfigError> {
     let params = build_params(&f.controller, &f.reference)?;
-    Controller::new(&params, f.run.period.as_secs_f64())
+    controller_at(&params, f.run.period.as_secs_f64())
 }
 
 /// Checks the config at `path` and writes the checked parameters to `w`. A bad config is a

@@ -35,7 +35,7 @@ use crate::sim::ConfigSource;
 use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions};
 use crate::trace::TraceLayout;
 use crate::{builtin, plot};
-use fuzzloop_controller::control::Controller;
+use fuzzloop_law::Controller;
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::duration::format_duration;
 use fuzzloop_rt::out_dir;

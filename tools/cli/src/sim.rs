@@ -16,8 +16,10 @@ use crate::cli::ConfigChoice;
 use crate::report::{Aborted, Report, RunInfo};
 use crate::trace::{Trace, TraceLayout};
 use crate::{builtin, error::ToolError, plot};
-use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
-use fuzzloop_controller::control::Controller;
+use fuzzloop_controller::config::{
+    ControllerSection, ReferenceSection, build_controller, build_params,
+};
+use fuzzloop_law::Controller;
 use fuzzloop_plant::config::PlantSection;
 use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_rt::config::{ConfigError, ConfigFile, Overrides};
@@ -79,7 +81,7 @@ pub struct ClosedLoop {
 pub fn build_loop(file: &FullConfig, period_s: f64) -> Result<ClosedLoop, ConfigError> {
     let params = build_params(&file.controller, &file.reference)?;
     let plant = PlantSim::from_section(&file.plant)?;
-    let controller = Controller::new(&params, period_s)?;
+    let controller = build_controller(&params, period_s)?;
     if controller.orders() != plant.orders() {
         return Err(ConfigError::invalid(
             "plant.model",

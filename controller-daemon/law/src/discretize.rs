@@ -78,7 +78,8 @@
 //! y crosses the reference; ∂v/∂t ~ G·∂²α/∂y∂t (G ~ 1e6) is then extrapolated linearly across a
 //! strongly nonlinear tanh band and the held average is off by thousands (subsystem 2 loses the
 //! reference at t ≈ 0.53 s and never recovers). With time explicit both examples meet spec §7 at 1 ms
-//! and at 0.1 ms (tests/closed_loop.rs); the time-augmented variant needs ~10 substeps at 1 ms.
+//! and at 0.1 ms (`controller-daemon/tests/closed_loop.rs`); the time-augmented variant needs ~10
+//! substeps at 1 ms.
 //!
 //! Jacobian columns are cheap to get exactly because a column seeded on subsystem i's θ or ε̂ moves
 //! only subsystem i's rows; a column of x̂_{i,q} also moves the subsystems whose last-step FLS reads
@@ -567,18 +568,156 @@ pub(crate) fn check_semi_implicit(p: &ControllerParams, h: f64) -> Result<(), St
 mod tests {
     use super::*;
 
-    use crate::config::{ControllerSection, ReferenceSection, build_params};
-    use fuzzloop_rt::config::ConfigFile;
+    use crate::fls::Fls;
+    use crate::params::{StepFls, SubsystemDesign, SubsystemParams};
+    use crate::reference::{RefSignal, Reference, Sine};
 
+    /// An FLS of five rules with the centres `centres` (the same on every input) and one width.
+    fn step(
+        inputs: &[(usize, usize)],
+        centres: [f64; 5],
+        width: f64,
+        gamma: f64,
+        sigma: f64,
+    ) -> Option<StepFls> {
+        let n_in = inputs.len();
+        let c: Vec<f64> = centres
+            .iter()
+            .flat_map(|&c| std::iter::repeat_n(c, n_in))
+            .collect();
+        let fls = Fls::new(n_in, c.clone(), vec![width; c.len()]).unwrap();
+        Some(StepFls::new(fls, inputs.to_vec(), gamma, sigma, vec![0.0; 5]).unwrap())
+    }
+
+    /// A subsystem with x̂_i(0) = 0 and ε̂_i(0) = 0.
+    #[allow(clippy::too_many_arguments)]
+    fn subsystem(
+        k: &[f64],
+        c: &[f64],
+        gamma_bar: f64,
+        sigma_bar: f64,
+        varsigma: f64,
+        tau: f64,
+        steps: Vec<Option<StepFls>>,
+    ) -> SubsystemParams {
+        SubsystemParams::new(SubsystemDesign {
+            order: k.len(),
+            k: k.to_vec(),
+            c: c.to_vec(),
+            gamma_bar,
+            sigma_bar,
+            varsigma,
+            tau,
+            xhat0: vec![0.0; k.len()],
+            eps_hat0: 0.0,
+            steps,
+        })
+        .unwrap()
+    }
+
+    fn sines(s: &[(f64, f64, f64)]) -> RefSignal {
+        RefSignal {
+            offset: 0.0,
+            sines: s
+                .iter()
+                .map(|&(amplitude, omega, phase)| Sine {
+                    amplitude,
+                    omega,
+                    phase,
+                })
+                .collect(),
+        }
+    }
+
+    /// The controller parameters of `configs/example{n}.toml` (n = 1, 2, 3), written out (this crate
+    /// reads no config files). fuzzloop-controller's tests build the same from the files.
     pub(crate) fn example_params(n: usize) -> ControllerParams {
-        let text = match n {
-            1 => include_str!("../../../configs/example1.toml"),
-            2 => include_str!("../../../configs/example2.toml"),
-            _ => include_str!("../../../configs/example3.toml"),
+        const C1: [f64; 5] = [2.0, 1.0, 0.0, -1.0, -2.0];
+        const ALL4: [(usize, usize); 4] = [(0, 0), (0, 1), (1, 0), (1, 1)];
+        let sin_t = || sines(&[(1.0, 1.0, 0.0)]);
+        let (subsystems, outputs, method) = match n {
+            1 => (
+                vec![
+                    subsystem(
+                        &[3.0, 20.0],
+                        &[4.0, 10.0],
+                        6.0,
+                        0.1,
+                        0.01,
+                        10.0,
+                        vec![
+                            step(&[(0, 0)], C1, 4.0, 8.0, 2.0),
+                            step(&ALL4, C1, 4.0, 9.0, 2.0),
+                        ],
+                    ),
+                    subsystem(
+                        &[2.0, 30.0],
+                        &[5.0, 11.0],
+                        6.0,
+                        0.1,
+                        0.01,
+                        10.0,
+                        vec![
+                            step(&[(1, 0)], C1, 4.0, 8.0, 3.0),
+                            step(&ALL4, C1, 4.0, 10.0, 3.0),
+                        ],
+                    ),
+                ],
+                vec![sin_t(), sin_t()],
+                Method::SemiImplicit,
+            ),
+            2 => {
+                let half_pi = std::f64::consts::FRAC_PI_2;
+                (
+                    vec![
+                        subsystem(
+                            &[3.0, 25.0],
+                            &[2.0, 7.0],
+                            6.0,
+                            0.1,
+                            0.01,
+                            20.0,
+                            vec![
+                                None,
+                                step(&[(1, 0)], [4.0, 2.0, 0.0, -2.0, -4.0], 2.0, 8.0, 4.0),
+                            ],
+                        ),
+                        subsystem(
+                            &[4.0, 50.0],
+                            &[3.0, 8.0],
+                            6.0,
+                            0.1,
+                            0.01,
+                            20.0,
+                            vec![None, step(&[(0, 1)], C1, 3.0, 8.0, 5.0)],
+                        ),
+                    ],
+                    vec![
+                        sines(&[(5.0, 1.0, 0.0), (2.0, 0.5, 0.0)]),
+                        sines(&[(3.0, 2.0, half_pi), (1.0, 1.0, half_pi)]),
+                    ],
+                    Method::SemiImplicit,
+                )
+            }
+            _ => (
+                vec![subsystem(
+                    &[12.0, 48.0, 64.0],
+                    &[3.0, 3.0, 4.0],
+                    6.0,
+                    0.5,
+                    0.1,
+                    1.0,
+                    vec![
+                        step(&[(0, 0)], C1, 4.0, 2.0, 1.0),
+                        step(&[(0, 0), (0, 1)], C1, 4.0, 2.0, 1.0),
+                        step(&[(0, 0), (0, 1), (0, 2)], C1, 4.0, 2.0, 1.0),
+                    ],
+                )],
+                vec![sin_t()],
+                Method::Rosenbrock,
+            ),
         };
-        let f = ConfigFile::<ControllerSection, ReferenceSection, toml::Value>::from_toml(text)
-            .unwrap();
-        build_params(&f.controller, &f.reference).unwrap()
+        ControllerParams::new(subsystems, Reference { outputs }, method, 1).unwrap()
     }
 
     /// A deterministic pseudo-random number in [-1, 1).

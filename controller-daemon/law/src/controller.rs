@@ -10,7 +10,7 @@
 
 use super::discretize::{self, Workspace};
 use super::params::{ControllerParams, Method};
-use fuzzloop_rt::config::ConfigError;
+use crate::ParamError;
 
 /// Why one controller step failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -61,9 +61,10 @@ impl Controller {
     /// A controller for `params` stepping every `period_s` seconds. Allocates all scratch here.
     /// Refuses a non-positive period (`run.period`), and [`Method::SemiImplicit`] for a subsystem
     /// of order > 2 when the stiffness check fails (`controller.method`, with the measured figure).
-    pub fn new(params: &ControllerParams, period_s: f64) -> Result<Self, ConfigError> {
+    /// The [`ParamError`] names those config fields, so a config reader passes it on unchanged.
+    pub fn new(params: &ControllerParams, period_s: f64) -> Result<Self, ParamError> {
         if !(period_s.is_finite() && period_s > 0.0) {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "run.period",
                 format!("must be a finite positive number of seconds, got {period_s}"),
             ));
@@ -71,7 +72,7 @@ impl Controller {
         let substeps = params.substeps.max(1);
         let h = period_s / substeps as f64;
         if let Err(fig) = discretize::check_semi_implicit(params, h) {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "controller.method",
                 format!(
                     "semi-implicit (frozen G) is refused for this config: with a subsystem of order > 2 the \

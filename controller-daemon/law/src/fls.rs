@@ -19,7 +19,7 @@
 //! storing them.
 
 use super::scalar::Real;
-use fuzzloop_rt::config::ConfigError;
+use crate::ParamError;
 
 /// The rule base of one fuzzy logic system: N rules over `n_inputs` inputs, with a centre and a width
 /// per (rule, input).
@@ -36,10 +36,11 @@ pub struct Fls {
 impl Fls {
     /// A rule base from rule-major centres and widths (`centers[l * n_inputs + q]`). Refuses empty
     /// or mis-sized tables, non-finite centres and non-positive or non-finite widths (the error names
-    /// the field `fls`; `config.rs` checks with precise field names before it gets here).
-    pub fn new(n_inputs: usize, centers: Vec<f64>, widths: Vec<f64>) -> Result<Self, ConfigError> {
+    /// the field `fls`; `fuzzloop_controller::config` checks with precise field names before it gets
+    /// here).
+    pub fn new(n_inputs: usize, centers: Vec<f64>, widths: Vec<f64>) -> Result<Self, ParamError> {
         if n_inputs == 0 || centers.is_empty() || !centers.len().is_multiple_of(n_inputs) {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "fls",
                 format!(
                     "need at least one input and one rule; got {n_inputs} inputs and {} centres",
@@ -48,7 +49,7 @@ impl Fls {
             ));
         }
         if widths.len() != centers.len() {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "fls",
                 format!(
                     "{} widths for {} centres: they must have the same shape",
@@ -58,13 +59,10 @@ impl Fls {
             ));
         }
         if let Some(c) = centers.iter().find(|c| !c.is_finite()) {
-            return Err(ConfigError::invalid(
-                "fls",
-                format!("centre {c} is not finite"),
-            ));
+            return Err(ParamError::new("fls", format!("centre {c} is not finite")));
         }
         if let Some(w) = widths.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "fls",
                 format!("width {w} must be finite and > 0"),
             ));

@@ -1,0 +1,115 @@
+//! fuzzloop-law: the Tong & Li adaptive fuzzy output-feedback controller as pure mathematics: no IPC,
+//! no clock, no IO (spec `tong-li.md` §2-§5 for the law, §8 for running it at a fixed period).
+//!
+//! - [`fls`]: Gaussian fuzzy logic systems (14-16), underflow-free, generic over the scalar.
+//! - [`mod@reference`]: y_{i,r}(t) as sums of sinusoids with exact derivatives of any order.
+//! - [`law`]: observer (21), backstepping chain α_{i,1..m_i} with exact derivatives by nested
+//!   forward-mode duals (42, 47/59, 69), the command v_i, adaptive laws (43, 44, 56/63, 70).
+//! - [`discretize`]: the fixed-period schemes (semi-implicit frozen-G; linearly-implicit Euler with
+//!   the AD Jacobian) and why they are needed.
+//! - [`Controller`]: one `step` per tick, allocation-free.
+//! - [`params`]: validated parameters ([`ControllerParams`], built from plain numbers by
+//!   [`ControllerParams::new`]; `fuzzloop_controller::config::build_params` builds them from a config
+//!   file) and the state layout.
+//! - [`ParamError`]: a parameter the maths refuses, with the field it names.
+//!
+//! Orders are capped at [`MAX_ORDER`] = 4 because the nesting depth of the duals is a type.
+//!
+//! This crate depends on nalgebra, num-dual and thiserror only; `.ci/run` checks that no IPC, CLI or
+//! config crate enters its dependency tree, and `clippy.toml` beside its `Cargo.toml` refuses
+//! `Instant::now` and `SystemTime::now`. fuzzloop-controller re-exports it as
+//! `fuzzloop_controller::control`.
+
+pub mod controller;
+pub mod discretize;
+pub mod fls;
+pub mod law;
+pub mod params;
+pub mod reference;
+pub mod scalar;
+
+pub use controller::{Controller, StepError};
+pub use discretize::{StiffnessFigure, stiffness_figure};
+pub use params::{
+    ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemDesign, SubsystemParams,
+    hurwitz_failure,
+};
+
+/// A parameter value the law refuses: the dotted path of the field it names and what is wrong.
+///
+/// Displays as `field: reason`, exactly like `fuzzloop_rt::config::ConfigError::Invalid`, so that a
+/// config reader wraps it (`ConfigError::invalid(e.field(), e.reason())`) without changing the
+/// message. [`Controller::new`] names the config fields it checks (`run.period`,
+/// `controller.method`); the constructors of [`params`] and [`fls`] name their own arguments
+/// (`k[1]`, `inputs`, `fls`), which a config reader prefixes with the section's path.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct ParamError {
+    field: String,
+    reason: String,
+}
+
+impl ParamError {
+    /// An error naming `field`, with what is wrong and what would be right.
+    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        ParamError {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// The dotted path of the offending field (`controller.method`, `k[1]`).
+    pub fn field(&self) -> &str {
+        &self.field
+    }
+
+    /// What is wrong (the text after `field: `).
+    pub fn reason(&self) -> &str {
+        &self.reason
+    }
+
+    /// The same error with `prefix.` in front of the field (`k[1]` → `controller.subsystem[0].k[1]`).
+    pub fn within(self, prefix: &str) -> Self {
+        ParamError {
+            field: format!("{prefix}.{}", self.field),
+            reason: self.reason,
+        }
+    }
+
+    /// (field, reason), by value.
+    pub fn into_parts(self) -> (String, String) {
+        (self.field, self.reason)
+    }
+}
+
+/// Checks that a number is finite; the error names `field`.
+pub(crate) fn finite(field: &str, v: f64) -> Result<f64, ParamError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(ParamError::new(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
+    }
+}
+
+/// Checks that a number is finite and > 0; the error names `field`.
+pub(crate) fn positive(field: &str, v: f64) -> Result<f64, ParamError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(ParamError::new(field, format!("must be > 0, got {v}")))
+    }
+}
+
+/// Checks that a number is finite and >= 0; the error names `field`.
+pub(crate) fn non_negative(field: &str, v: f64) -> Result<f64, ParamError> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(ParamError::new(field, format!("must be >= 0, got {v}")))
+    }
+}

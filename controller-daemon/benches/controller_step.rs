@@ -13,8 +13,7 @@ use fuzzloop_controller::config::{
     ControllerSection, MethodChoice, ReferenceSection, build_params,
 };
 use fuzzloop_law::{Controller, ControllerParams};
-use fuzzloop_plant::config::PlantSection;
-use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::ConfigFile;
 use std::hint::black_box;
 
@@ -31,7 +30,7 @@ fn setup(ex: usize, method: MethodChoice) -> (ControllerParams, Vec<Vec<f64>>) {
     f.controller.method = method;
     let p = build_params(&f.controller, &f.reference).expect("example params");
     let mut ctl = Controller::new(&p, PERIOD).expect("controller");
-    let mut sim = PlantSim::from_section(&f.plant).expect("plant");
+    let mut sim = build_plant(&f.plant).expect("plant");
     let n = ctl.n();
     let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut record = Vec::with_capacity(20_000);

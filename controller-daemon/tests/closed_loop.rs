@@ -203,7 +203,7 @@ fn rosenbrock_with_the_time_term_loses_example2_at_1ms() {
     let p = params(2, Some(MethodChoice::Rosenbrock), None);
     let mut ctl = Controller::new(&p, 1e-3).unwrap();
     ctl.set_rosenbrock_time_term(true);
-    let mut sim = fuzzloop_plant::plant::PlantSim::from_section(&f.plant).unwrap();
+    let mut sim = fuzzloop_plant::config::build_plant(&f.plant).unwrap();
     let (mut y, mut yr, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
     let mut worst_tail = 0.0f64;
     for k in 0..20_000 {

@@ -23,8 +23,7 @@ use std::time::{Duration, Instant};
 
 use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
 use fuzzloop_law::Controller;
-use fuzzloop_plant::config::PlantSection;
-use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::ConfigFile;
 
 /// The directory holding both daemons, built once.
@@ -244,7 +243,7 @@ fn in_process(example: u8, period_s: f64, ticks: usize) -> Reference {
         ConfigFile::from_toml(text).unwrap();
     let params = build_params(&file.controller, &file.reference).unwrap();
     let mut c = Controller::new(&params, period_s).unwrap();
-    let mut p = PlantSim::from_section(&file.plant).unwrap();
+    let mut p = build_plant(&file.plant).unwrap();
     let n = c.n();
     let (mut y, mut yr, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut cols: HashMap<String, Vec<f64>> = HashMap::new();

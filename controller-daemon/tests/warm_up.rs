@@ -5,8 +5,7 @@
 
 use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
 use fuzzloop_law::Controller;
-use fuzzloop_plant::config::PlantSection;
-use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::ConfigFile;
 
 /// v and x̂ of every tick of a 2 s closed loop; `warm` warms the controller up before each step
@@ -18,7 +17,7 @@ fn run(example: u8, warm: bool) -> Vec<f64> {
     let params = build_params(&file.controller, &file.reference).unwrap();
     let period = 1e-3;
     let mut c = Controller::new(&params, period).unwrap();
-    let mut p = PlantSim::from_section(&file.plant).unwrap();
+    let mut p = build_plant(&file.plant).unwrap();
     let n = c.n();
     let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let (mut last_y, mut wv, mut wg) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);

@@ -14,12 +14,12 @@
 //! b_l = 1.0
 //! ```
 //!
-//! Parsing is strict (`deny_unknown_fields`); [`crate::plant::PlantSim::from_section`] validates the
-//! values and reports each problem as a [`ConfigError`] naming the field
-//! (`plant.dead_zone[1].m_r: must be > 0, got 0`).
+//! Parsing is strict (`deny_unknown_fields`); [`build_plant`] looks the model up, hands the values to
+//! [`fuzzloop_models::PlantSim::new`], which validates them, and reports each problem as a
+//! [`ConfigError`] naming the field (`plant.dead_zone[1].m_r: must be > 0, got 0`).
 
-use crate::plant::DeadZone;
-use fuzzloop_rt::config::{ConfigError, non_negative, positive};
+use fuzzloop_models::{BUILTIN_MODELS, DeadZone, ParamError, PlantSim, builtin};
+use fuzzloop_rt::config::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// The default number of RK4 substeps per control period.
@@ -33,7 +33,7 @@ fn default_substeps() -> usize {
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantSection {
-    /// The model's name; one of [`crate::plant::BUILTIN_MODELS`].
+    /// The model's name; one of [`fuzzloop_models::BUILTIN_MODELS`].
     pub model: String,
     /// The initial state x(0), ordered x_{1,1..m_1}, x_{2,1..m_2}, ...
     pub x0: Vec<f64>,
@@ -61,12 +61,14 @@ pub struct DeadZoneSection {
 impl DeadZoneSection {
     /// Validates the values; `field` is the section's path (`plant.dead_zone[0]`).
     pub fn to_dead_zone(&self, field: &str) -> Result<DeadZone, ConfigError> {
-        Ok(DeadZone {
-            m_r: positive(&format!("{field}.m_r"), self.m_r)?,
-            m_l: positive(&format!("{field}.m_l"), self.m_l)?,
-            b_r: non_negative(&format!("{field}.b_r"), self.b_r)?,
-            b_l: non_negative(&format!("{field}.b_l"), self.b_l)?,
-        })
+        DeadZone {
+            m_r: self.m_r,
+            m_l: self.m_l,
+            b_r: self.b_r,
+            b_l: self.b_l,
+        }
+        .check(field)
+        .map_err(param_error)
     }
 }
 
@@ -81,10 +83,36 @@ impl From<DeadZone> for DeadZoneSection {
     }
 }
 
+/// A [`ParamError`] of fuzzloop-models as the [`ConfigError`] it stands for: the same field and the
+/// same message (both display as `field: reason`).
+pub fn param_error(e: ParamError) -> ConfigError {
+    let (field, reason) = e.into_parts();
+    ConfigError::invalid(field, reason)
+}
+
+/// Builds the plant a `[plant]` section describes (a built-in model, [`PlantSim::new`]). Errors name
+/// the field; an unknown model lists the known ones.
+pub fn build_plant(s: &PlantSection) -> Result<PlantSim, ConfigError> {
+    let model = builtin(&s.model).ok_or_else(|| {
+        ConfigError::invalid(
+            "plant.model",
+            format!(
+                "unknown model `{}`; the built-in models are {}",
+                s.model,
+                BUILTIN_MODELS.join(", ")
+            ),
+        )
+    })?;
+    let mut dead_zones = Vec::with_capacity(s.dead_zone.len());
+    for (i, d) in s.dead_zone.iter().enumerate() {
+        dead_zones.push(d.to_dead_zone(&format!("plant.dead_zone[{i}]"))?);
+    }
+    PlantSim::new(model, s.x0.clone(), dead_zones, s.substeps).map_err(param_error)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::PlantSim;
 
     const EXAMPLE1: &str = r#"
         model = "example1"
@@ -106,7 +134,7 @@ mod tests {
     }
 
     fn field_of(s: &PlantSection) -> String {
-        match PlantSim::from_section(s) {
+        match build_plant(s) {
             Ok(_) => panic!("accepted {s:?}"),
             Err(e) => e
                 .field()
@@ -119,7 +147,7 @@ mod tests {
     fn parses_with_default_substeps() {
         let s = section();
         assert_eq!(s.substeps, DEFAULT_SUBSTEPS);
-        let sim = PlantSim::from_section(&s).unwrap();
+        let sim = build_plant(&s).unwrap();
         assert_eq!(sim.state(), &[0.2, 0.3, 0.1, 0.1]);
         assert_eq!(sim.n_inputs(), 2);
     }
@@ -137,7 +165,7 @@ mod tests {
     fn errors_name_the_field() {
         let mut s = section();
         s.model = "example9".into();
-        let err = PlantSim::from_section(&s).err().unwrap();
+        let err = build_plant(&s).err().unwrap();
         assert_eq!(err.field(), Some("plant.model"));
         let msg = err.to_string();
         assert!(
@@ -160,7 +188,7 @@ mod tests {
         let mut s = section();
         s.dead_zone[1].m_r = 0.0;
         assert_eq!(field_of(&s), "plant.dead_zone[1].m_r");
-        let msg = PlantSim::from_section(&s).err().unwrap().to_string();
+        let msg = build_plant(&s).err().unwrap().to_string();
         assert!(
             msg.starts_with("plant.dead_zone[1].m_r: must be > 0"),
             "{msg}"

@@ -64,7 +64,7 @@ pub fn run(args: &PlantArgs) -> ExitCode {
 /// far as the transport.
 pub fn run_node(args: &PlantArgs) -> Result<u8, PlantNodeError> {
     let s = PlantSettings::from_args(args)?;
-    let plant = PlantSim::from_section(&s.plant)?;
+    let plant: PlantSim = crate::config::build_plant(&s.plant)?;
     let period_ns = duration_ns(s.period);
     let budget_ns = ((s.loop_cfg.command_deadline * period_ns as f64).round() as u64)
         .clamp(1, period_ns.saturating_sub(1).max(1));

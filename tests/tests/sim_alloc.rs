@@ -3,7 +3,7 @@
 //! closed loop (controller step + plant advance + recording): the number of allocations of
 //! `simulate` must not depend on the number of ticks.
 
-use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_plant::config::build_plant;
 use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use fuzzloop_tests::example;
 use fuzzloop_tools::sim::{SimSettings, build_loop, simulate};
@@ -20,7 +20,7 @@ fn allocations() -> u64 {
 fn plant_advance_allocates_nothing() {
     for n in 1..=3u8 {
         let cfg = example(n);
-        let mut plant = PlantSim::from_section(&cfg.file.plant).unwrap();
+        let mut plant = build_plant(&cfg.file.plant).unwrap();
         let m = plant.n_inputs();
         let (mut v, mut u, mut y) = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
         let before = allocations();

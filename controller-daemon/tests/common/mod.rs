@@ -1,13 +1,12 @@
 //! Shared helpers of the integration tests: the example configs, and the closed loop of a
-//! `Controller` with a `fuzzloop_plant::plant::PlantSim` at a fixed period.
+//! `Controller` with a `fuzzloop_models::PlantSim` at a fixed period.
 #![allow(dead_code)]
 
 use fuzzloop_controller::config::{
     ControllerSection, MethodChoice, ReferenceSection, build_params,
 };
 use fuzzloop_law::{Controller, ControllerParams};
-use fuzzloop_plant::config::PlantSection;
-use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::ConfigFile;
 
 /// The full config type the tests parse.
@@ -102,7 +101,7 @@ pub fn run_loop(params: &ControllerParams, plant: &PlantSection, o: &LoopOpts) -
     if let Some(n) = o.plant_substeps {
         plant.substeps = n;
     }
-    let mut sim = PlantSim::from_section(&plant).expect("plant builds");
+    let mut sim = build_plant(&plant).expect("plant builds");
     let mut ctl = Controller::new(params, o.period).expect("controller builds");
     let n = ctl.n();
     let nx = sim.state_len();

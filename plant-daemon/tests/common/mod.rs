@@ -8,8 +8,8 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use fuzzloop_plant::config::build_plant;
 use fuzzloop_plant::node::tick::PlantLoop;
-use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::{PlantTransport, TransportError};
@@ -19,7 +19,7 @@ pub fn plant_loop(ticks: u64) -> PlantLoop {
     let (_, text) = fuzzloop_rt::builtin::example(1).unwrap();
     let file: fuzzloop_plant::node::cli::PlantConfigFile =
         fuzzloop_rt::config::ConfigFile::from_toml(text).unwrap();
-    let plant = PlantSim::from_section(&file.plant).unwrap();
+    let plant = build_plant(&file.plant).unwrap();
     PlantLoop::new(
         plant,
         42,

@@ -20,8 +20,8 @@ use fuzzloop_controller::config::{
     ControllerSection, ReferenceSection, build_controller, build_params,
 };
 use fuzzloop_law::Controller;
-use fuzzloop_plant::config::PlantSection;
-use fuzzloop_plant::plant::PlantSim;
+use fuzzloop_models::PlantSim;
+use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::{ConfigError, ConfigFile, Overrides};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -80,7 +80,7 @@ pub struct ClosedLoop {
 /// subsystem orders equal the controller's. Errors name the field.
 pub fn build_loop(file: &FullConfig, period_s: f64) -> Result<ClosedLoop, ConfigError> {
     let params = build_params(&file.controller, &file.reference)?;
-    let plant = PlantSim::from_section(&file.plant)?;
+    let plant = build_plant(&file.plant)?;
     let controller = build_controller(&params, period_s)?;
     if controller.orders() != plant.orders() {
         return Err(ConfigError::invalid(

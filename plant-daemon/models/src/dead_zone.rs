@@ -1,5 +1,7 @@
 //! The non-symmetric dead zone of eq. (2), between the controller's command v and the plant's input u.
 
+use crate::{ParamError, non_negative, positive};
+
 /// Eq. (2):
 ///
 /// ```text
@@ -9,7 +11,7 @@
 /// ```
 ///
 /// The parameters are unknown to the controller; only the plant applies them. Validate them with
-/// [`crate::config::DeadZoneSection::to_dead_zone`] (m_r, m_l > 0; b_r, b_l >= 0).
+/// [`DeadZone::check`] (m_r, m_l > 0; b_r, b_l >= 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DeadZone {
     /// Slope of the right branch, m_ir.
@@ -30,6 +32,17 @@ impl DeadZone {
         b_r: 0.0,
         b_l: 0.0,
     };
+
+    /// The dead zone itself if m_r, m_l > 0 and b_r, b_l >= 0, all finite. `field` is its path
+    /// (`plant.dead_zone[0]`); an error names the parameter under it (`plant.dead_zone[0].m_r`).
+    pub fn check(self, field: &str) -> Result<DeadZone, ParamError> {
+        Ok(DeadZone {
+            m_r: positive(&format!("{field}.m_r"), self.m_r)?,
+            m_l: positive(&format!("{field}.m_l"), self.m_l)?,
+            b_r: non_negative(&format!("{field}.b_r"), self.b_r)?,
+            b_l: non_negative(&format!("{field}.b_l"), self.b_l)?,
+        })
+    }
 
     /// u = DZ(v), eq. (2). Continuous in v; NaN in gives NaN out.
     #[inline]
@@ -109,5 +122,25 @@ mod tests {
         }
         assert!(DZ.apply(f64::NAN).is_nan());
         assert_eq!(DeadZone::IDENTITY.apply(-2.5), -2.5);
+    }
+
+    #[test]
+    fn check_names_the_parameter() {
+        assert_eq!(DZ.check("dz"), Ok(DZ));
+        let e = DeadZone { m_l: 0.0, ..DZ }.check("plant.dead_zone[1]");
+        assert_eq!(
+            e.unwrap_err().to_string(),
+            "plant.dead_zone[1].m_l: must be > 0, got 0"
+        );
+        let e = DeadZone { b_r: -1.0, ..DZ }.check("dz").unwrap_err();
+        assert_eq!(e.field(), "dz.b_r");
+        assert_eq!(e.reason(), "must be >= 0, got -1");
+        let e = DeadZone {
+            b_l: f64::NAN,
+            ..DZ
+        }
+        .check("dz")
+        .unwrap_err();
+        assert_eq!(e.to_string(), "dz.b_l: must be a finite number, got NaN");
     }
 }

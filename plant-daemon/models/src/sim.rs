@@ -1,8 +1,6 @@
 //! [`PlantSim`]: a plant model with its state and dead zones, advanced one control period at a time.
 
-use super::{DeadZone, Plant, Rk4, builtin, models::BUILTIN_MODELS};
-use crate::config::PlantSection;
-use fuzzloop_rt::config::{ConfigError, finite};
+use crate::{DeadZone, ParamError, Plant, Rk4, finite};
 
 /// A simulated plant: a [`Plant`] model, its state x, one [`DeadZone`] per input and RK4 scratch.
 ///
@@ -35,16 +33,16 @@ impl std::fmt::Debug for PlantSim {
 impl PlantSim {
     /// A plant at x(0) = `x0`. Checks that `x0` has [`Plant::state_len`] finite entries, that there is
     /// one dead zone per input with m_r, m_l > 0 and b_r, b_l >= 0 (all finite), and that
-    /// `substeps >= 1`. Errors name the `[plant]` field.
+    /// `substeps >= 1`. Errors name the `[plant]` field (`plant.x0[2]`, `plant.dead_zone[1].m_r`).
     pub fn new(
         model: Box<dyn Plant>,
         x0: Vec<f64>,
         dead_zones: Vec<DeadZone>,
         substeps: usize,
-    ) -> Result<Self, ConfigError> {
+    ) -> Result<Self, ParamError> {
         let orders = model.orders();
         if orders.is_empty() || orders.contains(&0) {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "plant.model",
                 format!(
                     "model `{}` has subsystem orders {orders:?}; it needs at least one subsystem, each of order >= 1",
@@ -54,7 +52,7 @@ impl PlantSim {
         }
         let n = model.state_len();
         if x0.len() != n {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "plant.x0",
                 format!(
                     "model `{}` has {n} states (orders {orders:?}), but x0 has {} entries",
@@ -68,7 +66,7 @@ impl PlantSim {
         }
         let n_inputs = model.n_inputs();
         if dead_zones.len() != n_inputs {
-            return Err(ConfigError::invalid(
+            return Err(ParamError::new(
                 "plant.dead_zone",
                 format!(
                     "model `{}` has {n_inputs} inputs, so it needs {n_inputs} [[plant.dead_zone]] entries, got {}",
@@ -80,16 +78,10 @@ impl PlantSim {
         let dead_zones = dead_zones
             .iter()
             .enumerate()
-            .map(|(i, d)| {
-                crate::config::DeadZoneSection::from(*d)
-                    .to_dead_zone(&format!("plant.dead_zone[{i}]"))
-            })
+            .map(|(i, d)| d.check(&format!("plant.dead_zone[{i}]")))
             .collect::<Result<Vec<_>, _>>()?;
         if substeps == 0 {
-            return Err(ConfigError::invalid(
-                "plant.substeps",
-                "must be >= 1, got 0",
-            ));
+            return Err(ParamError::new("plant.substeps", "must be >= 1, got 0"));
         }
         Ok(PlantSim {
             x: x0.clone(),
@@ -100,26 +92,6 @@ impl PlantSim {
             rk4: Rk4::new(n),
             model,
         })
-    }
-
-    /// Builds the plant a `[plant]` section describes (a built-in model). Errors name the field; an
-    /// unknown model lists the known ones.
-    pub fn from_section(s: &PlantSection) -> Result<Self, ConfigError> {
-        let model = builtin(&s.model).ok_or_else(|| {
-            ConfigError::invalid(
-                "plant.model",
-                format!(
-                    "unknown model `{}`; the built-in models are {}",
-                    s.model,
-                    BUILTIN_MODELS.join(", ")
-                ),
-            )
-        })?;
-        let mut dead_zones = Vec::with_capacity(s.dead_zone.len());
-        for (i, d) in s.dead_zone.iter().enumerate() {
-            dead_zones.push(d.to_dead_zone(&format!("plant.dead_zone[{i}]"))?);
-        }
-        Self::new(model, s.x0.clone(), dead_zones, s.substeps)
     }
 
     /// The model.
@@ -222,7 +194,7 @@ impl PlantSim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::Example1;
+    use crate::Example1;
 
     fn example1() -> PlantSim {
         PlantSim::new(
@@ -300,7 +272,7 @@ mod tests {
             1,
         )
         .unwrap_err();
-        assert_eq!(e.field(), Some("plant.dead_zone"));
+        assert_eq!(e.field(), "plant.dead_zone");
         let e = PlantSim::new(
             Box::new(Example1),
             vec![0.0; 4],
@@ -314,6 +286,6 @@ mod tests {
             1,
         )
         .unwrap_err();
-        assert_eq!(e.field(), Some("plant.dead_zone[1].b_l"));
+        assert_eq!(e.field(), "plant.dead_zone[1].b_l");
     }
 }

@@ -230,7 +230,7 @@ class Example1:
         x'22 = x22 x11 sin(x12) + u2 + sin(x11 x12 x21 x22)
 
     y1 = x11, y2 = x21. The expressions are written in the same order as plant-daemon's
-    (plant-daemon/src/plant/models.rs), so that the floating-point results are the same bits.
+    (plant-daemon/models/src/models.rs), so that the floating-point results are the same bits.
     """
 
     name = "example1-py"

@@ -11,7 +11,6 @@ use fuzzloop_rt::config::{ConfigFile, WaitStrategy};
 use fuzzloop_rt::duration::parse_duration_arg;
 
 use crate::config::{ControllerSection, ReferenceSection, build_params};
-use crate::control::Controller;
 use crate::model::TongLi;
 use fuzzloop_node::ControllerRole;
 
@@ -59,7 +58,7 @@ pub fn role(args: &ControllerArgs) -> Result<ControllerRole<TongLi>, NodeError> 
         args.wait,
     )?;
     let params = build_params(&file.controller, &file.reference)?;
-    let controller = Controller::new(&params, plan.period_s())?;
+    let controller = crate::config::build_controller(&params, plan.period_s())?;
     let names = (0..controller.state().len())
         .map(|k| params.state_name(k))
         .collect();

@@ -1,7 +1,8 @@
 //! fuzzloop-controller: the Tong–Li adaptive fuzzy output-feedback controller as a role of the
 //! loop runtime (`fuzzloop_node`).
 //!
-//! - [`control`]: the law and its fixed-period discretization, pure maths (no IPC, no clock, no IO).
+//! The law itself, pure maths, is the crate `fuzzloop_law` (`controller-daemon/law/`).
+//!
 //! - [`config`]: the `[controller]` and `[reference]` config sections and their validation.
 //! - [`model`]: the law behind the runtime's seam ([`model::TongLi`], a
 //!   `fuzzloop_node::ControlLaw`).
@@ -10,5 +11,4 @@
 
 pub mod cli;
 pub mod config;
-pub mod control;
 pub mod model;

@@ -3,7 +3,7 @@
 
 use fuzzloop_node::ControlLaw;
 
-use crate::control::{Controller, StepError};
+use fuzzloop_law::{Controller, StepError};
 
 /// The Tong–Li controller, for the controller end of a loop.
 pub struct TongLi(pub Controller);

@@ -12,7 +12,7 @@ mod common;
 
 use common::*;
 use fuzzloop_controller::config::{MethodChoice, build_params};
-use fuzzloop_controller::control::{Controller, Method, StepError, stiffness_figure};
+use fuzzloop_law::{Controller, Method, StepError, stiffness_figure};
 
 /// Spec §7: (max, RMS) tail tracking error per output, continuous time.
 fn spec_tracking(ex: usize) -> [(f64, f64); 2] {
@@ -182,7 +182,7 @@ fn semi_implicit_for_example3_is_allowed_only_where_the_stiffness_check_passes()
     let fig = stiffness_figure(&p, 1e-3);
     assert!(!fig.passes() && fig.ratio() > 10.0, "{fig:?}");
     let err = Controller::new(&p, 1e-3).unwrap_err();
-    assert_eq!(err.field(), Some("controller.method"));
+    assert_eq!(err.field(), "controller.method");
     let msg = err.to_string();
     assert!(
         msg.contains("rosenbrock") && msg.contains("ρ(I + hDJ)"),
@@ -203,7 +203,7 @@ fn rosenbrock_with_the_time_term_loses_example2_at_1ms() {
     let p = params(2, Some(MethodChoice::Rosenbrock), None);
     let mut ctl = Controller::new(&p, 1e-3).unwrap();
     ctl.set_rosenbrock_time_term(true);
-    let mut sim = fuzzloop_plant::plant::PlantSim::from_section(&f.plant).unwrap();
+    let mut sim = fuzzloop_plant::config::build_plant(&f.plant).unwrap();
     let (mut y, mut yr, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
     let mut worst_tail = 0.0f64;
     for k in 0..20_000 {

@@ -8,7 +8,6 @@ use fuzzloop_node::{DaemonArgs, NodeError, Plan};
 
 use crate::config::PlantSection;
 use crate::model::Simulated;
-use crate::plant::PlantSim;
 use fuzzloop_node::PlantRole;
 
 /// The config file as the plant reads it: `[plant]` strictly, the controller's sections opaque.
@@ -30,7 +29,7 @@ pub struct PlantArgs {
 pub fn role(args: &PlantArgs) -> Result<PlantRole<Simulated>, NodeError> {
     let (plan, file) =
         Plan::load::<toml::Value, toml::Value, PlantSection>(&args.common, args.lockstep, None)?;
-    let plant = PlantSim::from_section(&file.plant)?;
+    let plant = crate::config::build_plant(&file.plant)?;
     Ok(PlantRole::new(plan, Simulated(plant))?)
 }
 

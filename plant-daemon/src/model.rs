@@ -3,7 +3,7 @@
 
 use fuzzloop_node::PlantModel;
 
-use crate::plant::PlantSim;
+use fuzzloop_models::PlantSim;
 
 /// A simulated plant, for the plant end of a loop.
 pub struct Simulated(pub PlantSim);

@@ -12,7 +12,6 @@ use fuzzloop_node::plant_end::{PLANT_PHASES, PlantRole, SafeTrip};
 use fuzzloop_node::{DaemonArgs, LoopCore, Plan};
 use fuzzloop_plant::config::PlantSection;
 use fuzzloop_plant::model::Simulated;
-use fuzzloop_plant::plant::PlantSim;
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::status::StatusBoard;
@@ -31,7 +30,7 @@ pub fn plant_loop(ticks: u64, wait: WaitStrategy) -> (PlantRole<Simulated>, Loop
     plan.bound = 1e6;
     plan.loop_cfg.spin_window = Duration::from_micros(50);
     plan.loop_cfg.command_deadline = 0.5;
-    let plant = PlantSim::from_section(&file.plant).unwrap();
+    let plant = fuzzloop_plant::config::build_plant(&file.plant).unwrap();
     let role = PlantRole::new(plan, Simulated(plant)).unwrap();
     let core = fuzzloop_node::node::new_core(&role, StatusBoard::new(&PLANT_PHASES)).unwrap();
     (role, core)

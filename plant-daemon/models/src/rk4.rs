@@ -37,6 +37,7 @@ impl Rk4 {
     ///
     /// # Panics
     /// If `x.len()` differs from [`Rk4::len`].
+    #[inline]
     pub fn step<F>(&mut self, mut f: F, t: f64, h: f64, x: &mut [f64])
     where
         F: FnMut(f64, &[f64], &mut [f64]),

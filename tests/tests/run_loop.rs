@@ -150,15 +150,15 @@ fn lockstep_run_equals_sim() {
     iso.cleanup();
 }
 
-/// `fuzzloop run --example 1 --period 1ms --duration <duration>` in real time, with plots.
-fn realtime_run(iso: &Isolation, duration: &str) -> (Finished, PathBuf) {
+/// `fuzzloop run --example 1 --period <period> --duration <duration>` in real time, with plots.
+fn realtime_run(iso: &Isolation, period: &str, duration: &str) -> (Finished, PathBuf) {
     let out = out_dir(iso);
     let finished = run_to_end(
         iso.fuzzloop_run(&[
             "--example",
             "1",
             "--period",
-            "1ms",
+            period,
             "--duration",
             duration,
             "--out",
@@ -169,14 +169,17 @@ fn realtime_run(iso: &Isolation, duration: &str) -> (Finished, PathBuf) {
     (finished, out)
 }
 
-/// Example 1 at 1 kHz in real time for 4 s: bounded, and the RMS tracking error over the last
-/// half is within 2× of `sim`'s over the same window. Timing is not asserted (the figures of a
-/// noisy 2-core VM belong to the benchmark), only that the loop ran every tick and recorded them.
+/// Example 1 at 500 Hz in real time for 8 s (4000 ticks): bounded, and the RMS tracking error
+/// over the last half is within 2× of `sim`'s over the same window. Timing is not asserted (the
+/// figures of a noisy 2-core VM belong to the benchmark), only that the loop ran every tick and
+/// recorded them. The period is 2 ms, not 1 ms, so that the command budget (1 ms) is above most
+/// of this VM's stalls: at 1 ms over [2, 4] s, a CI machine's late commands alone took y1 to 3×
+/// sim; at 2 ms over [4, 8] s, 14 % late commands (three busy loops on two cores) left it at 0.9×.
 #[test]
 fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
     let _g = serial();
     let iso = Isolation::new("realtime");
-    let (finished, out) = realtime_run(&iso, "4s");
+    let (finished, out) = realtime_run(&iso, "2ms", "8s");
     expect_exit(&finished, 0);
     let r = read_report(&out);
     assert_eq!(r["mode"], "run");
@@ -187,9 +190,13 @@ fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
     assert_eq!(run.len(), 4000);
     let sim = sim_of(&out);
     for i in 1..=2 {
-        let (a, b) = (tail_rms(&run, i, 2.0), tail_rms(&sim.trace, i, 2.0));
-        eprintln!("y{i}: tail RMS run {a:.5}, sim {b:.5}");
-        assert!(a.is_finite() && a <= 2.0 * b, "y{i}: run {a} > 2 × sim {b}");
+        let (a, b) = (tail_rms(&run, i, 4.0), tail_rms(&sim.trace, i, 4.0));
+        let late = &r["late_commands"];
+        eprintln!("y{i}: tail RMS run {a:.5}, sim {b:.5} ({late} late commands)");
+        assert!(
+            a.is_finite() && a <= 2.0 * b,
+            "y{i}: run {a} > 2 × sim {b}, with {late} late commands of 4000"
+        );
         let reported = r["outputs"][i - 1]["rms_err"].as_f64().unwrap();
         assert!(
             (reported - a).abs() <= 1e-12,
@@ -213,7 +220,7 @@ fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
 fn the_report_holds_every_run_field_and_the_plots_are_drawn() {
     let _g = serial();
     let iso = Isolation::new("report");
-    let (finished, out) = realtime_run(&iso, "2s");
+    let (finished, out) = realtime_run(&iso, "1ms", "2s");
     expect_exit(&finished, 0);
     let r = read_report(&out);
     assert_eq!(missing_run_fields(&r), Vec::<String>::new(), "{r:#}");

@@ -1,8 +1,8 @@
 //! Why a run stopped early: the typed `aborted` of plant.json, controller.json and report.json.
 //!
-//! contract.md writes a reason as one string. The ones a peer or the protocol causes start with
-//! their kind and a colon (`plant_gone: the plant's output publisher left ...`); a state that left
-//! `run.bound` or a failed step is the message alone. [`AbortReason`] is that string parsed: it
+//! contract.md writes a reason as one string. The ones a peer, the protocol or the supervisor
+//! (`fuzzloop run`) causes start with their kind and a colon (`plant_gone: the plant's output
+//! publisher left ...`); a state that left `run.bound` or a failed step is the message alone. [`AbortReason`] is that string parsed: it
 //! serialises to exactly the contract's text and reads it back, so the daemons, `merge` and the
 //! tests all match on a variant instead of a prefix.
 
@@ -37,6 +37,12 @@ pub enum AbortReason {
     ControllerGone(String),
     /// `daemon_died: ...`: a daemon died without its files (the supervisor or `merge` saw it).
     DaemonDied(String),
+    /// `interrupted: ...`: `fuzzloop run` got SIGINT/SIGTERM and stopped the daemons (the
+    /// supervisor's reason, in report.json only).
+    Interrupted(String),
+    /// `timed_out: ...`: a daemon still running at the planned end plus grace, stopped by the
+    /// supervisor (report.json only).
+    TimedOut(String),
     /// A state or a command not finite, or beyond `run.bound`; a failed controller step. The
     /// message alone (`plant state x11 is not finite (NaN)`).
     Unbounded(String),
@@ -44,12 +50,14 @@ pub enum AbortReason {
 
 impl AbortReason {
     /// The kinds written as `kind: detail`, in the order they are tried when reading.
-    pub const PREFIXED: [&'static str; 5] = [
+    pub const PREFIXED: [&'static str; 7] = [
         "protocol_mismatch",
         "plant_timeout",
         "plant_gone",
         "controller_gone",
         "daemon_died",
+        "interrupted",
+        "timed_out",
     ];
 
     /// The kind (`plant_gone`), or `unbounded` for a message without one.
@@ -60,6 +68,8 @@ impl AbortReason {
             AbortReason::PlantGone(_) => "plant_gone",
             AbortReason::ControllerGone(_) => "controller_gone",
             AbortReason::DaemonDied(_) => "daemon_died",
+            AbortReason::Interrupted(_) => "interrupted",
+            AbortReason::TimedOut(_) => "timed_out",
             AbortReason::Unbounded(_) => "unbounded",
         }
     }
@@ -72,12 +82,14 @@ impl AbortReason {
             | AbortReason::PlantGone(d)
             | AbortReason::ControllerGone(d)
             | AbortReason::DaemonDied(d)
+            | AbortReason::Interrupted(d)
+            | AbortReason::TimedOut(d)
             | AbortReason::Unbounded(d) => d,
         }
     }
 
-    /// Whether a peer or the protocol caused it (the loop could not go on), rather than the
-    /// loop's own state.
+    /// Whether a peer, the protocol or the supervisor stopped it (the loop could not go on),
+    /// rather than the loop's own state.
     pub fn is_peer(&self) -> bool {
         !matches!(self, AbortReason::Unbounded(_))
     }
@@ -92,7 +104,9 @@ impl AbortReason {
                     "plant_timeout" => AbortReason::PlantTimeout(d),
                     "plant_gone" => AbortReason::PlantGone(d),
                     "controller_gone" => AbortReason::ControllerGone(d),
-                    _ => AbortReason::DaemonDied(d),
+                    "daemon_died" => AbortReason::DaemonDied(d),
+                    "interrupted" => AbortReason::Interrupted(d),
+                    _ => AbortReason::TimedOut(d),
                 };
             }
         }
@@ -133,6 +147,8 @@ mod tests {
             "plant_gone: no sample for 30.0 s (--plant-timeout)",
             "controller_gone: the controller left the loop",
             "daemon_died: plant-daemon was killed by SIGKILL",
+            "interrupted: fuzzloop run got SIGINT and stopped both daemons",
+            "timed_out: plant-daemon still running at the planned end plus grace",
             "plant state x11 is not finite (NaN)",
             "controller step failed: singular",
         ] {
@@ -148,5 +164,7 @@ mod tests {
         );
         assert!(!AbortReason::parse("plant state x = 1e7 is outside").is_peer());
         assert_eq!(AbortReason::parse("plant_goner").kind(), "unbounded");
+        assert!(AbortReason::parse("interrupted: SIGINT").is_peer());
+        assert_eq!(AbortReason::parse("timed_out: x").kind(), "timed_out");
     }
 }

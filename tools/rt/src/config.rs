@@ -134,9 +134,23 @@ where
     /// Parses config text. Schema errors carry the TOML parser's message, which names the key.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let file: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        file.run.validate()?;
-        file.loop_.validate()?;
-        Ok(file)
+        file.validated()
+    }
+
+    /// Parses a config already read into a TOML table (`fuzzloop run` writes the command line's
+    /// overrides into the table first). Schema errors name the key and the table it is in
+    /// (`` unknown field `substepz` `` ... `` in `controller` ``), but no line: the table has none.
+    pub fn from_table(table: toml::Table) -> Result<Self, ConfigError> {
+        let file: Self = table.try_into().map_err(|e: toml::de::Error| {
+            ConfigError::Parse(e.to_string().trim_end().to_string())
+        })?;
+        file.validated()
+    }
+
+    fn validated(self) -> Result<Self, ConfigError> {
+        self.run.validate()?;
+        self.loop_.validate()?;
+        Ok(self)
     }
 
     /// Reads and parses a config file.
@@ -296,6 +310,10 @@ pub struct RunConfig {
     pub duration: Duration,
     /// A run is `bounded` while every state is finite and within ±bound; past it the run aborts.
     pub bound: f64,
+    /// Lockstep: no clock, the plant waits for every command (default false). The daemons'
+    /// and `fuzzloop run`'s `--lockstep` turn it on too; `fuzzloop sim` ignores it (it is always
+    /// in lockstep).
+    pub lockstep: bool,
 }
 
 impl Default for RunConfig {
@@ -304,6 +322,7 @@ impl Default for RunConfig {
             period: Duration::from_millis(1),
             duration: Duration::from_secs(20),
             bound: 1e6,
+            lockstep: false,
         }
     }
 }
@@ -390,6 +409,11 @@ pub struct LoopConfig {
     pub watchdog_ticks: u32,
     /// The plant's safe command.
     pub safe_command: SafeCommand,
+    /// The transport the daemons meet over: `iceoryx2` (default), `udp` or `uds`. Checked where
+    /// the daemons resolve it (`fuzzloop_node::node::Plan::load`, which names this field) and by
+    /// `fuzzloop run` and `check-config`: this crate does not know the transports. The daemons'
+    /// and `fuzzloop run`'s `--transport` override it.
+    pub transport: String,
 }
 
 impl Default for LoopConfig {
@@ -405,6 +429,7 @@ impl Default for LoopConfig {
             mlockall: false,
             watchdog_ticks: 10,
             safe_command: SafeCommand::Zero,
+            transport: "iceoryx2".to_string(),
         }
     }
 }
@@ -526,5 +551,41 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(field(short).as_deref(), Some("--duration"));
+    }
+
+    #[test]
+    fn lockstep_and_transport_default_and_a_table_parses_as_the_text_does() {
+        type Opaque = ConfigFile<toml::Value, toml::Value, toml::Value>;
+        let text = "name = \"t\"\n[reference]\n[controller]\n[plant]\n";
+        let f = Opaque::from_toml(text).unwrap();
+        assert!(!f.run.lockstep);
+        assert_eq!(f.loop_.transport, "iceoryx2");
+        let mut table: toml::Table = text.parse().unwrap();
+        table.insert(
+            "run".into(),
+            toml::Value::Table(toml::Table::from_iter([("lockstep".into(), true.into())])),
+        );
+        table.insert(
+            "loop".into(),
+            toml::Value::Table(toml::Table::from_iter([
+                ("transport".into(), "udp".into()),
+                ("name".into(), "a/b".into()),
+            ])),
+        );
+        let e = Opaque::from_table(table.clone()).unwrap_err();
+        assert_eq!(e.field(), Some("loop.name"), "validated like the text");
+        table["loop"]
+            .as_table_mut()
+            .unwrap()
+            .insert("name".into(), "ok".into());
+        let f = Opaque::from_table(table.clone()).unwrap();
+        assert!(f.run.lockstep);
+        assert_eq!(f.loop_.transport, "udp");
+        table["run"]
+            .as_table_mut()
+            .unwrap()
+            .insert("perod".into(), "1ms".into());
+        let e = Opaque::from_table(table).unwrap_err().to_string();
+        assert!(e.contains("`perod`") && e.contains("in `run`"), "{e}");
     }
 }

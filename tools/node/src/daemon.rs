@@ -37,9 +37,10 @@ pub struct DaemonArgs {
     /// The loop name (service names derive from it); default: the config's loop.name.
     #[arg(long, value_name = "NAME")]
     pub loop_name: Option<String>,
-    /// The transport between plant and controller: iceoryx2 (shared memory), udp or uds.
-    #[arg(long, value_name = "TRANSPORT", default_value = "iceoryx2", value_parser = clap::value_parser!(TransportKind))]
-    pub transport: TransportKind,
+    /// The transport between plant and controller: iceoryx2 (shared memory), udp or uds;
+    /// default: the config's loop.transport (iceoryx2).
+    #[arg(long, value_name = "TRANSPORT", value_parser = clap::value_parser!(TransportKind))]
+    pub transport: Option<TransportKind>,
 }
 
 impl DaemonArgs {
@@ -135,14 +136,14 @@ mod tests {
 
     #[test]
     fn transport_is_chosen_on_the_command_line() {
-        assert_eq!(parse(&[]).unwrap().transport, TransportKind::Iceoryx2);
+        assert_eq!(parse(&[]).unwrap().transport, None, "the config's, then");
         assert_eq!(
             parse(&["--transport", "udp"]).unwrap().transport,
-            TransportKind::Udp
+            Some(TransportKind::Udp)
         );
         assert_eq!(
             parse(&["--transport", "uds"]).unwrap().transport,
-            TransportKind::Uds
+            Some(TransportKind::Uds)
         );
         let e = parse(&["--transport", "tcp"]).unwrap_err();
         assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");

@@ -31,6 +31,7 @@ use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::out_dir::write_file;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
+use fuzzloop_transport::select::{TransportKind, UnknownTransport};
 use fuzzloop_transport::{PeerState, TransportError};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -55,17 +56,20 @@ pub struct Plan {
     pub ticks: u64,
     /// `run.bound`.
     pub bound: f64,
-    /// `--lockstep`.
+    /// `--lockstep`, or the config's `run.lockstep`.
     pub lockstep: bool,
     /// The run directory.
     pub out: PathBuf,
-    /// `--transport`.
-    pub transport: fuzzloop_transport::select::TransportKind,
+    /// `--transport`, or the config's `loop.transport`.
+    pub transport: TransportKind,
 }
 
 impl Plan {
     /// Reads the config that `args` names (the role's sections typed `C`, `R`, `P`), applies the
-    /// overrides, and returns the plan with the file.
+    /// overrides, and returns the plan with the file. A flag overrides the file: lockstep is
+    /// `lockstep` (the daemon's `--lockstep`) or the config's `run.lockstep`; the transport is
+    /// `--transport` if given, else the config's `loop.transport` (checked either way, naming the
+    /// field).
     pub fn load<C, R, P>(
         args: &DaemonArgs,
         lockstep: bool,
@@ -79,6 +83,8 @@ impl Plan {
         let source = args.source()?;
         let file = ConfigFile::<C, R, P>::load(&source)?;
         let r = args.overrides(wait).apply(&file.run, &file.loop_)?;
+        let from_config = loop_transport(&file.loop_)?;
+        let lockstep = lockstep || file.run.lockstep;
         let plan = Plan {
             config_label: source.label(),
             name: file.name.clone(),
@@ -88,7 +94,7 @@ impl Plan {
             bound: file.run.bound,
             lockstep,
             out: args.out_dir(Mode::of(lockstep).name()),
-            transport: args.transport,
+            transport: args.transport.unwrap_or(from_config),
         };
         Ok((plan, file))
     }
@@ -116,6 +122,16 @@ impl Plan {
             self.loop_cfg.wait
         }
     }
+}
+
+/// The config's `loop.transport`, checked: a name the transports do not know is a
+/// [`ConfigError`] naming `loop.transport` (fuzzloop-rt, which reads the field, does not know
+/// them).
+pub fn loop_transport(loop_cfg: &LoopConfig) -> Result<TransportKind, ConfigError> {
+    loop_cfg
+        .transport
+        .parse()
+        .map_err(|e: UnknownTransport| ConfigError::invalid("loop.transport", e.to_string()))
 }
 
 /// How a role's loop ended.
@@ -369,4 +385,87 @@ fn write_outputs<R: Role>(
     let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
     write_file(&file("json"), |w| writeln!(w, "{json}"))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Opaque = ConfigFile<toml::Value, toml::Value, toml::Value>;
+
+    fn config(edit: &str) -> (std::path::PathBuf, DaemonArgs) {
+        let dir = std::env::temp_dir().join(format!(
+            "fuzzloop-node-plan-{}-{}",
+            std::process::id(),
+            edit.len()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.toml");
+        let text = fuzzloop_rt::builtin::example(1)
+            .unwrap()
+            .1
+            .replace("[loop]", &format!("[loop]\n{edit}"));
+        std::fs::write(&path, text).unwrap();
+        let args = DaemonArgs {
+            config: Some(path.clone()),
+            ..Default::default()
+        };
+        (dir, args)
+    }
+
+    #[test]
+    fn lockstep_and_transport_come_from_the_flags_or_the_config() {
+        let load = |a: &DaemonArgs, lockstep| {
+            Plan::load::<toml::Value, toml::Value, toml::Value>(a, lockstep, None)
+        };
+        let (p, _) = load(&DaemonArgs::default(), false).unwrap();
+        assert_eq!((p.lockstep, p.transport), (false, TransportKind::Iceoryx2));
+        assert!(load(&DaemonArgs::default(), true).unwrap().0.lockstep);
+
+        let (dir, mut args) = config("transport = \"udp\"");
+        let (p, _) = load(&args, false).unwrap();
+        assert_eq!(p.transport, TransportKind::Udp, "the config's");
+        args.transport = Some(TransportKind::Uds);
+        assert_eq!(
+            load(&args, false).unwrap().0.transport,
+            TransportKind::Uds,
+            "the flag's"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+
+        let (dir, mut args) = config("transport = \"tcp\"");
+        args.transport = Some(TransportKind::Udp);
+        let e = load(&args, false).unwrap_err();
+        assert_eq!(
+            e.field(),
+            Some("loop.transport"),
+            "checked even when overridden"
+        );
+        assert!(e.to_string().contains("`tcp`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+
+        // run.lockstep: the [run] table's key.
+        let dir =
+            std::env::temp_dir().join(format!("fuzzloop-node-plan-ls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.toml");
+        let text = fuzzloop_rt::builtin::example(1)
+            .unwrap()
+            .1
+            .replace("[run]", "[run]\nlockstep = true");
+        std::fs::write(&path, &text).unwrap();
+        assert!(Opaque::from_toml(&text).unwrap().run.lockstep);
+        let args = DaemonArgs {
+            config: Some(path),
+            ..Default::default()
+        };
+        let (p, _) = load(&args, false).unwrap();
+        assert_eq!((p.lockstep, p.mode()), (true, Mode::Lockstep));
+        assert!(
+            p.out.to_string_lossy().contains("lockstep-"),
+            "{}",
+            p.out.display()
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

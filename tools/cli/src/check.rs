@@ -41,6 +41,10 @@ pub fn check_config<W: Write>(
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
     };
+    // The transport, as the daemons resolve it (fuzzloop-rt does not know the transports).
+    if let Err(e) = fuzzloop_node::node::loop_transport(&ctl.loop_) {
+        return Ok(Err(e));
+    }
     if ctl.plant.is_none() {
         let c = match build_controller(&ctl) {
             Ok(c) => c,
@@ -86,17 +90,19 @@ fn write_common<W: Write, P>(
     }
     writeln!(
         w,
-        "[run]        period {}, duration {} ({} ticks), bound {:e}",
+        "[run]        period {}, duration {} ({} ticks), bound {:e}{}",
         format_duration(run.period),
         format_duration(run.duration),
         run.ticks(),
-        run.bound
+        run.bound,
+        if run.lockstep { ", lockstep" } else { "" }
     )?;
     let l = &f.loop_;
     writeln!(
         w,
-        "[loop]       name {}, plant core {}, controller core {}, wait {}, spin window {}, command deadline {} T, fifo priority {}, mlockall {}, watchdog {} ticks, safe command {}",
+        "[loop]       name {}, transport {}, plant core {}, controller core {}, wait {}, spin window {}, command deadline {} T, fifo priority {}, mlockall {}, watchdog {} ticks, safe command {}",
         l.name,
+        l.transport,
         l.plant_core,
         l.controller_core,
         l.wait,

@@ -171,9 +171,10 @@ pub struct RunArgs {
     /// longest silence of a running plant); default 60s.
     #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
     pub plant_timeout: Option<Duration>,
-    /// The transport the daemons exchange samples over: iceoryx2, udp or uds.
-    #[arg(long, value_enum, default_value_t = TransportArg::Iceoryx2)]
-    pub transport: TransportArg,
+    /// The transport the daemons exchange samples over: iceoryx2, udp or uds; default: the
+    /// config's loop.transport (iceoryx2).
+    #[arg(long, value_enum)]
+    pub transport: Option<TransportArg>,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -230,10 +231,7 @@ mod tests {
         assert!(r.lockstep);
         assert_eq!(r.wait.map(WaitStrategy::from), Some(WaitStrategy::Blocking));
         assert_eq!(r.loop_name.as_deref(), Some("t-1"));
-        assert_eq!(
-            (r.plant, r.transport),
-            (PlantArg::Sim, TransportArg::Iceoryx2)
-        );
+        assert_eq!((r.plant, r.transport), (PlantArg::Sim, None));
         assert_eq!((r.choice.example, r.duration, r.period), (None, None, None));
         let cli = Cli::try_parse_from(["fuzzloop", "check-config", "f.toml"]).unwrap();
         assert!(matches!(cli.command, Command::CheckConfig(_)));
@@ -285,7 +283,7 @@ mod tests {
             let Command::Run(r) = cli.command else {
                 panic!("not run")
             };
-            assert_eq!(r.transport, t);
+            assert_eq!(r.transport, Some(t));
             let kind = fuzzloop_transport::select::TransportKind::from(t);
             assert_eq!(kind.name(), name);
             assert_eq!(TransportArg::from(kind), t);

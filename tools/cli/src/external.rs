@@ -1,16 +1,19 @@
 //! `fuzzloop run --plant external`: the controller as `run`'s only child, and the plant the
 //! user's own process (a hardware driver, a simulator, `examples/python-plant/plant.py`).
 //!
-//! 1. **Plan** ([`plan`]): the config is read as the controller side reads it
-//!    ([`ControllerConfig`]: `[plant]` optional and ignored), the command line's overrides are
-//!    written into `DIR/config.toml` as for the simulated plant, and the controller is built and
-//!    checked. A bad value exits 2, naming the field.
+//! 1. **Plan** ([`plan`]): the config is read once as for the simulated plant
+//!    ([`crate::run::EffectiveConfig`]: the command line's overrides written into its table, then
+//!    parsed once), as the controller side reads it ([`ControllerConfig`]: `[plant]` optional
+//!    and ignored); the controller is built and checked. The table is `DIR/config.toml`, the
+//!    controller's whole configuration. A bad value exits 2, naming the field or the flag. The
+//!    external mode runs over iceoryx2 only (a stranger's plant implements PROTOCOL.md).
 //! 2. **Recorder** ([`crate::recorder`]): the `telemetry` subscriber is created before the
 //!    controller starts, so whatever true state the plant publishes is recorded from its first
 //!    tick. The controller itself never subscribes to it (output feedback).
-//! 3. **Controller** ([`crate::supervise`]): `controller-daemon` with `--plant-timeout`
-//!    (`run --plant-timeout`, default 60 s): it waits that long for a descriptor and stops with
-//!    `plant_timeout: ...` (exit 3) when none comes. `run` says on stderr what it waits for and
+//! 3. **Controller** ([`crate::supervise`]): `controller-daemon` with `--config DIR/config.toml
+//!    --out DIR --loop-name NAME` and `--plant-timeout` (`run --plant-timeout`, default 60 s):
+//!    it waits that long for a descriptor and stops with `plant_timeout: ...` (exit 3) when none
+//!    comes. `run` says on stderr what it waits for and
 //!    how to start the Python example. The deadline follows the controller's progress: the plant
 //!    may start late, and may run in lockstep or in real time.
 //! 4. **Merge** ([`crate::merge`]): with telemetry that fits the controller's orders, the trace
@@ -27,20 +30,21 @@ use crate::check::{ControllerConfig, build_controller};
 use crate::cli::RunArgs;
 use crate::error::ToolError;
 use crate::latency_plot::{self, LatencyData};
-use crate::merge::{self, DaemonOutput, DaemonSummary};
+use crate::merge::{self, PlantOutput};
 use crate::recorder::{Recorder, Recording};
 use crate::report::RunInfo;
-use crate::run::{DaemonBins, RunOutcome, effective_config};
+use crate::run::{DaemonBins, EffectiveConfig, RunOutcome};
 use crate::sim::ConfigSource;
 use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions};
 use crate::trace::TraceLayout;
 use crate::{builtin, plot};
-use fuzzloop_law::Controller;
+use fuzzloop_law::reference::Reference;
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::duration::format_duration;
 use fuzzloop_rt::out_dir;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_transport::iox::{ENV_PREFIX, ENV_ROOT, Iceoryx2Options};
+use fuzzloop_transport::select::TransportKind;
 use std::ffi::OsString;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -58,7 +62,8 @@ pub struct ExternalPlan {
     pub period: Duration,
     /// The planned duration D.
     pub duration: Duration,
-    /// `--lockstep` (the plant decides; this is what `run` expects).
+    /// `--lockstep` or the config's `run.lockstep` (the plant decides; this is what `run`
+    /// expects).
     pub lockstep: bool,
     /// The controller's wait strategy.
     pub wait: WaitStrategy,
@@ -72,6 +77,8 @@ pub struct ExternalPlan {
     pub orders: Vec<usize>,
     /// The controller's discretization.
     pub method: String,
+    /// y_r of the config's `[reference]`, for the merge.
+    pub reference: Reference,
 }
 
 impl ExternalPlan {
@@ -88,11 +95,25 @@ impl ExternalPlan {
 
 /// Reads and validates everything before anything is started.
 pub fn plan(args: &RunArgs, plant_timeout: Duration) -> Result<ExternalPlan, ToolError> {
-    let (source, text) = crate::run::config_text(args)?;
-    // The file as the user wrote it first, so that its errors are the user's lines.
-    ControllerConfig::from_toml(&text)?;
-    let config_text = effective_config(&text, &source, args)?;
-    let file = ControllerConfig::from_toml(&config_text)?;
+    let cfg = EffectiveConfig::read(args)?;
+    let config_text = cfg.text()?;
+    let file: ControllerConfig = cfg.parse()?;
+    let transport =
+        fuzzloop_node::node::loop_transport(&file.loop_).map_err(|e| cfg.name_the_flag(e))?;
+    if transport != TransportKind::Iceoryx2 {
+        let field = if args.transport.is_some() {
+            "--transport"
+        } else {
+            "loop.transport"
+        };
+        return Err(ConfigError::invalid(
+            field,
+            format!(
+                "`{transport}`: the external mode (`--plant external`) runs over iceoryx2 only (PROTOCOL.md)"
+            ),
+        )
+        .into());
+    }
     let controller = build_controller(&file)?;
     let cores = fuzzloop_rt::affinity::available_cores();
     let core = file.loop_.controller_core;
@@ -110,41 +131,26 @@ pub fn plan(args: &RunArgs, plant_timeout: Duration) -> Result<ExternalPlan, Too
     Ok(ExternalPlan {
         orders: controller.orders().to_vec(),
         method: controller.method().to_string(),
+        reference: controller.params().reference().clone(),
         period: file.run.period,
         duration: file.run.duration,
         wait: file.loop_.wait,
-        lockstep: args.lockstep,
+        lockstep: file.run.lockstep,
         plant_timeout,
         plots: !args.no_plots,
         out,
-        source,
+        source: cfg.source,
         config_text,
         file,
     })
 }
 
-/// The controller's command line.
+/// The controller's command line: [`crate::run::daemon_args`] and `--plant-timeout` (the rest
+/// is in `DIR/config.toml`).
 pub fn controller_spec(plan: &ExternalPlan, bins: &DaemonBins) -> DaemonSpec {
-    let dir = &plan.out;
-    let mut args: Vec<OsString> = vec![
-        "--config".into(),
-        dir.join("config.toml").into(),
-        "--out".into(),
-        dir.clone().into(),
-        "--period".into(),
-        format_duration(plan.period).into(),
-        "--duration".into(),
-        format_duration(plan.duration).into(),
-        "--loop-name".into(),
-        plan.loop_name().into(),
-        "--wait".into(),
-        plan.wait.to_string().into(),
-        "--plant-timeout".into(),
-        format_duration(plan.plant_timeout).into(),
-    ];
-    if plan.lockstep {
-        args.push("--lockstep".into());
-    }
+    let mut args: Vec<OsString> = crate::run::daemon_args(&plan.out, plan.loop_name());
+    args.push("--plant-timeout".into());
+    args.push(format_duration(plan.plant_timeout).into());
     DaemonSpec {
         role: "controller",
         program: bins.controller.clone(),
@@ -248,8 +254,12 @@ pub fn merge_and_write(
     console: &Console,
 ) -> Result<RunOutcome, ToolError> {
     let dir = &plan.out;
-    let controller_out = merge::read_daemon(dir, "controller");
-    let ctl_summary = controller_out.summary.clone().unwrap_or_default();
+    let controller_out = merge::read_controller(dir);
+    // The controller's own counts (0 without its summary).
+    let (ctl_late, ctl_overruns) = controller_out
+        .summary
+        .as_ref()
+        .map_or((0, 0), |s| (s.late_commands, s.overruns));
     let mut files = vec![dir.join("config.toml")];
     if !recording.samples.is_empty() {
         let p = dir.join("telemetry.csv");
@@ -271,19 +281,10 @@ pub fn merge_and_write(
         ));
     }
     let telemetry = plant_trace.is_some();
-    let plant_out = DaemonOutput {
-        role: "plant".into(),
-        summary: telemetry.then(|| DaemonSummary {
-            run_id: recording.run_id.unwrap_or(0),
-            mode: "external".into(),
-            late_commands: recording.held(),
-            overruns: ctl_summary.overruns,
-            ..Default::default()
-        }),
+    // The plant is not ours: it has no summary file; its trace is the telemetry's.
+    let plant_out = PlantOutput {
         csv: plant_trace,
-        hlog: None,
-        files: Vec::new(),
-        problems: Vec::new(),
+        ..PlantOutput::empty("plant")
     };
     let info = RunInfo {
         mode: "external".into(),
@@ -296,23 +297,26 @@ pub fn merge_and_write(
         ticks: plan.ticks(),
         bound: plan.file.run.bound,
     };
-    let reference: Controller = build_controller(&plan.file)?;
-    let mut yr = |t: f64, out: &mut [f64]| reference.reference(t, out);
     let merged = merge::merge(
         &info,
         &plant_out,
         &controller_out,
         &sup,
-        &mut yr,
+        &plan.reference,
         &plan.orders,
     )
     .map_err(|e| ToolError::Daemon(e.to_string()))?;
     let mut report = merged.report;
-    if !telemetry {
+    if telemetry {
+        // The ticks the plant's telemetry flags as held; the sample numbers the controller never
+        // received.
+        report.late_commands = Some(recording.held());
+        report.overruns = Some(ctl_overruns);
+    } else {
         // No telemetry: the controller's own view. A tick whose sample it never answered (its
         // `overruns`, the skipped sequence numbers) has no command either.
-        report.late_commands = Some(ctl_summary.late_commands + ctl_summary.overruns);
-        report.overruns = Some(ctl_summary.overruns);
+        report.late_commands = Some(ctl_late + ctl_overruns);
+        report.overruns = Some(ctl_overruns);
     }
     if let Some(d) = report.daemons.as_mut() {
         d.plant.exit = "external: not a child of run".into();

@@ -10,11 +10,18 @@
 //! | `plant.hlog`, `controller.hlog` | both | the latency phases, merged per tag |
 //! | `plant.json`, `controller.json` | both | late commands, overruns, rt, faults, aborted, CPU |
 //!
+//! The summaries are read with the daemons' own types ([`fuzzloop_node::files`]: a
+//! [`PlantSummary`](fuzzloop_node::files::PlantSummary) and a
+//! [`ControllerSummary`](fuzzloop_node::files::ControllerSummary), schema version checked), so
+//! that the merge reads exactly what the daemons write: a summary that does not parse is a
+//! problem of that daemon's files, not a summary of defaults.
+//!
 //! **The trace.** One row per `plant.csv` row (tick k, skipped ticks included), in the sim's
-//! columns (`t, yr.., y.., x.., xh.., v.., u..`). x̂ comes from the controller's row with the same
-//! `seq`; where there is none (a tick the plant skipped, or after the controller died) the last
-//! x̂ the controller had is held, and y_r is computed from the config's reference — both counted
-//! in [`MergedTrace`]. When the plant wrote no `plant.csv` (it died), the trace is the
+//! columns (`t, yr.., y.., x.., xh.., v.., u..`). y_r(t_k) is evaluated for every row from the
+//! effective config's `[reference]` (the controller's pure reference type, no controller built).
+//! x̂ comes from the controller's row with the same `seq`; where there is none (a tick the plant
+//! skipped, or after the controller died) the last x̂ the controller had is held, counted in
+//! [`MergedTrace`]. When the plant wrote no `plant.csv` (it died), the trace is the
 //! controller's rows, without the `x..` and `u..` columns (there is no true state to show) and
 //! with v as the controller computed it.
 //!
@@ -23,70 +30,28 @@
 //! daemons' last status lines for late commands and overruns.
 
 use crate::report::{
-    Aborted, CpuTimes, DaemonReport, Daemons, Fault, Latencies, Percentiles, Report, RtReport,
+    AbortReason, Aborted, DaemonReport, Daemons, Fault, FaultKind, Latencies, Report, RtReport,
     RunInfo,
 };
-use crate::supervise::{ChildEnd, Supervision};
+use crate::supervise::{ChildEnd, ExitKind, Supervision};
 use crate::trace::{Trace, TraceLayout};
+use fuzzloop_law::reference::Reference;
+use fuzzloop_node::files::{
+    self, ControllerFields, ControllerLoss, PlantFields, PlantTrip, Summary,
+};
 use fuzzloop_rt::latency::{IntervalLog, merge_percentiles, read_interval_log_file};
-use serde::Deserialize;
+use serde::de::DeserializeOwned;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-/// Reasons a daemon stops early that say nothing about the loop's states: the peer or the
-/// handshake (`<code>: <text>`, PROTOCOL.md). Any other reason of a daemon (`plant state x11 is
-/// not finite`) makes the run not `bounded`.
-pub const PEER_REASONS: [&str; 4] = [
-    "protocol_mismatch",
-    "plant_timeout",
-    "plant_gone",
-    "controller_gone",
-];
-
-/// The fields of `plant.json` / `controller.json` the merge uses (anything missing reads as its
-/// default, so that an older or partial summary still merges).
-#[derive(Debug, Clone, Default, Deserialize)]
-#[serde(default)]
-pub struct DaemonSummary {
-    /// The plant's run id.
-    pub run_id: u64,
-    /// `run` or `lockstep`.
-    pub mode: String,
-    /// Rows written.
-    pub ticks: u64,
-    /// T in seconds.
-    pub period_s: f64,
-    /// Late commands (the plant's count is the authority).
-    pub late_commands: u64,
-    /// Overruns (the plant's count is the authority).
-    pub overruns: u64,
-    /// Rejected samples or commands, by reason.
-    pub rejected: BTreeMap<String, u64>,
-    /// The daemon's own latency summary.
-    pub latency_ns: BTreeMap<String, Percentiles>,
-    /// RT settings.
-    pub rt: Option<RtReport>,
-    /// CPU time (getrusage at the end of the loop).
-    pub cpu_s: Option<CpuTimes>,
-    /// Wall time, handshake to end of loop.
-    pub wall_s: Option<f64>,
-    /// CPU over the loop's wall time, %.
-    pub cpu_pct: Option<f64>,
-    /// Aggregated faults.
-    pub faults: Vec<serde_json::Value>,
-    /// Set when it stopped early.
-    pub aborted: Option<Aborted>,
-    /// The controller's method.
-    pub method: Option<String>,
-}
-
-/// What one daemon left in the run directory.
-#[derive(Debug, Clone, Default)]
-pub struct DaemonOutput {
+/// What one daemon left in the run directory; `F` and `W` are its role's summary fields and
+/// watchdog entries ([`PlantOutput`], [`ControllerOutput`]).
+#[derive(Debug, Clone)]
+pub struct DaemonOutput<F, W> {
     /// `plant` or `controller`.
     pub role: String,
-    /// `<role>.json`, if it was there and parsed.
-    pub summary: Option<DaemonSummary>,
+    /// `<role>.json`, if it was there and parsed (its schema version checked).
+    pub summary: Option<Summary<F, W>>,
     /// `<role>.csv`, if it was there and parsed.
     pub csv: Option<Trace>,
     /// `<role>.hlog`, if it was there and parsed.
@@ -97,22 +62,39 @@ pub struct DaemonOutput {
     pub problems: Vec<String>,
 }
 
-/// Reads `<role>.json`, `<role>.csv` and `<role>.hlog` from `dir`.
-pub fn read_daemon(dir: &Path, role: &str) -> DaemonOutput {
-    let mut out = DaemonOutput {
-        role: role.to_string(),
-        ..Default::default()
-    };
-    let json = dir.join(format!("{role}.json"));
-    match std::fs::read_to_string(&json) {
-        Ok(text) => match serde_json::from_str::<DaemonSummary>(&text) {
-            Ok(s) => {
-                out.summary = Some(s);
-                out.files.push(format!("{role}.json"));
-            }
-            Err(e) => out.problems.push(format!("{}: {e}", json.display())),
-        },
-        Err(e) => out.problems.push(format!("{}: {e}", json.display())),
+/// What `plant-daemon` left: `plant.json` is a [`fuzzloop_node::files::PlantSummary`].
+pub type PlantOutput = DaemonOutput<PlantFields, PlantTrip>;
+/// What `controller-daemon` left: `controller.json` is a
+/// [`fuzzloop_node::files::ControllerSummary`].
+pub type ControllerOutput = DaemonOutput<ControllerFields, ControllerLoss>;
+
+impl<F, W> DaemonOutput<F, W> {
+    /// A daemon that left nothing (killed before its files, or an external plant, which has
+    /// none): the merge falls back to what the supervisor saw.
+    pub fn empty(role: &str) -> Self {
+        DaemonOutput {
+            role: role.to_string(),
+            summary: None,
+            csv: None,
+            hlog: None,
+            files: Vec::new(),
+            problems: Vec::new(),
+        }
+    }
+}
+
+/// Reads `<role>.json` (typed `F`, `W`), `<role>.csv` and `<role>.hlog` from `dir`.
+pub fn read_daemon<F: DeserializeOwned, W: DeserializeOwned>(
+    dir: &Path,
+    role: &str,
+) -> DaemonOutput<F, W> {
+    let mut out = DaemonOutput::empty(role);
+    match files::read(&dir.join(format!("{role}.json"))) {
+        Ok(s) => {
+            out.summary = Some(s);
+            out.files.push(format!("{role}.json"));
+        }
+        Err(e) => out.problems.push(e.to_string()),
     }
     let csv = dir.join(format!("{role}.csv"));
     if csv.exists() {
@@ -141,6 +123,24 @@ pub fn read_daemon(dir: &Path, role: &str) -> DaemonOutput {
     out
 }
 
+/// Reads what `plant-daemon` left in `dir`.
+pub fn read_plant(dir: &Path) -> PlantOutput {
+    read_daemon(dir, "plant")
+}
+
+/// Reads what `controller-daemon` left in `dir`.
+pub fn read_controller(dir: &Path) -> ControllerOutput {
+    read_daemon(dir, "controller")
+}
+
+/// y_{i,r}(t) of the config's `[reference]` into `yr` (at most n entries), as the controller
+/// evaluates it, from its pure reference type alone.
+pub fn reference_at(reference: &Reference, t: f64, yr: &mut [f64]) {
+    for (o, r) in yr.iter_mut().zip(&reference.outputs) {
+        *o = r.value(t);
+    }
+}
+
 /// Why the daemons' files cannot be merged.
 #[derive(Debug, thiserror::Error)]
 pub enum MergeError {
@@ -162,7 +162,7 @@ pub struct MergedTrace {
     /// One row per tick.
     pub trace: Trace,
     /// Rows without a controller row of the same `seq`: x̂ held from the previous one (NaN
-    /// before the first), y_r computed from the reference.
+    /// before the first).
     pub rows_without_controller: u64,
 }
 
@@ -183,12 +183,12 @@ fn numbered(prefix: &str, n: usize) -> Vec<String> {
 }
 
 /// Merges `plant.csv` and `controller.csv` into the sim's trace columns (see the module docs).
-/// `orders` are the subsystem orders; `reference(t, yr)` is the config's y_r(t).
+/// `orders` are the subsystem orders; `reference` is the config's y_r, evaluated at every row's t.
 pub fn merge_trace(
     orders: &[usize],
     plant: Option<&Trace>,
     controller: Option<&Trace>,
-    reference: &mut dyn FnMut(f64, &mut [f64]),
+    reference: &Reference,
 ) -> Result<MergedTrace, MergeError> {
     let n = orders.len();
     let layout = TraceLayout::new(orders, plant.is_some());
@@ -200,7 +200,6 @@ pub fn merge_trace(
             Some((
                 c,
                 columns(c, f, &["seq".into(), "t".into()])?,
-                columns(c, f, &numbered("yr", n))?,
                 columns(c, f, &numbered("y", n))?,
                 columns(c, f, &xh_names)?,
                 columns(c, f, &numbered("v", n))?,
@@ -215,11 +214,13 @@ pub fn merge_trace(
         // No plant.csv: the controller's rows, without true state.
         let rows = controller.map_or(0, |c| c.len());
         let mut trace = Trace::with_layout(&layout, rows);
-        if let Some((c, st, cyr, cy, cxh, cv)) = &ctl {
+        if let Some((c, st, cy, cxh, cv)) = &ctl {
             for r in c.rows() {
-                row[layout.t()] = r[st[1]];
+                let t = r[st[1]];
+                row[layout.t()] = t;
+                reference_at(reference, t, &mut yr);
                 for i in 0..n {
-                    row[layout.yr(i)] = r[cyr[i]];
+                    row[layout.yr(i)] = yr[i];
                     row[layout.y(i)] = r[cy[i]];
                     row[layout.v(i)] = r[cv[i]];
                 }
@@ -256,22 +257,17 @@ pub fn merge_trace(
         let seq = r[pst[0]] as u64;
         let t = r[pst[1]];
         row[layout.t()] = t;
+        reference_at(reference, t, &mut yr);
         let c_row = ctl
             .as_ref()
             .and_then(|(c, ..)| by_seq.get(&seq).map(|&k| c.row(k)));
         match (c_row, &ctl) {
-            (Some(cr), Some((_, _, cyr, _, cxh, _))) => {
-                for i in 0..n {
-                    yr[i] = cr[cyr[i]];
-                }
+            (Some(cr), Some((_, _, _, cxh, _))) => {
                 for (k, &c) in cxh.iter().enumerate() {
                     xh[k] = cr[c];
                 }
             }
-            _ => {
-                missing += 1;
-                reference(t, &mut yr);
-            }
+            _ => missing += 1,
         }
         for i in 0..n {
             row[layout.yr(i)] = yr[i];
@@ -297,25 +293,26 @@ pub fn merge_trace(
 }
 
 /// Sums `faults` of several daemons per kind: counts added, the earliest first tick kept (with its
-/// time), the largest `ticks_to_safe`, the details joined. Entries that do not parse as a fault are
-/// skipped.
-pub fn aggregate_faults<'a>(
-    lists: impl IntoIterator<Item = (&'a str, &'a [serde_json::Value])>,
-) -> Vec<Fault> {
-    let mut by_kind: BTreeMap<String, Fault> = BTreeMap::new();
+/// time), the largest `ticks_to_safe`, the details joined. The result is in the order of the
+/// kinds' names (`bad_sample`, `controller_lost`, `plant_lost`).
+pub fn aggregate_faults<'a>(lists: impl IntoIterator<Item = (&'a str, &'a [Fault])>) -> Vec<Fault> {
+    let mut by_kind: BTreeMap<&'static str, Fault> = BTreeMap::new();
     for (who, list) in lists {
-        for v in list {
-            let Ok(f) = serde_json::from_value::<Fault>(v.clone()) else {
-                continue;
-            };
+        for f in list {
             let detail = if f.detail.is_empty() {
                 String::new()
             } else {
                 format!("{who}: {}", f.detail)
             };
-            match by_kind.get_mut(&f.kind) {
+            match by_kind.get_mut(f.kind.name()) {
                 None => {
-                    by_kind.insert(f.kind.clone(), Fault { detail, ..f });
+                    by_kind.insert(
+                        f.kind.name(),
+                        Fault {
+                            detail,
+                            ..f.clone()
+                        },
+                    );
                 }
                 Some(a) => {
                     a.count += f.count;
@@ -349,16 +346,17 @@ pub enum AbortSource {
     Interrupted,
     /// A daemon was still running at the deadline.
     Timeout(String),
-    /// A daemon stopped early on its own and said why.
+    /// A daemon (`plant`, `controller`) stopped early on its own; its reason is the run's.
     Daemon(String),
 }
 
-/// The run's `aborted` and its source, or `None` for a run that finished. In order: a death, an
-/// interruption, a daemon's own reason (the plant's first), a timeout.
+/// The run's `aborted` and its source, or `None` for a run that finished. In order: a death
+/// (`daemon_died: ...`), an interruption (`interrupted: ...`), a daemon's own reason as it wrote
+/// it (the plant's first), a timeout (`timed_out: ...`).
 pub fn run_aborted(
     sup: &Supervision,
-    plant: &DaemonOutput,
-    controller: &DaemonOutput,
+    plant: &PlantOutput,
+    controller: &ControllerOutput,
     merged: &MergedTrace,
     period_s: f64,
 ) -> Option<(Aborted, AbortSource)> {
@@ -369,7 +367,10 @@ pub fn run_aborted(
     let reached = end_t(&merged.trace);
     if let Some(role) = sup.first_death {
         let end = sup.end(role)?;
-        let mut reason = format!("{role} died: {}", end.exit.describe());
+        let mut reason = match end.exit {
+            ExitKind::Signalled(_) => format!("{} {}", end.name, end.exit.describe()),
+            ExitKind::Exited(_) => format!("{} ended with {}", end.name, end.exit.describe()),
+        };
         if let Some(l) = &end.last_stderr
             && end.exit.code().is_some()
         {
@@ -393,41 +394,48 @@ pub fn run_aborted(
                 .or(end.reaped_at_t_s)
                 .unwrap_or(0.0)
         };
-        return Some((Aborted { reason, t_s }, AbortSource::Died(role.to_string())));
+        return Some((
+            Aborted::new(AbortReason::DaemonDied(reason), t_s),
+            AbortSource::Died(role.to_string()),
+        ));
     }
     if let Some(sig) = sup.interrupted {
         return Some((
-            Aborted {
-                reason: format!(
-                    "interrupted: fuzzloop run got {} and stopped both daemons",
+            Aborted::new(
+                AbortReason::Interrupted(format!(
+                    "fuzzloop run got {} and stopped both daemons",
                     crate::supervise::signal_name(sig)
-                ),
-                t_s: reached,
-            },
+                )),
+                reached,
+            ),
             AbortSource::Interrupted,
         ));
     }
-    for d in [plant, controller] {
-        if let Some(a) = d.summary.as_ref().and_then(|s| s.aborted.clone()) {
-            return Some((
-                Aborted {
-                    reason: format!("{}: {}", d.role, a.reason),
-                    t_s: a.t_s,
-                },
-                AbortSource::Daemon(a.reason),
-            ));
+    let own = [
+        (
+            &plant.role,
+            plant.summary.as_ref().and_then(|s| s.aborted.as_ref()),
+        ),
+        (
+            &controller.role,
+            controller.summary.as_ref().and_then(|s| s.aborted.as_ref()),
+        ),
+    ];
+    for (role, aborted) in own {
+        if let Some(a) = aborted {
+            return Some((a.clone(), AbortSource::Daemon(role.clone())));
         }
     }
     if let Some(e) = sup.ends.iter().find(|e| e.timed_out) {
         return Some((
-            Aborted {
-                reason: format!(
-                    "{} timed out: still running at the planned end plus grace, stopped with SIGTERM ({})",
-                    e.role,
+            Aborted::new(
+                AbortReason::TimedOut(format!(
+                    "{} still running at the planned end plus grace, stopped with SIGTERM ({})",
+                    e.name,
                     e.exit.describe()
-                ),
-                t_s: reached,
-            },
+                )),
+                reached,
+            ),
             AbortSource::Timeout(e.role.to_string()),
         ));
     }
@@ -466,17 +474,21 @@ pub fn trace_within_bound(m: &MergedTrace, bound: f64) -> bool {
     })
 }
 
-/// One daemon's entry in `daemons`.
-fn daemon_report(d: &DaemonOutput, end: Option<&ChildEnd>) -> DaemonReport {
-    let s = d.summary.clone().unwrap_or_default();
-    let wall_s = s.wall_s.or(end.map(|e| e.lifetime_s));
-    let cpu_s = s.cpu_s.or(end.map(|e| e.cpu)).unwrap_or_default();
-    // The same measure for both daemons: their CPU time over their wall time (the controller's
+/// One daemon's entry in `daemons`: from its summary where it wrote one, else from what the
+/// supervisor saw (`wait4`'s CPU, the process lifetime).
+fn daemon_report<F, W>(d: &DaemonOutput<F, W>, end: Option<&ChildEnd>) -> DaemonReport {
+    let s = d.summary.as_ref();
+    let wall_s = s.map(|s| s.wall_s).or(end.map(|e| e.lifetime_s));
+    let cpu_s = s
+        .map(|s| s.cpu_s)
+        .or(end.map(|e| e.cpu))
+        .unwrap_or_default();
+    // The same measure for both daemons: their CPU time over their wall time (the daemon's
     // own `cpu_pct`, over the loop only, is used only when there is no wall time).
     let cpu_pct = wall_s
         .filter(|w| *w > 0.0)
         .map(|w| 100.0 * cpu_s.total() / w)
-        .or(s.cpu_pct);
+        .or(s.map(|s| s.cpu_pct));
     DaemonReport {
         exit: end.map_or("not started".into(), |e| e.exit.describe()),
         exit_code: end.and_then(|e| e.exit.code()),
@@ -484,34 +496,50 @@ fn daemon_report(d: &DaemonOutput, end: Option<&ChildEnd>) -> DaemonReport {
         cpu_s,
         cpu_pct,
         wall_s,
-        ticks: d.csv.as_ref().map_or(s.ticks, |c| c.len() as u64),
-        rejected: s.rejected,
-        aborted: s.aborted,
+        ticks: d
+            .csv
+            .as_ref()
+            .map_or(s.map_or(0, |s| s.ticks), |c| c.len() as u64),
+        rejected: s.map(|s| s.rejected.clone()).unwrap_or_default(),
+        aborted: s.and_then(|s| s.aborted.clone()),
         files: d.files.clone(),
         log: format!("{}.log", d.role),
     }
+}
+
+/// The daemon's `rt`, its lines labelled with its role.
+fn rt_of<F, W>(d: &DaemonOutput<F, W>) -> Option<RtReport> {
+    d.summary.as_ref().map(|s| s.rt.clone().labelled(&d.role))
+}
+
+/// The daemon's `faults` (none without a summary).
+fn faults_of<F, W>(d: &DaemonOutput<F, W>) -> &[Fault] {
+    d.summary.as_ref().map_or(&[], |s| s.faults.as_slice())
 }
 
 /// Fills the run fields of `report` (built by [`Report::from_trace`] with the run's `aborted`)
 /// from the daemons' outputs and the supervision.
 pub fn fill_run_fields(
     report: &mut Report,
-    plant: &DaemonOutput,
-    controller: &DaemonOutput,
+    plant: &PlantOutput,
+    controller: &ControllerOutput,
     sup: &Supervision,
 ) {
     // Latency: the two interval logs merged per phase; a phase missing from both logs falls back
     // to the daemons' own summaries.
-    let logs: Vec<IntervalLog> = [plant, controller]
-        .iter()
-        .filter_map(|d| d.hlog.clone())
+    let logs: Vec<IntervalLog> = [&plant.hlog, &controller.hlog]
+        .into_iter()
+        .flatten()
+        .cloned()
         .collect();
     let mut by_phase = merge_percentiles(&logs).unwrap_or_default();
-    for d in [plant, controller] {
-        if let Some(s) = &d.summary {
-            for (k, p) in &s.latency_ns {
-                by_phase.entry(k.clone()).or_insert(*p);
-            }
+    let own = [
+        plant.summary.as_ref().map(|s| &s.latency_ns),
+        controller.summary.as_ref().map(|s| &s.latency_ns),
+    ];
+    for latency in own.into_iter().flatten() {
+        for (k, p) in latency {
+            by_phase.entry(k.clone()).or_insert(*p);
         }
     }
     report.latency_ns = Some(Latencies::from_map(&by_phase));
@@ -524,53 +552,32 @@ pub fn fill_run_fields(
     report.late_commands = Some(late);
     report.overruns = Some(overruns);
 
-    let rt = |d: &DaemonOutput| {
-        d.summary
-            .as_ref()
-            .and_then(|s| s.rt.clone())
-            .map(|r| r.labelled(&d.role))
-    };
-    report.rt = Some(match (rt(plant), rt(controller)) {
+    report.rt = Some(match (rt_of(plant), rt_of(controller)) {
         (Some(p), Some(c)) => p.merge(&c),
         (Some(x), None) | (None, Some(x)) => x,
         (None, None) => RtReport::default(),
     });
 
-    let empty = Vec::new();
     let mut faults = aggregate_faults([
-        (
-            "plant",
-            plant
-                .summary
-                .as_ref()
-                .map_or(&empty, |s| &s.faults)
-                .as_slice(),
-        ),
-        (
-            "controller",
-            controller
-                .summary
-                .as_ref()
-                .map_or(&empty, |s| &s.faults)
-                .as_slice(),
-        ),
+        ("plant", faults_of(plant)),
+        ("controller", faults_of(controller)),
     ]);
     let died: Vec<&ChildEnd> = sup.ends.iter().filter(|e| e.died()).collect();
     if let Some(first) = died.first() {
         let t_s = report.aborted.as_ref().map_or(0.0, |a| a.t_s);
-        faults.push(Fault {
-            kind: "daemon_died".into(),
-            count: died.len() as u64,
-            first_tick: (t_s / report.period_s).round() as u64,
-            first_t_s: t_s,
-            ticks_to_safe: None,
-            detail: died
+        faults.push(fuzzloop_faults::fault_entry(
+            FaultKind::DaemonDied,
+            died.len() as u64,
+            (t_s / report.period_s).round() as u64,
+            t_s,
+            None,
+            &died
                 .iter()
                 .map(|e| format!("{} (pid {}) {}", e.name, e.pid, e.exit.describe()))
                 .chain(std::iter::once(format!("first: {}", first.role)))
                 .collect::<Vec<_>>()
                 .join("; "),
-        });
+        ));
     }
     report.faults = Some(faults);
     report.daemons = Some(Daemons {
@@ -589,13 +596,14 @@ pub struct Merged {
     pub abort_source: Option<AbortSource>,
 }
 
-/// Merges the daemons' outputs (already read) into the trace and the report.
+/// Merges the daemons' outputs (already read) into the trace and the report; `reference` is the
+/// effective config's y_r.
 pub fn merge(
     info: &RunInfo,
-    plant: &DaemonOutput,
-    controller: &DaemonOutput,
+    plant: &PlantOutput,
+    controller: &ControllerOutput,
     sup: &Supervision,
-    reference: &mut dyn FnMut(f64, &mut [f64]),
+    reference: &Reference,
     orders: &[usize],
 ) -> Result<Merged, MergeError> {
     let trace = merge_trace(
@@ -609,9 +617,9 @@ pub fn merge(
         Some((a, s)) => (Some(a), Some(s)),
         None => (None, None),
     };
+    // A daemon's own state or step stopped the run (not a peer, the protocol or the supervisor).
+    let state_abort = aborted.as_ref().is_some_and(|a| !a.reason.is_peer());
     let mut report = Report::from_trace(info, &trace.layout, &trace.trace, aborted);
-    let state_abort = matches!(&source, Some(AbortSource::Daemon(r))
-        if !PEER_REASONS.iter().any(|p| r.starts_with(&format!("{p}:"))));
     report.bounded = !state_abort && trace_within_bound(&trace, info.bound);
     fill_run_fields(&mut report, plant, controller, sup);
     Ok(Merged {
@@ -624,7 +632,102 @@ pub fn merge(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::supervise::{ExitKind, StatusLine};
+    use crate::report::CpuTimes;
+    use crate::supervise::StatusLine;
+    use fuzzloop_law::reference::{RefSignal, Sine};
+    use fuzzloop_node::files::{ControllerSummary, Mode, PlantSummary, SCHEMA_VERSION};
+
+    /// y_r(t) = 1 + 2 sin(3 t).
+    fn reference() -> Reference {
+        Reference {
+            outputs: vec![RefSignal {
+                offset: 1.0,
+                sines: vec![Sine {
+                    amplitude: 2.0,
+                    omega: 3.0,
+                    phase: 0.0,
+                }],
+            }],
+        }
+    }
+
+    fn yr(t: f64) -> f64 {
+        1.0 + 2.0 * (3.0 * t).sin()
+    }
+
+    /// A summary as a daemon writes it, with nothing in it but `fields`.
+    fn summary<F, W>(role: &str, fields: F) -> Summary<F, W> {
+        Summary {
+            schema_version: SCHEMA_VERSION,
+            role: role.into(),
+            run_id: 7,
+            mode: Mode::Run,
+            ticks: 4,
+            period_s: 0.001,
+            late_commands: 0,
+            overruns: 0,
+            rejected: BTreeMap::new(),
+            latency_ns: BTreeMap::new(),
+            rt: RtReport::default(),
+            cpu_s: CpuTimes::default(),
+            wall_s: 0.0,
+            cpu_pct: 0.0,
+            faults: Vec::new(),
+            watchdog: Vec::new(),
+            aborted: None,
+            config: "example1".into(),
+            loop_name: "l".into(),
+            transport: "iceoryx2".into(),
+            wait: "predict".into(),
+            rows_dropped: 0,
+            recording_bytes_per_tick: 100,
+            stopped_by: None,
+            fields,
+        }
+    }
+
+    fn plant_summary() -> PlantSummary {
+        summary(
+            "plant",
+            PlantFields {
+                ticks_planned: 4,
+                stale_commands: 0,
+                controller_ids: vec![9],
+                plant: "example1".into(),
+                late_tolerance_ns: 5000,
+            },
+        )
+    }
+
+    fn controller_summary() -> ControllerSummary {
+        summary(
+            "controller",
+            ControllerFields {
+                run_ids: vec![7],
+                controller_id: 9,
+                superseded: 0,
+                method: "semi-implicit".into(),
+                plant: Some("example1".into()),
+            },
+        )
+    }
+
+    fn fault(
+        kind: FaultKind,
+        count: u64,
+        first_tick: u64,
+        tts: Option<u64>,
+        detail: &str,
+    ) -> Fault {
+        fuzzloop_faults::fault_entry(
+            kind,
+            count,
+            first_tick,
+            first_tick as f64 * 1e-3,
+            tts,
+            detail,
+        )
+    }
 
     fn csv(text: &str) -> Trace {
         Trace::read_csv(text.as_bytes(), "mem").unwrap()
@@ -684,15 +787,11 @@ mod tests {
 
     #[test]
     fn the_trace_takes_each_value_from_its_owner() {
-        let mut calls = 0;
         let m = merge_trace(
             &[2],
             Some(&plant_csv()),
             Some(&controller_csv()),
-            &mut |t, yr| {
-                calls += 1;
-                yr[0] = 10.0 * t;
-            },
+            &reference(),
         )
         .unwrap();
         assert_eq!(
@@ -702,53 +801,58 @@ mod tests {
         assert_eq!(m.trace.len(), 4);
         assert_eq!(
             m.trace.row(1),
-            [0.001, 0.01, 0.6, 0.6, 0.1, 0.4, 0.05, 2.0, 1.5]
+            [0.001, yr(0.001), 0.6, 0.6, 0.1, 0.4, 0.05, 2.0, 1.5]
         );
-        // seq 2: y_r from the reference, x̂ held from seq 1, v and u as the plant applied them.
+        // seq 2: x̂ held from seq 1, v and u as the plant applied them; y_r, as on every row,
+        // from the reference.
         assert_eq!(
             m.trace.row(2),
-            [0.002, 0.02, 0.7, 0.7, 0.2, 0.4, 0.05, 2.0, 1.5]
+            [0.002, yr(0.002), 0.7, 0.7, 0.2, 0.4, 0.05, 2.0, 1.5]
         );
-        assert_eq!((m.rows_without_controller, calls), (1, 1));
+        assert_eq!(m.rows_without_controller, 1);
         assert!(trace_within_bound(&m, 1e6));
         assert!(!trace_within_bound(&m, 0.5));
     }
 
     #[test]
     fn without_plant_csv_the_trace_has_no_true_state() {
-        let m = merge_trace(&[2], None, Some(&controller_csv()), &mut |_, _| {}).unwrap();
+        let m = merge_trace(&[2], None, Some(&controller_csv()), &reference()).unwrap();
         assert_eq!(m.trace.columns(), ["t", "yr1", "y1", "xh11", "xh12", "v1"]);
-        assert_eq!(m.trace.row(2), [0.003, 0.03, 0.8, 0.7, 0.25, 3.0]);
-        let m = merge_trace(&[2], None, None, &mut |_, _| {}).unwrap();
+        assert_eq!(m.trace.row(2), [0.003, yr(0.003), 0.8, 0.7, 0.25, 3.0]);
+        let m = merge_trace(&[2], None, None, &reference()).unwrap();
         assert!(m.trace.is_empty());
-        let err = merge_trace(&[3], Some(&plant_csv()), None, &mut |_, _| {}).unwrap_err();
+        let err = merge_trace(&[3], Some(&plant_csv()), None, &reference()).unwrap_err();
         assert_eq!(err.to_string(), "plant.csv has no column `x13`");
     }
 
     #[test]
     fn faults_aggregate_per_kind() {
-        let p = vec![
-            serde_json::json!({"kind": "stale_sample", "count": 2, "first_tick": 10, "first_t_s": 0.01, "ticks_to_safe": null, "detail": "a"}),
-            serde_json::json!({"not": "a fault"}),
-        ];
+        let p = vec![fault(FaultKind::BadSample, 2, 10, None, "a")];
         let c = vec![
-            serde_json::json!({"kind": "stale_sample", "count": 3, "first_tick": 5, "first_t_s": 0.005, "ticks_to_safe": 4, "detail": "b"}),
-            serde_json::json!({"kind": "watchdog", "count": 1, "first_tick": 7, "first_t_s": 0.007, "ticks_to_safe": 2, "detail": ""}),
+            fault(FaultKind::BadSample, 3, 5, Some(4), "b"),
+            fault(FaultKind::PlantLost, 1, 7, Some(2), ""),
         ];
         let f = aggregate_faults([("plant", p.as_slice()), ("controller", c.as_slice())]);
         assert_eq!(f.len(), 2);
         assert_eq!(
-            (
-                f[0].kind.as_str(),
-                f[0].count,
-                f[0].first_tick,
-                f[0].ticks_to_safe
-            ),
-            ("stale_sample", 5, 5, Some(4))
+            (f[0].kind, f[0].count, f[0].first_tick, f[0].ticks_to_safe),
+            (FaultKind::BadSample, 5, 5, Some(4))
         );
         assert_eq!(f[0].first_t_s, 0.005);
         assert_eq!(f[0].detail, "plant: a; controller: b");
-        assert_eq!(f[1].kind, "watchdog");
+        assert_eq!(f[1].kind, FaultKind::PlantLost);
+        // In the order of the names, as report.json always listed them.
+        let f = aggregate_faults([(
+            "controller",
+            &[
+                fault(FaultKind::PlantLost, 1, 7, None, ""),
+                fault(FaultKind::ControllerLost, 1, 7, None, ""),
+            ][..],
+        )]);
+        assert_eq!(
+            (f[0].kind, f[1].kind),
+            (FaultKind::ControllerLost, FaultKind::PlantLost)
+        );
     }
 
     fn info() -> RunInfo {
@@ -765,43 +869,71 @@ mod tests {
         }
     }
 
-    fn outputs(plant_files: bool) -> (DaemonOutput, DaemonOutput) {
-        let p = DaemonOutput {
-            role: "plant".into(),
-            summary: plant_files.then(|| DaemonSummary {
+    fn outputs(plant_files: bool) -> (PlantOutput, ControllerOutput) {
+        let p = PlantOutput {
+            summary: plant_files.then(|| PlantSummary {
                 late_commands: 1,
                 overruns: 0,
-                rt: Some(RtReport {
+                rt: RtReport {
                     cores: vec![0],
                     refused: vec!["SCHED_FIFO 80 refused".into()],
                     ..Default::default()
-                }),
-                ..Default::default()
+                },
+                ..plant_summary()
             }),
             csv: plant_files.then(plant_csv),
-            ..Default::default()
+            ..DaemonOutput::empty("plant")
         };
-        let c = DaemonOutput {
-            role: "controller".into(),
-            summary: Some(DaemonSummary {
-                rt: Some(RtReport {
+        let c = ControllerOutput {
+            summary: Some(ControllerSummary {
+                rt: RtReport {
                     cores: vec![1],
                     ..Default::default()
-                }),
-                cpu_pct: Some(7.5),
-                ..Default::default()
+                },
+                cpu_s: CpuTimes {
+                    user: 1.0,
+                    system: 0.2,
+                },
+                wall_s: 2.0,
+                cpu_pct: 7.5,
+                ..controller_summary()
             }),
             csv: Some(controller_csv()),
-            ..Default::default()
+            ..DaemonOutput::empty("controller")
         };
         (p, c)
+    }
+
+    #[test]
+    fn the_summaries_are_read_with_the_daemons_types() {
+        let dir = std::env::temp_dir().join(format!("fuzzloop-merge-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let text = serde_json::to_string_pretty(&plant_summary()).unwrap();
+        std::fs::write(dir.join("plant.json"), &text).unwrap();
+        let p = read_plant(&dir);
+        assert_eq!(p.summary.as_ref(), Some(&plant_summary()));
+        assert_eq!(p.files, ["plant.json"]);
+        // Another schema version is a problem of the files, not a summary of defaults.
+        std::fs::write(
+            dir.join("controller.json"),
+            text.replace("\"schema_version\": 1", "\"schema_version\": 2"),
+        )
+        .unwrap();
+        let c = read_controller(&dir);
+        assert!(c.summary.is_none());
+        assert!(
+            c.problems[0].contains("schema_version 2"),
+            "{:?}",
+            c.problems
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
     fn a_clean_run_has_every_run_field_and_no_abort() {
         let (p, c) = outputs(true);
         let s = sup(ExitKind::Exited(0), ExitKind::Exited(0));
-        let m = merge(&info(), &p, &c, &s, &mut |_, yr| yr.fill(0.0), &[2]).unwrap();
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
         let r = &m.report;
         assert!(r.aborted.is_none() && r.bounded && m.abort_source.is_none());
         assert_eq!((r.late_commands, r.overruns), (Some(1), Some(0)));
@@ -812,12 +944,10 @@ mod tests {
         let d = r.daemons.as_ref().unwrap();
         assert_eq!(
             d.controller.cpu_pct,
-            Some(30.0),
-            "wait4's CPU over the lifetime"
+            Some(60.0),
+            "the daemon's own CPU over its own wall time"
         );
         assert_eq!(d.plant.exit, "exit status 0");
-        // The plant's CPU comes from wait4 when its summary has none: 0.6 s over 2 s.
-        assert!((d.plant.cpu_pct.unwrap() - 30.0).abs() < 1e-9);
         let json = serde_json::to_value(r).unwrap();
         for k in ["wake", "y_oneway", "compute", "v_oneway", "control_delay"] {
             assert!(json["latency_ns"][k]["p9999"].is_u64(), "{k}");
@@ -828,20 +958,30 @@ mod tests {
     fn a_killed_plant_aborts_the_run_with_its_reason() {
         let (p, c) = outputs(false);
         let s = sup(ExitKind::Signalled(libc::SIGKILL), ExitKind::Exited(3));
-        let m = merge(&info(), &p, &c, &s, &mut |_, yr| yr.fill(0.0), &[2]).unwrap();
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
         let a = m.report.aborted.as_ref().unwrap();
-        assert_eq!(a.reason, "plant died: killed by signal 9 (SIGKILL)");
+        assert_eq!(
+            a.reason,
+            AbortReason::DaemonDied("plant-daemon killed by signal 9 (SIGKILL)".into())
+        );
+        assert_eq!(
+            a.reason.to_string(),
+            "daemon_died: plant-daemon killed by signal 9 (SIGKILL)"
+        );
         assert!(
             (a.t_s - 0.004).abs() < 1e-12,
             "after the last sample: {}",
             a.t_s
         );
         assert!(m.report.bounded, "a death is not an unbounded state");
+        // The plant's CPU comes from wait4 when it left no summary: 0.6 s over 2 s.
+        let d = m.report.daemons.as_ref().unwrap();
+        assert!((d.plant.cpu_pct.unwrap() - 30.0).abs() < 1e-9);
         assert_eq!(m.abort_source, Some(AbortSource::Died("plant".into())));
         // late commands from the plant's last status line
         assert_eq!(m.report.late_commands, Some(7));
         let f = m.report.faults.as_ref().unwrap();
-        assert_eq!((f[0].kind.as_str(), f[0].count), ("daemon_died", 1));
+        assert_eq!((f[0].kind, f[0].count), (FaultKind::DaemonDied, 1));
         assert!(!m.trace.layout.true_state, "no plant.csv, no x columns");
     }
 
@@ -859,21 +999,58 @@ mod tests {
     fn a_daemons_own_state_abort_is_not_bounded_but_a_peer_abort_is() {
         let (mut p, c) = outputs(true);
         let s = sup(ExitKind::Exited(3), ExitKind::Exited(3));
-        p.summary.as_mut().unwrap().aborted = Some(Aborted {
-            reason: "plant state x12 is not finite (NaN)".into(),
-            t_s: 0.003,
-        });
-        let m = merge(&info(), &p, &c, &s, &mut |_, _| {}, &[2]).unwrap();
-        assert_eq!(
-            m.report.aborted.as_ref().unwrap().reason,
-            "plant: plant state x12 is not finite (NaN)"
+        let own = Aborted::new(
+            AbortReason::Unbounded("plant state x12 is not finite (NaN)".into()),
+            0.003,
         );
+        p.summary.as_mut().unwrap().aborted = Some(own.clone());
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
+        assert_eq!(
+            m.report.aborted.as_ref(),
+            Some(&own),
+            "the daemon's own, as it wrote it"
+        );
+        assert_eq!(m.abort_source, Some(AbortSource::Daemon("plant".into())));
+        assert_eq!(m.report.daemons.as_ref().unwrap().plant.aborted, Some(own));
         assert!(!m.report.bounded);
-        p.summary.as_mut().unwrap().aborted = Some(Aborted {
-            reason: "protocol_mismatch: period 1ms != 2ms".into(),
-            t_s: 0.0,
-        });
-        let m = merge(&info(), &p, &c, &s, &mut |_, _| {}, &[2]).unwrap();
+        p.summary.as_mut().unwrap().aborted = Some(Aborted::new(
+            AbortReason::ProtocolMismatch("period 1ms != 2ms".into()),
+            0.0,
+        ));
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
         assert!(m.report.bounded);
+        let json = serde_json::to_value(&m.report).unwrap();
+        assert_eq!(
+            json["aborted"]["reason"],
+            "protocol_mismatch: period 1ms != 2ms"
+        );
+    }
+
+    #[test]
+    fn the_supervisors_own_reasons_are_typed() {
+        let (p, c) = outputs(true);
+        let mut s = sup(ExitKind::Exited(0), ExitKind::Exited(0));
+        s.interrupted = Some(libc::SIGINT);
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
+        let a = m.report.aborted.as_ref().unwrap();
+        assert_eq!(
+            a.reason.to_string(),
+            "interrupted: fuzzloop run got SIGINT and stopped both daemons"
+        );
+        assert!(m.report.bounded, "an interrupt is not an unbounded state");
+        let mut s = sup(ExitKind::Exited(0), ExitKind::Signalled(libc::SIGTERM));
+        s.ends[0].signalled_by_us = Some(libc::SIGTERM);
+        s.ends[0].timed_out = true;
+        s.first_death = None;
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
+        let a = m.report.aborted.as_ref().unwrap();
+        assert_eq!(a.reason.kind(), "timed_out");
+        assert!(
+            a.reason
+                .detail()
+                .starts_with("controller-daemon still running"),
+            "{}",
+            a.reason
+        );
     }
 }

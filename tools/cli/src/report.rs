@@ -4,14 +4,27 @@
 //! `rt`, `faults`) are `Option`s, left out of the JSON when `None`, and filled by `run`, `lockstep`
 //! and `external`. `example`, `observer` and `aborted` are always written, as `null` when absent.
 //! Errors over the window that has no samples (a run aborted before it) are written as `null`.
+//! `aborted` and `faults` are the daemons' own types ([`fuzzloop_faults`]): a reason is an
+//! [`AbortReason`] (contract.md's string, `plant_gone: ...`), a fault kind a [`FaultKind`].
+//! Every report carries [`SCHEMA_VERSION`] at its top level (contract.md, "JSON files").
 
 use crate::trace::{Trace, TraceLayout};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Why and when a run stopped early (`"aborted": {"reason", "t_s"}`), and one aggregated
+/// `faults` entry: the types plant.json and controller.json carry, so that report.json's are
+/// the same.
+pub use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
+
+/// The `schema_version` of report.json (contract.md, "JSON files").
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// The whole of `report.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     /// `sim`, `run`, `lockstep` or `external`.
     pub mode: String,
     /// `example1`.. for a built-in config, `None` (null) for a `--config` file.
@@ -108,15 +121,6 @@ pub struct CommandStats {
     pub max_abs: Option<f64>,
 }
 
-/// Why a run stopped early.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Aborted {
-    /// What happened, e.g. `x12 is not finite (NaN)`.
-    pub reason: String,
-    /// The time of the tick where it was detected.
-    pub t_s: f64,
-}
-
 /// Latency percentiles in integer nanoseconds (`P` in contract.md): the loop machinery's own type,
 /// so that the daemons' summaries and this report agree field for field.
 pub use fuzzloop_rt::latency::Percentiles;
@@ -205,23 +209,6 @@ pub struct Daemons {
     pub plant: DaemonReport,
     /// `controller-daemon`.
     pub controller: DaemonReport,
-}
-
-/// One kind of fault, aggregated.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Fault {
-    /// The kind (`stale_sample`, `daemon_died`, ...).
-    pub kind: String,
-    /// How often it happened.
-    pub count: u64,
-    /// The first tick it happened at.
-    pub first_tick: u64,
-    /// The time of that tick.
-    pub first_t_s: f64,
-    /// Ticks from the first occurrence to the safe state, or `None`.
-    pub ticks_to_safe: Option<u64>,
-    /// Free text.
-    pub detail: String,
 }
 
 /// The parts of a report that do not come from the trace.
@@ -320,6 +307,7 @@ impl Report {
             })
             .collect();
         Report {
+            schema_version: SCHEMA_VERSION,
             mode: info.mode.clone(),
             example: info.example.clone(),
             config: info.config.clone(),
@@ -418,7 +406,9 @@ mod tests {
         assert!(r.bounded);
 
         let json: serde_json::Value = serde_json::to_value(&r).unwrap();
+        assert_eq!(json["schema_version"], SCHEMA_VERSION);
         for key in [
+            "schema_version",
             "mode",
             "example",
             "config",
@@ -448,16 +438,17 @@ mod tests {
         let layout = TraceLayout::new(&[1], false);
         let mut t = Trace::with_layout(&layout, 8);
         t.push(&[0.0, 0.0, 1.0, 0.0, 0.0]);
-        let ab = Aborted {
-            reason: "xh11 is not finite (NaN)".into(),
-            t_s: 0.5,
-        };
+        let ab = Aborted::new(
+            AbortReason::Unbounded("xh11 is not finite (NaN)".into()),
+            0.5,
+        );
         let r = Report::from_trace(&info(), &layout, &t, Some(ab));
         assert!(!r.bounded);
         assert!(r.observer.is_none());
         let json = serde_json::to_value(&r).unwrap();
         assert!(json["outputs"][0]["max_abs_err"].is_null());
         assert_eq!(json["aborted"]["t_s"], 0.5);
+        assert_eq!(json["aborted"]["reason"], "xh11 is not finite (NaN)");
         assert!(json["observer"].is_null());
     }
 }

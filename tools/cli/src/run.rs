@@ -1,28 +1,31 @@
 //! `fuzzloop run`: the real-time loop as two processes, end to end.
 //!
-//! 1. **Plan** ([`plan`]): read the config (`--example N` / `--config FILE`, default Example 1),
-//!    apply the command line (`--period`, `--duration`, `--loop-name`, `--wait`) to its `[run]`
-//!    and `[loop]` tables, and validate the result strictly, as `sim` and `check-config` do: all
-//!    sections typed, the controller and the plant built and checked against each other, the
-//!    cores present. A bad value is a [`ConfigError`] naming the field (exit 2); nothing has been
-//!    started or written.
-//! 2. **Effective config**: the validated text goes to `DIR/config.toml` (the original values with
-//!    the overrides written in, comments dropped). Both daemons read this one file, so they cannot
-//!    disagree with each other or with `run`, and `fuzzloop sim --config DIR/config.toml`
-//!    reproduces the run's maths.
+//! 1. **Plan** ([`plan`]): the config is handled once, in the order ripgrep goes from its raw
+//!    arguments to its checked ones: the text is read (`--example N` / `--config FILE`, default
+//!    Example 1) and parsed into a TOML table; every command-line override (`--period`,
+//!    `--duration`, `--loop-name`, `--wait`, `--lockstep`, `--transport`) is written into that
+//!    table once ([`EffectiveConfig`]); then the table is parsed and validated once, strictly,
+//!    with every section typed, and the controller and the plant are built and checked against
+//!    each other, the cores present. A bad value is a [`ConfigError`] naming the field, or the
+//!    flag that set it (exit 2); nothing has been started or written.
+//! 2. **Effective config**: the table goes to `DIR/config.toml` (the original values with the
+//!    overrides written in, comments dropped). It is the daemons' whole configuration: both read
+//!    this one file and get nothing else but `--out` and `--loop-name`, so they cannot disagree
+//!    with each other or with `run`, and `fuzzloop sim --config DIR/config.toml` reproduces the
+//!    run's maths.
 //! 3. **Daemons** ([`crate::supervise`]): `controller-daemon` first (it waits for the plant's
 //!    descriptor), then `plant-daemon`, each as a direct child process (the binaries next to
-//!    `fuzzloop`), with `--config DIR/config.toml --out DIR --period --duration --loop-name`
-//!    (`--wait` for the controller; `--lockstep` for both). Progress and the latest p99 values
-//!    are shown from their `status` lines; their other output goes to `DIR/plant.log` and
-//!    `DIR/controller.log` and, prefixed, to `run`'s stderr.
-//! 4. **Merge** ([`crate::merge`]): `trace.csv`, `report.json` (every `run` field of contract.md),
-//!    the sim's plots and `latency.png` ([`crate::latency_plot`]).
+//!    `fuzzloop`), with `--config DIR/config.toml --out DIR --loop-name NAME`. Progress and the
+//!    latest p99 values are shown from their `status` lines; their other output goes to
+//!    `DIR/plant.log` and `DIR/controller.log` and, prefixed, to `run`'s stderr.
+//! 4. **Merge** ([`crate::merge`]): `trace.csv` (y_r from the effective config's `[reference]`),
+//!    `report.json` (every `run` field of contract.md), the sim's plots and `latency.png`
+//!    ([`crate::latency_plot`]).
 //!
 //! The run has `aborted` set (exit 3) when a daemon died, when `run` was interrupted
 //! (SIGINT/SIGTERM: the daemons are stopped cleanly and their files merged), when a daemon
-//! stopped early on its own (its reason, prefixed with its role), or when one had to be stopped
-//! at the deadline.
+//! stopped early on its own (its reason, as it wrote it), or when one had to be stopped at the
+//! deadline.
 
 use crate::cli::RunArgs;
 use crate::error::ToolError;
@@ -33,10 +36,13 @@ use crate::sim::{self, ConfigSource, FullConfig, LoadedConfig, SimSettings};
 use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions, Supervision};
 use crate::trace::{Trace, TraceLayout};
 use crate::{builtin, plot};
-use fuzzloop_rt::config::{ConfigError, WaitStrategy};
+use fuzzloop_law::reference::Reference;
+use fuzzloop_rt::config::{ConfigError, ConfigFile, WaitStrategy};
 use fuzzloop_rt::duration::format_duration;
 use fuzzloop_rt::out_dir;
 use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_transport::select::TransportKind;
+use serde::de::DeserializeOwned;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -44,13 +50,13 @@ use std::time::Duration;
 /// A validated run, ready to start.
 #[derive(Debug, Clone)]
 pub struct RunPlan {
-    /// The effective config (overrides applied), parsed with every section typed.
+    /// The effective config (overrides written in), parsed once with every section typed.
     pub cfg: LoadedConfig,
     /// Its text, as written to `DIR/config.toml`.
     pub config_text: String,
     /// Period, duration, bound.
     pub settings: SimSettings,
-    /// `--lockstep`.
+    /// `--lockstep`, or the config's `run.lockstep`.
     pub lockstep: bool,
     /// The controller's wait strategy.
     pub wait: WaitStrategy,
@@ -64,8 +70,10 @@ pub struct RunPlan {
     pub orders: Vec<usize>,
     /// The controller's discretization.
     pub method: String,
-    /// The transport the daemons meet over (`--transport`).
-    pub transport: fuzzloop_transport::select::TransportKind,
+    /// The transport the daemons meet over (`--transport`, or the config's `loop.transport`).
+    pub transport: TransportKind,
+    /// y_r of the config's `[reference]`, for the merge.
+    pub reference: Reference,
 }
 
 impl RunPlan {
@@ -73,13 +81,6 @@ impl RunPlan {
     pub fn mode(&self) -> &'static str {
         if self.lockstep { "lockstep" } else { "run" }
     }
-}
-
-/// The config `--config`/`--example` chose, and its text.
-pub(crate) fn config_text(args: &RunArgs) -> Result<(ConfigSource, String), ConfigError> {
-    let source = ConfigSource::choose(args.choice.config.as_deref(), args.choice.example)?;
-    let text = source.text()?;
-    Ok((source, text))
 }
 
 /// Sets `table.key = value`, creating the table if the file has none.
@@ -92,56 +93,147 @@ fn set(doc: &mut toml::Table, table: &str, key: &str, value: toml::Value) {
     }
 }
 
-/// The effective config text: `text` with the command line's overrides written into `[run]` and
-/// `[loop]`, and a header saying where it came from.
-pub fn effective_config(
-    text: &str,
-    source: &ConfigSource,
-    args: &RunArgs,
-) -> Result<String, ConfigError> {
-    let mut doc: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
-    let mut applied = Vec::new();
-    if let Some(p) = args.period {
-        set(&mut doc, "run", "period", format_duration(p).into());
-        applied.push(format!("--period {}", format_duration(p)));
+/// A config as `run` reads it: the text `--config`/`--example` chose, parsed into a TOML table
+/// with every command-line override written in, once (`run`'s raw arguments; [`RunPlan`] is
+/// the checked ones). [`parse`](Self::parse) then reads it, once, and names the flag of any
+/// override that is wrong; [`text`](Self::text) is `DIR/config.toml`.
+#[derive(Debug, Clone)]
+pub struct EffectiveConfig {
+    /// Where the config came from.
+    pub source: ConfigSource,
+    /// The config with the overrides written in.
+    pub table: toml::Table,
+    /// The overrides, as the command line gave them (`--period 500us`), in order.
+    pub applied: Vec<String>,
+    /// The user's text, to point at its line when the file itself is wrong.
+    original: String,
+    /// The fields the command line set, and the flag that set each.
+    flags: Vec<(&'static str, &'static str)>,
+}
+
+impl EffectiveConfig {
+    /// Reads the config `args` chose and writes `--period`, `--duration`, `--loop-name`,
+    /// `--wait`, `--lockstep` and `--transport` into its `[run]` and `[loop]`.
+    pub fn read(args: &RunArgs) -> Result<Self, ConfigError> {
+        let source = ConfigSource::choose(args.choice.config.as_deref(), args.choice.example)?;
+        let original = source.text()?;
+        let table: toml::Table = original
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
+        let mut cfg = EffectiveConfig {
+            source,
+            table,
+            applied: Vec::new(),
+            original,
+            flags: Vec::new(),
+        };
+        if let Some(p) = args.period {
+            cfg.put("run.period", "--period", format_duration(p).into());
+        }
+        if let Some(d) = args.duration {
+            cfg.put("run.duration", "--duration", format_duration(d).into());
+        }
+        if let Some(name) = &args.loop_name {
+            cfg.put("loop.name", "--loop-name", name.clone().into());
+        }
+        if let Some(w) = args.wait {
+            cfg.put(
+                "loop.wait",
+                "--wait",
+                WaitStrategy::from(w).to_string().into(),
+            );
+        }
+        if args.lockstep {
+            cfg.put("run.lockstep", "--lockstep", true.into());
+        }
+        if let Some(t) = args.transport {
+            cfg.put(
+                "loop.transport",
+                "--transport",
+                TransportKind::from(t).name().into(),
+            );
+        }
+        Ok(cfg)
     }
-    if let Some(d) = args.duration {
-        set(&mut doc, "run", "duration", format_duration(d).into());
-        applied.push(format!("--duration {}", format_duration(d)));
+
+    /// Writes `value` into `field` (`run.period`), set by `flag`.
+    fn put(&mut self, field: &'static str, flag: &'static str, value: toml::Value) {
+        let (table, key) = field.split_once('.').unwrap_or(("", field));
+        self.applied.push(match &value {
+            toml::Value::Boolean(true) => flag.to_string(),
+            toml::Value::String(s) => format!("{flag} {s}"),
+            other => format!("{flag} {other}"),
+        });
+        self.flags.push((field, flag));
+        set(&mut self.table, table, key, value);
     }
-    if let Some(name) = &args.loop_name {
-        fuzzloop_protocol::services::check_loop_name(name)
-            .map_err(|e| ConfigError::invalid("--loop-name", e.to_string()))?;
-        set(&mut doc, "loop", "name", name.clone().into());
-        applied.push(format!("--loop-name {name}"));
+
+    /// `DIR/config.toml`: the table, with a header saying where it came from.
+    pub fn text(&self) -> Result<String, ConfigError> {
+        let body = toml::to_string(&self.table).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let overrides = if self.applied.is_empty() {
+            "none".to_string()
+        } else {
+            self.applied.join(" ")
+        };
+        Ok(format!(
+            "# The effective config of a `fuzzloop run`: {} with the command line's overrides ({overrides}).\n\
+             # Both daemons read this file (and get only --out and --loop-name besides); \
+             `fuzzloop sim --config` on it reproduces the run's maths.\n\n{body}",
+            self.source.label()
+        ))
     }
-    if let Some(w) = args.wait {
-        let w = WaitStrategy::from(w).to_string();
-        set(&mut doc, "loop", "wait", w.clone().into());
-        applied.push(format!("--wait {w}"));
+
+    /// Parses and validates the table, once, with the sections typed `C`, `R`, `P`. An invalid
+    /// value the command line set is named by its flag (`--duration: must be at least one
+    /// period ...`); a schema error of the file itself points at the user's line.
+    pub fn parse<C, R, P>(&self) -> Result<ConfigFile<C, R, P>, ConfigError>
+    where
+        C: DeserializeOwned,
+        R: DeserializeOwned,
+        P: DeserializeOwned,
+    {
+        ConfigFile::from_table(self.table.clone()).map_err(|e| match e {
+            // The table has no lines: when the file itself does not fit the schema, its own
+            // parser's message names the line (a diagnostic only; the file is not used).
+            ConfigError::Parse(_) => match ConfigFile::<C, R, P>::from_toml(&self.original) {
+                Err(own @ ConfigError::Parse(_)) => own,
+                _ => e,
+            },
+            other => self.name_the_flag(other),
+        })
     }
-    let body = toml::to_string(&doc).map_err(|e| ConfigError::Parse(e.to_string()))?;
-    let overrides = if applied.is_empty() {
-        "none".to_string()
-    } else {
-        applied.join(" ")
-    };
-    Ok(format!(
-        "# The effective config of a `fuzzloop run`: {} with the command line's overrides ({overrides}).\n\
-         # Both daemons read this file; `fuzzloop sim --config` on it reproduces the run's maths.\n\n{body}",
-        source.label()
-    ))
+
+    /// `e` naming the flag that set its field, when the command line set it (`loop.name` is
+    /// `--loop-name`); a duration shorter than a `--period` is `--period`'s.
+    pub fn name_the_flag(&self, e: ConfigError) -> ConfigError {
+        let ConfigError::Invalid { field, message } = e else {
+            return e;
+        };
+        let by = |f: &str| {
+            self.flags
+                .iter()
+                .find(|(field, _)| *field == f)
+                .map(|(_, flag)| *flag)
+        };
+        let flag = match field.as_str() {
+            "run.duration" => by("run.duration").or(by("run.period")),
+            f => by(f),
+        };
+        ConfigError::invalid(flag.map_or(field, str::to_string), message)
+    }
+
+    /// Whether the file has a `[plant]`.
+    pub fn has_plant(&self) -> bool {
+        self.table.contains_key("plant")
+    }
 }
 
 /// Reads and validates everything before anything is started (see the module docs).
 pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
-    let (source, text) = config_text(args)?;
+    let cfg = EffectiveConfig::read(args)?;
     // A controller config for the user's own plant has no [plant]: say what to do.
-    if let Ok(c) = crate::check::ControllerConfig::from_toml(&text)
-        && c.plant.is_none()
-    {
+    if !cfg.has_plant() {
         return Err(ConfigError::invalid(
             "plant",
             "the config has no [plant] section, which `fuzzloop run` needs to simulate the plant; \
@@ -149,13 +241,12 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
         )
         .into());
     }
-    // The file as the user wrote it first, so that its errors are the user's lines.
-    let original = FullConfig::from_toml(&text)?;
-    // Period and duration checked against each other naming the command line's flags.
-    SimSettings::new(&original, args.period, args.duration)?;
-    let config_text = effective_config(&text, &source, args)?;
-    let file = FullConfig::from_toml(&config_text)?;
-    let settings = SimSettings::new(&file, None, None)?;
+    let config_text = cfg.text()?;
+    let file: FullConfig = cfg.parse()?;
+    let transport =
+        fuzzloop_node::node::loop_transport(&file.loop_).map_err(|e| cfg.name_the_flag(e))?;
+    let settings = SimSettings::from_run(&file.run);
+    // The controller and the plant, built and checked against each other as the daemons will.
     let lp = sim::build_loop(&file, settings.period_s())?;
     let cores = fuzzloop_rt::affinity::available_cores();
     for (field, core) in [
@@ -170,65 +261,55 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
             .into());
         }
     }
-    let out = args.out.clone().unwrap_or_else(|| {
-        out_dir::default_out_dir(if args.lockstep { "lockstep" } else { "run" })
-    });
+    let lockstep = file.run.lockstep;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| out_dir::default_out_dir(if lockstep { "lockstep" } else { "run" }));
     Ok(RunPlan {
         orders: lp.plant.orders().to_vec(),
         method: lp.controller.method().to_string(),
+        reference: lp.controller.params().reference().clone(),
         wait: file.loop_.wait,
         loop_name: file.loop_.name.clone(),
-        cfg: LoadedConfig { file, source },
+        cfg: LoadedConfig {
+            file,
+            source: cfg.source,
+        },
         config_text,
         settings,
-        lockstep: args.lockstep,
+        lockstep,
         out,
         plots: !args.no_plots,
-        transport: args.transport.into(),
+        transport,
     })
 }
 
-/// The two daemons' command lines (controller first).
+/// The arguments every daemon of a `run` gets: its config is all in `DIR/config.toml`.
+pub fn daemon_args(dir: &Path, loop_name: &str) -> Vec<OsString> {
+    vec![
+        "--config".into(),
+        dir.join("config.toml").into(),
+        "--out".into(),
+        dir.into(),
+        "--loop-name".into(),
+        loop_name.into(),
+    ]
+}
+
+/// The two daemons' command lines (controller first): [`daemon_args`] only.
 pub fn daemon_specs(plan: &RunPlan, bins: &DaemonBins) -> Vec<DaemonSpec> {
-    let dir = &plan.out;
-    let common = |role| -> Vec<OsString> {
-        let mut a: Vec<OsString> = vec![
-            "--config".into(),
-            dir.join("config.toml").into(),
-            "--out".into(),
-            dir.clone().into(),
-            "--period".into(),
-            format_duration(plan.settings.period).into(),
-            "--duration".into(),
-            format_duration(plan.settings.duration).into(),
-            "--loop-name".into(),
-            plan.loop_name.clone().into(),
-        ];
-        if role == "controller" {
-            a.push("--wait".into());
-            a.push(plan.wait.to_string().into());
-        }
-        if plan.lockstep {
-            a.push("--lockstep".into());
-        }
-        // Only when it is not the daemons' default, so that the default command lines stay as
-        // they were.
-        if plan.transport != fuzzloop_transport::select::TransportKind::Iceoryx2 {
-            a.push("--transport".into());
-            a.push(plan.transport.name().into());
-        }
-        a
-    };
+    let args = daemon_args(&plan.out, &plan.loop_name);
     vec![
         DaemonSpec {
             role: "controller",
             program: bins.controller.clone(),
-            args: common("controller"),
+            args: args.clone(),
         },
         DaemonSpec {
             role: "plant",
             program: bins.plant.clone(),
-            args: common("plant"),
+            args,
         },
     ]
 }
@@ -319,8 +400,8 @@ pub fn execute(
 /// plots.
 pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, ToolError> {
     let dir = &plan.out;
-    let plant = merge::read_daemon(dir, "plant");
-    let controller = merge::read_daemon(dir, "controller");
+    let plant = merge::read_plant(dir);
+    let controller = merge::read_controller(dir);
     let info = RunInfo {
         mode: plan.mode().into(),
         example: plan.cfg.source.example(),
@@ -332,14 +413,12 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
         ticks: plan.settings.ticks(),
         bound: plan.settings.bound,
     };
-    let lp = sim::build_loop(&plan.cfg.file, plan.settings.period_s())?;
-    let mut reference = |t: f64, yr: &mut [f64]| lp.controller.reference(t, yr);
     let merged = merge::merge(
         &info,
         &plant,
         &controller,
         &sup,
-        &mut reference,
+        &plan.reference,
         &plan.orders,
     )
     .map_err(|e| ToolError::Daemon(e.to_string()))?;
@@ -378,8 +457,8 @@ fn write_plots(
     report: &Report,
     layout: &TraceLayout,
     trace: &Trace,
-    plant: &merge::DaemonOutput,
-    controller: &merge::DaemonOutput,
+    plant: &merge::PlantOutput,
+    controller: &merge::ControllerOutput,
 ) -> Result<Vec<PathBuf>, ToolError> {
     let title = format!(
         "{} {}, {}, T = {}",
@@ -393,9 +472,9 @@ fn write_plots(
         first_figure: report.example.as_deref().and_then(builtin::first_figure),
     };
     let mut files = plot::plot_run(dir, layout, trace, &info)?;
-    let logs: Vec<_> = [plant, controller]
-        .iter()
-        .filter_map(|d| d.hlog.as_ref())
+    let logs: Vec<_> = [&plant.hlog, &controller.hlog]
+        .into_iter()
+        .flatten()
         .collect();
     let deadline_ns = (!plan.lockstep).then(|| {
         (plan.cfg.file.loop_.command_deadline * plan.settings.period.as_nanos() as f64).round()
@@ -428,8 +507,18 @@ mod tests {
         assert_eq!(p.settings.duration, Duration::from_secs(20));
         assert_eq!((p.mode(), p.wait), ("run", WaitStrategy::Predict));
         assert_eq!(p.loop_name, "example1");
+        assert_eq!(p.transport, TransportKind::Iceoryx2);
         assert!(p.out.starts_with("runs"));
         assert!(p.out.to_string_lossy().contains("run-"));
+        assert!(
+            p.config_text.contains("overrides (none)"),
+            "{}",
+            p.config_text
+        );
+        // y_r of Example 1's [reference] (y_{1,r} = sin t), without a controller.
+        let mut yr = [0.0; 2];
+        merge::reference_at(&p.reference, 0.5, &mut yr);
+        assert!((yr[0] - 0.5f64.sin()).abs() < 1e-15, "{yr:?}");
     }
 
     #[test]
@@ -446,6 +535,8 @@ mod tests {
             "--wait",
             "blocking",
             "--lockstep",
+            "--transport",
+            "udp",
             "--out",
             "/tmp/x",
         ]))
@@ -453,11 +544,21 @@ mod tests {
         let back = FullConfig::from_toml(&p.config_text).unwrap();
         assert_eq!(back.run.period, Duration::from_micros(500));
         assert_eq!(back.run.duration, Duration::from_secs(3));
+        assert!(back.run.lockstep);
         assert_eq!(back.loop_.name, "t-42");
         assert_eq!(back.loop_.wait, WaitStrategy::Blocking);
+        assert_eq!(back.loop_.transport, "udp");
         assert_eq!(back.name, "example2");
         assert!(p.config_text.starts_with("# The effective config"));
+        assert!(
+            p.config_text.contains(
+                "(--period 500us --duration 3s --loop-name t-42 --wait blocking --lockstep --transport udp)"
+            ),
+            "{}",
+            p.config_text
+        );
         assert_eq!((p.mode(), p.settings.ticks()), ("lockstep", 6000));
+        assert_eq!(p.transport, TransportKind::Udp);
         let bins = DaemonBins {
             plant: "/b/plant-daemon".into(),
             controller: "/b/controller-daemon".into(),
@@ -469,17 +570,58 @@ mod tests {
             .iter()
             .map(|s| s.to_string_lossy().into_owned())
             .collect();
+        // Everything else is in the effective config.
         assert_eq!(
             c.join(" "),
-            "--config /tmp/x/config.toml --out /tmp/x --period 500us --duration 3s --loop-name t-42 --wait blocking --lockstep"
+            "--config /tmp/x/config.toml --out /tmp/x --loop-name t-42"
         );
-        let pl: Vec<String> = specs[1]
-            .args
-            .iter()
-            .map(|s| s.to_string_lossy().into_owned())
-            .collect();
-        assert!(!pl.contains(&"--wait".to_string()));
-        assert!(pl.contains(&"--lockstep".to_string()));
+        assert_eq!(specs[1].role, "plant");
+        assert_eq!(specs[1].args, specs[0].args);
+    }
+
+    #[test]
+    fn the_config_file_decides_where_no_flag_does() {
+        let dir = std::env::temp_dir().join(format!("fuzzloop-runplan-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("c.toml");
+        let text = builtin::example(1)
+            .unwrap()
+            .1
+            .replace("[run]", "[run]\nlockstep = true")
+            .replace("[loop]", "[loop]\ntransport = \"uds\"");
+        std::fs::write(&f, text).unwrap();
+        let p = plan(&args(&["--config", f.to_str().unwrap()])).unwrap();
+        assert_eq!((p.mode(), p.transport), ("lockstep", TransportKind::Uds));
+        assert!(p.out.to_string_lossy().contains("lockstep-"));
+        let p = plan(&args(&[
+            "--config",
+            f.to_str().unwrap(),
+            "--transport",
+            "udp",
+        ]))
+        .unwrap();
+        assert_eq!(
+            p.transport,
+            TransportKind::Udp,
+            "the flag overrides the file"
+        );
+        let bad = builtin::example(1)
+            .unwrap()
+            .1
+            .replace("[loop]", "[loop]\ntransport = \"tcp\"");
+        std::fs::write(&f, bad).unwrap();
+        let e = plan(&args(&["--config", f.to_str().unwrap()])).unwrap_err();
+        assert!(e.to_string().starts_with("loop.transport"), "{e}");
+        // A schema error of the file points at the user's line.
+        let bad = builtin::example(1)
+            .unwrap()
+            .1
+            .replacen("substeps = 1", "substepz = 1", 1);
+        std::fs::write(&f, bad).unwrap();
+        let e = plan(&args(&["--config", f.to_str().unwrap(), "--period", "2ms"])).unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains("substepz") && e.contains("line"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -488,6 +630,9 @@ mod tests {
         assert!(e.to_string().starts_with("--loop-name"), "{e}");
         let e = plan(&args(&["--period", "1s", "--duration", "10ms"])).unwrap_err();
         assert!(e.to_string().starts_with("--duration"), "{e}");
+        assert!(e.to_string().contains("(1s), got 10ms"), "{e}");
+        let e = plan(&args(&["--period", "30s"])).unwrap_err();
+        assert!(e.to_string().starts_with("--period"), "{e}");
         let e = plan(&args(&["--config", "/nonexistent/f.toml"])).unwrap_err();
         assert!(e.to_string().contains("/nonexistent/f.toml"), "{e}");
         let dir = std::env::temp_dir().join(format!("fuzzloop-runplan-{}", std::process::id()));

@@ -13,7 +13,7 @@
 //! The trace is preallocated for all N ticks, so the loop itself allocates nothing.
 
 use crate::cli::ConfigChoice;
-use crate::report::{Aborted, Report, RunInfo};
+use crate::report::{AbortReason, Aborted, Report, RunInfo};
 use crate::trace::{Trace, TraceLayout};
 use crate::{builtin, error::ToolError, plot};
 use fuzzloop_controller::config::{
@@ -135,6 +135,15 @@ impl SimSettings {
         Ok(s)
     }
 
+    /// The values of a `[run]` already checked (overrides written in, as `fuzzloop run` does).
+    pub fn from_run(run: &fuzzloop_rt::config::RunConfig) -> Self {
+        SimSettings {
+            period: run.period,
+            duration: run.duration,
+            bound: run.bound,
+        }
+    }
+
     /// T in seconds.
     pub fn period_s(&self) -> f64 {
         self.period.as_secs_f64()
@@ -203,7 +212,7 @@ pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
     for k in 0..ticks {
         let t = k as f64 * period_s;
         if let Some(reason) = check_states(lp, settings.bound) {
-            aborted = Some(Aborted { reason, t_s: t });
+            aborted = Some(Aborted::new(AbortReason::Unbounded(reason), t));
             break;
         }
         lp.plant.output(&mut y);
@@ -218,17 +227,17 @@ pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
         let xh0 = layout.xh(0);
         row[xh0..xh0 + n_states].copy_from_slice(&lp.controller.xhat()[..n_states]);
         if let Err(e) = lp.controller.step(t, &y, &mut v) {
-            aborted = Some(Aborted {
-                reason: format!("controller step failed: {e}"),
-                t_s: t,
-            });
+            aborted = Some(Aborted::new(
+                AbortReason::Unbounded(format!("controller step failed: {e}")),
+                t,
+            ));
             break;
         }
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            aborted = Some(Aborted {
-                reason: format!("command v{} is not finite ({})", i + 1, v[i]),
-                t_s: t,
-            });
+            aborted = Some(Aborted::new(
+                AbortReason::Unbounded(format!("command v{} is not finite ({})", i + 1, v[i])),
+                t,
+            ));
             break;
         }
         lp.plant.advance(t, period_s, &v, &mut u);
@@ -243,10 +252,10 @@ pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
     if aborted.is_none()
         && let Some(reason) = check_states(lp, settings.bound)
     {
-        aborted = Some(Aborted {
-            reason,
-            t_s: ticks as f64 * period_s,
-        });
+        aborted = Some(Aborted::new(
+            AbortReason::Unbounded(reason),
+            ticks as f64 * period_s,
+        ));
     }
     SimRun {
         layout,

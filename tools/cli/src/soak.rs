@@ -537,11 +537,19 @@ pub fn write_summary<W: Write>(w: &mut W, r: &SoakReport) -> std::io::Result<()>
     Ok(())
 }
 
-/// `recording_bytes_per_tick` of `<dir>/<role>.json`, if the daemon wrote it.
+/// `recording_bytes_per_tick` of `<dir>/<role>.json` (read with the daemon's own type), if the
+/// daemon wrote it.
 fn recording_bytes_per_tick(dir: &Path, role: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join(format!("{role}.json"))).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    v.get("recording_bytes_per_tick")?.as_u64()
+    use fuzzloop_node::files::{self, ControllerSummary, PlantSummary};
+    let path = dir.join(format!("{role}.json"));
+    match role {
+        "plant" => files::read(&path)
+            .ok()
+            .map(|s: PlantSummary| s.recording_bytes_per_tick),
+        _ => files::read(&path)
+            .ok()
+            .map(|s: ControllerSummary| s.recording_bytes_per_tick),
+    }
 }
 
 /// `fuzzloop soak`: plans the run as `fuzzloop run` would (a bad config is refused before

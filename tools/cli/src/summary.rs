@@ -227,6 +227,7 @@ mod tests {
     #[test]
     fn summary_names_the_method_and_compares_with_the_spec() {
         let r = Report {
+            schema_version: crate::report::SCHEMA_VERSION,
             mode: "sim".into(),
             example: Some("example1".into()),
             config: "example1".into(),

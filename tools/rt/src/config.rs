@@ -334,7 +334,11 @@ impl RunConfig {
         if self.duration < self.period {
             return Err(ConfigError::invalid(
                 "run.duration",
-                "must be at least one period",
+                format!(
+                    "must be at least one period ({}), got {}",
+                    crate::duration::format_duration(self.period),
+                    crate::duration::format_duration(self.duration)
+                ),
             ));
         }
         Ok(())

@@ -215,7 +215,7 @@ pub fn run_one(
         loop_name: Some(loop_name),
         plant: PlantArg::Sim,
         plant_timeout: None,
-        transport: TransportArg::from(pair.transport),
+        transport: Some(TransportArg::from(pair.transport)),
         no_plots: true,
     };
     let run_plan = crate::run::plan(&args)?;
@@ -225,13 +225,14 @@ pub fn run_one(
     let report = &outcome.report;
 
     let mut hists: BTreeMap<String, Hist> = BTreeMap::new();
-    for role in ["plant", "controller"] {
-        let d = crate::merge::read_daemon(&out, role);
-        if let Some(log) = &d.hlog {
-            for i in &log.intervals {
-                let tag = i.tag.clone().unwrap_or_default();
-                hist::add(hists.entry(tag).or_insert_with(hist::empty), &i.histogram);
-            }
+    let logs = [
+        crate::merge::read_plant(&out).hlog,
+        crate::merge::read_controller(&out).hlog,
+    ];
+    for log in logs.iter().flatten() {
+        for i in &log.intervals {
+            let tag = i.tag.clone().unwrap_or_default();
+            hist::add(hists.entry(tag).or_insert_with(hist::empty), &i.histogram);
         }
     }
     for phase in PHASES {
@@ -265,6 +266,6 @@ pub fn run_one(
         overruns: report.overruns.unwrap_or(0),
         cpu_wall,
         rt: report.rt.clone().unwrap_or_default(),
-        aborted: report.aborted.as_ref().map(|a| a.reason.clone()),
+        aborted: report.aborted.as_ref().map(|a| a.reason.to_string()),
     })
 }

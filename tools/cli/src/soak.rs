@@ -238,9 +238,14 @@ pub struct Trend {
     pub max_ns: BTreeMap<String, Fit>,
 }
 
+/// The `schema_version` of soak.json (contract.md, "JSON files").
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// `soak.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct SoakReport {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     /// The command line that reproduces the soak.
     pub command: String,
     /// The config's label.
@@ -620,6 +625,7 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
             .collect(),
     );
     let report = SoakReport {
+        schema_version: SCHEMA_VERSION,
         command: command_line(args),
         config: plan.cfg.source.label(),
         period_s: plan.settings.period_s(),

@@ -120,6 +120,7 @@ pub fn timer_peer(args: &BenchPeerArgs) -> Result<(), ToolError> {
     }
     let wall_s = (clock.now_ns() - t_start) as f64 * 1e-9;
     let summary = PeerSummary {
+        schema_version: super::peer::SCHEMA_VERSION,
         role: "timer".into(),
         recorded: set.get("wake").map(|p| p.histogram().count()).unwrap_or(0),
         lost: overruns,

@@ -575,9 +575,14 @@ pub struct Target {
     pub met: Option<bool>,
 }
 
+/// The `schema_version` of bench.json (contract.md, "JSON files").
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// `bench.json`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct BenchReport {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     /// The machine.
     pub machine: Machine,
     /// The settings.
@@ -844,6 +849,7 @@ pub fn run(
         loadavg: [load0, loadavg()],
     };
     let mut report = BenchReport {
+        schema_version: SCHEMA_VERSION,
         machine: Machine::this(),
         settings,
         pingpong,

@@ -59,9 +59,14 @@ pub const TIMER_PHASES: [&str; 4] = [
     "wake_sleep_only_default_slack",
 ];
 
+/// The `schema_version` of a peer's `<log>.json` (contract.md, "JSON files").
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// What a peer writes beside its log (`<log>.json`).
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct PeerSummary {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     /// `ping` or `timer`.
     pub role: String,
     /// Round trips (or ticks) recorded.
@@ -72,6 +77,22 @@ pub struct PeerSummary {
     pub rt: RtReport,
     /// CPU time of this process over its wall time, %.
     pub cpu_pct: f64,
+}
+
+impl PeerSummary {
+    /// Reads the summary a peer wrote at `path`, checking its schema version.
+    pub fn read(path: &Path) -> Result<Self, ToolError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ToolError::io(path, e))?;
+        let bad = |why: String| ToolError::Daemon(format!("{}: {why}", path.display()));
+        let s: PeerSummary = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        if s.schema_version != SCHEMA_VERSION {
+            return Err(bad(format!(
+                "schema_version {}, this build reads {SCHEMA_VERSION}",
+                s.schema_version
+            )));
+        }
+        Ok(s)
+    }
 }
 
 fn transport_err(e: TransportError) -> ToolError {
@@ -265,6 +286,7 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
     }
     drop(t);
     let summary = PeerSummary {
+        schema_version: SCHEMA_VERSION,
         role: "ping".into(),
         recorded: set.get("rtt").map(|p| p.histogram().count()).unwrap_or(0),
         lost,
@@ -370,5 +392,35 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
             return Ok(());
         }
         expected = Some(y.deadline_ns + interval_ns);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_reads_back_with_its_schema_version_checked() {
+        let dir = std::env::temp_dir().join(format!("fuzzloop-peer-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("ping.json");
+        let s = PeerSummary {
+            schema_version: SCHEMA_VERSION,
+            role: "ping".into(),
+            recorded: 10,
+            lost: 1,
+            ..Default::default()
+        };
+        std::fs::write(&path, serde_json::to_string_pretty(&s).unwrap()).unwrap();
+        assert_eq!(PeerSummary::read(&path).unwrap(), s);
+        let text = serde_json::to_string(&PeerSummary {
+            schema_version: 7,
+            ..s
+        })
+        .unwrap();
+        std::fs::write(&path, text).unwrap();
+        let e = PeerSummary::read(&path).unwrap_err().to_string();
+        assert!(e.contains("schema_version 7"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

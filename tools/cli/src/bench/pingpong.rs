@@ -163,10 +163,7 @@ pub fn run_pair(
     ping_end?;
     pong_end?;
     let hists = hist::read_log(&log)?;
-    let summary: PeerSummary = std::fs::read_to_string(log.with_extension("json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok())
-        .unwrap_or_default();
+    let summary = PeerSummary::read(&log.with_extension("json"))?;
     let p = |k: &str| hists.get(k).map(hist::percentiles).unwrap_or_default();
     Ok(PairPingPong {
         result: PingPongResult {

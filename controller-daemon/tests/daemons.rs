@@ -22,7 +22,9 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
+use fuzzloop_faults::AbortReason;
 use fuzzloop_law::Controller;
+use fuzzloop_node::files::{self, ControllerSummary, Mode, PlantSummary};
 use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::ConfigFile;
 
@@ -113,9 +115,14 @@ impl World {
         self.command(bin, args).spawn().expect("spawn daemon")
     }
 
-    fn json(&self, role: &str) -> serde_json::Value {
-        let text = std::fs::read_to_string(self.out.join(format!("{role}.json"))).unwrap();
-        serde_json::from_str(&text).unwrap()
+    /// plant.json, read with the daemon's own type (schema version checked).
+    fn plant(&self) -> PlantSummary {
+        files::read(&self.out.join("plant.json")).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// controller.json, read with the daemon's own type (schema version checked).
+    fn controller(&self) -> ControllerSummary {
+        files::read(&self.out.join("controller.json")).unwrap_or_else(|e| panic!("{e}"))
     }
 
     fn csv(&self, role: &str) -> Csv {
@@ -333,16 +340,16 @@ fn lockstep_equals_in_process(example: u8, duration: &str, ticks: usize) {
     }
     assert!(plant_csv.col("late").iter().all(|&l| l == 0.0));
 
-    let pj = w.json("plant");
-    let cj = w.json("controller");
-    assert_eq!(pj["mode"], "lockstep");
-    assert_eq!(cj["mode"], "lockstep");
-    assert_eq!(pj["run_id"], cj["run_id"]);
-    assert_eq!(pj["ticks"], ticks as u64);
-    assert_eq!(pj["late_commands"], 0);
-    assert!(pj["aborted"].is_null() && cj["aborted"].is_null());
-    assert_eq!(pj["latency_ns"]["v_oneway"]["count"], ticks as u64);
-    assert_eq!(cj["latency_ns"]["compute"]["count"], ticks as u64);
+    let pj = w.plant();
+    let cj = w.controller();
+    assert_eq!(pj.mode, Mode::Lockstep);
+    assert_eq!(cj.mode, Mode::Lockstep);
+    assert_eq!(pj.run_id, cj.run_id);
+    assert_eq!(pj.ticks, ticks as u64);
+    assert_eq!(pj.late_commands, 0);
+    assert!(pj.aborted.is_none() && cj.aborted.is_none());
+    assert_eq!(pj.latency_ns["v_oneway"].count, ticks as u64);
+    assert_eq!(cj.latency_ns["compute"].count, ticks as u64);
     let log = fuzzloop_rt::latency::read_interval_log_file(&w.out.join("controller.hlog")).unwrap();
     assert_eq!(
         log.percentiles_by_tag().unwrap()["y_oneway"].count,
@@ -368,14 +375,17 @@ fn refused(test: &str, plant_args: &[&str], controller_args: &[&str]) -> (World,
     let p = finish(plant, Duration::from_secs(30));
     assert_eq!(p.code(), Some(3), "plant:\n{}", p.stderr);
     assert_eq!(c.code(), Some(3), "controller:\n{}", c.stderr);
-    for role in ["plant", "controller"] {
-        let j = w.json(role);
-        let reason = j["aborted"]["reason"].as_str().unwrap().to_string();
+    let (pj, cj) = (w.plant(), w.controller());
+    for (role, aborted, ticks) in [
+        ("plant", &pj.aborted, pj.ticks),
+        ("controller", &cj.aborted, cj.ticks),
+    ] {
+        let reason = aborted.as_ref().map(|a| &a.reason);
         assert!(
-            reason.starts_with("protocol_mismatch: "),
-            "{role}: {reason}"
+            matches!(reason, Some(AbortReason::ProtocolMismatch(_))),
+            "{role}: {reason:?}"
         );
-        assert_eq!(j["ticks"], 0, "{role}: no loop started");
+        assert_eq!(ticks, 0, "{role}: no loop started");
         assert_eq!(w.csv(role).rows.len(), 0, "{role}: no rows");
     }
     assert_eq!(w.leftovers(), Vec::<String>::new());
@@ -415,27 +425,21 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     let p = finish(plant, Duration::from_secs(60));
     assert_eq!(p.code(), Some(0), "plant:\n{}", p.stderr);
     assert_eq!(c.code(), Some(0), "controller:\n{}", c.stderr);
-    let pj = w.json("plant");
-    let cj = w.json("controller");
-    assert_eq!(pj["mode"], "run");
-    assert_eq!(pj["ticks"], 1_500, "a row per tick, skipped ones included");
-    let late = pj["late_commands"].as_u64().unwrap();
-    let overruns = pj["overruns"].as_u64().unwrap();
+    let pj = w.plant();
+    let cj = w.controller();
+    assert_eq!(pj.mode, Mode::Run);
+    assert_eq!(pj.ticks, 1_500, "a row per tick, skipped ones included");
+    let late = pj.late_commands;
+    let overruns = pj.overruns;
     // Every tick that was not skipped woke once; every tick neither skipped nor late had its
     // command's one-way latency and control delay recorded, and each late answer that came
     // (`stale_commands`: this controller answers a sample once) its control delay too; the
     // rows of the late and skipped ticks hold the previous command (`late` = 1).
-    let stale = pj["stale_commands"].as_u64().unwrap();
+    let stale = pj.fields.stale_commands;
+    assert_eq!(pj.latency_ns["wake"].count, 1_500 - overruns);
+    assert_eq!(pj.latency_ns["v_oneway"].count, 1_500 - late - overruns);
     assert_eq!(
-        pj["latency_ns"]["wake"]["count"].as_u64().unwrap(),
-        1_500 - overruns
-    );
-    assert_eq!(
-        pj["latency_ns"]["v_oneway"]["count"].as_u64().unwrap(),
-        1_500 - late - overruns
-    );
-    assert_eq!(
-        pj["latency_ns"]["control_delay"]["count"].as_u64().unwrap(),
+        pj.latency_ns["control_delay"].count,
         1_500 - late - overruns + stale
     );
     let plant_csv = w.csv("plant");
@@ -444,13 +448,10 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
         late + overruns
     );
     assert!(plant_csv.rows.iter().flatten().all(|v| v.is_finite()));
-    for key in ["rt", "cpu_s", "faults", "rejected", "period_s", "run_id"] {
-        assert!(!pj[key].is_null(), "plant.json has {key}");
-        assert!(!cj[key].is_null(), "controller.json has {key}");
-    }
-    assert_eq!(cj["method"], "semi-implicit");
-    assert_eq!(pj["plant"], "example1");
-    assert_eq!(pj["run_id"], cj["run_id"]);
+    // (rt, cpu_s, faults, rejected, period_s, run_id: the typed read needs every field.)
+    assert_eq!(cj.fields.method, "semi-implicit");
+    assert_eq!(pj.fields.plant, "example1");
+    assert_eq!(pj.run_id, cj.run_id);
     // One status line per second on stdout, JSON after its prefix.
     let status: Vec<&str> = p
         .stdout
@@ -491,12 +492,12 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     let p = finish(plant, Duration::from_secs(30));
     assert_eq!(p.code(), Some(0), "plant:\n{}", p.stderr);
     assert_eq!(c.code(), Some(0), "controller:\n{}", c.stderr);
-    let pj = w.json("plant");
-    assert_eq!(pj["stopped_by"], "SIGTERM");
-    let ticks = pj["ticks"].as_u64().unwrap();
+    let pj = w.plant();
+    assert_eq!(pj.stopped_by.as_deref(), Some("SIGTERM"));
+    let ticks = pj.ticks;
     assert!((1_000..60_000).contains(&ticks), "{ticks}");
     assert_eq!(w.csv("plant").rows.len() as u64, ticks);
-    assert_eq!(w.json("controller")["stopped_by"], "SIGTERM");
+    assert_eq!(w.controller().stopped_by.as_deref(), Some("SIGTERM"));
     assert_eq!(w.leftovers(), Vec::<String>::new());
 }
 
@@ -518,12 +519,14 @@ fn a_controller_without_a_plant_gives_up_after_the_timeout() {
         "{}",
         c.stderr
     );
-    let j = w.json("controller");
+    let j = w.controller();
     assert!(
-        j["aborted"]["reason"]
-            .as_str()
-            .unwrap()
-            .starts_with("plant_timeout")
+        matches!(
+            j.aborted.map(|a| a.reason),
+            Some(AbortReason::PlantTimeout(_))
+        ),
+        "{}",
+        c.stderr
     );
     assert_eq!(w.leftovers(), Vec::<String>::new());
 }

@@ -6,6 +6,8 @@
 //! The daemons pin cores 0 and 1, so every test that starts one holds [`CoreLock`] (the same
 //! `$TMPDIR/fuzzloop-cores.lock` as `controller-daemon/tests/daemons.rs`), and runs alone.
 
+pub use fuzzloop_faults::{AbortReason, Fault, FaultKind};
+pub use fuzzloop_node::files::{self, ControllerSummary, Mode, PlantSummary};
 use fuzzloop_tools::supervise::{StatusLine, parse_status_line};
 use fuzzloop_transport::iox::Iceoryx2Options;
 use std::collections::HashMap;
@@ -456,17 +458,31 @@ pub fn comm_of(pid: u32) -> Option<String> {
         .map(|s| s.trim().to_string())
 }
 
-/// Reads `dir/<role>.json`.
-pub fn json(dir: &Path, role: &str) -> serde_json::Value {
-    let path = dir.join(format!("{role}.json"));
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+/// Reads `dir/plant.json` with the daemon's own type (its schema version checked).
+pub fn plant_summary(dir: &Path) -> PlantSummary {
+    let path = dir.join("plant.json");
+    files::read(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The fault entry of `kind` in a summary's or report's `faults`, if there is one.
-pub fn fault<'a>(summary: &'a serde_json::Value, kind: &str) -> Option<&'a serde_json::Value> {
-    summary["faults"]
+/// Reads `dir/controller.json` with the daemon's own type (its schema version checked).
+pub fn controller_summary(dir: &Path) -> ControllerSummary {
+    let path = dir.join("controller.json");
+    files::read(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The fault entry of `kind` in a summary's `faults`, if there is one.
+pub fn fault_of(faults: &[Fault], kind: FaultKind) -> Option<&Fault> {
+    faults.iter().find(|f| f.kind == kind)
+}
+
+/// Reads `dir/report.json` (as JSON: the tests check its keys), its schema version checked.
+pub fn report(dir: &Path) -> serde_json::Value {
+    crate::run::read_report(dir)
+}
+
+/// The fault entry of `kind` in a report's `faults`, if there is one.
+pub fn fault<'a>(report: &'a serde_json::Value, kind: &str) -> Option<&'a serde_json::Value> {
+    report["faults"]
         .as_array()?
         .iter()
         .find(|f| f["kind"] == kind)

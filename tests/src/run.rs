@@ -311,16 +311,24 @@ pub fn poll_until<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Opt
     None
 }
 
-/// Reads `dir/report.json`.
+/// Reads `dir/report.json`, checking its schema version.
 pub fn read_report(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("report.json"))
         .unwrap_or_else(|e| panic!("{}/report.json: {e}", dir.display()));
-    serde_json::from_str(&text).expect("report.json is JSON")
+    let v: serde_json::Value = serde_json::from_str(&text).expect("report.json is JSON");
+    assert_eq!(
+        v["schema_version"],
+        fuzzloop_tools::report::SCHEMA_VERSION,
+        "{}/report.json's schema_version",
+        dir.display()
+    );
+    v
 }
 
 /// The keys of contract.md's `report.json` for `run`, as JSON pointers that must exist, and the
 /// phases of `latency_ns` with the fields of each `P`.
-pub const RUN_REPORT_KEYS: [&str; 20] = [
+pub const RUN_REPORT_KEYS: [&str; 21] = [
+    "/schema_version",
     "/mode",
     "/example",
     "/config",

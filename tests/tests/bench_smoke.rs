@@ -80,6 +80,7 @@ fn bench(iso: &Isolation, sockets: &Path, args: &[&str]) -> Value {
     assert!(f.stdout.contains("this will take about"), "{}", f.stdout);
     let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
     let v: Value = serde_json::from_str(&text).expect("bench.json parses");
+    assert_eq!(v["schema_version"], fuzzloop_tools::bench::SCHEMA_VERSION);
     // The table was printed and written.
     assert!(f.stdout.contains("| pair | phase | p50 |"), "{}", f.stdout);
     assert!(out.join("bench.md").is_file());

@@ -18,6 +18,7 @@ mod external_common;
 use std::time::Duration;
 
 use external_common::{CoreLock, Csv, World, finish, json, repo, spawn};
+use fuzzloop_tests::daemon::{AbortReason, controller_summary};
 use fuzzloop_tests::{example, run_config};
 
 #[test]
@@ -46,9 +47,12 @@ fn controller_daemon_alone_gives_up_on_a_missing_plant_with_a_clear_message() {
         "{}",
         c.stderr
     );
-    let summary = json(&w.dir.join("out/controller.json"));
-    let reason = summary["aborted"]["reason"].as_str().unwrap_or_default();
-    assert!(reason.starts_with("plant_timeout: "), "{reason}");
+    let summary = controller_summary(&w.dir.join("out"));
+    let reason = summary.aborted.map(|a| a.reason);
+    assert!(
+        matches!(reason, Some(AbortReason::PlantTimeout(_))),
+        "{reason:?}"
+    );
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
 }
 
@@ -85,10 +89,15 @@ fn run_external_gives_up_on_a_missing_plant_and_still_reports() {
     );
     let report = json(&out.join("report.json"));
     assert_eq!(report["mode"], "external");
+    // The controller's own reason, as it wrote it in controller.json.
     let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
     assert!(
-        reason.starts_with("controller: plant_timeout: no plant announced itself"),
+        reason.starts_with("plant_timeout: no plant announced itself"),
         "{reason}"
+    );
+    assert_eq!(
+        report["daemons"]["controller"]["aborted"]["reason"], reason,
+        "the daemon that stopped the run"
     );
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
 }

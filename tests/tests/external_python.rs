@@ -108,7 +108,10 @@ fn the_python_plant_in_lockstep_equals_sim() {
     // t, 2 yr, 2 y, 4 x, 4 xh, 2 v, 2 u; and the controller's v equals what the plant applied.
     assert_eq!(checked, 1 + 2 * l.n() + 2 * l.n_states() + 2 * l.n());
     assert_eq!(ctl.col("v1"), plant.col("v1"));
-    assert_eq!(json(&w.dir.join("out/controller.json"))["mode"], "lockstep");
+    assert_eq!(
+        fuzzloop_tests::daemon::controller_summary(&w.dir.join("out")).mode,
+        fuzzloop_tests::daemon::Mode::Lockstep
+    );
 }
 
 fn tail_rms(t: &[f64], y: &[f64], yr: &[f64], from: f64) -> f64 {

@@ -21,7 +21,10 @@ use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_FROZEN;
 use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
 use fuzzloop_protocol::{Command, PlantOutput};
 use fuzzloop_rt::clock::monotonic_ns;
-use fuzzloop_tests::daemon::{CoreLock, Csv, World, fault, json};
+use fuzzloop_tests::daemon::{
+    AbortReason, CoreLock, Csv, Fault, FaultKind, World, controller_summary, fault_of,
+    plant_summary,
+};
 use fuzzloop_tests::example;
 use fuzzloop_tests::inject::{BadCommand, BadOutput, FakeController, FakePlant, MARKER};
 use fuzzloop_tools::sim::build_loop;
@@ -36,38 +39,22 @@ const ANSWER_WAIT_NS: u64 = 2_000_000_000;
 /// The plant's and the controller's watchdog (the config default).
 const K: u64 = 10;
 
-fn counts(v: &serde_json::Value) -> BTreeMap<String, u64> {
-    v.as_object()
-        .map(|m| {
-            m.iter()
-                .map(|(k, v)| (k.clone(), v.as_u64().unwrap_or(0)))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// The `bad_sample` fault must sum the rejections and name every reason with its count.
-fn check_bad_sample_fault(summary: &serde_json::Value, rejected: &BTreeMap<String, u64>) {
+fn check_bad_sample_fault(faults: &[Fault], rejected: &BTreeMap<String, u64>) {
     let total: u64 = rejected.values().sum();
-    let f =
-        fault(summary, "bad_sample").unwrap_or_else(|| panic!("no bad_sample fault: {summary}"));
-    assert_eq!(f["count"], total, "{f}");
-    let detail = f["detail"].as_str().unwrap_or_default();
+    let f = fault_of(faults, FaultKind::BadSample)
+        .unwrap_or_else(|| panic!("no bad_sample fault: {faults:?}"));
+    assert_eq!(f.count, total, "{f:?}");
     for (reason, n) in rejected.iter().filter(|(_, n)| **n > 0) {
         assert!(
-            detail.contains(&format!("{reason} {n}")),
-            "detail `{detail}` lacks `{reason} {n}`"
+            f.detail.contains(&format!("{reason} {n}")),
+            "detail `{}` lacks `{reason} {n}`",
+            f.detail
         );
     }
-    assert!(f["first_tick"].as_u64().is_some(), "{f}");
-    let kinds: Vec<&str> = summary["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|f| f["kind"].as_str())
-        .collect();
+    let kinds: Vec<FaultKind> = faults.iter().map(|f| f.kind).collect();
     assert_eq!(
-        kinds.iter().filter(|k| **k == "bad_sample").count(),
+        kinds.iter().filter(|k| **k == FaultKind::BadSample).count(),
         1,
         "one entry per kind: {kinds:?}"
     );
@@ -126,7 +113,7 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
     }
     let done = plant.finish(Duration::from_secs(20));
     assert_eq!(done.code(), Some(0), "plant stderr:\n{}", done.stderr);
-    let pj = json(&out, "plant");
+    let pj = plant_summary(&out);
     let csv = Csv::read(&out.join("plant.csv"));
     let late = csv.col("late");
     // Lockstep: every good command was applied at its tick.
@@ -142,7 +129,7 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
             None => stale += 1,
         }
     }
-    let rejected = counts(&pj["rejected"]);
+    let rejected = pj.rejected.clone();
     for (reason, n) in &want {
         assert_eq!(
             rejected.get(reason).copied().unwrap_or(0),
@@ -156,10 +143,10 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
         "nothing else rejected: {rejected:?}"
     );
     assert_eq!(
-        pj["stale_commands"], stale,
+        pj.fields.stale_commands, stale,
         "late answers are stale, not rejected"
     );
-    check_bad_sample_fault(&pj, &rejected);
+    check_bad_sample_fault(&pj.faults, &rejected);
     // Never applied: no NaN anywhere in plant.csv, and the injected value never in v.
     assert_eq!(csv.non_finite(), vec![], "non-finite cells in plant.csv");
     for j in ["v1", "v2"] {
@@ -169,7 +156,11 @@ fn every_kind_of_bad_command_is_rejected_counted_and_never_applied() {
         );
     }
     // Lockstep: the watchdog is off.
-    assert!(fault(&pj, "controller_lost").is_none(), "{}", pj["faults"]);
+    assert!(
+        fault_of(&pj.faults, FaultKind::ControllerLost).is_none(),
+        "{:?}",
+        pj.faults
+    );
 }
 
 #[test]
@@ -243,8 +234,8 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
     let done = ctl.finish(Duration::from_secs(20));
     assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
     assert_eq!(answered, ticks, "every good sample answered");
-    let cj = json(&out, "controller");
-    let rejected = counts(&cj["rejected"]);
+    let cj = controller_summary(&out);
+    let rejected = cj.rejected.clone();
     assert_eq!(
         rejected
             .iter()
@@ -254,7 +245,7 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
         want,
         "rejected by reason"
     );
-    check_bad_sample_fault(&cj, &rejected);
+    check_bad_sample_fault(&cj.faults, &rejected);
     // No bad sample reached the controller: every command is finite and answers a good sample.
     for c in &seen {
         assert!(c.inputs().iter().all(|v| v.is_finite()), "{c:?}");
@@ -276,7 +267,11 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
             "an injected {col} reached the controller"
         );
     }
-    assert!(fault(&cj, "plant_lost").is_none(), "{}", cj["faults"]);
+    assert!(
+        fault_of(&cj.faults, FaultKind::PlantLost).is_none(),
+        "{:?}",
+        cj.faults
+    );
 }
 
 #[test]
@@ -334,19 +329,20 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
     }
     let done = ctl.finish(Duration::from_secs(20));
     assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
-    let cj = json(&out, "controller");
-    let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("no plant_lost: {}", cj["faults"]));
-    assert_eq!(f["count"], 1, "{f}");
-    let detail = f["detail"].as_str().unwrap();
+    let cj = controller_summary(&out);
+    let f = fault_of(&cj.faults, FaultKind::PlantLost)
+        .unwrap_or_else(|| panic!("no plant_lost: {:?}", cj.faults));
+    assert_eq!(f.count, 1, "{f:?}");
+    let detail = &f.detail;
     assert!(
         detail.contains("alive"),
         "the plant was only slow: {detail}"
     );
     // The watchdog tripped K periods after the last sample before the stall (99).
-    let first = f["first_tick"].as_u64().unwrap();
+    let first = f.first_tick;
     assert!(
         (99 + K..=99 + K + 1).contains(&first),
-        "first_tick {first}: {f}"
+        "first_tick {first}: {f:?}"
     );
     // Before the stall, nothing frozen; after it, the first K answers carry the frozen flag, then
     // adaptation resumes.
@@ -428,10 +424,13 @@ fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
     drop(fp);
     let done = ctl.finish(Duration::from_secs(20));
     assert_eq!(done.code(), Some(3), "controller stderr:\n{}", done.stderr);
-    let cj = json(&out, "controller");
-    let reason = cj["aborted"]["reason"].as_str().unwrap_or_default();
-    assert!(reason.starts_with("plant_gone"), "{reason}");
-    let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("{}", cj["faults"]));
-    assert!(f["detail"].as_str().unwrap().contains("gone"), "{f}");
-    assert_eq!(cj["ticks"], 50);
+    let cj = controller_summary(&out);
+    let reason = cj.aborted.as_ref().map(|a| &a.reason);
+    assert!(
+        matches!(reason, Some(AbortReason::PlantGone(_))),
+        "{reason:?}"
+    );
+    let f = fault_of(&cj.faults, FaultKind::PlantLost).unwrap_or_else(|| panic!("{:?}", cj.faults));
+    assert!(f.detail.contains("gone"), "{f:?}");
+    assert_eq!(cj.ticks, 50);
 }

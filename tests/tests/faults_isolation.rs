@@ -6,7 +6,9 @@
 //!   root, so that only the loop name separates them), and their traces are independent: each
 //!   lockstep trace equals `fuzzloop sim` of its own config.
 
-use fuzzloop_tests::daemon::{CoreLock, Csv, Daemon, World, fault, json};
+use fuzzloop_tests::daemon::{
+    CoreLock, Csv, Daemon, FaultKind, World, controller_summary, fault_of, plant_summary,
+};
 use std::time::Duration;
 
 fn sec(s: u64) -> Duration {
@@ -59,17 +61,21 @@ fn a_second_controller_or_plant_on_a_loop_is_refused_and_the_loop_runs_on() {
         p.stderr,
         c.stderr
     );
-    let (pj, cj) = (json(&po, "plant"), json(&co, "controller"));
-    assert_eq!(pj["ticks"], 8000);
-    for s in [&pj, &cj] {
-        assert!(fault(s, "bad_sample").is_none(), "{}", s["faults"]);
-        // A watchdog trip here can only be a stall of a loaded machine (the peer `alive`):
-        // the refused newcomers took nothing away from the loop.
-        for trip in s["watchdog"].as_array().unwrap() {
-            assert_eq!(trip["peer"], "alive", "{trip}");
-        }
+    let (pj, cj) = (plant_summary(&po), controller_summary(&co));
+    assert_eq!(pj.ticks, 8000);
+    for faults in [&pj.faults, &cj.faults] {
+        assert!(
+            fault_of(faults, FaultKind::BadSample).is_none(),
+            "{faults:?}"
+        );
     }
-    assert_eq!(pj["run_id"], cj["run_id"]);
+    // A watchdog trip here can only be a stall of a loaded machine (the peer `alive`): the
+    // refused newcomers took nothing away from the loop.
+    let peers = pj.watchdog.iter().map(|t| (&t.peer, format!("{t:?}")));
+    for (peer, trip) in peers.chain(cj.watchdog.iter().map(|t| (&t.peer, format!("{t:?}")))) {
+        assert_eq!(peer, "alive", "{trip}");
+    }
+    assert_eq!(pj.run_id, cj.run_id);
 }
 
 fn lockstep_run(w: &World, example: &str, out: &std::path::Path) -> Daemon {
@@ -145,17 +151,13 @@ fn two_loops_with_different_names_run_at_once_with_independent_traces() {
                 "example {ex}, {name}: differs from sim by {worst}"
             );
         }
-        let pj = json(run, "plant");
-        let cj = json(run, "controller");
-        assert_eq!(
-            pj["run_id"], cj["run_id"],
-            "each controller served its own plant"
-        );
-        for s in [&pj, &cj] {
+        let pj = plant_summary(run);
+        let cj = controller_summary(run);
+        assert_eq!(pj.run_id, cj.run_id, "each controller served its own plant");
+        for faults in [&pj.faults, &cj.faults] {
             assert!(
-                fault(s, "bad_sample").is_none(),
-                "crosstalk: {}",
-                s["faults"]
+                fault_of(faults, FaultKind::BadSample).is_none(),
+                "crosstalk: {faults:?}"
             );
         }
     }

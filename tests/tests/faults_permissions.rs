@@ -9,7 +9,7 @@
 //!   cannot join the loop, even with the root directory opened to everyone. Run it with
 //!   `cargo test -p fuzzloop-tests --test faults_permissions -- --ignored` as root.
 
-use fuzzloop_tests::daemon::{CoreLock, Daemon, World, json};
+use fuzzloop_tests::daemon::{CoreLock, Daemon, World, plant_summary};
 use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
 use std::time::Duration;
@@ -169,7 +169,7 @@ fn another_user_cannot_join_a_loop_even_through_a_world_writable_root() {
     plant.signal(libc::SIGTERM);
     let p = plant.finish(Duration::from_secs(30));
     assert_eq!(p.code(), Some(0), "{}", p.stderr);
-    let pj = json(&po, "plant");
-    assert_eq!(pj["ticks"], 0, "{pj}");
+    let pj = plant_summary(&po);
+    assert_eq!(pj.ticks, 0, "{pj:?}");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -8,7 +8,9 @@
 //! promptly this machine runs it. (Example 1's plant is open-loop unstable: with v = 0 it leaves
 //! every bound about 1.5 s later, a finite escape, and the plant then stops early, as it should.)
 
-use fuzzloop_tests::daemon::{CoreLock, Daemon, World, children_of, comm_of, fault, json};
+use fuzzloop_tests::daemon::{
+    CoreLock, Daemon, World, children_of, comm_of, controller_summary, fault, plant_summary, report,
+};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -72,9 +74,10 @@ fn run_keeps_the_plant_running_after_the_controller_is_killed_and_reports_it() {
         "{}",
         d.stdout
     );
-    let report = json(&out, "report");
+    let report = report(&out);
+    let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
     assert!(
-        report["aborted"].is_object(),
+        reason.starts_with("daemon_died: controller-daemon killed by signal 9"),
         "aborted: {}",
         report["aborted"]
     );
@@ -87,13 +90,13 @@ fn run_keeps_the_plant_running_after_the_controller_is_killed_and_reports_it() {
         report["faults"]
     );
     // The survivor ran to the planned end, in its safe state.
-    let pj = json(&out, "plant");
+    let pj = plant_summary(&out);
     assert_eq!(
-        pj["ticks"], 6000,
-        "the plant kept running: {pj}\n{}",
+        pj.ticks, 6000,
+        "the plant kept running: {pj:?}\n{}",
         d.stderr
     );
-    assert!(pj["aborted"].is_null(), "{}", pj["aborted"]);
+    assert!(pj.aborted.is_none(), "{:?}", pj.aborted);
 }
 
 #[test]
@@ -114,9 +117,10 @@ fn run_keeps_the_controller_waiting_after_the_plant_is_killed_and_reports_it() {
         "exit 3 after a daemon died:\n{}",
         d.stderr
     );
-    let report = json(&out, "report");
+    let report = report(&out);
+    let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
     assert!(
-        report["aborted"].is_object(),
+        reason.starts_with("daemon_died: plant-daemon killed by signal 9"),
         "aborted: {}",
         report["aborted"]
     );
@@ -129,6 +133,6 @@ fn run_keeps_the_controller_waiting_after_the_plant_is_killed_and_reports_it() {
     );
     // The controller waited for a new plant until `run` stopped it at the end, and wrote its
     // files.
-    let cj = json(&out, "controller");
-    assert_eq!(cj["stopped_by"], "SIGTERM", "{cj}");
+    let cj = controller_summary(&out);
+    assert_eq!(cj.stopped_by.as_deref(), Some("SIGTERM"), "{cj:?}");
 }

@@ -16,22 +16,24 @@
 //! controller. (Example 1's plant is open-loop unstable and leaves its bound about 1.5 s into
 //! the safe state.) The plant is killed on Example 1.
 
-use fuzzloop_tests::daemon::{CoreLock, Csv, World, fault, json};
+use fuzzloop_tests::daemon::{
+    CoreLock, Csv, FaultKind, World, controller_summary, fault_of, plant_summary,
+};
 use std::time::Duration;
 
 /// The watchdog (the config default).
 const K: usize = 10;
 
-/// The one trip of a daemon's `watchdog` list whose peer was found dead. Other trips may exist
-/// on a loaded machine (a peer that stalled for more than K periods: `alive`); they must say so.
-fn the_dead_trip(summary: &serde_json::Value) -> serde_json::Value {
-    let trips = summary["watchdog"].as_array().expect("watchdog list");
-    let dead: Vec<&serde_json::Value> = trips.iter().filter(|t| t["peer"] == "dead").collect();
+/// The one trip of a daemon's `watchdog` list whose peer was found dead (`peer` says what the
+/// transport said of it). Other trips may exist on a loaded machine (a peer that stalled for
+/// more than K periods: `alive`); they must say so.
+fn the_dead_trip<T: std::fmt::Debug>(trips: &[T], peer: impl Fn(&T) -> &str) -> &T {
+    let dead: Vec<&T> = trips.iter().filter(|t| peer(t) == "dead").collect();
     assert_eq!(dead.len(), 1, "one dead peer: {trips:?}");
-    for t in trips.iter().filter(|t| t["peer"] != "dead") {
-        assert_eq!(t["peer"], "alive", "a stall, not a death: {t}");
+    for t in trips.iter().filter(|t| peer(t) != "dead") {
+        assert_eq!(peer(t), "alive", "a stall, not a death: {t:?}");
     }
-    dead[0].clone()
+    dead[0]
 }
 
 fn sec(s: u64) -> Duration {
@@ -86,27 +88,30 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     assert_eq!(p.code(), Some(0), "plant:\n{}", p.stderr);
     assert_eq!(c.code(), Some(0), "second controller:\n{}", c.stderr);
 
-    let pj = json(&po, "plant");
-    assert_eq!(pj["ticks"], 9000, "the plant ran all its ticks");
-    let f = fault(&pj, "controller_lost").unwrap_or_else(|| panic!("{}", pj["faults"]));
-    let tts = f["ticks_to_safe"].as_u64().expect("ticks_to_safe");
-    assert!(tts as usize <= K + 1, "safe after {tts} ticks: {f}");
-    let detail = f["detail"].as_str().unwrap();
+    let pj = plant_summary(&po);
+    assert_eq!(pj.ticks, 9000, "the plant ran all its ticks");
+    let f = fault_of(&pj.faults, FaultKind::ControllerLost)
+        .unwrap_or_else(|| panic!("{:?}", pj.faults));
+    let tts = f.ticks_to_safe.expect("ticks_to_safe");
+    assert!(tts as usize <= K + 1, "safe after {tts} ticks: {f:?}");
+    let detail = &f.detail;
     assert!(detail.contains("dead"), "dead-node detection: {detail}");
     assert!(
         detail.contains("recovered"),
         "the plant left its safe state: {detail}"
     );
-    let trip = the_dead_trip(&pj);
-    assert!(trip["recovered_tick"].is_u64(), "{trip}");
-    assert_eq!(trip["ticks_to_safe"], tts, "{trip}");
+    let trip = the_dead_trip(&pj.watchdog, |t| &t.peer);
+    assert!(trip.recovered_tick.is_some(), "{trip:?}");
+    assert_eq!(trip.ticks_to_safe, tts, "{trip:?}");
 
     // plant.csv: the last applied command before the gap, the held ones, then v = 0 exactly.
     let csv = Csv::read(&po.join("plant.csv"));
     let late = csv.col("late");
     let (v1, v2) = (csv.col("v1"), csv.col("v2"));
-    let trip_tick = trip["tick"].as_u64().unwrap() as usize;
-    let last_ok = trip["last_valid_tick"].as_u64().unwrap() as usize;
+    let trip_tick = trip.tick as usize;
+    let last_ok = trip
+        .last_valid_tick
+        .expect("a valid command before the trip") as usize;
     assert_eq!(late[last_ok], 0.0, "tick {last_ok} applied a command");
     assert!(
         (last_ok + 1..trip_tick).all(|k| late[k] != 0.0),
@@ -161,8 +166,8 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
     );
     assert!(csv.non_finite().is_empty());
     // The second controller joined the same plant run.
-    let cj = json(&c2, "controller");
-    assert_eq!(cj["run_id"], pj["run_id"]);
+    let cj = controller_summary(&c2);
+    assert_eq!(cj.run_id, pj.run_id);
 }
 
 #[test]
@@ -187,44 +192,37 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
     assert_eq!(p.code(), Some(0), "second plant:\n{}", p.stderr);
     assert_eq!(c.code(), Some(0), "controller:\n{}", c.stderr);
 
-    let cj = json(&co, "controller");
-    let f = fault(&cj, "plant_lost").unwrap_or_else(|| panic!("{}", cj["faults"]));
-    let detail = f["detail"].as_str().unwrap();
+    let cj = controller_summary(&co);
+    let f = fault_of(&cj.faults, FaultKind::PlantLost).unwrap_or_else(|| panic!("{:?}", cj.faults));
+    let detail = &f.detail;
     assert!(detail.contains("dead"), "dead-node detection: {detail}");
     assert!(detail.contains("froze"), "adaptation frozen: {detail}");
-    let trip = the_dead_trip(&cj);
+    let trip = the_dead_trip(&cj.watchdog, |t| &t.peer);
     assert!(
-        trip["resumed_seq"].is_u64(),
-        "the new plant was answered: {trip}"
+        trip.resumed_seq.is_some(),
+        "the new plant was answered: {trip:?}"
     );
     // It accepted two plant runs, the second one the new plant's.
-    let pj = json(&p2, "plant");
-    let runs = cj["run_ids"].as_array().expect("run_ids");
+    let pj = plant_summary(&p2);
+    let runs = &cj.fields.run_ids;
     assert_eq!(runs.len(), 2, "{runs:?}");
-    assert_eq!(runs[1], pj["run_id"]);
-    assert_eq!(trip["picked_up_run_id"], pj["run_id"], "{trip}");
-    assert_eq!(
-        cj["run_id"], pj["run_id"],
-        "the summary's run is the last one"
-    );
+    assert_eq!(runs[1], pj.run_id);
+    assert_eq!(trip.picked_up_run_id, Some(pj.run_id), "{trip:?}");
+    assert_eq!(cj.run_id, pj.run_id, "the summary's run is the last one");
     // The new plant ran normally.
-    assert_eq!(pj["ticks"], 3000);
+    assert_eq!(pj.ticks, 3000);
     // The controller answered it throughout: a watchdog trip of the new plant can only be one
     // of this VM's multi-millisecond stalls (the controller alive), each recovered from; never
     // a controller taken for dead or gone.
-    for t in pj["watchdog"].as_array().expect("watchdog list") {
+    for t in &pj.watchdog {
         assert_eq!(
-            t["peer"], "alive",
-            "a stall, not a lost controller: {t}\ncontroller:\n{}",
+            t.peer, "alive",
+            "a stall, not a lost controller: {t:?}\ncontroller:\n{}",
             c.stderr
         );
-        assert!(t["recovered_tick"].is_u64(), "recovered: {t}");
+        assert!(t.recovered_tick.is_some(), "recovered: {t:?}");
     }
-    assert!(
-        pj["late_commands"].as_u64().unwrap() < 150,
-        "{}",
-        pj["late_commands"]
-    );
+    assert!(pj.late_commands < 150, "{}", pj.late_commands);
     // The observer was reset for the new plant: x̂ at its first sample is x̂(0) = 0.
     let csv = Csv::read(&co.join("controller.csv"));
     let seq = csv.col("seq");

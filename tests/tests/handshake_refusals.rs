@@ -17,13 +17,14 @@ mod external_common;
 
 use std::time::{Duration, Instant};
 
-use external_common::{CoreLock, Done, World, finish, json, python, spawn};
+use external_common::{CoreLock, Done, World, finish, python, spawn};
 use fuzzloop_protocol::handshake::{
     MISMATCH_INPUTS, MISMATCH_OUTPUTS, MISMATCH_PERIOD, MISMATCH_VERSION, Mismatch,
 };
 use fuzzloop_protocol::{
     ControllerHello, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, encode_name,
 };
+use fuzzloop_tests::daemon::{AbortReason, controller_summary};
 use fuzzloop_transport::PlantTransport;
 use fuzzloop_transport::iox::{Iceoryx2Options, Iceoryx2Plant};
 
@@ -124,13 +125,13 @@ fn check_refusal(test: &str, d: PlantDescriptor, bits: u32, message: &str) {
         c.stderr
     );
     assert!(!c.stderr.contains("panicked"), "{test}: {}", c.stderr);
-    let summary = json(&w.dir.join("out/controller.json"));
+    let summary = controller_summary(&w.dir.join("out"));
     assert_eq!(
-        summary["aborted"]["reason"],
-        format!("protocol_mismatch: {message}"),
+        summary.aborted.map(|a| a.reason),
+        Some(AbortReason::ProtocolMismatch(message.to_string())),
         "{test}"
     );
-    assert_eq!(summary["ticks"], 0, "{test}: no sample was answered");
+    assert_eq!(summary.ticks, 0, "{test}: no sample was answered");
     let csv = std::fs::read_to_string(w.dir.join("out/controller.csv")).unwrap_or_default();
     assert!(
         csv.lines().count() <= 1,
@@ -226,6 +227,6 @@ fn the_python_plant_is_refused_with_the_same_message_on_both_sides() {
         "controller stderr:\n{}",
         c.stderr
     );
-    assert_eq!(json(&w.dir.join("out/controller.json"))["ticks"], 0);
+    assert_eq!(controller_summary(&w.dir.join("out")).ticks, 0);
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
 }

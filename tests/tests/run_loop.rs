@@ -391,7 +391,10 @@ fn a_killed_plant_makes_run_exit_3_with_aborted_set() {
     assert!(out.join("trace.csv").is_file() && out.join("report.json").is_file());
     let r = read_report(&out);
     let reason = r["aborted"]["reason"].as_str().unwrap_or_default();
-    assert_eq!(reason, "plant died: killed by signal 9 (SIGKILL)");
+    assert_eq!(
+        reason,
+        "daemon_died: plant-daemon killed by signal 9 (SIGKILL)"
+    );
     let t_s = r["aborted"]["t_s"].as_f64().unwrap();
     assert!(t_s > 0.0 && t_s < 6.0, "aborted.t_s {t_s}");
     assert_eq!(
@@ -476,6 +479,7 @@ fn a_short_soak_finds_memory_fds_and_threads_flat() {
     expect_exit(&f, 0);
     let text = std::fs::read_to_string(out.join("soak.json")).expect("soak.json");
     let soak: serde_json::Value = serde_json::from_str(&text).expect("soak.json parses");
+    assert_eq!(soak["schema_version"], fuzzloop_tools::soak::SCHEMA_VERSION);
     let samples = soak["samples"].as_array().unwrap();
     assert!(samples.len() >= 5, "{} samples", samples.len());
     for role in ["plant", "controller"] {

@@ -128,6 +128,10 @@ fn out_is_honoured_and_wrote_is_the_last_line() {
 
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        report["schema_version"],
+        fuzzloop_tools::report::SCHEMA_VERSION
+    );
     assert_eq!(report["mode"], "sim");
     assert_eq!(report["example"], "example2");
     assert_eq!(report["config"], "example2");

@@ -238,9 +238,14 @@ pub struct Trend {
     pub max_ns: BTreeMap<String, Fit>,
 }
 
+/// The `schema_version` of soak.json (contract.md, "JSON files").
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// `soak.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct SoakReport {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     /// The command line that reproduces the soak.
     pub command: String,
     /// The config's label.
@@ -537,11 +542,19 @@ pub fn write_summary<W: Write>(w: &mut W, r: &SoakReport) -> std::io::Result<()>
     Ok(())
 }
 
-/// `recording_bytes_per_tick` of `<dir>/<role>.json`, if the daemon wrote it.
+/// `recording_bytes_per_tick` of `<dir>/<role>.json` (read with the daemon's own type), if the
+/// daemon wrote it.
 fn recording_bytes_per_tick(dir: &Path, role: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join(format!("{role}.json"))).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    v.get("recording_bytes_per_tick")?.as_u64()
+    use fuzzloop_node::files::{self, ControllerSummary, PlantSummary};
+    let path = dir.join(format!("{role}.json"));
+    match role {
+        "plant" => files::read(&path)
+            .ok()
+            .map(|s: PlantSummary| s.recording_bytes_per_tick),
+        _ => files::read(&path)
+            .ok()
+            .map(|s: ControllerSummary| s.recording_bytes_per_tick),
+    }
 }
 
 /// `fuzzloop soak`: plans the run as `fuzzloop run` would (a bad config is refused before
@@ -612,6 +625,7 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
             .collect(),
     );
     let report = SoakReport {
+        schema_version: SCHEMA_VERSION,
         command: command_line(args),
         config: plan.cfg.source.label(),
         period_s: plan.settings.period_s(),

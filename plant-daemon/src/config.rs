@@ -72,17 +72,6 @@ impl DeadZoneSection {
     }
 }
 
-impl From<DeadZone> for DeadZoneSection {
-    fn from(d: DeadZone) -> Self {
-        DeadZoneSection {
-            m_r: d.m_r,
-            m_l: d.m_l,
-            b_r: d.b_r,
-            b_l: d.b_l,
-        }
-    }
-}
-
 /// A [`ParamError`] of fuzzloop-models as the [`ConfigError`] it stands for: the same field and the
 /// same message (both display as `field: reason`).
 pub fn param_error(e: ParamError) -> ConfigError {

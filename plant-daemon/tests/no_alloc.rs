@@ -52,8 +52,11 @@ fn the_plant_loops_allocate_nothing_per_tick() {
         assert_eq!(end, LoopEnd::Finished, "{wait}");
         assert_eq!(allocations, 0, "{wait}: the real-time loop allocated");
         assert_eq!(lp.rows.len(), 1_200, "{wait}");
-        // Every tick that was not skipped published a sample and had its answer.
-        assert_eq!(t.outputs, 1_200 - lp.overruns, "{wait}");
+        // Every tick that was not skipped published a sample and had its answer; when the
+        // ticker skipped past the last tick, one more sample (seq 1200, flagged last) told the
+        // controller the run was over.
+        let after_the_end = u64::from(t.last_seq == Some(1_200));
+        assert_eq!(t.outputs, 1_200 - lp.overruns + after_the_end, "{wait}");
         assert_eq!(lp.late_commands, 0, "{wait}");
     }
 }

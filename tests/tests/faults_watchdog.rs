@@ -94,13 +94,14 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
         .unwrap_or_else(|| panic!("{:?}", pj.faults));
     let tts = f.ticks_to_safe.expect("ticks_to_safe");
     assert!(tts as usize <= K + 1, "safe after {tts} ticks: {f:?}");
+    // However many stalls a loaded machine adds, the death is kept (TripLog::push_keeping).
+    let trip = the_dead_trip(&pj.watchdog, |t| &t.peer);
     let detail = &f.detail;
     assert!(detail.contains("dead"), "dead-node detection: {detail}");
     assert!(
         detail.contains("recovered"),
         "the plant left its safe state: {detail}"
     );
-    let trip = the_dead_trip(&pj.watchdog, |t| &t.peer);
     assert!(trip.recovered_tick.is_some(), "{trip:?}");
     assert_eq!(trip.ticks_to_safe, tts, "{trip:?}");
 
@@ -194,10 +195,10 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
 
     let cj = controller_summary(&co);
     let f = fault_of(&cj.faults, FaultKind::PlantLost).unwrap_or_else(|| panic!("{:?}", cj.faults));
+    let trip = the_dead_trip(&cj.watchdog, |t| &t.peer);
     let detail = &f.detail;
     assert!(detail.contains("dead"), "dead-node detection: {detail}");
     assert!(detail.contains("froze"), "adaptation frozen: {detail}");
-    let trip = the_dead_trip(&cj.watchdog, |t| &t.peer);
     assert!(
         trip.resumed_seq.is_some(),
         "the new plant was answered: {trip:?}"
@@ -222,7 +223,9 @@ fn a_killed_plant_is_reported_lost_and_a_new_plant_is_picked_up() {
         );
         assert!(t.recovered_tick.is_some(), "recovered: {t:?}");
     }
-    assert!(pj.late_commands < 150, "{}", pj.late_commands);
+    // Most of its commands were applied (on a quiet machine nearly all; a loaded one makes
+    // some late, which is timing, not behaviour).
+    assert!(pj.late_commands < pj.ticks / 2, "{}", pj.late_commands);
     // The observer was reset for the new plant: x̂ at its first sample is x̂(0) = 0.
     let csv = Csv::read(&co.join("controller.csv"));
     let seq = csv.col("seq");

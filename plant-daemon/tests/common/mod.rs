@@ -48,6 +48,8 @@ pub struct MemController {
     pub withhold: fn(u64) -> bool,
     /// Samples published.
     pub outputs: u64,
+    /// The sequence number of the last output published.
+    pub last_seq: Option<u64>,
     /// Telemetry samples published.
     pub telemetry: u64,
     /// Samples whose answer was withheld.
@@ -65,6 +67,7 @@ impl MemController {
             late_v: v,
             withhold: |_| false,
             outputs: 0,
+            last_seq: None,
             telemetry: 0,
             n_withheld: 0,
             withheld: None,
@@ -101,6 +104,7 @@ impl PlantTransport for MemController {
     }
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
         self.outputs += 1;
+        self.last_seq = Some(y.seq);
         let mut c = Command {
             run_id: y.run_id,
             seq: y.seq,

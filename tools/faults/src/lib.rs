@@ -4,7 +4,8 @@
 //!   first four reasons are the receiver's own checks of a sample ([`SampleError`]), the rest
 //!   each side's sequence and run rules. Counting is an array increment (the hot loop).
 //! - [`TripLog`]: the watchdog's trips, counted exactly, the first `N − 1` and the latest kept
-//!   in detail, in memory allocated before the loop.
+//!   in detail (a trip the caller marks notable, a peer found dead or gone, is never the one
+//!   dropped), in memory allocated before the loop.
 //! - [`PeerInquiry`]: the question "is the peer dead or only slow?" asked of the transport when
 //!   a watchdog trips, and its answer collected later, off the loop thread's hot path.
 //! - [`fault_entry`]: one entry of contract.md's `faults` (`kind`, `count`, `first_tick`,
@@ -164,10 +165,18 @@ impl Rejections {
 
 /// A watchdog's trips: the count is exact; the first `N − 1` and the latest are kept (the last
 /// slot always holds the latest). `N ≥ 1`.
+///
+/// With [`push_keeping`](Self::push_keeping), a trip the caller calls notable (the peer was
+/// found dead or gone: the trip a reader looks for) is not dropped when a later trip takes the
+/// last slot: it moves to slot `N − 2`, so that from then on the first `N − 2`, the last
+/// notable one and the latest are kept. A loaded machine's many stalls (seen: 85 trips, the
+/// controller alive each time) then cannot push a killed peer's trip out of the record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TripLog<T: Copy, const N: usize> {
     slots: [Option<T>; N],
     count: u64,
+    /// Whether slot `N − 2` holds a notable trip moved there, not the `N − 1`th trip.
+    notable_kept: bool,
 }
 
 impl<T: Copy, const N: usize> Default for TripLog<T, N> {
@@ -175,6 +184,7 @@ impl<T: Copy, const N: usize> Default for TripLog<T, N> {
         TripLog {
             slots: [None; N],
             count: 0,
+            notable_kept: false,
         }
     }
 }
@@ -186,6 +196,20 @@ impl<T: Copy, const N: usize> TripLog<T, N> {
         self.slots[slot] = Some(trip);
         self.count += 1;
         slot
+    }
+
+    /// [`push`](Self::push), but when the trip would overwrite a latest trip that `notable`
+    /// holds for (`N ≥ 3`), that one moves to slot `N − 2` first. Never allocates.
+    pub fn push_keeping(&mut self, trip: T, notable: impl Fn(&T) -> bool) -> usize {
+        if N >= 3
+            && self.count as usize >= N
+            && let Some(latest) = self.slots[N - 1]
+            && notable(&latest)
+        {
+            self.slots[N - 2] = Some(latest);
+            self.notable_kept = true;
+        }
+        self.push(trip)
     }
 
     /// Trips so far.
@@ -219,14 +243,25 @@ impl<T: Copy, const N: usize> TripLog<T, N> {
         self.slots.iter().flatten()
     }
 
-    /// With more trips than kept: `28 trips in all, the first 7 and the last shown`.
+    /// With more trips than kept: `28 trips in all, the first 7 and the last shown`, or, when a
+    /// notable trip was kept, `28 trips in all, the first 6, the last with the peer dead or gone,
+    /// and the last shown`.
     pub fn truncation_note(&self) -> Option<String> {
         (self.count as usize > N).then(|| {
-            format!(
-                "{} trips in all, the first {} and the last shown",
-                self.count,
-                N - 1
-            )
+            if self.notable_kept {
+                format!(
+                    "{} trips in all, the first {}, the last with the peer dead or gone, and the \
+                     last shown",
+                    self.count,
+                    N - 2
+                )
+            } else {
+                format!(
+                    "{} trips in all, the first {} and the last shown",
+                    self.count,
+                    N - 1
+                )
+            }
         })
     }
 
@@ -446,6 +481,36 @@ mod tests {
         assert_eq!(
             f.detail,
             "tick 10; tick 20; tick 51; 5 trips in all, the first 2 and the last shown"
+        );
+    }
+
+    #[test]
+    fn a_notable_trip_is_not_dropped_for_a_later_one() {
+        let mut log: TripLog<u64, 4> = TripLog::default();
+        let odd = |t: &u64| t % 2 == 1;
+        for k in [10, 20, 30, 40, 50, 61, 70, 80] {
+            log.push_keeping(k, odd);
+        }
+        // 61 took the last slot, then 70 came: 61 moved to the slot of 30.
+        assert_eq!(log.count(), 8);
+        assert_eq!(log.kept().copied().collect::<Vec<_>>(), [10, 20, 61, 80]);
+        assert_eq!(
+            log.truncation_note().unwrap(),
+            "8 trips in all, the first 2, the last with the peer dead or gone, and the last shown"
+        );
+        // A later notable one replaces it; the latest is always the latest.
+        log.push_keeping(91, odd);
+        log.push_keeping(100, odd);
+        assert_eq!(log.kept().copied().collect::<Vec<_>>(), [10, 20, 91, 100]);
+        // Without a notable trip the policy is push's.
+        let mut plain: TripLog<u64, 4> = TripLog::default();
+        for k in [10, 20, 30, 40, 50, 60] {
+            plain.push_keeping(k, odd);
+        }
+        assert_eq!(plain.kept().copied().collect::<Vec<_>>(), [10, 20, 30, 60]);
+        assert_eq!(
+            plain.truncation_note().unwrap(),
+            "6 trips in all, the first 3 and the last shown"
         );
     }
 

@@ -100,6 +100,9 @@ impl Trip for Loss {
     fn set_peer(&mut self, peer: PeerState) {
         self.peer = peer;
     }
+    fn peer(&self) -> PeerState {
+        self.peer
+    }
 }
 
 /// The controller role: the controller and its loop's own state.

@@ -28,6 +28,12 @@ pub const MAX_PHASES: usize = 4;
 pub trait Trip: Copy {
     /// Notes the transport's answer about the peer.
     fn set_peer(&mut self, peer: PeerState);
+    /// The peer as the transport answered for this trip.
+    fn peer(&self) -> PeerState;
+    /// A trip the record keeps whatever comes after it: the peer was found dead or gone.
+    fn notable(&self) -> bool {
+        matches!(self.peer(), PeerState::Dead { .. } | PeerState::Gone)
+    }
 }
 
 /// What [`LoopCore::new`] allocates for.
@@ -152,7 +158,7 @@ impl<T: Trip> LoopCore<T> {
         line: std::fmt::Arguments<'_>,
         ask: impl FnOnce() -> Result<(), E>,
     ) {
-        let slot = self.trips.push(trip);
+        let slot = self.trips.push_keeping(trip, T::notable);
         eprintln!("{}: {line}", self.daemon);
         if let Err(e) = self.peer.ask(slot, ask) {
             eprintln!(

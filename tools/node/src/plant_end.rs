@@ -111,6 +111,9 @@ impl Trip for SafeTrip {
     fn set_peer(&mut self, peer: PeerState) {
         self.peer = peer;
     }
+    fn peer(&self) -> PeerState {
+        self.peer
+    }
 }
 
 /// The plant's safe state while it lasts.

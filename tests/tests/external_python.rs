@@ -6,7 +6,8 @@
 //!   |a − b| ≤ 1e-12 · max(1, |b|). (It is in fact bit-exact: `plant.py` evaluates the model,
 //!   the dead zone and RK4 in plant-daemon's floating-point order, and Python's `math.sin` is the
 //!   same C library function as Rust's `f64::sin`. The tolerance allows a reordering.)
-//! - **Real time tracks.** Example 1 for 5 s at 1 kHz, the plant owning the clock: both exit 0,
+//! - **Real time tracks.** Example 1 for 5 s at 250 Hz (4 ms: a loaded CI machine
+//!   stalls Python past a 1 ms loop's deadlines), the plant owning the clock: both exit 0,
 //!   every value stays finite and within `run.bound`, at least half of the ticks got their
 //!   command in time, and over the last half every output's RMS tracking error is at most 3× the
 //!   `sim` figure over the same window. The machine is noisy (other builds share the two cores),
@@ -114,6 +115,15 @@ fn the_python_plant_in_lockstep_equals_sim() {
     );
 }
 
+/// The real-time tests' period. Python keeps a 1 ms loop on a quiet machine (the benchmark and
+/// `docs/` report it), but a loaded CI machine stalls it past half the deadlines (2,839 of 5,000
+/// late seen); at 4 ms the 2 ms deadline leaves room for the stalls, and what is tested is that
+/// the loop closes in real time and tracks, not how fast Python is.
+const RT_PERIOD: &str = "4ms";
+const RT_PERIOD_MS: u64 = 4;
+/// Ticks of the 5 s real-time runs.
+const RT_TICKS: usize = 1250;
+
 fn tail_rms(t: &[f64], y: &[f64], yr: &[f64], from: f64) -> f64 {
     let e: Vec<f64> = t
         .iter()
@@ -134,12 +144,16 @@ fn the_python_plant_in_real_time_stays_bounded_and_tracks() {
     let (p, _) = pair(
         &w,
         &py,
-        &["--example", "1", "--duration", "5s"],
-        &["--duration", "5s", "--csv", &csv_arg],
+        &["--example", "1", "--period", RT_PERIOD, "--duration", "5s"],
+        &["--period", RT_PERIOD, "--duration", "5s", "--csv", &csv_arg],
         Duration::from_secs(120),
     );
     let plant = Csv::read(&csv);
-    assert_eq!(plant.rows.len(), 5000, "every tick is in the plant's trace");
+    assert_eq!(
+        plant.rows.len(),
+        RT_TICKS,
+        "every tick is in the plant's trace"
+    );
     let bound = 1e6;
     for name in ["x11", "x12", "x21", "x22", "v1", "v2"] {
         assert!(
@@ -152,14 +166,14 @@ fn the_python_plant_in_real_time_stays_bounded_and_tracks() {
     }
     let late: f64 = plant.col("late").iter().sum();
     assert!(
-        late < 0.5 * 5000.0,
-        "{late} of 5000 ticks had no command in time\n{}",
+        late < 0.5 * RT_TICKS as f64,
+        "{late} of {RT_TICKS} ticks had no command in time\n{}",
         p.stderr
     );
     let ctl = Csv::read(&w.dir.join("out/controller.csv"));
     let sim = run_config(
         &example(1),
-        Duration::from_millis(1),
+        Duration::from_millis(RT_PERIOD_MS),
         Some(Duration::from_secs(5)),
     );
     let (l, tr) = (&sim.layout, &sim.trace);
@@ -290,8 +304,8 @@ fn run_external_without_telemetry_reports_no_true_state_and_tracks() {
     let (out, _) = run_external(
         &w,
         &py,
-        &["--example", "1", "--duration", "5s"],
-        &["--no-telemetry", "--duration", "5s"],
+        &["--example", "1", "--period", RT_PERIOD, "--duration", "5s"],
+        &["--no-telemetry", "--period", RT_PERIOD, "--duration", "5s"],
     );
     let report = json(&out.join("report.json"));
     assert_eq!(report["mode"], "external");
@@ -300,8 +314,8 @@ fn run_external_without_telemetry_reports_no_true_state_and_tracks() {
     assert!(report["aborted"].is_null(), "{}", report["aborted"]);
     let late = report["late_commands"].as_u64().unwrap();
     assert!(
-        late < 2500,
-        "{late} of 5000 ticks without a command in time"
+        late < RT_TICKS as u64 / 2,
+        "{late} of {RT_TICKS} ticks without a command in time"
     );
     let trace = Csv::read(&out.join("trace.csv"));
     assert_eq!(
@@ -326,7 +340,7 @@ fn run_external_without_telemetry_reports_no_true_state_and_tracks() {
     );
     let sim = run_config(
         &example(1),
-        Duration::from_millis(1),
+        Duration::from_millis(RT_PERIOD_MS),
         Some(Duration::from_secs(5)),
     );
     let (l, tr) = (&sim.layout, &sim.trace);

@@ -35,6 +35,9 @@ pub enum Command {
     /// strategy, and the closed loop over iceoryx2, UDP and Unix datagram sockets side by side;
     /// print one table, write bench.json, HdrHistogram logs and a percentile plot.
     Bench(crate::bench::BenchArgs),
+    /// Merge what the daemons left in DIR (a run of the daemons by hand, a killed daemon's flight
+    /// record) into trace.csv, report.json and plots, written into DIR.
+    Merge(MergeArgs),
     /// One process of `fuzzloop bench` (started by it, not by hand).
     #[command(hide = true)]
     BenchPeer(crate::bench::BenchPeerArgs),
@@ -175,6 +178,17 @@ pub struct RunArgs {
     /// config's loop.transport (iceoryx2).
     #[arg(long, value_enum)]
     pub transport: Option<TransportArg>,
+    /// Do not draw the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// `fuzzloop merge`.
+#[derive(Debug, Clone, Args)]
+pub struct MergeArgs {
+    /// The directory the daemons wrote into (their `--out`).
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,

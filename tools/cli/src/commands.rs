@@ -77,6 +77,20 @@ pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, T
     })
 }
 
+/// `fuzzloop merge DIR` (see [`crate::run::merge_dir`]): the run summary goes to `out`.
+pub fn merge<W: Write>(
+    args: &crate::cli::MergeArgs,
+    out: &mut W,
+) -> Result<RunCommandOutcome, ToolError> {
+    let outcome = crate::run::merge_dir(&args.dir, args.no_plots)?;
+    summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&args.dir, e))?;
+    Ok(RunCommandOutcome {
+        dir: outcome.dir,
+        files: outcome.files,
+        aborted: outcome.report.aborted.is_some(),
+    })
+}
+
 /// `fuzzloop bench`: the whole benchmark (see [`crate::bench`]); the tables go to `out`. The
 /// caller prints `wrote <dir>` last.
 pub fn bench<W: Write>(

@@ -48,6 +48,10 @@ fn main() -> ExitCode {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
             exit::OK
         }),
+        Command::Merge(args) => commands::merge(args, &mut stdout).map(|o| {
+            let _ = writeln!(stdout, "wrote {}", o.dir.display());
+            ended(o.aborted)
+        }),
         Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| exit::OK),
     };
     match result {

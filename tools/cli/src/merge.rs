@@ -25,9 +25,13 @@
 //! controller's rows, without the `x..` and `u..` columns (there is no true state to show) and
 //! with v as the controller computed it.
 //!
-//! **Missing files** are not an error: a daemon that was killed writes nothing. The merge uses
-//! what there is, lists what was missing in [`DaemonOutput::problems`], and falls back to the
-//! daemons' last status lines for late commands and overruns.
+//! **Missing files** are not an error: a daemon that was killed writes no CSV, log or summary.
+//! What it recorded is then in its flight record (`<role>.flight`, a symlink to the live file in
+//! the tmpfs, [`fuzzloop_node::flight`]): the merge reads the rows, the latency samples and the
+//! counters (late commands, overruns, rejections, watchdog trips) from it, as far as the kill,
+//! and lists what was missing in [`DaemonOutput::problems`]. Without a record either, it falls
+//! back to the daemons' last status lines for late commands and overruns. A role with a record
+//! but no summary and no supervisor's word (a run of the daemons by hand) is a daemon that died.
 
 use crate::report::{
     AbortReason, Aborted, DaemonReport, Daemons, Fault, FaultKind, Latencies, Report, RtReport,
@@ -37,9 +41,12 @@ use crate::supervise::{ChildEnd, ExitKind, Supervision};
 use crate::trace::{Trace, TraceLayout};
 use fuzzloop_law::reference::Reference;
 use fuzzloop_node::files::{
-    self, ControllerFields, ControllerLoss, PlantFields, PlantTrip, Summary,
+    self, ControllerFields, ControllerLoss, Mode, PlantFields, PlantTrip, Summary,
 };
-use fuzzloop_rt::latency::{IntervalLog, merge_percentiles, read_interval_log_file};
+use fuzzloop_node::flight::{self, FlightView};
+use fuzzloop_rt::latency::{
+    IntervalLog, IntervalLogOptions, merge_percentiles, read_interval_log, read_interval_log_file,
+};
 use serde::de::DeserializeOwned;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -60,6 +67,103 @@ pub struct DaemonOutput<F, W> {
     pub files: Vec<String>,
     /// What was missing or could not be read.
     pub problems: Vec<String>,
+    /// What the daemon's flight record held, when it left one without its summary (killed).
+    pub flight: Option<FlightLeft>,
+}
+
+/// What a killed daemon's flight record says beyond its rows and samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightLeft {
+    /// `plant-daemon` or `controller-daemon`.
+    pub daemon: String,
+    /// Its process id.
+    pub pid: u32,
+    /// Rows committed.
+    pub rows: u64,
+    /// The t of the last committed row.
+    pub last_t_s: Option<f64>,
+    /// T in seconds.
+    pub period_s: f64,
+    /// How the loop ran, as the daemon was set up.
+    pub mode: Mode,
+    /// The config's path or built-in name.
+    pub config: String,
+    /// The loop name.
+    pub loop_name: String,
+    /// The rows the record had room for (the planned ticks, for the plant).
+    pub capacity: u64,
+    /// The plant's run id.
+    pub run_id: u64,
+    /// Late commands.
+    pub late_commands: u64,
+    /// Overruns.
+    pub overruns: u64,
+    /// Watchdog trips, and the first's tick and t.
+    pub trips: u64,
+    /// The first trip's tick and t.
+    pub first_trip: Option<(u64, f64)>,
+    /// Rejections by reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// The first rejection's tick and t.
+    pub first_reject: Option<(u64, f64)>,
+}
+
+impl FlightLeft {
+    fn of(v: &FlightView) -> Self {
+        FlightLeft {
+            daemon: v.meta.daemon.clone(),
+            pid: v.meta.pid,
+            rows: v.rows,
+            last_t_s: v.last_t(),
+            period_s: v.meta.period_s,
+            mode: v.meta.mode,
+            config: v.meta.config.clone(),
+            loop_name: v.meta.loop_name.clone(),
+            capacity: v.meta.capacity,
+            run_id: v.run_id,
+            late_commands: v.late_commands,
+            overruns: v.overruns,
+            trips: v.trips,
+            first_trip: v.first_trip,
+            rejected: v.rejected.iter().cloned().collect(),
+            first_reject: v.first_reject,
+        }
+    }
+
+    /// The faults the record counted: rejections (`bad_sample`) and watchdog trips (the plant's
+    /// `controller_lost`, the controller's `plant_lost`).
+    pub fn faults(&self, role: &str) -> Vec<Fault> {
+        let mut out = Vec::new();
+        let rejected: u64 = self.rejected.values().sum();
+        if rejected > 0 {
+            let (tick, t) = self.first_reject.unwrap_or((0, 0.0));
+            out.push(fuzzloop_faults::fault_entry(
+                FaultKind::BadSample,
+                rejected,
+                tick,
+                t,
+                None,
+                "counted by the flight record of a daemon that left no summary",
+            ));
+        }
+        if self.trips > 0 {
+            let (tick, t) = self.first_trip.unwrap_or((0, 0.0));
+            let kind = if role == "plant" {
+                FaultKind::ControllerLost
+            } else {
+                FaultKind::PlantLost
+            };
+            out.push(fuzzloop_faults::fault_entry(
+                kind,
+                self.trips,
+                tick,
+                t,
+                None,
+                "watchdog trips counted by the flight record of a daemon that left no summary",
+            ));
+        }
+        out
+    }
 }
 
 /// What `plant-daemon` left: `plant.json` is a [`fuzzloop_node::files::PlantSummary`].
@@ -79,6 +183,7 @@ impl<F, W> DaemonOutput<F, W> {
             hlog: None,
             files: Vec::new(),
             problems: Vec::new(),
+            flight: None,
         }
     }
 }
@@ -96,6 +201,21 @@ pub fn read_daemon<F: DeserializeOwned, W: DeserializeOwned>(
         }
         Err(e) => out.problems.push(e.to_string()),
     }
+    // A killed daemon left its flight record (and no summary): read it for what is missing.
+    let record = match (&out.summary, flight::left_in(dir, role)) {
+        (None, Some(link)) => match FlightView::read(&link) {
+            Ok(v) => {
+                out.files.push(format!("{role}.flight"));
+                out.flight = Some(FlightLeft::of(&v));
+                Some(v)
+            }
+            Err(e) => {
+                out.problems.push(e.to_string());
+                None
+            }
+        },
+        _ => None,
+    };
     let csv = dir.join(format!("{role}.csv"));
     if csv.exists() {
         match Trace::read_csv_file(&csv) {
@@ -104,6 +224,18 @@ pub fn read_daemon<F: DeserializeOwned, W: DeserializeOwned>(
                 out.files.push(format!("{role}.csv"));
             }
             Err(e) => out.problems.push(e.to_string()),
+        }
+    } else if let Some(v) = &record {
+        let mut text = Vec::new();
+        let read = v
+            .write_csv(&mut text)
+            .map_err(|e| e.to_string())
+            .and_then(|()| {
+                Trace::read_csv(&text[..], &format!("{role}.flight")).map_err(|e| e.to_string())
+            });
+        match read {
+            Ok(t) => out.csv = Some(t),
+            Err(e) => out.problems.push(e),
         }
     } else {
         out.problems.push(format!("{}: missing", csv.display()));
@@ -117,10 +249,28 @@ pub fn read_daemon<F: DeserializeOwned, W: DeserializeOwned>(
             }
             Err(e) => out.problems.push(format!("{}: {e}", hlog.display())),
         }
+    } else if let Some(v) = &record {
+        match record_log(v) {
+            Ok(l) => out.hlog = Some(l),
+            Err(e) => out.problems.push(format!("{role}.flight: {e}")),
+        }
     } else {
         out.problems.push(format!("{}: missing", hlog.display()));
     }
     out
+}
+
+/// The interval log of a flight record's samples, as the daemon would have written it.
+fn record_log(v: &FlightView) -> Result<IntervalLog, fuzzloop_rt::RtError> {
+    let set = v.latency()?;
+    let mut opts = IntervalLogOptions::new(v.start_ns);
+    opts.comments.push(format!(
+        "{} (pid {}), from its flight record, config {}, loop {}, run {:#018x}, mode {}",
+        v.meta.daemon, v.meta.pid, v.meta.config, v.meta.loop_name, v.run_id, v.meta.mode
+    ));
+    let mut bytes = Vec::new();
+    set.write_interval_log(&mut bytes, &opts)?;
+    read_interval_log(&bytes)
 }
 
 /// Reads what `plant-daemon` left in `dir`.
@@ -399,6 +549,29 @@ pub fn run_aborted(
             AbortSource::Died(role.to_string()),
         ));
     }
+    // No supervisor saw it (a run of the daemons by hand): a record without a summary is a
+    // daemon that stopped before finishing; the plant's first.
+    for (role, left) in [
+        ("plant", plant.flight.as_ref()),
+        ("controller", controller.flight.as_ref()),
+    ] {
+        if let Some(f) = left
+            && sup.end(role).is_none()
+        {
+            let t_s = f.last_t_s.map_or(0.0, |t| t + f.period_s);
+            return Some((
+                Aborted::new(
+                    AbortReason::DaemonDied(format!(
+                        "{} (pid {}) stopped without writing its files (killed?); its flight \
+                         record ends after {} rows, at t = {t_s} s",
+                        f.daemon, f.pid, f.rows
+                    )),
+                    t_s,
+                ),
+                AbortSource::Died(role.to_string()),
+            ));
+        }
+    }
     if let Some(sig) = sup.interrupted {
         return Some((
             Aborted::new(
@@ -500,7 +673,10 @@ fn daemon_report<F, W>(d: &DaemonOutput<F, W>, end: Option<&ChildEnd>) -> Daemon
             .csv
             .as_ref()
             .map_or(s.map_or(0, |s| s.ticks), |c| c.len() as u64),
-        rejected: s.map(|s| s.rejected.clone()).unwrap_or_default(),
+        rejected: s
+            .map(|s| s.rejected.clone())
+            .or(d.flight.as_ref().map(|f| f.rejected.clone()))
+            .unwrap_or_default(),
         aborted: s.and_then(|s| s.aborted.clone()),
         files: d.files.clone(),
         log: format!("{}.log", d.role),
@@ -512,9 +688,13 @@ fn rt_of<F, W>(d: &DaemonOutput<F, W>) -> Option<RtReport> {
     d.summary.as_ref().map(|s| s.rt.clone().labelled(&d.role))
 }
 
-/// The daemon's `faults` (none without a summary).
-fn faults_of<F, W>(d: &DaemonOutput<F, W>) -> &[Fault] {
-    d.summary.as_ref().map_or(&[], |s| s.faults.as_slice())
+/// The daemon's `faults`: its summary's, else what its flight record counted, else none.
+fn faults_of<F, W>(d: &DaemonOutput<F, W>) -> Vec<Fault> {
+    match (&d.summary, &d.flight) {
+        (Some(s), _) => s.faults.clone(),
+        (None, Some(f)) => f.faults(&d.role),
+        (None, None) => Vec::new(),
+    }
 }
 
 /// Fills the run fields of `report` (built by [`Report::from_trace`] with the run's `aborted`)
@@ -545,9 +725,10 @@ pub fn fill_run_fields(
     report.latency_ns = Some(Latencies::from_map(&by_phase));
 
     let plant_status = sup.end("plant").and_then(|e| e.last_status.as_ref());
-    let (late, overruns) = match &plant.summary {
-        Some(s) => (s.late_commands, s.overruns),
-        None => plant_status.map_or((0, 0), |s| (s.late_commands, s.overruns)),
+    let (late, overruns) = match (&plant.summary, &plant.flight) {
+        (Some(s), _) => (s.late_commands, s.overruns),
+        (None, Some(f)) => (f.late_commands, f.overruns),
+        (None, None) => plant_status.map_or((0, 0), |s| (s.late_commands, s.overruns)),
     };
     report.late_commands = Some(late);
     report.overruns = Some(overruns);
@@ -559,11 +740,38 @@ pub fn fill_run_fields(
     });
 
     let mut faults = aggregate_faults([
-        ("plant", faults_of(plant)),
-        ("controller", faults_of(controller)),
+        ("plant", faults_of(plant).as_slice()),
+        ("controller", faults_of(controller).as_slice()),
     ]);
-    let died: Vec<&ChildEnd> = sup.ends.iter().filter(|e| e.died()).collect();
-    if let Some(first) = died.first() {
+    // Deaths the supervisor saw, and (by hand) records left without a summary.
+    let mut died: Vec<(String, &str)> = sup
+        .ends
+        .iter()
+        .filter(|e| e.died())
+        .map(|e| {
+            (
+                format!("{} (pid {}) {}", e.name, e.pid, e.exit.describe()),
+                e.role,
+            )
+        })
+        .collect();
+    for (role, left) in [
+        ("plant", plant.flight.as_ref()),
+        ("controller", controller.flight.as_ref()),
+    ] {
+        if let Some(f) = left
+            && sup.end(role).is_none()
+        {
+            died.push((
+                format!(
+                    "{} (pid {}) left its flight record and no files",
+                    f.daemon, f.pid
+                ),
+                role,
+            ));
+        }
+    }
+    if let Some((_, first)) = died.first() {
         let t_s = report.aborted.as_ref().map_or(0.0, |a| a.t_s);
         faults.push(fuzzloop_faults::fault_entry(
             FaultKind::DaemonDied,
@@ -573,8 +781,8 @@ pub fn fill_run_fields(
             None,
             &died
                 .iter()
-                .map(|e| format!("{} (pid {}) {}", e.name, e.pid, e.exit.describe()))
-                .chain(std::iter::once(format!("first: {}", first.role)))
+                .map(|(d, _)| d.clone())
+                .chain(std::iter::once(format!("first: {first}")))
                 .collect::<Vec<_>>()
                 .join("; "),
         ));
@@ -682,6 +890,7 @@ mod tests {
             rows_dropped: 0,
             recording_bytes_per_tick: 100,
             stopped_by: None,
+            loop_page_faults: None,
             fields,
         }
     }

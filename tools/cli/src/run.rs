@@ -366,6 +366,7 @@ pub fn execute(
         for ext in ["csv", "json", "hlog"] {
             let _ = std::fs::remove_file(dir.join(format!("{role}.{ext}")));
         }
+        fuzzloop_node::flight::remove_left(dir, role);
     }
     console.line(&format!(
         "fuzzloop run: {} ({}), T = {}, {} = {} ticks, loop `{}`, {}, wait {}, into {}",
@@ -442,6 +443,10 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
             &controller,
         )?);
     }
+    // What the killed daemons' flight records held is in trace.csv and report.json now.
+    for role in ["plant", "controller"] {
+        fuzzloop_node::flight::remove_left(dir, role);
+    }
     Ok(RunOutcome {
         dir: dir.clone(),
         files,
@@ -449,6 +454,111 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
         abort_source: merged.abort_source,
         supervision: sup,
     })
+}
+
+/// `fuzzloop merge DIR`: the merge of [`merge_and_write`] over what the daemons left in `dir`,
+/// without a supervisor (a run of the daemons by hand, or a `run` whose supervisor died).
+///
+/// The config is `DIR/config.toml` where `run` wrote one, else the one the daemons name (their
+/// summary's or flight record's `config`: a path or a built-in name). The period, the planned
+/// ticks, the loop name and the mode are the daemons' own (the plant's first).
+pub fn merge_dir(dir: &Path, no_plots: bool) -> Result<RunOutcome, ToolError> {
+    if !dir.is_dir() {
+        return Err(ToolError::io(
+            dir,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such directory"),
+        ));
+    }
+    let plant = merge::read_plant(dir);
+    let controller = merge::read_controller(dir);
+    // The daemons' own settings: summary first, else flight record; the plant's first.
+    struct Own {
+        config: String,
+        period_s: f64,
+        mode: fuzzloop_node::files::Mode,
+        loop_name: String,
+        ticks: Option<u64>,
+    }
+    let own = [
+        plant.summary.as_ref().map(|s| Own {
+            config: s.config.clone(),
+            period_s: s.period_s,
+            mode: s.mode,
+            loop_name: s.loop_name.clone(),
+            ticks: Some(s.fields.ticks_planned),
+        }),
+        plant.flight.as_ref().map(|f| Own {
+            config: f.config.clone(),
+            period_s: f.period_s,
+            mode: f.mode,
+            loop_name: f.loop_name.clone(),
+            ticks: Some(f.capacity),
+        }),
+        controller.summary.as_ref().map(|s| Own {
+            config: s.config.clone(),
+            period_s: s.period_s,
+            mode: s.mode,
+            loop_name: s.loop_name.clone(),
+            ticks: None,
+        }),
+        controller.flight.as_ref().map(|f| Own {
+            config: f.config.clone(),
+            period_s: f.period_s,
+            mode: f.mode,
+            loop_name: f.loop_name.clone(),
+            ticks: None,
+        }),
+    ]
+    .into_iter()
+    .flatten()
+    .next()
+    .ok_or_else(|| {
+        ToolError::Daemon(format!(
+            "{} holds no daemon files to merge (plant.json, controller.json, or a flight record \
+             *.flight)",
+            dir.display()
+        ))
+    })?;
+    let written = dir.join("config.toml");
+    let mut args = RunArgs::default();
+    if written.exists() {
+        args.choice.config = Some(written);
+    } else if let Some(n) = own
+        .config
+        .strip_prefix("example")
+        .and_then(|n| n.parse::<u8>().ok())
+    {
+        args.choice.example = Some(n);
+    } else {
+        args.choice.config = Some(PathBuf::from(&own.config));
+    }
+    if own.period_s > 0.0 {
+        let period = Duration::from_nanos((own.period_s * 1e9).round() as u64);
+        args.period = Some(period);
+        if let Some(ticks) = own.ticks.filter(|t| *t > 0) {
+            args.duration = Some(period * ticks as u32);
+        }
+    }
+    args.lockstep = own.mode == fuzzloop_node::files::Mode::Lockstep;
+    args.loop_name = Some(own.loop_name);
+    args.out = Some(dir.to_path_buf());
+    args.no_plots = no_plots;
+    let mut plan = plan(&args)?;
+    plan.out = dir.to_path_buf();
+    let wall_s = [
+        &plant.summary.as_ref().map(|s| s.wall_s),
+        &controller.summary.as_ref().map(|s| s.wall_s),
+    ]
+    .into_iter()
+    .flatten()
+    .fold(0.0f64, |a, b| a.max(*b));
+    let sup = Supervision {
+        ends: Vec::new(),
+        first_death: None,
+        interrupted: None,
+        wall_s,
+    };
+    merge_and_write(&plan, sup)
 }
 
 fn write_plots(

@@ -120,6 +120,11 @@ impl Rejections {
             .map_or(0, |i| self.counts[i])
     }
 
+    /// The counts, in the order of the reasons.
+    pub fn counts(&self) -> &[u64] {
+        &self.counts[..self.reasons.len()]
+    }
+
     /// The tick and plant time of the first rejection (a non-finite time as 0).
     pub fn first(&self) -> Option<(u64, f64)> {
         self.first

@@ -576,7 +576,10 @@ impl<L: ControlLaw> ControllerRole<L> {
             core.record(Y_ONEWAY, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
             core.record(COMPUTE, y.deadline_ns, t1 - t0);
             self.controller.reference(y.t_plant_s, &mut self.yr[..n]);
-            core.rows.push(
+            if !lockstep && cmd.t_pub_ns > y.deadline_ns + d.command_budget_ns {
+                core.late_commands += 1;
+            }
+            core.push_row(
                 y.seq,
                 &[
                     &[y.t_plant_s],
@@ -586,10 +589,8 @@ impl<L: ControlLaw> ControllerRole<L> {
                     &self.v[..n],
                 ],
                 false,
+                y.run_id,
             );
-            if !lockstep && cmd.t_pub_ns > y.deadline_ns + d.command_budget_ns {
-                core.late_commands += 1;
-            }
             last = Some(LastOutput {
                 seq: y.seq,
                 deadline_ns: y.deadline_ns,

@@ -82,6 +82,9 @@ pub enum NodeError {
     /// A file or directory could not be written (exit 1).
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// The flight record could not be made, or does not fit its tmpfs (exit 1).
+    #[error("{0}")]
+    Flight(#[from] crate::flight::FlightError),
 }
 
 impl NodeError {

@@ -108,6 +108,10 @@ pub struct Summary<F, W> {
     pub recording_bytes_per_tick: u64,
     /// The signal that stopped the run, if one did.
     pub stopped_by: Option<String>,
+    /// The loop thread's page faults after tick 0 (`getrusage(RUSAGE_THREAD)`); `null` when no
+    /// tick ran.
+    #[serde(default)]
+    pub loop_page_faults: Option<fuzzloop_rt::process::PageFaults>,
     /// The role's own fields.
     #[serde(flatten)]
     pub fields: F,
@@ -308,6 +312,7 @@ mod tests {
             rows_dropped: 0,
             recording_bytes_per_tick: 120,
             stopped_by: None,
+            loop_page_faults: None,
             fields: PlantFields {
                 ticks_planned: 100,
                 stale_commands: 0,

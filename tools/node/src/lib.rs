@@ -14,7 +14,9 @@
 //!   arrival-driven loop with its waits, its watchdog and the pick-up of a new plant;
 //! - [`model`]: the seam to the maths: [`PlantModel`] and [`ControlLaw`];
 //! - [`handshake`]: both sides of the handshake;
-//! - [`rows`]: the preallocated rows of a daemon's CSV;
+//! - [`flight`]: the flight record, what a daemon records as it runs, in a file that outlives
+//!   the process (read back by `fuzzloop merge` after a kill);
+//! - [`rows`]: the rows of a daemon's CSV, in its flight record;
 //! - [`files`]: the typed summary files (`plant.json`, `controller.json`), written by the daemons
 //!   and read by `fuzzloop merge` and the tests with the same types;
 //! - [`daemon`]: the options both daemons take, their error and exit code, their `main`.
@@ -26,6 +28,7 @@
 pub mod controller_end;
 pub mod daemon;
 pub mod files;
+pub mod flight;
 pub mod handshake;
 pub mod loop_core;
 pub mod model;

@@ -14,6 +14,9 @@ use fuzzloop_rt::latency::{LatencySet, PhaseId};
 use fuzzloop_rt::status::{StatusBoard, StatusUpdate};
 use fuzzloop_transport::PeerState;
 
+use crate::daemon::NodeError;
+use crate::files::Mode;
+use crate::flight::{Counters, FLIGHT_SCHEMA_VERSION, FlightMeta, FlightRecord};
 use crate::rows::Rows;
 
 /// How many watchdog trips a loop keeps the details of (the count is exact beyond it; the last
@@ -55,6 +58,26 @@ pub struct CoreSpec {
     pub capacity: usize,
     /// T in seconds (the status line's cadence).
     pub period_s: f64,
+    /// `plant` or `controller`.
+    pub role: &'static str,
+    /// What the flight record says it is of: config label, loop name, mode, transport.
+    pub about: RecordAbout,
+    /// Where the flight record lives: `None` in memory only (tests, a loop driven
+    /// in-process), else the live directory (a tmpfs) and the symlink in the run directory.
+    pub live: Option<(std::path::PathBuf, std::path::PathBuf)>,
+}
+
+/// What a flight record says it is of (its [`FlightMeta`] beyond the layout).
+#[derive(Debug, Clone, Default)]
+pub struct RecordAbout {
+    /// The config's path or built-in name.
+    pub config: String,
+    /// The loop name.
+    pub loop_name: String,
+    /// How the loop runs.
+    pub mode: Mode,
+    /// The transport.
+    pub transport: String,
 }
 
 /// What every loop keeps (see the module docs).
@@ -83,11 +106,15 @@ pub struct LoopCore<T: Trip> {
     pub start_ns: u64,
     /// When the loop proper began (the first tick or sample), for the CPU figure; 0 before.
     pub first_ns: u64,
+    /// The loop thread's page faults when tick 0's row was stored (the one system call the
+    /// loop makes for it, once).
+    pub faults_at_tick0: Option<fuzzloop_rt::process::PageFaults>,
 }
 
 impl<T: Trip> LoopCore<T> {
-    /// Allocates everything for `spec.capacity` ticks; `board` shows the status line.
-    pub fn new(spec: CoreSpec, board: StatusBoard) -> Result<Self, fuzzloop_rt::RtError> {
+    /// Allocates everything for `spec.capacity` ticks; `board` shows the status line. A live
+    /// flight record that does not fit its tmpfs is refused here, before the loop.
+    pub fn new(spec: CoreSpec, board: StatusBoard) -> Result<Self, NodeError> {
         assert!(spec.phases.len() <= MAX_PHASES, "at most MAX_PHASES phases");
         let latency = LatencySet::new(
             spec.phases,
@@ -98,6 +125,26 @@ impl<T: Trip> LoopCore<T> {
         for (id, name) in ids.iter_mut().zip(spec.phases) {
             *id = latency.id(name).expect("phase named in the spec");
         }
+        let meta = FlightMeta {
+            schema_version: FLIGHT_SCHEMA_VERSION,
+            role: spec.role.to_string(),
+            daemon: spec.daemon.to_string(),
+            pid: std::process::id(),
+            header: spec.header,
+            flag: spec.flag.map(str::to_string),
+            phases: spec.phases.iter().map(|p| p.to_string()).collect(),
+            reasons: spec.reasons.iter().map(|p| p.to_string()).collect(),
+            capacity: spec.capacity as u64,
+            period_s: spec.period_s,
+            config: spec.about.config,
+            loop_name: spec.about.loop_name,
+            mode: spec.about.mode,
+            transport: spec.about.transport,
+        };
+        let record = match &spec.live {
+            None => FlightRecord::in_memory(meta),
+            Some((dir, link)) => FlightRecord::create(meta, dir, link)?,
+        };
         Ok(LoopCore {
             daemon: spec.daemon,
             peer_noun: spec.peer,
@@ -106,7 +153,7 @@ impl<T: Trip> LoopCore<T> {
             n_phases: spec.phases.len(),
             board,
             status_every: ((1.0 / spec.period_s).round() as u64).max(1),
-            rows: Rows::new(spec.header, spec.flag, spec.capacity),
+            rows: Rows::in_record(record),
             rejected: Rejections::new(spec.reasons),
             trips: TripLog::default(),
             peer: PeerInquiry::default(),
@@ -114,6 +161,7 @@ impl<T: Trip> LoopCore<T> {
             overruns: 0,
             start_ns: 0,
             first_ns: 0,
+            faults_at_tick0: None,
         })
     }
 
@@ -121,6 +169,35 @@ impl<T: Trip> LoopCore<T> {
     #[inline]
     pub fn record(&mut self, i: usize, at_ns: u64, value_ns: u64) {
         self.latency.record(self.ids[i], at_ns, value_ns);
+        self.rows.record_mut().push_sample(i, at_ns, value_ns);
+    }
+
+    /// Appends the tick's row (see [`Rows::push`]) and stores the counters beside it in the
+    /// flight record, so that a kill after this call leaves both. `run_id` is the plant's run.
+    #[inline]
+    pub fn push_row(&mut self, seq: u64, parts: &[&[f64]], flag: bool, run_id: u64) -> bool {
+        let pushed = self.rows.push(seq, parts, flag);
+        let t_s = parts
+            .first()
+            .and_then(|p| p.first())
+            .copied()
+            .unwrap_or(0.0);
+        let c = Counters {
+            seq,
+            t_s,
+            late_commands: self.late_commands,
+            overruns: self.overruns,
+            trips: self.trips.count(),
+            start_ns: self.start_ns,
+            run_id,
+            first_reject: self.rejected.first(),
+            rejected: self.rejected.counts(),
+        };
+        self.rows.record_mut().put_counters(&c);
+        if self.faults_at_tick0.is_none() {
+            self.faults_at_tick0 = Some(fuzzloop_rt::process::thread_page_faults());
+        }
+        pushed
     }
 
     /// Counts a rejected sample or command by reason index.
@@ -205,9 +282,10 @@ impl<T: Trip> LoopCore<T> {
         Ok(())
     }
 
-    /// The bytes the recording takes per tick: a row plus a raw sample per phase.
+    /// The bytes the recording takes per tick: the flight record's row and raw sample per
+    /// phase, and the latency phases' own raw sample per phase.
     pub fn recording_bytes_per_tick(&self) -> u64 {
-        (self.rows.bytes_per_row() + self.latency.bytes_per_tick()) as u64
+        self.rows.record().meta().bytes_per_tick() + self.latency.bytes_per_tick() as u64
     }
 }
 

@@ -38,7 +38,8 @@ use serde::de::DeserializeOwned;
 
 use crate::daemon::{DaemonArgs, NodeError, create_out_dir};
 use crate::files::{Mode, SCHEMA_VERSION, Summary};
-use crate::loop_core::{CoreSpec, LoopCore, Trip};
+use crate::flight;
+use crate::loop_core::{CoreSpec, LoopCore, RecordAbout, Trip};
 
 /// What both daemons resolve from their command line and config: the config file with the
 /// overrides applied and checked, once. The period is integer nanoseconds from here to the maths.
@@ -221,25 +222,34 @@ pub fn main<R: Role>(role: impl FnOnce() -> Result<R, NodeError>) -> std::proces
 
 /// Everything `role`'s loop touches, allocated and pre-faulted (the node sequence's step 4; tests
 /// that drive a role's loop over an in-memory transport call it too).
-pub fn new_core<R: Role>(
-    role: &R,
-    board: StatusBoard,
-) -> Result<LoopCore<R::Trip>, fuzzloop_rt::RtError> {
-    let (header, flag) = role.csv_header();
-    LoopCore::new(
-        CoreSpec {
-            daemon: R::DAEMON,
-            peer: R::PEER,
-            phases: R::PHASES,
-            reasons: R::REJECT_REASONS,
-            header,
-            flag,
-            capacity: role.capacity(),
-            period_s: role.plan().period_s(),
-        },
-        board,
-    )
+pub fn new_core<R: Role>(role: &R, board: StatusBoard) -> Result<LoopCore<R::Trip>, NodeError> {
+    LoopCore::new(core_spec(role, RecordAbout::default(), None), board)
 }
+
+fn core_spec<R: Role>(
+    role: &R,
+    about: RecordAbout,
+    live: Option<(std::path::PathBuf, std::path::PathBuf)>,
+) -> CoreSpec {
+    let (header, flag) = role.csv_header();
+    CoreSpec {
+        daemon: R::DAEMON,
+        peer: R::PEER,
+        phases: R::PHASES,
+        reasons: R::REJECT_REASONS,
+        header,
+        flag,
+        capacity: role.capacity(),
+        period_s: role.plan().period_s(),
+        role: R::ROLE,
+        about,
+        live,
+    }
+}
+
+/// The loop thread's stack touched before the loop (see
+/// [`fuzzloop_rt::memory::populate_mappings`]).
+const LOOP_STACK_BYTES: usize = 256 * 1024;
 
 /// Runs a role (see the module docs) and returns the exit code of a run that got as far as the
 /// transport.
@@ -261,9 +271,32 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         eprintln!("{}: {r}", R::DAEMON);
     }
     let stop = Shutdown::install()?;
-    let mut core = new_core(role, board)?;
+    // The flight record, live in its tmpfs with a symlink in the run directory: what the loop
+    // records survives the process (crate::flight).
+    let about = RecordAbout {
+        config: plan.config_label.clone(),
+        loop_name: plan.loop_cfg.name.clone(),
+        mode: role.mode(),
+        transport: R::link_name(&link).to_string(),
+    };
+    let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
+    let mut core = LoopCore::new(core_spec(role, about, Some(live)), board)?;
+    // Code, constants and shared segments mapped now, not by page faults in the loop.
+    let populated = fuzzloop_rt::memory::populate_mappings(LOOP_STACK_BYTES);
+    if populated.refused > 0 {
+        eprintln!(
+            "{}: {} mappings could not be populated before the loop (madvise refused); the \
+             loop may take page faults on them",
+            R::DAEMON,
+            populated.refused
+        );
+    }
     let wall0 = monotonic_ns();
-    let end = role.run(&mut link, &mut core, &stop)?;
+    let end = role.run(&mut link, &mut core, &stop);
+    let loop_page_faults = core
+        .faults_at_tick0
+        .map(|f0| fuzzloop_rt::process::thread_page_faults().since(f0));
+    let end = end?;
     // A watchdog trip's question about the peer may still be in flight: wait for it.
     core.settle(|| R::poll_peer(&mut link))?;
     let end_ns = monotonic_ns();
@@ -334,9 +367,12 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         rows_dropped: core.rows.dropped(),
         recording_bytes_per_tick: core.recording_bytes_per_tick(),
         stopped_by: stop.signal_name().map(str::to_string),
+        loop_page_faults,
         fields: role.fields(&core),
     };
     write_outputs::<R>(&plan, &core, &summary)?;
+    // The files hold all of it now: the live record goes.
+    core.rows.record_mut().remove();
     eprintln!(
         "{}: {} ticks, {}, {} rejected, CPU {:.1} %",
         R::DAEMON,

@@ -400,7 +400,7 @@ impl<M: PlantModel> PlantRole<M> {
         let t_k = self.t(k);
         self.plant
             .advance(t_k, self.plan.period_s(), &self.v[..n], &mut self.u[..n]);
-        core.rows.push(
+        core.push_row(
             k,
             &[
                 &[t_k],
@@ -410,6 +410,7 @@ impl<M: PlantModel> PlantRole<M> {
                 &self.u[..n],
             ],
             held,
+            self.run_id,
         );
         let mut tel = Telemetry {
             run_id: self.run_id,

@@ -1,5 +1,6 @@
 //! The per-tick rows of a daemon's CSV (`plant.csv`, `controller.csv`), stored during the loop in
-//! memory reserved and pre-faulted before it.
+//! the daemon's flight record ([`crate::flight`]): memory reserved and touched before the loop,
+//! in a file that outlives the process when the record is live.
 //!
 //! A row is a sequence number, a fixed number of floats that the role lays out, and optionally
 //! one 0/1 flag column (the plant's `late`). [`Rows::push`] copies the row's parts in place and
@@ -7,105 +8,90 @@
 
 use std::io::Write;
 
-use fuzzloop_rt::memory::prefault;
+use crate::files::Mode;
+use crate::flight::{FLIGHT_SCHEMA_VERSION, FlightMeta, FlightRecord};
 
-/// The rows of one daemon's CSV.
-#[derive(Debug, Clone)]
+/// The rows of one daemon's CSV, in its flight record.
+#[derive(Debug)]
 pub struct Rows {
-    header: Vec<String>,
-    flag: Option<String>,
+    record: FlightRecord,
+    flag: bool,
     width: usize,
-    seq: Vec<u64>,
-    values: Vec<f64>,
-    flags: Vec<bool>,
-    dropped: u64,
 }
 
 impl Rows {
-    /// Room for `capacity` rows. `header` names the columns after `seq` (its length is the row's
-    /// width); `flag` names the last, 0/1 column, if there is one.
+    /// Room for `capacity` rows in memory only. `header` names the columns after `seq` (its
+    /// length is the row's width); `flag` names the last, 0/1 column, if there is one.
     pub fn new(header: Vec<String>, flag: Option<&str>, capacity: usize) -> Self {
-        let width = header.len();
-        let mut rows = Rows {
+        Self::in_record(FlightRecord::in_memory(FlightMeta {
+            schema_version: FLIGHT_SCHEMA_VERSION,
+            role: String::new(),
+            daemon: String::new(),
+            pid: std::process::id(),
             header,
             flag: flag.map(str::to_string),
-            width,
-            seq: Vec::with_capacity(capacity),
-            values: Vec::with_capacity(capacity * width),
-            flags: Vec::with_capacity(if flag.is_some() { capacity } else { 0 }),
-            dropped: 0,
-        };
-        // Mapped now, not by page faults in the loop (and RSS stays flat through the run).
-        prefault(&mut rows.seq);
-        prefault(&mut rows.values);
-        prefault(&mut rows.flags);
-        rows
+            phases: Vec::new(),
+            reasons: Vec::new(),
+            capacity: capacity as u64,
+            period_s: 0.0,
+            config: String::new(),
+            loop_name: String::new(),
+            mode: Mode::Run,
+            transport: String::new(),
+        }))
+    }
+
+    /// The rows of `record` (its header and flag are the CSV's).
+    pub fn in_record(record: FlightRecord) -> Self {
+        Rows {
+            flag: record.meta().flag.is_some(),
+            width: record.meta().header.len(),
+            record,
+        }
+    }
+
+    /// The flight record the rows are in.
+    pub fn record(&self) -> &FlightRecord {
+        &self.record
+    }
+
+    /// The flight record, to store samples and counters beside the rows.
+    pub fn record_mut(&mut self) -> &mut FlightRecord {
+        &mut self.record
     }
 
     /// The bytes one row takes (its share of the memory reserved before the loop).
     pub fn bytes_per_row(&self) -> usize {
-        std::mem::size_of::<u64>()
-            + if self.flag.is_some() {
-                std::mem::size_of::<bool>()
-            } else {
-                0
-            }
-            + self.width * std::mem::size_of::<f64>()
+        std::mem::size_of::<u64>() * (1 + self.width + usize::from(self.flag))
     }
 
     /// Appends a row: `parts` laid end to end must make the header's width. Allocates nothing.
     /// Returns false (and counts the row as dropped) when the rows are full.
     #[inline]
     pub fn push(&mut self, seq: u64, parts: &[&[f64]], flag: bool) -> bool {
-        if self.seq.len() == self.seq.capacity() {
-            self.dropped += 1;
-            return false;
-        }
         debug_assert_eq!(parts.iter().map(|p| p.len()).sum::<usize>(), self.width);
-        self.seq.push(seq);
-        for p in parts {
-            self.values.extend_from_slice(p);
-        }
-        if self.flag.is_some() {
-            self.flags.push(flag);
-        }
-        true
+        self.record.push_row(seq, parts, self.flag.then_some(flag))
     }
 
     /// The number of rows stored.
     pub fn len(&self) -> usize {
-        self.seq.len()
+        self.record.rows() as usize
     }
 
     /// No rows yet.
     pub fn is_empty(&self) -> bool {
-        self.seq.is_empty()
+        self.len() == 0
     }
 
     /// Rows that did not fit.
     pub fn dropped(&self) -> u64 {
-        self.dropped
+        self.record.dropped()
     }
 
     /// Writes the CSV: `seq`, the header, the flag column; floats in Rust's shortest round-trip
     /// form.
     pub fn write_csv<W: Write + ?Sized>(&self, out: &mut W) -> std::io::Result<()> {
-        write!(out, "seq")?;
-        for h in self.header.iter().chain(&self.flag) {
-            write!(out, ",{h}")?;
-        }
-        writeln!(out)?;
-        for (r, seq) in self.seq.iter().enumerate() {
-            write!(out, "{seq}")?;
-            for v in &self.values[r * self.width..(r + 1) * self.width] {
-                write!(out, ",{v}")?;
-            }
-            if self.flag.is_some() {
-                write!(out, ",{}", u8::from(self.flags[r]))?;
-            }
-            writeln!(out)?;
-        }
-        Ok(())
+        self.record.write_csv(out)
     }
 }
 
@@ -142,6 +128,6 @@ mod tests {
             String::from_utf8(out).unwrap(),
             "seq,t,x,late\n0,0,1,0\n1,0.001,2,1\n"
         );
-        assert_eq!(rows.bytes_per_row(), 8 + 1 + 16);
+        assert_eq!(rows.bytes_per_row(), 8 + 8 + 16);
     }
 }

@@ -15,6 +15,86 @@
 
 use std::mem::MaybeUninit;
 
+/// `madvise` advice: populate the page tables readable (Linux 5.14).
+const MADV_POPULATE_READ: libc::c_int = 22;
+/// `madvise` advice: populate the page tables writable (Linux 5.14).
+const MADV_POPULATE_WRITE: libc::c_int = 23;
+/// Writable shared mappings larger than this are left alone by [`populate_mappings`] (the
+/// flight record is touched by its owner; a large segment nobody writes stays unallocated).
+const POPULATE_WRITE_MAX: u64 = 64 << 20;
+
+/// What [`populate_mappings`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Populated {
+    /// Mappings whose page tables were populated.
+    pub mappings: usize,
+    /// Their bytes.
+    pub bytes: u64,
+    /// Mappings the kernel refused (an old kernel, a special mapping).
+    pub refused: usize,
+}
+
+/// Maps, before the loop, the pages a loop would otherwise fault in on first use: every
+/// read-only or executable file mapping (code and constants of the binary and its libraries:
+/// the first call of a libm branch is a page fault otherwise), the peer's shared-memory segments
+/// mapped read-only, and this process's writable shared mappings up to 64 MiB (its own
+/// shared-memory segments), with `madvise(MADV_POPULATE_READ / _WRITE)`; then touches
+/// `stack_bytes` of the calling thread's stack. Private writable memory (heap, data) is left to
+/// [`prefault`] and the buffers' owners. Never fails: a refusal is counted.
+pub fn populate_mappings(stack_bytes: usize) -> Populated {
+    let mut done = Populated::default();
+    let maps = std::fs::read_to_string("/proc/self/maps").unwrap_or_default();
+    for line in maps.lines() {
+        let mut f = line.split_whitespace();
+        let (Some(range), Some(perms)) = (f.next(), f.next()) else {
+            continue;
+        };
+        let path = f.nth(3).unwrap_or("");
+        let Some((a, b)) = range.split_once('-') else {
+            continue;
+        };
+        let (Ok(a), Ok(b)) = (u64::from_str_radix(a, 16), u64::from_str_radix(b, 16)) else {
+            continue;
+        };
+        let p = perms.as_bytes();
+        if p.len() < 4 || p[0] != b'r' || path.is_empty() || path.starts_with('[') {
+            continue;
+        }
+        let writable = p[1] == b'w';
+        let shared = p[3] == b's';
+        let advice = match (writable, shared) {
+            (false, _) => MADV_POPULATE_READ,
+            (true, true) if b - a <= POPULATE_WRITE_MAX => MADV_POPULATE_WRITE,
+            _ => continue,
+        };
+        // SAFETY: `a..b` is a whole mapping of this process as the kernel listed it; populating
+        // page tables changes no contents.
+        let rc = unsafe { libc::madvise(a as *mut libc::c_void, (b - a) as usize, advice) };
+        if rc == 0 {
+            done.mappings += 1;
+            done.bytes += b - a;
+        } else {
+            done.refused += 1;
+        }
+    }
+    touch_stack(stack_bytes);
+    done
+}
+
+#[inline(never)]
+fn touch_stack(bytes: usize) {
+    const CHUNK: usize = 16 * 1024;
+    let mut buf = [0u8; CHUNK];
+    for i in (0..CHUNK).step_by(PAGE_BYTES) {
+        // SAFETY: `i` is inside `buf`.
+        unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+    }
+    if bytes > CHUNK {
+        touch_stack(bytes - CHUNK);
+    }
+    std::hint::black_box(&buf);
+}
+
 /// The page size assumed for touching: the smallest the kernel uses on the supported targets.
 /// Touching more often than the real page size is harmless.
 const PAGE_BYTES: usize = 4096;
@@ -48,6 +128,12 @@ fn touch<T: Copy + Default>(slot: &mut MaybeUninit<T>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn populating_maps_the_code_of_this_process() {
+        let p = populate_mappings(64 * 1024);
+        assert!(p.mappings > 0 && p.bytes > 0, "{p:?}");
+    }
 
     /// How many of the pages spanning `bytes` bytes from `ptr` are resident (mincore(2)).
     fn resident_pages(ptr: *const u8, bytes: usize) -> usize {

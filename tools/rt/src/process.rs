@@ -63,6 +63,40 @@ pub fn cpu_times() -> CpuTimes {
     }
 }
 
+/// Page faults of the calling thread so far (`getrusage(RUSAGE_THREAD)`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct PageFaults {
+    /// Minor faults: a page mapped without I/O (first touch, copy-on-write, a write-protected
+    /// page after writeback).
+    pub minor: u64,
+    /// Major faults: a page read from disk.
+    pub major: u64,
+}
+
+impl PageFaults {
+    /// The faults since `earlier`.
+    pub fn since(self, earlier: PageFaults) -> PageFaults {
+        PageFaults {
+            minor: self.minor.saturating_sub(earlier.minor),
+            major: self.major.saturating_sub(earlier.major),
+        }
+    }
+}
+
+/// The calling thread's page faults so far; zero if the call fails.
+pub fn thread_page_faults() -> PageFaults {
+    // SAFETY: a zeroed rusage is a valid out-value; RUSAGE_THREAD is valid on Linux.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+    if rc != 0 {
+        return PageFaults::default();
+    }
+    PageFaults {
+        minor: ru.ru_minflt as u64,
+        major: ru.ru_majflt as u64,
+    }
+}
+
 /// Sets the calling thread's timer slack (`prctl(PR_SET_TIMERSLACK)`) to `ns` (at least 1; 0 would
 /// mean "the default"). Returns the refusal as text when the kernel refuses.
 pub fn set_timer_slack_ns(ns: u64) -> Result<(), String> {

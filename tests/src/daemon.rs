@@ -90,6 +90,9 @@ pub struct World {
     pub root: PathBuf,
     /// Where the test's run directories go.
     pub base: PathBuf,
+    /// The daemons' live flight records (`FUZZLOOP_FLIGHT_DIR`), a directory of its own in
+    /// /dev/shm.
+    pub flight: PathBuf,
     /// Whether dropping this world removes its files ([`with_loop_name`](Self::with_loop_name)'s
     /// copies share the original's and leave them to it).
     owns: bool,
@@ -106,7 +109,11 @@ impl World {
         let root = std::env::temp_dir().join(format!("fzf-{tag}"));
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).expect("create the iceoryx2 root");
+        let flight = PathBuf::from(format!("/dev/shm/fzfl-{tag}"));
+        let _ = std::fs::remove_dir_all(&flight);
+        std::fs::create_dir_all(&flight).expect("create the flight record directory");
         World {
+            flight,
             name: format!("f{tag}"),
             prefix: format!("fzf_{}_{}_", std::process::id(), test.replace('-', "_")),
             root,
@@ -122,6 +129,7 @@ impl World {
             prefix: self.prefix.clone(),
             root: self.root.clone(),
             base: self.base.clone(),
+            flight: self.flight.clone(),
             owns: false,
         }
     }
@@ -155,6 +163,7 @@ impl World {
         let mut c = Command::new(program);
         c.env("FUZZLOOP_IOX_PREFIX", &self.prefix)
             .env("FUZZLOOP_IOX_ROOT", self.root_arg())
+            .env("FUZZLOOP_FLIGHT_DIR", &self.flight)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
@@ -170,8 +179,8 @@ impl World {
         Daemon::spawn(bin, c)
     }
 
-    /// Files of this world left in /dev/shm (iceoryx2's per-prefix `global_mgmt` file aside) or
-    /// under its root.
+    /// Files of this world left in /dev/shm (iceoryx2's per-prefix `global_mgmt` file aside),
+    /// under its root, or among its flight records.
     pub fn leftovers(&self) -> Vec<String> {
         let mut left = Vec::new();
         for e in std::fs::read_dir("/dev/shm")
@@ -194,6 +203,7 @@ impl World {
             }
         }
         walk(&self.root, &mut left);
+        walk(&self.flight, &mut left);
         left
     }
 }
@@ -207,6 +217,7 @@ impl Drop for World {
             let _ = std::fs::remove_dir_all(&self.base);
         }
         let _ = std::fs::remove_dir_all(&self.root);
+        let _ = std::fs::remove_dir_all(&self.flight);
         for e in std::fs::read_dir("/dev/shm")
             .into_iter()
             .flatten()

@@ -3,13 +3,21 @@
 //! behaviour is recorded, and `run` writes report.json with every fault and `aborted`, and exits
 //! with 3.
 //!
+//! Then the flight record: a controller SIGKILLed 3 s into a 6 s run, both daemons killed,
+//! daemons run by hand with one killed and merged by `fuzzloop merge DIR`: the rows, latency
+//! samples and faults recorded up to the kill are in trace.csv and report.json, and no record,
+//! reservation or temporary file is left. The loop threads take no page fault after tick 0. A
+//! 1 MiB tmpfs as `--out` is refused before tick 0 with exit 1, naming the path and the bytes,
+//! and nothing is left in it (skipped where a tmpfs cannot be mounted).
+//!
 //! The runs are of Example 2 (the coupled pendulums), 6 s long, with the kill about 2 s in: its
 //! plant stays bounded for seconds in its safe state (v = 0), so the test does not depend on how
 //! promptly this machine runs it. (Example 1's plant is open-loop unstable: with v = 0 it leaves
 //! every bound about 1.5 s later, a finite escape, and the plant then stops early, as it should.)
 
 use fuzzloop_tests::daemon::{
-    CoreLock, Daemon, World, children_of, comm_of, controller_summary, fault, plant_summary, report,
+    CoreLock, Csv, Daemon, World, children_of, comm_of, controller_summary, fault, plant_summary,
+    report,
 };
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -135,4 +143,286 @@ fn run_keeps_the_controller_waiting_after_the_plant_is_killed_and_reports_it() {
     // files.
     let cj = controller_summary(&out);
     assert_eq!(cj.stopped_by.as_deref(), Some("SIGTERM"), "{cj:?}");
+}
+
+// The flight record (issue "A flight recorder that survives the process"): what a daemon
+// recorded up to a SIGKILL is in its record, and the merge (`run`'s, or `fuzzloop merge DIR`)
+// puts it in trace.csv and report.json, then removes the record.
+
+/// plant.csv's rows whose command was applied (late = 0) before `t_kill`: each is a sample
+/// the controller answered, so the controller recorded at least that many rows.
+fn applied_before(out: &Path, t_kill: f64) -> usize {
+    let plant = Csv::read(&out.join("plant.csv"));
+    plant
+        .col("t")
+        .iter()
+        .zip(plant.col("late"))
+        .filter(|(t, late)| **t < t_kill && *late == 0.0)
+        .count()
+}
+
+/// No record, no reservation, no temporary file left in `out` or in the world's flight
+/// directory. (With both daemons killed, iceoryx2's files of the two dead nodes stay until a
+/// node of the domain next cleans up dead nodes: not checked here.)
+fn nothing_left(w: &World, out: &Path) {
+    let left: Vec<String> = std::fs::read_dir(out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".flight") || n.ends_with(".reserve") || n.ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "left in {}: {left:?}", out.display());
+    let flight = w.flight.display().to_string();
+    let records: Vec<String> = w
+        .leftovers()
+        .into_iter()
+        .filter(|f| f.starts_with(&flight))
+        .collect();
+    assert!(records.is_empty(), "flight records left: {records:?}");
+}
+
+/// The trace's x̂ and v are finite on every row from the controller's first answer on.
+fn estimates_finite_from_first(out: &Path) -> usize {
+    let trace = Csv::read(&out.join("trace.csv"));
+    let xh = trace.col("xh11");
+    let v = trace.col("v1");
+    let first = xh
+        .iter()
+        .position(|x| x.is_finite())
+        .expect("the controller answered at least once");
+    assert!(
+        xh[first..].iter().chain(&v[first..]).all(|x| x.is_finite()),
+        "x̂ or v not finite after row {first}"
+    );
+    trace.rows.len()
+}
+
+#[test]
+fn a_controller_killed_mid_run_leaves_its_rows_latency_and_faults_in_the_merge() {
+    let _cores = CoreLock::take();
+    let w = World::new("flkc");
+    let out = w.out("run");
+    let mut run = start_run(&w, &out);
+    let ctl = child(&mut run, "controller-daemon");
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(3000));
+    kill9(ctl);
+    let d = run.finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(3), "{}", d.stderr);
+    let report = report(&out);
+    let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.starts_with("daemon_died: controller-daemon killed by signal 9"),
+        "{reason}"
+    );
+    let t_kill = report["aborted"]["t_s"].as_f64().unwrap();
+    assert!(t_kill > 1.0 && t_kill < 6.0, "killed at {t_kill}");
+    // The controller's rows came from its flight record: at least every answered sample.
+    let c = &report["daemons"]["controller"];
+    assert!(
+        c["files"]
+            .as_array()
+            .unwrap()
+            .contains(&"controller.flight".into()),
+        "{c}"
+    );
+    let answered = applied_before(&out, t_kill);
+    let rows = c["ticks"].as_u64().unwrap() as usize;
+    assert!(
+        answered > 100 && rows >= answered,
+        "{rows} controller rows for {answered} commands applied"
+    );
+    assert_eq!(estimates_finite_from_first(&out), 6000);
+    // Its latency phases up to the kill, and the faults.
+    for phase in ["y_oneway", "compute"] {
+        let n = report["latency_ns"][phase]["count"].as_u64().unwrap_or(0) as usize;
+        assert!(n >= answered, "{phase}: {n} samples for {answered} answers");
+    }
+    assert!(
+        fault(&report, "daemon_died").is_some(),
+        "{}",
+        report["faults"]
+    );
+    assert!(
+        fault(&report, "controller_lost").is_some(),
+        "{}",
+        report["faults"]
+    );
+    nothing_left(&w, &out);
+}
+
+#[test]
+fn both_daemons_killed_leave_the_rows_up_to_the_kill() {
+    let _cores = CoreLock::take();
+    let w = World::new("flkb");
+    let out = w.out("run");
+    let mut run = start_run(&w, &out);
+    let ctl = child(&mut run, "controller-daemon");
+    let plant = child(&mut run, "plant-daemon");
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(3000));
+    kill9(plant);
+    kill9(ctl);
+    let d = run.finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(3), "{}", d.stderr);
+    let report = report(&out);
+    assert!(
+        report["aborted"]["reason"]
+            .as_str()
+            .unwrap_or_default()
+            .starts_with("daemon_died:"),
+        "{}",
+        report["aborted"]
+    );
+    // The plant's rows up to the kill, from its record, with the true state and the estimates.
+    let trace = Csv::read(&out.join("trace.csv"));
+    let n = trace.rows.len();
+    assert!(n > 500 && n < 6000, "{n} rows");
+    assert!(trace.has("x11") && trace.has("xh11"), "{:?}", trace.names);
+    assert_eq!(estimates_finite_from_first(&out), n);
+    let t = trace.col("t");
+    assert!(t.windows(2).all(|p| p[1] > p[0]), "rows in order, none cut");
+    nothing_left(&w, &out);
+}
+
+#[test]
+fn daemons_run_by_hand_and_one_killed_are_merged_by_fuzzloop_merge() {
+    let _cores = CoreLock::take();
+    let w = World::new("flhand");
+    let out = w.out("hand");
+    let args = ["--example", "2", "--duration", "6s"];
+    let mut ctl = w.daemon("controller-daemon", &out, &args);
+    let mut plant = w.daemon("plant-daemon", &out, &args);
+    plant.wait_for_stderr("accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(3000));
+    ctl.kill9();
+    let p = plant.finish(Duration::from_secs(60));
+    assert!(p.code().is_some(), "{}", p.stderr);
+    drop(ctl);
+    assert!(
+        out.join("controller.flight").exists(),
+        "the killed daemon's record"
+    );
+    let mut merge = w.command("fuzzloop");
+    merge.args(["merge", "--no-plots"]).arg(&out);
+    let m = Daemon::spawn("fuzzloop merge", merge).finish(Duration::from_secs(60));
+    assert_eq!(m.code(), Some(3), "{}\n{}", m.stdout, m.stderr);
+    let report = report(&out);
+    let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.starts_with("daemon_died: controller-daemon (pid"),
+        "{reason}"
+    );
+    assert_eq!(report["mode"], "run", "the daemons' own mode");
+    let t_kill = report["aborted"]["t_s"].as_f64().unwrap();
+    let answered = applied_before(&out, t_kill);
+    let rows = report["daemons"]["controller"]["ticks"].as_u64().unwrap() as usize;
+    assert!(
+        answered > 100 && rows >= answered,
+        "{rows} controller rows for {answered} commands applied"
+    );
+    assert_eq!(estimates_finite_from_first(&out), 6000);
+    for phase in ["y_oneway", "compute", "wake"] {
+        assert!(
+            report["latency_ns"][phase]["count"].as_u64().unwrap_or(0) > 0,
+            "{phase}: {}",
+            report["latency_ns"]
+        );
+    }
+    assert!(
+        fault(&report, "daemon_died").is_some(),
+        "{}",
+        report["faults"]
+    );
+    nothing_left(&w, &out);
+}
+
+#[test]
+fn the_loop_threads_take_no_page_fault_after_tick_0() {
+    let _cores = CoreLock::take();
+    let w = World::new("flpf");
+    let out = w.out("run");
+    let mut c = w.command("fuzzloop");
+    c.args(["run", "--example", "1", "--duration", "2s", "--no-plots"])
+        .args(["--loop-name", &w.name, "--out"])
+        .arg(&out);
+    let d = Daemon::spawn("fuzzloop run", c).finish(Duration::from_secs(60));
+    assert!(matches!(d.code(), Some(0) | Some(3)), "{}", d.stderr);
+    let pf = plant_summary(&out)
+        .loop_page_faults
+        .expect("the plant ticked");
+    let cf = controller_summary(&out)
+        .loop_page_faults
+        .expect("the controller answered");
+    assert_eq!((pf.minor, pf.major), (0, 0), "plant loop thread");
+    assert_eq!((cf.minor, cf.major), (0, 0), "controller loop thread");
+    nothing_left(&w, &out);
+}
+
+/// A 1 MiB tmpfs mounted for a test, unmounted when dropped.
+struct Tmpfs(std::path::PathBuf);
+
+impl Tmpfs {
+    fn mount(at: &Path) -> Option<Tmpfs> {
+        std::fs::create_dir_all(at).unwrap();
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
+            .arg(at)
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| Tmpfs(at.to_path_buf()))
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_disk_too_small_for_the_run_is_refused_before_tick_0_and_nothing_is_left() {
+    let w = World::new("fltiny");
+    let at = w.out("tiny");
+    let Some(tiny) = Tmpfs::mount(&at) else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    // A directory that does not exist yet, and the mount point itself (which does).
+    for (out, kept) in [(at.join("run"), false), (at.clone(), true)] {
+        let mut c = w.command("fuzzloop");
+        c.args(["run", "--example", "2", "--duration", "6s"])
+            .args(["--loop-name", &w.name, "--out"])
+            .arg(&out);
+        let d = Daemon::spawn("fuzzloop run", c).finish(Duration::from_secs(60));
+        assert_eq!(d.code(), Some(1), "{}", d.stderr);
+        assert!(
+            d.stderr.contains(&out.display().to_string()) && d.stderr.contains("bytes"),
+            "names the path and the bytes: {}",
+            d.stderr
+        );
+        assert!(
+            !d.stderr.contains("tick"),
+            "refused before tick 0: {}",
+            d.stderr
+        );
+        assert_eq!(out.exists(), kept, "{}", out.display());
+    }
+    // A daemon by hand refuses the same way.
+    let p = w
+        .daemon(
+            "plant-daemon",
+            &at.join("p"),
+            &["--example", "2", "--duration", "6s"],
+        )
+        .finish(Duration::from_secs(60));
+    assert_eq!(p.code(), Some(1), "{}", p.stderr);
+    assert!(p.stderr.contains("bytes"), "{}", p.stderr);
+    assert_eq!(
+        std::fs::read_dir(&at).unwrap().count(),
+        0,
+        "nothing half-written in the tmpfs"
+    );
+    assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
+    drop(tiny);
 }

@@ -23,6 +23,10 @@ pub enum ToolError {
     /// The daemons could not be started, or their files not merged. Exit code 1.
     #[error("{0}")]
     Daemon(String),
+    /// The run directory has not the room for the run's files (checked before tick 0). Exit
+    /// code 1.
+    #[error(transparent)]
+    Space(#[from] fuzzloop_rt::space::SpaceError),
     /// A plot could not be drawn. Exit code 1.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),

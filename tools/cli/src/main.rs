@@ -14,7 +14,9 @@ use fuzzloop_rt::exit;
 fn exit_code(e: &ToolError) -> u8 {
     match e {
         ToolError::Config(_) | ToolError::Usage(_) => exit::CONFIG,
-        ToolError::Io { .. } | ToolError::Plot(_) | ToolError::Daemon(_) => exit::OTHER,
+        ToolError::Io { .. } | ToolError::Plot(_) | ToolError::Daemon(_) | ToolError::Space(_) => {
+            exit::OTHER
+        }
     }
 }
 

@@ -358,7 +358,21 @@ pub fn execute(
     console: &Console,
 ) -> Result<RunOutcome, ToolError> {
     let dir = &plan.out;
+    // The room for every file of the run, checked before anything is created, then the
+    // merge's share held until the merge writes (fuzzloop_rt::space).
+    let (daemons, merge) = files_bytes(plan);
+    fuzzloop_rt::space::check_free(dir, daemons + merge)?;
+    let existed = dir.exists();
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
+    let reservation = match fuzzloop_rt::space::Reservation::take(dir, "run", merge) {
+        Ok(r) => r,
+        Err(e) => {
+            if !existed {
+                let _ = std::fs::remove_dir(dir);
+            }
+            return Err(e.into());
+        }
+    };
     let cfg_path = dir.join("config.toml");
     std::fs::write(&cfg_path, &plan.config_text).map_err(|e| ToolError::io(&cfg_path, e))?;
     // Stale daemon files from an earlier run into the same directory would be merged as ours.
@@ -394,13 +408,48 @@ pub fn execute(
         console,
     )
     .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    reservation.release();
     merge_and_write(plan, sup)
+}
+
+/// The bytes the daemons' files and the merge's (trace.csv, report.json, config.toml, the
+/// plots) can take at most, for `plan`.
+pub fn files_bytes(plan: &RunPlan) -> (u64, u64) {
+    use fuzzloop_rt::space;
+    let n = plan.orders.len();
+    let states: usize = plan.orders.iter().sum();
+    let ticks = plan.settings.ticks();
+    let seconds = plan.settings.duration.as_secs_f64();
+    let plant = fuzzloop_node::files::daemon_files_bytes(
+        1 + n + states + 2 * n + 1,
+        fuzzloop_node::plant_end::PLANT_PHASES.len(),
+        ticks,
+        seconds,
+    );
+    let controller = fuzzloop_node::files::daemon_files_bytes(
+        1 + 2 * n + states + n,
+        fuzzloop_node::controller_end::CONTROLLER_PHASES.len(),
+        ticks,
+        seconds,
+    );
+    let plots = if plan.plots {
+        (n + states + 2) as u64 * space::PLOT_BYTES
+    } else {
+        0
+    };
+    let merge = space::csv_bytes(ticks, 1 + 2 * n + 2 * states + 2 * n)
+        + space::JSON_BYTES
+        + plan.config_text.len() as u64
+        + plots;
+    (plant + controller, merge)
 }
 
 /// Reads the daemons' files in `plan.out`, merges them and writes trace.csv, report.json and the
 /// plots.
 pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, ToolError> {
     let dir = &plan.out;
+    // What killed daemons held for their files is the merge's room now.
+    fuzzloop_rt::space::remove_stale(dir);
     let plant = merge::read_plant(dir);
     let controller = merge::read_controller(dir);
     let info = RunInfo {

@@ -82,6 +82,9 @@ pub enum NodeError {
     /// A file or directory could not be written (exit 1).
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// The run directory has not the room for the daemon's files (exit 1).
+    #[error("{0}")]
+    Space(#[from] fuzzloop_rt::space::SpaceError),
     /// The flight record could not be made, or does not fit its tmpfs (exit 1).
     #[error("{0}")]
     Flight(#[from] crate::flight::FlightError),

@@ -21,6 +21,14 @@ use serde::{Deserialize, Serialize};
 /// The `schema_version` of plant.json and controller.json (contract.md, "JSON files").
 pub const SCHEMA_VERSION: u32 = 1;
 
+/// The bytes a daemon's files (`<role>.csv` of `rows` rows of `csv_width` columns after `seq`,
+/// `<role>.hlog` of `phases` phases, `<role>.json`) can take at most, for a run of `seconds`:
+/// what it reserves before tick 0 ([`fuzzloop_rt::space`]).
+pub fn daemon_files_bytes(csv_width: usize, phases: usize, rows: u64, seconds: f64) -> u64 {
+    use fuzzloop_rt::space;
+    space::csv_bytes(rows, csv_width) + space::hlog_bytes(phases, seconds) + space::JSON_BYTES
+}
+
 /// How a loop ran.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]

@@ -30,6 +30,7 @@ use fuzzloop_rt::exit;
 use fuzzloop_rt::latency::IntervalLogOptions;
 use fuzzloop_rt::out_dir::write_file;
 use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::space::Reservation;
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::select::{TransportKind, UnknownTransport};
 use fuzzloop_transport::{PeerState, TransportError};
@@ -37,6 +38,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::daemon::{DaemonArgs, NodeError, create_out_dir};
+use crate::files;
 use crate::files::{Mode, SCHEMA_VERSION, Summary};
 use crate::flight;
 use crate::loop_core::{CoreSpec, LoopCore, RecordAbout, Trip};
@@ -255,7 +257,15 @@ const LOOP_STACK_BYTES: usize = 256 * 1024;
 /// transport.
 pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     let plan = role.plan().clone();
+    let existed = plan.out.exists();
     create_out_dir(&plan.out)?;
+    // A refusal before tick 0 leaves no directory this daemon created (it is empty then).
+    let refused = |e: NodeError| {
+        if !existed {
+            let _ = std::fs::remove_dir(&plan.out);
+        }
+        e
+    };
     let board = StatusBoard::new(R::PHASES);
     let printer = board.spawn_printer(Duration::from_millis(250))?;
 
@@ -279,8 +289,21 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         mode: role.mode(),
         transport: R::link_name(&link).to_string(),
     };
+    // Room for the files written after the loop, held until then (fuzzloop_rt::space).
+    let (header, flag) = role.csv_header();
+    let reservation = Reservation::take(
+        &plan.out,
+        R::ROLE,
+        files::daemon_files_bytes(
+            header.len() + usize::from(flag.is_some()),
+            R::PHASES.len(),
+            role.capacity() as u64,
+            role.capacity() as f64 * plan.period_s(),
+        ),
+    )
+    .map_err(|e| refused(e.into()))?;
     let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
-    let mut core = LoopCore::new(core_spec(role, about, Some(live)), board)?;
+    let mut core = LoopCore::new(core_spec(role, about, Some(live)), board).map_err(&refused)?;
     // Code, constants and shared segments mapped now, not by page faults in the loop.
     let populated = fuzzloop_rt::memory::populate_mappings(LOOP_STACK_BYTES);
     if populated.refused > 0 {
@@ -370,6 +393,7 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         loop_page_faults,
         fields: role.fields(&core),
     };
+    reservation.release();
     write_outputs::<R>(&plan, &core, &summary)?;
     // The files hold all of it now: the live record goes.
     core.rows.record_mut().remove();

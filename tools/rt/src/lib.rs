@@ -86,6 +86,7 @@ pub mod memory;
 pub mod out_dir;
 pub mod process;
 pub mod shutdown;
+pub mod space;
 pub mod status;
 pub mod ticker;
 pub mod wait;

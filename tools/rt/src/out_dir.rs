@@ -46,12 +46,24 @@ pub fn write_file(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let f = std::fs::File::create(path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+    // Written under a temporary name and renamed: a write that fails (a full disk) leaves the
+    // file as it was, never cut.
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let named =
+        |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
+    let f = std::fs::File::create(&tmp).map_err(named)?;
     let mut w = std::io::BufWriter::new(f);
-    write(&mut w)
+    let done = write(&mut w)
         .and_then(|_| w.flush())
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
+        .and_then(|_| std::fs::rename(&tmp, path));
+    if done.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    done.map_err(named)
 }
 
 #[cfg(test)]

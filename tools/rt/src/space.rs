@@ -1,0 +1,190 @@
+//! Disk space for a run's files, reserved before tick 0.
+//!
+//! Everything a run writes after its loop (the daemons' CSV, interval log and summary; the
+//! merge's trace.csv, report.json and plots) is estimated from above ([`csv_bytes`] and friends)
+//! before the first tick. [`check_free`] refuses a directory whose filesystem has less room
+//! than that, naming the path and the bytes; [`Reservation::take`] then holds the room with
+//! `fallocate` in a hidden file (`.<who>.reserve`), given back just before the files are
+//! written ([`Reservation::release`]). A reservation left by a killed process is removed by the
+//! merge ([`remove_stale`]). Files are written to a temporary name and renamed
+//! ([`crate::out_dir::write_file`]), so a write that fails anyway leaves no cut file.
+
+use std::path::{Path, PathBuf};
+
+/// The bytes a CSV of `rows` rows of `width` floats (plus `seq` and a flag column) can take
+/// at most: Rust's shortest round-trip form of an f64 is at most 24 characters.
+pub fn csv_bytes(rows: u64, width: usize) -> u64 {
+    const HEADER: u64 = 4096;
+    HEADER + rows * (21 + 25 * width as u64 + 3)
+}
+
+/// The bytes an interval log of `phases` phases over `seconds` can take (one interval per
+/// second; a compressed histogram per phase and interval, seen at 1–2 KB, bounded at 8 KiB).
+pub fn hlog_bytes(phases: usize, seconds: f64) -> u64 {
+    4096 + (seconds.ceil() as u64 + 2) * phases as u64 * 8192
+}
+
+/// The bytes a JSON summary or report can take.
+pub const JSON_BYTES: u64 = 256 * 1024;
+
+/// The bytes one PNG plot can take (seen at 100–260 KB).
+pub const PLOT_BYTES: u64 = 1024 * 1024;
+
+/// Why there is not the room.
+#[derive(Debug, thiserror::Error)]
+pub enum SpaceError {
+    /// The filesystem has less room than the run needs.
+    #[error(
+        "{path}: the run's files need {bytes} bytes ({mib:.1} MiB) and its filesystem has {free} \
+         bytes free; free some space, shorten the run, or choose another --out"
+    )]
+    TooSmall {
+        /// The directory (or the reservation file).
+        path: PathBuf,
+        /// The bytes needed.
+        bytes: u64,
+        /// The same in MiB.
+        mib: f64,
+        /// The bytes free.
+        free: u64,
+    },
+    /// Another I/O failure.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The failure.
+        source: std::io::Error,
+    },
+}
+
+/// Free bytes (for an unprivileged user) of the filesystem holding `path` or its nearest
+/// existing ancestor.
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let mut p = path;
+    while !p.exists() {
+        p = p.parent()?;
+    }
+    let c = std::ffi::CString::new(p.as_os_str().as_bytes()).ok()?;
+    // SAFETY: a zeroed statvfs is a valid out-value; `c` is NUL-terminated.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// Refuses `dir` when its filesystem has less than `bytes` free.
+pub fn check_free(dir: &Path, bytes: u64) -> Result<(), SpaceError> {
+    match free_bytes(dir) {
+        Some(free) if free < bytes => Err(too_small(dir, bytes, free)),
+        _ => Ok(()),
+    }
+}
+
+fn too_small(path: &Path, bytes: u64, free: u64) -> SpaceError {
+    SpaceError::TooSmall {
+        path: path.to_path_buf(),
+        bytes,
+        mib: bytes as f64 / (1024.0 * 1024.0),
+        free,
+    }
+}
+
+/// The reservation file of `who` in `dir`.
+pub fn reserve_path(dir: &Path, who: &str) -> PathBuf {
+    dir.join(format!(".{who}.reserve"))
+}
+
+/// Removes the reservations killed processes left in `dir`.
+pub fn remove_stale(dir: &Path) {
+    for who in ["plant", "controller", "run"] {
+        let _ = std::fs::remove_file(reserve_path(dir, who));
+    }
+}
+
+/// Room held in a file until the files are written (see the module docs). Dropped, it gives
+/// the room back.
+#[derive(Debug)]
+pub struct Reservation {
+    path: Option<PathBuf>,
+}
+
+impl Reservation {
+    /// Holds `bytes` in `.<who>.reserve` of `dir` (which must exist). A filesystem without
+    /// `fallocate` is checked with [`check_free`] instead.
+    pub fn take(dir: &Path, who: &str, bytes: u64) -> Result<Self, SpaceError> {
+        use std::os::fd::AsRawFd;
+        let path = reserve_path(dir, who);
+        let file = std::fs::File::create(&path).map_err(|e| SpaceError::Io {
+            path: path.clone(),
+            source: e,
+        })?;
+        // SAFETY: a valid descriptor and a length that fits off_t.
+        let rc = unsafe { libc::fallocate(file.as_raw_fd(), 0, 0, bytes as libc::off_t) };
+        if rc == 0 {
+            return Ok(Reservation { path: Some(path) });
+        }
+        let e = std::io::Error::last_os_error();
+        drop(file);
+        let _ = std::fs::remove_file(&path);
+        match e.raw_os_error() {
+            Some(libc::ENOSPC) | Some(libc::EFBIG) => {
+                Err(too_small(dir, bytes, free_bytes(dir).unwrap_or(0)))
+            }
+            Some(libc::EOPNOTSUPP) => {
+                check_free(dir, bytes)?;
+                Ok(Reservation { path: None })
+            }
+            _ => Err(SpaceError::Io { path, source: e }),
+        }
+    }
+
+    /// Gives the room back, to write the files into it.
+    pub fn release(mut self) {
+        self.remove();
+    }
+
+    fn remove(&mut self) {
+        if let Some(p) = self.path.take() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+impl Drop for Reservation {
+    fn drop(&mut self) {
+        self.remove();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reservation_holds_the_room_and_gives_it_back() {
+        let dir = std::env::temp_dir().join(format!("fuzzloop-space-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let r = Reservation::take(&dir, "t", 1 << 20).unwrap();
+        let p = reserve_path(&dir, "t");
+        assert!(std::fs::metadata(&p).unwrap().len() >= 1 << 20);
+        r.release();
+        assert!(!p.exists());
+        let e = Reservation::take(&dir, "t", 1 << 62).unwrap_err();
+        assert!(e.to_string().contains("bytes free"), "{e}");
+        assert!(!p.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bounds_cover_the_widest_floats() {
+        let row = format!(
+            "{},{}\n",
+            u64::MAX,
+            [-1.234_567_890_123_456_7e-308; 3]
+                .map(|v| v.to_string())
+                .join(",")
+        );
+        assert!((row.len() as u64) <= csv_bytes(1, 3) - 4096, "{row}");
+    }
+}

@@ -56,6 +56,12 @@ fn cases() -> Vec<Case> {
         ),
         case("a negative duration", RUN, "duration = \"-5s\"", "duration"),
         case(
+            "more ticks than a run records (10 h at 1 kHz)",
+            RUN,
+            "duration = \"601m\"",
+            "run.duration",
+        ),
+        case(
             "a duration shorter than the period",
             RUN,
             "duration = \"0.5ms\"",

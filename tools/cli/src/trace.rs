@@ -231,7 +231,7 @@ impl Trace {
                 if k > 0 {
                     w.write_all(b",")?;
                 }
-                write!(w, "{v}")?;
+                write!(w, "{}", fuzzloop_rt::space::CsvFloat(*v))?;
             }
             w.write_all(b"\n")?;
         }

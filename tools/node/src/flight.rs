@@ -33,6 +33,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{Ordering, compiler_fence};
 
 use fuzzloop_rt::latency::LatencySet;
+use fuzzloop_rt::space::CsvFloat;
 use serde::{Deserialize, Serialize};
 
 use crate::files::Mode;
@@ -531,7 +532,7 @@ fn write_csv<W: Write + ?Sized>(
         let row = &words[at + r * stride..at + (r + 1) * stride];
         write!(out, "{}", row[0])?;
         for v in &row[1..1 + width] {
-            write!(out, ",{}", f64::from_bits(*v))?;
+            write!(out, ",{}", CsvFloat(f64::from_bits(*v)))?;
         }
         if meta.flag.is_some() {
             write!(out, ",{}", row[1 + width])?;

@@ -89,7 +89,7 @@ impl Rows {
     }
 
     /// Writes the CSV: `seq`, the header, the flag column; floats in Rust's shortest round-trip
-    /// form.
+    /// form ([`fuzzloop_rt::space::CsvFloat`]).
     pub fn write_csv<W: Write + ?Sized>(&self, out: &mut W) -> std::io::Result<()> {
         self.record.write_csv(out)
     }

@@ -289,6 +289,14 @@ impl Overrides {
                 ),
             ));
         }
+        let field = if self.duration.is_some() {
+            "--duration"
+        } else if self.period.is_some() {
+            "--period"
+        } else {
+            "run.duration"
+        };
+        check_recorded_ticks(field, ticks, period)?;
         Ok(Resolved {
             loop_cfg,
             period,
@@ -296,6 +304,27 @@ impl Overrides {
             ticks,
         })
     }
+}
+
+/// The most ticks a run records: 10 h at 1 kHz. Every tick of a run is kept, in memory and in
+/// the daemons' flight records (about 150–200 bytes a tick each: 36 M ticks are 5–7 GB); a
+/// longer run is refused before anything starts (exit 2). A soak longer than that runs at a
+/// longer period, or as several runs.
+pub const MAX_RECORDED_TICKS: u64 = 36_000_000;
+
+fn check_recorded_ticks(field: &str, ticks: u64, period: Duration) -> Result<(), ConfigError> {
+    if ticks > MAX_RECORDED_TICKS {
+        return Err(ConfigError::invalid(
+            field,
+            format!(
+                "gives {ticks} ticks at {}, and a run records at most {MAX_RECORDED_TICKS} \
+                 ticks (10 h at 1 kHz: every tick is kept, about 200 bytes each); run longer \
+                 soaks at a longer period or as several runs",
+                crate::duration::format_duration(period)
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// `[run]`: the fixed period, the horizon and the boundedness limit.
@@ -341,7 +370,7 @@ impl RunConfig {
                 ),
             ));
         }
-        Ok(())
+        check_recorded_ticks("run.duration", self.ticks(), self.period)
     }
 
     /// The number of ticks, N = duration / period (rounded to the nearest whole tick).

@@ -11,8 +11,27 @@
 
 use std::path::{Path, PathBuf};
 
+/// A float as the CSVs write it: Rust's shortest round-trip digits, positional for
+/// 1e-5 ≤ |v| < 1e16 (and 0, NaN, inf), with an exponent otherwise (`1.5e-7`), so that no
+/// value takes more than 24 characters (positional `{}` of 1e-300 takes 300). Every CSV reader
+/// (Rust's `f64::from_str`, Python's `float`) reads both forms.
+#[derive(Debug, Clone, Copy)]
+pub struct CsvFloat(pub f64);
+
+impl std::fmt::Display for CsvFloat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = self.0;
+        let a = v.abs();
+        if v == 0.0 || !v.is_finite() || (1e-5..1e16).contains(&a) {
+            write!(f, "{v}")
+        } else {
+            write!(f, "{v:e}")
+        }
+    }
+}
+
 /// The bytes a CSV of `rows` rows of `width` floats (plus `seq` and a flag column) can take
-/// at most: Rust's shortest round-trip form of an f64 is at most 24 characters.
+/// at most: a [`CsvFloat`] is at most 24 characters, a `seq` 20.
 pub fn csv_bytes(rows: u64, width: usize) -> u64 {
     const HEADER: u64 = 4096;
     HEADER + rows * (21 + 25 * width as u64 + 3)
@@ -177,14 +196,40 @@ mod tests {
     }
 
     #[test]
-    fn bounds_cover_the_widest_floats() {
+    fn csv_floats_round_trip_in_at_most_24_characters() {
+        let hard = [
+            -1.234_567_890_123_456_7e-308,
+            f64::MIN_POSITIVE,
+            -f64::MAX,
+            -1.234_567_890_123_456_7e-5,
+            -9.999_999_999_999_998e15,
+            1e16,
+            -0.1 - 0.2,
+            0.0,
+            -0.0,
+            f64::NAN,
+            f64::NEG_INFINITY,
+            5e-324,
+        ];
+        for v in hard {
+            let s = CsvFloat(v).to_string();
+            assert!(s.len() <= 24, "{v}: {s}");
+            let back: f64 = s.parse().unwrap();
+            assert!(
+                back == v || v.is_nan() && back.is_nan(),
+                "{v} -> {s} -> {back}"
+            );
+        }
+        assert_eq!(CsvFloat(0.001).to_string(), "0.001");
+        assert_eq!(CsvFloat(1.5e-7).to_string(), "1.5e-7");
         let row = format!(
             "{},{}\n",
             u64::MAX,
-            [-1.234_567_890_123_456_7e-308; 3]
-                .map(|v| v.to_string())
-                .join(",")
+            hard.map(|v| CsvFloat(v).to_string()).join(",")
         );
-        assert!((row.len() as u64) <= csv_bytes(1, 3) - 4096, "{row}");
+        assert!(
+            (row.len() as u64) <= csv_bytes(1, hard.len()) - 4096,
+            "{row}"
+        );
     }
 }

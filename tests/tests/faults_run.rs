@@ -197,19 +197,28 @@ fn estimates_finite_from_first(out: &Path) -> usize {
     trace.rows.len()
 }
 
+/// A 6 s `fuzzloop run` whose daemons named `who` are SIGKILLed about 3 s in; it must exit 3.
+/// Returns the run directory and report.json.
+fn run_killing_at_3s(w: &World, who: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+    let out = w.out("run");
+    let mut run = start_run(w, &out);
+    let pids: Vec<u32> = who.iter().map(|d| child(&mut run, d)).collect();
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(3000));
+    for p in pids {
+        kill9(p);
+    }
+    let d = run.finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(3), "{}", d.stderr);
+    let report = report(&out);
+    (out, report)
+}
+
 #[test]
 fn a_controller_killed_mid_run_leaves_its_rows_latency_and_faults_in_the_merge() {
     let _cores = CoreLock::take();
     let w = World::new("flkc");
-    let out = w.out("run");
-    let mut run = start_run(&w, &out);
-    let ctl = child(&mut run, "controller-daemon");
-    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(3000));
-    kill9(ctl);
-    let d = run.finish(Duration::from_secs(60));
-    assert_eq!(d.code(), Some(3), "{}", d.stderr);
-    let report = report(&out);
+    let (out, report) = run_killing_at_3s(&w, &["controller-daemon"]);
     let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
     assert!(
         reason.starts_with("daemon_died: controller-daemon killed by signal 9"),
@@ -255,17 +264,7 @@ fn a_controller_killed_mid_run_leaves_its_rows_latency_and_faults_in_the_merge()
 fn both_daemons_killed_leave_the_rows_up_to_the_kill() {
     let _cores = CoreLock::take();
     let w = World::new("flkb");
-    let out = w.out("run");
-    let mut run = start_run(&w, &out);
-    let ctl = child(&mut run, "controller-daemon");
-    let plant = child(&mut run, "plant-daemon");
-    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(3000));
-    kill9(plant);
-    kill9(ctl);
-    let d = run.finish(Duration::from_secs(60));
-    assert_eq!(d.code(), Some(3), "{}", d.stderr);
-    let report = report(&out);
+    let (out, report) = run_killing_at_3s(&w, &["plant-daemon", "controller-daemon"]);
     assert!(
         report["aborted"]["reason"]
             .as_str()

@@ -213,6 +213,7 @@ pub fn execute(
     ] {
         let _ = std::fs::remove_file(dir.join(f));
     }
+    fuzzloop_node::flight::remove_left(dir, "controller");
     console.line(&format!(
         "fuzzloop run: {} (external plant{}), T = {}, {} = {} ticks, loop `{}`, wait {}, into {}",
         plan.source.label(),
@@ -358,6 +359,9 @@ pub fn merge_and_write(
         let data = LatencyData::from_logs(&logs, deadline_ns);
         files.push(latency_plot::plot_latency(dir, &data, &title)?);
     }
+    // A killed controller's flight record is in the trace and the report now.
+    fuzzloop_node::flight::remove_left(dir, "controller");
+    fuzzloop_rt::space::remove_stale(dir);
     Ok(RunOutcome {
         dir: dir.clone(),
         files,

@@ -362,6 +362,27 @@ pub fn execute(
     // merge's share held until the merge writes (fuzzloop_rt::space).
     let (daemons, merge) = files_bytes(plan);
     fuzzloop_rt::space::check_free(dir, daemons + merge)?;
+    // And the room for both daemons' flight records in their tmpfs.
+    let n = plan.orders.len();
+    let states: usize = plan.orders.iter().sum();
+    let ticks = plan.settings.ticks();
+    let records = fuzzloop_node::flight::record_bytes(
+        1 + n + states + 2 * n,
+        true,
+        fuzzloop_node::plant_end::PLANT_PHASES.len(),
+        ticks,
+    ) + fuzzloop_node::flight::record_bytes(
+        1 + 2 * n + states + n,
+        false,
+        fuzzloop_node::controller_end::CONTROLLER_PHASES.len(),
+        ticks,
+    );
+    fuzzloop_rt::space::check_free_for(
+        &fuzzloop_node::flight::flight_dir(),
+        records,
+        "the daemons' flight records",
+        "point FUZZLOOP_FLIGHT_DIR at a larger tmpfs, or shorten the run",
+    )?;
     let existed = dir.exists();
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
     let reservation = match fuzzloop_rt::space::Reservation::take(dir, "run", merge) {
@@ -420,6 +441,8 @@ pub fn files_bytes(plan: &RunPlan) -> (u64, u64) {
     let states: usize = plan.orders.iter().sum();
     let ticks = plan.settings.ticks();
     let seconds = plan.settings.duration.as_secs_f64();
+    // The daemons' CSV columns after `seq` (their `csv_header`s): the plant's t, y, x, v, u and
+    // `late`; the controller's t, y_r, y, x̂, v.
     let plant = fuzzloop_node::files::daemon_files_bytes(
         1 + n + states + 2 * n + 1,
         fuzzloop_node::plant_end::PLANT_PHASES.len(),

@@ -106,6 +106,13 @@ pub struct FlightMeta {
     pub transport: String,
 }
 
+/// The bytes of a record of `capacity` rows of `csv_width` floats (plus `seq` and the flag
+/// column, if `flag`) and `phases` latency phases.
+pub fn record_bytes(csv_width: usize, flag: bool, phases: usize, capacity: u64) -> u64 {
+    let stride = 1 + csv_width + usize::from(flag);
+    META_BYTES as u64 + (WORD * (stride + 2 * phases)) as u64 * capacity
+}
+
 impl FlightMeta {
     fn stride(&self) -> usize {
         1 + self.header.len() + usize::from(self.flag.is_some())
@@ -113,8 +120,12 @@ impl FlightMeta {
 
     /// The record's size in bytes.
     pub fn bytes(&self) -> u64 {
-        let cap = self.capacity as usize;
-        (META_BYTES + WORD * cap * (self.stride() + 2 * self.phases.len())) as u64
+        record_bytes(
+            self.header.len(),
+            self.flag.is_some(),
+            self.phases.len(),
+            self.capacity,
+        )
     }
 
     /// The bytes one tick takes: a row and one sample per phase.
@@ -225,16 +236,6 @@ pub fn link_path(dir: &Path, role: &str) -> PathBuf {
     dir.join(format!("{role}.flight"))
 }
 
-/// Free bytes of the filesystem holding `path` (statvfs), if it can be told.
-pub fn free_bytes(path: &Path) -> Option<u64> {
-    use std::os::unix::ffi::OsStrExt;
-    let c = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
-    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
-    // SAFETY: `c` is a NUL-terminated path and `st` a valid, writable statvfs.
-    let r = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
-    (r == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
-}
-
 impl FlightRecord {
     fn with_backing(meta: FlightMeta, backing: Backing, live: Option<Live>) -> Self {
         assert!(meta.phases.len() <= MAX_PHASES && meta.reasons.len() <= MAX_REASONS);
@@ -305,7 +306,7 @@ impl FlightRecord {
                 FlightError::NoSpace {
                     bytes,
                     mib: bytes as f64 / (1024.0 * 1024.0),
-                    free: free_bytes(dir).unwrap_or(0),
+                    free: fuzzloop_rt::space::free_bytes(dir).unwrap_or(0),
                     path,
                 }
             } else {

@@ -272,14 +272,14 @@ impl Overrides {
         let period = self.period.unwrap_or(run.period);
         let duration = self.duration.unwrap_or(run.duration);
         let ticks = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
+        let field = if self.duration.is_some() {
+            "--duration"
+        } else if self.period.is_some() {
+            "--period"
+        } else {
+            "run.duration"
+        };
         if duration < period || ticks == 0 {
-            let field = if self.duration.is_some() {
-                "--duration"
-            } else if self.period.is_some() {
-                "--period"
-            } else {
-                "run.duration"
-            };
             return Err(ConfigError::invalid(
                 field,
                 format!(
@@ -289,13 +289,6 @@ impl Overrides {
                 ),
             ));
         }
-        let field = if self.duration.is_some() {
-            "--duration"
-        } else if self.period.is_some() {
-            "--period"
-        } else {
-            "run.duration"
-        };
         check_recorded_ticks(field, ticks, period)?;
         Ok(Resolved {
             loop_cfg,

@@ -54,12 +54,16 @@ pub const PLOT_BYTES: u64 = 1024 * 1024;
 pub enum SpaceError {
     /// The filesystem has less room than the run needs.
     #[error(
-        "{path}: the run's files need {bytes} bytes ({mib:.1} MiB) and its filesystem has {free} \
-         bytes free; free some space, shorten the run, or choose another --out"
+        "{path}: {what} need {bytes} bytes ({mib:.1} MiB) and its filesystem has {free} bytes \
+         free; {hint}"
     )]
     TooSmall {
         /// The directory (or the reservation file).
         path: PathBuf,
+        /// What needs the room (`the run's files`).
+        what: &'static str,
+        /// What to do.
+        hint: &'static str,
         /// The bytes needed.
         bytes: u64,
         /// The same in MiB.
@@ -92,17 +96,39 @@ pub fn free_bytes(path: &Path) -> Option<u64> {
     (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
 }
 
-/// Refuses `dir` when its filesystem has less than `bytes` free.
+/// Refuses `dir` when its filesystem has less than `bytes` free for the run's files.
 pub fn check_free(dir: &Path, bytes: u64) -> Result<(), SpaceError> {
+    check_free_for(dir, bytes, FILES, FILES_HINT)
+}
+
+/// Refuses `dir` when its filesystem has less than `bytes` free for `what` (the error says
+/// `hint`).
+pub fn check_free_for(
+    dir: &Path,
+    bytes: u64,
+    what: &'static str,
+    hint: &'static str,
+) -> Result<(), SpaceError> {
     match free_bytes(dir) {
-        Some(free) if free < bytes => Err(too_small(dir, bytes, free)),
+        Some(free) if free < bytes => Err(too_small(dir, bytes, free, what, hint)),
         _ => Ok(()),
     }
 }
 
-fn too_small(path: &Path, bytes: u64, free: u64) -> SpaceError {
+const FILES: &str = "the run's files";
+const FILES_HINT: &str = "free some space, shorten the run, or choose another --out";
+
+fn too_small(
+    path: &Path,
+    bytes: u64,
+    free: u64,
+    what: &'static str,
+    hint: &'static str,
+) -> SpaceError {
     SpaceError::TooSmall {
         path: path.to_path_buf(),
+        what,
+        hint,
         bytes,
         mib: bytes as f64 / (1024.0 * 1024.0),
         free,
@@ -147,9 +173,13 @@ impl Reservation {
         drop(file);
         let _ = std::fs::remove_file(&path);
         match e.raw_os_error() {
-            Some(libc::ENOSPC) | Some(libc::EFBIG) => {
-                Err(too_small(dir, bytes, free_bytes(dir).unwrap_or(0)))
-            }
+            Some(libc::ENOSPC) | Some(libc::EFBIG) => Err(too_small(
+                dir,
+                bytes,
+                free_bytes(dir).unwrap_or(0),
+                FILES,
+                FILES_HINT,
+            )),
             Some(libc::EOPNOTSUPP) => {
                 check_free(dir, bytes)?;
                 Ok(Reservation { path: None })

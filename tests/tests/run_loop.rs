@@ -416,11 +416,24 @@ fn a_killed_plant_makes_run_exit_3_with_aborted_set() {
         "{faults:?}"
     );
     assert_eq!(missing_run_fields(&r), Vec::<String>::new());
-    // The controller's rows up to the kill are in the trace (without true state: the plant wrote
-    // no plant.csv).
+    // The plant's rows up to the kill are in the trace, true state included: the killed plant
+    // wrote no plant.csv, and the merge read its flight record.
     let trace = Trace::read_csv_file(&out.join("trace.csv")).unwrap();
     assert!(!trace.is_empty());
-    assert!(trace.column_index("x11").is_none() && trace.column_index("xh11").is_some());
+    assert!(trace.column_index("x11").is_some() && trace.column_index("xh11").is_some());
+    let t = trace.column(trace.column_index("t").unwrap());
+    assert!(
+        *t.last().unwrap() < t_s,
+        "rows up to the kill at {t_s} s, not beyond"
+    );
+    assert!(
+        r["daemons"]["plant"]["files"]
+            .as_array()
+            .unwrap()
+            .contains(&"plant.flight".into()),
+        "{}",
+        r["daemons"]["plant"]
+    );
     // The killed plant's iceoryx2 files cannot be removed by iceoryx2 itself (issue 6 cleans up
     // dead nodes); remove them with the test's prefix and root.
     iso.cleanup();

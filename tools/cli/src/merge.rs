@@ -527,12 +527,14 @@ pub fn run_aborted(
             reason += &format!(" ({l})");
         }
         let t_s = if role == "plant" {
-            // The last sample the controller got, plus a period; else the plant's last status.
-            controller
-                .csv
+            // The plant's last recorded tick (its flight record), plus a period; else the last
+            // sample the controller got, plus a period; else the plant's last status.
+            plant
+                .flight
                 .as_ref()
-                .filter(|c| !c.is_empty())
-                .map(end_t)
+                .and_then(|f| f.last_t_s)
+                .map(|t| t + period_s)
+                .or(controller.csv.as_ref().filter(|c| !c.is_empty()).map(end_t))
                 .or(end.last_status.as_ref().map(|s| s.t_s))
                 .unwrap_or(0.0)
         } else {

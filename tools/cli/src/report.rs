@@ -345,25 +345,25 @@ impl Report {
     /// Writes the report as pretty JSON.
     pub fn write_file(&self, path: &Path) -> std::io::Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        std::fs::write(path, text + "\n")
+        fuzzloop_rt::out_dir::write_file(path, |w| writeln!(w, "{text}"))
     }
 }
 
 /// Writes a run's `trace.csv` and `report.json` into `dir` (`sim`, `run`, `run --plant
-/// external`); returns their paths.
+/// external`); returns their paths. report.json first, so that a trace that cannot be written
+/// still leaves the report; each under a temporary name and renamed, so neither is ever cut.
 pub fn write_trace_and_report(
     dir: &std::path::Path,
     trace: &crate::trace::Trace,
     report: &Report,
 ) -> Result<[std::path::PathBuf; 2], crate::error::ToolError> {
-    let trace_path = dir.join("trace.csv");
-    trace
-        .write_csv_file(&trace_path)
-        .map_err(|e| crate::error::ToolError::io(&trace_path, e))?;
     let report_path = dir.join("report.json");
     report
         .write_file(&report_path)
         .map_err(|e| crate::error::ToolError::io(&report_path, e))?;
+    let trace_path = dir.join("trace.csv");
+    fuzzloop_rt::out_dir::write_file(&trace_path, |w| trace.write_csv(w))
+        .map_err(|e| crate::error::ToolError::io(&trace_path, e))?;
     Ok([trace_path, report_path])
 }
 

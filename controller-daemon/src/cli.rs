@@ -33,7 +33,7 @@ pub struct ControllerArgs {
     #[arg(long, value_name = "WAIT", value_parser = parse_wait)]
     pub wait: Option<WaitStrategy>,
     /// How long to wait for a plant, and for a silent plant before giving up.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "30s")]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "30s", allow_hyphen_values = true)]
     pub plant_timeout: Duration,
 }
 

@@ -48,8 +48,13 @@ use fuzzloop_law::{Controller, ParamError};
 use fuzzloop_rt::config::{ConfigError, finite, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
-/// The upper limit of `controller.substeps` (a larger value is surely a typo).
-pub const MAX_SUBSTEPS: usize = 10_000;
+/// The upper limit of `controller.substeps` ([`fuzzloop_rt::limits::MAX_CONTROLLER_SUBSTEPS`]).
+pub const MAX_SUBSTEPS: usize = fuzzloop_rt::limits::MAX_CONTROLLER_SUBSTEPS;
+
+// The limits of fuzzloop-rt are the wire protocol's.
+const _: () = assert!(fuzzloop_rt::limits::MAX_SUBSYSTEMS == fuzzloop_protocol::MAX_OUTPUTS);
+const _: () = assert!(fuzzloop_rt::limits::MAX_SUBSYSTEMS <= fuzzloop_protocol::MAX_INPUTS);
+const _: () = assert!(fuzzloop_rt::limits::MAX_STATES == fuzzloop_protocol::MAX_STATES);
 
 /// `controller.method`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -193,12 +198,14 @@ pub fn build_params(
             "needs at least one [[controller.subsystem]]",
         ));
     }
+    fuzzloop_rt::limits::check_subsystems("controller.subsystem", c.subsystem.len())?;
     let orders = c
         .subsystem
         .iter()
         .enumerate()
         .map(|(i, s)| check_order(&format!("controller.subsystem[{i}].order"), s.order))
         .collect::<Result<Vec<_>, _>>()?;
+    fuzzloop_rt::limits::check_states("controller.subsystem", orders.iter().sum())?;
     let mut subs = Vec::with_capacity(c.subsystem.len());
     for (i, s) in c.subsystem.iter().enumerate() {
         subs.push(build_subsystem(i, s, &orders)?);
@@ -216,12 +223,7 @@ pub fn build_params(
         MethodChoice::Rosenbrock => Method::Rosenbrock,
     };
     let substeps = c.substeps.unwrap_or(1);
-    if substeps == 0 || substeps > MAX_SUBSTEPS {
-        return Err(ConfigError::invalid(
-            "controller.substeps",
-            format!("must be 1..={MAX_SUBSTEPS}, got {substeps}"),
-        ));
-    }
+    fuzzloop_rt::limits::check_substeps("controller.substeps", substeps, MAX_SUBSTEPS)?;
     ControllerParams::new(subs, reference, method, substeps).map_err(param_error)
 }
 

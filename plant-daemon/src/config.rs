@@ -92,6 +92,11 @@ pub fn build_plant(s: &PlantSection) -> Result<PlantSim, ConfigError> {
             ),
         )
     })?;
+    fuzzloop_rt::limits::check_substeps(
+        "plant.substeps",
+        s.substeps,
+        fuzzloop_rt::limits::MAX_PLANT_SUBSTEPS,
+    )?;
     let mut dead_zones = Vec::with_capacity(s.dead_zone.len());
     for (i, d) in s.dead_zone.iter().enumerate() {
         dead_zones.push(d.to_dead_zone(&format!("plant.dead_zone[{i}]"))?);

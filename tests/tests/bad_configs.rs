@@ -56,6 +56,24 @@ fn cases() -> Vec<Case> {
         ),
         case("a negative duration", RUN, "duration = \"-5s\"", "duration"),
         case(
+            "a period below the floor (10 us)",
+            "period = \"1ms\"",
+            "period = \"1ns\"",
+            "run.period",
+        ),
+        case(
+            "the plant's substeps beyond their cap",
+            "substeps = 10         # RK4 substeps per tick",
+            "substeps = 100000000000",
+            "plant.substeps",
+        ),
+        case(
+            "a plant core this machine does not have",
+            LOOP,
+            "name = \"example1\"\nplant_core = 9999",
+            "loop.plant_core",
+        ),
+        case(
             "more ticks than a run records (10 h at 1 kHz)",
             RUN,
             "duration = \"601m\"",

@@ -425,3 +425,63 @@ fn a_disk_too_small_for_the_run_is_refused_before_tick_0_and_nothing_is_left() {
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
     drop(tiny);
 }
+
+/// Example 1 with both daemons' substeps at their caps (`fuzzloop_rt::limits`): a tick's work is
+/// as long as a config can make it.
+fn example1_at_the_substep_caps(dir: &Path) -> std::path::PathBuf {
+    let text = fuzzloop_tools::builtin::example(1).expect("example 1").1;
+    let text = text
+        .replacen(
+            "substeps = 1          # integration substeps per tick",
+            &format!(
+                "substeps = {}          # integration substeps per tick",
+                fuzzloop_rt::limits::MAX_CONTROLLER_SUBSTEPS
+            ),
+            1,
+        )
+        .replacen(
+            "substeps = 10         # RK4 substeps per tick",
+            &format!(
+                "substeps = {}         # RK4 substeps per tick",
+                fuzzloop_rt::limits::MAX_PLANT_SUBSTEPS
+            ),
+            1,
+        );
+    assert_eq!(text.matches("= 10000").count(), 2, "both substeps set");
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("caps.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn every_loop_answers_sigterm_promptly_with_the_substeps_at_their_caps() {
+    let _cores = CoreLock::take();
+    let w = World::new("capterm");
+    let out = w.out("caps");
+    let config = example1_at_the_substep_caps(&w.out("cfg"));
+    let config = config.to_string_lossy().into_owned();
+    let args = ["--config", &config, "--duration", "60s"];
+    let mut ctl = w.daemon("controller-daemon", &out, &args);
+    let mut plant = w.daemon("plant-daemon", &out, &args);
+    plant.wait_for_stderr("accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(1000));
+    // Both at once, while each is inside its longest tick.
+    let t0 = Instant::now();
+    ctl.signal(libc::SIGTERM);
+    plant.signal(libc::SIGTERM);
+    for (name, d) in [("controller-daemon", ctl), ("plant-daemon", plant)] {
+        let done = d.finish(Duration::from_secs(30));
+        let took = t0.elapsed();
+        assert!(
+            took < Duration::from_secs(2),
+            "{name} took {took:?} to answer SIGTERM\n{}",
+            done.stderr
+        );
+        assert!(
+            done.code().is_some(),
+            "{name} exited, not killed: {}",
+            done.stderr
+        );
+    }
+}

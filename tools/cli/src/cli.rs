@@ -61,10 +61,10 @@ pub struct SimArgs {
     #[command(flatten)]
     pub choice: ConfigChoice,
     /// The control period T, with a unit (`1ms`, `100us`); default: the config's run.period.
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub period: Option<Duration>,
     /// How long to run, with a unit (`20s`); default: the config's run.duration.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub duration: Option<Duration>,
     /// Where to write; default runs/sim-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
@@ -149,10 +149,10 @@ pub struct RunArgs {
     #[command(flatten)]
     pub choice: ConfigChoice,
     /// How long to run, with a unit (`20s`); default: the config's run.duration.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub duration: Option<Duration>,
     /// The control period T, with a unit (`1ms`, `100us`); default: the config's run.period.
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub period: Option<Duration>,
     /// Where to write; default runs/run-<UTC timestamp>/ (runs/lockstep-... with --lockstep).
     #[arg(long, value_name = "DIR")]
@@ -172,7 +172,7 @@ pub struct RunArgs {
     pub plant: PlantArg,
     /// With `--plant external`: how long to wait for the plant to announce itself (and the
     /// longest silence of a running plant); default 60s.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub plant_timeout: Option<Duration>,
     /// The transport the daemons exchange samples over: iceoryx2, udp or uds; default: the
     /// config's loop.transport (iceoryx2).

@@ -115,15 +115,6 @@ pub fn plan(args: &RunArgs, plant_timeout: Duration) -> Result<ExternalPlan, Too
         .into());
     }
     let controller = build_controller(&file)?;
-    let cores = fuzzloop_rt::affinity::available_cores();
-    let core = file.loop_.controller_core;
-    if !cores.is_empty() && !cores.contains(&core) {
-        return Err(ConfigError::invalid(
-            "loop.controller_core",
-            format!("core {core} does not exist; the available cores are {cores:?}"),
-        )
-        .into());
-    }
     let out = args
         .out
         .clone()

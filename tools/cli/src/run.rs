@@ -248,19 +248,6 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
     let settings = SimSettings::from_run(&file.run);
     // The controller and the plant, built and checked against each other as the daemons will.
     let lp = sim::build_loop(&file, settings.period_s())?;
-    let cores = fuzzloop_rt::affinity::available_cores();
-    for (field, core) in [
-        ("loop.plant_core", file.loop_.plant_core),
-        ("loop.controller_core", file.loop_.controller_core),
-    ] {
-        if !cores.is_empty() && !cores.contains(&core) {
-            return Err(ConfigError::invalid(
-                field,
-                format!("core {core} does not exist; the available cores are {cores:?}"),
-            )
-            .into());
-        }
-    }
     let lockstep = file.run.lockstep;
     let out = args
         .out

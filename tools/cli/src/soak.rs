@@ -54,13 +54,13 @@ pub struct SoakArgs {
     #[command(flatten)]
     pub choice: ConfigChoice,
     /// How long to soak, with a unit (`10m`).
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "10m")]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "10m", allow_hyphen_values = true)]
     pub duration: Duration,
     /// The control period T, with a unit; default: the config's run.period (1 kHz).
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub period: Option<Duration>,
     /// How often the daemons are sampled.
-    #[arg(long, value_name = "INTERVAL", value_parser = parse_duration_arg, default_value = "10s")]
+    #[arg(long, value_name = "INTERVAL", value_parser = parse_duration_arg, default_value = "10s", allow_hyphen_values = true)]
     pub every: Duration,
     /// How the controller waits for each sample; default: the config's loop.wait.
     #[arg(long, value_enum, value_name = "WAIT")]

@@ -94,6 +94,8 @@ pub struct Loss {
     pub resumed_seq: Option<u64>,
     /// The run id of a new plant picked up meanwhile.
     pub picked_up: Option<u64>,
+    /// Samples that arrived after the last valid one and were rejected, up to the trip.
+    pub rejected: u64,
 }
 
 impl Trip for Loss {
@@ -102,6 +104,12 @@ impl Trip for Loss {
     }
     fn peer(&self) -> PeerState {
         self.peer
+    }
+    fn set_rejected(&mut self, n: u64) {
+        self.rejected = n;
+    }
+    fn rejected(&self) -> u64 {
+        self.rejected
     }
 }
 
@@ -222,6 +230,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             peer: PeerState::Unknown,
             resumed_seq: None,
             picked_up: None,
+            rejected: 0,
         };
         core.trip(
             loss,
@@ -579,6 +588,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             if !lockstep && cmd.t_pub_ns > y.deadline_ns + d.command_budget_ns {
                 core.late_commands += 1;
             }
+            core.mark_valid();
             core.push_row(
                 y.seq,
                 &[
@@ -624,9 +634,17 @@ impl<L: ControlLaw> ControllerRole<L> {
     }
 
     fn loss_text(&self, l: &Loss) -> String {
+        let peer = if l.rejected > 0 {
+            format!(
+                "the plant is sending, but {} samples arrived and were rejected (see `rejected`)",
+                l.rejected
+            )
+        } else {
+            format!("the plant is {}", l.peer)
+        };
         let mut s = format!(
-            "tick {} (t = {:.3} s): no sample for {} periods since seq {}; adaptation froze; the plant is {}",
-            l.tick, l.t_s, self.watchdog_ticks, l.last_seq, l.peer
+            "tick {} (t = {:.3} s): no valid sample for {} periods since seq {}; adaptation froze; {peer}",
+            l.tick, l.t_s, self.watchdog_ticks, l.last_seq
         );
         if let Some(r) = l.picked_up {
             s += &format!("; picked up a new plant, run {r:#018x} (observer reset)");

@@ -28,11 +28,11 @@ pub struct DaemonArgs {
     pub out: Option<PathBuf>,
     /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period. The plant's
     /// and the controller's must be equal (the handshake checks).
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub period: Option<Duration>,
     /// The run length, with a unit (`20s`); default: the config's run.duration. The plant runs
     /// for it; the controller sizes its recording by it and ends at the plant's LAST sample.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub duration: Option<Duration>,
     /// The loop name (service names derive from it); default: the config's loop.name.
     #[arg(long, value_name = "NAME")]

@@ -93,7 +93,8 @@ pub struct Summary<F, W> {
     pub cpu_s: CpuTimes,
     /// Wall time from the start of the handshake to the end of the loop, in seconds.
     pub wall_s: f64,
-    /// CPU time over wall time from the loop's first tick or sample to its end, in % of a core.
+    /// CPU time over wall time of the handshake and the loop (the setup before them excluded),
+    /// in % of a core.
     pub cpu_pct: f64,
     /// Faults, one entry per kind (contract.md's `faults`).
     pub faults: Vec<Fault>,

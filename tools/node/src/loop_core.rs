@@ -33,6 +33,11 @@ pub trait Trip: Copy {
     fn set_peer(&mut self, peer: PeerState);
     /// The peer as the transport answered for this trip.
     fn peer(&self) -> PeerState;
+    /// Notes how many of the peer's samples or commands arrived and were rejected between the
+    /// last valid one and the trip.
+    fn set_rejected(&mut self, n: u64);
+    /// See [`set_rejected`](Self::set_rejected).
+    fn rejected(&self) -> u64;
     /// A trip the record keeps whatever comes after it: the peer was found dead or gone.
     fn notable(&self) -> bool {
         matches!(self.peer(), PeerState::Dead { .. } | PeerState::Gone)
@@ -97,6 +102,8 @@ pub struct LoopCore<T: Trip> {
     pub rejected: Rejections,
     /// Watchdog trips: the count, the first [`TRIPS_KEPT`] − 1 and the latest.
     pub trips: TripLog<T, TRIPS_KEPT>,
+    /// Rejections counted up to the last valid sample or command ([`mark_valid`](Self::mark_valid)).
+    rejected_mark: u64,
     peer: PeerInquiry,
     /// Late commands (see the summary's `late_commands`).
     pub late_commands: u64,
@@ -104,7 +111,7 @@ pub struct LoopCore<T: Trip> {
     pub overruns: u64,
     /// The interval log's start: tick 0's (or the first sample's) deadline; 0 before it.
     pub start_ns: u64,
-    /// When the loop proper began (the first tick or sample), for the CPU figure; 0 before.
+    /// When the loop proper began (the first tick or sample); 0 before.
     pub first_ns: u64,
     /// The loop thread's page faults when tick 0's row was stored (the one system call the
     /// loop makes for it, once).
@@ -156,6 +163,7 @@ impl<T: Trip> LoopCore<T> {
             rows: Rows::in_record(record),
             rejected: Rejections::new(spec.reasons),
             trips: TripLog::default(),
+            rejected_mark: 0,
             peer: PeerInquiry::default(),
             late_commands: 0,
             overruns: 0,
@@ -200,6 +208,12 @@ impl<T: Trip> LoopCore<T> {
         pushed
     }
 
+    /// A valid sample or command arrived: rejections from now on are the peer's since it.
+    #[inline]
+    pub fn mark_valid(&mut self) {
+        self.rejected_mark = self.rejected.total();
+    }
+
     /// Counts a rejected sample or command by reason index.
     #[inline]
     pub fn reject(&mut self, reason: usize, tick: u64, t_s: f64) {
@@ -235,8 +249,25 @@ impl<T: Trip> LoopCore<T> {
         line: std::fmt::Arguments<'_>,
         ask: impl FnOnce() -> Result<(), E>,
     ) {
+        let mut trip = trip;
+        let rejected = self.rejected.total() - self.rejected_mark;
+        trip.set_rejected(rejected);
         let slot = self.trips.push_keeping(trip, T::notable);
-        eprintln!("{}: {line}", self.daemon);
+        if rejected > 0 {
+            // Not slow: it is sending, and what it sends is refused.
+            eprintln!(
+                "{}: {line}; {rejected} {} arrived since the last valid one and were rejected \
+                 (see `rejected`)",
+                self.daemon,
+                if self.peer_noun == "plant" {
+                    "samples"
+                } else {
+                    "commands"
+                }
+            );
+        } else {
+            eprintln!("{}: {line}", self.daemon);
+        }
         if let Err(e) = self.peer.ask(slot, ask) {
             eprintln!(
                 "{}: cannot ask whether the {} is dead: {e}",
@@ -253,13 +284,23 @@ impl<T: Trip> LoopCore<T> {
     ) -> Result<Option<PeerAnswer>, E> {
         let a = self.peer.poll(poll)?;
         if let Some(a) = a {
+            let mut rejected = 0;
             if let Some(t) = self.trips.get_mut(a.slot) {
                 t.set_peer(a.peer);
+                rejected = t.rejected();
             }
-            eprintln!(
-                "{}: the {} is {} (iceoryx2's dead-node detection answered in {:.1} ms)",
-                self.daemon, self.peer_noun, a.peer, a.took_ms
-            );
+            if rejected > 0 && matches!(a.peer, PeerState::Alive { .. }) {
+                eprintln!(
+                    "{}: the {} is alive and sending, and what it sends is rejected ({rejected} \
+                     since the last valid one; iceoryx2's dead-node detection answered in {:.1} ms)",
+                    self.daemon, self.peer_noun, a.took_ms
+                );
+            } else {
+                eprintln!(
+                    "{}: the {} is {} (iceoryx2's dead-node detection answered in {:.1} ms)",
+                    self.daemon, self.peer_noun, a.peer, a.took_ms
+                );
+            }
         }
         Ok(a)
     }

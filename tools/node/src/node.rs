@@ -315,6 +315,7 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         );
     }
     let wall0 = monotonic_ns();
+    let cpu0 = fuzzloop_rt::process::cpu_times();
     let end = role.run(&mut link, &mut core, &stop);
     let loop_page_faults = core
         .faults_at_tick0
@@ -343,13 +344,9 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         );
     }
     let wall_s = end_ns.saturating_sub(wall0) as f64 * 1e-9;
-    // CPU over the loop only: the handshake's waiting is excluded (approximately: it polls once
-    // a millisecond).
-    let loop_s = if core.first_ns > 0 {
-        end_ns.saturating_sub(core.first_ns) as f64 * 1e-9
-    } else {
-        wall_s
-    };
+    // CPU over the handshake and the loop, both measured over the same span (the setup before
+    // it, which a very short run would otherwise divide by its few milliseconds, is not in it).
+    let cpu_loop_s = (cpu.total() - cpu0.total()).max(0.0);
     let mode = role.mode();
     let faults = core
         .rejected
@@ -371,8 +368,8 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         rt,
         cpu_s: cpu,
         wall_s,
-        cpu_pct: if loop_s > 0.0 {
-            100.0 * cpu.total() / loop_s
+        cpu_pct: if wall_s > 0.0 {
+            100.0 * cpu_loop_s / wall_s
         } else {
             0.0
         },
@@ -397,10 +394,16 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     write_outputs::<R>(&plan, &core, &summary)?;
     // The files hold all of it now: the live record goes.
     core.rows.record_mut().remove();
+    // Every tick counted, also those past a full recording (rows_dropped).
     eprintln!(
-        "{}: {} ticks, {}, {} rejected, CPU {:.1} %",
+        "{}: {} ticks{}, {}, {} rejected, CPU {:.1} %",
         R::DAEMON,
-        summary.ticks,
+        summary.ticks + summary.rows_dropped,
+        if summary.rows_dropped > 0 {
+            format!(" ({} not recorded: the recording was full)", summary.rows_dropped)
+        } else {
+            String::new()
+        },
         role.final_counts(&core),
         core.rejected.total(),
         summary.cpu_pct

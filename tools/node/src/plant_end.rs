@@ -105,6 +105,8 @@ pub struct SafeTrip {
     pub peer: PeerState,
     /// The tick at which a valid command answered again.
     pub recovered: Option<u64>,
+    /// Commands that arrived after the last valid one and were rejected, up to the trip.
+    pub rejected: u64,
 }
 
 impl Trip for SafeTrip {
@@ -113,6 +115,12 @@ impl Trip for SafeTrip {
     }
     fn peer(&self) -> PeerState {
         self.peer
+    }
+    fn set_rejected(&mut self, n: u64) {
+        self.rejected = n;
+    }
+    fn rejected(&self) -> u64 {
+        self.rejected
     }
 }
 
@@ -285,6 +293,7 @@ impl<M: PlantModel> PlantRole<M> {
                 ticks_to_safe: self.last_valid.map_or(k + 1, |j| k - j),
                 peer: PeerState::Unknown,
                 recovered: None,
+                rejected: 0,
             });
         }
         if self.safe.is_some() {
@@ -344,7 +353,12 @@ impl<M: PlantModel> PlantRole<M> {
     #[inline]
     fn accept(&mut self, core: &mut LoopCore<SafeTrip>, cmd: &Command, k: u64) -> Verdict {
         match self.classify(cmd, k) {
-            Ok(v) => v,
+            Ok(v) => {
+                if v == Verdict::Apply {
+                    core.mark_valid();
+                }
+                v
+            }
             Err(reason) => {
                 core.reject(reason, k, self.t(k));
                 Verdict::Discard
@@ -691,13 +705,20 @@ impl<M: PlantModel> PlantRole<M> {
             Some(r) => format!("recovered at tick {r} (t = {:.3} s)", self.t(r)),
             None => "not recovered by the end of the run".to_string(),
         };
+        let peer = if tr.rejected > 0 {
+            format!(
+                "the controller is sending, but {} commands arrived and were rejected (see `rejected`)",
+                tr.rejected
+            )
+        } else {
+            format!("the controller is {}", tr.peer)
+        };
         format!(
-            "tick {} (t = {:.3} s): no valid command {since}; safe command {} after {} ticks; the controller is {}; {end}",
+            "tick {} (t = {:.3} s): no valid command {since}; safe command {} after {} ticks; {peer}; {end}",
             tr.tick,
             self.t(tr.tick),
             self.safe_label(),
             tr.ticks_to_safe,
-            tr.peer
         )
     }
 }

@@ -289,7 +289,13 @@ impl Overrides {
                 ),
             ));
         }
-        check_recorded_ticks(field, ticks, period)?;
+        let period_field = if self.period.is_some() {
+            "--period"
+        } else {
+            "run.period"
+        };
+        crate::limits::check_period(period_field, period)?;
+        crate::limits::check_ticks(field, ticks, period)?;
         Ok(Resolved {
             loop_cfg,
             period,
@@ -299,26 +305,8 @@ impl Overrides {
     }
 }
 
-/// The most ticks a run records: 10 h at 1 kHz. Every tick of a run is kept, in memory and in
-/// the daemons' flight records (about 150–200 bytes a tick each: 36 M ticks are 5–7 GB); a
-/// longer run is refused before anything starts (exit 2). A soak longer than that runs at a
-/// longer period, or as several runs.
-pub const MAX_RECORDED_TICKS: u64 = 36_000_000;
-
-fn check_recorded_ticks(field: &str, ticks: u64, period: Duration) -> Result<(), ConfigError> {
-    if ticks > MAX_RECORDED_TICKS {
-        return Err(ConfigError::invalid(
-            field,
-            format!(
-                "gives {ticks} ticks at {}, and a run records at most {MAX_RECORDED_TICKS} \
-                 ticks (10 h at 1 kHz: every tick is kept, about 200 bytes each); run longer \
-                 soaks at a longer period or as several runs",
-                crate::duration::format_duration(period)
-            ),
-        ));
-    }
-    Ok(())
-}
+/// The most ticks a run records (see [`crate::limits::MAX_TICKS`]).
+pub const MAX_RECORDED_TICKS: u64 = crate::limits::MAX_TICKS;
 
 /// `[run]`: the fixed period, the horizon and the boundedness limit.
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -363,7 +351,8 @@ impl RunConfig {
                 ),
             ));
         }
-        check_recorded_ticks("run.duration", self.ticks(), self.period)
+        crate::limits::check_period("run.period", self.period)?;
+        crate::limits::check_ticks("run.duration", self.ticks(), self.period)
     }
 
     /// The number of ticks, N = duration / period (rounded to the nearest whole tick).
@@ -487,6 +476,10 @@ impl LoopConfig {
                 ),
             ));
         }
+        // A core this machine does not have is refused here, the one path every command and
+        // daemon reads a config through (check-config refuses what a run refuses).
+        crate::limits::check_core("loop.plant_core", self.plant_core)?;
+        crate::limits::check_core("loop.controller_core", self.controller_core)?;
         if !(self.command_deadline > 0.0 && self.command_deadline < 1.0) {
             return Err(ConfigError::invalid(
                 "loop.command_deadline",

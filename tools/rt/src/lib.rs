@@ -82,6 +82,7 @@ pub mod duration;
 pub mod error;
 pub mod exit;
 pub mod latency;
+pub mod limits;
 pub mod memory;
 pub mod out_dir;
 pub mod process;

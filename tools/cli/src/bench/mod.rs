@@ -59,10 +59,10 @@ pub const RT_PRIORITY: i32 = 80;
 #[derive(Debug, Clone, Args, Default)]
 pub struct BenchArgs {
     /// How long each closed-loop run lasts, with a unit; default 10s (--quick: 500ms).
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub duration: Option<Duration>,
     /// The loop period T, also the ping-pong's pace; default 1ms.
-    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub period: Option<Duration>,
     /// The plant's core and the controller's core (ping on the first, pong on the second),
     /// `A,B`; default: Example 1's `loop.plant_core,loop.controller_core` (0,1).
@@ -85,7 +85,7 @@ pub struct BenchArgs {
     pub quick: bool,
     /// Also run the default loop (iceoryx2-predict) at each of these periods:
     /// `2ms,1ms,500us,200us,100us`.
-    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub sweep_period: Option<Vec<Duration>>,
     /// How many interleaved rounds of closed-loop runs; default 2 (--quick: 1).
     #[arg(long, value_name = "N")]
@@ -94,10 +94,10 @@ pub struct BenchArgs {
     #[arg(long, value_name = "N")]
     pub pingpong_n: Option<u64>,
     /// How long each of the four timer baseline modes runs; default 3s (--quick: 200ms).
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub baseline_duration: Option<Duration>,
     /// The spin window of every hybrid wait; default Example 1's `loop.spin_window` (50us).
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg)]
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub spin_window: Option<Duration>,
     /// Skip the closed-loop runs (only the baseline and the ping-pong floor).
     #[arg(long)]
@@ -142,13 +142,13 @@ pub struct BenchPeerArgs {
     #[arg(long, default_value_t = 1000)]
     pub n: u64,
     /// The ping's pace, and the timer's period.
-    #[arg(long, value_parser = parse_duration_arg, default_value = "1ms")]
+    #[arg(long, value_parser = parse_duration_arg, default_value = "1ms", allow_hyphen_values = true)]
     pub interval: Duration,
     /// The spin window of the hybrid waits.
-    #[arg(long, value_parser = parse_duration_arg, default_value = "50us")]
+    #[arg(long, value_parser = parse_duration_arg, default_value = "50us", allow_hyphen_values = true)]
     pub spin_window: Duration,
     /// How long each timer mode runs (timer).
-    #[arg(long, value_parser = parse_duration_arg, default_value = "5s")]
+    #[arg(long, value_parser = parse_duration_arg, default_value = "5s", allow_hyphen_values = true)]
     pub duration: Duration,
     /// SCHED_FIFO and mlockall.
     #[arg(long)]

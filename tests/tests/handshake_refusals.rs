@@ -230,3 +230,47 @@ fn the_python_plant_is_refused_with_the_same_message_on_both_sides() {
     assert_eq!(controller_summary(&w.dir.join("out")).ticks, 0);
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
 }
+
+/// A service of the loop's name that carries another payload type (a squatter, or a peer built
+/// from another protocol): the daemon that meets it says what differs, read from the existing
+/// service's static config, not only `IncompatibleTypes`.
+#[test]
+fn a_service_of_another_payload_type_is_refused_naming_what_differs() {
+    use iceoryx2::prelude::*;
+    let w = World::new("hstypes");
+    let opts = Iceoryx2Options {
+        prefix: Some(w.prefix.clone()),
+        root: Some(w.root_env()),
+        ..Iceoryx2Options::new(&w.name)
+    };
+    let config = opts.config().expect("the world's iceoryx2 config");
+    let node = NodeBuilder::new()
+        .config(&config)
+        .create::<ipc::Service>()
+        .expect("a node of the test");
+    let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
+    // The controller's side opens the command service first: squat it with 16 bytes of u64.
+    let _squat = node
+        .service_builder(names.command())
+        .publish_subscribe::<[u64; 2]>()
+        .open_or_create()
+        .expect("the squatting service");
+    let mut c = w.bin("controller-daemon");
+    c.args([
+        "--example",
+        "1",
+        "--plant-timeout",
+        "2s",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(w.dir.join("out"));
+    let d = finish(spawn(c), "controller-daemon", Duration::from_secs(60));
+    assert_eq!(d.code(), Some(1), "{}", d.stderr);
+    assert!(
+        d.stderr.contains("the existing service carries `") && d.stderr.contains("bytes"),
+        "names the type and the sizes: {}",
+        d.stderr
+    );
+}

@@ -400,7 +400,10 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         R::DAEMON,
         summary.ticks + summary.rows_dropped,
         if summary.rows_dropped > 0 {
-            format!(" ({} not recorded: the recording was full)", summary.rows_dropped)
+            format!(
+                " ({} not recorded: the recording was full)",
+                summary.rows_dropped
+            )
         } else {
             String::new()
         },

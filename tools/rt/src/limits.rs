@@ -122,7 +122,10 @@ mod tests {
     #[test]
     fn each_limit_names_its_field_and_value() {
         let e = check_period("--period", Duration::from_nanos(1)).unwrap_err();
-        assert!(e.to_string().contains("--period") && e.to_string().contains("10us"), "{e}");
+        assert!(
+            e.to_string().contains("--period") && e.to_string().contains("10us"),
+            "{e}"
+        );
         assert!(check_period("run.period", MIN_PERIOD).is_ok());
         let e = check_ticks("run.duration", MAX_TICKS + 1, Duration::from_millis(1)).unwrap_err();
         assert!(e.to_string().contains("36000000"), "{e}");

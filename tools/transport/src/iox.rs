@@ -215,6 +215,12 @@ where
         use iceoryx2::service::builder::publish_subscribe::{
             PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
         };
+        let permissions = matches!(
+            e,
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::InsufficientPermissions,
+            )
+        );
         let hint = match e {
             PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
                 PublishSubscribeOpenError::InsufficientPermissions,
@@ -228,11 +234,69 @@ where
                  or stale files of a killed process: see PROTOCOL.md"
             }
         };
+        // What differs, read from the existing service's static config where it can be.
+        let differs = if permissions {
+            String::new()
+        } else {
+            existing_payload_differs::<T>(node, name)
+                .map(|d| format!("; {d}"))
+                .unwrap_or_default()
+        };
         setup(
             format!("service {}", name.as_str()),
-            format!("{e:?} ({hint})"),
+            format!("{e:?}{differs} ({hint})"),
         )
     })
+}
+
+/// How the payload type of the existing service `name` differs from `T` (its type name, size
+/// or alignment), read from the service's static config; `None` when there is no such service,
+/// it cannot be read, or the payloads agree (then a setting differs).
+fn existing_payload_differs<T>(node: &Node<Svc>, name: &ServiceName) -> Option<String>
+where
+    T: Debug + ZeroCopySend + 'static,
+{
+    use iceoryx2::service::Service;
+    use iceoryx2::service::messaging_pattern::MessagingPattern;
+    use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Static;
+    let details = Svc::details(name, node.config(), MessagingPattern::PublishSubscribe).ok()??;
+    let Static::PublishSubscribe(ps) = details.static_details.messaging_pattern() else {
+        return None;
+    };
+    let theirs = &ps.message_type_details().payload;
+    let ours = TypeDetail::new::<T>(TypeVariant::FixedSize);
+    let mut d = Vec::new();
+    if theirs.type_name() != ours.type_name() {
+        d.push(format!(
+            "the existing service carries `{}`, this daemon `{}`",
+            theirs.type_name(),
+            ours.type_name()
+        ));
+    }
+    if theirs.size() != ours.size() {
+        d.push(format!(
+            "its payload is {} bytes, this daemon's {} bytes",
+            theirs.size(),
+            ours.size()
+        ));
+    }
+    if theirs.alignment() != ours.alignment() {
+        d.push(format!(
+            "its payload is aligned to {}, this daemon's to {}",
+            theirs.alignment(),
+            ours.alignment()
+        ));
+    }
+    if d.is_empty() {
+        Some(
+            "the payload types agree (name, size, alignment), so a service setting differs \
+             (history, buffer, subscribers, publishers)"
+                .to_string(),
+        )
+    } else {
+        Some(d.join("; "))
+    }
 }
 
 fn event_service(

@@ -411,3 +411,99 @@ fn every_malformed_config_makes_check_config_exit_2_naming_its_field() {
     let _ = std::fs::remove_dir_all(&dir);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// One validation path: each malformed config is refused by `sim --config`, `run --config` and
+/// both daemons (`--config`) exactly as by `check-config`: exit 2, the same message, before
+/// anything starts or is written.
+#[test]
+fn sim_run_and_the_daemons_refuse_each_malformed_config_as_check_config_does() {
+    let base = example1();
+    let dir = scratch_dir("bad-configs-all");
+    let bin = fuzzloop_bin();
+    let bins = fuzzloop_tests::daemon::bin_dir();
+    let mut failures = Vec::new();
+    let message = |out: &std::process::Output| {
+        // The refusal without its program's prefix (`fuzzloop: `, `plant-daemon: `).
+        let text = String::from_utf8_lossy(&out.stderr).into_owned();
+        let line = text.lines().next().unwrap_or_default().to_string();
+        line.split_once(": ")
+            .map_or(line.clone(), |(_, rest)| rest.to_string())
+    };
+    for (i, c) in cases().iter().enumerate() {
+        let path = dir.join(format!("bad{i:02}.toml"));
+        std::fs::write(&path, make(&base, c)).unwrap();
+        let out_dir = dir.join(format!("out{i:02}"));
+        let check = Command::new(bin)
+            .arg("check-config")
+            .arg(&path)
+            .output()
+            .unwrap();
+        let want = message(&check);
+        let runs: [(&str, Command); 4] = [
+            ("sim", {
+                let mut c = Command::new(bin);
+                c.arg("sim")
+                    .arg("--config")
+                    .arg(&path)
+                    .arg("--out")
+                    .arg(&out_dir);
+                c
+            }),
+            ("run", {
+                let mut c = Command::new(bin);
+                c.arg("run")
+                    .arg("--config")
+                    .arg(&path)
+                    .arg("--out")
+                    .arg(&out_dir);
+                c
+            }),
+            ("plant-daemon", {
+                let mut c = Command::new(bins.join("plant-daemon"));
+                c.arg("--config").arg(&path).arg("--out").arg(&out_dir);
+                c
+            }),
+            ("controller-daemon", {
+                let mut c = Command::new(bins.join("controller-daemon"));
+                c.arg("--config").arg(&path).arg("--out").arg(&out_dir);
+                c
+            }),
+        ];
+        // Each daemon reads its own sections and the shared ones ([run], [loop]): it refuses a
+        // case in those (a config it would accept for its part waits for its peer instead).
+        let shared = c.field.starts_with("run.")
+            || c.field.starts_with("loop.")
+            || ["period", "duration"].contains(&c.field);
+        let plant_part = shared || c.field.starts_with("plant.");
+        let controller_part =
+            shared || c.field.starts_with("controller.") || c.field.starts_with("reference.");
+        for (who, mut cmd) in runs {
+            if who == "plant-daemon" && !plant_part
+                || who == "controller-daemon" && !controller_part
+            {
+                continue;
+            }
+            let out = cmd.output().unwrap();
+            let got = message(&out);
+            if out.status.code() != Some(2) {
+                failures.push(format!(
+                    "{}: {who} exit {:?}: {}",
+                    c.what,
+                    out.status.code(),
+                    String::from_utf8_lossy(&out.stderr)
+                ));
+            } else if got != want {
+                failures.push(format!(
+                    "{}: {who} says `{got}`, check-config `{want}`",
+                    c.what
+                ));
+            }
+            if out_dir.exists() {
+                failures.push(format!("{}: {who} wrote {}", c.what, out_dir.display()));
+                let _ = std::fs::remove_dir_all(&out_dir);
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

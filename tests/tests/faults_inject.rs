@@ -434,3 +434,83 @@ fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
     assert!(f.detail.contains("gone"), "{f:?}");
     assert_eq!(cj.ticks, 50);
 }
+
+/// A plant whose samples keep arriving but are all rejected (NaN outputs) is not "only slow": the
+/// controller's watchdog says the samples arrived and were rejected.
+#[test]
+fn a_plant_sending_only_rejected_samples_is_reported_as_such_not_as_slow() {
+    let _cores = CoreLock::take();
+    let w = World::new("nansent");
+    let out = w.out("controller");
+    let ctl = w.daemon(
+        "controller-daemon",
+        &out,
+        &[
+            "--example",
+            "1",
+            "--period",
+            "10ms",
+            "--duration",
+            "3s",
+            "--wait",
+            "spin",
+        ],
+    );
+    let (period_ns, period_s) = (10_000_000, 0.01);
+    let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
+    let d = fuzzloop_node::plant_end::descriptor(
+        plant.model().name(),
+        plant.orders(),
+        0x0ba5_e11a,
+        period_ns,
+        period_ns / 2,
+        K as u32,
+        false,
+    )
+    .unwrap();
+    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let mut seen = Vec::new();
+    let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+    let ticks = 100u64;
+    for k in 0..ticks {
+        FakePlant::sleep_until(fp.deadline_ns(k));
+        plant.output(&mut y);
+        let mut s = fp.output(k, &y, k + 1 == ticks);
+        // From tick 30 to 59, every sample is NaN: they arrive, and are rejected.
+        if (30..60).contains(&k) {
+            s.y[0] = f64::NAN;
+        }
+        fp.publish(&s).unwrap();
+        let wait = if (30..60).contains(&k) {
+            monotonic_ns() + period_ns / 2
+        } else {
+            monotonic_ns() + ANSWER_WAIT_NS
+        };
+        if let Some(c) = fp.command_for(k, wait, &mut seen).unwrap() {
+            v.copy_from_slice(&c.v[..2]);
+        }
+        plant.advance(k as f64 * period_s, period_s, &v, &mut u);
+    }
+    let done = ctl.finish(Duration::from_secs(20));
+    assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
+    let cj = controller_summary(&out);
+    assert_eq!(
+        cj.rejected.get("non_finite"),
+        Some(&30),
+        "{:?}",
+        cj.rejected
+    );
+    let f = fault_of(&cj.faults, FaultKind::PlantLost)
+        .unwrap_or_else(|| panic!("no plant_lost: {:?}", cj.faults));
+    assert!(
+        f.detail.contains("arrived and were rejected") && !f.detail.contains("only slow"),
+        "{f:?}"
+    );
+    assert!(
+        done.stderr
+            .contains("arrived since the last valid one and were rejected"),
+        "{}",
+        done.stderr
+    );
+}

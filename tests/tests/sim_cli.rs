@@ -47,6 +47,34 @@ fn bare_number_period_exits_2_listing_the_units() {
 }
 
 #[test]
+fn a_negative_duration_or_period_names_its_flag() {
+    for (flag, value) in [("--duration", "-1s"), ("--period", "-1ms")] {
+        let o = fuzzloop(&["sim", flag, value]);
+        assert_eq!(o.status.code(), Some(2));
+        let err = text(&o.stderr);
+        assert!(err.contains(flag) && err.contains(value), "{err}");
+        assert!(!err.contains("unexpected argument"), "{err}");
+    }
+}
+
+#[test]
+fn a_period_below_the_floor_is_refused_before_anything_is_allocated() {
+    for args in [
+        &["sim", "--period", "1ns"][..],
+        &["sim", "--period", "3ns", "--duration", "50ms"],
+        &["sim", "--duration", "100000m"],
+    ] {
+        let o = fuzzloop(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o.stderr));
+        let err = text(&o.stderr);
+        assert!(
+            err.contains("--period") || err.contains("--duration"),
+            "{err}"
+        );
+    }
+}
+
+#[test]
 fn example_and_config_together_exit_2() {
     let o = fuzzloop(&["sim", "--example", "1", "--config", "x.toml"]);
     assert_eq!(o.status.code(), Some(2));

@@ -370,6 +370,10 @@ pub fn execute(
         "the daemons' flight records",
         "point FUZZLOOP_FLIGHT_DIR at a larger tmpfs, or shorten the run",
     )?;
+    // And the memory for both recordings: the records and each phase's raw samples.
+    let phases = (fuzzloop_node::plant_end::PLANT_PHASES.len()
+        + fuzzloop_node::controller_end::CONTROLLER_PHASES.len()) as u64;
+    fuzzloop_rt::space::check_memory("the daemons' recordings", records + 16 * phases * ticks)?;
     let existed = dir.exists();
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
     let reservation = match fuzzloop_rt::space::Reservation::take(dir, "run", merge) {

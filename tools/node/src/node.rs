@@ -302,6 +302,15 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         ),
     )
     .map_err(|e| refused(e.into()))?;
+    // The recording, in memory: the flight record (tmpfs is memory) and the latency phases' raw
+    // samples, all touched before tick 0.
+    let recording = flight::record_bytes(
+        header.len(),
+        flag.is_some(),
+        R::PHASES.len(),
+        role.capacity() as u64,
+    ) + (R::PHASES.len() * 16) as u64 * role.capacity() as u64;
+    fuzzloop_rt::space::check_memory("the recording", recording).map_err(|e| refused(e.into()))?;
     let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
     let mut core = LoopCore::new(core_spec(role, about, Some(live)), board).map_err(&refused)?;
     // Code, constants and shared segments mapped now, not by page faults in the loop.

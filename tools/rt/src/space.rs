@@ -71,6 +71,21 @@ pub enum SpaceError {
         /// The bytes free.
         free: u64,
     },
+    /// The machine has less memory available than the recording needs.
+    #[error(
+        "{what} need {bytes} bytes ({mib:.1} MiB) of memory, and {available} bytes are available \
+         (MemAvailable); shorten the run or lengthen its period"
+    )]
+    NoMemory {
+        /// What needs it.
+        what: &'static str,
+        /// The bytes needed.
+        bytes: u64,
+        /// The same in MiB.
+        mib: f64,
+        /// MemAvailable.
+        available: u64,
+    },
     /// Another I/O failure.
     #[error("{path}: {source}")]
     Io {
@@ -132,6 +147,28 @@ fn too_small(
         bytes,
         mib: bytes as f64 / (1024.0 * 1024.0),
         free,
+    }
+}
+
+/// `MemAvailable` of /proc/meminfo, in bytes.
+pub fn mem_available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Refuses a recording of `bytes` that the machine's available memory cannot hold (checked
+/// before tick 0: every page is touched then).
+pub fn check_memory(what: &'static str, bytes: u64) -> Result<(), SpaceError> {
+    match mem_available() {
+        Some(available) if available < bytes => Err(SpaceError::NoMemory {
+            what,
+            bytes,
+            mib: bytes as f64 / (1024.0 * 1024.0),
+            available,
+        }),
+        _ => Ok(()),
     }
 }
 
@@ -209,6 +246,15 @@ impl Drop for Reservation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn memory_is_read_and_a_recording_larger_than_it_refused() {
+        let m = mem_available().expect("MemAvailable");
+        assert!(m > 0);
+        assert!(check_memory("a test's recording", 1024).is_ok());
+        let e = check_memory("a test's recording", u64::MAX).unwrap_err();
+        assert!(e.to_string().contains("MemAvailable"), "{e}");
+    }
 
     #[test]
     fn a_reservation_holds_the_room_and_gives_it_back() {

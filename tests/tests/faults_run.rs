@@ -466,16 +466,28 @@ fn every_loop_answers_sigterm_promptly_with_the_substeps_at_their_caps() {
     let mut plant = w.daemon("plant-daemon", &out, &args);
     plant.wait_for_stderr("accepted", Duration::from_secs(30));
     std::thread::sleep(Duration::from_millis(1000));
-    // Both at once, while each is inside its longest tick.
+    // Both at once, while each is inside its longest tick; each one's exit timed on its own.
     let t0 = Instant::now();
     ctl.signal(libc::SIGTERM);
     plant.signal(libc::SIGTERM);
-    for (name, d) in [("controller-daemon", ctl), ("plant-daemon", plant)] {
+    let mut took: [Option<Duration>; 2] = [None, None];
+    while took.iter().any(Option::is_none) && t0.elapsed() < Duration::from_secs(30) {
+        for (i, d) in [&mut ctl, &mut plant].into_iter().enumerate() {
+            if took[i].is_none() && !d.running() {
+                took[i] = Some(t0.elapsed());
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    for (i, (name, d)) in [("controller-daemon", ctl), ("plant-daemon", plant)]
+        .into_iter()
+        .enumerate()
+    {
         let done = d.finish(Duration::from_secs(30));
-        let took = t0.elapsed();
         assert!(
-            took < Duration::from_secs(2),
-            "{name} took {took:?} to answer SIGTERM\n{}",
+            took[i].is_some_and(|t| t < Duration::from_secs(2)),
+            "{name} took {:?} to answer SIGTERM\n{}",
+            took[i],
             done.stderr
         );
         assert!(

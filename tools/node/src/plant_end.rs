@@ -539,11 +539,17 @@ impl<M: PlantModel> PlantRole<M> {
             .with_late_tolerance(LATE_TOLERANCE_NS);
         let mut last_sent = false;
         while ticker.next_index() < ticks && !last_sent {
-            let stopping = stop.requested();
+            let mut stopping = stop.requested();
             let tick = ticker.wait(&clock, spin_window_ns);
             // Grid points the previous tick overran: integrated with the held command. They
-            // have no valid command either, so they count toward the watchdog.
+            // have no valid command either, so they count toward the watchdog. A stop request
+            // ends the catch-up (each point can be a long integration): the next tick is the
+            // last, at once.
             for j in tick.index - tick.skipped..tick.index.min(ticks) {
+                if stop.requested() {
+                    stopping = true;
+                    break;
+                }
                 core.overruns += 1;
                 self.read_plant();
                 if let Some(a) = self.finish_and_watch(t, core, j, true)? {

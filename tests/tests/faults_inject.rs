@@ -373,14 +373,24 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
     }
 }
 
-#[test]
-fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
-    let _cores = CoreLock::take();
-    let w = World::new("leave");
-    let out = w.out("controller");
+/// The slow loop of the tests below: 10 ms, so that the injector keeps time on a loaded machine.
+const SLOW_PERIOD_NS: u64 = 10_000_000;
+const SLOW_PERIOD_S: f64 = 0.01;
+
+/// A real controller-daemon (Example 1 at 10 ms, 3 s, spinning) writing into `out`, the fake plant
+/// of run `run_id` connected to it, and the simulated plant the fake one publishes.
+fn controller_and_fake_plant(
+    w: &World,
+    out: &std::path::Path,
+    run_id: u64,
+) -> (
+    fuzzloop_tests::daemon::Daemon,
+    FakePlant,
+    fuzzloop_models::PlantSim,
+) {
     let ctl = w.daemon(
         "controller-daemon",
-        &out,
+        out,
         &[
             "--example",
             "1",
@@ -392,20 +402,29 @@ fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
             "spin",
         ],
     );
-    let (period_ns, period_s) = (10_000_000, 0.01);
-    let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
+    let plant = build_loop(&example(1).file, SLOW_PERIOD_S).unwrap().plant;
     let d = fuzzloop_node::plant_end::descriptor(
         plant.model().name(),
         plant.orders(),
-        0x1ea7e,
-        period_ns,
-        period_ns / 2,
+        run_id,
+        SLOW_PERIOD_NS,
+        SLOW_PERIOD_NS / 2,
         K as u32,
         false,
     )
     .unwrap();
-    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
+    let fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
         .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    (ctl, fp, plant)
+}
+
+#[test]
+fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
+    let _cores = CoreLock::take();
+    let w = World::new("leave");
+    let out = w.out("controller");
+    let (ctl, mut fp, mut plant) = controller_and_fake_plant(&w, &out, 0x1ea7e);
+    let period_s = SLOW_PERIOD_S;
     let mut seen = Vec::new();
     let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
     for k in 0..50 {
@@ -442,34 +461,8 @@ fn a_plant_sending_only_rejected_samples_is_reported_as_such_not_as_slow() {
     let _cores = CoreLock::take();
     let w = World::new("nansent");
     let out = w.out("controller");
-    let ctl = w.daemon(
-        "controller-daemon",
-        &out,
-        &[
-            "--example",
-            "1",
-            "--period",
-            "10ms",
-            "--duration",
-            "3s",
-            "--wait",
-            "spin",
-        ],
-    );
-    let (period_ns, period_s) = (10_000_000, 0.01);
-    let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
-    let d = fuzzloop_node::plant_end::descriptor(
-        plant.model().name(),
-        plant.orders(),
-        0x0ba5_e11a,
-        period_ns,
-        period_ns / 2,
-        K as u32,
-        false,
-    )
-    .unwrap();
-    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
-        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let (ctl, mut fp, mut plant) = controller_and_fake_plant(&w, &out, 0x0ba5_e11a);
+    let (period_ns, period_s) = (SLOW_PERIOD_NS, SLOW_PERIOD_S);
     let mut seen = Vec::new();
     let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
     let ticks = 100u64;

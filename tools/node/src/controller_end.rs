@@ -634,14 +634,7 @@ impl<L: ControlLaw> ControllerRole<L> {
     }
 
     fn loss_text(&self, l: &Loss) -> String {
-        let peer = if l.rejected > 0 {
-            format!(
-                "the plant is sending, but {} samples arrived and were rejected (see `rejected`)",
-                l.rejected
-            )
-        } else {
-            format!("the plant is {}", l.peer)
-        };
+        let peer = crate::loop_core::peer_text("plant", l);
         let mut s = format!(
             "tick {} (t = {:.3} s): no valid sample for {} periods since seq {}; adaptation froze; {peer}",
             l.tick, l.t_s, self.watchdog_ticks, l.last_seq

@@ -44,6 +44,20 @@ pub trait Trip: Copy {
     }
 }
 
+/// What a trip says of the peer (`peer` is `plant` or `controller`): that what it sends arrived
+/// and was rejected, when it was, else what the transport answered about it.
+pub fn peer_text<T: Trip>(peer: &str, trip: &T) -> String {
+    if trip.rejected() > 0 {
+        let what = if peer == "plant" { "samples" } else { "commands" };
+        format!(
+            "the {peer} is sending, but {} {what} arrived and were rejected (see `rejected`)",
+            trip.rejected()
+        )
+    } else {
+        format!("the {peer} is {}", trip.peer())
+    }
+}
+
 /// What [`LoopCore::new`] allocates for.
 #[derive(Debug, Clone)]
 pub struct CoreSpec {

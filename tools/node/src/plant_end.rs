@@ -719,14 +719,7 @@ impl<M: PlantModel> PlantRole<M> {
             Some(r) => format!("recovered at tick {r} (t = {:.3} s)", self.t(r)),
             None => "not recovered by the end of the run".to_string(),
         };
-        let peer = if tr.rejected > 0 {
-            format!(
-                "the controller is sending, but {} commands arrived and were rejected (see `rejected`)",
-                tr.rejected
-            )
-        } else {
-            format!("the controller is {}", tr.peer)
-        };
+        let peer = crate::loop_core::peer_text("controller", tr);
         format!(
             "tick {} (t = {:.3} s): no valid command {since}; safe command {} after {} ticks; {peer}; {end}",
             tr.tick,

@@ -48,7 +48,11 @@ pub trait Trip: Copy {
 /// and was rejected, when it was, else what the transport answered about it.
 pub fn peer_text<T: Trip>(peer: &str, trip: &T) -> String {
     if trip.rejected() > 0 {
-        let what = if peer == "plant" { "samples" } else { "commands" };
+        let what = if peer == "plant" {
+            "samples"
+        } else {
+            "commands"
+        };
         format!(
             "the {peer} is sending, but {} {what} arrived and were rejected (see `rejected`)",
             trip.rejected()

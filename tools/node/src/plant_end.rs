@@ -332,9 +332,7 @@ impl<M: PlantModel> PlantRole<M> {
         self.note_hellos(t, k)
     }
 
-    /// Notes the hellos that arrived (a controller restarted or replaced): in the safe state,
-    /// and once a second otherwise, since a new controller can answer, and end the safe state,
-    /// before the next look in the safe state.
+    /// Notes the hellos that arrived (a controller restarted or replaced), in the safe state.
     fn note_hellos<T: PlantTransport>(&mut self, t: &mut T, k: u64) -> Result<(), TransportError> {
         while let Some(h) = t.receive_hello()? {
             if h.accepts(self.run_id) && self.note_controller(h.controller_id) {
@@ -464,14 +462,13 @@ impl<M: PlantModel> PlantRole<M> {
     /// Once a second: the status line, and the descriptor publisher's connections updated, so
     /// that a controller started later still receives the descriptor (PROTOCOL.md, section 3).
     fn once_a_second<T: PlantTransport>(
-        &mut self,
+        &self,
         t: &mut T,
         core: &LoopCore<SafeTrip>,
         k: u64,
     ) -> Result<(), TransportError> {
         if core.status(k, self.t(k)) {
             t.refresh()?;
-            self.note_hellos(t, k)?;
         }
         Ok(())
     }

@@ -225,15 +225,19 @@ pub fn main<R: Role>(role: impl FnOnce() -> Result<R, NodeError>) -> std::proces
 /// Everything `role`'s loop touches, allocated and pre-faulted (the node sequence's step 4; tests
 /// that drive a role's loop over an in-memory transport call it too).
 pub fn new_core<R: Role>(role: &R, board: StatusBoard) -> Result<LoopCore<R::Trip>, NodeError> {
-    LoopCore::new(core_spec(role, RecordAbout::default(), None), board)
+    LoopCore::new(
+        core_spec(role, role.csv_header(), RecordAbout::default(), None),
+        board,
+    )
 }
 
+/// The spec of `role`'s core; `csv` is its `csv_header()`, computed once by the caller.
 fn core_spec<R: Role>(
     role: &R,
+    (header, flag): (Vec<String>, Option<&'static str>),
     about: RecordAbout,
     live: Option<(std::path::PathBuf, std::path::PathBuf)>,
 ) -> CoreSpec {
-    let (header, flag) = role.csv_header();
     CoreSpec {
         daemon: R::DAEMON,
         peer: R::PEER,
@@ -312,7 +316,8 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     ) + (R::PHASES.len() * 16) as u64 * role.capacity() as u64;
     fuzzloop_rt::space::check_memory("the recording", recording).map_err(|e| refused(e.into()))?;
     let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
-    let mut core = LoopCore::new(core_spec(role, about, Some(live)), board).map_err(&refused)?;
+    let mut core = LoopCore::new(core_spec(role, (header, flag), about, Some(live)), board)
+        .map_err(&refused)?;
     // Code, constants and shared segments mapped now, not by page faults in the loop.
     let populated = fuzzloop_rt::memory::populate_mappings(LOOP_STACK_BYTES);
     if populated.refused > 0 {

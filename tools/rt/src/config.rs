@@ -305,9 +305,6 @@ impl Overrides {
     }
 }
 
-/// The most ticks a run records (see [`crate::limits::MAX_TICKS`]).
-pub const MAX_RECORDED_TICKS: u64 = crate::limits::MAX_TICKS;
-
 /// `[run]`: the fixed period, the horizon and the boundedness limit.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]

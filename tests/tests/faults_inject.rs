@@ -418,40 +418,98 @@ fn controller_and_fake_plant(
     (ctl, fp, plant)
 }
 
+/// How a plant leaves cleanly (its ports dropped) without a LAST sample.
+#[derive(Debug, Clone, Copy)]
+enum Leave {
+    /// Right after its last sample: the watchdog trips, and iceoryx2 answers `gone`.
+    AtOnce,
+    /// It stalls past the trip (iceoryx2 answers `alive`), then leaves.
+    AfterStalling,
+    /// After the handshake, before its first sample: no trip at all.
+    BeforeTheFirstSample,
+}
+
 #[test]
 fn a_plant_that_leaves_without_a_last_sample_stops_the_controller() {
     let _cores = CoreLock::take();
-    let w = World::new("leave");
-    let out = w.out("controller");
-    let (ctl, mut fp, mut plant) = controller_and_fake_plant(&w, &out, 0x1ea7e);
-    let period_s = SLOW_PERIOD_S;
-    let mut seen = Vec::new();
-    let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
-    for k in 0..50 {
-        FakePlant::sleep_until(fp.deadline_ns(k));
-        plant.output(&mut y);
-        fp.publish(&fp.output(k, &y, false)).unwrap();
-        if let Some(c) = fp
-            .command_for(k, monotonic_ns() + ANSWER_WAIT_NS, &mut seen)
-            .unwrap()
-        {
-            v.copy_from_slice(&c.v[..2]);
+    for (i, leave) in [
+        Leave::AtOnce,
+        Leave::AfterStalling,
+        Leave::BeforeTheFirstSample,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let w = World::new(&format!("leave{i}"));
+        let out = w.out("controller");
+        let (ctl, mut fp, mut plant) = controller_and_fake_plant(&w, &out, 0x1ea7e + i as u64);
+        let period_s = SLOW_PERIOD_S;
+        let mut seen = Vec::new();
+        let (mut y, mut v, mut u) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        let ticks = if matches!(leave, Leave::BeforeTheFirstSample) {
+            0
+        } else {
+            50
+        };
+        for k in 0..ticks {
+            FakePlant::sleep_until(fp.deadline_ns(k));
+            plant.output(&mut y);
+            fp.publish(&fp.output(k, &y, false)).unwrap();
+            if let Some(c) = fp
+                .command_for(k, monotonic_ns() + ANSWER_WAIT_NS, &mut seen)
+                .unwrap()
+            {
+                v.copy_from_slice(&c.v[..2]);
+            }
+            plant.advance(k as f64 * period_s, period_s, &v, &mut u);
         }
-        plant.advance(k as f64 * period_s, period_s, &v, &mut u);
+        if matches!(leave, Leave::AfterStalling) {
+            // 5 K periods: the watchdog trips after K, and iceoryx2 answers that it is alive.
+            std::thread::sleep(Duration::from_nanos(5 * K * SLOW_PERIOD_NS));
+        }
+        // A clean exit without a LAST sample: the ports go, nothing is left to wait for. The
+        // controller's --plant-timeout is 30 s: it must not wait for it.
+        drop(fp);
+        let t_left = std::time::Instant::now();
+        let done = ctl.finish(Duration::from_secs(20));
+        eprintln!(
+            "{leave:?}: stopped {:?} after the plant left",
+            t_left.elapsed()
+        );
+        assert_eq!(
+            done.code(),
+            Some(3),
+            "{leave:?}: controller stderr:\n{}",
+            done.stderr
+        );
+        let cj = controller_summary(&out);
+        let reason = cj.aborted.as_ref().map(|a| &a.reason);
+        assert!(
+            matches!(reason, Some(AbortReason::PlantGone(d)) if d.contains("left the loop without a LAST sample")),
+            "{leave:?}: {reason:?}\n{}",
+            done.stderr
+        );
+        assert_eq!(cj.ticks, ticks, "{leave:?}");
+        match leave {
+            Leave::AtOnce => {
+                let f = fault_of(&cj.faults, FaultKind::PlantLost)
+                    .unwrap_or_else(|| panic!("{:?}", cj.faults));
+                assert!(f.detail.contains("gone"), "{f:?}");
+            }
+            Leave::AfterStalling => {
+                let f = fault_of(&cj.faults, FaultKind::PlantLost)
+                    .unwrap_or_else(|| panic!("{:?}", cj.faults));
+                assert!(f.detail.contains("alive"), "{f:?}");
+            }
+            Leave::BeforeTheFirstSample => {
+                assert!(
+                    fault_of(&cj.faults, FaultKind::PlantLost).is_none(),
+                    "{:?}",
+                    cj.faults
+                );
+            }
+        }
     }
-    // A clean exit without a LAST sample: the ports go, nothing is left to wait for.
-    drop(fp);
-    let done = ctl.finish(Duration::from_secs(20));
-    assert_eq!(done.code(), Some(3), "controller stderr:\n{}", done.stderr);
-    let cj = controller_summary(&out);
-    let reason = cj.aborted.as_ref().map(|a| &a.reason);
-    assert!(
-        matches!(reason, Some(AbortReason::PlantGone(_))),
-        "{reason:?}"
-    );
-    let f = fault_of(&cj.faults, FaultKind::PlantLost).unwrap_or_else(|| panic!("{:?}", cj.faults));
-    assert!(f.detail.contains("gone"), "{f:?}");
-    assert_eq!(cj.ticks, 50);
 }
 
 /// A plant whose samples keep arriving but are all rejected (NaN outputs) is not "only slow": the

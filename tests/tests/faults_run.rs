@@ -145,6 +145,41 @@ fn run_keeps_the_controller_waiting_after_the_plant_is_killed_and_reports_it() {
     assert_eq!(cj.stopped_by.as_deref(), Some("SIGTERM"), "{cj:?}");
 }
 
+/// A plant stuck in a tick (here: stopped with SIGSTOP, so that SIGTERM cannot reach it either)
+/// holds the run past its planned end: `run` stops both, and the reason names the plant, the one
+/// that was stuck, not the controller that was waiting for it.
+#[test]
+fn a_stuck_plant_is_the_one_the_timeout_names() {
+    let _cores = CoreLock::take();
+    let w = World::new("runstuck");
+    let out = w.out("run");
+    let mut c = w.command("fuzzloop");
+    c.args(["run", "--example", "2", "--duration", "2s", "--no-plots"])
+        .args(["--loop-name", &w.name, "--out"])
+        .arg(&out);
+    let mut run = Daemon::spawn("fuzzloop run", c);
+    let _ctl = child(&mut run, "controller-daemon");
+    let plant = child(&mut run, "plant-daemon");
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: kill(2) on a pid we just found among our child's children, still running.
+    let rc = unsafe { libc::kill(plant as libc::pid_t, libc::SIGSTOP) };
+    assert_eq!(rc, 0, "kill -STOP {plant}");
+    let d = run.finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(3), "{}", d.stderr);
+    let report = report(&out);
+    let reason = report["aborted"]["reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.starts_with("timed_out: plant-daemon still running")
+            && reason.contains("did not stop after SIGTERM"),
+        "aborted: {}\n{}",
+        report["aborted"],
+        d.stderr
+    );
+    let lost = fault(&report, "plant_lost").unwrap_or_else(|| panic!("{}", report["faults"]));
+    assert!(lost["detail"].as_str().unwrap().contains("alive"), "{lost}");
+}
+
 // The flight record (issue "A flight recorder that survives the process"): what a daemon
 // recorded up to a SIGKILL is in its record, and the merge (`run`'s, or `fuzzloop merge DIR`)
 // puts it in trace.csv and report.json, then removes the record.

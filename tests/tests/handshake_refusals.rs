@@ -274,3 +274,79 @@ fn a_service_of_another_payload_type_is_refused_naming_what_differs() {
         d.stderr
     );
 }
+
+/// A controller started first, whose plant cannot open the loop (its payload types differ) or
+/// opens it and never announces itself: the `plant_timeout` reason says what the controller can
+/// see of the other end, not only that nothing came.
+#[test]
+fn a_controller_started_first_says_what_it_saw_of_a_plant_that_never_announced_itself() {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+    let _cores = CoreLock::take();
+    for holds_output in [false, true] {
+        let w = World::new(if holds_output { "hsquiet" } else { "hsfirst" });
+        let opts = Iceoryx2Options {
+            prefix: Some(w.prefix.clone()),
+            root: Some(w.root_env()),
+            ..Iceoryx2Options::new(&w.name)
+        };
+        let out = w.dir.join("out");
+        let mut c = w.bin("controller-daemon");
+        c.args([
+            "--example",
+            "1",
+            "--plant-timeout",
+            "3s",
+            "--loop-name",
+            &w.name,
+        ])
+        .arg("--out")
+        .arg(&out);
+        let controller = spawn(c);
+        let config = opts.config().expect("the world's iceoryx2 config");
+        let node = NodeBuilder::new()
+            .config(&config)
+            .create::<ipc::Service>()
+            .expect("a node of the test");
+        let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
+        // A plant of other payload types: iceoryx2 refuses it once the controller has created
+        // the loop's services.
+        let t0 = Instant::now();
+        loop {
+            match node
+                .service_builder(names.plant_output())
+                .publish_subscribe::<[u64; 2]>()
+                .open()
+            {
+                Err(PublishSubscribeOpenError::IncompatibleTypes) => break,
+                Err(_) => {}
+                Ok(_) => panic!("a service of another type must be refused"),
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "the controller created no plant-output service"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // A plant that opens the loop and then says nothing.
+        let quiet = holds_output.then(|| Iceoryx2Plant::open(&opts).expect("the quiet plant"));
+        let d = finish(controller, "controller-daemon", Duration::from_secs(30));
+        drop(quiet);
+        assert_eq!(d.code(), Some(3), "{}", d.stderr);
+        let cj = controller_summary(&out);
+        let reason = cj.aborted.as_ref().map(|a| a.reason.clone());
+        let Some(AbortReason::PlantTimeout(detail)) = reason else {
+            panic!("plant_timeout expected: {reason:?}\n{}", d.stderr);
+        };
+        if holds_output {
+            assert!(detail.contains("a plant holds `"), "{detail}");
+            assert!(detail.contains("alive (pid "), "{detail}");
+        } else {
+            assert!(
+                detail.contains("no plant opened this loop's services")
+                    && detail.contains("payload types"),
+                "{detail}"
+            );
+        }
+    }
+}

@@ -601,13 +601,20 @@ pub fn run_aborted(
             return Some((a.clone(), AbortSource::Daemon(role.clone())));
         }
     }
-    if let Some(e) = sup.ends.iter().find(|e| e.timed_out) {
+    if let Some((e, why)) = stuck(sup, plant, controller) {
+        let how = if e.killed {
+            format!(
+                "did not stop after SIGTERM and was killed ({})",
+                e.exit.describe()
+            )
+        } else {
+            format!("stopped with SIGTERM ({})", e.exit.describe())
+        };
         return Some((
             Aborted::new(
                 AbortReason::TimedOut(format!(
-                    "{} still running at the planned end plus grace, stopped with SIGTERM ({})",
-                    e.name,
-                    e.exit.describe()
+                    "{} still running at the planned end plus grace, {how}{why}",
+                    e.name
                 )),
                 reached,
             ),
@@ -615,6 +622,61 @@ pub fn run_aborted(
         ));
     }
     None
+}
+
+/// Of the daemons still running at the deadline, the one that held the run up, and why it is
+/// that one. When both were, the first rule that tells them apart decides:
+/// 1. the one that did not stop within `kill_after` of SIGTERM (it was stuck in a tick);
+/// 2. the one whose peer's watchdog tripped over it and was still waiting for it at the end (the
+///    controller's `plant_lost`, the plant's `controller_lost`, not recovered);
+/// 3. the plant: it owns the clock, and a plant on time ends the run itself, while a controller
+///    can only wait for it (in lockstep too: the plant steps when the command comes).
+fn stuck<'a>(
+    sup: &'a Supervision,
+    plant: &PlantOutput,
+    controller: &ControllerOutput,
+) -> Option<(&'a ChildEnd, &'static str)> {
+    let late: Vec<&ChildEnd> = sup.ends.iter().filter(|e| e.timed_out).collect();
+    let by_role = |role: &str| late.iter().copied().find(|e| e.role == role);
+    match late.as_slice() {
+        [] => return None,
+        [one] => return Some((one, "")),
+        _ => {}
+    }
+    let killed: Vec<&ChildEnd> = late.iter().copied().filter(|e| e.killed).collect();
+    if let [one] = killed.as_slice() {
+        return Some((one, "; the other daemon stopped when asked"));
+    }
+    let plant_lost = controller
+        .summary
+        .as_ref()
+        .and_then(|s| s.watchdog.last())
+        .is_some_and(|t| t.resumed_seq.is_none());
+    let controller_lost = plant
+        .summary
+        .as_ref()
+        .and_then(|s| s.watchdog.last())
+        .is_some_and(|t| t.recovered_tick.is_none());
+    match (plant_lost, controller_lost) {
+        (true, false) => by_role("plant").map(|e| {
+            (
+                e,
+                "; the controller was still waiting for its samples (plant_lost, not recovered)",
+            )
+        }),
+        (false, true) => by_role("controller").map(|e| {
+            (
+                e,
+                "; the plant was still waiting for its commands (controller_lost, not recovered)",
+            )
+        }),
+        _ => by_role("plant").or(late.first().copied()).map(|e| {
+            (
+                e,
+                "; both were, and the plant owns the loop's clock (a plant on time ends the run)",
+            )
+        }),
+    }
 }
 
 /// The time of the first tick of the trailing run of late commands (`late` = 1) in plant.csv, or
@@ -973,6 +1035,7 @@ mod tests {
             lifetime_s: 2.0,
             signalled_by_us: None,
             timed_out: false,
+            killed: false,
             last_status: Some(StatusLine {
                 tick: 3,
                 t_s: 0.003,
@@ -1204,6 +1267,78 @@ mod tests {
         assert_eq!(died_controller_t(&p, 0.001), Some(0.002));
         let p = csv("seq,t,y1,x11,v1,u1,late\n0,0,0,0,0,0,1\n1,0.001,0,0,0,0,0\n");
         assert_eq!(died_controller_t(&p, 0.001), Some(0.002));
+    }
+
+    /// Both daemons still running at the deadline: the reason names the one that held the run
+    /// up, not the first in start order.
+    #[test]
+    fn a_timeout_names_the_daemon_that_was_stuck() {
+        let timed_out = |killed_plant: bool, killed_controller: bool| {
+            let mut s = sup(
+                ExitKind::Signalled(if killed_plant {
+                    libc::SIGKILL
+                } else {
+                    libc::SIGTERM
+                }),
+                ExitKind::Signalled(if killed_controller {
+                    libc::SIGKILL
+                } else {
+                    libc::SIGTERM
+                }),
+            );
+            for e in &mut s.ends {
+                e.signalled_by_us = Some(libc::SIGTERM);
+                e.timed_out = true;
+                e.killed = (e.role == "plant" && killed_plant)
+                    || (e.role == "controller" && killed_controller);
+            }
+            s.first_death = None;
+            s
+        };
+        let reason = |p: &PlantOutput, c: &ControllerOutput, s: &Supervision| {
+            let m = merge(&info(), p, c, s, &reference(), &[2]).unwrap();
+            let a = m.report.aborted.unwrap();
+            assert_eq!(a.reason.kind(), "timed_out", "{}", a.reason);
+            a.reason.detail().to_string()
+        };
+        let (p, c) = outputs(true);
+        // 1. The one that did not answer SIGTERM, whichever started first.
+        let r = reason(&p, &c, &timed_out(true, false));
+        assert!(r.starts_with("plant-daemon still running"), "{r}");
+        assert!(r.contains("was killed"), "{r}");
+        let r = reason(&p, &c, &timed_out(false, true));
+        assert!(r.starts_with("controller-daemon still running"), "{r}");
+        // 2. Both stopped when asked: the one its peer's watchdog was still waiting for.
+        let loss = |resumed: Option<u64>| ControllerLoss {
+            tick: 10,
+            t_s: 0.01,
+            last_seq: 0,
+            peer: "alive".into(),
+            peer_detail: "alive, only slow or stalled".into(),
+            resumed_seq: resumed,
+            picked_up_run_id: None,
+        };
+        let mut c_waiting = c.clone();
+        c_waiting.summary.as_mut().unwrap().watchdog = vec![loss(Some(20)), loss(None)];
+        let r = reason(&p, &c_waiting, &timed_out(false, false));
+        assert!(r.starts_with("plant-daemon still running"), "{r}");
+        assert!(r.contains("plant_lost"), "{r}");
+        let mut p_waiting = p.clone();
+        p_waiting.summary.as_mut().unwrap().watchdog = vec![PlantTrip {
+            tick: 10,
+            t_s: 0.01,
+            last_valid_tick: Some(0),
+            ticks_to_safe: 10,
+            peer: "alive".into(),
+            peer_detail: "alive, only slow or stalled".into(),
+            recovered_tick: None,
+        }];
+        let r = reason(&p_waiting, &c, &timed_out(false, false));
+        assert!(r.starts_with("controller-daemon still running"), "{r}");
+        assert!(r.contains("controller_lost"), "{r}");
+        // 3. Nothing tells them apart: the plant, the clock's owner.
+        let r = reason(&p, &c, &timed_out(false, false));
+        assert!(r.starts_with("plant-daemon still running"), "{r}");
     }
 
     #[test]

@@ -149,6 +149,8 @@ pub struct ChildEnd {
     pub signalled_by_us: Option<i32>,
     /// Whether it was still running at the run's deadline.
     pub timed_out: bool,
+    /// Whether it did not stop within `kill_after` of SIGTERM and got SIGKILL: it was stuck.
+    pub killed: bool,
     /// Its latest status line.
     pub last_status: Option<StatusLine>,
     /// Its last non-empty stderr line.
@@ -555,6 +557,7 @@ pub fn supervise(
                     lifetime_s: r.started.elapsed().as_secs_f64(),
                     signalled_by_us: r.signalled,
                     timed_out: r.timed_out,
+                    killed: r.killed,
                     last_status: sh.status.get(r.spec.role).map(|(s, _)| s.clone()),
                     last_stderr: sh.last_stderr.get(r.spec.role).cloned(),
                     reaped_at_t_s: sh.status.get("plant").map(|(s, _)| s.t_s),
@@ -837,6 +840,7 @@ mod tests {
             lifetime_s: 1.0,
             signalled_by_us: None,
             timed_out: false,
+            killed: false,
             last_status: None,
             last_stderr: None,
             reaped_at_t_s: None,

@@ -31,7 +31,9 @@
 //! - a new plant (a descriptor with another `run_id`) announces itself: it is checked as at the
 //!   handshake and answered; the observer is reset (x̂ ← x̂(0)), θ and ε̂ are kept, and the
 //!   adaptation resumes K samples after its first;
-//! - the plant's output publisher is gone (it left cleanly, without a LAST sample): `plant_gone`;
+//! - the plant's output publisher is gone (it left cleanly, without a LAST sample): `plant_gone`,
+//!   from iceoryx2's answer at the trip, or from the publisher missing for K periods (a plant
+//!   that stalled first, or one that left before its first sample; see `plant_left`);
 //! - nothing comes for `--plant-timeout`: `plant_gone`.
 //!
 //! Without the watchdog (lockstep) the plant is taken for gone when its output publisher
@@ -138,8 +140,14 @@ pub struct ControllerRole<L: ControlLaw> {
     lost: bool,
     /// Samples still to answer, after the plant came back, before the adaptation resumes.
     resume_left: u64,
-    /// The last answer about a lost plant was `gone`: it left cleanly.
+    /// The plant left cleanly: the answer about a lost plant was `gone`, or its output
+    /// publisher is no longer there.
     peer_left: bool,
+    /// The last answer about a lost plant was `dead`: its publisher may be cleaned up, and its
+    /// successor is waited for.
+    peer_dead: bool,
+    /// Since when the plant's output publisher has been missing (see [`Self::plant_left`]).
+    absent_since_ns: Option<u64>,
     n: usize,
     yr: [f64; MAX_OUTPUTS],
     v: [f64; MAX_INPUTS],
@@ -185,6 +193,8 @@ impl<L: ControlLaw> ControllerRole<L> {
             lost: false,
             resume_left: 0,
             peer_left: false,
+            peer_dead: false,
+            absent_since_ns: None,
             n,
             yr: [0.0; MAX_OUTPUTS],
             v: [0.0; MAX_INPUTS],
@@ -250,8 +260,35 @@ impl<L: ControlLaw> ControllerRole<L> {
     ) -> Result<(), TransportError> {
         if let Some(a) = core.poll_peer(|| t.poll_peer_state())? {
             self.peer_left = a.peer == PeerState::Gone;
+            self.peer_dead = matches!(a.peer, PeerState::Dead { .. });
         }
         Ok(())
+    }
+
+    /// Whether the plant left cleanly while nothing comes from it: iceoryx2 answered `gone` at the
+    /// trip, or, with no question pending and no `dead` answer, its output publisher has been
+    /// missing for `settle_ns` (K periods). That covers a plant that left after the trip's answer
+    /// (`alive`: it stalled first, then exited) and one that left before its first sample. A dead
+    /// plant's publisher, cleaned up by the answer or by a successor's start, does not count: the
+    /// successor is waited for, and creates its publisher within `settle_ns` of its node.
+    fn plant_left<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &LoopCore<Loss>,
+        waiting: bool,
+        now_ns: u64,
+        settle_ns: u64,
+    ) -> Result<bool, TransportError> {
+        if !waiting || self.peer_left {
+            return Ok(self.peer_left);
+        }
+        if self.peer_dead || core.peer_pending() || t.peer_present()? {
+            self.absent_since_ns = None;
+            return Ok(false);
+        }
+        let since = *self.absent_since_ns.get_or_insert(now_ns);
+        self.peer_left = now_ns.saturating_sub(since) >= settle_ns;
+        Ok(self.peer_left)
     }
 
     /// A new plant's descriptor while the plant is lost: check it as the handshake does and
@@ -275,6 +312,8 @@ impl<L: ControlLaw> ControllerRole<L> {
         }
         self.controller.reset_observer();
         self.peer_left = false;
+        self.peer_dead = false;
+        self.absent_since_ns = None;
         self.note_run(nd.run_id);
         if let Some(l) = core.trips.latest_mut() {
             l.picked_up = Some(nd.run_id);
@@ -292,6 +331,8 @@ impl<L: ControlLaw> ControllerRole<L> {
     fn resume(&mut self, core: &mut LoopCore<Loss>, seq: u64, run_id: u64) {
         self.lost = false;
         self.peer_left = false;
+        self.peer_dead = false;
+        self.absent_since_ns = None;
         self.resume_left = self.watchdog_ticks;
         if let Some(l) = core.trips.latest_mut() {
             l.resumed_seq = Some(seq);
@@ -492,7 +533,7 @@ impl<L: ControlLaw> ControllerRole<L> {
                         self.trip(t, core, l);
                     }
                     // The plant left cleanly without a LAST sample: nothing to wait for.
-                    if self.lost && self.peer_left {
+                    if self.plant_left(t, core, self.lost || last.is_none(), now, watchdog_ns)? {
                         return gone(
                             "the plant's output publisher left the loop without a LAST sample"
                                 .into(),
@@ -727,13 +768,19 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
         )?;
         match hs {
             ControllerEnd::Stopped => Ok(LoopEnd::Stopped),
-            ControllerEnd::TimedOut => Ok(LoopEnd::Aborted(Aborted::new(
-                AbortReason::PlantTimeout(format!(
-                    "no plant announced itself on loop `{loop_name}` within {} (is the plant, plant-daemon or your own, running with the same loop name and the same FUZZLOOP_IOX_PREFIX / FUZZLOOP_IOX_ROOT? see protocol/PROTOCOL.md)",
-                    fuzzloop_rt::duration::format_duration(self.plant_timeout)
-                )),
-                0.0,
-            ))),
+            ControllerEnd::TimedOut => {
+                let seen = link
+                    .describe_absent_plant()
+                    .map(|s| format!("; {s}"))
+                    .unwrap_or_default();
+                Ok(LoopEnd::Aborted(Aborted::new(
+                    AbortReason::PlantTimeout(format!(
+                        "no plant announced itself on loop `{loop_name}` within {}{seen} (is the plant, plant-daemon or your own, running with the same loop name and the same FUZZLOOP_IOX_PREFIX / FUZZLOOP_IOX_ROOT? see protocol/PROTOCOL.md)",
+                        fuzzloop_rt::duration::format_duration(self.plant_timeout)
+                    )),
+                    0.0,
+                )))
+            }
             ControllerEnd::Refused(d, m) => {
                 self.handshake_run_id = d.run_id;
                 self.plant_name = d.name().map(str::to_string);

@@ -358,6 +358,11 @@ fn publisher_state<T: Debug + ZeroCopySend + 'static>(
     })
 }
 
+/// ` (pid N)`, or nothing without one.
+fn pid_text(pid: Option<u32>) -> String {
+    pid.map(|p| format!(" (pid {p})")).unwrap_or_default()
+}
+
 /// Lets the calling thread run on every core but its parent's, under the normal scheduler: a
 /// helper thread spawned by the pinned (maybe SCHED_FIFO) loop thread inherits both, and must not
 /// take the loop's core when it works.
@@ -949,6 +954,43 @@ impl ControllerTransport for Iceoryx2Controller {
 
     fn poll_peer_state(&mut self) -> Result<Option<PeerState>, TransportError> {
         Ok(self.monitor.poll())
+    }
+
+    fn describe_absent_plant(&mut self) -> Option<String> {
+        let names = &self.svc.names;
+        let holder = |state: Result<PeerState, TransportError>| match state {
+            Ok(PeerState::Alive { pid }) => Some(format!("alive{}", pid_text(pid))),
+            Ok(PeerState::Dead { pid, .. }) => Some(format!("dead{}", pid_text(pid))),
+            Ok(PeerState::Unknown) => Some("of another user, or unknown".into()),
+            Ok(PeerState::Gone) | Err(_) => None,
+        };
+        let output = holder(publisher_state(&self.svc.output));
+        let descriptor = holder(publisher_state(&self.svc.descriptor));
+        Some(match (output, descriptor) {
+            (None, None) => format!(
+                "no process holds a publisher of `{}` or `{}`: no plant opened this loop's \
+                 services (iceoryx2 refuses a plant whose payload types or service settings \
+                 differ when it opens them; that plant says what differs on its own stderr)",
+                names.plant_output().as_str(),
+                names.descriptor().as_str()
+            ),
+            (Some(o), None) => format!(
+                "a plant holds `{}` (its node is {o}) but no publisher of `{}`: it stopped \
+                 before announcing itself",
+                names.plant_output().as_str(),
+                names.descriptor().as_str()
+            ),
+            (o, Some(d)) => format!(
+                "a plant holds `{}` (its node is {d}){} but its descriptor never came or was not \
+                 readable",
+                names.descriptor().as_str(),
+                if o.is_some() {
+                    " and `plant-output`"
+                } else {
+                    ""
+                }
+            ),
+        })
     }
 
     #[inline]

@@ -269,6 +269,13 @@ pub trait ControllerTransport {
     /// transport that cannot tell returns `true`.
     fn peer_present(&mut self) -> Result<bool, TransportError>;
 
+    /// When no plant announced itself: what the transport can see of the loop's other end, in
+    /// words, for the `plant_timeout` reason (`None`: nothing to add). Allocates; call it once,
+    /// off the loop.
+    fn describe_absent_plant(&mut self) -> Option<String> {
+        None
+    }
+
     /// Asks whether the plant is dead or only slow, when the controller's watchdog trips (see
     /// [`PlantTransport::ask_peer_state`]: answered off the loop thread). Never blocks.
     fn ask_peer_state(&mut self) -> Result<(), TransportError> {

@@ -202,6 +202,9 @@ impl ControllerTransport for AnyController {
     fn poll_peer_state(&mut self) -> Result<Option<crate::PeerState>, TransportError> {
         delegate!(self, AnyController, t => t.poll_peer_state())
     }
+    fn describe_absent_plant(&mut self) -> Option<String> {
+        delegate!(self, AnyController, t => t.describe_absent_plant())
+    }
     #[inline]
     fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError> {
         delegate!(self, AnyController, t => t.receive_output())

@@ -105,6 +105,15 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
 
     let pj = plant_summary(&po);
     assert_eq!(pj.ticks, 9000, "the plant ran all its ticks");
+    // Both controllers are in plant.json, the restarted one too (the killed one wrote no
+    // summary: its id is the one the plant first accepted).
+    let second = controller_summary(&c2).fields.controller_id;
+    let ids = &pj.fields.controller_ids;
+    assert!(
+        ids.len() == 2 && ids[1] == second,
+        "controller_ids {ids:x?}, the restarted controller {second:#x}\n{}",
+        p.stderr
+    );
     let f = fault_of(&pj.faults, FaultKind::ControllerLost)
         .unwrap_or_else(|| panic!("{:?}", pj.faults));
     let tts = f.ticks_to_safe.expect("ticks_to_safe");

@@ -332,7 +332,8 @@ impl<M: PlantModel> PlantRole<M> {
         self.note_hellos(t, k)
     }
 
-    /// Notes the hellos that arrived (a controller restarted or replaced), in the safe state.
+    /// Notes the hellos that arrived (a controller restarted or replaced): in the safe state, and
+    /// at the tick a valid command ends it.
     fn note_hellos<T: PlantTransport>(&mut self, t: &mut T, k: u64) -> Result<(), TransportError> {
         while let Some(h) = t.receive_hello()? {
             if h.accepts(self.run_id) && self.note_controller(h.controller_id) {
@@ -604,8 +605,14 @@ impl<M: PlantModel> PlantRole<M> {
             if held {
                 core.late_commands += 1;
             }
+            let was_safe = self.in_safe_state();
             if let Some(a) = self.finish_and_watch(t, core, k, held)? {
                 return Ok(LoopEnd::Aborted(a));
+            }
+            if was_safe && !self.in_safe_state() {
+                // A valid command ended the safe state: a restarted controller's hello came
+                // before it, maybe since the last look in the safe state.
+                self.note_hellos(t, k)?;
             }
             core.poll_peer(|| t.poll_peer_state())?;
             self.while_safe(t, k)?;

@@ -214,6 +214,36 @@ fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
     iso.cleanup();
 }
 
+/// A run of a few ticks: each daemon's CPU figure is its CPU time over its own handshake and
+/// loop, so it stays within what its threads can use (100 % per core), however short the run.
+/// (Its whole CPU time, setup included, over that span read 224 % for a 5 ms run.)
+#[test]
+fn a_very_short_run_reports_sane_cpu_figures() {
+    let _g = serial();
+    let iso = Isolation::new("shortcpu");
+    let (finished, out) = realtime_run(&iso, "1ms", "5ms");
+    expect_exit(&finished, 0);
+    let r = read_report(&out);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    for who in ["plant", "controller"] {
+        let d = &r["daemons"][who];
+        let pct = d["cpu_pct"].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            pct.is_finite() && (0.0..=100.0 * cores).contains(&pct),
+            "{who}: cpu_pct {pct} on {cores} cores: {d}"
+        );
+        let own = serde_json::from_str::<serde_json::Value>(
+            &std::fs::read_to_string(out.join(format!("{who}.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(
+            d["cpu_pct"], own["cpu_pct"],
+            "{who}: the daemon's own figure"
+        );
+    }
+    iso.cleanup();
+}
+
 /// report.json of a real-time run holds every field contract.md names for `run`, the daemons'
 /// files are there, and `run` wrote the sim's plots plus the latency plot.
 #[test]

@@ -720,12 +720,13 @@ fn daemon_report<F, W>(d: &DaemonOutput<F, W>, end: Option<&ChildEnd>) -> Daemon
         .map(|s| s.cpu_s)
         .or(end.map(|e| e.cpu))
         .unwrap_or_default();
-    // The same measure for both daemons: their CPU time over their wall time (the daemon's
-    // own `cpu_pct`, over the loop only, is used only when there is no wall time).
-    let cpu_pct = wall_s
-        .filter(|w| *w > 0.0)
-        .map(|w| 100.0 * cpu_s.total() / w)
-        .or(s.map(|s| s.cpu_pct));
+    // The daemon's own figure: its CPU time over the handshake and the loop, divided by the
+    // same span's wall time. The process's whole CPU time (setup included) over that span would
+    // be nonsense for a short run (a 5 ms run read 224 %). A daemon that left no summary
+    // (killed) gets its whole CPU time over its whole lifetime, as `wait4` saw it.
+    let cpu_pct = s.map(|s| s.cpu_pct).or(end
+        .filter(|e| e.lifetime_s > 0.0)
+        .map(|e| 100.0 * e.cpu.total() / e.lifetime_s));
     DaemonReport {
         exit: end.map_or("not started".into(), |e| e.exit.describe()),
         exit_code: end.and_then(|e| e.exit.code()),
@@ -1218,8 +1219,9 @@ mod tests {
         let d = r.daemons.as_ref().unwrap();
         assert_eq!(
             d.controller.cpu_pct,
-            Some(60.0),
-            "the daemon's own CPU over its own wall time"
+            Some(7.5),
+            "the daemon's own figure (over its handshake and loop), not its whole CPU time (1.2 s) \
+             over that span (2 s)"
         );
         assert_eq!(d.plant.exit, "exit status 0");
         let json = serde_json::to_value(r).unwrap();

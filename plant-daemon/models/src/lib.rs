@@ -9,21 +9,25 @@
 //! - [`Rk4`]: the fixed-step classical Runge–Kutta integrator with scratch allocated once.
 //! - [`builtin`]: the models `example1` and `example2` (the paper's section V) and `example3`
 //!   (a third-order single-input system of the same class).
+//! - [`ExprPlant`]: any plant of the class, its f_{i,j} and d_{i,j} given as expressions
+//!   (`model = "expr"` in a config), compiled once by exmex and evaluated allocation-free.
 //! - [`PlantSim`]: a model plus its state and dead zones; [`PlantSim::advance`] integrates one control
 //!   period with the command held, and allocates nothing.
 //! - [`ParamError`]: a parameter the models refuse, with the field it names.
 //!
 //! The crate takes plain parameters; `fuzzloop_plant::config` reads the `[plant]` section of a
-//! config file and builds a [`PlantSim`] from it (`build_plant`). It depends on thiserror only;
+//! config file and builds a [`PlantSim`] from it (`build_plant`). It depends on thiserror and exmex (the expression compiler) only;
 //! `.ci/run` checks that no IPC, CLI or config crate enters its dependency tree, and `clippy.toml`
 //! beside its `Cargo.toml` refuses `Instant::now` and `SystemTime::now`.
 
 mod dead_zone;
+mod expr;
 mod models;
 mod rk4;
 mod sim;
 
 pub use dead_zone::DeadZone;
+pub use expr::{ExprPlant, ExprSpec, ExprSubsystem, MAX_OPERANDS};
 pub use models::{BUILTIN_MODELS, Example1, Example2, Example3, builtin};
 pub use rk4::Rk4;
 pub use sim::PlantSim;

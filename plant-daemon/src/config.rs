@@ -14,13 +14,38 @@
 //! b_l = 1.0
 //! ```
 //!
-//! Parsing is strict (`deny_unknown_fields`); [`build_plant`] looks the model up, hands the values to
-//! [`fuzzloop_models::PlantSim::new`], which validates them, and reports each problem as a
-//! [`ConfigError`] naming the field (`plant.dead_zone[1].m_r: must be > 0, got 0`).
+//! Or a plant of the class of eq. (1) written out (issue 17; the rules are those of
+//! [`fuzzloop_models::ExprPlant`], and `configs/README.md` works through one):
+//!
+//! ```toml
+//! [plant]
+//! model = "expr"
+//! x0 = [0.3141592653589793, 0.0, 0.0, 0.0]
+//!
+//! [plant.constants]            # named constants, usable in every expression
+//! J1 = 1.0
+//!
+//! [[plant.subsystem]]          # subsystem i: m_i = len(f)
+//! f = ["0", "1.937*sin(x11)"]  # f_{i,1..m_i}; the model adds x_{i,j+1}, and g_i u_i to the last
+//! d = ["0", "0.025*sin(x21)"]  # d_{i,1..m_i} (optional: none is 0)
+//! g = "1/J1"                   # g_i, a constant input gain > 0 (optional: 1)
+//! ```
+//!
+//! Parsing is strict (`deny_unknown_fields`); [`build_plant`] looks the model up (or compiles the
+//! expressions), hands the values to [`fuzzloop_models::PlantSim::new`], which validates them, and
+//! reports each problem as a [`ConfigError`] naming the field (`plant.dead_zone[1].m_r: must be > 0,
+//! got 0`, `plant.subsystem[1].f[0]: unknown variable `x33` .. at position 5`).
 
-use fuzzloop_models::{BUILTIN_MODELS, DeadZone, ParamError, PlantSim, builtin};
+use fuzzloop_models::{
+    BUILTIN_MODELS, DeadZone, ExprPlant, ExprSpec, ExprSubsystem, ParamError, Plant, PlantSim,
+    builtin,
+};
 use fuzzloop_rt::config::ConfigError;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The model name of a plant given by expressions.
+pub const EXPR_MODEL: &str = "expr";
 
 /// The default number of RK4 substeps per control period.
 pub const DEFAULT_SUBSTEPS: usize = 10;
@@ -33,7 +58,7 @@ fn default_substeps() -> usize {
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantSection {
-    /// The model's name; one of [`fuzzloop_models::BUILTIN_MODELS`].
+    /// The model's name; one of [`fuzzloop_models::BUILTIN_MODELS`], or [`EXPR_MODEL`].
     pub model: String,
     /// The initial state x(0), ordered x_{1,1..m_1}, x_{2,1..m_2}, ...
     pub x0: Vec<f64>,
@@ -42,6 +67,26 @@ pub struct PlantSection {
     pub substeps: usize,
     /// One dead zone per input (eq. 2), in input order.
     pub dead_zone: Vec<DeadZoneSection>,
+    /// `[plant.constants]`: named constants of an `expr` model.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub constants: BTreeMap<String, f64>,
+    /// `[[plant.subsystem]]`: the subsystems of an `expr` model, in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub subsystem: Vec<SubsystemSection>,
+}
+
+/// `[[plant.subsystem]]`: one subsystem of an `expr` model (eq. 1).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubsystemSection {
+    /// f_{i,1..m_i}; its length is the order m_i.
+    pub f: Vec<String>,
+    /// d_{i,1..m_i}; none is all zero.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d: Option<Vec<String>>,
+    /// The input gain g_i, a constant expression > 0; none is 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub g: Option<String>,
 }
 
 /// `[[plant.dead_zone]]`: the parameters of one dead zone, eq. (2).
@@ -79,19 +124,10 @@ pub fn param_error(e: ParamError) -> ConfigError {
     ConfigError::invalid(field, reason)
 }
 
-/// Builds the plant a `[plant]` section describes (a built-in model, [`PlantSim::new`]). Errors name
-/// the field; an unknown model lists the known ones.
+/// Builds the plant a `[plant]` section describes (a built-in model or an `expr` one,
+/// [`PlantSim::new`]). Errors name the field; an unknown model lists the known ones.
 pub fn build_plant(s: &PlantSection) -> Result<PlantSim, ConfigError> {
-    let model = builtin(&s.model).ok_or_else(|| {
-        ConfigError::invalid(
-            "plant.model",
-            format!(
-                "unknown model `{}`; the built-in models are {}",
-                s.model,
-                BUILTIN_MODELS.join(", ")
-            ),
-        )
-    })?;
+    let model = model(s)?;
     fuzzloop_rt::limits::check_substeps(
         "plant.substeps",
         s.substeps,
@@ -102,6 +138,54 @@ pub fn build_plant(s: &PlantSection) -> Result<PlantSim, ConfigError> {
         dead_zones.push(d.to_dead_zone(&format!("plant.dead_zone[{i}]"))?);
     }
     PlantSim::new(model, s.x0.clone(), dead_zones, s.substeps).map_err(param_error)
+}
+
+/// The model of a `[plant]` section: a built-in one by name, or the `expr` model compiled.
+fn model(s: &PlantSection) -> Result<Box<dyn Plant>, ConfigError> {
+    if s.model == EXPR_MODEL {
+        fuzzloop_rt::limits::check_subsystems("plant.subsystem", s.subsystem.len())?;
+        let spec = ExprSpec {
+            constants: s.constants.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+            subsystems: s
+                .subsystem
+                .iter()
+                .map(|sub| ExprSubsystem {
+                    f: sub.f.clone(),
+                    d: sub.d.clone(),
+                    g: sub.g.clone(),
+                })
+                .collect(),
+        };
+        return Ok(Box::new(ExprPlant::new(&spec).map_err(param_error)?));
+    }
+    let model = builtin(&s.model).ok_or_else(|| {
+        ConfigError::invalid(
+            "plant.model",
+            format!(
+                "unknown model `{}`; the built-in models are {}, and `{EXPR_MODEL}` takes the \
+                 equations from [[plant.subsystem]]",
+                s.model,
+                BUILTIN_MODELS.join(", ")
+            ),
+        )
+    })?;
+    let expr_only = if !s.subsystem.is_empty() {
+        Some("plant.subsystem")
+    } else if !s.constants.is_empty() {
+        Some("plant.constants")
+    } else {
+        None
+    };
+    if let Some(field) = expr_only {
+        return Err(ConfigError::invalid(
+            field,
+            format!(
+                "only `model = \"{EXPR_MODEL}\"` takes equations and constants; `{}` is built in",
+                s.model
+            ),
+        ));
+    }
+    Ok(model)
 }
 
 #[cfg(test)]
@@ -203,5 +287,66 @@ mod tests {
         let mut s = section();
         s.substeps = 0;
         assert_eq!(field_of(&s), "plant.substeps");
+    }
+    const EXPR: &str = r#"
+        model = "expr"
+        x0 = [0.2, 0.3, 0.1, 0.1]
+        [constants]
+        half = 0.5
+        [[dead_zone]]
+        m_r = 2.0
+        m_l = 1.0
+        b_r = 1.0
+        b_l = 1.0
+        [[dead_zone]]
+        m_r = 1.5
+        m_l = 1.0
+        b_r = 1.0
+        b_l = 2.0
+        [[subsystem]]
+        f = ["half*x11^2", "x11*x12"]
+        d = ["sin(x11*x12)", "cos(x11*x12*x22)"]
+        [[subsystem]]
+        f = ["-x21*sin(x21)*sin(x21)", "x22*x11*sin(x12)"]
+        d = ["sin(x22)/(10 + 0.1*cos(x12))", "sin(x11*x12*x21*x22)"]
+    "#;
+
+    #[test]
+    fn an_expr_plant_is_built_and_its_errors_name_the_field() {
+        let s: PlantSection = toml::from_str(EXPR).unwrap();
+        let sim = build_plant(&s).unwrap();
+        assert_eq!((sim.model().name(), sim.orders()), ("expr", &[2usize, 2][..]));
+
+        let mut bad = s.clone();
+        bad.subsystem[1].f[0] = "x21 + x33".into();
+        let msg = build_plant(&bad).err().unwrap().to_string();
+        assert!(
+            msg.starts_with("plant.subsystem[1].f[0]: unknown variable `x33`")
+                && msg.ends_with("at position 7"),
+            "{msg}"
+        );
+        let mut bad = s.clone();
+        bad.subsystem.clear();
+        assert_eq!(field_of(&bad), "plant.subsystem");
+        let mut bad = s.clone();
+        bad.subsystem[0].g = Some("0".into());
+        assert_eq!(field_of(&bad), "plant.subsystem[0].g");
+        let text = format!("{EXPR}\nh = [\"0\"]\n");
+        let err = toml::from_str::<PlantSection>(&text).unwrap_err().to_string();
+        assert!(err.contains('h'), "{err}");
+    }
+
+    #[test]
+    fn a_builtin_model_takes_no_equations() {
+        let mut s = section();
+        s.subsystem = toml::from_str::<PlantSection>(EXPR).unwrap().subsystem;
+        assert_eq!(field_of(&s), "plant.subsystem");
+        let mut s = section();
+        s.constants.insert("J1".into(), 1.0);
+        assert_eq!(field_of(&s), "plant.constants");
+        let mut s = section();
+        s.model = "exp".into();
+        let msg = build_plant(&s).err().unwrap().to_string();
+        assert!(msg.contains("`expr`"), "{msg}");
     }
 }

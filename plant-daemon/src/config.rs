@@ -315,7 +315,10 @@ mod tests {
     fn an_expr_plant_is_built_and_its_errors_name_the_field() {
         let s: PlantSection = toml::from_str(EXPR).unwrap();
         let sim = build_plant(&s).unwrap();
-        assert_eq!((sim.model().name(), sim.orders()), ("expr", &[2usize, 2][..]));
+        assert_eq!(
+            (sim.model().name(), sim.orders()),
+            ("expr", &[2usize, 2][..])
+        );
 
         let mut bad = s.clone();
         bad.subsystem[1].f[0] = "x21 + x33".into();
@@ -332,7 +335,9 @@ mod tests {
         bad.subsystem[0].g = Some("0".into());
         assert_eq!(field_of(&bad), "plant.subsystem[0].g");
         let text = format!("{EXPR}\nh = [\"0\"]\n");
-        let err = toml::from_str::<PlantSection>(&text).unwrap_err().to_string();
+        let err = toml::from_str::<PlantSection>(&text)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains('h'), "{err}");
     }
 

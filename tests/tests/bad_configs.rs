@@ -37,6 +37,32 @@ const fn case(
 const LOOP: &str = "name = \"example1\"     # the loop's name (service names derive from it)";
 const RUN: &str = "duration = \"20s\"";
 const SUB0: &str = "order = 2             # m_1, the subsystem's order (eq. 1)";
+/// Example 1's plant header, which the `expr` cases (issue 17) replace by an expression plant.
+const PLANT: &str = "model = \"example1\"    # built-in model (spec §6, Example 1)\nx0 = [0.2, 0.3, 0.1, 0.1]   # x(0) = (x_11, x_12, x_21, x_22)\nsubsteps = 10         # RK4 substeps per tick";
+
+/// Example 1 as an `expr` plant with the given tables after `[plant]`'s keys.
+macro_rules! expr_plant {
+    ($tables:expr) => {
+        concat!(
+            "model = \"expr\"\nx0 = [0.2, 0.3, 0.1, 0.1]\nsubsteps = 10\n",
+            $tables
+        )
+    };
+}
+
+/// `expr_plant!` with Example 1's subsystem 2 after the given subsystem 1.
+macro_rules! expr_sub1 {
+    ($f:literal, $d:literal) => {
+        expr_plant!(concat!(
+            "[[plant.subsystem]]\nf = ",
+            $f,
+            "\nd = ",
+            $d,
+            "\n[[plant.subsystem]]\nf = [\"-x21*sin(x21)^2\", \"x22*x11*sin(x12)\"]\n"
+        ))
+    };
+}
+
 const FLS0: &str = "step = 1              # backstepping step j\ninputs = [[1, 1]]     # (subsystem, state), 1-based: x̂_{1,1}";
 
 fn cases() -> Vec<Case> {
@@ -293,6 +319,65 @@ fn cases() -> Vec<Case> {
             "substeps = 10 ",
             "integrator = \"euler\"\nsubsteps = 10 ",
             "integrator",
+        ),
+        // [plant] model = "expr" (issue 17): one case per class of expression error, and the shape
+        case(
+            "an expression with a syntax error",
+            PLANT,
+            expr_sub1!(r#"["0.5*x11^2", "x11*"]"#, r#"["0", "0"]"#),
+            "plant.subsystem[0].f[1]",
+        ),
+        case(
+            "an expression with an unknown variable",
+            PLANT,
+            expr_sub1!(r#"["0.5*x11^2", "x11*x33"]"#, r#"["0", "0"]"#),
+            "plant.subsystem[0].f[1]",
+        ),
+        case(
+            "a function with the wrong arity",
+            PLANT,
+            expr_sub1!(r#"["0.5*x11^2", "x11"]"#, r#"["sin(x11, x12)", "0"]"#),
+            "plant.subsystem[0].d[0]",
+        ),
+        case(
+            "a state that spec §1 forbids in f_{1,1}",
+            PLANT,
+            expr_sub1!(r#"["x11 + x12", "x11"]"#, r#"["0", "0"]"#),
+            "plant.subsystem[0].f[0]",
+        ),
+        case(
+            "an input in a disturbance",
+            PLANT,
+            expr_sub1!(r#"["x11", "x11"]"#, r#"["u1", "0"]"#),
+            "plant.subsystem[0].d[0]",
+        ),
+        case(
+            "an expr plant of the wrong order",
+            PLANT,
+            expr_sub1!(r#"["x11", "x12", "0"]"#, r#"["0", "0", "0"]"#),
+            "plant.x0",
+        ),
+        case(
+            "a constant with a reserved name",
+            PLANT,
+            expr_plant!(concat!(
+                "[plant.constants]\nx12 = 1.0\n",
+                "[[plant.subsystem]]\nf = [\"x11\", \"x11\"]\n",
+                "[[plant.subsystem]]\nf = [\"x21\", \"x21\"]\n"
+            )),
+            "plant.constants.x12",
+        ),
+        case(
+            "an unknown key in a [[plant.subsystem]]",
+            PLANT,
+            expr_sub1!(r#"["x11", "x11"]"#, "[\"0\", \"0\"]\ng_i = \"1\""),
+            "g_i",
+        ),
+        case(
+            "equations under a built-in model",
+            "substeps = 10         # RK4 substeps per tick",
+            "substeps = 10\n[[plant.subsystem]]\nf = [\"0\", \"0\"]",
+            "plant.subsystem",
         ),
         // TOML itself
         case(

@@ -10,6 +10,10 @@
 //! - a killed daemon (SIGKILL to the plant) makes `run` exit 3 with `aborted` set and its files
 //!   written.
 //!
+//! And issue 17's, for the `expr` plant (`configs/example1-expr.toml`, plant-daemon compiling the
+//! expressions): in lockstep it equals `fuzzloop sim --example 1` (the built-in Rust model) to 1e-9
+//! relative; in real time its tail RMS tracking errors are within 10 % of sim's.
+//!
 //! And issue 6's soak, briefly: `fuzzloop soak` samples both daemons and finds their memory,
 //! file descriptors and threads flat (the recording is pre-faulted before the first tick).
 //!
@@ -211,6 +215,97 @@ fn realtime_run_is_bounded_and_tracks_within_twice_sim() {
     assert!(wake > 0 && wake <= ticks, "wake count {wake}");
     assert!(delay > 0 && delay <= ticks, "control_delay count {delay}");
     assert!(late < ticks, "late commands {late}");
+    iso.cleanup();
+}
+
+/// `configs/<name>` of the repository.
+fn repo_config(name: &str) -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/").to_string() + name
+}
+
+/// Issue 17: Example 1 with the plant as expressions, in lockstep for 3 s through plant-daemon,
+/// equals the in-process sim of the built-in Rust model (`--example 1`) to 1e-9 relative in every
+/// trace column.
+#[test]
+fn lockstep_run_of_the_expr_plant_equals_sim_of_the_rust_model() {
+    let _g = serial();
+    let iso = Isolation::new("lockstep_expr");
+    let out = out_dir(&iso);
+    let config = repo_config("example1-expr.toml");
+    let f = run_to_end(
+        iso.fuzzloop_run(&[
+            "--config",
+            &config,
+            "--lockstep",
+            "--duration",
+            "3s",
+            "--no-plots",
+            "--out",
+            path_arg(&out),
+        ]),
+        TIMEOUT,
+    );
+    expect_exit(&f, 0);
+    let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
+    let cfg = sim::load_example(1).expect("example 1");
+    let settings = SimSettings::new(&cfg.file, None, Some(Duration::from_secs(3))).unwrap();
+    let rust = sim::run(&cfg, &settings).expect("sim runs");
+    assert_eq!(run.columns(), rust.trace.columns());
+    assert_eq!(run.len(), 3000);
+    let mut worst = 0.0f64;
+    for (c, name) in run.columns().iter().enumerate() {
+        for (k, (a, b)) in run.rows().zip(rust.trace.rows()).enumerate() {
+            let d = (a[c] - b[c]).abs() / b[c].abs().max(1.0);
+            assert!(
+                d <= 1e-9,
+                "column {name}, tick {k}: expr run {} vs Rust sim {} (rel. {d:e})",
+                a[c],
+                b[c]
+            );
+            worst = worst.max(d);
+        }
+    }
+    eprintln!("expr lockstep vs Rust sim: largest relative difference {worst:e}");
+    assert_eq!(read_report(&out)["mode"], "lockstep");
+    iso.cleanup();
+}
+
+/// Issue 17: the expr plant of Example 1 in real time (2 ms, 8 s, as the test above for the Rust
+/// model): bounded, and the tail RMS tracking error of each output within 10 % of sim's.
+#[test]
+fn realtime_run_of_the_expr_plant_tracks_within_ten_percent_of_sim() {
+    let _g = serial();
+    let iso = Isolation::new("realtime_expr");
+    let out = out_dir(&iso);
+    let config = repo_config("example1-expr.toml");
+    let finished = run_to_end(
+        iso.fuzzloop_run(&[
+            "--config",
+            &config,
+            "--period",
+            "2ms",
+            "--duration",
+            "8s",
+            "--no-plots",
+            "--out",
+            path_arg(&out),
+        ]),
+        TIMEOUT,
+    );
+    expect_exit(&finished, 0);
+    let r = read_report(&out);
+    assert!(r["aborted"].is_null() && r["bounded"] == true, "{r}");
+    let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
+    let sim = sim_of(&out);
+    for i in 1..=2 {
+        let (a, b) = (tail_rms(&run, i, 4.0), tail_rms(&sim.trace, i, 4.0));
+        let late = &r["late_commands"];
+        eprintln!("expr y{i}: tail RMS run {a:.5}, sim {b:.5} ({late} late commands)");
+        assert!(
+            (a - b).abs() <= 0.1 * b,
+            "y{i}: run {a} vs sim {b}: more than 10 % apart, with {late} late commands of 4000"
+        );
+    }
     iso.cleanup();
 }
 

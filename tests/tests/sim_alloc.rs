@@ -5,9 +5,7 @@
 //! same: its shipped configs, and an equation at the operand limit (`MAX_OPERANDS`, the most exmex
 //! evaluates on its stack).
 
-use fuzzloop_models::{
-    DeadZone, ExprPlant, ExprSpec, ExprSubsystem, MAX_OPERANDS, PlantSim,
-};
+use fuzzloop_models::{DeadZone, ExprPlant, ExprSpec, ExprSubsystem, MAX_OPERANDS, PlantSim};
 use fuzzloop_plant::config::build_plant;
 use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 use fuzzloop_tests::example;
@@ -34,10 +32,9 @@ fn plant_advance_allocates_nothing() {
 fn the_expr_plant_advances_without_allocating() {
     let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/");
     for name in ["example1-expr", "example2-expr", "mixed-order-expr"] {
-        let cfg = fuzzloop_tools::sim::load_path(std::path::Path::new(&format!(
-            "{configs}{name}.toml"
-        )))
-        .unwrap();
+        let cfg =
+            fuzzloop_tools::sim::load_path(std::path::Path::new(&format!("{configs}{name}.toml")))
+                .unwrap();
         assert_advance_allocates_nothing(build_plant(&cfg.file.plant).unwrap(), name);
     }
     // One equation of exactly MAX_OPERANDS operands (x11 and numbers), one of many functions.
@@ -58,7 +55,12 @@ fn the_expr_plant_advances_without_allocating() {
         }],
     };
     let model = ExprPlant::new(&spec).unwrap();
-    let sim = PlantSim::new(Box::new(model), vec![0.1, 0.2], vec![DeadZone::IDENTITY], 10);
+    let sim = PlantSim::new(
+        Box::new(model),
+        vec![0.1, 0.2],
+        vec![DeadZone::IDENTITY],
+        10,
+    );
     assert_advance_allocates_nothing(sim.unwrap(), "the longest equation");
 }
 

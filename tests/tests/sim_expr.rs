@@ -95,7 +95,11 @@ fn a_bad_expression_is_exit_2_with_field_and_position() {
     let from = "f = [\"0.5*x11^2\", \"x11*x12\"]";
     assert!(text.contains(from));
     let path = dir.join("bad.toml");
-    std::fs::write(&path, text.replace(from, "f = [\"0.5*x11^2\", \"x11*x33\"]")).unwrap();
+    std::fs::write(
+        &path,
+        text.replace(from, "f = [\"0.5*x11^2\", \"x11*x33\"]"),
+    )
+    .unwrap();
     let o = Command::new(fuzzloop_bin())
         .arg("sim")
         .arg("--config")

@@ -251,8 +251,8 @@ fn read(field: &str, text: &str, names: &Names) -> Result<Node, ParamError> {
 /// `a + b`, leaving out an exact 0 (the zero d of a model without disturbance).
 fn add(a: Node, b: Node) -> Node {
     match (a, b) {
-        (a, Node::Num(z)) if z == 0.0 => a,
-        (Node::Num(z), b) if z == 0.0 => b,
+        (a, Node::Num(0.0)) => a,
+        (Node::Num(0.0), b) => b,
         (a, b) => Node::Bin(BinOp::Add, Box::new(a), Box::new(b)),
     }
 }

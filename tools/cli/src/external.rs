@@ -216,7 +216,7 @@ pub fn execute(
         plan.wait,
         dir.display()
     ));
-    let recorder = Recorder::start(&Iceoryx2Options::from_env(plan.loop_name()))
+    let recorder = Recorder::start(&Iceoryx2Options::from_env(plan.loop_name()), plan.ticks())
         .map_err(|e| ToolError::Daemon(e.to_string()))?;
     console.line(&hint(plan));
     let sup = supervise::supervise(
@@ -318,6 +318,10 @@ pub fn merge_and_write(
         } else {
             Vec::new()
         };
+    }
+    // Telemetry the recorder dropped (a flood, repeats, seq >= N): one fault, never a row.
+    if let Some(f) = recording.fault() {
+        report.faults.get_or_insert_with(Vec::new).push(f);
     }
     report.wall_time_s = Some(sup.wall_s);
     report.loop_name = Some(plan.loop_name().to_string());

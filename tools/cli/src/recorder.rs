@@ -9,7 +9,17 @@
 //!
 //! Samples are checked (`Telemetry::check`) and must come from one plant run (the first run id
 //! seen) with one shape (the first sample's `n_states`, `n_inputs`); the others are counted and
-//! dropped. [`Recording::plant_trace`] turns the recording into the rows of a `plant.csv`
+//! dropped.
+//!
+//! **Bounded, whatever the plant sends** (issue 14). The recording keeps at most one sample per
+//! tick of the run: a sample whose `seq` is not below the run's N ticks, or whose `seq` was
+//! already recorded (the first one is kept), is counted and dropped. So the recording holds at
+//! most N samples of 424 bytes, plus a bit set of N bits (which ticks it has), plus nothing: a
+//! plant that floods its telemetry (many samples a tick, repeats, `seq` ≥ N) cannot grow
+//! `run`'s memory past that, and `trace.csv` keeps one row per tick. The drops are reported as
+//! one `dropped_samples` fault ([`Recording::fault`], docs/faults.md). Each drain of the
+//! subscriber takes at most its queue's depth ([`DRAIN_MAX`]), so that a plant publishing
+//! faster than the recorder reads cannot keep the thread from its stop flag. [`Recording::plant_trace`] turns the recording into the rows of a `plant.csv`
 //! (`seq,t,y..,x..,v..,u..,late`), with y as the controller received it, so that the merge builds
 //! the same trace as for the simulated plant, true state included.
 //!
@@ -21,6 +31,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use fuzzloop_faults::{Fault, FaultKind};
 use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 use fuzzloop_protocol::{ServiceNames, Telemetry, services};
 use fuzzloop_transport::iox::Iceoryx2Options;
@@ -54,19 +65,59 @@ pub struct Recording {
     pub n_states: usize,
     /// The number of inputs per sample.
     pub n_inputs: usize,
-    /// The accepted samples, in arrival order.
+    /// The accepted samples, in arrival order: at most one per tick `seq < ticks`, so at most
+    /// `ticks` samples (the vector never holds more room than that either).
     pub samples: Vec<Telemetry>,
     /// Samples that failed `Telemetry::check`, or had another shape than the first.
     pub rejected: u64,
     /// Samples of another plant run.
     pub foreign: u64,
+    /// Samples of a tick outside the run: `seq` ≥ `ticks`.
+    pub out_of_run: u64,
+    /// Samples of a tick already recorded (the first one is kept).
+    pub duplicate: u64,
+    /// The run's ticks N: samples `0..N` are kept.
+    ticks: u64,
+    /// Which ticks have a sample: bit `k % 64` of word `k / 64`.
+    seen: Vec<u64>,
+    /// When the first sample was dropped: the highest tick recorded by then, and its time.
+    first_drop: Option<(u64, f64)>,
 }
 
+/// The most samples one drain takes from the subscriber: its queue's depth (PROTOCOL.md §2).
+pub const DRAIN_MAX: usize = services::TELEMETRY.subscriber_max_buffer_size;
+
 impl Recording {
+    /// An empty recording of a run of `ticks` ticks (samples `seq < ticks` are kept).
+    pub fn new(ticks: u64) -> Self {
+        Recording {
+            ticks,
+            seen: vec![0; ticks.div_ceil(64) as usize],
+            ..Default::default()
+        }
+    }
+
+    /// The run's ticks N.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Samples dropped for any reason.
+    pub fn dropped(&self) -> u64 {
+        self.rejected + self.foreign + self.out_of_run + self.duplicate
+    }
+
+    fn drop_one(&mut self, counter: fn(&mut Self) -> &mut u64) {
+        *counter(self) += 1;
+        if self.first_drop.is_none() {
+            let last = self.samples.iter().max_by_key(|s| s.seq);
+            self.first_drop = Some(last.map_or((0, 0.0), |s| (s.seq, s.t_plant_s)));
+        }
+    }
+
     fn take(&mut self, s: &Telemetry) {
         if s.check().is_err() {
-            self.rejected += 1;
-            return;
+            return self.drop_one(|r| &mut r.rejected);
         }
         match self.run_id {
             None => {
@@ -74,17 +125,56 @@ impl Recording {
                 self.n_states = s.n_states as usize;
                 self.n_inputs = s.n_inputs as usize;
             }
-            Some(r) if r != s.run_id => {
-                self.foreign += 1;
-                return;
-            }
+            Some(r) if r != s.run_id => return self.drop_one(|r| &mut r.foreign),
             Some(_) => {}
         }
         if s.n_states as usize != self.n_states || s.n_inputs as usize != self.n_inputs {
-            self.rejected += 1;
-            return;
+            return self.drop_one(|r| &mut r.rejected);
+        }
+        if s.seq >= self.ticks {
+            return self.drop_one(|r| &mut r.out_of_run);
+        }
+        let (word, bit) = ((s.seq / 64) as usize, 1u64 << (s.seq % 64));
+        if self.seen[word] & bit != 0 {
+            return self.drop_one(|r| &mut r.duplicate);
+        }
+        self.seen[word] |= bit;
+        if self.samples.len() == self.samples.capacity() {
+            // Grow by doubling, but never past room for N samples.
+            let room = self.ticks as usize - self.samples.len();
+            self.samples
+                .reserve_exact(self.samples.len().max(64).min(room));
         }
         self.samples.push(*s);
+    }
+
+    /// The `dropped_samples` fault of report.json: every sample dropped, by reason, with the
+    /// highest tick recorded when the first was dropped. `None` when none was.
+    pub fn fault(&self) -> Option<Fault> {
+        let (tick, t_s) = self.first_drop?;
+        let reasons = [
+            ("out_of_run", self.out_of_run),
+            ("duplicate", self.duplicate),
+            ("foreign_run", self.foreign),
+            ("invalid", self.rejected),
+        ];
+        let by: Vec<String> = reasons
+            .iter()
+            .filter(|(_, n)| *n > 0)
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        Some(fuzzloop_faults::fault_entry(
+            FaultKind::DroppedSamples,
+            self.dropped(),
+            tick,
+            t_s,
+            None,
+            &format!(
+                "telemetry: {} (the recorder keeps one sample per tick k < {})",
+                by.join(", "),
+                self.ticks
+            ),
+        ))
     }
 
     /// Ticks whose command was late (the plant held the previous one): telemetry flag `1`.
@@ -209,9 +299,10 @@ const POLL: Duration = Duration::from_millis(1);
 
 impl Recorder {
     /// Opens `fuzzloop/<loop>/telemetry` (with the protocol's settings, in the iceoryx2 domain
-    /// of `opts`) and subscribes to it, then records in a thread until [`stop`](Self::stop).
+    /// of `opts`) and subscribes to it, then records the samples of ticks `0..ticks` in a thread
+    /// until [`stop`](Self::stop).
     /// Returns once the subscriber exists, so no sample published after this returns is lost.
-    pub fn start(opts: &Iceoryx2Options) -> Result<Self, RecorderError> {
+    pub fn start(opts: &Iceoryx2Options, ticks: u64) -> Result<Self, RecorderError> {
         let names = ServiceNames::new(&opts.loop_name).map_err(|e| err("the loop name", e))?;
         let config = opts
             .config()
@@ -222,7 +313,7 @@ impl Recorder {
         let handle = std::thread::Builder::new()
             .name("telemetry-recorder".into())
             .spawn(move || {
-                let mut rec = Recording::default();
+                let mut rec = Recording::new(ticks);
                 // Node, service and subscriber live in this thread only.
                 let setup = || -> Result<_, RecorderError> {
                     let node = NodeBuilder::new()
@@ -255,8 +346,11 @@ impl Recorder {
                     }
                 };
                 let drain = |rec: &mut Recording| {
-                    while let Ok(Some(s)) = sub.receive() {
-                        rec.take(s.payload());
+                    for _ in 0..DRAIN_MAX {
+                        match sub.receive() {
+                            Ok(Some(s)) => rec.take(s.payload()),
+                            _ => break,
+                        }
                     }
                 };
                 while !stop_flag.load(Ordering::Relaxed) {
@@ -288,6 +382,7 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fuzzloop_faults::{Fault, FaultKind};
     use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 
     fn sample(run_id: u64, seq: u64, flags: u32) -> Telemetry {
@@ -308,7 +403,7 @@ mod tests {
 
     #[test]
     fn recording_keeps_one_run_and_one_shape() {
-        let mut r = Recording::default();
+        let mut r = Recording::new(100);
         r.take(&sample(7, 0, 0));
         r.take(&sample(8, 1, 0)); // another run
         let mut bad = sample(7, 1, 0);
@@ -323,11 +418,72 @@ mod tests {
             (2, 1, 2, 1)
         );
         assert!(r.fits(&[3]) && !r.fits(&[2, 1]) && !r.fits(&[2]));
+        let f = r.fault().unwrap();
+        assert_eq!(
+            (f.kind, f.count, f.first_tick),
+            (FaultKind::DroppedSamples, 3, 0)
+        );
+        assert!(
+            f.detail.contains("foreign_run 1, invalid 2"),
+            "{}",
+            f.detail
+        );
+    }
+
+    /// Issue 14: a flood (many samples a tick, repeats, seq >= N) leaves at most N samples and
+    /// room for no more; every dropped one is counted.
+    #[test]
+    fn a_flood_is_bounded_to_one_sample_per_tick_and_counted() {
+        let n = 1000u64;
+        let mut r = Recording::new(n);
+        assert!(r.fault().is_none());
+        let mut marked = sample(7, 0, 0);
+        marked.x[0] = -99.5;
+        let mut sent = 0u64;
+        for k in 0..n {
+            r.take(&sample(7, k, 0));
+            for j in 0..200 {
+                let mut d = sample(7, k, 0);
+                d.x[0] = -99.5;
+                r.take(&d); // a repeat of tick k
+                r.take(&sample(7, n + k * 200 + j, 0)); // beyond the run
+                sent += 2;
+            }
+        }
+        r.take(&sample(7, u64::MAX, 0));
+        r.take(&marked);
+        sent += 2;
+        assert_eq!(r.samples.len() as u64, n);
+        assert!(
+            r.samples.capacity() as u64 <= n,
+            "room for {} samples, the run has {n} ticks",
+            r.samples.capacity()
+        );
+        assert!(r.samples.iter().all(|s| s.x[0] != -99.5), "the first kept");
+        assert_eq!(r.dropped(), sent);
+        assert_eq!((r.out_of_run, r.duplicate), (200 * n + 1, 200 * n + 1));
+        let f = r.fault().unwrap();
+        assert_eq!((f.count, f.first_tick), (sent, 0));
+        assert!(
+            f.detail.contains(&format!(
+                "out_of_run {}, duplicate {}",
+                200 * n + 1,
+                200 * n + 1
+            )),
+            "{}",
+            f.detail
+        );
+        let p = r.plant_trace(&[3], None).unwrap();
+        assert_eq!(p.len() as u64, n, "one row per tick");
+        // A run of 0 ticks keeps nothing.
+        let mut z = Recording::new(0);
+        z.take(&sample(7, 0, 0));
+        assert_eq!((z.samples.len(), z.out_of_run), (0, 1));
     }
 
     #[test]
     fn plant_trace_takes_y_from_the_controller_and_x_from_the_plant() {
-        let mut r = Recording::default();
+        let mut r = Recording::new(3);
         for (seq, flags) in [(2, 0), (0, 0), (1, TELEMETRY_FLAG_HELD), (1, 0)] {
             r.take(&sample(7, seq, flags));
         }
@@ -343,6 +499,7 @@ mod tests {
             ["seq", "t", "y1", "x11", "x12", "x13", "v1", "u1", "late"]
         );
         assert_eq!(p.len(), 3, "sorted by seq, the repeated seq 1 kept once");
+        assert_eq!(r.duplicate, 1);
         assert_eq!(p.row(0), [0.0, 0.0, 0.25, 0.0, 10.0, 20.0, -1.0, -0.5, 0.0]);
         // seq 1: no controller row, y = x_{1,1}; the first sample of seq 1 was held.
         assert_eq!(
@@ -353,7 +510,7 @@ mod tests {
         assert!(r.plant_trace(&[2, 1], Some(&ctl)).is_none());
         let t = r.telemetry_trace();
         assert_eq!(t.columns()[2..5], ["x1", "x2", "x3"]);
-        assert_eq!(t.len(), 4);
+        assert_eq!(t.len(), 3, "the repeat of seq 1 was dropped");
     }
 
     /// Removes a test's iceoryx2 root and `/dev/shm` files, also when the test fails.
@@ -387,7 +544,7 @@ mod tests {
             root: Some(format!("{}/", root.display())),
             ..Iceoryx2Options::new(&format!("rec-{tag}"))
         };
-        let rec = Recorder::start(&opts).unwrap();
+        let rec = Recorder::start(&opts, 1000).unwrap();
         {
             // A plant's telemetry publisher, as PROTOCOL.md sets it up.
             let node = NodeBuilder::new()

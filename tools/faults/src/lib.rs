@@ -323,6 +323,10 @@ pub enum FaultKind {
     ControllerLost,
     /// A daemon died without writing its files (the supervisor or `merge` saw it).
     DaemonDied,
+    /// Samples a receiver dropped unrecorded: outside the run's ticks (`seq` ≥ N), a repeated
+    /// tick, another run, or invalid (issue 14: a flooding peer). `run --plant external`'s
+    /// telemetry recorder reports it.
+    DroppedSamples,
 }
 
 impl FaultKind {
@@ -333,6 +337,7 @@ impl FaultKind {
             FaultKind::PlantLost => "plant_lost",
             FaultKind::ControllerLost => "controller_lost",
             FaultKind::DaemonDied => "daemon_died",
+            FaultKind::DroppedSamples => "dropped_samples",
         }
     }
 }

@@ -19,7 +19,7 @@ use fuzzloop_protocol::controller_to_plant::COMMAND_FLAGS_KNOWN;
 use fuzzloop_protocol::handshake::{Expected, check_descriptor, hello};
 use fuzzloop_protocol::plant_to_controller::{OUTPUT_FLAG_LAST, OUTPUT_FLAGS_KNOWN};
 use fuzzloop_protocol::{
-    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput,
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput, Telemetry,
 };
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_transport::iox::{Iceoryx2Controller, Iceoryx2Options, Iceoryx2Plant};
@@ -395,6 +395,11 @@ impl FakePlant {
             y.t_pub_ns = monotonic_ns();
         }
         self.t.publish_output(&y)
+    }
+
+    /// Publishes a telemetry sample (the recorder of `run --plant external` takes it).
+    pub fn publish_telemetry(&mut self, t: &Telemetry) -> Result<(), TransportError> {
+        self.t.publish_telemetry(t)
     }
 
     /// Waits (spinning) until `until_ns` for the command answering `seq`; every command received

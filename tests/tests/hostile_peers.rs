@@ -1,0 +1,154 @@
+//! Hostile input, part 2 (issue 14): a peer that floods, and a same-user process that creates a
+//! loop's services first with other settings. Real processes over real iceoryx2 shared memory.
+//!
+//! - **A flood.** `fuzzloop run --plant external` (in lockstep) with the injector as its plant
+//!   ([`FakePlant`], example 1's `PlantSim` on the injector's side). Besides each tick's good
+//!   telemetry sample the injector publishes [`FLOOD`] more: repeats of the tick (carrying
+//!   [`MARKER`]), ticks beyond the run (`seq` ≥ N) and `seq = u64::MAX - j`. `trace.csv` must
+//!   have exactly N rows (row k is tick k), no marker, and report.json one `dropped_samples`
+//!   fault counting every flood sample. That the recording's memory is bounded (room for N
+//!   samples, whatever came) is the recorder's unit test
+//!   (`a_flood_is_bounded_to_one_sample_per_tick_and_counted`): an RSS figure would not tell a
+//!   few thousand samples from none.
+//! - **A squatter.** The test process creates one service of the loop first, with the right
+//!   payload type but one setting other than PROTOCOL.md §2's (more publishers, a larger buffer
+//!   or history, more nodes, no safe overflow; more notifiers or listeners, a larger event id, a
+//!   deadline, on the event services). iceoryx2 lets the daemon open it (it checks an opener's
+//!   values only as lower bounds); the daemon must refuse with exit 1 before any tick, naming
+//!   the service and the setting.
+
+use fuzzloop_protocol::Telemetry;
+use fuzzloop_tests::daemon::{Csv, Daemon, World, fault, report};
+use fuzzloop_tests::example;
+use fuzzloop_tests::inject::{FakePlant, MARKER};
+use fuzzloop_tools::sim::build_loop;
+use std::time::Duration;
+
+/// Flood samples the injector publishes per tick, besides the good one.
+const FLOOD: u64 = 20;
+/// The run's ticks (400 ms at 1 ms).
+const TICKS: u64 = 400;
+const PERIOD_NS: u64 = 1_000_000;
+const PERIOD_S: f64 = 0.001;
+
+#[test]
+fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
+    let w = World::new("flood");
+    let out = w.out("run");
+    let mut cmd = w.command("fuzzloop");
+    cmd.args([
+        "run",
+        "--plant",
+        "external",
+        "--example",
+        "1",
+        "--lockstep",
+        "--period",
+        "1ms",
+        "--duration",
+        "400ms",
+        "--no-plots",
+        "--plant-timeout",
+        "30s",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(&out);
+    let run = Daemon::spawn("fuzzloop", cmd);
+
+    let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
+    let run_id = 0x0f10_0d00_0000_0001;
+    let d = fuzzloop_node::plant_end::descriptor(
+        plant.model().name(),
+        plant.orders(),
+        run_id,
+        PERIOD_NS,
+        PERIOD_NS / 2,
+        10,
+        true,
+    )
+    .unwrap();
+    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(30))
+        .unwrap_or_else(|e| panic!("injector: {e}\nrun stderr:\n{}", run.stderr()));
+    let n = plant.n_inputs();
+    let ns = plant.state_len();
+    let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut seen = Vec::new();
+    let mut flooded = 0u64;
+    for k in 0..TICKS {
+        // Paced at 1 ms, so that the recorder's 1024-deep queue never overflows.
+        FakePlant::sleep_until(fp.deadline_ns(k));
+        // The tick's good telemetry (v: the command held from the last tick), then the flood,
+        // all before the tick's output: everything is queued before the controller's last
+        // answer, so before `run` stops its recorder.
+        let mut t = Telemetry {
+            run_id,
+            seq: k,
+            t_plant_s: k as f64 * PERIOD_S,
+            n_states: ns as u32,
+            n_inputs: n as u32,
+            ..Default::default()
+        };
+        t.x[..ns].copy_from_slice(plant.state());
+        t.v[..n].copy_from_slice(&v);
+        t.u[..n].copy_from_slice(&u);
+        fp.publish_telemetry(&t).unwrap();
+        for j in 0..FLOOD {
+            let mut f = t;
+            match j % 3 {
+                0 => f.x[0] = MARKER,
+                1 => f.seq = TICKS + k * FLOOD + j,
+                _ => f.seq = u64::MAX - j,
+            }
+            fp.publish_telemetry(&f).unwrap();
+            flooded += 1;
+        }
+        plant.output(&mut y);
+        let sample = fp.output(k, &y, k + 1 == TICKS);
+        fp.publish(&sample).unwrap();
+        let until = fuzzloop_rt::clock::monotonic_ns() + 5_000_000_000;
+        let c = fp
+            .command_for(k, until, &mut seen)
+            .unwrap()
+            .unwrap_or_else(|| panic!("no command for tick {k}\n{}", run.stderr()));
+        v.copy_from_slice(&c.v[..n]);
+        plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
+    }
+    // Samples still queued when their publisher goes are lost (PROTOCOL.md section 8).
+    std::thread::sleep(Duration::from_millis(100));
+    let done = run.finish(Duration::from_secs(60));
+    drop(fp);
+    assert_eq!(done.code(), Some(0), "run stderr:\n{}", done.stderr);
+
+    let trace = Csv::read(&out.join("trace.csv"));
+    assert_eq!(trace.rows.len() as u64, TICKS, "one row per tick");
+    assert!(trace.has("x11"), "the telemetry is in the trace");
+    let t = trace.col("t");
+    for (k, tk) in t.iter().enumerate() {
+        assert!(
+            (tk - k as f64 * PERIOD_S).abs() < 1e-9,
+            "row {k} is tick {k}: t = {tk}"
+        );
+    }
+    assert!(
+        trace.col("x11").iter().all(|x| *x != MARKER),
+        "a repeat replaced a tick's first sample"
+    );
+    let telemetry = Csv::read(&out.join("telemetry.csv"));
+    assert_eq!(telemetry.rows.len() as u64, TICKS);
+    let r = report(&out);
+    let f = fault(&r, "dropped_samples").unwrap_or_else(|| panic!("no fault: {}", r["faults"]));
+    assert_eq!(f["count"], flooded, "{f}");
+    let detail = f["detail"].as_str().unwrap();
+    let repeats = TICKS * FLOOD.div_ceil(3);
+    assert!(
+        detail.contains(&format!(
+            "out_of_run {}, duplicate {repeats}",
+            flooded - repeats
+        )),
+        "{detail}"
+    );
+    assert_eq!(r["late_commands"], 0, "{r}");
+    assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
+}

@@ -17,11 +17,15 @@
 //!   values only as lower bounds); the daemon must refuse with exit 1 before any tick, naming
 //!   the service and the setting.
 
-use fuzzloop_protocol::Telemetry;
+use fuzzloop_protocol::services::{self, EventSettings, PubSubSettings};
+use fuzzloop_protocol::{
+    Command, ControllerHello, PlantDescriptor, PlantOutput, ServiceNames, Telemetry,
+};
 use fuzzloop_tests::daemon::{Csv, Daemon, World, fault, report};
 use fuzzloop_tests::example;
 use fuzzloop_tests::inject::{FakePlant, MARKER};
 use fuzzloop_tools::sim::build_loop;
+use iceoryx2::prelude::*;
 use std::time::Duration;
 
 /// Flood samples the injector publishes per tick, besides the good one.
@@ -151,4 +155,217 @@ fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
     );
     assert_eq!(r["late_commands"], 0, "{r}");
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
+}
+
+/// Which fuzzloop process opens the squatted service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Opener {
+    Controller,
+    Plant,
+    /// `fuzzloop run --plant external`'s telemetry recorder.
+    Recorder,
+}
+
+/// A squat: creates one service of loop `names` on `node` with other settings, and holds it.
+type Squat = fn(&Node<ipc::Service>, &ServiceNames) -> Box<dyn std::any::Any>;
+
+fn pubsub_squat<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    s: PubSubSettings,
+) -> Box<dyn std::any::Any> {
+    Box::new(
+        s.apply(node.service_builder(name).publish_subscribe::<T>())
+            .create()
+            .expect("the squatting service"),
+    )
+}
+
+fn event_squat(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    s: EventSettings,
+    more: fn(
+        iceoryx2::service::builder::event::Builder<ipc::Service>,
+    ) -> iceoryx2::service::builder::event::Builder<ipc::Service>,
+) -> Box<dyn std::any::Any> {
+    Box::new(
+        more(s.apply(node.service_builder(name).event()))
+            .create()
+            .expect("the squatting service"),
+    )
+}
+
+/// The squats: one setting each, on every kind of service, more than the case.
+fn squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
+    use services::*;
+    vec![
+        (
+            "pub2",
+            Opener::Controller,
+            "command",
+            "allows 2 publishers; fuzzloop needs exactly 1",
+            |n, s| {
+                pubsub_squat::<Command>(
+                    n,
+                    s.command(),
+                    PubSubSettings {
+                        max_publishers: 2,
+                        ..COMMAND
+                    },
+                )
+            },
+        ),
+        (
+            "buf64",
+            Opener::Controller,
+            "plant-output",
+            "has a subscriber buffer of 64 samples; fuzzloop needs exactly 4",
+            |n, s| {
+                let v = PubSubSettings {
+                    subscriber_max_buffer_size: 64,
+                    ..PLANT_OUTPUT
+                };
+                pubsub_squat::<PlantOutput>(n, s.plant_output(), v)
+            },
+        ),
+        (
+            "hist4",
+            Opener::Controller,
+            "hello",
+            "has a history of 4 samples; fuzzloop needs exactly 1",
+            |n, s| {
+                pubsub_squat::<ControllerHello>(
+                    n,
+                    s.hello(),
+                    PubSubSettings {
+                        history_size: 4,
+                        ..HELLO
+                    },
+                )
+            },
+        ),
+        (
+            "nodes",
+            Opener::Controller,
+            "descriptor",
+            "allows 64 nodes; fuzzloop needs exactly 8",
+            |n, s| {
+                let v = PubSubSettings {
+                    max_nodes: 64,
+                    ..DESCRIPTOR
+                };
+                pubsub_squat::<PlantDescriptor>(n, s.descriptor(), v)
+            },
+        ),
+        (
+            "notif2",
+            Opener::Controller,
+            "command-event",
+            "allows 2 notifiers; fuzzloop needs exactly 1",
+            |n, s| {
+                let v = EventSettings {
+                    max_notifiers: 2,
+                    ..COMMAND_EVENT
+                };
+                event_squat(n, s.command_event(), v, |b| b)
+            },
+        ),
+        (
+            "deadline",
+            Opener::Controller,
+            "plant-output-event",
+            "has a deadline of",
+            |n, s| {
+                event_squat(n, s.plant_output_event(), PLANT_OUTPUT_EVENT, |b| {
+                    b.deadline(Duration::from_millis(5))
+                })
+            },
+        ),
+        (
+            "deadev",
+            Opener::Plant,
+            "command-event",
+            "sends a notifier-dead event (id 7); fuzzloop needs none",
+            |n, s| {
+                event_squat(n, s.command_event(), COMMAND_EVENT, |b| {
+                    b.notifier_dead_event(EventId::new(7))
+                })
+            },
+        ),
+        (
+            "tsubs",
+            Opener::Plant,
+            "telemetry",
+            "allows 8 subscribers; fuzzloop needs exactly 4",
+            |n, s| {
+                pubsub_squat::<Telemetry>(
+                    n,
+                    s.telemetry(),
+                    PubSubSettings {
+                        max_subscribers: 8,
+                        ..TELEMETRY
+                    },
+                )
+            },
+        ),
+        (
+            "rec",
+            Opener::Recorder,
+            "telemetry",
+            "allows 2 publishers; fuzzloop needs exactly 1",
+            |n, s| {
+                pubsub_squat::<Telemetry>(
+                    n,
+                    s.telemetry(),
+                    PubSubSettings {
+                        max_publishers: 2,
+                        ..TELEMETRY
+                    },
+                )
+            },
+        ),
+    ]
+}
+
+#[test]
+fn a_service_created_first_with_other_settings_is_refused_naming_the_setting() {
+    for (tag, opener, service, setting, squat) in squats() {
+        let w = World::new(&format!("sq{tag}"));
+        let node = NodeBuilder::new()
+            .config(&w.options().config().unwrap())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("a node of the test");
+        let names = ServiceNames::new(&w.name).unwrap();
+        let _held = squat(&node, &names);
+        let out = w.out("out");
+        let (bin, mut cmd) = match opener {
+            Opener::Controller => ("controller-daemon", w.command("controller-daemon")),
+            Opener::Plant => ("plant-daemon", w.command("plant-daemon")),
+            Opener::Recorder => ("fuzzloop", w.command("fuzzloop")),
+        };
+        if opener == Opener::Recorder {
+            cmd.args(["run", "--plant", "external", "--no-plots"]);
+        }
+        cmd.args(["--example", "1", "--duration", "1s", "--loop-name", &w.name])
+            .arg("--out")
+            .arg(&out);
+        if opener == Opener::Controller {
+            cmd.args(["--plant-timeout", "2s"]);
+        }
+        let done = Daemon::spawn(bin, cmd).finish(Duration::from_secs(60));
+        let want = format!("service `fuzzloop/{}/{service}` {setting}", w.name);
+        assert!(
+            done.stderr.contains(&want) && done.stderr.contains("(PROTOCOL.md §2)"),
+            "{tag}: {bin}'s stderr lacks `{want}`:\n{}",
+            done.stderr
+        );
+        assert_eq!(done.code(), Some(1), "{tag}: {}", done.stderr);
+        let refusals = done.stderr.lines().filter(|l| l.contains(&want)).count();
+        assert_eq!(refusals, 1, "{tag}: one line: {}", done.stderr);
+        for f in ["controller.csv", "plant.csv", "trace.csv"] {
+            assert!(!out.join(f).exists(), "{tag}: no tick ran, yet {f} exists");
+        }
+    }
 }

@@ -34,7 +34,8 @@ use std::time::Duration;
 use fuzzloop_faults::{Fault, FaultKind};
 use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 use fuzzloop_protocol::{ServiceNames, Telemetry, services};
-use fuzzloop_transport::iox::Iceoryx2Options;
+use fuzzloop_transport::TransportError;
+use fuzzloop_transport::iox::{Iceoryx2Options, pubsub_settings_differ};
 use iceoryx2::prelude::*;
 
 use crate::trace::Trace;
@@ -329,6 +330,19 @@ impl Recorder {
                         )
                         .open_or_create()
                         .map_err(|e| err(format!("service {}", names.telemetry().as_str()), e))?;
+                    // Exactly the protocol's settings, not iceoryx2's lower bounds (issue 14).
+                    if let Some(d) =
+                        pubsub_settings_differ(svc.static_config(), &services::TELEMETRY)
+                    {
+                        let e = TransportError::OtherSettings {
+                            service: names.telemetry().as_str().to_string(),
+                            setting: d,
+                        };
+                        return Err(RecorderError {
+                            what: format!("service {}", names.telemetry().as_str()),
+                            reason: e.to_string(),
+                        });
+                    }
                     let sub = svc
                         .subscriber_builder()
                         .create()

@@ -49,6 +49,14 @@
 //! (`max_publishers = 1`): [`TransportError::Busy`] names the loop and the pid of the process that
 //! holds it. A holder found dead is cleaned up and the creation tried once more.
 //!
+//! **A service created by someone else with other settings** (issue 14). iceoryx2 checks an
+//! opener's settings only as lower bounds, so a process that creates `command` first with
+//! `max_publishers = 2` would let a second controller publish. After opening each service, every
+//! end (and the peer monitor, and `run`'s telemetry recorder) compares its static config with
+//! PROTOCOL.md §2 for *equality* ([`pubsub_settings_differ`], [`event_settings_differ`]) and
+//! refuses with [`TransportError::OtherSettings`], naming the service and the setting. That is
+//! done once, at open: nothing of it is on the loop's path.
+//!
 //! **Dead or only slow** (issue 6). Each end runs a small helper thread with an iceoryx2 node of
 //! its own that opens the one service whose publisher is the peer (`command` for the plant,
 //! `plant-output` for the controller). When a watchdog trips, the loop thread asks it
@@ -198,7 +206,26 @@ fn retry<V, E>(mut open: impl FnMut() -> Result<V, E>) -> Result<V, E> {
     }
 }
 
+/// Opens (or creates) the publish-subscribe service `name` with `settings`, then checks that
+/// its static config is exactly `settings` ([`pubsub_settings_differ`]): a service another
+/// process created first with other values is refused with [`TransportError::OtherSettings`].
 fn pubsub<T>(
+    node: &Node<Svc>,
+    name: &ServiceName,
+    settings: &PubSubSettings,
+) -> Result<PubSub<T>, TransportError>
+where
+    T: Debug + ZeroCopySend + 'static,
+{
+    let svc = open_pubsub::<T>(node, name, settings)?;
+    match pubsub_settings_differ(svc.static_config(), settings) {
+        Some(d) => Err(other_settings(name, d)),
+        None => Ok(svc),
+    }
+}
+
+/// Opens (or creates) `name` with `settings`; iceoryx2's refusals explained.
+fn open_pubsub<T>(
     node: &Node<Svc>,
     name: &ServiceName,
     settings: &PubSubSettings,
@@ -247,6 +274,99 @@ where
             format!("{e:?}{differs} ({hint})"),
         )
     })
+}
+
+/// The first setting of a publish-subscribe service's static config that is not exactly
+/// `settings` (PROTOCOL.md §2), as `allows 2 publishers; fuzzloop needs exactly 1`. Equality,
+/// not iceoryx2's lower bounds: a creator's larger limits would let a second publisher in, or
+/// deliver more (or older) samples than the protocol says. `subscriber_max_borrowed_samples`
+/// is not a protocol setting (every participant leaves iceoryx2's default, which an iceoryx2
+/// config file may change): it sizes the pool only, and is not compared.
+pub fn pubsub_settings_differ(
+    c: &iceoryx2::service::static_config::publish_subscribe::StaticConfig,
+    settings: &PubSubSettings,
+) -> Option<String> {
+    let counts = [
+        ("publishers", c.max_publishers(), settings.max_publishers),
+        ("subscribers", c.max_subscribers(), settings.max_subscribers),
+        ("nodes", c.max_nodes(), settings.max_nodes),
+    ];
+    if let Some((what, theirs, ours)) = counts.iter().find(|(_, t, o)| t != o) {
+        return Some(format!(
+            "allows {theirs} {what}; fuzzloop needs exactly {ours}"
+        ));
+    }
+    let sizes = [
+        (
+            "a subscriber buffer",
+            c.subscriber_max_buffer_size(),
+            settings.subscriber_max_buffer_size,
+        ),
+        ("a history", c.history_size(), settings.history_size),
+    ];
+    if let Some((what, theirs, ours)) = sizes.iter().find(|(_, t, o)| t != o) {
+        return Some(format!(
+            "has {what} of {theirs} samples; fuzzloop needs exactly {ours}"
+        ));
+    }
+    if c.has_safe_overflow() != settings.enable_safe_overflow {
+        let on = |b: bool| if b { "on" } else { "off" };
+        return Some(format!(
+            "has safe overflow {}; fuzzloop needs it {}",
+            on(c.has_safe_overflow()),
+            on(settings.enable_safe_overflow)
+        ));
+    }
+    None
+}
+
+/// As [`pubsub_settings_differ`], for an event service: its notifiers, listeners, nodes and
+/// largest event id must equal `settings`, and it must have no deadline and no notifier
+/// created/dropped/dead events (PROTOCOL.md §2 leaves them unset; iceoryx2 compares them only
+/// when the opener sets them).
+pub fn event_settings_differ(
+    c: &iceoryx2::service::static_config::event::StaticConfig,
+    settings: &services::EventSettings,
+) -> Option<String> {
+    let counts = [
+        ("notifiers", c.max_notifiers(), settings.max_notifiers),
+        ("listeners", c.max_listeners(), settings.max_listeners),
+        ("nodes", c.max_nodes(), settings.max_nodes),
+    ];
+    if let Some((what, theirs, ours)) = counts.iter().find(|(_, t, o)| t != o) {
+        return Some(format!(
+            "allows {theirs} {what}; fuzzloop needs exactly {ours}"
+        ));
+    }
+    if c.event_id_max_value() != settings.event_id_max_value {
+        return Some(format!(
+            "allows event ids up to {}; fuzzloop needs exactly {}",
+            c.event_id_max_value(),
+            settings.event_id_max_value
+        ));
+    }
+    if let Some(d) = c.deadline() {
+        return Some(format!("has a deadline of {d:?}; fuzzloop needs none"));
+    }
+    let events = [
+        ("notifier-created", c.notifier_created_event()),
+        ("notifier-dropped", c.notifier_dropped_event()),
+        ("notifier-dead", c.notifier_dead_event()),
+    ];
+    if let Some((what, Some(id))) = events.iter().find(|(_, e)| e.is_some()) {
+        return Some(format!(
+            "sends a {what} event (id {}); fuzzloop needs none",
+            id.as_value()
+        ));
+    }
+    None
+}
+
+fn other_settings(name: &ServiceName, setting: String) -> TransportError {
+    TransportError::OtherSettings {
+        service: name.as_str().to_string(),
+        setting,
+    }
 }
 
 /// How the payload type of the existing service `name` differs from `T` (its type name, size
@@ -299,17 +419,23 @@ where
     }
 }
 
+/// Opens (or creates) the event service `name` with `settings` and checks its static config
+/// ([`event_settings_differ`]), as [`pubsub`] does.
 fn event_service(
     node: &Node<Svc>,
     name: &ServiceName,
     settings: &services::EventSettings,
 ) -> Result<event::PortFactory<Svc>, TransportError> {
-    retry(|| {
+    let svc = retry(|| {
         settings
             .apply(node.service_builder(name).event())
             .open_or_create()
     })
-    .map_err(|e| setup(format!("service {}", name.as_str()), format!("{e:?}")))
+    .map_err(|e| setup(format!("service {}", name.as_str()), format!("{e:?}")))?;
+    match event_settings_differ(svc.static_config(), settings) {
+        Some(d) => Err(other_settings(name, d)),
+        None => Ok(svc),
+    }
 }
 
 /// The state of the node that holds the publisher of `svc` — the peer, for the side that

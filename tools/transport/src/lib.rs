@@ -140,6 +140,19 @@ pub enum TransportError {
         /// How to get out of it.
         reason: String,
     },
+    /// A service of the loop exists with other settings than the protocol's (issue 14): a
+    /// process created it first with, say, two publishers, so that a second controller could
+    /// publish. Refused at open, before anything runs.
+    #[error(
+        "service `{service}` {setting} (PROTOCOL.md §2): another process created it with other \
+         settings"
+    )]
+    OtherSettings {
+        /// The service name (`fuzzloop/x/command`).
+        service: String,
+        /// What differs: `allows 2 publishers; fuzzloop needs exactly 1`.
+        setting: String,
+    },
     /// A sample could not be sent.
     #[error("cannot send {what}: {reason}")]
     Send {

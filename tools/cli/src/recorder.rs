@@ -396,7 +396,6 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fuzzloop_faults::{Fault, FaultKind};
     use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 
     fn sample(run_id: u64, seq: u64, flags: u32) -> Telemetry {

@@ -321,7 +321,10 @@ pub fn merge_and_write(
     }
     // Telemetry the recorder dropped (a flood, repeats, seq >= N): one fault, never a row.
     if let Some(f) = recording.fault() {
-        report.faults.get_or_insert_with(Vec::new).push(f);
+        let faults = report.faults.get_or_insert_with(Vec::new);
+        faults.push(f);
+        // contract.md: one entry per kind, in alphabetical order.
+        faults.sort_by_key(|f| f.kind.name());
     }
     report.wall_time_s = Some(sup.wall_s);
     report.loop_name = Some(plan.loop_name().to_string());

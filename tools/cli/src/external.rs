@@ -216,7 +216,7 @@ pub fn execute(
         plan.wait,
         dir.display()
     ));
-    let recorder = Recorder::start(&Iceoryx2Options::from_env(plan.loop_name()))
+    let recorder = Recorder::start(&Iceoryx2Options::from_env(plan.loop_name()), plan.ticks())
         .map_err(|e| ToolError::Daemon(e.to_string()))?;
     console.line(&hint(plan));
     let sup = supervise::supervise(
@@ -318,6 +318,13 @@ pub fn merge_and_write(
         } else {
             Vec::new()
         };
+    }
+    // Telemetry the recorder dropped (a flood, repeats, seq >= N): one fault, never a row.
+    if let Some(f) = recording.fault() {
+        let faults = report.faults.get_or_insert_with(Vec::new);
+        faults.push(f);
+        // contract.md: one entry per kind, in alphabetical order.
+        faults.sort_by_key(|f| f.kind.name());
     }
     report.wall_time_s = Some(sup.wall_s);
     report.loop_name = Some(plan.loop_name().to_string());

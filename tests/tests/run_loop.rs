@@ -84,6 +84,50 @@ fn tail_rms(t: &Trace, i: usize, from: f64) -> f64 {
     (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
 }
 
+/// `fuzzloop run <source..> --lockstep --duration 3s --no-plots`, checked to have exited 0.
+fn lockstep_run(iso: &Isolation, source: &[&str]) -> (Finished, PathBuf) {
+    let out = out_dir(iso);
+    let mut args = source.to_vec();
+    args.extend([
+        "--lockstep",
+        "--duration",
+        "3s",
+        "--no-plots",
+        "--out",
+        path_arg(&out),
+    ]);
+    let f = run_to_end(iso.fuzzloop_run(&args), TIMEOUT);
+    expect_exit(&f, 0);
+    (f, out)
+}
+
+/// Asserts every value of `run` within 1e-9 of `expected`'s, by `diff` (absolute or relative),
+/// naming column and tick; returns the largest difference and its column.
+fn assert_traces_agree(
+    run: &Trace,
+    expected: &Trace,
+    diff: impl Fn(f64, f64) -> f64,
+    what: &str,
+) -> (f64, String) {
+    assert_eq!(run.columns(), expected.columns(), "the sim's columns");
+    let mut worst = (0.0f64, String::new());
+    for (c, name) in run.columns().iter().enumerate() {
+        for (k, (a, b)) in run.rows().zip(expected.rows()).enumerate() {
+            let d = diff(a[c], b[c]);
+            assert!(
+                d <= 1e-9,
+                "column {name}, tick {k}: run {} vs {what} {} (difference {d:e})",
+                a[c],
+                b[c]
+            );
+            if d > worst.0 {
+                worst = (d, name.clone());
+            }
+        }
+    }
+    worst
+}
+
 /// Tong & Li's Example 1 (spec tong-li.md §6, paper Section V, the run of Figs. 2–8) in lockstep
 /// for its first 3 s: every column of trace.csv equals `fuzzloop sim` on the same config to 1e-9.
 /// This is the regression test that the IPC path changes nothing.
@@ -91,21 +135,7 @@ fn tail_rms(t: &Trace, i: usize, from: f64) -> f64 {
 fn lockstep_run_equals_sim() {
     let _g = serial();
     let iso = Isolation::new("lockstep");
-    let out = out_dir(&iso);
-    let f = run_to_end(
-        iso.fuzzloop_run(&[
-            "--example",
-            "1",
-            "--lockstep",
-            "--duration",
-            "3s",
-            "--no-plots",
-            "--out",
-            path_arg(&out),
-        ]),
-        TIMEOUT,
-    );
-    expect_exit(&f, 0);
+    let (f, out) = lockstep_run(&iso, &["--example", "1"]);
     assert_eq!(f.last_line(), format!("wrote {}", out.display()));
     assert!(
         f.stdout.contains("fuzzloop lockstep: example1"),
@@ -115,24 +145,9 @@ fn lockstep_run_equals_sim() {
 
     let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
     let sim = sim_of(&out);
-    assert_eq!(run.columns(), sim.trace.columns(), "the sim's columns");
     assert_eq!(run.len(), 3000);
     assert_eq!(sim.trace.len(), 3000);
-    let mut worst = (0.0f64, String::new());
-    for (c, name) in run.columns().iter().enumerate() {
-        for (k, (a, b)) in run.rows().zip(sim.trace.rows()).enumerate() {
-            let d = (a[c] - b[c]).abs();
-            assert!(
-                d <= 1e-9,
-                "column {name}, tick {k}: run {} vs sim {} (|diff| {d:e})",
-                a[c],
-                b[c]
-            );
-            if d > worst.0 {
-                worst = (d, name.clone());
-            }
-        }
-    }
+    let worst = assert_traces_agree(&run, &sim.trace, |a, b| (a - b).abs(), "sim");
     eprintln!(
         "lockstep vs sim: largest difference {:e} ({})",
         worst.0, worst.1
@@ -266,42 +281,23 @@ fn repo_config(name: &str) -> String {
 fn lockstep_run_of_the_expr_plant_equals_sim_of_the_rust_model() {
     let _g = serial();
     let iso = Isolation::new("lsexpr");
-    let out = out_dir(&iso);
     let config = repo_config("example1-expr.toml");
-    let f = run_to_end(
-        iso.fuzzloop_run(&[
-            "--config",
-            &config,
-            "--lockstep",
-            "--duration",
-            "3s",
-            "--no-plots",
-            "--out",
-            path_arg(&out),
-        ]),
-        TIMEOUT,
-    );
-    expect_exit(&f, 0);
+    let (_, out) = lockstep_run(&iso, &["--config", &config]);
     let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
     let cfg = sim::load_example(1).expect("example 1");
     let settings = SimSettings::new(&cfg.file, None, Some(Duration::from_secs(3))).unwrap();
     let rust = sim::run(&cfg, &settings).expect("sim runs");
-    assert_eq!(run.columns(), rust.trace.columns());
     assert_eq!(run.len(), 3000);
-    let mut worst = 0.0f64;
-    for (c, name) in run.columns().iter().enumerate() {
-        for (k, (a, b)) in run.rows().zip(rust.trace.rows()).enumerate() {
-            let d = (a[c] - b[c]).abs() / b[c].abs().max(1.0);
-            assert!(
-                d <= 1e-9,
-                "column {name}, tick {k}: expr run {} vs Rust sim {} (rel. {d:e})",
-                a[c],
-                b[c]
-            );
-            worst = worst.max(d);
-        }
-    }
-    eprintln!("expr lockstep vs Rust sim: largest relative difference {worst:e}");
+    let worst = assert_traces_agree(
+        &run,
+        &rust.trace,
+        |a, b| (a - b).abs() / b.abs().max(1.0),
+        "Rust sim (relative)",
+    );
+    eprintln!(
+        "expr lockstep vs Rust sim: largest relative difference {:e} ({})",
+        worst.0, worst.1
+    );
     assert_eq!(read_report(&out)["mode"], "lockstep");
     iso.cleanup();
 }

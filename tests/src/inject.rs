@@ -424,3 +424,30 @@ impl FakePlant {
         }
     }
 }
+
+/// Example 1's plant (`PlantSim` at `period_ns`) and a [`FakePlant`] connected with its
+/// descriptor: run `run_id`, command budget T/2, watchdog `k`, `lockstep` or not, waiting at most
+/// `limit` for the controller's hello. The injectors' common set-up.
+pub fn example1_fake_plant(
+    opts: &Iceoryx2Options,
+    run_id: u64,
+    period_ns: u64,
+    k: u32,
+    lockstep: bool,
+    limit: Duration,
+) -> Result<(FakePlant, fuzzloop_models::PlantSim), String> {
+    let plant = fuzzloop_tools::sim::build_loop(&crate::example(1).file, period_ns as f64 / 1e9)
+        .map_err(|e| e.to_string())?
+        .plant;
+    let d = fuzzloop_node::plant_end::descriptor(
+        plant.model().name(),
+        plant.orders(),
+        run_id,
+        period_ns,
+        period_ns / 2,
+        k,
+        lockstep,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok((FakePlant::connect(opts, d, limit)?, plant))
+}

@@ -26,7 +26,9 @@ use fuzzloop_tests::daemon::{
     plant_summary,
 };
 use fuzzloop_tests::example;
-use fuzzloop_tests::inject::{BadCommand, BadOutput, FakeController, FakePlant, MARKER};
+use fuzzloop_tests::inject::{
+    BadCommand, BadOutput, FakeController, FakePlant, MARKER, example1_fake_plant,
+};
 use fuzzloop_tools::sim::build_loop;
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -189,20 +191,16 @@ fn every_kind_of_bad_output_is_rejected_counted_and_never_reaches_the_controller
             "spin",
         ],
     );
-    let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
     let run_id = 0x1234_5678_9abc_def0;
-    let d = fuzzloop_node::plant_end::descriptor(
-        plant.model().name(),
-        plant.orders(),
+    let (mut fp, mut plant) = example1_fake_plant(
+        &w.options(),
         run_id,
         PERIOD_NS,
-        PERIOD_NS / 2,
         K as u32,
         false,
+        Duration::from_secs(20),
     )
-    .unwrap();
-    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
-        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
     let ticks = 1500u64;
     let schedule = |k: u64| -> Option<BadOutput> {
         let n = BadOutput::ALL.len() as u64;
@@ -294,20 +292,16 @@ fn a_stalled_plant_is_reported_alive_adaptation_freezes_and_the_loop_resumes() {
         ],
     );
     let (period_ns, period_s) = (10_000_000, 0.01);
-    let mut plant = build_loop(&example(1).file, period_s).unwrap().plant;
     let run_id = 0x0bad_cafe;
-    let d = fuzzloop_node::plant_end::descriptor(
-        plant.model().name(),
-        plant.orders(),
+    let (mut fp, mut plant) = example1_fake_plant(
+        &w.options(),
         run_id,
         period_ns,
-        period_ns / 2,
         K as u32,
         false,
+        Duration::from_secs(20),
     )
-    .unwrap();
-    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
-        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
     let ticks = 300u64;
     // Ticks 100..140 are never published: 40 periods of silence, 4 K.
     let stalled = 100..140u64;
@@ -402,19 +396,22 @@ fn controller_and_fake_plant(
             "spin",
         ],
     );
-    let plant = build_loop(&example(1).file, SLOW_PERIOD_S).unwrap().plant;
-    let d = fuzzloop_node::plant_end::descriptor(
-        plant.model().name(),
-        plant.orders(),
+    let (fp, plant) = example1_fake_plant(
+        &w.options(),
         run_id,
         SLOW_PERIOD_NS,
-        SLOW_PERIOD_NS / 2,
         K as u32,
         false,
+        Duration::from_secs(20),
     )
-    .unwrap();
-    let fp = FakePlant::connect(&w.options(), d, Duration::from_secs(20))
-        .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    .unwrap_or_else(|e| {
+        panic!(
+            "injector: {e}
+controller stderr:
+{}",
+            ctl.stderr()
+        )
+    });
     (ctl, fp, plant)
 }
 

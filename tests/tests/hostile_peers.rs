@@ -22,9 +22,7 @@ use fuzzloop_protocol::{
     Command, ControllerHello, PlantDescriptor, PlantOutput, ServiceNames, Telemetry,
 };
 use fuzzloop_tests::daemon::{Csv, Daemon, World, fault, report};
-use fuzzloop_tests::example;
-use fuzzloop_tests::inject::{FakePlant, MARKER};
-use fuzzloop_tools::sim::build_loop;
+use fuzzloop_tests::inject::{FakePlant, MARKER, example1_fake_plant};
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
@@ -61,20 +59,16 @@ fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
     .arg(&out);
     let run = Daemon::spawn("fuzzloop", cmd);
 
-    let mut plant = build_loop(&example(1).file, PERIOD_S).unwrap().plant;
     let run_id = 0x0f10_0d00_0000_0001;
-    let d = fuzzloop_node::plant_end::descriptor(
-        plant.model().name(),
-        plant.orders(),
+    let (mut fp, mut plant) = example1_fake_plant(
+        &w.options(),
         run_id,
         PERIOD_NS,
-        PERIOD_NS / 2,
         10,
         true,
+        Duration::from_secs(30),
     )
-    .unwrap();
-    let mut fp = FakePlant::connect(&w.options(), d, Duration::from_secs(30))
-        .unwrap_or_else(|e| panic!("injector: {e}\nrun stderr:\n{}", run.stderr()));
+    .unwrap_or_else(|e| panic!("injector: {e}\nrun stderr:\n{}", run.stderr()));
     let n = plant.n_inputs();
     let ns = plant.state_len();
     let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);

@@ -216,6 +216,109 @@ impl Controller {
         Ok(())
     }
 
+    /// One tick the controller did not answer (a gap, [`crate::gap`]): integrates its ODE over
+    /// [t, t + T] with y held at `y` and each observer's x̂'_{i,m} fed `v_applied`, the command the
+    /// plant really applied over that tick (21), instead of the law's own v. Adaptation is frozen
+    /// over the tick if `freeze` (the plant was in its safe state) or if the controller is frozen.
+    /// With v given, the stiff loop through v is open, so classical RK4 in [`Controller::substeps`]
+    /// substeps is used. On error nothing changes (the state is rolled back).
+    pub fn step_applied(
+        &mut self,
+        t: f64,
+        y: &[f64],
+        v_applied: &[f64],
+        freeze: bool,
+    ) -> Result<(), StepError> {
+        let n = self.n();
+        if y.len() != n || v_applied.len() != n {
+            return Err(StepError::BadInput {
+                t,
+                what: format!(
+                    "y has {} and v has {} entries; the controller has {n} outputs and inputs",
+                    y.len(),
+                    v_applied.len()
+                ),
+            });
+        }
+        if !t.is_finite() {
+            return Err(StepError::BadInput {
+                t,
+                what: "t is not finite".into(),
+            });
+        }
+        if let Some(i) = y.iter().position(|x| !x.is_finite()) {
+            return Err(StepError::BadInput {
+                t,
+                what: format!("y[{}] = {} is not finite", i + 1, y[i]),
+            });
+        }
+        if let Some(i) = v_applied.iter().position(|x| !x.is_finite()) {
+            return Err(StepError::BadInput {
+                t,
+                what: format!("applied v[{}] = {} is not finite", i + 1, v_applied[i]),
+            });
+        }
+        self.backup.copy_from_slice(&self.s);
+        let frozen = self.frozen || freeze;
+        let h = self.h;
+        for k in 0..self.substeps {
+            let ts = t + k as f64 * h;
+            discretize::applied_rk4_substep(
+                &self.params,
+                &mut self.ws,
+                frozen,
+                ts,
+                h,
+                y,
+                v_applied,
+                &mut self.s,
+            );
+            if let Some(idx) = self.s.iter().position(|x| !x.is_finite()) {
+                let what = format!("{} = {}", self.params.state_name(idx), self.s[idx]);
+                self.s.copy_from_slice(&self.backup);
+                return Err(StepError::NonFinite { t: ts + h, what });
+            }
+        }
+        Ok(())
+    }
+
+    /// Re-entry after the plant's safe state (issue 20, `loop.reentry = "align"`): re-initialises
+    /// the unmeasured estimates so that the backstepping errors vanish, χ_{i,j} = 0 for j >= 2
+    /// (34), by x̂_{i,j+1} := α_{i,j}(t, y, state) in order j = 1 .. m_i - 1 (each α_{i,j} reads
+    /// the x̂_{i,1..j} just set). θ and ε̂ are kept. The next [`Controller::step`] then runs the
+    /// ordinary law from there. On error nothing changes.
+    pub fn align(&mut self, t: f64, y: &[f64]) -> Result<(), StepError> {
+        if y.len() != self.n() || !t.is_finite() || y.iter().any(|x| !x.is_finite()) {
+            return Err(StepError::BadInput {
+                t,
+                what: "align needs a finite t and n finite outputs".into(),
+            });
+        }
+        self.backup.copy_from_slice(&self.s);
+        for (i, sp) in self.params.subsystems.iter().enumerate() {
+            let law = crate::law::Law {
+                sub: sp,
+                frozen: self.frozen,
+            };
+            let mut yr = [0.0; crate::MAX_ORDER + 1];
+            self.params.reference.outputs[i].derivatives(t, &mut yr);
+            for j in 1..sp.order {
+                let w = law.vars_from_state(y[i], &yr, &self.s);
+                let Some(a) = law.alpha(j, &w) else { break };
+                let idx = sp.xhat_off + j;
+                if !a.is_finite() {
+                    self.s.copy_from_slice(&self.backup);
+                    return Err(StepError::NonFinite {
+                        t,
+                        what: format!("alpha[{},{j}] = {a}", i + 1),
+                    });
+                }
+                self.s[idx] = a;
+            }
+        }
+        Ok(())
+    }
+
     /// x̂ flattened subsystem-major: x̂_{1,1}..x̂_{1,m1}, x̂_{2,1}, ...
     pub fn xhat(&self) -> &[f64] {
         &self.s[..self.params.n_xhat]

@@ -124,6 +124,8 @@ pub(crate) struct Workspace {
     /// Rosenbrock: include the ∂f/∂t (and ∂v/∂t) terms, i.e. treat t as a state (off by default,
     /// see the module docs).
     pub time_term: bool,
+    /// The open-loop RK4 of a gap tick ([`applied_rk4_substep`]): the four stages and the stage state.
+    pub rk: [Vec<f64>; 5],
 }
 
 impl Workspace {
@@ -172,6 +174,7 @@ impl Workspace {
             rhs: DVector::zeros(nc),
             perm: vec![0; nc],
             time_term: false,
+            rk: std::array::from_fn(|_| vec![0.0; nc]),
         }
     }
 }
@@ -201,6 +204,68 @@ pub(crate) fn eval_f64(
         let out = law.subsystem_rhs(y[i], &yr, s, Some(&mut *ds));
         v[i] = out.v;
         g[i] = out.g;
+    }
+}
+
+/// ċ at (t, y, c) with each observer's last equation fed the command the plant applied, `v_app`,
+/// instead of the law's own v: x̂'_{i,m} = θ_{i,m}ᵀφ_{i,m} + k_{i,m}(y_i - x̂_{i,1}) + v_app,i (21).
+/// That is the controller's ODE over a tick it never answered (a gap, `gap.rs`). Into `ds`.
+fn eval_applied(
+    p: &ControllerParams,
+    ws_v: &mut [f64],
+    ws_g: &mut [f64],
+    last_xhat: &[usize],
+    frozen: bool,
+    t: f64,
+    y: &[f64],
+    v_app: &[f64],
+    s: &[f64],
+    ds: &mut [f64],
+) {
+    eval_f64(p, frozen, t, y, s, ds, ws_v, ws_g);
+    for (i, &idx) in last_xhat.iter().enumerate() {
+        ds[idx] += v_app[i] - ws_v[i];
+    }
+}
+
+/// One classical RK4 substep of length h from (t, c) of the controller's ODE with the applied
+/// command `v_app` held (see [`eval_applied`]). With v given, the loop v → x̂_{i,m} → χ_{i,m} → v
+/// that makes the law stiff (module docs) is open, and what is left evolves on the plant's time
+/// scale, so an explicit fourth-order step is accurate at the loop's substep (the gap test in
+/// `controller.rs` checks it against 50× the substeps).
+pub(crate) fn applied_rk4_substep(
+    p: &ControllerParams,
+    ws: &mut Workspace,
+    frozen: bool,
+    t: f64,
+    h: f64,
+    y: &[f64],
+    v_app: &[f64],
+    s: &mut [f64],
+) {
+    let Workspace {
+        v,
+        g,
+        last_xhat,
+        rk,
+        ..
+    } = ws;
+    let [k1, k2, k3, k4, tmp] = rk;
+    eval_applied(p, v, g, last_xhat, frozen, t, y, v_app, s, k1);
+    for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k1.iter()) {
+        *x = s0 + 0.5 * h * d;
+    }
+    eval_applied(p, v, g, last_xhat, frozen, t + 0.5 * h, y, v_app, tmp, k2);
+    for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k2.iter()) {
+        *x = s0 + 0.5 * h * d;
+    }
+    eval_applied(p, v, g, last_xhat, frozen, t + 0.5 * h, y, v_app, tmp, k3);
+    for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k3.iter()) {
+        *x = s0 + h * d;
+    }
+    eval_applied(p, v, g, last_xhat, frozen, t + h, y, v_app, tmp, k4);
+    for (r, x) in s.iter_mut().enumerate() {
+        *x += h / 6.0 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
     }
 }
 
@@ -565,7 +630,7 @@ pub(crate) fn check_semi_implicit(p: &ControllerParams, h: f64) -> Result<(), St
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     use crate::fls::Fls;

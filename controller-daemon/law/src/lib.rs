@@ -8,6 +8,8 @@
 //! - [`discretize`]: the fixed-period schemes (semi-implicit frozen-G; linearly-implicit Euler with
 //!   the AD Jacobian) and why they are needed.
 //! - [`Controller`]: one `step` per tick, allocation-free.
+//! - [`gap`]: the gap rule: catching up over ticks the controller never answered, with the y and v
+//!   the plant really had, and the re-entry after the plant's safe state (issue 20).
 //! - [`params`]: validated parameters ([`ControllerParams`], built from plain numbers by
 //!   [`ControllerParams::new`]; `fuzzloop_controller::config::build_params` builds them from a config
 //!   file) and the state layout.
@@ -22,12 +24,14 @@
 pub mod controller;
 pub mod discretize;
 pub mod fls;
+pub mod gap;
 pub mod law;
 pub mod params;
 pub mod reference;
 pub mod scalar;
 
 pub use controller::{Controller, StepError};
+pub use gap::{Applied, GapOutcome, GapPolicy, GapSource, GapStepper, Reentry};
 pub use discretize::{StiffnessFigure, stiffness_figure};
 pub use params::{
     ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemDesign, SubsystemParams,

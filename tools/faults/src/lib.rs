@@ -11,6 +11,8 @@
 //! - [`fault_entry`]: one entry of contract.md's `faults` (`kind`, `count`, `first_tick`,
 //!   `first_t_s`, `ticks_to_safe`, `detail`), as plant.json, controller.json and report.json
 //!   carry them.
+//! - [`inject`]: the `--inject` grammar and its per-tick schedule (issue 20), the faults a run
+//!   injects on purpose, read the same way by every runner.
 //!
 //! Nothing here allocates per tick; the text and JSON are made after the loop (or at a trip, a
 //! fault, which already prints a line).
@@ -23,6 +25,7 @@ use fuzzloop_transport::PeerState;
 use serde::{Deserialize, Serialize};
 
 mod abort;
+pub mod inject;
 pub use abort::{AbortReason, Aborted};
 
 /// The reasons of a receiver's own checks of a sample ([`SampleError`]), the first four of every
@@ -307,8 +310,11 @@ pub struct Fault {
     pub first_t_s: f64,
     /// Ticks from the first occurrence to the safe state, where there is one.
     pub ticks_to_safe: Option<u64>,
-    /// Free text: counts by reason, every trip kept.
+    /// Free text: counts by reason, every trip kept; for an injected item, the item.
     pub detail: String,
+    /// The fault was injected on purpose (`--inject`), not met.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub injected: bool,
 }
 
 /// The kinds of [`Fault`] (contract.md).
@@ -327,6 +333,9 @@ pub enum FaultKind {
     /// tick, another run, or invalid (issue 14: a flooding peer). `run --plant external`'s
     /// telemetry recorder reports it.
     DroppedSamples,
+    /// An item of `--inject` (contract.md, Additions): `detail` is the item, `count` the ticks
+    /// it touched, `injected` is true.
+    Injected,
 }
 
 impl FaultKind {
@@ -338,6 +347,7 @@ impl FaultKind {
             FaultKind::ControllerLost => "controller_lost",
             FaultKind::DaemonDied => "daemon_died",
             FaultKind::DroppedSamples => "dropped_samples",
+            FaultKind::Injected => "injected",
         }
     }
 }
@@ -364,6 +374,7 @@ pub fn fault_entry(
         first_t_s,
         ticks_to_safe,
         detail: detail.to_string(),
+        injected: false,
     }
 }
 

@@ -1,0 +1,452 @@
+//! `--inject SPEC` (contract.md, Additions): the faults a run injects on purpose, parsed once, and
+//! the per-tick schedule every runner reads the same way.
+//!
+//! SPEC is a comma-separated list of items:
+//!
+//! | item | meaning |
+//! |---|---|
+//! | `stall-plant@T+D` | from t = T for D the plant publishes no sample and reads no command |
+//! | `stall-controller@T+D` | the controller answers nothing from t = T for D |
+//! | `drop-y=P`, `drop-v=P` | drop each output sample (resp. command) with probability P, 0 ≤ P < 1 |
+//! | `delay-y=D`, `delay-v=D` | deliver each output sample (resp. command) D later |
+//! | `jitter-y=D`, `jitter-v=D` | add a uniformly random extra delay in [0, D] to each |
+//! | `seed=N` | the seed of every random item (default 0) |
+//!
+//! A bad item is refused naming the item. The schedule is a pure function of (spec, period, tick):
+//! a stall covers the ticks k whose t_k = k·T lies in [T, T + D); a random draw for tick k is a
+//! hash of (seed, item, k), not a stream, so two processes (the two daemons of a lockstep run) and
+//! `sim` draw the same faults for the same tick whatever order they ask in.
+
+use std::time::Duration;
+
+use fuzzloop_rt::duration::{format_duration, parse_duration};
+
+/// A window of ticks [start, end) (a stall).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickWindow {
+    /// The first tick in the window.
+    pub start: u64,
+    /// The first tick after it.
+    pub end: u64,
+}
+
+impl TickWindow {
+    /// Whether tick k is in the window.
+    pub fn contains(&self, k: u64) -> bool {
+        (self.start..self.end).contains(&k)
+    }
+}
+
+/// One item of a SPEC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Item {
+    /// `stall-plant@T+D`.
+    StallPlant {
+        /// T.
+        at: Duration,
+        /// D.
+        length: Duration,
+    },
+    /// `stall-controller@T+D`.
+    StallController {
+        /// T.
+        at: Duration,
+        /// D.
+        length: Duration,
+    },
+    /// `drop-y=P`.
+    DropY(f64),
+    /// `drop-v=P`.
+    DropV(f64),
+    /// `delay-y=D`.
+    DelayY(Duration),
+    /// `delay-v=D`.
+    DelayV(Duration),
+    /// `jitter-y=D`.
+    JitterY(Duration),
+    /// `jitter-v=D`.
+    JitterV(Duration),
+    /// `seed=N`.
+    Seed(u64),
+}
+
+impl Item {
+    /// The item's name as the grammar writes it (`stall-plant`, `drop-y`, ...).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Item::StallPlant { .. } => "stall-plant",
+            Item::StallController { .. } => "stall-controller",
+            Item::DropY(_) => "drop-y",
+            Item::DropV(_) => "drop-v",
+            Item::DelayY(_) => "delay-y",
+            Item::DelayV(_) => "delay-v",
+            Item::JitterY(_) => "jitter-y",
+            Item::JitterV(_) => "jitter-v",
+            Item::Seed(_) => "seed",
+        }
+    }
+
+    /// The item written back in the grammar (`stall-plant@4s+30ms`).
+    pub fn text(&self) -> String {
+        let d = format_duration;
+        match *self {
+            Item::StallPlant { at, length } | Item::StallController { at, length } => {
+                format!("{}@{}+{}", self.name(), fmt_at(at), d(length))
+            }
+            Item::DropY(p) | Item::DropV(p) => format!("{}={p}", self.name()),
+            Item::DelayY(x) | Item::DelayV(x) | Item::JitterY(x) | Item::JitterV(x) => {
+                format!("{}={}", self.name(), d(x))
+            }
+            Item::Seed(n) => format!("seed={n}"),
+        }
+    }
+
+    /// The item's size in SI units (seconds, or a probability), for sweeps and reports.
+    pub fn size(&self) -> f64 {
+        match *self {
+            Item::StallPlant { length, .. } | Item::StallController { length, .. } => {
+                length.as_secs_f64()
+            }
+            Item::DropY(p) | Item::DropV(p) => p,
+            Item::DelayY(x) | Item::DelayV(x) | Item::JitterY(x) | Item::JitterV(x) => {
+                x.as_secs_f64()
+            }
+            Item::Seed(n) => n as f64,
+        }
+    }
+}
+
+/// `0s` is a valid onset (the grammar's durations are positive elsewhere).
+fn fmt_at(at: Duration) -> String {
+    if at.is_zero() {
+        "0s".into()
+    } else {
+        format_duration(at)
+    }
+}
+
+/// A refused SPEC: the item and what is wrong.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("--inject: `{item}`: {reason}")]
+pub struct InjectError {
+    /// The item as written.
+    pub item: String,
+    /// What is wrong and what would be right.
+    pub reason: String,
+}
+
+fn refuse(item: &str, reason: impl Into<String>) -> InjectError {
+    InjectError {
+        item: item.to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// A parsed `--inject` SPEC.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct InjectSpec {
+    items: Vec<Item>,
+    seed: u64,
+}
+
+const GRAMMAR: &str = "items are stall-plant@T+D, stall-controller@T+D, drop-y=P, drop-v=P, \
+                       delay-y=D, delay-v=D, jitter-y=D, jitter-v=D, seed=N (e.g. stall-plant@4s+30ms,drop-y=0.05)";
+
+impl InjectSpec {
+    /// Parses a SPEC (see the module docs). An empty SPEC injects nothing.
+    pub fn parse(text: &str) -> Result<Self, InjectError> {
+        let mut spec = InjectSpec::default();
+        for raw in text.split(',') {
+            let item = raw.trim();
+            if item.is_empty() {
+                if text.trim().is_empty() {
+                    continue;
+                }
+                return Err(refuse(raw, format!("an empty item; {GRAMMAR}")));
+            }
+            let parsed = parse_item(item)?;
+            if let Item::Seed(n) = parsed {
+                if spec.items.iter().any(|i| matches!(i, Item::Seed(_))) {
+                    return Err(refuse(item, "seed is given twice"));
+                }
+                spec.seed = n;
+            } else if !matches!(parsed, Item::StallPlant { .. } | Item::StallController { .. })
+                && spec.items.iter().any(|i| i.name() == parsed.name())
+            {
+                return Err(refuse(item, format!("{} is given twice", parsed.name())));
+            }
+            spec.items.push(parsed);
+        }
+        Ok(spec)
+    }
+
+    /// The items, seed included, in the order given.
+    pub fn items(&self) -> &[Item] {
+        &self.items
+    }
+
+    /// Whether nothing is injected.
+    pub fn is_empty(&self) -> bool {
+        self.items.iter().all(|i| matches!(i, Item::Seed(_)))
+    }
+
+    /// The seed of the random items.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The spec written back (`stall-plant@4s+30ms,seed=3`).
+    pub fn text(&self) -> String {
+        self.items
+            .iter()
+            .map(Item::text)
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    /// The per-tick schedule at period `period`.
+    pub fn schedule(&self, period: Duration) -> Schedule {
+        let p = period.as_nanos().max(1);
+        let tick = |d: Duration| d.as_nanos().div_ceil(p) as u64;
+        let window = |at: Duration, length: Duration| TickWindow {
+            start: tick(at),
+            end: tick(at + length),
+        };
+        let mut s = Schedule {
+            seed: self.seed,
+            period_s: period.as_secs_f64(),
+            ..Schedule::default()
+        };
+        for item in &self.items {
+            match *item {
+                Item::StallPlant { at, length } => s.stall_plant.push(window(at, length)),
+                Item::StallController { at, length } => {
+                    s.stall_controller.push(window(at, length))
+                }
+                Item::DropY(p) => s.drop_y = p,
+                Item::DropV(p) => s.drop_v = p,
+                Item::DelayY(d) => s.delay_y_s = d.as_secs_f64(),
+                Item::DelayV(d) => s.delay_v_s = d.as_secs_f64(),
+                Item::JitterY(d) => s.jitter_y_s = d.as_secs_f64(),
+                Item::JitterV(d) => s.jitter_v_s = d.as_secs_f64(),
+                Item::Seed(_) => {}
+            }
+        }
+        s
+    }
+}
+
+fn parse_item(item: &str) -> Result<Item, InjectError> {
+    if let Some((name, rest)) = item.split_once('@') {
+        let (at, length) = rest.split_once('+').ok_or_else(|| {
+            refuse(
+                item,
+                format!("a stall is written {name}@T+D, e.g. {name}@4s+30ms"),
+            )
+        })?;
+        let at = if at.trim() == "0" || at.trim() == "0s" {
+            Duration::ZERO
+        } else {
+            parse_duration(at).map_err(|e| refuse(item, format!("the onset: {e}")))?
+        };
+        let length = parse_duration(length).map_err(|e| refuse(item, format!("the length: {e}")))?;
+        return match name {
+            "stall-plant" => Ok(Item::StallPlant { at, length }),
+            "stall-controller" => Ok(Item::StallController { at, length }),
+            _ => Err(refuse(item, format!("`{name}@` is not a stall; {GRAMMAR}"))),
+        };
+    }
+    let (name, value) = item
+        .split_once('=')
+        .ok_or_else(|| refuse(item, format!("not an item; {GRAMMAR}")))?;
+    let duration = || parse_duration(value).map_err(|e| refuse(item, e.to_string()));
+    let probability = || {
+        let p: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| refuse(item, "P must be a number in [0, 1)"))?;
+        if (0.0..1.0).contains(&p) {
+            Ok(p)
+        } else {
+            Err(refuse(item, format!("P must be in [0, 1), got {p}")))
+        }
+    };
+    Ok(match name.trim() {
+        "drop-y" => Item::DropY(probability()?),
+        "drop-v" => Item::DropV(probability()?),
+        "delay-y" => Item::DelayY(duration()?),
+        "delay-v" => Item::DelayV(duration()?),
+        "jitter-y" => Item::JitterY(duration()?),
+        "jitter-v" => Item::JitterV(duration()?),
+        "seed" => Item::Seed(
+            value
+                .trim()
+                .parse()
+                .map_err(|_| refuse(item, "N must be a whole number >= 0"))?,
+        ),
+        other => return Err(refuse(item, format!("`{other}` is not an item; {GRAMMAR}"))),
+    })
+}
+
+/// The faults of each tick, at one period: what every runner (sim, the daemons in lockstep and in
+/// real time) asks per tick. Queries allocate nothing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Schedule {
+    seed: u64,
+    period_s: f64,
+    stall_plant: Vec<TickWindow>,
+    stall_controller: Vec<TickWindow>,
+    drop_y: f64,
+    drop_v: f64,
+    delay_y_s: f64,
+    delay_v_s: f64,
+    jitter_y_s: f64,
+    jitter_v_s: f64,
+}
+
+/// The random draws' streams (one per item).
+#[derive(Clone, Copy)]
+enum Stream {
+    DropY = 1,
+    DropV = 2,
+    JitterY = 3,
+    JitterV = 4,
+}
+
+impl Schedule {
+    /// Whether the plant is stalled at tick k (publishes nothing, reads nothing).
+    pub fn plant_stalled(&self, k: u64) -> bool {
+        self.stall_plant.iter().any(|w| w.contains(k))
+    }
+
+    /// Whether the controller is stalled at tick k (answers nothing).
+    pub fn controller_stalled(&self, k: u64) -> bool {
+        self.stall_controller.iter().any(|w| w.contains(k))
+    }
+
+    /// Whether output sample k is dropped.
+    pub fn drop_y(&self, k: u64) -> bool {
+        self.drop_y > 0.0 && self.uniform(Stream::DropY, k) < self.drop_y
+    }
+
+    /// Whether the command answering sample k is dropped.
+    pub fn drop_v(&self, k: u64) -> bool {
+        self.drop_v > 0.0 && self.uniform(Stream::DropV, k) < self.drop_v
+    }
+
+    /// The extra delay of output sample k, s (delay-y plus its jitter).
+    pub fn y_delay_s(&self, k: u64) -> f64 {
+        self.delay_y_s + self.jitter_y_s * self.uniform(Stream::JitterY, k)
+    }
+
+    /// The extra delay of the command answering sample k, s (delay-v plus its jitter).
+    pub fn v_delay_s(&self, k: u64) -> f64 {
+        self.delay_v_s + self.jitter_v_s * self.uniform(Stream::JitterV, k)
+    }
+
+    /// The stall windows of the plant.
+    pub fn plant_stalls(&self) -> &[TickWindow] {
+        &self.stall_plant
+    }
+
+    /// The stall windows of the controller.
+    pub fn controller_stalls(&self) -> &[TickWindow] {
+        &self.stall_controller
+    }
+
+    /// The period the schedule is for, s.
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    /// A draw in [0, 1) for (seed, stream, k): splitmix64 of their mix.
+    fn uniform(&self, stream: Stream, k: u64) -> f64 {
+        let mut z = self
+            .seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add((stream as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
+            .wrapping_add(k.wrapping_mul(0x8CB9_2BA7_2F3D_8DD7));
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_item_parses_and_writes_back() {
+        let text = "stall-plant@4s+30ms,stall-controller@0s+5ms,drop-y=0.05,drop-v=0.01,\
+                    delay-y=2ms,delay-v=500us,jitter-y=1ms,jitter-v=100us,seed=7";
+        let s = InjectSpec::parse(text).unwrap();
+        assert_eq!(s.items().len(), 9);
+        assert_eq!(s.seed(), 7);
+        assert_eq!(InjectSpec::parse(&s.text()).unwrap(), s);
+        assert!(InjectSpec::parse("").unwrap().is_empty());
+        assert!(InjectSpec::parse("seed=3").unwrap().is_empty());
+    }
+
+    #[test]
+    fn a_bad_item_is_refused_by_name() {
+        for bad in [
+            "stall-plant@4s",
+            "stall-plant@4s+0ms",
+            "stall-plant@4+30ms",
+            "stall-plant@-1s+30ms",
+            "stall-pump@4s+30ms",
+            "drop-y=1",
+            "drop-y=-0.1",
+            "drop-y=NaN",
+            "drop-y=x",
+            "delay-v=3",
+            "jitter-y=-1ms",
+            "seed=-1",
+            "seed=1.5",
+            "frobnicate=3",
+            "drop-y",
+            "drop-y=0.1,drop-y=0.2",
+            "seed=1,seed=2",
+            "drop-y=0.1,,seed=2",
+        ] {
+            let e = InjectSpec::parse(bad).unwrap_err();
+            assert!(bad.contains(&e.item), "{bad}: {e}");
+            assert!(e.to_string().starts_with("--inject: `"), "{e}");
+        }
+    }
+
+    #[test]
+    fn stalls_cover_the_ticks_of_their_window() {
+        let s = InjectSpec::parse("stall-plant@4s+30ms,stall-controller@1ms+2500us")
+            .unwrap()
+            .schedule(Duration::from_millis(1));
+        assert_eq!(s.plant_stalls(), &[TickWindow { start: 4000, end: 4030 }]);
+        assert!(!s.plant_stalled(3999) && s.plant_stalled(4000) && s.plant_stalled(4029));
+        assert!(!s.plant_stalled(4030));
+        // t_k in [1 ms, 3.5 ms): ticks 1, 2, 3.
+        assert_eq!(s.controller_stalls(), &[TickWindow { start: 1, end: 4 }]);
+    }
+
+    #[test]
+    fn draws_are_a_function_of_seed_item_and_tick() {
+        let a = InjectSpec::parse("drop-y=0.1,drop-v=0.1,seed=5")
+            .unwrap()
+            .schedule(Duration::from_millis(1));
+        let b = a.clone();
+        let n = 100_000u64;
+        let dy: Vec<bool> = (0..n).map(|k| a.drop_y(k)).collect();
+        // Asked in reverse order by another copy: the same draws.
+        assert!((0..n).rev().all(|k| b.drop_y(k) == dy[k as usize]));
+        let rate = dy.iter().filter(|&&d| d).count() as f64 / n as f64;
+        assert!((0.095..0.105).contains(&rate), "{rate}");
+        // The streams are independent, and another seed draws others.
+        let both = (0..n).filter(|&k| a.drop_y(k) && a.drop_v(k)).count() as f64 / n as f64;
+        assert!((0.008..0.012).contains(&both), "{both}");
+        let c = InjectSpec::parse("drop-y=0.1,seed=6")
+            .unwrap()
+            .schedule(Duration::from_millis(1));
+        assert!((0..n).any(|k| c.drop_y(k) != dy[k as usize]));
+    }
+}

@@ -2,6 +2,7 @@
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use fuzzloop_rt::config::WaitStrategy;
+use fuzzloop_faults::inject::InjectSpec;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -72,6 +73,16 @@ pub struct SimArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Faults to inject, in virtual time (contract.md, Additions): a comma-separated list of
+    /// `stall-plant@T+D`, `stall-controller@T+D`, `drop-y=P`, `drop-v=P`, `delay-y=D`,
+    /// `delay-v=D`, `jitter-y=D`, `jitter-v=D`, `seed=N`.
+    #[arg(long, value_name = "SPEC", value_parser = parse_inject_arg)]
+    pub inject: Option<InjectSpec>,
+}
+
+/// `--inject`'s value parser: a bad item is refused naming it (exit 2).
+pub fn parse_inject_arg(text: &str) -> Result<InjectSpec, String> {
+    InjectSpec::parse(text).map_err(|e| format!("`{}`: {}", e.item, e.reason))
 }
 
 /// How the controller waits for each sample (contract.md's names).

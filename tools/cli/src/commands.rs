@@ -24,7 +24,10 @@ pub struct SimCommandOutcome {
 pub fn sim<W: Write>(args: &SimArgs, out: &mut W) -> Result<SimCommandOutcome, ToolError> {
     let cfg = sim::load(&args.choice)?;
     let settings = SimSettings::new(&cfg.file, args.period, args.duration)?;
-    let outcome = sim::run(&cfg, &settings)?;
+    let outcome = match &args.inject {
+        Some(spec) => sim::run_injected(&cfg, &settings, spec)?,
+        None => sim::run(&cfg, &settings)?,
+    };
     let dir = args
         .out
         .clone()

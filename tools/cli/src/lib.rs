@@ -3,7 +3,8 @@
 //!
 //! - [`cli`]: the command line (clap types).
 //! - [`builtin`]: the three built-in configs, embedded from `configs/`.
-//! - [`sim`]: the in-process closed loop ([`sim::run`], [`sim::simulate`]) and its outputs.
+//! - [`sim`]: the in-process closed loop ([`sim::run`], [`sim::simulate`]) and its outputs;
+//!   [`virtual_time`]: the same loop with `--inject`'s faults, in virtual time.
 //! - [`run`]: the two-process loop (`fuzzloop run`): [`supervise`] starts and watches the
 //!   daemons, [`merge`] turns their files into the sim's trace and report, [`latency_plot`] draws
 //!   `latency.png`. [`external`] is `run --plant external`, whose [`recorder`] records the plant's telemetry.
@@ -31,5 +32,6 @@ pub mod soak;
 pub mod summary;
 pub mod supervise;
 pub mod trace;
+pub mod virtual_time;
 
 pub use error::ToolError;

@@ -10,6 +10,10 @@
 //! 4. `controller.step(t_k, y_k, &mut v)`: the command to hold over [t_k, t_k + T];
 //! 5. `plant.advance(t_k, T, v, &mut u)`: u = DZ(v) held, RK4 over the period; record v and u.
 //!
+//! With `--inject`, steps 4 and 5 run in virtual time (`virtual_time.rs`): the controller answers
+//! through the gap rule, the plant's watchdog holds and goes safe as plant-daemon's does, and the
+//! recorded v is the command the plant applied over the tick.
+//!
 //! The trace is preallocated for all N ticks, so the loop itself allocates nothing.
 
 use crate::cli::ConfigChoice;
@@ -23,6 +27,9 @@ use fuzzloop_law::Controller;
 use fuzzloop_models::PlantSim;
 use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::{ConfigError, ConfigFile, Overrides};
+use crate::virtual_time::{Counts, VirtualLoop};
+use fuzzloop_faults::inject::{InjectSpec, Schedule};
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -199,6 +206,19 @@ fn check_states(lp: &ClosedLoop, bound: f64) -> Option<String> {
 
 /// Runs the loop for `settings.ticks()` ticks (see the module docs), recording every tick.
 pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
+    let n = lp.controller.n();
+    let mut vl = VirtualLoop::new(
+        n,
+        &fuzzloop_rt::config::LoopConfig::default(),
+        settings.period_s(),
+        Schedule::default(),
+    );
+    simulate_with(lp, settings, &mut vl)
+}
+
+/// [`simulate`] in virtual time with the faults of `vl` injected (`virtual_time.rs`): steps 4
+/// and 5 become the virtual loop's tick, and v is the command the plant applied.
+pub fn simulate_with(lp: &mut ClosedLoop, settings: &SimSettings, vl: &mut VirtualLoop) -> SimRun {
     let start = Instant::now();
     let n = lp.controller.n();
     let layout = TraceLayout::new(lp.plant.orders(), true);
@@ -226,13 +246,14 @@ pub fn simulate(lp: &mut ClosedLoop, settings: &SimSettings) -> SimRun {
         row[x0..x0 + n_states].copy_from_slice(lp.plant.state());
         let xh0 = layout.xh(0);
         row[xh0..xh0 + n_states].copy_from_slice(&lp.controller.xhat()[..n_states]);
-        if let Err(e) = lp.controller.step(t, &y, &mut v) {
+        if let Err(e) = vl.tick(&mut lp.controller, k, t, &y) {
             aborted = Some(Aborted::new(
                 AbortReason::Unbounded(format!("controller step failed: {e}")),
                 t,
             ));
             break;
         }
+        v.copy_from_slice(vl.applied());
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
             aborted = Some(Aborted::new(
                 AbortReason::Unbounded(format!("command v{} is not finite ({})", i + 1, v[i])),
@@ -279,9 +300,27 @@ pub struct SimOutcome {
 /// Builds the loop of `cfg`, simulates it with `settings` and computes the report. This is the
 /// in-process closed loop that tests call; it writes nothing.
 pub fn run(cfg: &LoadedConfig, settings: &SimSettings) -> Result<SimOutcome, ConfigError> {
+    run_injected(cfg, settings, &InjectSpec::default())
+}
+
+/// [`run`] with the faults of `inject` (`--inject`), in virtual time (`virtual_time.rs`), with
+/// the config's `[loop]` watchdog, safe command, deadline and gap rule. report.json's `faults`
+/// lists each injected item (`"injected": true`) and the plant's watchdog trips.
+pub fn run_injected(
+    cfg: &LoadedConfig,
+    settings: &SimSettings,
+    inject: &InjectSpec,
+) -> Result<SimOutcome, ConfigError> {
     let mut lp = build_loop(&cfg.file, settings.period_s())?;
     let method = lp.controller.method().to_string();
-    let sim = simulate(&mut lp, settings);
+    let sched = inject.schedule(settings.period);
+    let mut vl = VirtualLoop::new(
+        lp.controller.n(),
+        &cfg.file.loop_,
+        settings.period_s(),
+        sched,
+    );
+    let sim = simulate_with(&mut lp, settings, &mut vl);
     let info = RunInfo {
         mode: "sim".into(),
         example: cfg.source.example(),
@@ -295,11 +334,64 @@ pub fn run(cfg: &LoadedConfig, settings: &SimSettings) -> Result<SimOutcome, Con
     };
     let mut report = Report::from_trace(&info, &sim.layout, &sim.trace, sim.aborted);
     report.wall_time_s = Some(sim.wall_time.as_secs_f64());
+    if !inject.is_empty() {
+        report.faults = Some(injected_faults(inject, vl.counts(), settings, &cfg.file.loop_));
+    }
     Ok(SimOutcome {
         layout: sim.layout,
         trace: sim.trace,
         report,
     })
+}
+
+/// report.json's `faults` of a run in virtual time: one entry per injected item, then the plant's
+/// watchdog trips (`controller_lost`) and the gap rule's work, as the daemons would report them.
+fn injected_faults(
+    inject: &InjectSpec,
+    c: &Counts,
+    settings: &SimSettings,
+    loop_cfg: &fuzzloop_rt::config::LoopConfig,
+) -> Vec<fuzzloop_faults::Fault> {
+    use fuzzloop_faults::{FaultKind, fault_entry};
+    use fuzzloop_faults::inject::Item;
+    let period = settings.period_s();
+    let mut out = Vec::new();
+    for item in inject.items() {
+        let (count, first) = match item {
+            Item::StallPlant { .. } | Item::StallController { .. } => item
+                .window(settings.period)
+                .map_or((0, 0), |w| (w.end - w.start, w.start)),
+            Item::DropY(_) => (c.dropped_y, 0),
+            Item::DropV(_) => (c.dropped_v, 0),
+            Item::Seed(_) => continue,
+            _ => (c.late_v, 0),
+        };
+        let mut f = fault_entry(
+            FaultKind::Injected,
+            count,
+            first,
+            first as f64 * period,
+            None,
+            &item.text(),
+        );
+        f.injected = true;
+        out.push(f);
+    }
+    if c.trips > 0 {
+        let first = c.first_trip.unwrap_or(0);
+        out.push(fault_entry(
+            FaultKind::ControllerLost,
+            c.trips,
+            first,
+            first as f64 * period,
+            Some(u64::from(loop_cfg.watchdog_ticks)),
+            &format!(
+                "virtual time: {} ticks held, {} safe; the controller answered {} gaps (longest {} ticks, {} past loop.max_catchup, {} re-entries aligned)",
+                c.held, c.safe, c.gaps, c.max_gap, c.beyond_catchup, c.aligned
+            ),
+        ));
+    }
+    out
 }
 
 /// Writes `trace.csv`, `report.json` and (with `plots`) the PNGs into `dir`, creating it.

@@ -101,6 +101,22 @@ impl Item {
         }
     }
 
+    /// A stall's ticks at `period`: those whose t_k = k·T lies in [T, T + D). `None` for the
+    /// other items.
+    pub fn window(&self, period: Duration) -> Option<TickWindow> {
+        let p = period.as_nanos().max(1);
+        let tick = |d: Duration| d.as_nanos().div_ceil(p) as u64;
+        match *self {
+            Item::StallPlant { at, length } | Item::StallController { at, length } => {
+                Some(TickWindow {
+                    start: tick(at),
+                    end: tick(at + length),
+                })
+            }
+            _ => None,
+        }
+    }
+
     /// The item's size in SI units (seconds, or a probability), for sweeps and reports.
     pub fn size(&self) -> f64 {
         match *self {
@@ -206,12 +222,6 @@ impl InjectSpec {
 
     /// The per-tick schedule at period `period`.
     pub fn schedule(&self, period: Duration) -> Schedule {
-        let p = period.as_nanos().max(1);
-        let tick = |d: Duration| d.as_nanos().div_ceil(p) as u64;
-        let window = |at: Duration, length: Duration| TickWindow {
-            start: tick(at),
-            end: tick(at + length),
-        };
         let mut s = Schedule {
             seed: self.seed,
             period_s: period.as_secs_f64(),
@@ -219,10 +229,8 @@ impl InjectSpec {
         };
         for item in &self.items {
             match *item {
-                Item::StallPlant { at, length } => s.stall_plant.push(window(at, length)),
-                Item::StallController { at, length } => {
-                    s.stall_controller.push(window(at, length))
-                }
+                Item::StallPlant { .. } => s.stall_plant.extend(item.window(period)),
+                Item::StallController { .. } => s.stall_controller.extend(item.window(period)),
                 Item::DropY(p) => s.drop_y = p,
                 Item::DropV(p) => s.drop_v = p,
                 Item::DelayY(d) => s.delay_y_s = d.as_secs_f64(),

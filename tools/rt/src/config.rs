@@ -395,6 +395,25 @@ pub enum SafeCommand {
     },
 }
 
+/// `loop.reentry`: the controller's step on the answer after a gap in which the plant was safe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReentryRule {
+    /// x̂_{i,j+1} := α_{i,j}, j = 1 .. m_i − 1 (the default).
+    Align,
+    /// The ordinary law from the caught-up state.
+    None,
+}
+
+impl std::fmt::Display for ReentryRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ReentryRule::Align => "align",
+            ReentryRule::None => "none",
+        })
+    }
+}
+
 /// `[loop]`: everything about the two-process real-time loop.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -421,6 +440,14 @@ pub struct LoopConfig {
     pub watchdog_ticks: u32,
     /// The plant's safe command.
     pub safe_command: SafeCommand,
+    /// The longest gap (ticks the controller never answered) that it integrates before it
+    /// answers again (issue 20's gap rule); a longer gap is not integrated, and adaptation stays
+    /// frozen for the next K answers.
+    #[serde(with = "serde_duration")]
+    pub max_catchup: Duration,
+    /// What the controller does on the answer after a gap in which the plant was in its safe
+    /// state: `align` (re-initialise the unmeasured estimates so that χ_{i,j≥2} = 0) or `none`.
+    pub reentry: ReentryRule,
     /// The transport the daemons meet over: `iceoryx2` (default), `udp` or `uds`. Checked where
     /// the daemons resolve it (`fuzzloop_node::node::Plan::load`, which names this field) and by
     /// `fuzzloop run` and `check-config`: this crate does not know the transports. The daemons'
@@ -441,6 +468,8 @@ impl Default for LoopConfig {
             mlockall: false,
             watchdog_ticks: 10,
             safe_command: SafeCommand::Zero,
+            max_catchup: Duration::from_millis(100),
+            reentry: ReentryRule::Align,
             transport: "iceoryx2".to_string(),
         }
     }

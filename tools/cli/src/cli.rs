@@ -36,6 +36,9 @@ pub enum Command {
     /// strategy, and the closed loop over iceoryx2, UDP and Unix datagram sockets side by side;
     /// print one table, write bench.json, HdrHistogram logs and a percentile plot.
     Bench(crate::bench::BenchArgs),
+    /// Run the closed loop in sim over a grid of injected faults (plant stalls, lost samples and
+    /// commands, delay and jitter) and write sweep.json, sweep.md and a plot per fault axis.
+    Sweep(crate::sweep::SweepArgs),
     /// Merge what the daemons left in DIR (a run of the daemons by hand, a killed daemon's flight
     /// record) into trace.csv, report.json and plots, written into DIR.
     Merge(MergeArgs),

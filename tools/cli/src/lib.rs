@@ -9,6 +9,7 @@
 //!   daemons, [`merge`] turns their files into the sim's trace and report, [`latency_plot`] draws
 //!   `latency.png`. [`external`] is `run --plant external`, whose [`recorder`] records the plant's telemetry.
 //! - [`trace`]: `trace.csv`. [`report`]: `report.json`. [`plot`]: the PNG figures.
+//! - [`sweep`]: `fuzzloop sweep`, the loop over a grid of injected faults, in sim.
 //! - [`soak`]: `fuzzloop soak`, the run watched for drift (memory, descriptors, latency).
 //! - [`summary`]: the human summary and spec §7's figures. [`check`]: `check-config`.
 //! - [`commands`]: each subcommand end to end. [`error`]: the error type the binary maps to exit
@@ -30,6 +31,7 @@ pub mod run;
 pub mod sim;
 pub mod soak;
 pub mod summary;
+pub mod sweep;
 pub mod supervise;
 pub mod trace;
 pub mod virtual_time;

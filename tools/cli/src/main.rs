@@ -54,6 +54,10 @@ fn main() -> ExitCode {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
             ended(o.aborted)
         }),
+        Command::Sweep(args) => fuzzloop_tools::sweep::sweep(args, &mut stdout).map(|dir| {
+            let _ = writeln!(stdout, "wrote {}", dir.display());
+            exit::OK
+        }),
         Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| exit::OK),
     };
     match result {

@@ -1,0 +1,599 @@
+//! `fuzzloop sweep`: the closed loop over a grid of injected faults, in sim (virtual time), and
+//! what each fault does to tracking and to the command (contract.md, Additions).
+//!
+//! Every point is one `sim --inject` run of the config; the baseline is the same run with nothing
+//! injected. Per point, `sweep.json` has the tail figures (as report.json), `peak_abs` of each v
+//! over [t_fault, t_fault + 0.5 s] (the whole run for faults without a time), and two ratios
+//! against the baseline: `peak_window` (its peak over the same window) and `peak_envelope` (its
+//! peak over [1 s, D], the command's normal envelope). A stall point's window starts where the
+//! stall ends (the resume tick), since that is where the command can spike.
+//!
+//! Grids:
+//! - `stall`: `stall-plant` gaps of 5, 10, 20, 50, 100 and 200 ticks at onsets 2, 4, 6 and 8 s,
+//!   each under `loop.reentry = "align"` and `"none"` (issue 20's table);
+//! - `dropout`: `drop-y` and `drop-v` of 1, 5, 10 and 20 %, seeded;
+//! - `delay`: `delay-y` and `jitter-y` from 0.1 to 2 periods (in virtual time a delay matters
+//!   only once the command misses `loop.command_deadline`);
+//! - `all`: all three.
+//!
+//! The points are independent and run on every core. `--real` (the daemons) is not built yet.
+
+use crate::cli::ConfigChoice;
+use crate::error::ToolError;
+use crate::report::Report;
+use crate::sim::{self, LoadedConfig, SimOutcome, SimSettings};
+use crate::trace::TraceLayout;
+use clap::{Args, ValueEnum};
+use fuzzloop_faults::inject::{InjectSpec, Item};
+use fuzzloop_rt::config::ReentryRule;
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+/// `fuzzloop sweep`.
+#[derive(Debug, Clone, Args, Default)]
+pub struct SweepArgs {
+    /// The config.
+    #[command(flatten)]
+    pub choice: ConfigChoice,
+    /// Which fault axes to sweep.
+    #[arg(long, value_enum, default_value_t = Grid::All)]
+    pub grid: Grid,
+    /// Over the real loop (the daemons) instead of sim: not built yet.
+    #[arg(long)]
+    pub real: bool,
+    /// Where to write; default runs/sweep-<UTC timestamp>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Do not draw the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// `--grid`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum Grid {
+    /// Plant stalls of 5 to 200 ticks at several onsets, re-entry align and none.
+    Stall,
+    /// Random loss of samples and commands.
+    Dropout,
+    /// Fixed delay and jitter of the samples.
+    Delay,
+    /// All of them.
+    #[default]
+    All,
+}
+
+/// One output's tail figures.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct OutputPoint {
+    /// `y1`, ...
+    pub name: String,
+    /// Tail max |e|.
+    pub max_abs_err: f64,
+    /// Tail RMS e.
+    pub rms_err: f64,
+}
+
+/// One command's figures.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CommandPoint {
+    /// `v1`, ...
+    pub name: String,
+    /// Tail max |v|.
+    pub max_abs: f64,
+    /// max |v| over [t_fault, t_fault + 0.5 s] (a stall: from its end), or the whole run.
+    pub peak_abs: f64,
+    /// `peak_abs` over the baseline's peak in the same window.
+    pub peak_window: f64,
+    /// `peak_abs` over the baseline's peak over [1 s, D].
+    pub peak_envelope: f64,
+}
+
+/// One point of the sweep.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Point {
+    /// The injected item (`stall-plant@4s+30ms`); empty for the baseline.
+    pub fault: String,
+    /// Its size in SI units (s, or a probability).
+    pub size: f64,
+    /// The size in ticks, for stalls.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ticks: Option<u64>,
+    /// `loop.reentry` of the run.
+    pub reentry: String,
+    /// Per output.
+    pub outputs: Vec<OutputPoint>,
+    /// Per command.
+    pub commands: Vec<CommandPoint>,
+    /// The run stayed bounded.
+    pub bounded: bool,
+}
+
+/// `sweep.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepFile {
+    /// The file's schema.
+    pub schema_version: u32,
+    /// The example (or config name).
+    pub example: String,
+    /// The run with nothing injected.
+    pub baseline: Point,
+    /// The points.
+    pub points: Vec<Point>,
+    /// Wall time of the sweep, s (informative; not compared between runs).
+    pub wall_time_s: f64,
+}
+
+/// A point to run: the item and the re-entry rule.
+#[derive(Debug, Clone)]
+struct Job {
+    item: Option<Item>,
+    reentry: ReentryRule,
+}
+
+fn ms(x: f64) -> Duration {
+    Duration::from_secs_f64(x * 1e-3)
+}
+
+fn jobs(grid: Grid, period: Duration) -> Vec<Job> {
+    let mut out = Vec::new();
+    let t = period.as_secs_f64() * 1e3;
+    let job = |item, reentry| Job {
+        item: Some(item),
+        reentry,
+    };
+    if matches!(grid, Grid::Stall | Grid::All) {
+        for reentry in [ReentryRule::Align, ReentryRule::None] {
+            for onset in [2u64, 4, 6, 8] {
+                for g in [5u32, 10, 20, 50, 100, 200] {
+                    out.push(job(
+                        Item::StallPlant {
+                            at: Duration::from_secs(onset),
+                            length: period * g,
+                        },
+                        reentry,
+                    ));
+                }
+            }
+        }
+    }
+    if matches!(grid, Grid::Dropout | Grid::All) {
+        for p in [0.01, 0.05, 0.1, 0.2] {
+            out.push(job(Item::DropY(p), ReentryRule::Align));
+            out.push(job(Item::DropV(p), ReentryRule::Align));
+        }
+    }
+    if matches!(grid, Grid::Delay | Grid::All) {
+        for f in [0.1, 0.25, 0.4, 0.5, 1.0, 2.0] {
+            out.push(job(Item::DelayY(ms(f * t)), ReentryRule::Align));
+            out.push(job(Item::JitterY(ms(f * t)), ReentryRule::Align));
+        }
+    }
+    out
+}
+
+/// The window of a point's peak: a stall from its end (the resume), another timed fault from
+/// its onset, for 0.5 s; faults without a time: the whole run.
+fn peak_window(item: Option<&Item>, duration_s: f64) -> (f64, f64) {
+    match item {
+        Some(Item::StallPlant { at, length }) | Some(Item::StallController { at, length }) => {
+            let t0 = (*at + *length).as_secs_f64();
+            (t0, t0 + 0.5)
+        }
+        _ => (0.0, duration_s),
+    }
+}
+
+fn peak(o: &SimOutcome, layout: &TraceLayout, i: usize, (t0, t1): (f64, f64)) -> f64 {
+    o.trace
+        .rows()
+        .filter(|r| r[layout.t()] >= t0 - 1e-9 && r[layout.t()] <= t1 + 1e-9)
+        .map(|r| r[layout.v(i)].abs())
+        .fold(0.0, f64::max)
+}
+
+fn point(job: &Job, o: &SimOutcome, base: Option<&SimOutcome>, period: Duration) -> Point {
+    let r: &Report = &o.report;
+    let layout = &o.layout;
+    let window = peak_window(job.item.as_ref(), r.duration_s);
+    let commands = r
+        .commands
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let p = peak(o, layout, i, window);
+            let (w, e) = base.map_or((p, p), |b| {
+                (
+                    peak(b, &b.layout, i, window),
+                    peak(b, &b.layout, i, (1.0, r.duration_s)),
+                )
+            });
+            CommandPoint {
+                name: c.name.clone(),
+                max_abs: c.max_abs.unwrap_or(f64::NAN),
+                peak_abs: p,
+                peak_window: p / w,
+                peak_envelope: p / e,
+            }
+        })
+        .collect();
+    Point {
+        fault: job.item.map(|i| i.text()).unwrap_or_default(),
+        size: job.item.map_or(0.0, |i| i.size()),
+        ticks: job
+            .item
+            .and_then(|i| i.window(period))
+            .map(|w| w.end - w.start),
+        reentry: job.reentry.to_string(),
+        outputs: r
+            .outputs
+            .iter()
+            .map(|x| OutputPoint {
+                name: x.name.clone(),
+                max_abs_err: x.max_abs_err.unwrap_or(f64::NAN),
+                rms_err: x.rms_err.unwrap_or(f64::NAN),
+            })
+            .collect(),
+        commands,
+        bounded: r.bounded,
+    }
+}
+
+fn run_job(cfg: &LoadedConfig, settings: &SimSettings, job: &Job) -> Result<SimOutcome, ToolError> {
+    let mut cfg = cfg.clone();
+    cfg.file.loop_.reentry = job.reentry;
+    let spec = match job.item {
+        Some(i) => InjectSpec::parse(&i.text()).map_err(|e| ToolError::Usage(e.to_string()))?,
+        None => InjectSpec::default(),
+    };
+    Ok(sim::run_injected(&cfg, settings, &spec)?)
+}
+
+/// Runs the sweep and writes its files; returns the directory.
+pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolError> {
+    if args.real {
+        return Err(ToolError::Usage(
+            "sweep --real (the points over the daemons) is not built yet; run the sweep in sim, \
+             or one point with `fuzzloop run --inject`"
+                .into(),
+        ));
+    }
+    let started = std::time::Instant::now();
+    let cfg = sim::load(&args.choice)?;
+    let settings = SimSettings::new(&cfg.file, None, None)?;
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("sweep"));
+    std::fs::create_dir_all(&dir).map_err(|e| ToolError::io(&dir, e))?;
+    let base_job = Job {
+        item: None,
+        reentry: cfg.file.loop_.reentry,
+    };
+    let base = run_job(&cfg, &settings, &base_job)?;
+    let jobs = jobs(args.grid, settings.period);
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
+    let mut results: Vec<Option<Result<Point, ToolError>>> = (0..jobs.len()).map(|_| None).collect();
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(job) = jobs.get(i) else { break };
+                        let p = run_job(&cfg, &settings, job)
+                            .map(|o| point(job, &o, Some(&base), settings.period));
+                        mine.push((i, p));
+                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        eprint!("\rsweep: {d}/{} points", jobs.len());
+                    }
+                    mine
+                })
+            })
+            .collect();
+        for h in handles {
+            for (i, p) in h.join().expect("a sweep worker panicked") {
+                results[i] = Some(p);
+            }
+        }
+    });
+    eprintln!();
+    let points = results
+        .into_iter()
+        .map(|p| p.expect("every point ran"))
+        .collect::<Result<Vec<_>, _>>()?;
+    let file = SweepFile {
+        schema_version: 1,
+        example: cfg
+            .source
+            .example()
+            .unwrap_or_else(|| cfg.file.name.clone()),
+        baseline: point(&base_job, &base, None, settings.period),
+        points,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    };
+    let json = serde_json::to_string_pretty(&file).expect("sweep.json serialises");
+    let path = dir.join("sweep.json");
+    std::fs::write(&path, json + "\n").map_err(|e| ToolError::io(&path, e))?;
+    let md = markdown(&file);
+    let path = dir.join("sweep.md");
+    std::fs::write(&path, &md).map_err(|e| ToolError::io(&path, e))?;
+    if !args.no_plots {
+        plot_axes(&dir, &file)?;
+    }
+    out.write_all(md.as_bytes())
+        .map_err(|e| ToolError::io(&dir, e))?;
+    Ok(dir)
+}
+
+/// The worst ratio over the commands.
+fn worst(p: &Point, f: impl Fn(&CommandPoint) -> f64) -> f64 {
+    p.commands.iter().map(f).fold(0.0, f64::max)
+}
+
+/// The worst tail RMS ratio over the outputs.
+fn rms_ratio(p: &Point, base: &Point) -> f64 {
+    p.outputs
+        .iter()
+        .zip(&base.outputs)
+        .map(|(a, b)| a.rms_err / b.rms_err)
+        .fold(0.0, f64::max)
+}
+
+/// `sweep.md`: the stall table (peak ratios, same window and envelope, both re-entry rules), the
+/// other axes, and where each degrades.
+pub fn markdown(f: &SweepFile) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(s, "# fuzzloop sweep: {}\n", f.example);
+    let b = &f.baseline;
+    let _ = writeln!(
+        s,
+        "Baseline (nothing injected): tail RMS {}; peak |v| over [1 s, D] {}.\n",
+        b.outputs
+            .iter()
+            .map(|o| format!("{} {:.4}", o.name, o.rms_err))
+            .collect::<Vec<_>>()
+            .join(", "),
+        b.commands
+            .iter()
+            .map(|c| format!("{} {:.2}", c.name, c.peak_abs))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let stalls: Vec<&Point> = f.points.iter().filter(|p| p.ticks.is_some()).collect();
+    if !stalls.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Plant stalls\n\nEach cell: the worst command's peak |v| over [resume, resume + 0.5 s] \
+             against the undisturbed run's peak over the same window / over [1 s, D] (its \
+             envelope), then the worst output's tail RMS against undisturbed. Unbounded runs are \
+             marked.\n"
+        );
+        let mut onsets: Vec<String> = Vec::new();
+        for p in &stalls {
+            let onset = p.fault.split(['@', '+']).nth(1).unwrap_or("").to_string();
+            if !onsets.contains(&onset) {
+                onsets.push(onset);
+            }
+        }
+        for reentry in ["align", "none"] {
+            let _ = writeln!(s, "### `loop.reentry = \"{reentry}\"`\n");
+            let _ = writeln!(
+                s,
+                "| gap (ticks) | {} |\n|---|{}",
+                onsets
+                    .iter()
+                    .map(|o| format!("onset {o}"))
+                    .collect::<Vec<_>>()
+                    .join(" | "),
+                "---|".repeat(onsets.len())
+            );
+            let mut gaps: Vec<u64> = stalls.iter().filter_map(|p| p.ticks).collect();
+            gaps.sort_unstable();
+            gaps.dedup();
+            for g in gaps {
+                let cells: Vec<String> = onsets
+                    .iter()
+                    .map(|o| {
+                        stalls
+                            .iter()
+                            .find(|p| {
+                                p.reentry == reentry
+                                    && p.ticks == Some(g)
+                                    && p.fault.contains(&format!("@{o}+"))
+                            })
+                            .map_or("–".into(), |p| {
+                                if !p.bounded {
+                                    return "unbounded".into();
+                                }
+                                format!(
+                                    "{:.2}× / {:.2}×, RMS {:.3}",
+                                    worst(p, |c| c.peak_window),
+                                    worst(p, |c| c.peak_envelope),
+                                    rms_ratio(p, b)
+                                )
+                            })
+                    })
+                    .collect();
+                let _ = writeln!(s, "| {g} | {} |", cells.join(" | "));
+            }
+            let _ = writeln!(s);
+        }
+    }
+    let others: Vec<&Point> = f.points.iter().filter(|p| p.ticks.is_none()).collect();
+    if !others.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Loss, delay and jitter\n\n| fault | bounded | worst tail RMS / undisturbed | worst peak \\|v\\| / undisturbed |\n|---|---|---|---|"
+        );
+        for p in &others {
+            if p.bounded {
+                let _ = writeln!(
+                    s,
+                    "| `{}` | yes | {:.3} | {:.2} |",
+                    p.fault,
+                    rms_ratio(p, b),
+                    worst(p, |c| c.peak_window)
+                );
+            } else {
+                let _ = writeln!(s, "| `{}` | **no** | – | – |", p.fault);
+            }
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(
+        s,
+        "## Where each axis degrades\n\nThe first size at which the worst output's tail RMS exceeds \
+         1.1× undisturbed, or peak |v| exceeds 1.5× undisturbed (over the same window), or the run \
+         is unbounded.\n"
+    );
+    for (axis, reentry) in axes(f) {
+        let pts = axis_points(f, &axis, &reentry);
+        let first = pts.iter().find(|p| {
+            !p.bounded || rms_ratio(p, b) > 1.1 || worst(p, |c| c.peak_window) > 1.5
+        });
+        let _ = writeln!(
+            s,
+            "- `{axis}` (reentry {reentry}): {}",
+            first.map_or("not within the grid".to_string(), |p| format!(
+                "at `{}`",
+                p.fault
+            ))
+        );
+    }
+    s
+}
+
+/// The fault axes of a sweep: (item name with its onset for stalls, re-entry).
+fn axes(f: &SweepFile) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = Vec::new();
+    for p in &f.points {
+        let a = (axis_of(p), p.reentry.clone());
+        if !out.contains(&a) {
+            out.push(a);
+        }
+    }
+    out
+}
+
+fn axis_of(p: &Point) -> String {
+    match p.fault.split_once('+') {
+        Some((head, _)) => head.to_string(),
+        None => p.fault.split('=').next().unwrap_or("").to_string(),
+    }
+}
+
+fn axis_points<'a>(f: &'a SweepFile, axis: &str, reentry: &str) -> Vec<&'a Point> {
+    let mut pts: Vec<&Point> = f
+        .points
+        .iter()
+        .filter(|p| axis_of(p) == axis && p.reentry == reentry)
+        .collect();
+    pts.sort_by(|a, b| a.size.total_cmp(&b.size));
+    pts
+}
+
+/// One PNG per fault kind: worst tail RMS ratio and worst peak ratio against the fault's size.
+fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
+    use plotters::prelude::*;
+    let mut kinds: Vec<String> = Vec::new();
+    for p in &f.points {
+        let k = p.fault.split(['@', '=']).next().unwrap_or("").to_string();
+        if !kinds.contains(&k) {
+            kinds.push(k);
+        }
+    }
+    for kind in kinds {
+        let path = dir.join(format!("sweep-{kind}.png"));
+        let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
+        let perr = |e: &dyn std::fmt::Display| {
+            ToolError::Plot(crate::plot::PlotError {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })
+        };
+        root.fill(&WHITE).map_err(|e| perr(&e))?;
+        let series: Vec<(String, Vec<(f64, f64, f64)>)> = axes(f)
+            .into_iter()
+            .filter(|(a, _)| a.starts_with(&kind))
+            .map(|(a, r)| {
+                let pts = axis_points(f, &a, &r)
+                    .into_iter()
+                    .filter(|p| p.bounded)
+                    .map(|p| {
+                        (
+                            p.size.max(1e-9),
+                            rms_ratio(p, &f.baseline),
+                            worst(p, |c| c.peak_window),
+                        )
+                    })
+                    .collect();
+                (format!("{a} ({r})"), pts)
+            })
+            .collect();
+        let xs = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
+        let (lo, hi) = xs.fold((f64::MAX, f64::MIN), |(l, h), x| (l.min(x), h.max(x)));
+        if lo > hi {
+            continue;
+        }
+        let ymax = series
+            .iter()
+            .flat_map(|(_, p)| p.iter().map(|q| q.2.max(q.1)))
+            .fold(2.0, f64::max)
+            .min(1e4);
+        let areas = root.split_evenly((2, 1));
+        for (ai, area) in areas.iter().enumerate() {
+            let what = if ai == 0 {
+                "worst tail RMS / undisturbed"
+            } else {
+                "worst peak |v| / undisturbed (same window)"
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{}: {kind}, {what}", f.example), ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(60)
+                .build_cartesian_2d((lo * 0.8..hi * 1.25).log_scale(), (0.5..ymax * 1.2).log_scale())
+                .map_err(|e| perr(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc("size (s, or probability)")
+                .draw()
+                .map_err(|e| perr(&e))?;
+            for (si, (name, pts)) in series.iter().enumerate() {
+                let color = Palette99::pick(si).to_rgba();
+                let line: Vec<(f64, f64)> = pts
+                    .iter()
+                    .map(|q| (q.0, if ai == 0 { q.1 } else { q.2 }.clamp(0.5, ymax)))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
+                    .map_err(|e| perr(&e))?
+                    .label(name.clone())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color));
+                chart
+                    .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                    .map_err(|e| perr(&e))?;
+            }
+            let limit = if ai == 0 { 1.1 } else { 1.5 };
+            chart
+                .draw_series(LineSeries::new([(lo * 0.8, limit), (hi * 1.25, limit)], BLACK.mix(0.4)))
+                .map_err(|e| perr(&e))?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| perr(&e))?;
+        }
+        root.present().map_err(|e| perr(&e))?;
+    }
+    Ok(())
+}

@@ -273,3 +273,100 @@ fn a_run_that_leaves_its_bound_midway_stops_there() {
             .contains("outside ±0.45")
     );
 }
+
+#[test]
+fn a_bad_inject_item_exits_2_naming_it() {
+    for bad in [
+        "stall-plant@4s",
+        "drop-y=1.5",
+        "stall-pump@1s+1ms",
+        "delay-v=3",
+        "drop-y=0.1,,seed=1",
+    ] {
+        let o = fuzzloop(&["sim", "--duration", "1s", "--inject", bad, "--no-plots"]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", text(&o.stderr));
+        let err = text(&o.stderr);
+        let item = bad.split(',').find(|i| err.contains(&format!("`{i}`")));
+        assert!(item.is_some() || err.contains("``"), "{bad}: {err}");
+    }
+}
+
+#[test]
+fn sim_inject_lists_the_injected_items_in_the_report() {
+    let dir = scratch_dir("sim-inject");
+    let out = dir.path().join("run");
+    let o = fuzzloop(&[
+        "sim",
+        "--duration",
+        "2s",
+        "--inject",
+        "stall-plant@1s+30ms,drop-y=0.05,seed=2",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let faults = report["faults"].as_array().expect("faults");
+    let injected: Vec<&str> = faults
+        .iter()
+        .filter(|f| f["injected"] == true)
+        .map(|f| f["detail"].as_str().unwrap())
+        .collect();
+    assert_eq!(injected, ["stall-plant@1s+30ms", "drop-y=0.05"]);
+    let stall = faults
+        .iter()
+        .find(|f| f["detail"] == "stall-plant@1s+30ms")
+        .unwrap();
+    assert_eq!(
+        (stall["count"].as_u64(), stall["first_tick"].as_u64()),
+        (Some(30), Some(1000))
+    );
+    // 30 ticks past K = 10: the plant's watchdog tripped once, K ticks after the last command.
+    let lost = faults
+        .iter()
+        .find(|f| f["kind"] == "controller_lost")
+        .expect("a trip");
+    assert_eq!(lost["ticks_to_safe"].as_u64(), Some(10));
+    assert!(
+        faults
+            .iter()
+            .filter(|f| f["kind"] != "controller_lost")
+            .all(|f| f["injected"] == true)
+    );
+}
+
+#[test]
+fn sweep_writes_its_points_and_refuses_real() {
+    let dir = scratch_dir("sweep");
+    let out = dir.path().join("sweep");
+    let o = fuzzloop(&["sweep", "--grid", "dropout", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(f["schema_version"], 1);
+    assert_eq!(f["example"], "example1");
+    assert_eq!(f["baseline"]["fault"], "");
+    let points = f["points"].as_array().unwrap();
+    assert_eq!(points.len(), 8);
+    for p in points {
+        assert!(p["fault"].as_str().unwrap().starts_with("drop-"));
+        assert!(p["bounded"].as_bool().unwrap());
+        for c in p["commands"].as_array().unwrap() {
+            let (peak, max) = (
+                c["peak_abs"].as_f64().unwrap(),
+                c["max_abs"].as_f64().unwrap(),
+            );
+            assert!(peak.is_finite() && peak >= max, "{c}");
+        }
+    }
+    assert!(
+        std::fs::read_to_string(out.join("sweep.md"))
+            .unwrap()
+            .contains("drop-y=0.05")
+    );
+    assert!(out.join("sweep-drop-y.png").exists());
+    let o = fuzzloop(&["sweep", "--real", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+}

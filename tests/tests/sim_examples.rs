@@ -153,3 +153,166 @@ fn example3_third_order_bounded_and_tail_error_below_0_1() {
     assert_eq!(obs.len(), 3);
     assert!(obs.iter().all(|x| x.max_abs_err.unwrap().is_finite()));
 }
+
+// Timing faults in virtual time (issue 20): `sim --inject`, the gap rule and the re-entry.
+
+mod injected {
+    use super::*;
+    use fuzzloop_faults::inject::InjectSpec;
+    use fuzzloop_rt::config::ReentryRule;
+    use fuzzloop_tests::example;
+    use fuzzloop_tools::sim::{SimSettings, run_injected};
+
+    fn run(n: u8, spec: &str, reentry: ReentryRule) -> SimOutcome {
+        let mut cfg = example(n);
+        cfg.file.loop_.reentry = reentry;
+        let settings = SimSettings::new(&cfg.file, None, None).unwrap();
+        let spec = InjectSpec::parse(spec).unwrap();
+        run_injected(&cfg, &settings, &spec).unwrap()
+    }
+
+    fn baseline(n: u8) -> SimOutcome {
+        run(n, "", ReentryRule::Align)
+    }
+
+    /// max over the commands of peak |v_i| over [t0, t1] in `o` against `base` over [b0, b1].
+    fn peak_ratio(
+        o: &SimOutcome,
+        base: &SimOutcome,
+        (t0, t1): (f64, f64),
+        (b0, b1): (f64, f64),
+    ) -> f64 {
+        (0..o.layout.n())
+            .map(|i| {
+                let c = o.layout.v(i);
+                window_max(&o.trace, t0, t1, |r| r[c]) / window_max(&base.trace, b0, b1, |r| r[c])
+            })
+            .fold(0.0, f64::max)
+    }
+
+    fn rms_ratio(o: &SimOutcome, base: &SimOutcome) -> f64 {
+        o.report
+            .outputs
+            .iter()
+            .zip(&base.report.outputs)
+            .map(|(a, b)| (a.rms_err.unwrap() / b.rms_err.unwrap() - 1.0).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// The issue's stall gates for Example 1, for the plant and for the controller stalling:
+    /// within K the peak over [resume, resume + 0.5 s] is ≤ 1.5× undisturbed's over the same
+    /// window; past K (30 and 100 ms) ≤ 1.5× undisturbed's envelope over [1, 20] s; tail RMS
+    /// within 5 % of undisturbed in every case.
+    #[test]
+    fn example1_stalls_keep_the_command_within_its_envelope() {
+        let base = baseline(1);
+        for who in ["plant", "controller"] {
+            for (len_ms, past_k) in [(8u32, false), (30, true), (100, true)] {
+                let spec = format!("stall-{who}@4s+{len_ms}ms");
+                let o = run(1, &spec, ReentryRule::Align);
+                assert!(o.report.bounded, "{spec}: {:?}", o.report.aborted);
+                let resume = 4.0 + f64::from(len_ms) * 1e-3;
+                let window = (resume, resume + 0.5);
+                let r = if past_k {
+                    peak_ratio(&o, &base, window, (1.0, 20.0))
+                } else {
+                    peak_ratio(&o, &base, window, window)
+                };
+                assert!(r <= 1.5, "{spec}: peak ratio {r:.2}");
+                let e = rms_ratio(&o, &base);
+                assert!(e <= 0.05, "{spec}: tail RMS off by {:.1} %", e * 100.0);
+                let faults = o.report.faults.as_ref().expect("faults listed");
+                assert!(
+                    faults
+                        .iter()
+                        .any(|f| f.injected && f.detail == spec && f.count == u64::from(len_ms)),
+                    "{spec}: {faults:?}"
+                );
+                assert_eq!(
+                    faults.iter().any(|f| f.kind.name() == "controller_lost"),
+                    past_k,
+                    "{spec}: the plant's watchdog trips only past K: {faults:?}"
+                );
+            }
+        }
+    }
+
+    /// The re-entry rule is what keeps a gap past K in bounds: without it (`reentry = "none"`)
+    /// the same 30 ms stall exceeds 1.5× the envelope (measured: 2.8×).
+    #[test]
+    fn without_the_alignment_a_stall_past_k_spikes() {
+        let base = baseline(1);
+        let window = (4.03, 4.53);
+        let none = peak_ratio(
+            &run(1, "stall-plant@4s+30ms", ReentryRule::None),
+            &base,
+            window,
+            (1.0, 20.0),
+        );
+        let align = peak_ratio(
+            &run(1, "stall-plant@4s+30ms", ReentryRule::Align),
+            &base,
+            window,
+            (1.0, 20.0),
+        );
+        assert!(
+            none > 1.5 && align <= 1.5 && align < none,
+            "none {none:.2}, align {align:.2}"
+        );
+    }
+
+    /// Example 2 within K meets the same-window gate; past K it stays bounded and tracks (tail RMS
+    /// within 5 %), but its peak exceeds the envelope gate (README "Timing faults": the law's
+    /// robust term answers the tracking error the safe state left).
+    #[test]
+    fn example2_stalls_stay_bounded_and_track() {
+        let base = baseline(2);
+        let o = run(2, "stall-plant@4s+8ms", ReentryRule::Align);
+        let r = peak_ratio(&o, &base, (4.008, 4.508), (4.008, 4.508));
+        assert!(r <= 1.5, "8 ms: peak ratio {r:.2}");
+        for spec in [
+            "stall-plant@4s+30ms",
+            "stall-plant@4s+100ms",
+            "stall-controller@4s+30ms",
+        ] {
+            let o = run(2, spec, ReentryRule::Align);
+            assert!(o.report.bounded, "{spec}: {:?}", o.report.aborted);
+            let e = rms_ratio(&o, &base);
+            assert!(e <= 0.05, "{spec}: tail RMS off by {:.1} %", e * 100.0);
+        }
+    }
+
+    /// Seeded random loss of 1, 5 and 10 % of the samples: bounded, and at 5 % the tail RMS is
+    /// within 10 % of undisturbed. Two runs with the same seed give the same trace; another seed
+    /// another one.
+    #[test]
+    fn seeded_dropout_tracks_and_reproduces() {
+        for n in [1, 2] {
+            let base = baseline(n);
+            for p in ["0.01", "0.05", "0.1"] {
+                let o = run(n, &format!("drop-y={p},seed=3"), ReentryRule::Align);
+                assert!(o.report.bounded, "example {n}, drop-y={p}");
+                if p == "0.05" {
+                    let e = rms_ratio(&o, &base);
+                    assert!(e <= 0.10, "example {n}: tail RMS off by {:.1} %", e * 100.0);
+                }
+            }
+        }
+        let a = run(1, "drop-y=0.05,drop-v=0.05,seed=3", ReentryRule::Align);
+        let b = run(1, "drop-y=0.05,drop-v=0.05,seed=3", ReentryRule::Align);
+        let c = run(1, "drop-y=0.05,drop-v=0.05,seed=4", ReentryRule::Align);
+        assert!(a.trace.rows().zip(b.trace.rows()).all(|(x, y)| x == y));
+        assert!(a.trace.rows().zip(c.trace.rows()).any(|(x, y)| x != y));
+    }
+
+    /// With nothing injected the loop in virtual time is the plain loop, to the bit.
+    #[test]
+    fn an_empty_spec_is_the_plain_sim() {
+        let cfg = example(1);
+        let settings = SimSettings::new(&cfg.file, None, Some(Duration::from_secs(2))).unwrap();
+        let plain = fuzzloop_tools::sim::run(&cfg, &settings).unwrap();
+        let v = run_injected(&cfg, &settings, &InjectSpec::parse("seed=9").unwrap()).unwrap();
+        assert_eq!(plain.trace.len(), 2000);
+        assert!(plain.trace.rows().zip(v.trace.rows()).all(|(x, y)| x == y));
+    }
+}

@@ -295,7 +295,9 @@ mod tests {
         for k in 0..500u64 {
             let t = k as f64 * T;
             y_at(&p, t, &mut y);
-            let o = g.answer(&mut a, &POLICY, k, t, &y, &NoGap, &mut va).unwrap();
+            let o = g
+                .answer(&mut a, &POLICY, k, t, &y, &NoGap, &mut va)
+                .unwrap();
             assert_eq!(o, GapOutcome::default());
             b.step(t, &y, &mut vb).unwrap();
             assert_eq!(va, vb);
@@ -350,9 +352,15 @@ mod tests {
                 let (mut va, mut vc) = (vec![0.0; n], vec![0.0; n]);
                 c.step(t_k, &y_k, &mut vc).unwrap();
 
-                let o = g.answer(&mut a, &POLICY, k, t_k, &y_k, &src, &mut va).unwrap();
+                let o = g
+                    .answer(&mut a, &POLICY, k, t_k, &y_k, &src, &mut va)
+                    .unwrap();
                 assert_eq!((o.gap, o.caught_up), (gap, gap), "example {ex}");
-                assert_eq!(o.safe, gap > POLICY.watchdog_ticks, "example {ex}, gap {gap}");
+                assert_eq!(
+                    o.safe,
+                    gap > POLICY.watchdog_ticks,
+                    "example {ex}, gap {gap}"
+                );
                 assert!(!o.aligned);
                 close(a.state(), c.state(), 1e-6)
                     .unwrap_or_else(|e| panic!("example {ex}, gap {gap}: {e}"));
@@ -396,13 +404,21 @@ mod tests {
             a.align(t, &y).unwrap();
             assert_eq!(&a.state()[p.n_xhat()..], &theta_before[..]);
             for (i, sp) in p.subsystems.iter().enumerate() {
-                let law = Law { sub: sp, frozen: false };
+                let law = Law {
+                    sub: sp,
+                    frozen: false,
+                };
                 let mut yr = [0.0; crate::MAX_ORDER + 1];
                 p.reference.outputs[i].derivatives(t, &mut yr);
                 let w = law.vars_from_state(y[i], &yr, a.state());
                 for j in 1..sp.order {
                     let chi = w.xhat[j] - law.alpha(j, &w).unwrap();
-                    assert!(chi.abs() < 1e-12, "example {ex}: chi[{},{}] = {chi}", i + 1, j + 1);
+                    assert!(
+                        chi.abs() < 1e-12,
+                        "example {ex}: chi[{},{}] = {chi}",
+                        i + 1,
+                        j + 1
+                    );
                 }
             }
         }
@@ -428,22 +444,34 @@ mod tests {
         let mut y = [0.0; 2];
         let mut v = [0.0; 2];
         y_at(&p, k as f64 * T, &mut y);
-        let o = g.answer(&mut a, &policy, k, k as f64 * T, &y, &src, &mut v).unwrap();
+        let o = g
+            .answer(&mut a, &policy, k, k as f64 * T, &y, &src, &mut v)
+            .unwrap();
         assert!(o.beyond_catchup && o.aligned && o.caught_up == 0);
         let nx = p.n_xhat();
-        assert_eq!(&a.state()[nx..], &before[nx..], "adaptation frozen on the answer");
+        assert_eq!(
+            &a.state()[nx..],
+            &before[nx..],
+            "adaptation frozen on the answer"
+        );
         for q in 1..POLICY.watchdog_ticks {
             let kq = k + q;
             y_at(&p, kq as f64 * T, &mut y);
             let th = a.state()[nx..].to_vec();
-            g.answer(&mut a, &policy, kq, kq as f64 * T, &y, &NoGap, &mut v).unwrap();
+            g.answer(&mut a, &policy, kq, kq as f64 * T, &y, &NoGap, &mut v)
+                .unwrap();
             assert_eq!(&a.state()[nx..], &th[..], "answer {q} after the gap");
         }
         let th = a.state()[nx..].to_vec();
         let kq = k + POLICY.watchdog_ticks;
         y_at(&p, kq as f64 * T, &mut y);
-        g.answer(&mut a, &policy, kq, kq as f64 * T, &y, &NoGap, &mut v).unwrap();
-        assert_ne!(&a.state()[nx..], &th[..], "adaptation resumes after K answers");
+        g.answer(&mut a, &policy, kq, kq as f64 * T, &y, &NoGap, &mut v)
+            .unwrap();
+        assert_ne!(
+            &a.state()[nx..],
+            &th[..],
+            "adaptation resumes after K answers"
+        );
         assert!(!a.adaptation_frozen());
     }
 }

@@ -31,8 +31,8 @@ pub mod reference;
 pub mod scalar;
 
 pub use controller::{Controller, StepError};
-pub use gap::{Applied, GapOutcome, GapPolicy, GapSource, GapStepper, Reentry};
 pub use discretize::{StiffnessFigure, stiffness_figure};
+pub use gap::{Applied, GapOutcome, GapPolicy, GapSource, GapStepper, Reentry};
 pub use params::{
     ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemDesign, SubsystemParams,
     hurwitz_failure,

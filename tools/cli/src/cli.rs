@@ -1,8 +1,8 @@
 //! The command line of `fuzzloop` (clap types), as fixed in contract.md.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_faults::inject::InjectSpec;
+use fuzzloop_rt::config::WaitStrategy;
 use std::path::PathBuf;
 use std::time::Duration;
 

@@ -31,8 +31,8 @@ pub mod run;
 pub mod sim;
 pub mod soak;
 pub mod summary;
-pub mod sweep;
 pub mod supervise;
+pub mod sweep;
 pub mod trace;
 pub mod virtual_time;
 

@@ -19,16 +19,16 @@
 use crate::cli::ConfigChoice;
 use crate::report::{AbortReason, Aborted, Report, RunInfo};
 use crate::trace::{Trace, TraceLayout};
+use crate::virtual_time::{Counts, VirtualLoop};
 use crate::{builtin, error::ToolError, plot};
 use fuzzloop_controller::config::{
     ControllerSection, ReferenceSection, build_controller, build_params,
 };
+use fuzzloop_faults::inject::{InjectSpec, Schedule};
 use fuzzloop_law::Controller;
 use fuzzloop_models::PlantSim;
 use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::{ConfigError, ConfigFile, Overrides};
-use crate::virtual_time::{Counts, VirtualLoop};
-use fuzzloop_faults::inject::{InjectSpec, Schedule};
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -335,7 +335,12 @@ pub fn run_injected(
     let mut report = Report::from_trace(&info, &sim.layout, &sim.trace, sim.aborted);
     report.wall_time_s = Some(sim.wall_time.as_secs_f64());
     if !inject.is_empty() {
-        report.faults = Some(injected_faults(inject, vl.counts(), settings, &cfg.file.loop_));
+        report.faults = Some(injected_faults(
+            inject,
+            vl.counts(),
+            settings,
+            &cfg.file.loop_,
+        ));
     }
     Ok(SimOutcome {
         layout: sim.layout,
@@ -352,8 +357,8 @@ fn injected_faults(
     settings: &SimSettings,
     loop_cfg: &fuzzloop_rt::config::LoopConfig,
 ) -> Vec<fuzzloop_faults::Fault> {
-    use fuzzloop_faults::{FaultKind, fault_entry};
     use fuzzloop_faults::inject::Item;
+    use fuzzloop_faults::{FaultKind, fault_entry};
     let period = settings.period_s();
     let mut out = Vec::new();
     for item in inject.items() {

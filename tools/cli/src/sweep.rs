@@ -277,8 +277,11 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
     let jobs = jobs(args.grid, settings.period);
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
-    let mut results: Vec<Option<Result<Point, ToolError>>> = (0..jobs.len()).map(|_| None).collect();
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(jobs.len().max(1));
+    let mut results: Vec<Option<Result<Point, ToolError>>> =
+        (0..jobs.len()).map(|_| None).collect();
     std::thread::scope(|s| {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
@@ -456,9 +459,9 @@ pub fn markdown(f: &SweepFile) -> String {
     );
     for (axis, reentry) in axes(f) {
         let pts = axis_points(f, &axis, &reentry);
-        let first = pts.iter().find(|p| {
-            !p.bounded || rms_ratio(p, b) > 1.1 || worst(p, |c| c.peak_window) > 1.5
-        });
+        let first = pts
+            .iter()
+            .find(|p| !p.bounded || rms_ratio(p, b) > 1.1 || worst(p, |c| c.peak_window) > 1.5);
         let _ = writeln!(
             s,
             "- `{axis}` (reentry {reentry}): {}",
@@ -560,7 +563,10 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
                 .margin(10)
                 .x_label_area_size(35)
                 .y_label_area_size(60)
-                .build_cartesian_2d((lo * 0.8..hi * 1.25).log_scale(), (0.5..ymax * 1.2).log_scale())
+                .build_cartesian_2d(
+                    (lo * 0.8..hi * 1.25).log_scale(),
+                    (0.5..ymax * 1.2).log_scale(),
+                )
                 .map_err(|e| perr(&e))?;
             chart
                 .configure_mesh()
@@ -584,7 +590,10 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
             }
             let limit = if ai == 0 { 1.1 } else { 1.5 };
             chart
-                .draw_series(LineSeries::new([(lo * 0.8, limit), (hi * 1.25, limit)], BLACK.mix(0.4)))
+                .draw_series(LineSeries::new(
+                    [(lo * 0.8, limit), (hi * 1.25, limit)],
+                    BLACK.mix(0.4),
+                ))
                 .map_err(|e| perr(&e))?;
             chart
                 .configure_series_labels()

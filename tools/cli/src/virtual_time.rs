@@ -237,7 +237,6 @@ impl VirtualLoop {
         }
         TickKind::Safe
     }
-
 }
 
 impl History {

@@ -186,8 +186,10 @@ impl InjectSpec {
                     return Err(refuse(item, "seed is given twice"));
                 }
                 spec.seed = n;
-            } else if !matches!(parsed, Item::StallPlant { .. } | Item::StallController { .. })
-                && spec.items.iter().any(|i| i.name() == parsed.name())
+            } else if !matches!(
+                parsed,
+                Item::StallPlant { .. } | Item::StallController { .. }
+            ) && spec.items.iter().any(|i| i.name() == parsed.name())
             {
                 return Err(refuse(item, format!("{} is given twice", parsed.name())));
             }
@@ -257,7 +259,8 @@ fn parse_item(item: &str) -> Result<Item, InjectError> {
         } else {
             parse_duration(at).map_err(|e| refuse(item, format!("the onset: {e}")))?
         };
-        let length = parse_duration(length).map_err(|e| refuse(item, format!("the length: {e}")))?;
+        let length =
+            parse_duration(length).map_err(|e| refuse(item, format!("the length: {e}")))?;
         return match name {
             "stall-plant" => Ok(Item::StallPlant { at, length }),
             "stall-controller" => Ok(Item::StallController { at, length }),
@@ -430,7 +433,13 @@ mod tests {
         let s = InjectSpec::parse("stall-plant@4s+30ms,stall-controller@1ms+2500us")
             .unwrap()
             .schedule(Duration::from_millis(1));
-        assert_eq!(s.plant_stalls(), &[TickWindow { start: 4000, end: 4030 }]);
+        assert_eq!(
+            s.plant_stalls(),
+            &[TickWindow {
+                start: 4000,
+                end: 4030
+            }]
+        );
         assert!(!s.plant_stalled(3999) && s.plant_stalled(4000) && s.plant_stalled(4029));
         assert!(!s.plant_stalled(4030));
         // t_k in [1 ms, 3.5 ms): ticks 1, 2, 3.

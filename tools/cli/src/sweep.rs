@@ -503,6 +503,9 @@ fn axis_points<'a>(f: &'a SweepFile, axis: &str, reentry: &str) -> Vec<&'a Point
     pts
 }
 
+/// A plotted line: its label and (size, tail RMS ratio, peak ratio) per point.
+type Series = (String, Vec<(f64, f64, f64)>);
+
 /// One PNG per fault kind: worst tail RMS ratio and worst peak ratio against the fault's size.
 fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
     use plotters::prelude::*;
@@ -523,7 +526,7 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
             })
         };
         root.fill(&WHITE).map_err(|e| perr(&e))?;
-        let series: Vec<(String, Vec<(f64, f64, f64)>)> = axes(f)
+        let series: Vec<Series> = axes(f)
             .into_iter()
             .filter(|(a, _)| a.starts_with(&kind))
             .map(|(a, r)| {

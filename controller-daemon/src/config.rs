@@ -40,8 +40,8 @@
 
 use fuzzloop_law::fls::Fls;
 use fuzzloop_law::params::{
-    ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemDesign, SubsystemParams,
-    hurwitz_failure,
+    ActuatorLimit, ControllerParams, LimitFeed, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls,
+    SubsystemDesign, SubsystemParams, hurwitz_failure,
 };
 use fuzzloop_law::reference::{RefSignal, Reference, Sine};
 use fuzzloop_law::{Controller, ParamError};
@@ -82,6 +82,37 @@ pub struct ControllerSection {
     pub substeps: Option<usize>,
     /// One entry per subsystem, in output order.
     pub subsystem: Vec<SubsystemSection>,
+    /// Optional actuator limits (issue 19), one `[[controller.actuator]]` per input, in input
+    /// order; none by default (the paper has none).
+    #[serde(default)]
+    pub actuator: Vec<ActuatorSection>,
+    /// What a tick the limit clipped feeds the observer and the adaptation: `limited` (default,
+    /// the value actually sent) or `law` (the law's own v).
+    #[serde(default)]
+    pub actuator_feed: ActuatorFeed,
+}
+
+/// One `[[controller.actuator]]`: the limits of one input. Both optional.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorSection {
+    /// The largest |v_i| sent.
+    #[serde(default)]
+    pub max_abs: Option<f64>,
+    /// The largest |dv_i/dt| sent, per second.
+    #[serde(default)]
+    pub max_rate: Option<f64>,
+}
+
+/// `controller.actuator_feed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActuatorFeed {
+    /// The limited v.
+    #[default]
+    Limited,
+    /// The law's own v.
+    Law,
 }
 
 /// One `[[controller.subsystem]]`.
@@ -224,7 +255,22 @@ pub fn build_params(
     };
     let substeps = c.substeps.unwrap_or(1);
     fuzzloop_rt::limits::check_substeps("controller.substeps", substeps, MAX_SUBSTEPS)?;
-    ControllerParams::new(subs, reference, method, substeps).map_err(param_error)
+    let limits = c
+        .actuator
+        .iter()
+        .map(|a| ActuatorLimit {
+            max_abs: a.max_abs,
+            max_rate: a.max_rate,
+        })
+        .collect();
+    let feed = match c.actuator_feed {
+        ActuatorFeed::Limited => LimitFeed::Limited,
+        ActuatorFeed::Law => LimitFeed::Law,
+    };
+    ControllerParams::new(subs, reference, method, substeps)
+        .map_err(param_error)?
+        .with_actuator(limits, feed)
+        .map_err(|e| param_error(e.within("controller")))
 }
 
 fn check_order(field: &str, m: usize) -> Result<usize, ConfigError> {

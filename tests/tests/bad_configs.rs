@@ -199,6 +199,36 @@ fn cases() -> Vec<Case> {
             "controller.substeps",
         ),
         case(
+            "a negative actuator limit (issue 19)",
+            "substeps = 1 ",
+            "substeps = 1\n[[controller.actuator]]\nmax_abs = -2.0\n[[controller.actuator]]\n",
+            "controller.actuator[0].max_abs",
+        ),
+        case(
+            "one actuator limit for two inputs",
+            "substeps = 1 ",
+            "substeps = 1\n[[controller.actuator]]\nmax_rate = 100.0\n",
+            "controller.actuator",
+        ),
+        case(
+            "an unknown actuator key",
+            "substeps = 1 ",
+            "substeps = 1\n[[controller.actuator]]\nmax = 2.0\n[[controller.actuator]]\n",
+            "max",
+        ),
+        case(
+            "an unknown actuator feed",
+            "substeps = 1 ",
+            "substeps = 1\nactuator_feed = \"both\"\n",
+            "actuator_feed",
+        ),
+        case(
+            "an unknown re-entry rule (issue 20)",
+            LOOP,
+            "name = \"example1\"\nreentry = \"jump\"",
+            "reentry",
+        ),
+        case(
             "a subsystem of order 0",
             SUB0,
             "order = 0",

@@ -316,3 +316,61 @@ mod injected {
         assert!(plain.trace.rows().zip(v.trace.rows()).all(|(x, y)| x == y));
     }
 }
+
+// An actuator limit (issue 19): off by default; with one, the controller clips its command and
+// feeds its observer the clipped value.
+
+mod actuator {
+    use super::*;
+    use fuzzloop_controller::config::{ActuatorFeed, ActuatorSection};
+    use fuzzloop_tests::example;
+    use fuzzloop_tools::sim::{SimSettings, run};
+
+    /// Example 1 with each input limited to 80 % of the undisturbed peak |v| over [1, 20] s:
+    /// bounded, the clipped ticks counted per input, and tail tracking reported. Fed the limited
+    /// v (the default) the observer follows what the plant gets; fed the law's own v it loses
+    /// subsystem 2 (measured: tail RMS of y2 0.050 against 3.6).
+    #[test]
+    fn example1_at_80_percent_of_its_peak_command_stays_bounded() {
+        let base = run_example(1, MS, MethodChoice::Auto);
+        let peaks: Vec<f64> = (0..2)
+            .map(|i| {
+                let c = base.layout.v(i);
+                window_max(&base.trace, 1.0, 20.0, |r| r[c])
+            })
+            .collect();
+        assert!(
+            base.report
+                .commands
+                .iter()
+                .all(|c| c.limited_ticks.is_none())
+        );
+        let with = |feed| {
+            let mut cfg = example(1);
+            cfg.file.controller.actuator = peaks
+                .iter()
+                .map(|p| ActuatorSection {
+                    max_abs: Some(0.8 * p),
+                    max_rate: None,
+                })
+                .collect();
+            cfg.file.controller.actuator_feed = feed;
+            run(&cfg, &SimSettings::new(&cfg.file, None, None).unwrap()).unwrap()
+        };
+        let limited = with(ActuatorFeed::Limited);
+        assert!(limited.report.bounded, "{:?}", limited.report.aborted);
+        for (i, c) in limited.report.commands.iter().enumerate() {
+            assert!(c.max_abs.unwrap() <= 0.8 * peaks[i] + 1e-12);
+            assert!(c.limited_ticks.unwrap() > 0, "{c:?}");
+        }
+        let law = with(ActuatorFeed::Law);
+        let rms = |o: &SimOutcome| o.report.outputs[1].rms_err.unwrap();
+        assert!(
+            rms(&limited) < rms(&law),
+            "limited {} vs law {}",
+            rms(&limited),
+            rms(&law)
+        );
+        assert!(rms(&limited) < 0.1, "{}", rms(&limited));
+    }
+}

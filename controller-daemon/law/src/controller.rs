@@ -9,7 +9,7 @@
 //! rolled back: after any error the controller is still in the state it had before the call.
 
 use super::discretize::{self, Workspace};
-use super::params::{ControllerParams, Method};
+use super::params::{ControllerParams, LimitFeed, Method};
 use crate::ParamError;
 
 /// Why one controller step failed.
@@ -55,6 +55,13 @@ pub struct Controller {
     vbar: Vec<f64>,
     frozen: bool,
     ws: Workspace,
+    /// The command sent on the previous tick (the rate limit's reference), once `has_prev`.
+    v_prev: Vec<f64>,
+    has_prev: bool,
+    /// The limited command of this tick.
+    v_lim: Vec<f64>,
+    /// Ticks on which each input's limit was active.
+    limited: Vec<u64>,
 }
 
 impl Controller {
@@ -98,6 +105,10 @@ impl Controller {
             vbar: vec![0.0; n],
             frozen: false,
             ws: Workspace::new(params),
+            v_prev: vec![0.0; n],
+            has_prev: false,
+            v_lim: vec![0.0; n],
+            limited: vec![0; n],
             params: params.clone(),
         })
     }
@@ -213,7 +224,51 @@ impl Controller {
         for (o, x) in v.iter_mut().zip(self.vbar.iter()) {
             *o = x * inv;
         }
+        if !self.params.actuator.is_empty() {
+            self.limit(t_k, y, v)?;
+        }
         Ok(())
+    }
+
+    /// The actuator limit (issue 19) on this tick's command `v`: clamps it to |v_i| <= max_abs
+    /// and |v_i − v_prev,i| <= max_rate·T, counts the inputs it clipped, and with
+    /// [`LimitFeed::Limited`] re-integrates the tick from its start with the observer and the
+    /// adaptation fed the limited v (as [`Controller::step_applied`] does), so that x̂ follows the
+    /// command the plant really gets. `self.backup` holds the state at t_k.
+    fn limit(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+        let mut clipped = false;
+        for (i, l) in self.params.actuator.iter().enumerate() {
+            let mut x = v[i];
+            if let (Some(r), true) = (l.max_rate, self.has_prev) {
+                let d = r * self.period;
+                x = x.clamp(self.v_prev[i] - d, self.v_prev[i] + d);
+            }
+            if let Some(m) = l.max_abs {
+                x = x.clamp(-m, m);
+            }
+            if x != v[i] {
+                self.limited[i] += 1;
+                clipped = true;
+            }
+            self.v_lim[i] = x;
+        }
+        if clipped && self.params.limit_feed == LimitFeed::Limited {
+            // Back to t_k; on an error step_applied leaves the state there, as step promises.
+            self.s.copy_from_slice(&self.backup);
+            let v_lim = std::mem::take(&mut self.v_lim);
+            let r = self.step_applied(t_k, y, &v_lim, false);
+            self.v_lim = v_lim;
+            r?;
+        }
+        v.copy_from_slice(&self.v_lim);
+        self.v_prev.copy_from_slice(v);
+        self.has_prev = true;
+        Ok(())
+    }
+
+    /// Ticks on which each input's actuator limit clipped the command.
+    pub fn limited_ticks(&self) -> &[u64] {
+        &self.limited
     }
 
     /// One tick the controller did not answer (a gap, [`crate::gap`]): integrates its ODE over
@@ -339,6 +394,7 @@ impl Controller {
     /// Back to the initial state (x̂0, θ0, ε̂0). Does not change the frozen flag.
     pub fn reset(&mut self) {
         self.s.copy_from_slice(&self.s0);
+        self.has_prev = false;
     }
 
     /// x̂ <- x̂0 only (a new plant appeared); θ and ε̂ keep what they learnt.
@@ -418,5 +474,131 @@ impl Controller {
         }
         self.s.copy_from_slice(c);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::discretize::tests::example_params;
+    use crate::params::ActuatorLimit;
+
+    const T: f64 = 1e-3;
+
+    /// Example 1 after 200 ticks of a synthetic y, with the given limits.
+    fn warmed(limits: Vec<ActuatorLimit>, feed: LimitFeed) -> Controller {
+        let p = example_params(1).with_actuator(limits, feed).unwrap();
+        let mut c = Controller::new(&p, T).unwrap();
+        let mut v = [0.0; 2];
+        for k in 0..200 {
+            let t = k as f64 * T;
+            c.step(t, &[t.sin() + 0.05, t.sin() - 0.05], &mut v)
+                .unwrap();
+        }
+        c
+    }
+
+    /// The issue's unit test: on a clipped tick the observer and the adaptation integrate the
+    /// command chosen by `actuator_feed`: the limited one (the tick re-integrated with it, as a
+    /// gap tick is), or the law's own (the state of the unlimited step).
+    #[test]
+    fn a_clipped_tick_feeds_the_observer_the_chosen_command() {
+        let tight = vec![
+            ActuatorLimit {
+                max_abs: Some(0.01),
+                max_rate: None,
+            };
+            2
+        ];
+        let (t, y) = (0.2, [0.7, -0.4]);
+        let mut free = warmed(Vec::new(), LimitFeed::Limited);
+        let mut v_free = [0.0; 2];
+        let start = free.state().to_vec();
+        free.step(t, &y, &mut v_free).unwrap();
+        assert!(
+            v_free.iter().all(|v| v.abs() > 0.01),
+            "the test needs a clipped tick: {v_free:?}"
+        );
+
+        for feed in [LimitFeed::Limited, LimitFeed::Law] {
+            let mut c = warmed(tight.clone(), feed);
+            c.set_state(&start).unwrap();
+            let before = c.limited_ticks().to_vec();
+            let mut v = [0.0; 2];
+            c.step(t, &y, &mut v).unwrap();
+            assert_eq!(
+                v,
+                [0.01f64.copysign(v_free[0]), 0.01f64.copysign(v_free[1])]
+            );
+            assert_eq!(c.limited_ticks()[0], before[0] + 1);
+            let expected = match feed {
+                LimitFeed::Law => free.state().to_vec(),
+                LimitFeed::Limited => {
+                    let mut r = warmed(Vec::new(), LimitFeed::Limited);
+                    r.set_state(&start).unwrap();
+                    r.step_applied(t, &y, &v, false).unwrap();
+                    r.state().to_vec()
+                }
+            };
+            assert_eq!(c.state(), &expected[..], "{feed:?}");
+        }
+    }
+
+    #[test]
+    fn the_rate_limit_bounds_each_change_and_bad_limits_are_refused() {
+        let rate = vec![
+            ActuatorLimit {
+                max_abs: None,
+                max_rate: Some(50.0),
+            };
+            2
+        ];
+        let mut c = warmed(rate, LimitFeed::Limited);
+        let (mut prev, mut v) = ([0.0; 2], [0.0; 2]);
+        c.step(0.2, &[0.0, 0.0], &mut prev).unwrap();
+        for k in 1..50 {
+            let t = 0.2 + k as f64 * T;
+            // A jump in y asks for a jump in v; the limit lets it move 50/s · 1 ms per tick.
+            c.step(t, &[1.0, -1.0], &mut v).unwrap();
+            for i in 0..2 {
+                assert!(
+                    (v[i] - prev[i]).abs() <= 0.05 + 1e-12,
+                    "tick {k}: {v:?} after {prev:?}"
+                );
+            }
+            prev = v;
+        }
+        assert!(c.limited_ticks().iter().all(|&n| n > 0));
+
+        let p = example_params(1);
+        let bad =
+            |l: ActuatorLimit, n: usize| p.clone().with_actuator(vec![l; n], LimitFeed::Limited);
+        let e = bad(
+            ActuatorLimit {
+                max_abs: Some(-1.0),
+                max_rate: None,
+            },
+            2,
+        )
+        .unwrap_err();
+        assert_eq!(e.field(), "actuator[0].max_abs");
+        let e = bad(
+            ActuatorLimit {
+                max_abs: None,
+                max_rate: Some(f64::NAN),
+            },
+            2,
+        )
+        .unwrap_err();
+        assert_eq!(e.field(), "actuator[0].max_rate");
+        let e = bad(
+            ActuatorLimit {
+                max_abs: Some(1.0),
+                max_rate: None,
+            },
+            3,
+        )
+        .unwrap_err();
+        assert_eq!(e.field(), "actuator");
     }
 }

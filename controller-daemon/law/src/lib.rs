@@ -34,8 +34,8 @@ pub use controller::{Controller, StepError};
 pub use discretize::{StiffnessFigure, stiffness_figure};
 pub use gap::{Applied, GapOutcome, GapPolicy, GapSource, GapStepper, Reentry};
 pub use params::{
-    ControllerParams, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls, SubsystemDesign, SubsystemParams,
-    hurwitz_failure,
+    ActuatorLimit, ControllerParams, LimitFeed, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls,
+    SubsystemDesign, SubsystemParams, hurwitz_failure,
 };
 
 /// A parameter value the law refuses: the dotted path of the field it names and what is wrong.

@@ -346,6 +346,28 @@ impl SubsystemParams {
     }
 }
 
+/// An actuator's limits on one input (issue 19): the command sent is clamped to |v| <= `max_abs`
+/// and to a change of at most `max_rate`·T per tick. Absent: no limit of that kind.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ActuatorLimit {
+    /// The largest |v|.
+    pub max_abs: Option<f64>,
+    /// The largest |dv/dt|, per second.
+    pub max_rate: Option<f64>,
+}
+
+/// Which command the observer (21) and the adaptive laws integrate on a tick the actuator limit
+/// clipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LimitFeed {
+    /// The limited v, the value actually sent (the usual anti-windup choice): the tick is
+    /// re-integrated with it, as a gap tick is (`Controller::step_applied`).
+    #[default]
+    Limited,
+    /// The law's own v, as if there were no limit.
+    Law,
+}
+
 /// Everything the controller needs, validated (see [`ControllerParams::new`]).
 #[derive(Debug, Clone)]
 pub struct ControllerParams {
@@ -355,6 +377,9 @@ pub struct ControllerParams {
     pub(crate) substeps: usize,
     pub(crate) n_xhat: usize,
     pub(crate) n_state: usize,
+    /// One per input, or empty (no limit, the paper's case).
+    pub(crate) actuator: Vec<ActuatorLimit>,
+    pub(crate) limit_feed: LimitFeed,
 }
 
 impl ControllerParams {
@@ -482,7 +507,54 @@ impl ControllerParams {
             substeps,
             n_xhat,
             n_state: off,
+            actuator: Vec::new(),
+            limit_feed: LimitFeed::Limited,
         }
+    }
+
+    /// The same parameters with actuator limits, one per input (`limits` empty: none), and the
+    /// command their ticks feed the observer. Refuses a count other than n and a limit that is
+    /// not finite and > 0 (errors name `actuator[i].max_abs` / `.max_rate`).
+    pub fn with_actuator(
+        mut self,
+        limits: Vec<ActuatorLimit>,
+        feed: LimitFeed,
+    ) -> Result<Self, ParamError> {
+        if !limits.is_empty() && limits.len() != self.subsystems.len() {
+            return Err(ParamError::new(
+                "actuator",
+                format!(
+                    "needs one entry per input ({}), got {}",
+                    self.subsystems.len(),
+                    limits.len()
+                ),
+            ));
+        }
+        for (i, l) in limits.iter().enumerate() {
+            if let Some(x) = l.max_abs {
+                crate::positive(&format!("actuator[{i}].max_abs"), x)?;
+            }
+            if let Some(x) = l.max_rate {
+                crate::positive(&format!("actuator[{i}].max_rate"), x)?;
+            }
+        }
+        self.actuator = if limits.iter().all(|l| *l == ActuatorLimit::default()) {
+            Vec::new()
+        } else {
+            limits
+        };
+        self.limit_feed = feed;
+        Ok(self)
+    }
+
+    /// The actuator limits, one per input, or empty.
+    pub fn actuator(&self) -> &[ActuatorLimit] {
+        &self.actuator
+    }
+
+    /// What a limited tick feeds the observer.
+    pub fn limit_feed(&self) -> LimitFeed {
+        self.limit_feed
     }
 
     /// The subsystems, in order.

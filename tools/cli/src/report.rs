@@ -119,6 +119,10 @@ pub struct CommandStats {
     pub name: String,
     /// max |v_i|.
     pub max_abs: Option<f64>,
+    /// Ticks on which the actuator limit of this input clipped the command (only with a
+    /// `[[controller.actuator]]` limit; `sim` reports it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limited_ticks: Option<u64>,
 }
 
 /// Latency percentiles in integer nanoseconds (`P` in contract.md): the loop machinery's own type,
@@ -304,6 +308,7 @@ impl Report {
             .map(|i| CommandStats {
                 name: format!("v{}", i + 1),
                 max_abs: max_rms(trace.rows().filter(in_window).map(|r| r[layout.v(i)])).0,
+                limited_ticks: None,
             })
             .collect();
         Report {

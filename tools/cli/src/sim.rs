@@ -334,6 +334,15 @@ pub fn run_injected(
     };
     let mut report = Report::from_trace(&info, &sim.layout, &sim.trace, sim.aborted);
     report.wall_time_s = Some(sim.wall_time.as_secs_f64());
+    if !lp.controller.params().actuator().is_empty() {
+        for (c, &l) in report
+            .commands
+            .iter_mut()
+            .zip(lp.controller.limited_ticks())
+        {
+            c.limited_ticks = Some(l);
+        }
+    }
     if !inject.is_empty() {
         report.faults = Some(injected_faults(
             inject,

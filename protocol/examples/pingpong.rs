@@ -22,10 +22,10 @@ use std::time::Duration;
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::handshake::{self, Expected, Mismatch};
-use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
+use fuzzloop_protocol::plant_to_controller::{APPLIED_NONE, NO_SEQ, NO_TICK, OUTPUT_FLAG_LAST};
 use fuzzloop_protocol::services::{self, EVENT_SAMPLE_PUBLISHED};
 use fuzzloop_protocol::{
-    Command, ControllerHello, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, PlantOutput,
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, PlantOutput,
     ServiceNames, encode_name,
 };
 use iceoryx2::config::Config;
@@ -231,6 +231,13 @@ fn plant(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
                 0
             },
             y: [k as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            // This plant integrates nothing: it applies no command (v = 0, kind none) over a
+            // run that is one episode from tick 0 (PROTOCOL.md §7).
+            applied_seq: NO_SEQ,
+            episode_start: if k == 0 { NO_TICK } else { 0 },
+            n_inputs: 1,
+            applied_kind: APPLIED_NONE,
+            applied_v: [0.0; MAX_INPUTS],
         };
         sample.write_payload(y).send()?;
         notifier.notify()?;

@@ -18,7 +18,9 @@ import time
 
 import iceoryx2 as iox2
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+NO_SEQ = NO_TICK = (1 << 64) - 1
+APPLIED_NONE = 0
 MAX_OUTPUTS, MAX_INPUTS, MAX_STATES = 8, 8, 32
 PERIOD_NS = 1_000_000
 OUTPUT_FLAG_LAST = 1 << 2
@@ -26,7 +28,7 @@ EVENT_SAMPLE_PUBLISHED = 1
 
 
 class PlantOutput(ctypes.Structure):
-    """PROTOCOL.md, PlantOutput: 112 bytes, alignment 8."""
+    """PROTOCOL.md, PlantOutput: 200 bytes, alignment 8 (protocol version 2)."""
 
     _fields_ = [
         ("run_id", ctypes.c_uint64),
@@ -37,11 +39,16 @@ class PlantOutput(ctypes.Structure):
         ("n_outputs", ctypes.c_uint32),
         ("flags", ctypes.c_uint32),
         ("y", ctypes.c_double * MAX_OUTPUTS),
+        ("applied_seq", ctypes.c_uint64),
+        ("episode_start", ctypes.c_uint64),
+        ("n_inputs", ctypes.c_uint32),
+        ("applied_kind", ctypes.c_uint32),
+        ("applied_v", ctypes.c_double * MAX_INPUTS),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "fuzzloop/PlantOutput"
+        return "fuzzloop/PlantOutput2"
 
 
 class Command(ctypes.Structure):
@@ -108,7 +115,7 @@ class ControllerHello(ctypes.Structure):
         return "fuzzloop/ControllerHello"
 
 
-assert ctypes.sizeof(PlantOutput) == 112 and ctypes.alignment(PlantOutput) == 8
+assert ctypes.sizeof(PlantOutput) == 200 and ctypes.alignment(PlantOutput) == 8
 assert ctypes.sizeof(Command) == 112 and ctypes.alignment(Command) == 8
 assert ctypes.sizeof(PlantDescriptor) == 400 and ctypes.alignment(PlantDescriptor) == 8
 assert ctypes.sizeof(ControllerHello) == 64 and ctypes.alignment(ControllerHello) == 8
@@ -232,6 +239,11 @@ def main() -> int:
             deadline_ns=deadline_ns,
             n_outputs=1,
             flags=OUTPUT_FLAG_LAST if k + 1 == a.ticks else 0,
+            # It integrates nothing: no command applied (v = 0, kind none), one episode from 0.
+            applied_seq=NO_SEQ,
+            episode_start=NO_TICK if k == 0 else 0,
+            n_inputs=1,
+            applied_kind=APPLIED_NONE,
         )
         y.y[0] = float(k)
         out_pub.loan_uninit().write_payload(y).send()

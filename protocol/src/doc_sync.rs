@@ -136,6 +136,8 @@ fn payload_tables_match_the_compiled_layouts() {
             state_orders,
             plant_name,
             signal_names,
+            safe_rule,
+            safe_ramp_ticks,
             reserved,
         }),
     );
@@ -165,6 +167,11 @@ fn payload_tables_match_the_compiled_layouts() {
             n_outputs,
             flags,
             y,
+            applied_seq,
+            episode_start,
+            n_inputs,
+            applied_kind,
+            applied_v,
         }),
     );
     check_payload::<Command>(
@@ -282,6 +289,16 @@ fn constants_and_flags_match() {
     has(&f, OUTPUT_FLAG_LOCKSTEP, "lockstep");
     has(&f, OUTPUT_FLAG_SAFE_STATE, "plant in safe state");
     has(&f, OUTPUT_FLAG_LAST, "last sample");
+    let f = row("PlantOutput", "applied_kind");
+    has(&f, APPLIED_NONE, "none");
+    has(&f, APPLIED_NEW, "new");
+    has(&f, APPLIED_HELD, "held");
+    has(&f, APPLIED_SAFE, "safe");
+    let f = row("PlantDescriptor", "safe_rule");
+    has(&f, SAFE_RULE_ZERO, "zero");
+    has(&f, SAFE_RULE_RAMP, "ramp");
+    assert!(DOC.contains("`NO_SEQ = u64::MAX`") && NO_SEQ == u64::MAX);
+    assert!(DOC.contains("`NO_TICK = u64::MAX`") && NO_TICK == u64::MAX);
     let f = row("Command", "flags");
     has(&f, COMMAND_FLAG_FROZEN, "adaptation frozen");
     has(&f, COMMAND_FLAG_LAST, "last command");
@@ -302,7 +319,7 @@ fn the_parser_fails_on_a_wrong_table() {
     // A guard against a test that cannot fail: the parser sees the rows it checks.
     let text = section("### `PlantOutput`");
     let r = rows(text);
-    assert_eq!(r.len(), 8);
+    assert_eq!(r.len(), 13);
     assert_eq!(
         r[7],
         ["y", "[f64; 8]", "48", "64", "plant unit", "y_1..y_n"]
@@ -319,6 +336,11 @@ fn the_parser_fails_on_a_wrong_table() {
                 n_outputs,
                 flags,
                 y,
+                applied_seq,
+                episode_start,
+                n_inputs,
+                applied_kind,
+                applied_v,
             }),
         )
     });

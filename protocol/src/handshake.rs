@@ -114,6 +114,17 @@ impl fmt::Display for Mismatch {
                 "{sep}protocol version: plant {}, controller {}",
                 p.protocol_version, c.protocol_version
             )?;
+            // Which side is behind, and what to do, in the same words on both sides.
+            let (old, new) = if p.protocol_version < c.protocol_version {
+                ("plant", c.protocol_version)
+            } else {
+                ("controller", p.protocol_version)
+            };
+            write!(
+                f,
+                " (the {old} speaks protocol v{}; update it to v{new}: see PROTOCOL.md)",
+                p.protocol_version.min(c.protocol_version)
+            )?;
             sep = "; ";
         }
         if self.bits & MISMATCH_OUTPUTS != 0 {
@@ -245,11 +256,27 @@ mod tests {
         assert_eq!(
             m.to_string(),
             format!(
-                "protocol mismatch, the loop does not start: protocol version: plant {}, controller {}",
+                "protocol mismatch, the loop does not start: protocol version: plant {}, controller {} (the controller speaks protocol v{}; update it to v{}: see PROTOCOL.md)",
                 PROTOCOL_VERSION + 1,
-                PROTOCOL_VERSION
+                PROTOCOL_VERSION,
+                PROTOCOL_VERSION,
+                PROTOCOL_VERSION + 1
             )
         );
+    }
+
+    #[test]
+    fn a_v1_plant_is_told_to_update() {
+        let mut d = descriptor();
+        d.protocol_version = 1;
+        let m = check_descriptor(&d, &EXPECTED).unwrap_err();
+        assert_eq!(
+            m.to_string(),
+            "protocol mismatch, the loop does not start: protocol version: plant 1, controller 2 (the plant speaks protocol v1; update it to v2: see PROTOCOL.md)"
+        );
+        // The plant rebuilds the same line from the refusing hello.
+        let h = hello(&d, &EXPECTED, 1, &Err(m));
+        assert_eq!(Mismatch::from_hello(&h, &d), Some(m));
     }
 
     #[test]

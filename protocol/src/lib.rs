@@ -9,7 +9,8 @@
 //! handshake, safe state); a unit test keeps its layout tables equal to the compiled structs.
 //!
 //! The modules are named by direction:
-//! - [`plant_to_controller`]: [`PlantOutput`] (y_k, every tick) and [`PlantDescriptor`] (handshake).
+//! - [`plant_to_controller`]: [`PlantOutput`] (y_k and the command applied over the tick before,
+//!   every tick) and [`PlantDescriptor`] (handshake, with the safe rule).
 //! - [`controller_to_plant`]: [`Command`] (v_k, every tick) and [`ControllerHello`] (handshake reply).
 //! - [`plant_to_recorder`]: [`Telemetry`], the plant's true state. The controller never subscribes
 //!   to it: the control law is output feedback.
@@ -36,7 +37,9 @@ mod doc_sync;
 pub use controller_to_plant::{Command, ControllerHello};
 pub use handshake::{Expected, Mismatch};
 pub use name::{NameError, decode_name, encode_name};
-pub use plant_to_controller::{PlantDescriptor, PlantOutput};
+pub use plant_to_controller::{
+    AppliedCommand, AppliedKind, PlantDescriptor, PlantOutput, SafeRule,
+};
 pub use plant_to_recorder::Telemetry;
 pub use sequence::{CommandMatch, OutputMatch};
 pub use services::{LoopNameError, ServiceNames};
@@ -45,7 +48,11 @@ pub use services::{LoopNameError, ServiceNames};
 /// controller refuses any other value. Bump it whenever a layout or a rule in `PROTOCOL.md`
 /// changes. The layouts of [`PlantDescriptor`] and [`ControllerHello`] never change, so that a
 /// version mismatch can always be reported.
-pub const PROTOCOL_VERSION: u32 = 1;
+///
+/// Version 2: every [`PlantOutput`] says what the plant applied over the tick before it
+/// (`applied_*`, type name `fuzzloop/PlantOutput2`), and the descriptor announces the safe rule
+/// ([`PlantDescriptor::safe_rule`]).
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// The largest number of plant outputs y (and of subsystems) a sample can carry.
 pub const MAX_OUTPUTS: usize = 8;

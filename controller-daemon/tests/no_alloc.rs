@@ -60,6 +60,7 @@ impl ControllerTransport for Plant {
             t_pub_ns: fuzzloop_rt::clock::monotonic_ns(),
             deadline_ns: 1_000_000_000 + k * T_NS,
             n_outputs: 2,
+            n_inputs: 2,
             flags: OUTPUT_FLAG_LOCKSTEP
                 | if k + 1 == self.ticks {
                     OUTPUT_FLAG_LAST

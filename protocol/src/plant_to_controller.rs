@@ -296,13 +296,22 @@ pub enum SafeRule {
 impl SafeRule {
     /// The safe command at the j-th safe tick (j ≥ 1) for each held value `v0`, into `v`.
     pub fn command(&self, j: u64, v0: &[f64], v: &mut [f64]) {
-        let f = match *self {
-            SafeRule::Zero => 0.0,
-            SafeRule::Ramp { ticks } => (1.0 - j as f64 / f64::from(ticks.max(1))).max(0.0),
-        };
-        for (v, v0) in v.iter_mut().zip(v0) {
-            *v = v0 * f;
+        match *self {
+            SafeRule::Zero => v.fill(0.0),
+            SafeRule::Ramp { ticks } => {
+                let f = (1.0 - j as f64 / f64::from(ticks.max(1))).max(0.0);
+                for (v, v0) in v.iter_mut().zip(v0) {
+                    *v = v0 * f;
+                }
+            }
         }
+    }
+
+    /// The rule of a `loop.safe_command`-like choice: a ramp of `ramp_s` seconds at period
+    /// `period_s` lasts R = round(ramp_s / period_s) ticks, at least 1.
+    pub fn ramp_of(ramp_s: f64, period_s: f64) -> Self {
+        let r = (ramp_s / period_s).round().clamp(1.0, f64::from(u32::MAX));
+        SafeRule::Ramp { ticks: r as u32 }
     }
 }
 

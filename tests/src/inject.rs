@@ -17,7 +17,9 @@
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAGS_KNOWN;
 use fuzzloop_protocol::handshake::{Expected, check_descriptor, hello};
-use fuzzloop_protocol::plant_to_controller::{OUTPUT_FLAG_LAST, OUTPUT_FLAGS_KNOWN};
+use fuzzloop_protocol::plant_to_controller::{
+    NO_SEQ, NO_TICK, OUTPUT_FLAG_LAST, OUTPUT_FLAGS_KNOWN,
+};
 use fuzzloop_protocol::{
     Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput, Telemetry,
 };
@@ -382,6 +384,10 @@ impl FakePlant {
             deadline_ns: self.deadline_ns(k),
             n_outputs: y.len() as u32,
             flags: if last { OUTPUT_FLAG_LAST } else { 0 },
+            // This fake plant does not say what it applied: none, one episode from tick 0.
+            n_inputs: y.len() as u32,
+            applied_seq: NO_SEQ,
+            episode_start: if k == 0 { NO_TICK } else { 0 },
             ..Default::default()
         };
         s.y[..y.len()].copy_from_slice(y);

@@ -109,7 +109,7 @@ proptest! {
         n in any::<u32>(), flags in any::<u32>(), t in proptest::num::f64::ANY,
         y in proptest::array::uniform8(proptest::num::f64::ANY),
     ) {
-        let s = PlantOutput { n_outputs: n, flags, t_plant_s: t, y, ..Default::default() };
+        let s = PlantOutput { n_outputs: n, flags, t_plant_s: t, y, n_inputs: 1, ..Default::default() };
         if let Err(e) = s.check() {
             let m = e.to_string();
             prop_assert!(["n_outputs", "flags", "t_plant_s", "y"].iter().any(|f| m.contains(f)), "{m}");

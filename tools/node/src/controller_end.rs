@@ -16,7 +16,10 @@
 //!    (`classify_output`: run id, duplicate, old, future). A rejected sample is counted by reason
 //!    and never touches the controller; of the valid ones the newest is answered, older ones are
 //!    `superseded`;
-//! 3. record `y_oneway` = receive − t_pub_ns; copy x̂ (before the step) into the row;
+//! 3. record `y_oneway` = receive − t_pub_ns; copy x̂ (before the step) into the row; keep what
+//!    the plant applied over the tick before the sample ([`ControllerRole::applied`], protocol
+//!    v2) beside the plant's safe rule ([`ControllerRole::safe_rule`]), for the gap-aware
+//!    stepping (not acted on yet);
 //! 4. `ControlLaw::step(t_k = sample.t_plant_s, y, v)`, timed as `compute`;
 //! 5. publish `Command{run_id, seq (echo), t_recv_ns, t_pub_ns, compute_ns, v}`;
 //! 6. store the row (with y_r(t_k), computed after the publish), check the state against
@@ -53,7 +56,8 @@ use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
 use fuzzloop_protocol::plant_to_controller::{DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST};
 use fuzzloop_protocol::sequence::{LastOutput, OutputMatch, classify_output};
 use fuzzloop_protocol::{
-    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor, PlantOutput,
+    AppliedCommand, Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor,
+    PlantOutput, SafeRule,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
@@ -69,7 +73,7 @@ const COMPUTE: usize = 1;
 /// Reasons a sample is rejected, as `controller.json`'s `rejected` names them: the four of
 /// [`fuzzloop_faults::CHECK_REASONS`], then `n_outputs` not the controller's (`wrong_count`),
 /// another run's id (`foreign_run`), the last sequence number again (`duplicate`), an older one
-/// (`old`), timestamps that cannot be real (`future`).
+/// (`old`), timestamps that cannot be real (`future`). `wrong_count` covers `n_inputs` too.
 pub const REJECT_REASONS: [&str; 9] =
     fuzzloop_faults::reject_reasons!["wrong_count", "foreign_run", "duplicate", "old", "future",];
 const WRONG_COUNT: usize = 4;
@@ -148,6 +152,10 @@ pub struct ControllerRole<L: ControlLaw> {
     peer_dead: bool,
     /// Since when the plant's output publisher has been missing (see [`Self::plant_left`]).
     absent_since_ns: Option<u64>,
+    /// The served plant's safe rule, from its descriptor.
+    safe_rule: SafeRule,
+    /// What the plant applied over the tick before the last answered sample.
+    applied: AppliedCommand,
     n: usize,
     yr: [f64; MAX_OUTPUTS],
     v: [f64; MAX_INPUTS],
@@ -195,6 +203,8 @@ impl<L: ControlLaw> ControllerRole<L> {
             peer_left: false,
             peer_dead: false,
             absent_since_ns: None,
+            safe_rule: SafeRule::Zero,
+            applied: AppliedCommand::default(),
             n,
             yr: [0.0; MAX_OUTPUTS],
             v: [0.0; MAX_INPUTS],
@@ -213,6 +223,25 @@ impl<L: ControlLaw> ControllerRole<L> {
     /// The plant runs accepted, in order.
     pub fn run_ids(&self) -> &[u64] {
         &self.run_ids
+    }
+
+    /// What the plant applied over [t_{k-1}, t_k], k the last answered sample: its command v,
+    /// that command's seq, new, held, safe or none, and where a held-or-safe episode began
+    /// (PROTOCOL.md §7). The default (nothing applied) before the first sample.
+    pub fn applied(&self) -> &AppliedCommand {
+        &self.applied
+    }
+
+    /// The served plant's safe command, from its descriptor: with K, what it applied on the ticks
+    /// of a gap no sample describes.
+    pub fn safe_rule(&self) -> SafeRule {
+        self.safe_rule
+    }
+
+    /// Takes the safe rule of the plant of `d` (accepted, so its rule is valid).
+    fn serve(&mut self, d: &PlantDescriptor) {
+        self.safe_rule = d.safe_rule().unwrap_or(SafeRule::Zero);
+        self.applied = AppliedCommand::default();
     }
 
     fn note_run(&mut self, run_id: u64) {
@@ -379,7 +408,7 @@ impl<L: ControlLaw> ControllerRole<L> {
         if let Err(e) = y.check() {
             return Err(fuzzloop_faults::check_reason(&e));
         }
-        if y.n_outputs as usize != self.n {
+        if y.n_outputs as usize != self.n || y.n_inputs as usize != self.n {
             return Err(WRONG_COUNT);
         }
         match classify_output(y, d.run_id, d.period_ns, last, now_ns) {
@@ -468,6 +497,7 @@ impl<L: ControlLaw> ControllerRole<L> {
         };
         let n = self.n;
         self.note_run(d.run_id);
+        self.serve(&d);
         let mut last: Option<LastOutput> = None;
         let mut expected_ns = 0u64;
         let mut last_recv_ns = clock.now_ns();
@@ -510,6 +540,7 @@ impl<L: ControlLaw> ControllerRole<L> {
                         && let Some(h) = self.take_new_plant(t, core, &nd, lockstep)?
                     {
                         // A new plant announced itself while ours was lost.
+                        self.serve(&nd);
                         d = nd;
                         hello = h;
                         last = None;
@@ -581,6 +612,10 @@ impl<L: ControlLaw> ControllerRole<L> {
             }
             if core.peer_pending() {
                 self.poll_peer(t, core)?;
+            }
+            // What the plant applied over the tick before y (checked: a known kind).
+            if let Some(a) = y.applied() {
+                self.applied = a;
             }
             // x̂ as the controller has it when it computes this command.
             self.xhat.copy_from_slice(self.controller.xhat());

@@ -1,11 +1,17 @@
 //! Both ends of the handshake (PROTOCOL.md, section 3), written once for both daemons.
 //!
 //! - [`plant_side`]: publish the [`PlantDescriptor`], re-publish it every
-//!   `DESCRIPTOR_RESEND_PERIOD_MS` until a controller answers, then wait until the controller's
-//!   output subscriber is connected so that sample 0 is not lost.
+//!   `DESCRIPTOR_RESEND_PERIOD_MS` until a controller answers, then open the data channel
+//!   (`open_data`: `plant-output`) and wait until the controller's output subscriber is
+//!   connected so that sample 0 is not lost.
 //! - [`controller_side`]: wait up to `--plant-timeout` for a descriptor, check it against what
 //!   the config expects ([`check_descriptor`]: version, outputs, inputs, period, consistency),
-//!   and answer with a [`ControllerHello`] that accepts or refuses it.
+//!   open the data channel if it accepts, and answer with a [`ControllerHello`] that accepts or
+//!   refuses it.
+//!
+//! The transports open only the handshake channels before this (PROTOCOL.md §3, "handshake
+//! services first"): a peer of another protocol version is refused here with one line on both
+//! sides, before either side meets a payload type it cannot open.
 //!
 //! Both poll every millisecond, stop on SIGINT/SIGTERM, and say on stderr every 5 s what they
 //! wait for.
@@ -73,7 +79,9 @@ pub fn plant_side<T: PlantTransport>(
         }
         std::thread::sleep(Duration::from_millis(1));
     };
-    // The controller created its subscriber before answering; make sure we see it.
+    // Only now the version is known to match: open `plant-output` (PROTOCOL.md §3). The
+    // controller created its subscriber before answering; make sure we see it.
+    t.open_data()?;
     while !t.controller_connected()? {
         if stop.requested() {
             return Ok(PlantEnd::Stopped);
@@ -130,6 +138,11 @@ pub fn controller_side<T: ControllerTransport>(
         std::thread::sleep(Duration::from_millis(1));
     };
     let result = check_descriptor(&d, expected);
+    if result.is_ok() {
+        // Accepted: open `plant-output` and subscribe before the hello, so that the plant's
+        // first sample finds the subscriber. A refused plant (another version) never meets it.
+        t.open_data()?;
+    }
     let hello = handshake::hello(&d, expected, controller_id, &result);
     t.publish_hello(&hello)?;
     Ok(match result {

@@ -24,7 +24,11 @@
 //!    Skipped ticks count too: the safe state is never more than K ticks after the last valid
 //!    command;
 //! 5. advance the plant over [t_k, t_{k+1}] with v held through the dead zone, store the row,
-//!    publish telemetry, check the state against `run.bound`.
+//!    publish telemetry, check the state against `run.bound`, and note what was applied
+//!    ([`applied_over`]: new, held, safe or none, the command's seq and the episode's first
+//!    tick), which sample k + 1 reports (protocol v2, PROTOCOL.md §7).
+//!
+//! The descriptor announces the safe rule (`loop.safe_command`: zero, or a ramp over R ticks).
 //!
 //! Lockstep: the same steps without a clock or deadline: y_{k+1} is published as soon as command
 //! k is applied; the wait blocks in 100 ms slices, checking SIGINT/SIGTERM and whether the
@@ -49,8 +53,8 @@ use fuzzloop_protocol::plant_to_recorder::{TELEMETRY_FLAG_HELD, TELEMETRY_FLAG_S
 use fuzzloop_protocol::sequence::{CommandMatch, classify_command};
 use fuzzloop_protocol::services::DESCRIPTOR_RESEND_PERIOD_MS;
 use fuzzloop_protocol::{
-    Command, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PROTOCOL_VERSION, PlantDescriptor, PlantOutput,
-    Telemetry, encode_name,
+    AppliedCommand, AppliedKind, Command, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PROTOCOL_VERSION,
+    PlantDescriptor, PlantOutput, SafeRule, Telemetry, encode_name,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
 use fuzzloop_rt::config::{ConfigError, SafeCommand, WaitStrategy};
@@ -129,7 +133,39 @@ impl Trip for SafeTrip {
 struct Safe {
     since: u64,
     /// The command held when it began (the ramp's start).
-    v0: [f64; MAX_OUTPUTS],
+    v0: [f64; MAX_INPUTS],
+}
+
+/// What the sample after tick k reports about it (PROTOCOL.md §7): `prev` is the report about
+/// tick k − 1 ([`AppliedCommand::default`] before tick 0); `fresh`: a valid command answered
+/// tick k in time; `safe`: the plant applied its safe command (or v = 0 after the controller's
+/// last command); `held_seq`: the seq of the last command applied; `v`: the command applied over
+/// the tick. A skipped (overrun) tick is not fresh: held, or safe.
+#[inline]
+pub fn applied_over(
+    prev: &AppliedCommand,
+    k: u64,
+    fresh: bool,
+    safe: bool,
+    held_seq: Option<u64>,
+    v: &[f64],
+) -> AppliedCommand {
+    let mut a = AppliedCommand::default();
+    let n = v.len().min(MAX_INPUTS);
+    a.v[..n].copy_from_slice(&v[..n]);
+    if fresh {
+        a.kind = AppliedKind::New;
+        a.seq = Some(k);
+        return a;
+    }
+    // The episode of ticks without a fresh command began at the first of them.
+    a.episode_start = Some(prev.episode_start.unwrap_or(k));
+    (a.kind, a.seq) = match (safe, held_seq) {
+        (true, _) => (AppliedKind::Safe, None),
+        (false, Some(s)) => (AppliedKind::Held, Some(s)),
+        (false, None) => (AppliedKind::None, None),
+    };
+    a
 }
 
 /// The plant role: the plant, its descriptor, and its loop's own state.
@@ -154,6 +190,10 @@ pub struct PlantRole<M: PlantModel> {
     last_valid: Option<u64>,
     last_applied_seq: Option<u64>,
     safe: Option<Safe>,
+    /// The safe command, as the descriptor announces it.
+    safe_rule: SafeRule,
+    /// What the plant applied over the last tick, for the next sample.
+    applied: AppliedCommand,
     n: usize,
     y: [f64; MAX_OUTPUTS],
     x: [f64; MAX_STATES],
@@ -173,7 +213,7 @@ impl<M: PlantModel> PlantRole<M> {
         // The command deadline, strictly inside the period.
         let budget_ns = ((plan.loop_cfg.command_deadline * period_ns as f64).round() as u64)
             .clamp(1, period_ns.saturating_sub(1).max(1));
-        let descriptor = descriptor(
+        let mut descriptor = descriptor(
             plant.name(),
             plant.orders(),
             run_id,
@@ -182,6 +222,11 @@ impl<M: PlantModel> PlantRole<M> {
             plan.loop_cfg.watchdog_ticks,
             plan.lockstep,
         )?;
+        let safe_rule = match plan.loop_cfg.safe_command {
+            SafeCommand::Zero => SafeRule::Zero,
+            SafeCommand::Ramp { ramp } => SafeRule::ramp_of(ramp.as_secs_f64(), plan.period_s()),
+        };
+        descriptor.set_safe_rule(safe_rule);
         Ok(PlantRole {
             state_names: plant.state_names(),
             n: plant.orders().len(),
@@ -198,6 +243,8 @@ impl<M: PlantModel> PlantRole<M> {
             last_valid: None,
             last_applied_seq: None,
             safe: None,
+            safe_rule,
+            applied: AppliedCommand::default(),
             y: [0.0; MAX_OUTPUTS],
             x: [0.0; MAX_STATES],
             v: [0.0; MAX_INPUTS],
@@ -246,20 +293,17 @@ impl<M: PlantModel> PlantRole<M> {
     }
 
     /// The safe command of tick k into `v`: 0, or the ramp v0·max(0, 1 − (k − since + 1)/R) with
-    /// R = the ramp's length in ticks.
+    /// R = the ramp's length in ticks (the rule the descriptor announces).
     fn set_safe_v(&mut self, k: u64) {
         let Some(s) = self.safe else { return };
         let n = self.n;
-        match self.plan.loop_cfg.safe_command {
-            SafeCommand::Zero => self.v[..n].fill(0.0),
-            SafeCommand::Ramp { ramp } => {
-                let r = (ramp.as_secs_f64() / self.plan.period_s()).round().max(1.0);
-                let f = (1.0 - (k - s.since + 1) as f64 / r).max(0.0);
-                for (v, v0) in self.v[..n].iter_mut().zip(&s.v0[..n]) {
-                    *v = v0 * f;
-                }
-            }
-        }
+        self.safe_rule
+            .command(k - s.since + 1, &s.v0[..n], &mut self.v[..n]);
+    }
+
+    /// What the plant applied over the last tick (the next sample reports it).
+    pub fn applied(&self) -> &AppliedCommand {
+        &self.applied
     }
 
     /// The watchdog after tick k's wait (`held`: no valid command came). Leaves the safe state
@@ -420,6 +464,14 @@ impl<M: PlantModel> PlantRole<M> {
         let t_k = self.t(k);
         self.plant
             .advance(t_k, self.plan.period_s(), &self.v[..n], &mut self.u[..n]);
+        self.applied = applied_over(
+            &self.applied,
+            k,
+            !held,
+            self.safe.is_some() || self.controller_done,
+            self.last_applied_seq,
+            &self.v[..n],
+        );
         core.push_row(
             k,
             &[
@@ -489,9 +541,12 @@ impl<M: PlantModel> PlantRole<M> {
             deadline_ns,
             n_outputs: self.n as u32,
             flags,
-            y: [0.0; MAX_OUTPUTS],
+            n_inputs: self.n as u32,
+            ..Default::default()
         };
         y.y[..self.n].copy_from_slice(&self.y[..self.n]);
+        // What was applied over tick k − 1 (protocol v2).
+        y.set_applied(&self.applied);
         y
     }
 
@@ -944,4 +999,82 @@ pub fn descriptor(
         d.signal_names[MAX_OUTPUTS + i] = encode_name(&format!("v{}", i + 1)).unwrap_or_default();
     }
     Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reports of a run of ticks, from `applied_over` chained as `finish_tick` does:
+    /// each tick's (fresh, safe, held seq, v1).
+    fn chain(ticks: &[(bool, bool, Option<u64>, f64)]) -> Vec<AppliedCommand> {
+        let mut prev = AppliedCommand::default();
+        let mut out = Vec::new();
+        for (k, &(fresh, safe, held, v)) in ticks.iter().enumerate() {
+            prev = applied_over(&prev, k as u64, fresh, safe, held, &[v, -v]);
+            out.push(prev);
+        }
+        out
+    }
+
+    #[test]
+    fn applied_fields_for_every_case() {
+        use AppliedKind::*;
+        // Tick 0 before the first command; 1, 2 fresh; 3 late; 4 skipped (overrun: held);
+        // 5, 6 safe (zero); 7 fresh again; 8 held; 9 safe (a ramp's value).
+        let r = chain(&[
+            (false, false, Option::None, 0.0),
+            (true, false, Some(1), 1.0),
+            (true, false, Some(2), 2.0),
+            (false, false, Some(2), 2.0),
+            (false, false, Some(2), 2.0),
+            (false, true, Some(2), 0.0),
+            (false, true, Some(2), 0.0),
+            (true, false, Some(7), 3.0),
+            (false, false, Some(7), 3.0),
+            (false, true, Some(7), 1.5),
+        ]);
+        let got: Vec<_> = r.iter().map(|a| (a.kind, a.seq, a.episode_start)).collect();
+        assert_eq!(
+            got,
+            [
+                (None, Option::None, Some(0)),
+                (New, Some(1), Option::None),
+                (New, Some(2), Option::None),
+                (Held, Some(2), Some(3)),
+                (Held, Some(2), Some(3)),
+                (Safe, Option::None, Some(3)),
+                (Safe, Option::None, Some(3)),
+                (New, Some(7), Option::None),
+                (Held, Some(7), Some(8)),
+                (Safe, Option::None, Some(8)),
+            ]
+        );
+        assert_eq!(&r[2].v[..3], &[2.0, -2.0, 0.0]);
+        assert_eq!(&r[9].v[..2], &[1.5, -1.5]);
+        // Sample 0 reports nothing; sample k + 1 carries the report of tick k, sentinels and all.
+        let mut y = PlantOutput {
+            n_outputs: 2,
+            n_inputs: 2,
+            ..Default::default()
+        };
+        y.set_applied(&AppliedCommand::default());
+        assert_eq!(y.applied_kind, fuzzloop_protocol::plant_to_controller::APPLIED_NONE);
+        assert_eq!(y.episode_start, fuzzloop_protocol::plant_to_controller::NO_TICK);
+        y.set_applied(&r[5]);
+        assert_eq!(y.check(), Ok(()));
+        assert_eq!(y.applied(), Some(r[5]));
+    }
+
+    #[test]
+    fn no_command_ever_is_one_episode_from_tick_0_then_safe() {
+        let r = chain(&[
+            (false, false, None, 0.0),
+            (false, false, None, 0.0),
+            (false, true, None, 0.0),
+        ]);
+        assert_eq!(r[1].kind, AppliedKind::None);
+        assert_eq!(r[2].kind, AppliedKind::Safe);
+        assert!(r.iter().all(|a| a.episode_start == Some(0) && a.seq.is_none()));
+    }
 }

@@ -276,6 +276,41 @@ where
     })
 }
 
+/// Opens the publish-subscribe service `name` only if it exists with this payload type, and
+/// checks its settings as [`pubsub`] does: `None` when it does not exist yet, or exists with
+/// another payload type (a peer of another protocol version: left alone until the handshake has
+/// read the version, PROTOCOL.md §3). Creates nothing.
+fn pubsub_if_exists<T>(
+    node: &Node<Svc>,
+    name: &ServiceName,
+    settings: &PubSubSettings,
+) -> Result<Option<PubSub<T>>, TransportError>
+where
+    T: Debug + ZeroCopySend + 'static,
+{
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
+    let mut attempt = 1;
+    let svc = loop {
+        match settings
+            .apply(node.service_builder(name).publish_subscribe::<T>())
+            .open()
+        {
+            Ok(svc) => break svc,
+            Err(E::DoesNotExist | E::IncompatibleTypes) => return Ok(None),
+            // Being created or removed right now, or refused: the full open says why.
+            Err(_) if attempt < OPEN_ATTEMPTS => {
+                attempt += 1;
+                std::thread::sleep(OPEN_RETRY);
+            }
+            Err(_) => return pubsub::<T>(node, name, settings).map(Some),
+        }
+    };
+    match pubsub_settings_differ(svc.static_config(), settings) {
+        Some(d) => Err(other_settings(name, d)),
+        None => Ok(Some(svc)),
+    }
+}
+
 /// The first setting of a publish-subscribe service's static config that is not exactly
 /// `settings` (PROTOCOL.md §2), as `allows 2 publishers; fuzzloop needs exactly 1`. Equality,
 /// not iceoryx2's lower bounds: a creator's larger limits would let a second publisher in, or
@@ -814,10 +849,13 @@ fn block(
 }
 
 /// The node and the services both ends of a loop open (the plant adds telemetry): the
-/// handshake's descriptor and hello, the two data services and their events, by
-/// [`ServiceNames`]. Field order is drop order: the services, then the node.
+/// handshake's descriptor and hello first, then the data services and their events, by
+/// [`ServiceNames`]. `plant-output`, whose payload type changes with the protocol version, is
+/// opened at start only when it exists with this version's type; else
+/// [`open_output`](Self::open_output) opens or creates it once the handshake accepted.
+/// Field order is drop order: the services, then the node.
 struct LoopServices {
-    output: PubSub<PlantOutput>,
+    output: Option<PubSub<PlantOutput>>,
     command: PubSub<Command>,
     descriptor: PubSub<PlantDescriptor>,
     hello: PubSub<ControllerHello>,
@@ -828,19 +866,23 @@ struct LoopServices {
 }
 
 impl LoopServices {
-    /// Creates the node `node_name` and opens (or creates) the loop's services.
+    /// Creates the node `node_name` and opens (or creates) the loop's services, the handshake's
+    /// first (see the type's docs).
     fn open(opts: &Iceoryx2Options, node_name: &str) -> Result<Self, TransportError> {
         let names = ServiceNames::new(&opts.loop_name)?;
         let node = opts.node(node_name)?;
+        let descriptor =
+            pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)?;
+        let hello = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?;
         Ok(LoopServices {
-            output: pubsub::<PlantOutput>(&node, names.plant_output(), &services::PLANT_OUTPUT)?,
-            command: pubsub::<Command>(&node, names.command(), &services::COMMAND)?,
-            descriptor: pubsub::<PlantDescriptor>(
+            output: pubsub_if_exists::<PlantOutput>(
                 &node,
-                names.descriptor(),
-                &services::DESCRIPTOR,
+                names.plant_output(),
+                &services::PLANT_OUTPUT,
             )?,
-            hello: pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)?,
+            command: pubsub::<Command>(&node, names.command(), &services::COMMAND)?,
+            descriptor,
+            hello,
             output_event: event_service(
                 &node,
                 names.plant_output_event(),
@@ -850,6 +892,27 @@ impl LoopServices {
             names,
             node,
         })
+    }
+
+    /// `plant-output`, opened (or created) now if it was not at start.
+    fn open_output(&mut self) -> Result<&PubSub<PlantOutput>, TransportError> {
+        let output = match self.output.take() {
+            Some(o) => o,
+            None => pubsub::<PlantOutput>(
+                &self.node,
+                self.names.plant_output(),
+                &services::PLANT_OUTPUT,
+            )?,
+        };
+        Ok(self.output.insert(output))
+    }
+}
+
+/// The error of a data call before [`PlantTransport::open_data`] (a caller's bug).
+fn not_open(what: &'static str) -> TransportError {
+    TransportError::Send {
+        what,
+        reason: "plant-output is not open yet (open_data after the handshake)".into(),
     }
 }
 
@@ -861,7 +924,7 @@ pub struct Iceoryx2Plant {
     output_slot: Option<Slot<PlantOutput>>,
     descriptor_pub: Publisher<Svc, PlantDescriptor, ()>,
     hello_sub: Subscriber<Svc, ControllerHello, ()>,
-    output_pub: Publisher<Svc, PlantOutput, ()>,
+    output_pub: Option<Publisher<Svc, PlantOutput, ()>>,
     command_sub: Subscriber<Svc, Command, ()>,
     telemetry_pub: Publisher<Svc, Telemetry, ()>,
     output_notifier: Notifier<Svc>,
@@ -880,18 +943,29 @@ impl Debug for Iceoryx2Plant {
 }
 
 impl Iceoryx2Plant {
-    /// Creates the plant's node and every service and port of the loop. Fails with
-    /// [`TransportError::Busy`] when another plant runs on this loop.
+    /// Creates the plant's node and every service and port of the loop, `plant-output` too (for
+    /// tests and tools that do the handshake by hand: [`open_handshake`](Self::open_handshake)
+    /// and [`open_data`](PlantTransport::open_data)). Fails with [`TransportError::Busy`] when
+    /// another plant runs on this loop.
     pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
+        let mut p = Self::open_handshake(opts)?;
+        p.open_data()?;
+        Ok(p)
+    }
+
+    /// Creates the plant's node, its handshake ports first, and every other port but the
+    /// `plant-output` publisher, which [`open_data`](PlantTransport::open_data) creates once a
+    /// controller accepted (PROTOCOL.md §3). Fails with [`TransportError::Busy`] when another
+    /// plant runs on this loop.
+    pub fn open_handshake(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
         let svc = LoopServices::open(opts, "fuzzloop-plant")?;
         let names = &svc.names;
+        // The descriptor publisher first: a second plant on the loop is refused here.
+        let descriptor_pub = publisher(&svc.descriptor, names.descriptor(), "plant")?;
+        let hello_sub = subscriber(&svc.hello, names.hello())?;
         let telemetry_svc =
             pubsub::<Telemetry>(&svc.node, names.telemetry(), &services::TELEMETRY)?;
-        // The output publisher first: a second plant on the loop is refused here.
-        let output_pub = publisher(&svc.output, names.plant_output(), "plant")?;
-        let descriptor_pub = publisher(&svc.descriptor, names.descriptor(), "plant")?;
         let telemetry_pub = publisher(&telemetry_svc, names.telemetry(), "plant")?;
-        let hello_sub = subscriber(&svc.hello, names.hello())?;
         let command_sub = subscriber(&svc.command, names.command())?;
         let output_notifier = notifier(&svc.output_event, names.plant_output_event())?;
         let command_listener = if opts.listen {
@@ -907,7 +981,7 @@ impl Iceoryx2Plant {
             output_slot: None,
             descriptor_pub,
             hello_sub,
-            output_pub,
+            output_pub: None,
             command_sub,
             telemetry_pub,
             output_notifier,
@@ -945,8 +1019,21 @@ impl PlantTransport for Iceoryx2Plant {
         take(&self.hello_sub, "ControllerHello")
     }
 
+    fn open_data(&mut self) -> Result<(), TransportError> {
+        if self.output_pub.is_none() {
+            let name = *self.svc.names.plant_output();
+            let svc = self.svc.open_output()?;
+            self.output_pub = Some(publisher(svc, &name, "plant")?);
+        }
+        Ok(())
+    }
+
     fn controller_connected(&mut self) -> Result<bool, TransportError> {
-        Ok(self.svc.output.dynamic_config().number_of_subscribers() > 0)
+        Ok(self
+            .svc
+            .output
+            .as_ref()
+            .is_some_and(|o| o.dynamic_config().number_of_subscribers() > 0))
     }
 
     fn peer_present(&mut self) -> Result<bool, TransportError> {
@@ -964,7 +1051,10 @@ impl PlantTransport for Iceoryx2Plant {
 
     #[inline]
     fn publish_output(&mut self, y: &PlantOutput) -> Result<(), TransportError> {
-        send_preloaned(&self.output_pub, &mut self.output_slot, *y, "PlantOutput")?;
+        let Some(p) = &self.output_pub else {
+            return Err(not_open("PlantOutput"));
+        };
+        send_preloaned(p, &mut self.output_slot, *y, "PlantOutput")?;
         notify(&self.output_notifier, "PlantOutput")
     }
 
@@ -983,7 +1073,9 @@ impl PlantTransport for Iceoryx2Plant {
     }
 
     fn idle(&mut self) -> Result<(), TransportError> {
-        preload(&self.output_pub, &mut self.output_slot);
+        if let Some(p) = &self.output_pub {
+            preload(p, &mut self.output_slot);
+        }
         Ok(())
     }
 }
@@ -992,14 +1084,16 @@ impl PlantTransport for Iceoryx2Plant {
 ///
 /// Field order is drop order: ports, then services, then the node.
 pub struct Iceoryx2Controller {
-    monitor: PeerMonitor,
+    monitor: Option<PeerMonitor>,
     command_slot: Option<Slot<Command>>,
     hello_pub: Publisher<Svc, ControllerHello, ()>,
     descriptor_sub: Subscriber<Svc, PlantDescriptor, ()>,
     command_pub: Publisher<Svc, Command, ()>,
-    output_sub: Subscriber<Svc, PlantOutput, ()>,
+    output_sub: Option<Subscriber<Svc, PlantOutput, ()>>,
     command_notifier: Notifier<Svc>,
     output_listener: Option<Listener<Svc>>,
+    /// For the peer monitor, spawned by `open_data`.
+    opts: Iceoryx2Options,
     svc: LoopServices,
 }
 
@@ -1013,39 +1107,44 @@ impl Debug for Iceoryx2Controller {
 }
 
 impl Iceoryx2Controller {
-    /// Creates the controller's node and its services and ports (the data ports too, before
-    /// any hello, so that the plant's first sample finds the subscriber). Fails with
-    /// [`TransportError::Busy`] when another controller runs on this loop.
+    /// Creates the controller's node and all its services and ports, the `plant-output`
+    /// subscriber too (for tests and tools that do the handshake by hand; see
+    /// [`open_handshake`](Self::open_handshake)). Fails with [`TransportError::Busy`] when
+    /// another controller runs on this loop.
     pub fn open(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
+        let mut c = Self::open_handshake(opts)?;
+        c.open_data()?;
+        Ok(c)
+    }
+
+    /// Creates the controller's node, its handshake ports first, and every other port but the
+    /// `plant-output` subscriber, which [`open_data`](ControllerTransport::open_data) creates
+    /// once a descriptor was accepted and before the hello answers it, so that the plant's
+    /// first sample finds the subscriber (PROTOCOL.md §3). Fails with [`TransportError::Busy`]
+    /// when another controller runs on this loop.
+    pub fn open_handshake(opts: &Iceoryx2Options) -> Result<Self, TransportError> {
         let svc = LoopServices::open(opts, "fuzzloop-controller")?;
         let names = &svc.names;
         // Publishers first: a second controller on the loop is refused here.
         let hello_pub = publisher(&svc.hello, names.hello(), "controller")?;
-        let command_pub = publisher(&svc.command, names.command(), "controller")?;
         let descriptor_sub = subscriber(&svc.descriptor, names.descriptor())?;
-        let output_sub = subscriber(&svc.output, names.plant_output())?;
+        let command_pub = publisher(&svc.command, names.command(), "controller")?;
         let command_notifier = notifier(&svc.command_event, names.command_event())?;
         let output_listener = if opts.listen {
             Some(listener(&svc.output_event, names.plant_output_event())?)
         } else {
             None
         };
-        // The plant publishes the outputs: whether it is dead is asked on `plant-output`.
-        let monitor = PeerMonitor::spawn::<PlantOutput>(
-            opts,
-            names.plant_output(),
-            services::PLANT_OUTPUT,
-            "controller",
-        )?;
         Ok(Iceoryx2Controller {
-            monitor,
+            monitor: None,
             command_slot: None,
             hello_pub,
             descriptor_sub,
             command_pub,
-            output_sub,
+            output_sub: None,
             command_notifier,
             output_listener,
+            opts: opts.clone(),
             svc,
         })
     }
@@ -1069,17 +1168,42 @@ impl ControllerTransport for Iceoryx2Controller {
         send(&self.hello_pub, *h, "ControllerHello")
     }
 
+    fn open_data(&mut self) -> Result<(), TransportError> {
+        if self.output_sub.is_none() {
+            let name = *self.svc.names.plant_output();
+            let svc = self.svc.open_output()?;
+            self.output_sub = Some(subscriber(svc, &name)?);
+        }
+        if self.monitor.is_none() {
+            // The plant publishes the outputs: whether it is dead is asked on `plant-output`.
+            self.monitor = Some(PeerMonitor::spawn::<PlantOutput>(
+                &self.opts,
+                self.svc.names.plant_output(),
+                services::PLANT_OUTPUT,
+                "controller",
+            )?);
+        }
+        Ok(())
+    }
+
     fn peer_present(&mut self) -> Result<bool, TransportError> {
-        Ok(self.svc.output.dynamic_config().number_of_publishers() > 0)
+        // Before the handshake accepted (a refusal's wait for the plant to leave): whether a
+        // plant still holds the descriptor.
+        Ok(match &self.svc.output {
+            Some(o) if self.output_sub.is_some() => o.dynamic_config().number_of_publishers() > 0,
+            _ => self.svc.descriptor.dynamic_config().number_of_publishers() > 0,
+        })
     }
 
     fn ask_peer_state(&mut self) -> Result<(), TransportError> {
-        self.monitor.ask();
+        if let Some(m) = &mut self.monitor {
+            m.ask();
+        }
         Ok(())
     }
 
     fn poll_peer_state(&mut self) -> Result<Option<PeerState>, TransportError> {
-        Ok(self.monitor.poll())
+        Ok(self.monitor.as_mut().and_then(PeerMonitor::poll))
     }
 
     fn describe_absent_plant(&mut self) -> Option<String> {
@@ -1090,7 +1214,11 @@ impl ControllerTransport for Iceoryx2Controller {
             Ok(PeerState::Unknown) => Some("of another user, or unknown".into()),
             Ok(PeerState::Gone) | Err(_) => None,
         };
-        let output = holder(publisher_state(&self.svc.output));
+        let output = self
+            .svc
+            .output
+            .as_ref()
+            .and_then(|o| holder(publisher_state(o)));
         let descriptor = holder(publisher_state(&self.svc.descriptor));
         Some(match (output, descriptor) {
             (None, None) => format!(
@@ -1121,7 +1249,10 @@ impl ControllerTransport for Iceoryx2Controller {
 
     #[inline]
     fn receive_output(&mut self) -> Result<Option<PlantOutput>, TransportError> {
-        take(&self.output_sub, "PlantOutput")
+        match &self.output_sub {
+            Some(s) => take(s, "PlantOutput"),
+            None => Ok(None),
+        }
     }
 
     fn block_for_output(&mut self, timeout: Duration) -> Result<(), TransportError> {

@@ -200,6 +200,15 @@ pub trait PlantTransport {
     /// may be queued too: the plant skips them).
     fn receive_hello(&mut self) -> Result<Option<ControllerHello>, TransportError>;
 
+    /// Opens the data channel whose payload changes with the protocol version (iceoryx2: the
+    /// `plant-output` service and the plant's publisher on it) once a controller accepted the
+    /// descriptor: before that the plant holds only the handshake channels, so that a
+    /// controller of another version reads the version instead of meeting a payload type it
+    /// cannot open (PROTOCOL.md §3). Idempotent. Default: nothing to open.
+    fn open_data(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+
     /// Whether a controller is connected to receive [`PlantOutput`]s, so that the first sample is
     /// not lost (iceoryx2 delivers a history-0 sample only to subscribers connected at `send`).
     fn controller_connected(&mut self) -> Result<bool, TransportError>;
@@ -277,6 +286,14 @@ pub trait ControllerTransport {
 
     /// Publishes the controller's answer to a descriptor.
     fn publish_hello(&mut self, h: &ControllerHello) -> Result<(), TransportError>;
+
+    /// Opens the data channel whose payload changes with the protocol version (iceoryx2: the
+    /// `plant-output` service and the controller's subscriber on it) once the controller
+    /// accepted a descriptor, before it answers (see [`PlantTransport::open_data`]). Idempotent.
+    /// Default: nothing to open.
+    fn open_data(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
 
     /// Whether a plant still holds its end of the output channel: the peer-liveness hook. A
     /// transport that cannot tell returns `true`.

@@ -80,14 +80,15 @@ impl std::str::FromStr for TransportKind {
 }
 
 /// Opens the plant's end of loop `loop_name` on `kind`. `listen`: the plant waits with
-/// `blocking` (iceoryx2 then creates its event listener; the sockets need nothing).
+/// `blocking` (iceoryx2 then creates its event listener; the sockets need nothing). The
+/// handshake channels first: call [`PlantTransport::open_data`] once a controller accepted.
 pub fn open_plant(
     kind: TransportKind,
     loop_name: &str,
     listen: bool,
 ) -> Result<AnyPlant, TransportError> {
     Ok(match kind {
-        TransportKind::Iceoryx2 => AnyPlant::Iceoryx2(Iceoryx2Plant::open(
+        TransportKind::Iceoryx2 => AnyPlant::Iceoryx2(Iceoryx2Plant::open_handshake(
             &Iceoryx2Options::from_env(loop_name).listening(listen),
         )?),
         TransportKind::Udp => AnyPlant::Socket(UdpOptions::from_env(loop_name).plant()?),
@@ -102,7 +103,7 @@ pub fn open_controller(
     listen: bool,
 ) -> Result<AnyController, TransportError> {
     Ok(match kind {
-        TransportKind::Iceoryx2 => AnyController::Iceoryx2(Iceoryx2Controller::open(
+        TransportKind::Iceoryx2 => AnyController::Iceoryx2(Iceoryx2Controller::open_handshake(
             &Iceoryx2Options::from_env(loop_name).listening(listen),
         )?),
         TransportKind::Udp => AnyController::Socket(UdpOptions::from_env(loop_name).controller()?),
@@ -154,6 +155,9 @@ impl PlantTransport for AnyPlant {
     fn receive_hello(&mut self) -> Result<Option<ControllerHello>, TransportError> {
         delegate!(self, AnyPlant, t => t.receive_hello())
     }
+    fn open_data(&mut self) -> Result<(), TransportError> {
+        delegate!(self, AnyPlant, t => t.open_data())
+    }
     fn controller_connected(&mut self) -> Result<bool, TransportError> {
         delegate!(self, AnyPlant, t => t.controller_connected())
     }
@@ -192,6 +196,9 @@ impl ControllerTransport for AnyController {
     }
     fn publish_hello(&mut self, h: &ControllerHello) -> Result<(), TransportError> {
         delegate!(self, AnyController, t => t.publish_hello(h))
+    }
+    fn open_data(&mut self) -> Result<(), TransportError> {
+        delegate!(self, AnyController, t => t.open_data())
     }
     fn peer_present(&mut self) -> Result<bool, TransportError> {
         delegate!(self, AnyController, t => t.peer_present())

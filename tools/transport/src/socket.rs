@@ -13,7 +13,7 @@
 //! |--------|------|---------|--------------------------------------------------------------|
 //! | 0      | 4    | `magic` | [`FRAME_MAGIC`], the bytes `F` `Z` `L` `1`                   |
 //! | 4      | 2    | `kind`  | 1 descriptor, 2 hello, 3 plant output, 4 command, 5 telemetry |
-//! | 6      | 2    | `len`   | the payload's size in bytes (400, 64, 112, 112, 424)          |
+//! | 6      | 2    | `len`   | the payload's size in bytes (400, 64, 200, 112, 424)          |
 //! | 8      | len  | payload | the sample                                                   |
 //!
 //! A datagram with another magic, kind or length (a stray packet, a foreign sender) is skipped and
@@ -963,10 +963,10 @@ mod tests {
             ..Default::default()
         };
         let n = encode(&y, &mut buf);
-        assert_eq!(n, HEADER_LEN + 112);
+        assert_eq!(n, HEADER_LEN + 200);
         assert_eq!(&buf.0[0..4], b"FZL1");
         assert_eq!(decode::<PlantOutput>(&buf, n), Some(y));
-        // The same bytes are not a Command (same size, other kind), nor a shorter datagram.
+        // The same bytes are not a Command (other kind and size), nor a shorter datagram.
         assert_eq!(decode::<Command>(&buf, n), None);
         assert_eq!(decode::<PlantOutput>(&buf, n - 1), None);
         assert_eq!(decode::<PlantOutput>(&buf, 10_000), None);

@@ -116,6 +116,11 @@ fn output(run_id: u64, seq: u64) -> PlantOutput {
         n_outputs: 2,
         flags: OUTPUT_FLAG_LAST,
         y: [0.25, -1.5, 3.0, 4.0, 5.0, 6.0, 7.0, f64::MIN_POSITIVE],
+        applied_seq: seq.wrapping_sub(1),
+        episode_start: u64::MAX,
+        n_inputs: 2,
+        applied_kind: 1,
+        applied_v: [0.5, -0.5, 0.0, 0.0, 0.0, 0.0, 0.0, f64::MAX],
     }
 }
 
@@ -282,7 +287,8 @@ fn a_second_plant_and_a_second_controller_are_refused() {
     match &err {
         TransportError::Busy { what, reason } => {
             assert!(what.contains("another plant"), "{err}");
-            assert!(reason.contains("plant-output"), "{err}");
+            // Its first port, on a handshake service (PROTOCOL.md §3: handshake first).
+            assert!(reason.contains("descriptor"), "{err}");
         }
         other => panic!("expected Busy, got {other:?}"),
     }

@@ -130,7 +130,7 @@ fn descriptor(run_id: u64) -> PlantDescriptor {
     };
     d.signal_names[0] = encode_name("y1").unwrap();
     d.signal_names[MAX_OUTPUTS] = encode_name("v1").unwrap();
-    d.reserved[7] = 0xdead_beef;
+    d.reserved[5] = 0xdead_beef;
     d
 }
 
@@ -157,6 +157,11 @@ fn output(run_id: u64, seq: u64) -> PlantOutput {
         n_outputs: 2,
         flags: OUTPUT_FLAG_LAST,
         y: [0.25, -1.5, 3.0, 4.0, 5.0, 6.0, 7.0, f64::MIN_POSITIVE],
+        applied_seq: seq.wrapping_sub(1),
+        episode_start: u64::MAX,
+        n_inputs: 2,
+        applied_kind: 1,
+        applied_v: [0.5, -0.5, 0.0, 0.0, 0.0, 0.0, 0.0, f64::MAX],
     }
 }
 

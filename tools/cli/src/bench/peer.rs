@@ -158,6 +158,8 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
     let wait = WaitStrategy::from(args.wait);
     let blocking = wait == WaitStrategy::Blocking;
     let mut t = open_plant(args.transport, &args.loop_name, blocking).map_err(transport_err)?;
+    // This peer's own handshake is loose (any hello of its run): hold every port from the start.
+    t.open_data().map_err(transport_err)?;
     let stop = Shutdown::install().map_err(|e| ToolError::Daemon(e.to_string()))?;
     let clock = MonotonicClock;
     let interval_ns = duration_ns(args.interval).max(1);
@@ -226,6 +228,7 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
             t_plant_s: 0.0,
             deadline_ns: deadline,
             n_outputs: 1,
+            n_inputs: 1,
             ..Default::default()
         };
         y.t_pub_ns = clock.now_ns();
@@ -266,6 +269,7 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
         seq: total,
         flags: OUTPUT_FLAG_LAST,
         n_outputs: 1,
+        n_inputs: 1,
         t_pub_ns: clock.now_ns(),
         ..Default::default()
     };
@@ -302,6 +306,7 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
     let blocking = wait == WaitStrategy::Blocking;
     let mut t =
         open_controller(args.transport, &args.loop_name, blocking).map_err(transport_err)?;
+    t.open_data().map_err(transport_err)?;
     let stop = Shutdown::install().map_err(|e| ToolError::Daemon(e.to_string()))?;
     let clock = MonotonicClock;
     let interval_ns = duration_ns(args.interval).max(1);

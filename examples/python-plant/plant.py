@@ -1,12 +1,15 @@
 #!/usr/bin/env python3
 """A fuzzloop plant in Python: Example 1 of Tong & Li, closed over iceoryx2 with controller-daemon.
 
-Everything here comes from protocol/PROTOCOL.md (protocol version 1) and the PyPI package
+Everything here comes from protocol/PROTOCOL.md (protocol version 2) and the PyPI package
 `iceoryx2==0.10.0`; nothing is imported from the Rust code. The plant:
 
-- announces itself with a PlantDescriptor and re-publishes it every 100 ms until a controller
-  accepts it (PROTOCOL.md section 3, the resend rule), then waits until the controller's
-  plant-output subscriber is connected, so that y_0 is not lost;
+- opens the handshake services first, announces itself with a PlantDescriptor (with its safe
+  rule: zero) and re-publishes it every 100 ms until a controller accepts it (PROTOCOL.md
+  section 3, the resend rule), then opens plant-output and waits until the controller's
+  subscriber is connected, so that y_0 is not lost;
+- reports in every sample what it applied over the tick before (new, held, safe or none, the
+  command's seq and v, the episode's first tick: PROTOCOL.md section 7);
 - owns the clock: tick k has the deadline t_k = start + k*T on CLOCK_MONOTONIC (drift-free: the
   deadline is computed from k, never accumulated). It sleeps until `--spin-window` before t_k,
   spins to t_k, publishes y_k, waits for the command that echoes k until t_k + the command
@@ -46,7 +49,10 @@ import time
 # The wire format: PROTOCOL.md, section 4. Native byte order, no implicit padding, alignment 8.
 # --------------------------------------------------------------------------------------------
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+NO_SEQ = NO_TICK = (1 << 64) - 1
+APPLIED_NONE, APPLIED_NEW, APPLIED_HELD, APPLIED_SAFE = 0, 1, 2, 3
+SAFE_RULE_ZERO = 0
 MAX_OUTPUTS, MAX_INPUTS, MAX_STATES = 8, 8, 32
 PLANT_NAME_LEN, SIGNAL_NAME_LEN = 32, 16
 DESCRIPTOR_RESEND_PERIOD_NS = 100_000_000  # DESCRIPTOR_RESEND_PERIOD_MS = 100
@@ -85,7 +91,9 @@ class PlantDescriptor(ctypes.Structure):
         ("state_orders", u32 * MAX_OUTPUTS),
         ("plant_name", u8 * PLANT_NAME_LEN),
         ("signal_names", (u8 * SIGNAL_NAME_LEN) * (MAX_OUTPUTS + MAX_INPUTS)),
-        ("reserved", u32 * 8),
+        ("safe_rule", u32),
+        ("safe_ramp_ticks", u32),
+        ("reserved", u32 * 6),
     ]
 
     @staticmethod
@@ -115,7 +123,7 @@ class ControllerHello(ctypes.Structure):
 
 
 class PlantOutput(ctypes.Structure):
-    """Plant -> controller, service `plant-output`, one per tick: 112 bytes, alignment 8."""
+    """Plant -> controller, service `plant-output`, one per tick: 200 bytes, alignment 8."""
 
     _fields_ = [
         ("run_id", u64),
@@ -126,11 +134,16 @@ class PlantOutput(ctypes.Structure):
         ("n_outputs", u32),
         ("flags", u32),
         ("y", f64 * MAX_OUTPUTS),
+        ("applied_seq", u64),
+        ("episode_start", u64),
+        ("n_inputs", u32),
+        ("applied_kind", u32),
+        ("applied_v", f64 * MAX_INPUTS),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "fuzzloop/PlantOutput"
+        return "fuzzloop/PlantOutput2"
 
 
 class Command(ctypes.Structure):
@@ -180,14 +193,17 @@ LAYOUT = {
                             ("n_outputs", 32, 4), ("n_inputs", 36, 4), ("n_states", 40, 4),
                             ("watchdog_ticks", 44, 4), ("state_orders", 48, 32),
                             ("plant_name", 80, 32), ("signal_names", 112, 256),
-                            ("reserved", 368, 32)]),
+                            ("safe_rule", 368, 4), ("safe_ramp_ticks", 372, 4),
+                            ("reserved", 376, 24)]),
     ControllerHello: (64, [("protocol_version", 0, 4), ("status", 4, 4), ("run_id", 8, 8),
                            ("controller_id", 16, 8), ("period_ns", 24, 8), ("n_outputs", 32, 4),
                            ("n_inputs", 36, 4), ("mismatch", 40, 4), ("flags", 44, 4),
                            ("reserved", 48, 16)]),
-    PlantOutput: (112, [("run_id", 0, 8), ("seq", 8, 8), ("t_plant_s", 16, 8),
+    PlantOutput: (200, [("run_id", 0, 8), ("seq", 8, 8), ("t_plant_s", 16, 8),
                         ("t_pub_ns", 24, 8), ("deadline_ns", 32, 8), ("n_outputs", 40, 4),
-                        ("flags", 44, 4), ("y", 48, 64)]),
+                        ("flags", 44, 4), ("y", 48, 64), ("applied_seq", 112, 8),
+                        ("episode_start", 120, 8), ("n_inputs", 128, 4),
+                        ("applied_kind", 132, 4), ("applied_v", 136, 64)]),
     Command: (112, [("run_id", 0, 8), ("seq", 8, 8), ("t_recv_ns", 16, 8), ("t_pub_ns", 24, 8),
                     ("compute_ns", 32, 8), ("n_inputs", 40, 4), ("flags", 44, 4),
                     ("v", 48, 64)]),
@@ -451,6 +467,8 @@ def say(msg: str) -> None:
 # --------------------------------------------------------------------------------------------
 
 PUBSUB_SETTINGS = {  # service: (payload, history, buffer); all: 1 publisher, 4 subscribers, 8 nodes
+    # The handshake services first (PROTOCOL.md section 3); plant-output only after the accepted
+    # hello (Loop.open_output), so that a controller of another version reads our version.
     "descriptor": (PlantDescriptor, 1, 2),
     "hello": (ControllerHello, 1, 2),
     "plant-output": (PlantOutput, 0, 4),
@@ -476,19 +494,20 @@ class Loop:
             .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
             .create(iox2.ServiceType.Ipc)
         )
-        base = f"fuzzloop/{name}/"
-        self.svc = {what: self._pubsub(base + what, *s) for what, s in PUBSUB_SETTINGS.items()}
+        self.base = base = f"fuzzloop/{name}/"
+        self.svc = {what: self._pubsub(base + what, *s)
+                    for what, s in PUBSUB_SETTINGS.items() if what != "plant-output"}
         ev_out = self._event(base + "plant-output-event")
         ev_cmd = self._event(base + "command-event")
         self.events = [ev_out, ev_cmd]
+        self.output_pub = None
         try:
-            # The output publisher first: a second plant on this loop is refused here.
-            self.output_pub = self.svc["plant-output"].publisher_builder().create()
+            # The descriptor publisher first: a second plant on this loop is refused here.
+            self.descriptor_pub = self.svc["descriptor"].publisher_builder().create()
         except Exception as e:  # noqa: BLE001 - iceoryx2 raises its own exception types
             raise SystemExit(self._fail(
-                f"cannot publish on {base}plant-output: {e!r} (another plant already runs on "
+                f"cannot publish on {base}descriptor: {e!r} (another plant already runs on "
                 f"loop `{name}`? stop it or use another --loop-name)", 1))
-        self.descriptor_pub = self.svc["descriptor"].publisher_builder().create()
         self.telemetry_pub = self.svc["telemetry"].publisher_builder().create()
         self.hello_sub = self.svc["hello"].subscriber_builder().create()
         self.command_sub = self.svc["command"].subscriber_builder().create()
@@ -498,6 +517,14 @@ class Loop:
             .create()
         )
         self.listener = ev_cmd.listener_builder().create() if listen else None
+
+    def open_output(self) -> None:
+        """plant-output, its payload the one that changes with the protocol version: opened once
+        a controller accepted our descriptor (PROTOCOL.md section 3)."""
+        if self.output_pub is None:
+            self.svc["plant-output"] = self._pubsub(self.base + "plant-output",
+                                                    *PUBSUB_SETTINGS["plant-output"])
+            self.output_pub = self.svc["plant-output"].publisher_builder().create()
 
     @staticmethod
     def _fail(msg: str, code: int) -> int:
@@ -529,7 +556,8 @@ class Loop:
         )
 
     def controller_connected(self) -> bool:
-        return self.svc["plant-output"].dynamic_config.number_of_subscribers > 0
+        out = self.svc.get("plant-output")
+        return out is not None and out.dynamic_config.number_of_subscribers > 0
 
     def controller_present(self) -> bool:
         return self.svc["command"].dynamic_config.number_of_publishers > 0
@@ -563,7 +591,9 @@ def mismatch_message(bits: int, plant: tuple, controller: tuple) -> str:
     (pv, po, pi, pp), (cv, co, ci, cp) = plant, controller
     parts = []
     if bits & MISMATCH_VERSION:
-        parts.append(f"protocol version: plant {pv}, controller {cv}")
+        old = "plant" if pv < cv else "controller"
+        parts.append(f"protocol version: plant {pv}, controller {cv} (the {old} speaks protocol "
+                     f"v{min(pv, cv)}; update it to v{max(pv, cv)}: see PROTOCOL.md)")
     if bits & MISMATCH_OUTPUTS:
         parts.append(f"outputs: plant {po}, controller {co}")
     if bits & MISMATCH_INPUTS:
@@ -591,6 +621,9 @@ def make_descriptor(a, plant: Plant, run_id: int) -> PlantDescriptor:
         n_states=len(plant.x) if telemetry else 0,
         watchdog_ticks=0 if a.lockstep else a.watchdog_ticks,
         plant_name=encode_name(plant.model.name, PLANT_NAME_LEN),
+        # The safe command is v = 0 (Runner.missed): rule zero, no ramp.
+        safe_rule=SAFE_RULE_ZERO,
+        safe_ramp_ticks=0,
     )
     if telemetry:
         for i, m in enumerate(plant.model.orders):
@@ -640,6 +673,8 @@ def handshake(lp: Loop, d: PlantDescriptor, a, stop) -> int:
                 say(detail)
                 return 3
             say(f"accepted by controller {detail:#018x}")
+            # The version matches: now open plant-output (PROTOCOL.md section 3).
+            lp.open_output()
             break
         # History reaches a late subscriber only when the publisher updates its connections.
         lp.descriptor_pub.update_connections()
@@ -707,7 +742,11 @@ class Runner:
         self.controller_done = False
         self.control_delay_ns = []
         self.rows = [] if a.csv else None
-        self.y_msg = PlantOutput(run_id=run_id, n_outputs=self.n)
+        self.y_msg = PlantOutput(run_id=run_id, n_outputs=self.n, n_inputs=self.n)
+        # What was applied over the last tick, for the next sample (PROTOCOL.md section 7):
+        # (kind, seq, episode_start, v). Before tick 0: none.
+        self.applied = (APPLIED_NONE, NO_SEQ, NO_TICK, [0.0] * self.n)
+        self.last_seq = None  # the seq of the last command applied
         self.tel_msg = Telemetry(run_id=run_id, n_states=len(plant.x), n_inputs=self.n)
 
     def t(self, k: int) -> float:
@@ -718,6 +757,10 @@ class Runner:
         m.seq, m.t_plant_s, m.deadline_ns, m.flags = k, self.t(k), deadline_ns, flags
         for i in range(self.n):
             m.y[i] = y[i]
+        kind, seq, episode, v = self.applied
+        m.applied_kind, m.applied_seq, m.episode_start = kind, seq, episode
+        for i in range(self.n):
+            m.applied_v[i] = v[i]
         now = time.monotonic_ns()
         # t_pub_ns >= deadline_ns (PROTOCOL.md); in lockstep the virtual grid may run ahead of
         # the clock, and the controller does not check the stamps there.
@@ -776,6 +819,7 @@ class Runner:
         x = self.plant.x
         t_k = self.t(k)
         u = self.plant.advance(t_k, self.period_s, self.v)
+        self.note_applied(k, held)
         if self.telemetry:
             m = self.tel_msg
             m.seq, m.t_plant_s = k, t_k
@@ -795,6 +839,22 @@ class Runner:
                 return f"plant state x[{i}] = {xi!r} at t = {self.t(k + 1)} s is outside +-{self.a.bound:g}"
         return None
 
+    def note_applied(self, k: int, held: bool) -> None:
+        """What tick k applied, for sample k + 1: new (its own command), else held, safe or none,
+        with the first tick of the run of ticks without a fresh command (PROTOCOL.md section 7)."""
+        v = list(self.v)
+        if not held:
+            self.last_seq = k
+            self.applied = (APPLIED_NEW, k, NO_TICK, v)
+            return
+        episode = self.applied[2] if self.applied[2] != NO_TICK else k
+        if self.safe or self.controller_done:
+            self.applied = (APPLIED_SAFE, NO_SEQ, episode, v)
+        elif self.last_seq is not None:
+            self.applied = (APPLIED_HELD, self.last_seq, episode, v)
+        else:
+            self.applied = (APPLIED_NONE, NO_SEQ, episode, v)
+
     def realtime(self, start_ns: int):
         """The clock: deadline k = start + k*T. Policy `skip`: a tick whose command deadline has
         already passed when the plant gets to it (the process was descheduled) is not published;
@@ -810,8 +870,9 @@ class Runner:
             # because it carries the LAST flag the controller stops on.
             final = self.stop.requested or k + 1 == self.ticks
             if now >= deadline + budget and not final:
+                # Skipped: integrated with the held command, and counted by the watchdog.
                 self.overruns += 1
-                self.late_commands += 1
+                self.missed()
                 why = self.finish_tick(k, self.plant.output(), True)
                 if why:
                     return why

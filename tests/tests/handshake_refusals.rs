@@ -10,8 +10,14 @@
 //! - the fake plant receives a refusing hello for its run id with the right `mismatch` bits, and
 //!   the plant-side message rebuilt from that hello (`Mismatch::from_hello`) is the same line.
 //!
-//! A last test does the same with the Python plant (`plant.py --period 2ms`), whose own message
+//! A test does the same with the Python plant (`plant.py --period 2ms`), whose own message
 //! must be the same line too; it is skipped, with a message, when Python lacks `iceoryx2`.
+//!
+//! **Peers of protocol version 1** (issue 20): a fake v1 plant that, as a v1 plant does, holds
+//! `plant-output` with version 1's payload (`fuzzloop/PlantOutput`, 112 bytes) and announces
+//! version 1, and a fake v1 controller that holds it too and refuses a v2 plant's descriptor.
+//! Both sides get the one version line, not iceoryx2's `IncompatibleTypes`: the daemons open the
+//! handshake services first and `plant-output` only after the handshake accepted.
 
 mod external_common;
 
@@ -25,8 +31,61 @@ use fuzzloop_protocol::{
     ControllerHello, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, encode_name,
 };
 use fuzzloop_tests::daemon::{AbortReason, controller_summary};
-use fuzzloop_transport::PlantTransport;
-use fuzzloop_transport::iox::{Iceoryx2Options, Iceoryx2Plant};
+use fuzzloop_transport::iox::{Iceoryx2Controller, Iceoryx2Options, Iceoryx2Plant};
+use fuzzloop_transport::{ControllerTransport, PlantTransport};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version 1's `PlantOutput` (PROTOCOL.md v1: 112 bytes, type name `fuzzloop/PlantOutput`), as
+/// a v1 peer declares it.
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("fuzzloop/PlantOutput")]
+#[repr(C)]
+#[allow(dead_code)] // only its layout matters
+struct PlantOutputV1 {
+    run_id: u64,
+    seq: u64,
+    t_plant_s: f64,
+    t_pub_ns: u64,
+    deadline_ns: u64,
+    n_outputs: u32,
+    flags: u32,
+    y: [f64; MAX_OUTPUTS],
+}
+
+/// What a v1 peer holds on `plant-output` in the world of `opts`: the service, created with
+/// version 1's payload, and a publisher (`plant`) or a subscriber on it. Dropped in field order.
+struct V1Output {
+    _port: Box<dyn std::any::Any>,
+    _svc: Box<dyn std::any::Any>,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+fn v1_output(opts: &Iceoryx2Options, plant: bool) -> V1Output {
+    use iceoryx2::prelude::*;
+    let node = NodeBuilder::new()
+        .config(&opts.config().expect("the world's iceoryx2 config"))
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("the v1 peer's node");
+    let names = fuzzloop_protocol::ServiceNames::new(&opts.loop_name).unwrap();
+    let svc = fuzzloop_protocol::services::PLANT_OUTPUT
+        .apply(
+            node.service_builder(names.plant_output())
+                .publish_subscribe::<PlantOutputV1>(),
+        )
+        .open_or_create()
+        .expect("version 1's plant-output (no v2 peer may have created it before the handshake)");
+    let port: Box<dyn std::any::Any> = if plant {
+        Box::new(svc.publisher_builder().create().expect("the v1 publisher"))
+    } else {
+        Box::new(svc.subscriber_builder().create().expect("the v1 subscriber"))
+    };
+    V1Output {
+        _port: port,
+        _svc: Box::new(svc),
+        _node: node,
+    }
+}
 
 /// A plausible descriptor of an Example-1-like plant without telemetry.
 fn descriptor(version: u32, n: u32, period_ns: u64) -> PlantDescriptor {
@@ -51,7 +110,8 @@ fn descriptor(version: u32, n: u32, period_ns: u64) -> PlantDescriptor {
 }
 
 /// Starts `controller-daemon --example 1` in `w`, publishes `d` from a fake plant until a hello
-/// for its run id arrives, and returns that hello and the finished controller.
+/// for its run id arrives, and returns that hello and the finished controller. A v1 plant
+/// (`d.protocol_version == 1`) also holds version 1's `plant-output`, as a real one does.
 fn refuse(w: &World, d: &PlantDescriptor) -> (ControllerHello, Done) {
     let out = w.dir.join("out");
     let mut cmd = w.bin("controller-daemon");
@@ -71,7 +131,8 @@ fn refuse(w: &World, d: &PlantDescriptor) -> (ControllerHello, Done) {
         root: Some(w.root_env()),
         ..Iceoryx2Options::new(&w.name)
     };
-    let mut plant = Iceoryx2Plant::open(&opts).expect("the fake plant opens the loop");
+    let v1 = (d.protocol_version == 1).then(|| v1_output(&opts, true));
+    let mut plant = Iceoryx2Plant::open_handshake(&opts).expect("the fake plant opens the loop");
     plant.publish_descriptor(d).unwrap();
     let t0 = Instant::now();
     let mut last_send = Instant::now();
@@ -94,6 +155,7 @@ fn refuse(w: &World, d: &PlantDescriptor) -> (ControllerHello, Done) {
     };
     // Leave, as a refused plant does; the controller then stops.
     drop(plant);
+    drop(v1);
     let done = finish(controller, "controller-daemon", Duration::from_secs(20));
     (hello, done)
 }
@@ -153,10 +215,75 @@ fn a_wrong_protocol_version_is_refused_alone() {
         descriptor(PROTOCOL_VERSION + 1, 1, 1_000_000),
         MISMATCH_VERSION,
         &format!(
-            "protocol mismatch, the loop does not start: protocol version: plant {}, controller {PROTOCOL_VERSION}",
+            "protocol mismatch, the loop does not start: protocol version: plant {}, controller {PROTOCOL_VERSION} (the controller speaks protocol v{PROTOCOL_VERSION}; update it to v{}: see PROTOCOL.md)",
+            PROTOCOL_VERSION + 1,
             PROTOCOL_VERSION + 1
         ),
     );
+}
+
+#[test]
+fn a_v1_plant_gets_one_version_line_on_both_sides() {
+    // It holds plant-output with version 1's payload: the controller never opens that service
+    // before the handshake, so it reads the version instead of meeting IncompatibleTypes.
+    check_refusal(
+        "v1plant",
+        descriptor(1, 2, 1_000_000),
+        MISMATCH_VERSION,
+        "protocol mismatch, the loop does not start: protocol version: plant 1, controller 2 (the plant speaks protocol v1; update it to v2: see PROTOCOL.md)",
+    );
+}
+
+#[test]
+fn a_v1_controller_gets_one_version_line_from_the_plant() {
+    use fuzzloop_protocol::handshake::{Expected, check_descriptor, hello};
+    let _cores = CoreLock::take();
+    let w = World::new("v1ctl");
+    let opts = Iceoryx2Options {
+        prefix: Some(w.prefix.clone()),
+        root: Some(w.root_env()),
+        ..Iceoryx2Options::new(&w.name)
+    };
+    // A v1 controller started first: it created plant-output with version 1's payload.
+    let v1 = v1_output(&opts, false);
+    let mut ctl = Iceoryx2Controller::open_handshake(&opts).expect("the fake v1 controller");
+    let mut plant = w.bin("plant-daemon");
+    plant
+        .args(["--example", "1", "--duration", "2s", "--loop-name", &w.name])
+        .arg("--out")
+        .arg(w.dir.join("plant"));
+    let plant = spawn(plant);
+    let t0 = Instant::now();
+    let d = loop {
+        if let Some(d) = ctl.receive_descriptor().unwrap() {
+            break d;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "no descriptor within 20 s");
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    assert_eq!(d.protocol_version, PROTOCOL_VERSION);
+    // The descriptor's layout is version-independent: a v1 controller reads it, and refuses.
+    let v1_expects = Expected {
+        protocol_version: 1,
+        ..Expected::new(2, 2, 1_000_000)
+    };
+    let result = check_descriptor(&d, &v1_expects);
+    ctl.publish_hello(&hello(&d, &v1_expects, 0x1, &result)).unwrap();
+    let p = finish(plant, "plant-daemon", Duration::from_secs(30));
+    drop(ctl);
+    drop(v1);
+    let message = "protocol mismatch, the loop does not start: protocol version: plant 2, controller 1 (the controller speaks protocol v1; update it to v2: see PROTOCOL.md)";
+    assert_eq!(p.code(), Some(3), "plant-daemon stderr:\n{}", p.stderr);
+    assert!(
+        p.stderr
+            .lines()
+            .any(|l| l == format!("plant-daemon: {message}")),
+        "plant-daemon stderr:\n{}",
+        p.stderr
+    );
+    assert!(!p.stderr.contains("IncompatibleTypes"), "{}", p.stderr);
+    assert!(!p.stderr.contains("panicked"), "{}", p.stderr);
+    assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
 }
 
 #[test]
@@ -249,9 +376,9 @@ fn a_service_of_another_payload_type_is_refused_naming_what_differs() {
         .create::<ipc::Service>()
         .expect("a node of the test");
     let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
-    // The controller's side opens the command service first: squat it with 16 bytes of u64.
+    // The controller's side opens the hello service first: squat it with 16 bytes of u64.
     let _squat = node
-        .service_builder(names.command())
+        .service_builder(names.hello())
         .publish_subscribe::<[u64; 2]>()
         .open_or_create()
         .expect("the squatting service");
@@ -310,11 +437,11 @@ fn a_controller_started_first_says_what_it_saw_of_a_plant_that_never_announced_i
             .expect("a node of the test");
         let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
         // A plant of other payload types: iceoryx2 refuses it once the controller has created
-        // the loop's services.
+        // the loop's services (the handshake's first: plant-output waits for an accepted plant).
         let t0 = Instant::now();
         loop {
             match node
-                .service_builder(names.plant_output())
+                .service_builder(names.descriptor())
                 .publish_subscribe::<[u64; 2]>()
                 .open()
             {
@@ -324,7 +451,7 @@ fn a_controller_started_first_says_what_it_saw_of_a_plant_that_never_announced_i
             }
             assert!(
                 t0.elapsed() < Duration::from_secs(20),
-                "the controller created no plant-output service"
+                "the controller created no descriptor service"
             );
             std::thread::sleep(Duration::from_millis(10));
         }

@@ -15,11 +15,14 @@
 //!   (alive, only slow), freezes its adaptation for K samples, and resumes. Its period is 10 ms,
 //!   so that only the deliberate stall trips the 100 ms watchdog;
 //! - a plant that leaves cleanly without a LAST sample: the controller finds its publisher gone
-//!   and stops (`plant_gone`, exit 3) instead of waiting for a successor.
+//!   and stops (`plant_gone`, exit 3) instead of waiting for a successor;
+//! - a real-time `plant-daemon` whose (fake) controller falls silent for more than K ticks: its
+//!   samples say what it applied (protocol v2): new while answered, then held, then safe from
+//!   the K-th silent tick on, all with `episode_start` = the first silent tick, then new again.
 
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_FROZEN;
 use fuzzloop_protocol::plant_to_controller::OUTPUT_FLAG_LAST;
-use fuzzloop_protocol::{Command, PlantOutput};
+use fuzzloop_protocol::{AppliedKind, Command, PlantOutput};
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_tests::daemon::{
     AbortReason, CoreLock, Csv, Fault, FaultKind, World, controller_summary, fault_of,
@@ -563,5 +566,108 @@ fn a_plant_sending_only_rejected_samples_is_reported_as_such_not_as_slow() {
             .contains("arrived since the last valid one and were rejected"),
         "{}",
         done.stderr
+    );
+}
+
+#[test]
+fn a_plant_reports_new_then_held_then_safe_after_a_silent_controller() {
+    let _cores = CoreLock::take();
+    let w = World::new("applied");
+    let out = w.out("plant");
+    let plant = w.daemon(
+        "plant-daemon",
+        &out,
+        &["--example", "1", "--period", PERIOD, "--duration", "1.2s"],
+    );
+    let mut fc = FakeController::connect(&w.options(), 2, PERIOD_NS, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("fake controller: {e}\nplant stderr:\n{}", plant.stderr()));
+    let mut lp = build_loop(&example(1).file, PERIOD_S).unwrap();
+    // Silent for the ticks 300..300 + SILENT (more than K): no command answers them.
+    const J0: u64 = 300;
+    const SILENT: u64 = K + 6;
+    let mut sent: BTreeMap<u64, [f64; 2]> = BTreeMap::new();
+    let mut seen: Vec<PlantOutput> = Vec::new();
+    let mut v = [0.0; 2];
+    loop {
+        let y = fc
+            .next_output(Duration::from_secs(5))
+            .unwrap()
+            .unwrap_or_else(|| panic!("no output from the plant\n{}", plant.stderr()));
+        lp.controller.step(y.t_plant_s, &y.y[..2], &mut v).unwrap();
+        if !(J0..J0 + SILENT).contains(&y.seq) {
+            fc.send(&fc.answer(&y, &v)).unwrap();
+            sent.insert(y.seq, v);
+        }
+        seen.push(y);
+        if y.flags & OUTPUT_FLAG_LAST != 0 {
+            break;
+        }
+    }
+    let done = plant.finish(Duration::from_secs(20));
+    assert_eq!(done.code(), Some(0), "plant stderr:\n{}", done.stderr);
+
+    let kinds = |from: u64, to: u64| -> Vec<(u64, &'static str, Option<u64>, Option<u64>)> {
+        seen.iter()
+            .filter(|y| (from..to).contains(&y.seq))
+            .map(|y| {
+                let a = y.applied().expect("a known kind");
+                (y.seq, a.kind.label(), a.seq, a.episode_start)
+            })
+            .collect()
+    };
+    let first = seen[0].applied().unwrap();
+    assert_eq!(seen[0].seq, 0);
+    assert_eq!((first.kind, first.seq, first.episode_start), (AppliedKind::None, None, None));
+    for y in &seen {
+        assert_eq!(y.n_inputs, 2);
+        let a = y.applied().unwrap();
+        if a.kind == AppliedKind::New {
+            // A new command is the one answering the sample before, as sent.
+            let k = y.seq - 1;
+            assert_eq!(a.seq, Some(k), "{a:?}");
+            assert_eq!(Some(&[a.v[0], a.v[1]]), sent.get(&k), "sample {}", y.seq);
+            assert_eq!(a.episode_start, None);
+        }
+    }
+    // The silence: every sample that describes one of its ticks (samples J0 + 1 ..= J0 +
+    // SILENT) is held until the K-th silent tick, safe from it on, all in one episode that
+    // began at the first silent tick (earlier only if the test thread itself was late just
+    // before, under load).
+    let window: Vec<&PlantOutput> = seen
+        .iter()
+        .filter(|y| (J0 + 1..=J0 + SILENT).contains(&y.seq))
+        .collect();
+    // (A loaded machine may make the plant skip some ticks: their samples are missing.)
+    assert!(window.len() >= 2, "{:?}", kinds(J0, J0 + SILENT + 2));
+    let e = window[0].applied().unwrap().episode_start.expect("an episode");
+    assert!(e <= J0, "episode from {e}: {:?}", kinds(J0, J0 + SILENT + 2));
+    for y in &window {
+        let a = y.applied().unwrap();
+        let tick = y.seq - 1;
+        assert_eq!(a.episode_start, Some(e), "sample {}", y.seq);
+        if tick < e + K - 1 {
+            assert_eq!(a.kind, AppliedKind::Held, "{:?}", kinds(J0, J0 + SILENT + 2));
+            assert_eq!(a.seq, Some(e - 1), "the held command is the last one applied");
+            assert_eq!(Some(&[a.v[0], a.v[1]]), sent.get(&(e - 1)));
+        } else {
+            assert_eq!(a.kind, AppliedKind::Safe, "{:?}", kinds(J0, J0 + SILENT + 2));
+            assert_eq!(a.seq, None);
+            assert_eq!(&a.v[..2], &[0.0, 0.0], "the safe command is zero");
+        }
+    }
+    assert!(
+        window
+            .iter()
+            .any(|y| y.applied().unwrap().kind == AppliedKind::Safe),
+        "{:?}",
+        kinds(J0, J0 + SILENT + 2)
+    );
+    // Answered again: the plant applies the commands as new.
+    assert!(
+        seen.iter()
+            .filter(|y| y.seq > J0 + SILENT + 1)
+            .any(|y| y.applied().unwrap().kind == AppliedKind::New),
+        "{:?}",
+        kinds(J0 + SILENT, J0 + SILENT + 20)
     );
 }

@@ -25,8 +25,8 @@ use fuzzloop_protocol::handshake::{self, Expected, Mismatch};
 use fuzzloop_protocol::plant_to_controller::{APPLIED_NONE, NO_SEQ, NO_TICK, OUTPUT_FLAG_LAST};
 use fuzzloop_protocol::services::{self, EVENT_SAMPLE_PUBLISHED};
 use fuzzloop_protocol::{
-    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, PlantOutput,
-    ServiceNames, encode_name,
+    Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor,
+    PlantOutput, ServiceNames, encode_name,
 };
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;

@@ -211,12 +211,10 @@ impl PlantOutput {
         check_finite("applied_v", self.applied_inputs())?;
         match self.applied_kind {
             APPLIED_NONE | APPLIED_SAFE => Ok(()),
-            APPLIED_NEW | APPLIED_HELD if self.applied_seq == NO_SEQ => {
-                Err(SampleError::Invalid {
-                    field: "applied_seq",
-                    reason: "a new or held command needs its seq",
-                })
-            }
+            APPLIED_NEW | APPLIED_HELD if self.applied_seq == NO_SEQ => Err(SampleError::Invalid {
+                field: "applied_seq",
+                reason: "a new or held command needs its seq",
+            }),
             APPLIED_NEW | APPLIED_HELD => Ok(()),
             _ => Err(SampleError::Invalid {
                 field: "applied_kind",
@@ -509,7 +507,12 @@ pub(crate) mod tests {
         let mut safe = output();
         safe.applied_kind = APPLIED_SAFE;
         assert_eq!(safe.applied().unwrap().seq, None);
-        for k in [AppliedKind::None, AppliedKind::New, AppliedKind::Held, AppliedKind::Safe] {
+        for k in [
+            AppliedKind::None,
+            AppliedKind::New,
+            AppliedKind::Held,
+            AppliedKind::Safe,
+        ] {
             assert_eq!(AppliedKind::from_code(k.code()), Some(k));
         }
         assert_eq!(AppliedKind::from_code(4), None);

@@ -617,7 +617,10 @@ fn a_plant_reports_new_then_held_then_safe_after_a_silent_controller() {
     };
     let first = seen[0].applied().unwrap();
     assert_eq!(seen[0].seq, 0);
-    assert_eq!((first.kind, first.seq, first.episode_start), (AppliedKind::None, None, None));
+    assert_eq!(
+        (first.kind, first.seq, first.episode_start),
+        (AppliedKind::None, None, None)
+    );
     for y in &seen {
         assert_eq!(y.n_inputs, 2);
         let a = y.applied().unwrap();
@@ -639,18 +642,40 @@ fn a_plant_reports_new_then_held_then_safe_after_a_silent_controller() {
         .collect();
     // (A loaded machine may make the plant skip some ticks: their samples are missing.)
     assert!(window.len() >= 2, "{:?}", kinds(J0, J0 + SILENT + 2));
-    let e = window[0].applied().unwrap().episode_start.expect("an episode");
-    assert!(e <= J0, "episode from {e}: {:?}", kinds(J0, J0 + SILENT + 2));
+    let e = window[0]
+        .applied()
+        .unwrap()
+        .episode_start
+        .expect("an episode");
+    assert!(
+        e <= J0,
+        "episode from {e}: {:?}",
+        kinds(J0, J0 + SILENT + 2)
+    );
     for y in &window {
         let a = y.applied().unwrap();
         let tick = y.seq - 1;
         assert_eq!(a.episode_start, Some(e), "sample {}", y.seq);
         if tick < e + K - 1 {
-            assert_eq!(a.kind, AppliedKind::Held, "{:?}", kinds(J0, J0 + SILENT + 2));
-            assert_eq!(a.seq, Some(e - 1), "the held command is the last one applied");
+            assert_eq!(
+                a.kind,
+                AppliedKind::Held,
+                "{:?}",
+                kinds(J0, J0 + SILENT + 2)
+            );
+            assert_eq!(
+                a.seq,
+                Some(e - 1),
+                "the held command is the last one applied"
+            );
             assert_eq!(Some(&[a.v[0], a.v[1]]), sent.get(&(e - 1)));
         } else {
-            assert_eq!(a.kind, AppliedKind::Safe, "{:?}", kinds(J0, J0 + SILENT + 2));
+            assert_eq!(
+                a.kind,
+                AppliedKind::Safe,
+                "{:?}",
+                kinds(J0, J0 + SILENT + 2)
+            );
             assert_eq!(a.seq, None);
             assert_eq!(&a.v[..2], &[0.0, 0.0], "the safe command is zero");
         }

@@ -78,7 +78,11 @@ fn v1_output(opts: &Iceoryx2Options, plant: bool) -> V1Output {
     let port: Box<dyn std::any::Any> = if plant {
         Box::new(svc.publisher_builder().create().expect("the v1 publisher"))
     } else {
-        Box::new(svc.subscriber_builder().create().expect("the v1 subscriber"))
+        Box::new(
+            svc.subscriber_builder()
+                .create()
+                .expect("the v1 subscriber"),
+        )
     };
     V1Output {
         _port: port,
@@ -258,7 +262,10 @@ fn a_v1_controller_gets_one_version_line_from_the_plant() {
         if let Some(d) = ctl.receive_descriptor().unwrap() {
             break d;
         }
-        assert!(t0.elapsed() < Duration::from_secs(20), "no descriptor within 20 s");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no descriptor within 20 s"
+        );
         std::thread::sleep(Duration::from_millis(1));
     };
     assert_eq!(d.protocol_version, PROTOCOL_VERSION);
@@ -268,7 +275,8 @@ fn a_v1_controller_gets_one_version_line_from_the_plant() {
         ..Expected::new(2, 2, 1_000_000)
     };
     let result = check_descriptor(&d, &v1_expects);
-    ctl.publish_hello(&hello(&d, &v1_expects, 0x1, &result)).unwrap();
+    ctl.publish_hello(&hello(&d, &v1_expects, 0x1, &result))
+        .unwrap();
     let p = finish(plant, "plant-daemon", Duration::from_secs(30));
     drop(ctl);
     drop(v1);

@@ -1059,8 +1059,14 @@ mod tests {
             ..Default::default()
         };
         y.set_applied(&AppliedCommand::default());
-        assert_eq!(y.applied_kind, fuzzloop_protocol::plant_to_controller::APPLIED_NONE);
-        assert_eq!(y.episode_start, fuzzloop_protocol::plant_to_controller::NO_TICK);
+        assert_eq!(
+            y.applied_kind,
+            fuzzloop_protocol::plant_to_controller::APPLIED_NONE
+        );
+        assert_eq!(
+            y.episode_start,
+            fuzzloop_protocol::plant_to_controller::NO_TICK
+        );
         y.set_applied(&r[5]);
         assert_eq!(y.check(), Ok(()));
         assert_eq!(y.applied(), Some(r[5]));
@@ -1075,6 +1081,9 @@ mod tests {
         ]);
         assert_eq!(r[1].kind, AppliedKind::None);
         assert_eq!(r[2].kind, AppliedKind::Safe);
-        assert!(r.iter().all(|a| a.episode_start == Some(0) && a.seq.is_none()));
+        assert!(
+            r.iter()
+                .all(|a| a.episode_start == Some(0) && a.seq.is_none())
+        );
     }
 }

@@ -19,6 +19,15 @@
 //! | `fuzzloop/<loop>/plant-output-event` | notifier           | listener (only with `blocking`)     |
 //! | `fuzzloop/<loop>/command-event` | listener (only with `blocking`) | notifier                   |
 //!
+//! **Handshake services first** (protocol v2, PROTOCOL.md §3). Each end opens `descriptor` and
+//! `hello` and creates its port there first ([`Iceoryx2Plant::open_handshake`],
+//! [`Iceoryx2Controller::open_handshake`]), then the services whose types do not change with the
+//! version. `plant-output`, whose payload does, is opened at start only when it already exists
+//! with this version's type (to check its settings); otherwise, and for its port, it waits for
+//! [`open_data`](crate::PlantTransport::open_data), which the handshake calls once it accepted.
+//! So a peer of protocol v1, which holds `plant-output` with `fuzzloop/PlantOutput`, is refused
+//! with the one version line on both sides, not with iceoryx2's `IncompatibleTypes`.
+//!
 //! Every publish is followed by a `notify` on the matching event service. A notifier without a
 //! connected listener does no system call, so the event costs nothing unless the peer waits with
 //! `blocking` — and only then does the peer create its listener ([`Iceoryx2Options::listen`]).

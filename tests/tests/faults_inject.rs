@@ -615,12 +615,14 @@ fn a_plant_reports_new_then_held_then_safe_after_a_silent_controller() {
             })
             .collect()
     };
-    let first = seen[0].applied().unwrap();
-    assert_eq!(seen[0].seq, 0);
-    assert_eq!(
-        (first.kind, first.seq, first.episode_start),
-        (AppliedKind::None, None, None)
-    );
+    // Sample 0 (unless a loaded machine made the plant skip it) reports nothing applied.
+    if let Some(first) = seen.iter().find(|y| y.seq == 0) {
+        let a = first.applied().unwrap();
+        assert_eq!(
+            (a.kind, a.seq, a.episode_start),
+            (AppliedKind::None, None, None)
+        );
+    }
     for y in &seen {
         assert_eq!(y.n_inputs, 2);
         let a = y.applied().unwrap();

@@ -162,6 +162,8 @@ impl World {
     pub fn command_for(&self, program: impl AsRef<std::ffi::OsStr>) -> Command {
         let mut c = Command::new(program);
         c.env("FUZZLOOP_IOX_PREFIX", &self.prefix)
+            // `fuzzloop run` measures no stall floor before a test's run.
+            .env(crate::run::ENV_NO_FLOOR, "1")
             .env("FUZZLOOP_IOX_ROOT", self.root_arg())
             .env("FUZZLOOP_FLIGHT_DIR", &self.flight)
             .stdin(Stdio::null())

@@ -21,6 +21,9 @@ use std::time::{Duration, Instant};
 /// `global.root-path`.
 pub use fuzzloop_transport::iox::{ENV_PREFIX, ENV_ROOT};
 
+/// Set in every `fuzzloop run` a test starts: no stall floor before the run.
+pub const ENV_NO_FLOOR: &str = "FUZZLOOP_NO_FLOOR";
+
 /// The binaries `fuzzloop run` needs, of this build.
 #[derive(Debug, Clone)]
 pub struct RunBins {
@@ -113,6 +116,8 @@ impl Isolation {
             .args(args)
             .env(ENV_PREFIX, &self.prefix)
             .env(ENV_ROOT, &self.root)
+            // No 2 s stall floor before each test's run (`fuzzloop run --no-floor`).
+            .env(ENV_NO_FLOOR, "1")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());

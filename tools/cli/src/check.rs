@@ -100,7 +100,7 @@ fn write_common<W: Write, P>(
     let l = &f.loop_;
     writeln!(
         w,
-        "[loop]       name {}, transport {}, plant core {}, controller core {}, wait {}, spin window {}, command deadline {} T, fifo priority {}, mlockall {}, watchdog {} ticks, safe command {}",
+        "[loop]       name {}, transport {}, plant core {}, controller core {}, wait {}, spin window {}, command deadline {} T, fifo priority {}, mlockall {}, PM QoS {}, timer slack {}, watchdog {} ticks, safe command {}",
         l.name,
         l.transport,
         l.plant_core,
@@ -111,6 +111,8 @@ fn write_common<W: Write, P>(
         l.fifo_priority
             .map_or("none".to_string(), |p| p.to_string()),
         l.mlockall,
+        l.pm_qos_us,
+        format_duration(l.timer_slack),
         l.watchdog_ticks,
         match l.safe_command {
             SafeCommand::Zero => "zero".to_string(),

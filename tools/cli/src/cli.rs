@@ -181,6 +181,10 @@ pub struct RunArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Do not measure the machine's stall floor for 2 s before the run (it is not measured in
+    /// lockstep, or with FUZZLOOP_NO_FLOOR set).
+    #[arg(long)]
+    pub no_floor: bool,
 }
 
 /// `fuzzloop merge`.

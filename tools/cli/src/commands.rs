@@ -68,8 +68,12 @@ pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, T
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
     let console = crate::supervise::Console::stderr();
+    let floor = crate::run::pre_run_floor(args, &plan, &console)?;
     let outcome = crate::run::execute(&plan, &bins, &stop, &console)?;
     summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
+    if let Some(f) = floor {
+        writeln!(out, "{}", f.line(&plan, &outcome.report)).map_err(|e| ToolError::io(&plan.out, e))?;
+    }
     Ok(RunCommandOutcome {
         dir: outcome.dir,
         files: outcome.files,

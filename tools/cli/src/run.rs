@@ -424,6 +424,75 @@ pub fn execute(
     merge_and_write(plan, sup)
 }
 
+/// Set (to anything) to skip `fuzzloop run`'s stall floor before the run, as `--no-floor` does;
+/// the tests set it.
+pub const ENV_NO_FLOOR: &str = "FUZZLOOP_NO_FLOOR";
+
+/// How long `fuzzloop run` measures the stall floor before its run.
+pub const PRE_RUN_FLOOR: Duration = Duration::from_secs(2);
+
+/// The stall floor `fuzzloop run` measured on its two cores before the run.
+#[derive(Debug, Clone)]
+pub struct PreRunFloor {
+    /// Both loop cores spinning at once.
+    pub measured: crate::bench::floor::Measured,
+}
+
+impl PreRunFloor {
+    /// The one line `run` prints: its late commands per second against the floor's gaps ≥ the
+    /// command deadline per second.
+    pub fn line(&self, plan: &RunPlan, report: &Report) -> String {
+        let lp = &plan.cfg.file.loop_;
+        let deadline = Duration::from_secs_f64(plan.settings.period_s() * lp.command_deadline);
+        let ticks = if report.ticks_run > 0 {
+            report.ticks_run
+        } else {
+            report.ticks
+        };
+        let secs = ticks as f64 * plan.settings.period_s();
+        let late = report.late_commands.unwrap_or(0);
+        let rate = self.measured.per_s_over(deadline);
+        let gaps = crate::bench::hist::percentiles(&self.measured.merged());
+        format!(
+            "floor: {late} late commands in {secs:.1} s ({:.2}/s) against {rate:.2}/s gaps >= {} \
+             (the command deadline) of a thread spinning on each of cores {}, measured for {} \
+             before the run (longest gap {})",
+            if secs > 0.0 { late as f64 / secs } else { 0.0 },
+            format_duration(deadline),
+            self.measured
+                .cores
+                .iter()
+                .map(|c| c.to_string())
+                .collect::<Vec<_>>()
+                .join(","),
+            format_duration(PRE_RUN_FLOOR),
+            crate::supervise::short_ns(gaps.max),
+        )
+    }
+}
+
+/// Measures the stall floor on the run's two cores for [`PRE_RUN_FLOOR`] (module
+/// [`crate::bench::floor`]), unless `--no-floor`, lockstep or [`ENV_NO_FLOOR`].
+pub fn pre_run_floor(
+    args: &RunArgs,
+    plan: &RunPlan,
+    console: &Console,
+) -> Result<Option<PreRunFloor>, ToolError> {
+    if args.no_floor || plan.lockstep || std::env::var_os(ENV_NO_FLOOR).is_some() {
+        return Ok(None);
+    }
+    let lp = &plan.cfg.file.loop_;
+    console.line(&format!(
+        "fuzzloop run: measuring the stall floor on cores {},{} for {} (--no-floor skips it) ...",
+        lp.plant_core,
+        lp.controller_core,
+        format_duration(PRE_RUN_FLOOR)
+    ));
+    let measured =
+        crate::bench::floor::measure(&[lp.plant_core, lp.controller_core], PRE_RUN_FLOOR)?;
+    Ok(Some(PreRunFloor { measured }))
+}
+
 /// The bytes the daemons' files and the merge's (trace.csv, report.json, config.toml, the
 /// plots) can take at most, for `plan`.
 pub fn files_bytes(plan: &RunPlan) -> (u64, u64) {

@@ -6,9 +6,11 @@
 //!    does not inherit the loop thread's core);
 //! 2. the role's end of the transport ([`Role::open`]): a second plant or controller on the loop
 //!    is refused here, before it touches the loop's core;
-//! 3. the loop thread: pinned to the role's core, the opt-in RT settings (refusals reported in
-//!    the summary's `rt`, never fatal), a 1 ns timer slack; the SIGINT/SIGTERM handler (after the
-//!    iceoryx2 node, so that ours are the handlers in place);
+//! 3. the loop thread: pinned to the role's core, the opt-in RT settings, the timer slack
+//!    (`loop.timer_slack`, 1 ns) and the PM QoS request (`loop.pm_qos_us`, 0 µs, held on
+//!    `/dev/cpu_dma_latency` until the transport is closed); refusals are reported in the
+//!    summary's `rt`, never fatal; the SIGINT/SIGTERM handler (after the iceoryx2 node, so that
+//!    ours are the handlers in place);
 //! 4. everything the loop touches, allocated and pre-faulted ([`LoopCore::new`]);
 //! 5. the role's handshake and loop ([`Role::run`]);
 //! 6. the watchdog's question about the peer, if still in flight ([`LoopCore::settle`]); the
@@ -23,7 +25,7 @@ use std::path::PathBuf;
 use std::time::{Duration, SystemTime};
 
 use fuzzloop_faults::{Aborted, Fault};
-use fuzzloop_rt::affinity::enter_loop_thread;
+use fuzzloop_rt::affinity::{LoopThread, RtAsk, enter_loop_thread};
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_rt::config::{ConfigError, ConfigFile, LoopConfig, WaitStrategy};
 use fuzzloop_rt::exit;
@@ -275,12 +277,10 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
 
     let mut link = role.open()?;
     // Pin and RT only now: a daemon refused by the transport never touched the loop's core.
-    let rt = enter_loop_thread(
-        role.core(),
-        R::CORE_FIELD,
-        plan.loop_cfg.fifo_priority,
-        plan.loop_cfg.mlockall,
-    )?;
+    // The PM QoS request (`pm_qos`) is held from here until the loop and the transport are
+    // done; the kernel drops it when its file closes, also if this process is killed.
+    let LoopThread { rt, pm_qos } =
+        enter_loop_thread(role.core(), R::CORE_FIELD, &RtAsk::of(&plan.loop_cfg))?;
     for r in &rt.refused {
         eprintln!("{}: {r}", R::DAEMON);
     }
@@ -343,6 +343,7 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     role.before_close(&mut link);
     // Drop the iceoryx2 objects now, so that no shared-memory files outlive the loop.
     drop(link);
+    drop(pm_qos);
     printer.stop();
 
     let aborted = match end {

@@ -24,6 +24,7 @@
 //! (`sched_rt_runtime_us = -1`) it notes that a spinning FIFO task can starve its core instead.
 
 use crate::error::RtError;
+use crate::pm_qos::{PmQos, PmQosRequest};
 use serde::{Deserialize, Serialize};
 
 /// The cores that exist and are online (`/sys/devices/system/cpu/online`), or, if that cannot be
@@ -257,6 +258,17 @@ pub struct RtReport {
     /// Advice about the granted settings (RT throttling).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub notes: Vec<String>,
+    /// Addition: the PM QoS bound asked for (`loop.pm_qos_us`), in µs; `null` for `off`.
+    #[serde(default)]
+    pub pm_qos_us: Option<i64>,
+    /// Addition: whether every daemon held that request on `/dev/cpu_dma_latency` for its whole
+    /// loop (a refusal is in `refused`).
+    #[serde(default)]
+    pub pm_qos_held: bool,
+    /// Addition: the loop threads' timer slack, ns (the larger of the two daemons'; 0 where
+    /// unknown).
+    #[serde(default)]
+    pub timer_slack_ns: u64,
 }
 
 impl RtReport {
@@ -268,6 +280,7 @@ impl RtReport {
             mlockall: granted.mlockall,
             refused: granted.refused.clone(),
             notes: granted.notes.clone(),
+            ..Default::default()
         }
     }
 
@@ -306,22 +319,72 @@ impl RtReport {
             mlockall: self.mlockall && other.mlockall,
             refused: self.refused.iter().chain(&other.refused).cloned().collect(),
             notes,
+            pm_qos_us: self.pm_qos_us.or(other.pm_qos_us),
+            pm_qos_held: self.pm_qos_held && other.pm_qos_held,
+            timer_slack_ns: self.timer_slack_ns.max(other.timer_slack_ns),
         }
     }
 }
 
+/// What a loop thread asks for beyond its core: `[loop]`'s RT settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RtAsk {
+    /// `loop.fifo_priority`.
+    pub fifo_priority: Option<i32>,
+    /// `loop.mlockall`.
+    pub mlockall: bool,
+    /// `loop.pm_qos_us`.
+    pub pm_qos: PmQos,
+    /// `loop.timer_slack`, ns.
+    pub timer_slack_ns: u64,
+}
+
+impl RtAsk {
+    /// The settings of `[loop]`.
+    pub fn of(lp: &crate::config::LoopConfig) -> Self {
+        RtAsk {
+            fifo_priority: lp.fifo_priority,
+            mlockall: lp.mlockall,
+            pm_qos: lp.pm_qos_us,
+            timer_slack_ns: crate::clock::duration_ns(lp.timer_slack),
+        }
+    }
+}
+
+impl Default for RtAsk {
+    /// Nothing opt-in: no FIFO, no mlockall, no PM QoS, a 1 ns slack.
+    fn default() -> Self {
+        RtAsk {
+            fifo_priority: None,
+            mlockall: false,
+            pm_qos: PmQos::Off,
+            timer_slack_ns: 1,
+        }
+    }
+}
+
+/// A loop thread set up by [`enter_loop_thread`]: its report and the PM QoS request, held until
+/// this is dropped (keep it until the loop has ended).
+#[derive(Debug)]
+pub struct LoopThread {
+    /// The `rt` object of the daemon's summary.
+    pub rt: RtReport,
+    /// The request on `/dev/cpu_dma_latency`, if asked for and granted.
+    pub pm_qos: Option<PmQosRequest>,
+}
+
 /// Sets up the calling thread to run a daemon's loop, as both daemons do, in this order: pinned
 /// to `core` ([`pin_to_core`]), the opt-in `SCHED_FIFO` priority and `mlockall` ([`apply_rt`]),
-/// and a 1 ns timer slack (the default 50 µs would eat the spin window, see
-/// [`crate::process::set_timer_slack_ns`]). Only a core that does not exist is an error (it
-/// names `core_field`, the config field that chose it); anything the kernel refuses is in the
-/// report's `refused` and the loop runs without it.
+/// the timer slack (default 1 ns: the kernel's 50 µs would eat the spin window, see
+/// [`crate::process::set_timer_slack_ns`]), and the PM QoS request ([`crate::pm_qos`], default
+/// 0 µs). Only a core that does not exist is an error (it names `core_field`, the config field
+/// that chose it); anything the kernel refuses is in the report's `refused` and the loop runs
+/// without it.
 pub fn enter_loop_thread(
     core: usize,
     core_field: &str,
-    fifo_priority: Option<i32>,
-    mlockall: bool,
-) -> Result<RtReport, crate::config::ConfigError> {
+    ask: &RtAsk,
+) -> Result<LoopThread, crate::config::ConfigError> {
     let mut refused_pin = None;
     match pin_to_core(core) {
         Ok(()) => {}
@@ -333,13 +396,23 @@ pub fn enter_loop_thread(
         }
         Err(e) => refused_pin = Some(e.to_string()),
     }
-    let granted = apply_rt(fifo_priority, mlockall);
+    let granted = apply_rt(ask.fifo_priority, ask.mlockall);
     let mut rt = RtReport::new(vec![core], &granted);
     rt.refused.extend(refused_pin);
-    if let Err(e) = crate::process::set_timer_slack_ns(1) {
-        rt.refused.push(e);
+    match crate::process::set_timer_slack_ns(ask.timer_slack_ns) {
+        Ok(()) => rt.timer_slack_ns = ask.timer_slack_ns.max(1),
+        Err(e) => rt.refused.push(e),
     }
-    Ok(rt)
+    rt.pm_qos_us = ask.pm_qos.requested_us();
+    let pm_qos = match PmQosRequest::hold(ask.pm_qos) {
+        Ok(r) => r,
+        Err(refusal) => {
+            rt.refused.push(refusal);
+            None
+        }
+    };
+    rt.pm_qos_held = pm_qos.is_some();
+    Ok(LoopThread { rt, pm_qos })
 }
 
 #[cfg(test)]
@@ -348,7 +421,7 @@ mod tests {
 
     #[test]
     fn a_loop_thread_on_a_core_that_does_not_exist_is_a_config_error_naming_the_field() {
-        let e = enter_loop_thread(usize::MAX, "loop.plant_core", None, false).unwrap_err();
+        let e = enter_loop_thread(usize::MAX, "loop.plant_core", &RtAsk::default()).unwrap_err();
         assert_eq!(e.field(), Some("loop.plant_core"));
         assert!(e.to_string().contains("does not exist"), "{e}");
     }
@@ -508,7 +581,7 @@ mod tests {
         let r = RtReport::new(vec![0], &RtGranted::default());
         assert_eq!(
             serde_json::to_string(&r).unwrap(),
-            r#"{"cores":[0],"fifo_priority":null,"mlockall":false,"refused":[]}"#
+            r#"{"cores":[0],"fifo_priority":null,"mlockall":false,"refused":[],"pm_qos_us":null,"pm_qos_held":false,"timer_slack_ns":0}"#
         );
         let back: RtReport = serde_json::from_str(
             r#"{"cores":[0,1],"fifo_priority":80,"mlockall":true,"refused":["x"]}"#,

@@ -19,6 +19,7 @@
 //! typed. Every struct uses `deny_unknown_fields`, so a misspelt gain is an error, not a default.
 
 use crate::duration::serde_duration;
+use crate::pm_qos::PmQos;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -416,6 +417,14 @@ pub struct LoopConfig {
     pub fifo_priority: Option<i32>,
     /// Lock all pages in memory (mlockall). Opt-in.
     pub mlockall: bool,
+    /// The CPU wake-up latency bound each daemon holds on `/dev/cpu_dma_latency` while its loop
+    /// runs, in µs (default 0: the idle cores poll instead of halting), or `"off"`
+    /// ([`crate::pm_qos`]). A refusal is reported, never fatal.
+    pub pm_qos_us: PmQos,
+    /// The loop thread's timer slack (default 1 ns; the kernel's default is 50 µs, which eats a
+    /// 50 µs spin window, see [`crate::process::set_timer_slack_ns`]).
+    #[serde(with = "serde_duration")]
+    pub timer_slack: Duration,
     /// Watchdog: consecutive ticks without a valid command (plant) or sample (controller) before
     /// the safe state is entered.
     pub watchdog_ticks: u32,
@@ -439,6 +448,8 @@ impl Default for LoopConfig {
             command_deadline: 0.5,
             fifo_priority: None,
             mlockall: false,
+            pm_qos_us: PmQos::default(),
+            timer_slack: Duration::from_nanos(1),
             watchdog_ticks: 10,
             safe_command: SafeCommand::Zero,
             transport: "iceoryx2".to_string(),
@@ -492,6 +503,18 @@ impl LoopConfig {
             return Err(ConfigError::invalid(
                 "loop.fifo_priority",
                 format!("must be 1-99, got {p}"),
+            ));
+        }
+        self.pm_qos_us
+            .check()
+            .map_err(|m| ConfigError::invalid("loop.pm_qos_us", m))?;
+        if self.timer_slack.is_zero() || self.timer_slack > Duration::from_secs(1) {
+            return Err(ConfigError::invalid(
+                "loop.timer_slack",
+                format!(
+                    "must be 1ns..=1s, got {}",
+                    crate::duration::format_duration(self.timer_slack)
+                ),
             ));
         }
         if self.watchdog_ticks == 0 {
@@ -567,6 +590,36 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(field(short).as_deref(), Some("--duration"));
+    }
+
+    #[test]
+    fn pm_qos_is_a_number_of_us_or_off_and_bad_values_name_the_field() {
+        type Opaque = ConfigFile<toml::Value, toml::Value, toml::Value>;
+        let with = |v: &str| {
+            Opaque::from_toml(&format!(
+                "name = \"t\"\n[loop]\n{v}\n[reference]\n[controller]\n[plant]\n"
+            ))
+        };
+        assert_eq!(with("").unwrap().loop_.pm_qos_us, PmQos::Us(0), "default 0");
+        assert_eq!(with("pm_qos_us = \"off\"").unwrap().loop_.pm_qos_us, PmQos::Off);
+        assert_eq!(with("pm_qos_us = 25").unwrap().loop_.pm_qos_us, PmQos::Us(25));
+        let e = with("pm_qos_us = -3").unwrap_err();
+        assert_eq!(e.field(), Some("loop.pm_qos_us"));
+        assert!(e.to_string().contains("got -3"), "{e}");
+        for bad in ["\"on\"", "2.5", "\"0\""] {
+            let e = with(&format!("pm_qos_us = {bad}")).unwrap_err().to_string();
+            assert!(e.contains("pm_qos_us") && e.contains("off"), "{bad}: {e}");
+        }
+        assert_eq!(
+            with("").unwrap().loop_.timer_slack,
+            Duration::from_nanos(1)
+        );
+        assert_eq!(
+            with("timer_slack = \"50us\"").unwrap().loop_.timer_slack,
+            Duration::from_micros(50)
+        );
+        let e = with("timer_slack = \"2s\"").unwrap_err();
+        assert_eq!(e.field(), Some("loop.timer_slack"));
     }
 
     #[test]

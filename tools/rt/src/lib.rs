@@ -22,6 +22,8 @@
 //! - [`builtin`]: the built-in configs `--example N` runs (`configs/example1.toml` ..).
 //! - [`status`]: the once-a-second `status {..}` line, stored by the loop thread in atomics and
 //!   printed by a thread of its own.
+//! - [`pm_qos`]: the CPU wake-up latency request held on `/dev/cpu_dma_latency` while a loop
+//!   runs (`loop.pm_qos_us`).
 //! - [`process`]: the process's CPU time (`getrusage`) and random ids (`/dev/urandom`).
 //!
 //! # Example
@@ -85,6 +87,7 @@ pub mod latency;
 pub mod limits;
 pub mod memory;
 pub mod out_dir;
+pub mod pm_qos;
 pub mod process;
 pub mod shutdown;
 pub mod space;

@@ -144,6 +144,18 @@ fn set(doc: &mut toml::Table, table: &str, key: &str, value: toml::Value) {
 /// Writes `dir/bench-config.toml`: Example 1 with the bench's cores, spin window and RT settings
 /// in `[loop]`.
 pub fn write_config(plan: &BenchPlan, dir: &Path) -> Result<PathBuf, ToolError> {
+    write_config_as(plan, dir, "bench-config.toml", &[], &[])
+}
+
+/// Writes `dir/<name>`: [`write_config`]'s config with `edits` then written into `[loop]` and
+/// the `[loop]` keys of `remove` removed (the RT matrix's settings).
+pub fn write_config_as(
+    plan: &BenchPlan,
+    dir: &Path,
+    name: &str,
+    edits: &[(&str, toml::Value)],
+    remove: &[&str],
+) -> Result<PathBuf, ToolError> {
     let (_, text) = crate::builtin::example(1)
         .ok_or_else(|| ToolError::Usage("the built-in Example 1 is missing".into()))?;
     let mut doc: toml::Table = text
@@ -171,8 +183,16 @@ pub fn write_config(plan: &BenchPlan, dir: &Path) -> Result<PathBuf, ToolError> 
         set(&mut doc, "loop", "fifo_priority", i64::from(p).into());
     }
     set(&mut doc, "loop", "mlockall", plan.rt.into());
+    for (k, v) in edits {
+        set(&mut doc, "loop", k, v.clone());
+    }
+    if let Some(toml::Value::Table(t)) = doc.get_mut("loop") {
+        for k in remove {
+            t.remove(*k);
+        }
+    }
     let body = toml::to_string(&doc).map_err(|e| ToolError::Usage(e.to_string()))?;
-    let path = dir.join("bench-config.toml");
+    let path = dir.join(name);
     std::fs::write(
         &path,
         format!(
@@ -200,7 +220,8 @@ pub fn run_one(
     let short = rel
         .trim_start_matches("loop/")
         .replace("round-", "r")
-        .replace(['/', '.'], "-");
+        .replace(['/', '.'], "-")
+        .replace('+', "_");
     let loop_name = format!("b{}-{short}", std::process::id());
     let args = RunArgs {
         choice: ConfigChoice {
@@ -217,6 +238,7 @@ pub fn run_one(
         plant_timeout: None,
         transport: Some(TransportArg::from(pair.transport)),
         no_plots: true,
+        no_floor: true,
     };
     let run_plan = crate::run::plan(&args)?;
     // Not a terminal: the live line is printed once, the daemons' lines go to their logs too.

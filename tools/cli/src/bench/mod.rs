@@ -29,8 +29,10 @@
 //! daemons' files, their per-tick traces only with `--keep-traces`. Before it starts it prints how long the whole run will take.
 
 pub mod baseline;
+pub mod floor;
 pub mod hist;
 pub mod loops;
+pub mod matrix;
 pub mod peer;
 pub mod pingpong;
 pub mod plot;
@@ -99,7 +101,11 @@ pub struct BenchArgs {
     /// The spin window of every hybrid wait; default Example 1's `loop.spin_window` (50us).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub spin_window: Option<Duration>,
-    /// Skip the closed-loop runs (only the baseline and the ping-pong floor).
+    /// How long the stall floor spins on each loop core alone, and then on both at once;
+    /// default 5s (--quick: 500ms).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
+    pub floor_duration: Option<Duration>,
+    /// Skip the closed-loop runs and the RT matrix (only the floors and the baseline).
     #[arg(long)]
     pub no_loops: bool,
     /// Keep every loop run's per-tick traces (trace.csv, plant.csv, controller.csv: about
@@ -228,6 +234,12 @@ pub struct BenchPlan {
     pub no_loops: bool,
     /// `--keep-traces`.
     pub keep_traces: bool,
+    /// The stall floor's length, per core alone and for both at once.
+    pub floor: Duration,
+    /// Example 1's `loop.command_deadline` (a fraction of T).
+    pub command_deadline: f64,
+    /// The RT matrix's settings ([`matrix`]).
+    pub matrix: Vec<matrix::Setting>,
 }
 
 /// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
@@ -344,7 +356,23 @@ impl BenchPlan {
             sweep,
             no_loops: a.no_loops,
             keep_traces: a.keep_traces,
+            floor: a.floor_duration.unwrap_or(if q {
+                Duration::from_millis(500)
+            } else {
+                Duration::from_secs(5)
+            }),
+            command_deadline: file.loop_.command_deadline,
+            matrix: if a.no_loops {
+                Vec::new()
+            } else {
+                matrix::settings(q)
+            },
         })
+    }
+
+    /// The plant's command deadline, `command_deadline`·T.
+    pub fn deadline(&self) -> Duration {
+        Duration::from_secs_f64(self.period.as_secs_f64() * self.command_deadline)
     }
 
     /// The spin pairs of the hot floor: one per transport (`<transport>-spin`).
@@ -367,8 +395,9 @@ impl BenchPlan {
         (self.pingpong_n / 10).clamp(10, 200)
     }
 
-    /// How long the whole run should take, in seconds: (baseline, ping-pong, loops, sweep).
-    pub fn estimate_s(&self) -> [f64; 4] {
+    /// How long the whole run should take, in seconds: (stall floor, baseline, ping-pong, loops,
+    /// RT matrix, sweep).
+    pub fn estimate_s(&self) -> [f64; 6] {
         let n = self.pairs.len() as f64;
         let baseline = 4.0 * self.baseline.as_secs_f64() + 0.3;
         let trips = (self.pingpong_n + self.warmup()) as f64;
@@ -381,7 +410,11 @@ impl BenchPlan {
             n * self.rounds as f64 * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S)
         };
         let sweep = self.sweep.len() as f64 * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S);
-        [baseline, pingpong, loops, sweep]
+        let floor = 3.0 * self.floor.as_secs_f64();
+        let matrix = self.matrix.len() as f64
+            * self.rounds as f64
+            * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S);
+        [floor, baseline, pingpong, loops, matrix, sweep]
     }
 
     /// The RT arguments of a config (`loop.fifo_priority`, `loop.mlockall`).
@@ -451,6 +484,10 @@ pub struct Settings {
     pub spin_window_s: f64,
     /// Each timer baseline mode's length.
     pub baseline_duration_s: f64,
+    /// The stall floor's length, each core alone and both at once.
+    pub floor_s: f64,
+    /// Example 1's `loop.command_deadline` (a fraction of T).
+    pub command_deadline: f64,
     /// The pairs, in run order.
     pub pairs: Vec<String>,
     /// `--quick`.
@@ -599,6 +636,10 @@ pub struct BenchReport {
     /// The rate sweep, when asked for.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sweep: Option<Vec<SweepPoint>>,
+    /// The stall floor ([`floor`]): `core<N>` alone and `both` at once.
+    pub stall_floor: BTreeMap<String, floor::FloorEntry>,
+    /// The RT matrix ([`matrix`]), by setting.
+    pub rt_matrix: BTreeMap<String, matrix::MatrixResult>,
     /// Addition: issue 4's targets, as measured.
     pub targets: Vec<Target>,
 }
@@ -677,13 +718,13 @@ pub fn run(
             .map(|d| d.as_secs())
             .unwrap_or(0),
     );
-    let [tb, tp, tl, ts] = plan.estimate_s();
+    let [tf, tb, tp, tl, tm, ts] = plan.estimate_s();
     progress(
         out,
         &format!(
             "fuzzloop bench: {} pairs ({}), cores {},{}, T = {}{}; this will take about {} \
-             (timer baseline {}, ping-pong {} x {} round trips {}, closed loop {} x {} round(s) \
-             of {} {}{})",
+             (stall floor {}, timer baseline {}, ping-pong {} x {} round trips {}, closed loop {} x {} round(s) \
+             of {} {}, RT matrix {} settings {}{})",
             plan.pairs.len(),
             plan.pairs
                 .iter()
@@ -694,7 +735,8 @@ pub fn run(
             plan.cores[1],
             format_duration(plan.period),
             if plan.rt { ", --rt" } else { "" },
-            human_s(tb + tp + tl + ts),
+            human_s(tf + tb + tp + tl + tm + ts),
+            human_s(tf),
             human_s(tb),
             plan.pairs.len(),
             plan.pingpong_n,
@@ -703,6 +745,8 @@ pub fn run(
             plan.rounds,
             format_duration(plan.duration),
             human_s(tl),
+            plan.matrix.len(),
+            human_s(tm),
             if plan.sweep.is_empty() {
                 String::new()
             } else {
@@ -711,7 +755,20 @@ pub fn run(
         ),
     );
 
-    // (c) the timer baseline, first, on a quiet machine.
+    // The stall floor, first: what no loop here can beat.
+    progress(
+        out,
+        &format!(
+            "[0/4] stall floor: spinning on core {}, on core {}, then on both, {} each ...",
+            plan.cores[0],
+            plan.cores[1],
+            format_duration(plan.floor)
+        ),
+    );
+    let (stall_floor, _) = floor::bench_floor(&plan.cores, plan.floor, plan.deadline())?;
+    check_stop(stop)?;
+
+    // (c) the timer baseline, on a quiet machine.
     progress(out, "[1/4] timer baseline (no IPC) ...");
     let timer = baseline::run(&plan, bins, &dir)?;
     check_stop(stop)?;
@@ -789,6 +846,62 @@ pub fn run(
         }
     }
 
+    // The RT matrix, interleaved as the loops are.
+    let mut matrix_runs: BTreeMap<&'static str, matrix::SettingRuns> = BTreeMap::new();
+    if !plan.matrix.is_empty() {
+        let configs: Vec<PathBuf> = plan
+            .matrix
+            .iter()
+            .map(|m| m.write_config(&plan, &dir))
+            .collect::<Result<_, _>>()?;
+        for round in 0..plan.rounds {
+            for (i, (setting, config)) in plan.matrix.iter().zip(&configs).enumerate() {
+                progress(
+                    out,
+                    &format!(
+                        "[3/4] RT matrix {} round {}/{} ({}/{}) ...",
+                        setting.key,
+                        round + 1,
+                        plan.rounds,
+                        i + 1,
+                        plan.matrix.len()
+                    ),
+                );
+                let machine = fuzzloop_rt::pm_qos::current_us();
+                let run = loops::run_one(
+                    &plan,
+                    bins,
+                    config,
+                    setting.pair(),
+                    plan.period,
+                    &format!("matrix/{}/round-{}", setting.key, round + 1),
+                    &dir,
+                    stop,
+                )?;
+                if let Some(a) = &run.aborted {
+                    progress(out, &format!("      WARNING: this run stopped early: {a}"));
+                }
+                let e = matrix_runs.entry(setting.key).or_default();
+                e.machine_pm_qos_us.push(machine);
+                e.rt = Some(match e.rt.take() {
+                    None => run.rt.clone(),
+                    Some(r) => r.merge(&run.rt),
+                });
+                e.runs.add(run);
+                check_stop(stop)?;
+            }
+        }
+    }
+    let rt_matrix: BTreeMap<String, matrix::MatrixResult> = plan
+        .matrix
+        .iter()
+        .filter_map(|m| {
+            matrix_runs
+                .get(m.key)
+                .map(|r| (m.key.to_string(), r.result(m, &plan)))
+        })
+        .collect();
+
     // The rate sweep.
     let mut sweep = None;
     if !plan.sweep.is_empty() {
@@ -841,6 +954,8 @@ pub fn run(
         pingpong_interval_s: plan.period.as_secs_f64(),
         spin_window_s: plan.spin_window.as_secs_f64(),
         baseline_duration_s: plan.baseline.as_secs_f64(),
+        floor_s: plan.floor.as_secs_f64(),
+        command_deadline: plan.command_deadline,
         pairs: plan.pairs.iter().map(Pair::key).collect(),
         quick: plan.quick,
         command: command.to_string(),
@@ -857,6 +972,8 @@ pub fn run(
         loops: loops_json,
         timer_baseline: timer.result.clone(),
         sweep,
+        stall_floor,
+        rt_matrix,
         targets: Vec::new(),
     };
     report.targets = table::targets(&report);
@@ -901,6 +1018,20 @@ pub fn run(
         ),
     )?;
     files.push(png);
+    if !report.rt_matrix.is_empty() {
+        files.push(matrix::plot(
+            &dir.join("rt-matrix.png"),
+            &report.rt_matrix,
+            &format!(
+                "{} CPUs, kernel {}, T = {}, {} x {} per setting",
+                report.machine.cpus,
+                report.machine.kernel,
+                format_duration(plan.period),
+                plan.rounds,
+                format_duration(plan.duration)
+            ),
+        )?);
+    }
     progress(out, "");
     progress(out, &md);
     Ok(BenchOutcome { dir, report, files })
@@ -946,16 +1077,16 @@ mod tests {
     }
 
     #[test]
-    fn the_default_full_run_fits_in_five_minutes() {
+    fn the_default_full_run_fits_in_ten_minutes_and_quick_in_45_s() {
         let p = plan(&[]).unwrap();
         assert_eq!(p.pairs.len(), 9);
         assert_eq!(p.pairs[0].key(), "iceoryx2-spin");
         assert_eq!(p.pairs[8].key(), "uds-blocking");
         let total: f64 = p.estimate_s().iter().sum();
-        assert!(total <= 5.0 * 60.0, "{total} s");
+        assert!(total <= 10.0 * 60.0, "{total} s");
         let q = plan(&["--quick"]).unwrap();
         let total: f64 = q.estimate_s().iter().sum();
-        assert!(total <= 30.0, "{total} s");
+        assert!(total <= 45.0, "{total} s");
     }
 
     #[test]

@@ -311,7 +311,10 @@ pub fn markdown(r: &BenchReport) -> String {
         }
     }
 
-    let _ = writeln!(s, "\n### Issue 4's targets, as measured in this run\n");
+    floor_sections(&mut s, r, &pairs);
+    matrix_section(&mut s, r);
+
+    let _ = writeln!(s, "\n### Targets (issues 3, 4 and 15), as measured in this run\n");
     let _ = writeln!(
         s,
         "| target | measured | wanted | met |\n|---|---:|---|---|"
@@ -339,6 +342,174 @@ pub fn markdown(r: &BenchReport) -> String {
     s
 }
 
+/// Late commands per second of loop time.
+fn late_per_s(late: u64, ticks: u64, period_s: f64) -> f64 {
+    let secs = ticks as f64 * period_s;
+    if secs > 0.0 { late as f64 / secs } else { 0.0 }
+}
+
+/// The stall floor, and every loop beside it.
+fn floor_sections(s: &mut String, r: &BenchReport, pairs: &[Pair]) {
+    if r.stall_floor.is_empty() {
+        return;
+    }
+    let st = &r.settings;
+    let deadline_s = st.period_s * st.command_deadline;
+    let dkey = fuzzloop_rt::duration::format_duration(std::time::Duration::from_secs_f64(
+        deadline_s,
+    ));
+    let _ = writeln!(
+        s,
+        "\n### Stall floor: a thread spinning on `CLOCK_MONOTONIC`, pinned, alone on each loop core and on both at once ({} s each)\n",
+        st.floor_s
+    );
+    let _ = writeln!(
+        s,
+        "Gaps between consecutive clock reads, µs, and how many per second reach each threshold \
+         (`both`: the gaps of either core, per second). The command deadline is \
+         {dkey} (command_deadline·T).\n"
+    );
+    let _ = writeln!(
+        s,
+        "| where | p50 | p90 | p99 | p99.9 | p99.99 | max | n | ≥ 20 µs /s | ≥ 100 µs /s | ≥ 500 µs /s | ≥ deadline {dkey} /s |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for (k, e) in &r.stall_floor {
+        let g = |t: &str| {
+            e.per_s_over
+                .get(t)
+                .map(|v| format!("{v:.2}"))
+                .unwrap_or_else(|| "–".into())
+        };
+        let _ = writeln!(
+            s,
+            "| {k} | {} | {} | {} | {} | {} |",
+            cells(&e.gaps),
+            g("20us"),
+            g("100us"),
+            g("500us"),
+            g(&dkey)
+        );
+    }
+    let both = r.stall_floor.get("both");
+    let floor_rate = both.and_then(|b| b.per_s_over.get(&dkey)).copied();
+    let rows: Vec<(String, &super::LoopResult)> = pairs
+        .iter()
+        .filter_map(|p| r.loops.get(&p.key()).map(|l| (p.key(), l)))
+        .chain(
+            r.rt_matrix
+                .iter()
+                .map(|(k, m)| (format!("rt_matrix {k}"), &m.result)),
+        )
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "\n### Every loop beside the floor\n\nLate commands per second against the floor's gaps \
+         ≥ the deadline per second (both cores spinning); the spin waits' control delay against \
+         the spin floor (`both`'s gaps); predict and blocking against the timer-wake baseline \
+         (hybrid wake, and sleep only).\n"
+    );
+    let _ = writeln!(
+        s,
+        "| loop | late /s | floor gaps ≥ {dkey} /s | late / floor | control delay p50 | p99 | max | reference | ref p50 | ref p99 | ref max |\n|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"
+    );
+    let tb = &r.timer_baseline;
+    for (name, l) in rows {
+        let lps = late_per_s(l.late_commands, l.ticks, st.period_s);
+        let spin = name.ends_with("-spin") || name.ends_with("full-spin");
+        let sleeps = name.contains("blocking");
+        let (rname, rp) = if spin {
+            ("spin floor (both)", both.map(|b| b.gaps.clone()))
+        } else if sleeps {
+            ("timer wake, sleep only", Some(tb.wake_sleep_only.clone()))
+        } else {
+            ("timer wake, hybrid", Some(tb.wake.clone()))
+        };
+        let rp = rp.unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "| {name} | {lps:.2} | {} | {} | {} | {} | {} | {rname} | {} | {} | {} |",
+            floor_rate
+                .map(|f| format!("{f:.2}"))
+                .unwrap_or_else(|| "–".into()),
+            floor_rate
+                .filter(|f| *f > 0.0)
+                .map(|f| format!("{:.2}", lps / f))
+                .unwrap_or_else(|| "–".into()),
+            us(l.control_delay.p50),
+            us(l.control_delay.p99),
+            us(l.control_delay.max),
+            us(rp.p50),
+            us(rp.p99),
+            us(rp.max),
+        );
+    }
+}
+
+/// The RT matrix's table.
+fn matrix_section(s: &mut String, r: &BenchReport) {
+    if r.rt_matrix.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "\n### RT matrix: iceoryx2, Example 1, under each setting (`rt-matrix.png`)\n\nThe default \
+         is `{}` (predict, 50 µs spin window, `loop.pm_qos_us = 0`). `machine PM QoS` is the \
+         machine's bound read before each run (2000000000 = no request): another process's \
+         request turns `off` into on.\n",
+        super::matrix::DEFAULT_KEY
+    );
+    let _ = writeln!(
+        s,
+        "| setting | wait | window µs | PM QoS | FIFO | mlockall | slack | late | late % | control delay p50 | p90 | p99 | max | CPU plant % | CPU controller % | granted | machine PM QoS |\n|---|---|---:|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|"
+    );
+    for (k, m) in &r.rt_matrix {
+        let l = &m.result;
+        let granted = format!(
+            "PM QoS {}, FIFO {}, mlockall {}{}",
+            if m.rt.pm_qos_held { "held" } else { "no" },
+            m.rt.fifo_priority
+                .map(|p| p.to_string())
+                .unwrap_or_else(|| "no".into()),
+            if m.rt.mlockall { "yes" } else { "no" },
+            if m.rt.refused.is_empty() {
+                String::new()
+            } else {
+                format!("; refused: {}", m.rt.refused.join("; "))
+            }
+        );
+        let _ = writeln!(
+            s,
+            "| {k} | {} | {:.0} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} | {} | {:.1} | {:.1} | {granted} | {} |",
+            m.wait,
+            m.spin_window_s * 1e6,
+            m.pm_qos_us
+                .map(|v| format!("{v} µs"))
+                .unwrap_or_else(|| "off".into()),
+            m.fifo_priority
+                .map(|p| p.to_string())
+                .unwrap_or_else(|| "–".into()),
+            if m.mlockall_asked { "yes" } else { "–" },
+            crate::supervise::short_ns(m.timer_slack_ns),
+            l.late_commands,
+            super::matrix::late_pct(l),
+            us(l.control_delay.p50),
+            us(l.control_delay.p90),
+            us(l.control_delay.p99),
+            us(l.control_delay.max),
+            l.cpu_pct.plant,
+            l.cpu_pct.controller,
+            m.machine_pm_qos_us
+                .iter()
+                .map(|v| v.map(|v| v.to_string()).unwrap_or_else(|| "?".into()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+}
+
 fn target(name: String, value: Option<f64>, wanted: &str, ok: impl Fn(f64) -> bool) -> Target {
     Target {
         name,
@@ -348,64 +519,65 @@ fn target(name: String, value: Option<f64>, wanted: &str, ok: impl Fn(f64) -> bo
     }
 }
 
-/// Issue 4's targets (and issue 3's loop figures) from a report.
+/// The targets from a report: issue 15's (the default against full spin, in the RT matrix, and
+/// against `udp-blocking`), issue 3's loop figures, and the rate sweep's stretch. Issue 4's
+/// transport ratios (≥ 5×, ≥ 3×) and the p99 ≤ 20 µs target are retired (below this machine's
+/// floor; see README); the ratios stay in the tables.
 pub fn targets(r: &BenchReport) -> Vec<Target> {
+    use super::matrix::{DEFAULT_KEY, FULL_SPIN_KEY};
     let mut t = Vec::new();
-    let pp = |k: &str| r.pingpong.get(k);
     let lp = |k: &str| r.loops.get(k);
     let div = |a: Option<u64>, b: Option<u64>| match (a, b) {
         (Some(a), Some(b)) => ratio(a, b),
         _ => None,
     };
-    let hot = |k: &str| r.pingpong_hot.get(k);
-    for (other, want, wanted) in [("udp", 5.0, ">= 5"), ("uds", 3.0, ">= 3")] {
-        let o = format!("{other}-spin");
+    let d = r.rt_matrix.get(DEFAULT_KEY).map(|m| &m.result);
+    let fs = r.rt_matrix.get(FULL_SPIN_KEY).map(|m| &m.result);
+    let late = |l: Option<&super::LoopResult>| {
+        l.filter(|x| x.ticks > 0)
+            .map(|x| 100.0 * x.late_commands as f64 / x.ticks as f64)
+    };
+    t.push(target(
+        format!("rt_matrix {DEFAULT_KEY} late commands % minus {FULL_SPIN_KEY}'s (issue 15)"),
+        match (late(d), late(fs)) {
+            (Some(a), Some(b)) => Some(a - b),
+            _ => None,
+        },
+        "<= 0",
+        |v| v <= 0.0,
+    ));
+    for (q, f) in [("p50", 0usize), ("p99", 1)] {
+        let pick = |l: &super::LoopResult| {
+            if f == 0 {
+                l.control_delay.p50
+            } else {
+                l.control_delay.p99
+            }
+        };
         t.push(target(
-            format!("hot ping-pong one_way p50, {o} / iceoryx2-spin"),
-            div(
-                hot(&o).map(|x| x.one_way.p50),
-                hot("iceoryx2-spin").map(|x| x.one_way.p50),
-            ),
-            wanted,
-            |v| v >= want,
+            format!("rt_matrix control_delay {q}, {DEFAULT_KEY} / {FULL_SPIN_KEY} (issue 15)"),
+            div(d.map(pick), fs.map(pick)),
+            "<= 1.5",
+            |v| v <= 1.5,
         ));
     }
-    for wait in ["spin", "predict"] {
-        let iox = format!("iceoryx2-{wait}");
-        for (other, want, wanted) in [("udp", 5.0, ">= 5"), ("uds", 3.0, ">= 3")] {
-            let o = format!("{other}-{wait}");
-            t.push(target(
-                format!("ping-pong one_way p50, {o} / {iox}"),
-                div(
-                    pp(&o).map(|x| x.one_way.p50),
-                    pp(&iox).map(|x| x.one_way.p50),
-                ),
-                wanted,
-                |v| v >= want,
-            ));
-            t.push(target(
-                format!("loop y_oneway p50, {o} / {iox}"),
-                div(
-                    lp(&o).map(|x| x.y_oneway.p50),
-                    lp(&iox).map(|x| x.y_oneway.p50),
-                ),
-                wanted,
-                |v| v >= want,
-            ));
-            t.push(target(
-                format!("loop v_oneway p50, {o} / {iox}"),
-                div(
-                    lp(&o).map(|x| x.v_oneway.p50),
-                    lp(&iox).map(|x| x.v_oneway.p50),
-                ),
-                wanted,
-                |v| v >= want,
-            ));
-        }
+    for who in ["plant", "controller"] {
+        t.push(target(
+            format!("rt_matrix {DEFAULT_KEY} {who} CPU, % (issue 15)"),
+            d.map(|x| {
+                if who == "plant" {
+                    x.cpu_pct.plant
+                } else {
+                    x.cpu_pct.controller
+                }
+            }),
+            "<= 10",
+            |v| v <= 10.0,
+        ));
     }
     let def = Pair::DEFAULT.key();
     t.push(target(
-        format!("loop control_delay p50, udp-blocking / {def}"),
+        format!("loop control_delay p50, udp-blocking / {def} (issue 15)"),
         div(
             lp("udp-blocking").map(|x| x.control_delay.p50),
             lp(&def).map(|x| x.control_delay.p50),
@@ -423,43 +595,16 @@ pub fn targets(r: &BenchReport) -> Vec<Target> {
         "<= 2",
         |v| v <= 2.0,
     ));
-    for wait in ["predict", "spin"] {
-        let k = format!("iceoryx2-{wait}");
-        t.push(target(
-            format!("near the floor: loop y_oneway p50 / ping-pong one_way p50, {k}"),
-            div(
-                lp(&k).map(|x| x.y_oneway.p50),
-                pp(&k).map(|x| x.one_way.p50),
-            ),
-            "<= 3",
-            |v| v <= 3.0,
-        ));
-    }
-    let at_1khz = (r.settings.period_s - 1e-3).abs() < 1e-9;
     let cd = lp(&def).map(|x| x.control_delay);
-    t.push(target(
-        format!(
-            "{def} control_delay p99, µs{}",
-            if at_1khz {
-                " (1 kHz)"
-            } else {
-                " (not at 1 kHz: T differs)"
-            }
-        ),
-        cd.filter(|p| p.count > 0).map(|p| p.p99 as f64 / 1e3),
-        "<= 20",
-        |v| v <= 20.0,
-    ));
     t.push(target(
         format!("{def} control_delay p50, µs (issue 3)"),
         cd.filter(|p| p.count > 0).map(|p| p.p50 as f64 / 1e3),
         "<= 5",
         |v| v <= 5.0,
     ));
-    let late = lp(&def).filter(|x| x.ticks > 0);
     t.push(target(
         format!("{def} late commands, % (issue 3, there over 60 s)"),
-        late.map(|x| 100.0 * x.late_commands as f64 / x.ticks as f64),
+        late(lp(&def)),
         "< 0.01",
         |v| v < 0.01,
     ));

@@ -168,6 +168,30 @@ fn cases() -> Vec<Case> {
             "watchdog_ticks",
         ),
         case(
+            "a negative PM QoS bound",
+            LOOP,
+            "name = \"example1\"\npm_qos_us = -1",
+            "loop.pm_qos_us",
+        ),
+        case(
+            "a PM QoS bound that is neither µs nor off",
+            LOOP,
+            "name = \"example1\"\npm_qos_us = \"on\"",
+            "pm_qos_us",
+        ),
+        case(
+            "a PM QoS bound in fractional µs",
+            LOOP,
+            "name = \"example1\"\npm_qos_us = 2.5",
+            "pm_qos_us",
+        ),
+        case(
+            "a timer slack of 2 s",
+            LOOP,
+            "name = \"example1\"\ntimer_slack = \"2s\"",
+            "loop.timer_slack",
+        ),
+        case(
             "an unknown wait strategy",
             LOOP,
             "name = \"example1\"\nwait = \"sleepy\"",

@@ -2,8 +2,11 @@
 //! starts its `bench-peer` processes and the real daemons over iceoryx2, UDP and Unix datagram
 //! sockets. The test checks that every transport-wait pair produced counts and percentiles in
 //! every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
-//! written, and that no socket or shared-memory file is left behind. It checks no speed figure:
-//! the machines are noisy.
+//! written, and that no socket or shared-memory file is left behind. Issue 15's parts: the stall
+//! floor (`stall_floor`: each loop core alone and both at once, gap percentiles that rise,
+//! rates per second that fall with the threshold) and the RT matrix (`rt_matrix`: quick's four
+//! settings with the loop fields, their late commands within their ticks, the PM QoS asked for
+//! and whether it was held; `rt-matrix.png`). It checks no speed figure: the machines are noisy.
 
 use fuzzloop_rt::latency::read_interval_log_file;
 use fuzzloop_tests::run::{Isolation, is_global_mgmt, run_bins, run_to_end};
@@ -38,6 +41,28 @@ const PAIRS: [&str; 9] = [
     "uds-blocking",
 ];
 const P_KEYS: [&str; 7] = ["p50", "p90", "p99", "p999", "p9999", "max", "count"];
+
+/// `stall_floor`: `core0`, `core1` and `both`, each with gap percentiles and rates over the
+/// thresholds that are finite and fall as the threshold rises.
+fn check_floor(v: &Value) {
+    let f = v["stall_floor"].as_object().expect("stall_floor");
+    let keys: Vec<&str> = f.keys().map(String::as_str).collect();
+    assert_eq!(keys, ["both", "core0", "core1"]);
+    for (k, e) in f {
+        check_p(&e["gaps"], &format!("stall_floor.{k}.gaps"));
+        let r = |t: &str| {
+            let x = e["per_s_over"][t]
+                .as_f64()
+                .unwrap_or_else(|| panic!("stall_floor.{k}.per_s_over.{t}: {e}"));
+            assert!(x.is_finite() && x >= 0.0, "{k}.{t}: {x}");
+            x
+        };
+        assert!(
+            r("20us") >= r("100us") && r("100us") >= r("500us"),
+            "{k}: {e}"
+        );
+    }
+}
 
 /// A P object with every key, a positive count, and percentiles that rise (p50 > 0).
 fn check_p(v: &Value, what: &str) {
@@ -166,6 +191,70 @@ fn bench_quick_measures_every_transport_and_wait() {
         "timer_baseline.wake_sleep_only",
     );
     assert!(v.get("sweep").is_none(), "no sweep was asked for");
+
+    // The stall floor: the two loop cores alone, then both.
+    check_floor(&v);
+    // The RT matrix: --quick's four settings, each with the loop fields.
+    let m = v["rt_matrix"].as_object().expect("rt_matrix");
+    let keys: Vec<&str> = m.keys().map(String::as_str).collect();
+    assert_eq!(
+        keys,
+        ["full-spin", "pmqos-0", "pmqos-0+fifo+mlockall", "pmqos-off"]
+    );
+    for (k, e) in m {
+        for phase in ["wake", "y_oneway", "compute", "v_oneway", "control_delay"] {
+            check_p(&e[phase], &format!("rt_matrix.{k}.{phase}"));
+        }
+        let ticks = e["ticks"].as_u64().unwrap();
+        let late = e["late_commands"].as_u64().unwrap();
+        assert!(ticks > 0 && late <= ticks, "{k}: {late} late of {ticks}");
+        assert!(
+            e["control_delay"]["count"].as_u64().unwrap() <= ticks,
+            "{k}: at most one control delay a tick: {e}"
+        );
+        assert_eq!(
+            e["runs"].as_array().map(Vec::len),
+            Some(1),
+            "{k}: one round"
+        );
+        for who in ["plant", "controller"] {
+            let c = e["cpu_pct"][who].as_f64().unwrap();
+            assert!(c.is_finite() && c > 0.0, "rt_matrix.{k}.cpu_pct.{who}: {c}");
+        }
+        let asked = e["pm_qos_us"].as_i64();
+        assert_eq!(
+            asked,
+            e["rt"]["pm_qos_us"].as_i64(),
+            "{k}: asked = reported"
+        );
+        let held = e["rt"]["pm_qos_held"].as_bool().expect("pm_qos_held");
+        let refused = e["rt"]["refused"].as_array().unwrap();
+        if asked.is_some() {
+            assert!(
+                held || refused
+                    .iter()
+                    .any(|r| r.as_str().unwrap().contains("PM QoS")),
+                "{k}: held, or its refusal reported: {e}"
+            );
+        } else {
+            assert!(!held, "{k}: off holds nothing");
+        }
+        assert_eq!(e["machine_pm_qos_us"].as_array().map(Vec::len), Some(1));
+    }
+    assert_eq!(m["pmqos-0"]["pm_qos_us"].as_i64(), Some(0));
+    assert!(m["pmqos-off"]["pm_qos_us"].is_null());
+    assert_eq!(m["full-spin"]["wait"], "spin");
+    assert_eq!(m["full-spin"]["spin_window_s"].as_f64(), Some(0.001));
+    let png = std::fs::read(out.join("rt-matrix.png")).expect("the RT matrix plot");
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
+    let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
+    for section in [
+        "### Stall floor",
+        "### Every loop beside the floor",
+        "### RT matrix",
+    ] {
+        assert!(md.contains(section), "bench.md has no {section}");
+    }
     assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
 
     // Nothing left behind: the socket directories and the loops' shared memory.
@@ -214,6 +303,11 @@ fn bench_sweep_reports_each_period() {
     }
     assert_eq!(v["pingpong"].as_object().unwrap().len(), 1);
     assert!(v["loop"].as_object().unwrap().is_empty());
+    assert!(
+        v["rt_matrix"].as_object().unwrap().is_empty(),
+        "--no-loops runs no matrix"
+    );
+    check_floor(&v);
     let _ = std::fs::remove_dir_all(&sockets);
     iso.cleanup();
 }

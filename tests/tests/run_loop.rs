@@ -14,6 +14,10 @@
 //! expressions): in lockstep it equals `fuzzloop sim --example 1` (the built-in Rust model) to 1e-9
 //! relative; in real time its tail RMS tracking errors are within 10 % of sim's.
 //!
+//! And issue 15's PM QoS: each daemon holds `/dev/cpu_dma_latency` open while its loop runs
+//! (`loop.pm_qos_us`, default 0) and not after, and with `"off"` holds nothing; report.json's
+//! `rt` says which.
+//!
 //! And issue 6's soak, briefly: `fuzzloop soak` samples both daemons and finds their memory,
 //! file descriptors and threads flat (the recording is pre-faulted before the first tick).
 //!
@@ -591,6 +595,94 @@ fn a_bad_config_is_refused_before_anything_starts() {
     assert!(f.stderr.contains("loop.controller_core"), "{}", f.stderr);
     assert!(!out.exists(), "nothing may be written for a refused config");
     assert_eq!(iso.shm_entries(), Vec::<String>::new());
+    iso.cleanup();
+}
+
+/// Whether this process may write `/dev/cpu_dma_latency` (root, here): else the daemons' requests
+/// are refused, which the report must say instead.
+fn pm_qos_permitted() -> bool {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(fuzzloop_rt::pm_qos::DEVICE)
+        .is_ok()
+}
+
+/// Runs `fuzzloop run` (with `args`) in the background and, once both daemons are up, returns
+/// whether each (plant, controller) holds `/dev/cpu_dma_latency`, polled until both do or 5 s
+/// of loop have passed; then the daemons' pids and the finished run.
+fn pm_qos_run(iso: &Isolation, args: &[&str]) -> ([bool; 2], [u32; 2], Finished) {
+    let run = Running::spawn(iso.fuzzloop_run(args));
+    let pid = run.pid();
+    let pids = poll_until(Duration::from_secs(60), || {
+        let p = children_named(pid, "plant-daemon");
+        let c = children_named(pid, "controller-daem");
+        (!p.is_empty() && !c.is_empty()).then(|| [p[0], c[0]])
+    })
+    .expect("the daemons did not start");
+    let mut held = [false; 2];
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < Duration::from_secs(5) && !(held[0] && held[1]) {
+        for (h, p) in held.iter_mut().zip(pids) {
+            *h |= fuzzloop_rt::pm_qos::held_by(p);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (held, pids, run.wait(TIMEOUT))
+}
+
+/// Issue 15: the PM QoS request is held by both daemons while the loop runs (a link to
+/// `/dev/cpu_dma_latency` among their open files) and is gone after; report.json's `rt` has the
+/// value asked for and that it was held. With `loop.pm_qos_us = "off"` neither daemon opens the
+/// file. Where the file may not be written (not root), the refusal is reported and the run goes
+/// on.
+#[test]
+fn the_pm_qos_request_is_held_while_the_loop_runs_and_released_after() {
+    let _g = serial();
+    let iso = Isolation::new("pmqos");
+    let permitted = pm_qos_permitted();
+    let out = out_dir(&iso);
+    let (held, pids, f) = pm_qos_run(
+        &iso,
+        &["--duration", "8s", "--no-plots", "--out", path_arg(&out)],
+    );
+    expect_exit(&f, 0);
+    assert_eq!(held, [permitted; 2], "held while the loop ran");
+    for p in pids {
+        assert!(!fuzzloop_rt::pm_qos::held_by(p), "{p} still holds it");
+    }
+    let rt = &read_report(&out)["rt"];
+    assert_eq!(rt["pm_qos_us"].as_i64(), Some(0), "{rt}");
+    assert_eq!(rt["pm_qos_held"].as_bool(), Some(permitted), "{rt}");
+    if !permitted {
+        let refused = rt["refused"].to_string();
+        assert!(refused.contains("PM QoS 0 µs refused"), "{refused}");
+    }
+
+    let cfg = iso.dir.join("off.toml");
+    let text = fuzzloop_rt::builtin::example(1)
+        .unwrap()
+        .1
+        .replace("[loop]", "[loop]\npm_qos_us = \"off\"");
+    std::fs::write(&cfg, text).unwrap();
+    let out = iso.dir.join("off");
+    let (held, _, f) = pm_qos_run(
+        &iso,
+        &[
+            "--config",
+            path_arg(&cfg),
+            "--duration",
+            "3s",
+            "--no-plots",
+            "--out",
+            path_arg(&out),
+        ],
+    );
+    expect_exit(&f, 0);
+    assert_eq!(held, [false; 2], "off: nothing held");
+    let rt = &read_report(&out)["rt"];
+    assert!(rt["pm_qos_us"].is_null(), "{rt}");
+    assert_eq!(rt["pm_qos_held"].as_bool(), Some(false));
+    assert!(!rt["refused"].to_string().contains("PM QoS"), "{rt}");
     iso.cleanup();
 }
 

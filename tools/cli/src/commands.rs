@@ -72,7 +72,8 @@ pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, T
     let outcome = crate::run::execute(&plan, &bins, &stop, &console)?;
     summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
     if let Some(f) = floor {
-        writeln!(out, "{}", f.line(&plan, &outcome.report)).map_err(|e| ToolError::io(&plan.out, e))?;
+        writeln!(out, "{}", f.line(&plan, &outcome.report))
+            .map_err(|e| ToolError::io(&plan.out, e))?;
     }
     Ok(RunCommandOutcome {
         dir: outcome.dir,

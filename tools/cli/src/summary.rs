@@ -168,11 +168,16 @@ pub fn write_run_summary<W: Write>(w: &mut W, r: &Report) -> io::Result<()> {
     if let Some(rt) = &r.rt {
         writeln!(
             w,
-            "RT: cores {:?}, SCHED_FIFO {}, mlockall {}",
+            "RT: cores {:?}, SCHED_FIFO {}, mlockall {}, PM QoS {}",
             rt.cores,
             rt.fifo_priority
                 .map_or("not in force".to_string(), |p| format!("priority {p}")),
-            if rt.mlockall { "on" } else { "off" }
+            if rt.mlockall { "on" } else { "off" },
+            match (rt.pm_qos_us, rt.pm_qos_held) {
+                (None, _) => "off".to_string(),
+                (Some(v), true) => format!("{v} µs held (the idle cores poll)"),
+                (Some(v), false) => format!("{v} µs not held"),
+            }
         )?;
         for line in &rt.refused {
             writeln!(w, "  refused: {line}")?;

@@ -601,8 +601,14 @@ mod tests {
             ))
         };
         assert_eq!(with("").unwrap().loop_.pm_qos_us, PmQos::Us(0), "default 0");
-        assert_eq!(with("pm_qos_us = \"off\"").unwrap().loop_.pm_qos_us, PmQos::Off);
-        assert_eq!(with("pm_qos_us = 25").unwrap().loop_.pm_qos_us, PmQos::Us(25));
+        assert_eq!(
+            with("pm_qos_us = \"off\"").unwrap().loop_.pm_qos_us,
+            PmQos::Off
+        );
+        assert_eq!(
+            with("pm_qos_us = 25").unwrap().loop_.pm_qos_us,
+            PmQos::Us(25)
+        );
         let e = with("pm_qos_us = -3").unwrap_err();
         assert_eq!(e.field(), Some("loop.pm_qos_us"));
         assert!(e.to_string().contains("got -3"), "{e}");
@@ -610,10 +616,7 @@ mod tests {
             let e = with(&format!("pm_qos_us = {bad}")).unwrap_err().to_string();
             assert!(e.contains("pm_qos_us") && e.contains("off"), "{bad}: {e}");
         }
-        assert_eq!(
-            with("").unwrap().loop_.timer_slack,
-            Duration::from_nanos(1)
-        );
+        assert_eq!(with("").unwrap().loop_.timer_slack, Duration::from_nanos(1));
         assert_eq!(
             with("timer_slack = \"50us\"").unwrap().loop_.timer_slack,
             Duration::from_micros(50)

@@ -184,9 +184,8 @@ pub fn current_us() -> Option<i32> {
 pub fn held_by(pid: u32) -> bool {
     std::fs::read_dir(format!("/proc/{pid}/fd"))
         .map(|d| {
-            d.flatten().any(|e| {
-                std::fs::read_link(e.path()).is_ok_and(|t| t == Path::new(DEVICE))
-            })
+            d.flatten()
+                .any(|e| std::fs::read_link(e.path()).is_ok_and(|t| t == Path::new(DEVICE)))
         })
         .unwrap_or(false)
 }

@@ -112,8 +112,12 @@ pub fn settings(quick: bool) -> Vec<Setting> {
             x.fifo = true;
             x.mlockall = true
         }),
-        s("window-150us", &|x| x.window = Some(Duration::from_micros(150))),
-        s("window-300us", &|x| x.window = Some(Duration::from_micros(300))),
+        s("window-150us", &|x| {
+            x.window = Some(Duration::from_micros(150))
+        }),
+        s("window-300us", &|x| {
+            x.window = Some(Duration::from_micros(300))
+        }),
         s(FULL_SPIN_KEY, &|x| {
             x.wait = WaitStrategy::Spin;
             x.window = Some(Duration::ZERO)
@@ -122,7 +126,13 @@ pub fn settings(quick: bool) -> Vec<Setting> {
     if quick {
         all.into_iter()
             .filter(|x| {
-                ["pmqos-off", DEFAULT_KEY, "pmqos-0+fifo+mlockall", FULL_SPIN_KEY].contains(&x.key)
+                [
+                    "pmqos-off",
+                    DEFAULT_KEY,
+                    "pmqos-0+fifo+mlockall",
+                    FULL_SPIN_KEY,
+                ]
+                .contains(&x.key)
             })
             .collect()
     } else {
@@ -156,7 +166,10 @@ impl Setting {
         };
         let mut edits = vec![
             ("wait", self.wait.to_string().into()),
-            ("spin_window", format_duration(self.spin_window(plan)).into()),
+            (
+                "spin_window",
+                format_duration(self.spin_window(plan)).into(),
+            ),
             ("pm_qos_us", pm),
             ("mlockall", self.mlockall.into()),
             ("timer_slack", format_duration(self.slack).into()),
@@ -270,7 +283,9 @@ pub fn plot(
     let (plo, phi) = if plo.is_finite() {
         (
             10f64.powf(plo.log10().floor()),
-            10f64.powf(phi.log10().ceil()).max(10f64.powf(plo.log10().floor()) * 10.0),
+            10f64
+                .powf(phi.log10().ceil())
+                .max(10f64.powf(plo.log10().floor()) * 10.0),
         )
     } else {
         (1.0, 1000.0)

@@ -314,7 +314,10 @@ pub fn markdown(r: &BenchReport) -> String {
     floor_sections(&mut s, r, &pairs);
     matrix_section(&mut s, r);
 
-    let _ = writeln!(s, "\n### Targets (issues 3, 4 and 15), as measured in this run\n");
+    let _ = writeln!(
+        s,
+        "\n### Targets (issues 3, 4 and 15), as measured in this run\n"
+    );
     let _ = writeln!(
         s,
         "| target | measured | wanted | met |\n|---|---:|---|---|"
@@ -355,9 +358,8 @@ fn floor_sections(s: &mut String, r: &BenchReport, pairs: &[Pair]) {
     }
     let st = &r.settings;
     let deadline_s = st.period_s * st.command_deadline;
-    let dkey = fuzzloop_rt::duration::format_duration(std::time::Duration::from_secs_f64(
-        deadline_s,
-    ));
+    let dkey =
+        fuzzloop_rt::duration::format_duration(std::time::Duration::from_secs_f64(deadline_s));
     let _ = writeln!(
         s,
         "\n### Stall floor: a thread spinning on `CLOCK_MONOTONIC`, pinned, alone on each loop core and on both at once ({} s each)\n",

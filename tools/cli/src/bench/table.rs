@@ -423,11 +423,11 @@ fn floor_sections(s: &mut String, r: &BenchReport, pairs: &[Pair]) {
         let spin = name.ends_with("-spin") || name.ends_with("full-spin");
         let sleeps = name.contains("blocking");
         let (rname, rp) = if spin {
-            ("spin floor (both)", both.map(|b| b.gaps.clone()))
+            ("spin floor (both)", both.map(|b| b.gaps))
         } else if sleeps {
-            ("timer wake, sleep only", Some(tb.wake_sleep_only.clone()))
+            ("timer wake, sleep only", Some(tb.wake_sleep_only))
         } else {
-            ("timer wake, hybrid", Some(tb.wake.clone()))
+            ("timer wake, hybrid", Some(tb.wake))
         };
         let rp = rp.unwrap_or_default();
         let _ = writeln!(

@@ -1,4 +1,6 @@
-//! CPU pinning, SCHED_FIFO and mlockall, and the `rt` object of the report.
+//! CPU pinning, SCHED_FIFO and mlockall, and the `rt` object of the report. [`enter_loop_thread`]
+//! does all of a loop thread's set-up, with the timer slack and the PM QoS request
+//! ([`crate::pm_qos`]) too.
 //!
 //! Call these once, before the loop, from the thread that will run it:
 //!

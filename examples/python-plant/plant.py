@@ -422,10 +422,11 @@ def parse_args(argv):
     ap.add_argument("--controller-timeout", type=parse_duration_ns, default=30_000_000_000,
                     metavar="D", help="how long to wait for a controller's hello (default 30s)")
     ap.add_argument("--prefix", default=os.environ.get("FUZZLOOP_IOX_PREFIX") or None,
-                    help="iceoryx2 global.prefix (default $FUZZLOOP_IOX_PREFIX, else iox2_)")
+                    help="iceoryx2 global.prefix (default $FUZZLOOP_IOX_PREFIX, else this "
+                    "user's fuzzloop_u<uid>_)")
     ap.add_argument("--root", default=os.environ.get("FUZZLOOP_IOX_ROOT") or None,
-                    help="iceoryx2 global.root-path (default $FUZZLOOP_IOX_ROOT, else "
-                    "/tmp/iceoryx2/)")
+                    help="iceoryx2 global.root-path (default $FUZZLOOP_IOX_ROOT, else this "
+                    "user's /tmp/fuzzloop-<uid>/)")
     ap.add_argument("--csv", metavar="FILE",
                     help="write the plant's rows (seq,t,y..,x..,v..,u..,late) to FILE at the end")
     ap.add_argument("--protocol-version", type=int, default=PROTOCOL_VERSION,
@@ -459,16 +460,97 @@ PUBSUB_SETTINGS = {  # service: (payload, history, buffer); all: 1 publisher, 4 
 }
 
 
+def default_domain(prefix, root):
+    """The iceoryx2 domain in force (PROTOCOL.md section 2): the given prefix and root, else this
+    OS user's own, `fuzzloop_u<uid>_` and `/tmp/fuzzloop-<uid>/`."""
+    uid = os.geteuid()
+    prefix = prefix or f"fuzzloop_u{uid}_"
+    root = root or f"/tmp/fuzzloop-{uid}/"
+    return prefix, root if root.endswith("/") else root + "/"
+
+
+def global_mgmt_files(prefix):
+    """iceoryx2's node counters of `prefix` in /dev/shm: <prefix><40 hex>_node.<ver>.global_mgmt."""
+    pat = re.compile(re.escape(prefix) + r"[0-9a-f]{40}_node\..*\.global_mgmt")
+    try:
+        return sorted("/dev/shm/" + n for n in os.listdir("/dev/shm") if pat.fullmatch(n))
+    except OSError:
+        return []
+
+
+def domain_problem(path, must_exist, directory):
+    """Why `path` is not this user's own (PROTOCOL.md section 2), or None."""
+    import stat
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return f"{path} does not exist" if must_exist else None
+    kind_ok = stat.S_ISDIR(st.st_mode) if directory else stat.S_ISREG(st.st_mode)
+    if not kind_ok:
+        return f"{path} is not a {'directory' if directory else 'regular file'}"
+    if st.st_uid != os.geteuid():
+        return f"{path} is owned by uid {st.st_uid}, not by this process's uid {os.geteuid()}"
+    if directory and st.st_mode & 0o022:
+        return f"{path} is writable by group or others (mode {st.st_mode & 0o7777:o})"
+    return None
+
+
+def refuse_domain(problem):
+    say(f"refusing the iceoryx2 domain: {problem}; remove it once no loop of this domain runs, "
+        "or choose a domain of your own (FUZZLOOP_IOX_PREFIX, FUZZLOOP_IOX_ROOT)")
+    raise SystemExit(1)
+
+
+def domain_before(prefix, root):
+    """PROTOCOL.md section 2, before the node: the root and the existing node counters are ours."""
+    existing = global_mgmt_files(prefix)
+    for problem in [domain_problem(root, False, True)] + [
+            domain_problem(f, False, False) for f in existing]:
+        if problem:
+            refuse_domain(problem)
+    return existing
+
+
+def domain_after(prefix, root, existing):
+    """PROTOCOL.md section 2, after the node: a node counter this process created gets 0600 (iceoryx2
+    makes it 0666); one that existed must be 0600 within a second (its creator's chmod)."""
+    for problem in [domain_problem(root, True, True)]:
+        if problem:
+            refuse_domain(problem)
+    for f in global_mgmt_files(prefix):
+        problem = domain_problem(f, False, False)
+        if problem:
+            refuse_domain(problem)
+        if f not in existing:
+            try:
+                os.chmod(f, 0o600)
+            except FileNotFoundError:
+                pass
+            continue
+        deadline = time.monotonic() + 1.0
+        while True:
+            try:
+                mode = os.lstat(f).st_mode & 0o7777
+            except FileNotFoundError:
+                break
+            if not mode & 0o022:
+                break
+            if time.monotonic() >= deadline:
+                refuse_domain(f"{f} is writable by group or others (mode {mode:o}) and was not "
+                              "made by a fuzzloop process (they set 600)")
+            time.sleep(0.01)
+
+
 class Loop:
     """The plant's end of loop `name`: node, services and ports. `close()` drops them in order."""
 
     def __init__(self, iox2, name: str, prefix, root, listen: bool):
         self.iox2 = iox2
+        prefix, root = default_domain(prefix, root)
         cfg = iox2.config.default()
-        if prefix:
-            cfg.global_cfg.prefix = iox2.FileName.new(prefix)
-        if root:
-            cfg.global_cfg.root_path = iox2.Path.new(root if root.endswith("/") else root + "/")
+        cfg.global_cfg.prefix = iox2.FileName.new(prefix)
+        cfg.global_cfg.root_path = iox2.Path.new(root)
+        existing = domain_before(prefix, root)
         self.node = (
             iox2.NodeBuilder.new()
             .name(iox2.NodeName.new("fuzzloop-plant-py"))
@@ -476,6 +558,7 @@ class Loop:
             .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
             .create(iox2.ServiceType.Ipc)
         )
+        domain_after(prefix, root, existing)
         base = f"fuzzloop/{name}/"
         self.svc = {what: self._pubsub(base + what, *s) for what, s in PUBSUB_SETTINGS.items()}
         ev_out = self._event(base + "plant-output-event")

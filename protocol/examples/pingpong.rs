@@ -12,8 +12,9 @@
 //!     ... -- second-plant --loop demo  tries to be a second plant on the loop: prints the refusal
 //!     ... -- nodes [--cleanup]         lists nodes (alive/dead); --cleanup removes dead ones' files
 //!
-//! Every role takes `--prefix P` and `--root DIR` to isolate it (iceoryx2's `global.prefix` and
-//! `global.root-path`), and `--wait spin|blocking` (controller and plant, default blocking).
+//! Every role runs in this OS user's iceoryx2 domain (`fuzzloop_u<uid>_`, `/tmp/fuzzloop-<uid>/`,
+//! PROTOCOL.md section 2) and takes `--prefix P` and `--root DIR` to isolate it (iceoryx2's
+//! `global.prefix` and `global.root-path`), and `--wait spin|blocking` (controller and plant, default blocking).
 
 use std::cell::Cell;
 use std::hash::{BuildHasher, Hasher};
@@ -74,26 +75,54 @@ fn parse() -> Result<Opts, String> {
     Ok(o)
 }
 
-/// The iceoryx2 config: defaults, plus an isolating prefix and root path when asked for.
+/// The iceoryx2 config: defaults, in this OS user's own domain (`fuzzloop_u<uid>_`,
+/// `/tmp/fuzzloop-<uid>/`, PROTOCOL.md section 2) unless `--prefix` / `--root` say otherwise.
 /// `Config::default()` (not `Config::global_config()`) never reads a config file.
 fn config(o: &Opts) -> Result<Config, Box<dyn core::error::Error>> {
     let mut config = Config::default();
-    if let Some(p) = &o.prefix {
-        config.global.prefix = FileName::new(p.as_bytes())?;
-    }
-    if let Some(r) = &o.root {
-        config.global.set_root_path(&Path::new(r.as_bytes())?);
-    }
+    let (prefix, root) = domain(o);
+    config.global.prefix = FileName::new(prefix.as_bytes())?;
+    config.global.set_root_path(&Path::new(root.as_bytes())?);
     Ok(config)
 }
 
+/// The prefix and root in force.
+fn domain(o: &Opts) -> (String, String) {
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    let prefix = o
+        .prefix
+        .clone()
+        .unwrap_or_else(|| services::default_iox_prefix(uid));
+    let mut root = o.root.clone().unwrap_or_else(|| services::default_iox_root(uid));
+    if !root.ends_with('/') {
+        root.push('/');
+    }
+    (prefix, root)
+}
+
 fn node(o: &Opts, name: &str) -> Result<Node<ipc::Service>, Box<dyn core::error::Error>> {
-    Ok(NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&NodeName::new(name)?)
         .config(&config(o)?)
         // fuzzloop's rt crate owns SIGINT/SIGTERM; iceoryx2 must not install handlers.
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()?)
+        .create::<ipc::Service>()?;
+    // iceoryx2 creates the domain's node counter 0666: make ours 0600 (PROTOCOL.md section 2;
+    // the daemons also refuse a domain whose files another user owns).
+    let (prefix, _) = domain(o);
+    for e in std::fs::read_dir("/dev/shm")?.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if n.starts_with(&prefix) && n.ends_with(".global_mgmt") {
+            use std::os::unix::fs::{MetadataExt, PermissionsExt};
+            let m = std::fs::symlink_metadata(e.path())?;
+            // SAFETY: geteuid has no preconditions.
+            if m.is_file() && m.uid() == unsafe { libc::geteuid() } && m.mode() & 0o077 != 0 {
+                std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600))?;
+            }
+        }
+    }
+    Ok(node)
 }
 
 fn now_ns() -> u64 {

@@ -12,6 +12,7 @@ Both take `--prefix P --root DIR` to isolate the loop (iceoryx2's global prefix 
 
 import argparse
 import ctypes
+import os
 import random
 import sys
 import time
@@ -156,11 +157,12 @@ def main() -> int:
     ap.add_argument("--root")
     a = ap.parse_args()
 
+    # This OS user's own iceoryx2 domain unless told otherwise (PROTOCOL.md section 2).
+    uid = os.geteuid()
+    prefix = a.prefix or f"fuzzloop_u{uid}_"
     cfg = iox2.config.default()
-    if a.prefix:
-        cfg.global_cfg.prefix = iox2.FileName.new(a.prefix)
-    if a.root:
-        cfg.global_cfg.root_path = iox2.Path.new(a.root)
+    cfg.global_cfg.prefix = iox2.FileName.new(prefix)
+    cfg.global_cfg.root_path = iox2.Path.new(a.root or f"/tmp/fuzzloop-{uid}/")
     node = (
         iox2.NodeBuilder.new()
         .name(iox2.NodeName.new("pingpong-plant-py"))
@@ -168,6 +170,11 @@ def main() -> int:
         .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
         .create(iox2.ServiceType.Ipc)
     )
+    # iceoryx2 creates the domain's node counter 0666: make ours 0600 (PROTOCOL.md section 2).
+    for n in os.listdir("/dev/shm"):
+        f = "/dev/shm/" + n
+        if n.startswith(prefix) and n.endswith(".global_mgmt") and os.lstat(f).st_uid == uid:
+            os.chmod(f, 0o600)
     base = f"fuzzloop/{a.loop}/"
 
     desc_pub = pubsub(node, base + "descriptor", PlantDescriptor, 1, 2).publisher_builder().create()

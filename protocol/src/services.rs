@@ -27,6 +27,28 @@ pub const DESCRIPTOR_RESEND_PERIOD_MS: u64 = 100;
 /// The event id a notifier sends on the `*-event` services after each sample it publishes.
 pub const EVENT_SAMPLE_PUBLISHED: usize = 1;
 
+/// The default iceoryx2 `global.prefix` of OS user `uid` starts with this, then the uid, then
+/// [`IOX_PREFIX_TAIL`]: `fuzzloop_u<uid>_` ([`default_iox_prefix`]). Each user has a domain of
+/// their own by default, so another user's processes never meet, nor can stop, theirs.
+pub const IOX_PREFIX_HEAD: &str = "fuzzloop_u";
+/// The end of the default prefix.
+pub const IOX_PREFIX_TAIL: &str = "_";
+/// The default iceoryx2 `global.root-path` of OS user `uid` starts with this, then the uid, then
+/// [`IOX_ROOT_TAIL`]: `/tmp/fuzzloop-<uid>/` ([`default_iox_root`]).
+pub const IOX_ROOT_HEAD: &str = "/tmp/fuzzloop-";
+/// The end of the default root path.
+pub const IOX_ROOT_TAIL: &str = "/";
+
+/// The default iceoryx2 prefix of OS user `uid` (the effective uid): `fuzzloop_u<uid>_`.
+pub fn default_iox_prefix(uid: u32) -> String {
+    format!("{IOX_PREFIX_HEAD}{uid}{IOX_PREFIX_TAIL}")
+}
+
+/// The default iceoryx2 root path of OS user `uid` (the effective uid): `/tmp/fuzzloop-<uid>/`.
+pub fn default_iox_root(uid: u32) -> String {
+    format!("{IOX_ROOT_HEAD}{uid}{IOX_ROOT_TAIL}")
+}
+
 /// Why a loop name cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum LoopNameError {

@@ -34,9 +34,7 @@ use std::time::Duration;
 use fuzzloop_faults::{Fault, FaultKind};
 use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 use fuzzloop_protocol::{ServiceNames, Telemetry, services};
-use fuzzloop_transport::TransportError;
-use fuzzloop_transport::iox::{Iceoryx2Options, pubsub_settings_differ};
-use iceoryx2::prelude::*;
+use fuzzloop_transport::iox::{Iceoryx2Options, pubsub};
 
 use crate::trace::Trace;
 
@@ -305,9 +303,7 @@ impl Recorder {
     /// Returns once the subscriber exists, so no sample published after this returns is lost.
     pub fn start(opts: &Iceoryx2Options, ticks: u64) -> Result<Self, RecorderError> {
         let names = ServiceNames::new(&opts.loop_name).map_err(|e| err("the loop name", e))?;
-        let config = opts
-            .config()
-            .map_err(|e| err("the iceoryx2 config", e.to_string()))?;
+        let opts = opts.clone();
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), RecorderError>>();
         let stop_flag = stop.clone();
@@ -317,32 +313,19 @@ impl Recorder {
                 let mut rec = Recording::new(ticks);
                 // Node, service and subscriber live in this thread only.
                 let setup = || -> Result<_, RecorderError> {
-                    let node = NodeBuilder::new()
-                        .name(&NodeName::new("fuzzloop-recorder").map_err(|e| err("node name", e))?)
-                        .config(&config)
-                        .signal_handling_mode(SignalHandlingMode::Disabled)
-                        .create::<ipc::Service>()
-                        .map_err(|e| err("the recorder's iceoryx2 node", e))?;
-                    let svc = services::TELEMETRY
-                        .apply(
-                            node.service_builder(names.telemetry())
-                                .publish_subscribe::<Telemetry>(),
-                        )
-                        .open_or_create()
-                        .map_err(|e| err(format!("service {}", names.telemetry().as_str()), e))?;
-                    // Exactly the protocol's settings, not iceoryx2's lower bounds (issue 14).
-                    if let Some(d) =
-                        pubsub_settings_differ(svc.static_config(), &services::TELEMETRY)
-                    {
-                        let e = TransportError::OtherSettings {
-                            service: names.telemetry().as_str().to_string(),
-                            setting: d,
-                        };
-                        return Err(RecorderError {
+                    // The one node and service path of the daemons: the domain checked as this
+                    // OS user's own, the settings for equality (issue 14).
+                    let node = opts
+                        .create_node("fuzzloop-recorder")
+                        .map_err(|e| RecorderError {
+                            what: "the recorder's iceoryx2 node".into(),
+                            reason: e.to_string(),
+                        })?;
+                    let svc = pubsub::<Telemetry>(&node, names.telemetry(), &services::TELEMETRY)
+                        .map_err(|e| RecorderError {
                             what: format!("service {}", names.telemetry().as_str()),
                             reason: e.to_string(),
-                        });
-                    }
+                        })?;
                     let sub = svc
                         .subscriber_builder()
                         .create()
@@ -398,6 +381,7 @@ mod tests {
     use super::*;
     use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 
+    use iceoryx2::prelude::*;
     fn sample(run_id: u64, seq: u64, flags: u32) -> Telemetry {
         let mut t = Telemetry {
             run_id,

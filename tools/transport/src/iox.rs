@@ -41,9 +41,11 @@
 //!
 //! **Isolation.** Two loops with different names never meet (the service names differ). Tests and
 //! side-by-side runs can also move all iceoryx2 files: [`Iceoryx2Options::prefix`] is iceoryx2's
-//! `global.prefix` (the `/dev/shm` file prefix, default `iox2_`) and [`Iceoryx2Options::root`] its
-//! `global.root-path` (default `/tmp/iceoryx2/`). The daemons read them from the environment
-//! variables [`ENV_PREFIX`] and [`ENV_ROOT`] ([`Iceoryx2Options::from_env`]).
+//! `global.prefix` (the `/dev/shm` file prefix) and [`Iceoryx2Options::root`] its
+//! `global.root-path`. The daemons read them from the environment variables [`ENV_PREFIX`] and
+//! [`ENV_ROOT`] ([`Iceoryx2Options::from_env`]); unset, each OS user has a domain of their own,
+//! `fuzzloop_u<uid>_` and `/tmp/fuzzloop-<uid>/` (issue 14), and every node is created through
+//! [`crate::domain::create_node`], which refuses a domain another user can write to.
 //!
 //! **A second plant or controller** on a loop is refused when it creates its first publisher
 //! (`max_publishers = 1`): [`TransportError::Busy`] names the loop and the pid of the process that
@@ -95,18 +97,21 @@ pub const ENV_PREFIX: &str = "FUZZLOOP_IOX_PREFIX";
 /// The environment variable the daemons read for [`Iceoryx2Options::root`].
 pub const ENV_ROOT: &str = "FUZZLOOP_IOX_ROOT";
 
-type Svc = ipc::Service;
-type PubSub<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+/// The iceoryx2 service variant fuzzloop uses (inter-process).
+pub type Svc = ipc::Service;
+/// An opened publish-subscribe service of payload `T`.
+pub type PubSub<T> = publish_subscribe::PortFactory<Svc, T, ()>;
 
 /// Where and how to open a loop's iceoryx2 services.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Iceoryx2Options {
     /// The loop name (`loop.name`); the service names derive from it.
     pub loop_name: String,
-    /// iceoryx2's `global.prefix`, the prefix of its files in `/dev/shm` (default `iox2_`).
+    /// iceoryx2's `global.prefix`, the prefix of its files in `/dev/shm` (default: this OS
+    /// user's `fuzzloop_u<uid>_`).
     pub prefix: Option<String>,
-    /// iceoryx2's `global.root-path`, where it keeps node and service descriptions (default
-    /// `/tmp/iceoryx2/`). Must end with `/`.
+    /// iceoryx2's `global.root-path`, where it keeps node and service descriptions (default: this
+    /// OS user's `/tmp/fuzzloop-<uid>/`). A missing final `/` is added.
     pub root: Option<String>,
     /// Create the event listener for the `blocking` wait (the peer's notifications then reach
     /// this side). Leave it off for `spin` and `predict`: a listener makes the peer's every
@@ -142,39 +147,53 @@ impl Iceoryx2Options {
         self
     }
 
-    /// The iceoryx2 config: defaults (no config file is read), with the prefix and root.
+    /// The prefix in force: [`prefix`](Self::prefix), else this OS user's default
+    /// `fuzzloop_u<uid>_` (PROTOCOL.md §2).
+    pub fn effective_prefix(&self) -> String {
+        self.prefix
+            .clone()
+            .unwrap_or_else(|| services::default_iox_prefix(crate::domain::euid()))
+    }
+
+    /// The root path in force, ending with `/`: [`root`](Self::root), else this OS user's
+    /// default `/tmp/fuzzloop-<uid>/` (PROTOCOL.md §2).
+    pub fn effective_root(&self) -> String {
+        let mut r = self
+            .root
+            .clone()
+            .unwrap_or_else(|| services::default_iox_root(crate::domain::euid()));
+        if !r.ends_with('/') {
+            r.push('/');
+        }
+        r
+    }
+
+    /// The iceoryx2 config: defaults (no config file is read), with the prefix and root in
+    /// force ([`effective_prefix`](Self::effective_prefix), [`effective_root`](Self::effective_root)).
     pub fn config(&self) -> Result<Config, TransportError> {
         let mut config = Config::default();
-        if let Some(p) = &self.prefix {
-            config.global.prefix = FileName::new(p.as_bytes()).map_err(|e| {
-                setup(
-                    format!("iceoryx2 prefix {p:?}"),
-                    format!("{e:?} (a file-name fragment, e.g. `fzl_test_`)"),
-                )
-            })?;
-        }
-        if let Some(r) = &self.root {
-            let mut r = r.clone();
-            if !r.ends_with('/') {
-                r.push('/');
-            }
-            let path = Path::new(r.as_bytes())
-                .map_err(|e| setup(format!("iceoryx2 root path {r:?}"), format!("{e:?}")))?;
-            config.global.set_root_path(&path);
-        }
+        let p = self.effective_prefix();
+        config.global.prefix = FileName::new(p.as_bytes()).map_err(|e| {
+            setup(
+                format!("iceoryx2 prefix {p:?}"),
+                format!("{e:?} (a file-name fragment, e.g. `fzl_test_`)"),
+            )
+        })?;
+        let r = self.effective_root();
+        let path = Path::new(r.as_bytes())
+            .map_err(|e| setup(format!("iceoryx2 root path {r:?}"), format!("{e:?}")))?;
+        config.global.set_root_path(&path);
         Ok(config)
     }
 
+    /// Creates the iceoryx2 node `name` in this domain, after checking that the domain is this
+    /// OS user's own ([`crate::domain::create_node`]): the one way fuzzloop makes a node.
+    pub fn create_node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
+        crate::domain::create_node(&self.config()?, name)
+    }
+
     fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
-        let node_name = NodeName::new(name)
-            .map_err(|e| setup(format!("node name {name:?}"), format!("{e:?}")))?;
-        NodeBuilder::new()
-            .name(&node_name)
-            .config(&self.config()?)
-            // fuzzloop_rt::shutdown owns SIGINT/SIGTERM.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|e| setup(format!("iceoryx2 node {name}"), e.to_string()))
+        self.create_node(name)
     }
 }
 
@@ -209,7 +228,8 @@ fn retry<V, E>(mut open: impl FnMut() -> Result<V, E>) -> Result<V, E> {
 /// Opens (or creates) the publish-subscribe service `name` with `settings`, then checks that
 /// its static config is exactly `settings` ([`pubsub_settings_differ`]): a service another
 /// process created first with other values is refused with [`TransportError::OtherSettings`].
-fn pubsub<T>(
+/// The one way fuzzloop opens a publish-subscribe service (`run`'s recorder uses it too).
+pub fn pubsub<T>(
     node: &Node<Svc>,
     name: &ServiceName,
     settings: &PubSubSettings,

@@ -35,6 +35,7 @@ use std::time::Duration;
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
 use fuzzloop_rt::clock::Clock;
 
+pub mod domain;
 pub mod iox;
 pub mod select;
 pub mod socket;
@@ -152,6 +153,16 @@ pub enum TransportError {
         service: String,
         /// What differs: `allows 2 publishers; fuzzloop needs exactly 1`.
         setting: String,
+    },
+    /// The iceoryx2 domain (prefix and root) is not this OS user's own (issue 14): its root, or
+    /// its `global_mgmt` node counter in `/dev/shm`, belongs to another user or is writable by
+    /// group or others. Refused before the node is used ([`domain`]).
+    #[error("refusing the iceoryx2 domain: {path} {problem}")]
+    Domain {
+        /// The file or directory.
+        path: String,
+        /// What is wrong with it, and the way out.
+        problem: String,
     },
     /// A sample could not be sent.
     #[error("cannot send {what}: {reason}")]

@@ -388,9 +388,9 @@ def parse_args(argv):
     ap.add_argument("--model", choices=sorted(MODELS), default="example1",
                     help="the plant: example1 (Tong & Li, Example 1; default) or arm (the worked "
                     "example of configs/README.md, n = 1)")
-    ap.add_argument("--loop-name", default="example1",
-                    help="the loop name; services are fuzzloop/<loop>/... (default example1, "
-                    "controller-daemon --example 1's)")
+    ap.add_argument("--loop-name", default=os.environ.get("FUZZLOOP_LOOP_NAME") or "example1",
+                    help="the loop name; services are fuzzloop/<loop>/... (default "
+                    "$FUZZLOOP_LOOP_NAME, else example1, controller-daemon --example 1's)")
     ap.add_argument("--period", type=parse_duration_ns, default=1_000_000, metavar="T",
                     help="the period T with a unit (default 1ms); must equal the controller's")
     ap.add_argument("--duration", type=parse_duration_ns, default=20_000_000_000, metavar="D",

@@ -149,6 +149,38 @@ pub fn controller_spec(plan: &ExternalPlan, bins: &DaemonBins) -> DaemonSpec {
     }
 }
 
+/// The environment variable naming the loop for a foreign plant (`plant.py` reads it as its
+/// `--loop-name` default); the service names derive from it (PROTOCOL.md §2).
+pub const ENV_LOOP_NAME: &str = "FUZZLOOP_LOOP_NAME";
+
+/// `value` as one shell word: as it is when it is plain, else in single quotes.
+fn shell_word(value: &str) -> String {
+    let plain = !value.is_empty()
+        && value
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"_-./:@%+=,".contains(&b));
+    if plain {
+        value.to_string()
+    } else {
+        format!("'{}'", value.replace('\'', "'\\''"))
+    }
+}
+
+/// The exact `export` lines a foreign plant's shell needs to join this loop: the iceoryx2
+/// domain in force (this OS user's own unless `FUZZLOOP_IOX_*` say otherwise) and the loop
+/// name, from which the service names `fuzzloop/<loop>/…` derive (PROTOCOL.md §2).
+pub fn plant_env_lines(loop_name: &str) -> Vec<String> {
+    let opts = Iceoryx2Options::from_env(loop_name);
+    [
+        (ENV_PREFIX, opts.effective_prefix()),
+        (ENV_ROOT, opts.effective_root()),
+        (ENV_LOOP_NAME, loop_name.to_string()),
+    ]
+    .iter()
+    .map(|(k, v)| format!("export {k}={}", shell_word(v)))
+    .collect()
+}
+
 /// How to start the Python example on this loop, for the waiting message.
 fn hint(plan: &ExternalPlan) -> String {
     let n = plan.orders.len();
@@ -160,17 +192,12 @@ fn hint(plan: &ExternalPlan) -> String {
         fuzzloop_protocol::PROTOCOL_VERSION,
         plan.period.as_nanos()
     );
-    let env = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
-    match (env(ENV_PREFIX), env(ENV_ROOT)) {
-        (None, None) => s += "; iceoryx2 defaults",
-        (p, r) => {
-            s += &format!(
-                "; iceoryx2 prefix {}, root {}",
-                p.as_deref().unwrap_or("iox2_"),
-                r.as_deref().unwrap_or("/tmp/iceoryx2/")
-            )
-        }
-    }
+    let opts = Iceoryx2Options::from_env(plan.loop_name());
+    s += &format!(
+        "; iceoryx2 prefix {}, root {}",
+        opts.effective_prefix(),
+        opts.effective_root()
+    );
     s += "). Start your plant now (PROTOCOL.md), e.g. `python3 examples/python-plant/plant.py";
     if plan.loop_name() != "example1" {
         s += &format!(" --loop-name {}", plan.loop_name());
@@ -219,6 +246,14 @@ pub fn execute(
     let recorder = Recorder::start(&Iceoryx2Options::from_env(plan.loop_name()), plan.ticks())
         .map_err(|e| ToolError::Daemon(e.to_string()))?;
     console.line(&hint(plan));
+    console.line(&format!(
+        "fuzzloop run: a plant joins this loop (services fuzzloop/{}/…) with these lines in its \
+         shell (PROTOCOL.md §2):",
+        plan.loop_name()
+    ));
+    for l in plant_env_lines(plan.loop_name()) {
+        console.line(&l);
+    }
     let sup = supervise::supervise(
         &[controller_spec(plan, bins)],
         &SuperviseOptions {

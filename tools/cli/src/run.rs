@@ -41,6 +41,7 @@ use fuzzloop_rt::config::{ConfigError, ConfigFile, WaitStrategy};
 use fuzzloop_rt::duration::format_duration;
 use fuzzloop_rt::out_dir;
 use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_transport::iox::Iceoryx2Options;
 use fuzzloop_transport::select::TransportKind;
 use serde::de::DeserializeOwned;
 use std::ffi::OsString;
@@ -374,6 +375,13 @@ pub fn execute(
     let phases = (fuzzloop_node::plant_end::PLANT_PHASES.len()
         + fuzzloop_node::controller_end::CONTROLLER_PHASES.len()) as u64;
     fuzzloop_rt::space::check_memory("the daemons' recordings", records + 16 * phases * ticks)?;
+    // And the iceoryx2 domain: this OS user's own, before any daemon starts (issue 14).
+    if plan.transport == TransportKind::Iceoryx2 {
+        Iceoryx2Options::from_env(&plan.loop_name)
+            .config()
+            .and_then(|c| fuzzloop_transport::domain::precheck(&c))
+            .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    }
     let existed = dir.exists();
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
     let reservation = match fuzzloop_rt::space::Reservation::take(dir, "run", merge) {

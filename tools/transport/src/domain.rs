@@ -234,6 +234,20 @@ pub fn before(config: &Config) -> Result<Before, TransportError> {
     Ok(Before { mgmt })
 }
 
+/// The checks a launcher (`fuzzloop run`) makes before it starts any process of the domain:
+/// those of [`before`], and every existing `global_mgmt` file must not be writable by group or
+/// others (waited for up to [`CHMOD_GRACE`], as in [`after`]). Creates nothing.
+pub fn precheck(config: &Config) -> Result<(), TransportError> {
+    let uid = euid();
+    let b = before(config)?;
+    for m in &b.mgmt {
+        if let Some(mode) = check_mgmt_owner(m, uid)? {
+            wait_until_private(m, uid, mode)?;
+        }
+    }
+    Ok(())
+}
+
 /// The checks after a node is created: the root and its `services/` and `nodes/`, and each
 /// `global_mgmt` file (set to 0600 if it is new, refused if it stays writable by others).
 pub fn after(config: &Config, before: &Before) -> Result<(), TransportError> {

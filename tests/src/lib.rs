@@ -1,12 +1,14 @@
 //! Helpers shared by fuzzloop's integration tests: running the built-in examples in-process with a
 //! chosen period and method, error figures over a time window, comparing a run against a finer
 //! reference run, and finding (or building) the `fuzzloop` binary for command-line tests.
-//! [`run`] has the helpers of the two-process tests (`fuzzloop run` over real iceoryx2).
+//! [`run`] has the helpers of the two-process tests (`fuzzloop run` over real iceoryx2);
+//! [`users`] a second OS user for the tests that need one.
 
 pub mod run;
 
 pub mod daemon;
 pub mod inject;
+pub mod users;
 
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_tools::sim::{self, LoadedConfig, SimOutcome, SimSettings};

@@ -12,14 +12,14 @@
 //! fail or hang. So around every node fuzzloop creates ([`create_node`], the one place: the
 //! daemons' loop node, their peer monitors, `run`'s telemetry recorder):
 //!
-//! - **before** it, the root directory (if it exists) must be a real directory owned by this
-//!   process's effective uid and not writable by group or others, and every `global_mgmt` file of
-//!   the prefix that exists must be a regular file owned by this uid ([`Before`]);
-//! - **after** it, the root must exist and pass the same check (and so must its `services/` and
-//!   `nodes/`); a `global_mgmt` file that did not exist before is set to mode 0600 (this process,
-//!   or another of this user starting at the same moment, just created it); one that existed
-//!   before and is still writable by group or others is waited for up to [`CHMOD_GRACE`] (another
-//!   fuzzloop process of this user may be between iceoryx2's 0666 and its own 0600), then refused.
+//! - **before** it ([`before`]), the root directory (if it exists) must be a real directory owned
+//!   by this process's effective uid and not writable by group or others, and every `global_mgmt`
+//!   file of the prefix that exists must be a regular file owned by this uid and not writable by
+//!   group or others: one that is is waited for up to [`CHMOD_GRACE`] (another fuzzloop process
+//!   of this user may be between iceoryx2's 0666 and its own 0600), then refused;
+//! - **after** it ([`after`]), the root must exist and pass the same check (and so must its
+//!   `services/` and `nodes/`); a `global_mgmt` file that did not exist before is set to mode
+//!   0600 (this process, or another of this user starting at the same moment, just created it).
 //!
 //! A refusal is [`TransportError::Domain`]: one line naming the file, its owner or mode, and
 //! what to do. It comes before the node is used for anything, so the daemon exits 1 before any
@@ -223,29 +223,24 @@ pub struct Before {
 }
 
 /// The checks before a node is created: the root (if it exists) and the `global_mgmt` files
-/// that exist already.
+/// that exist already (owned by this user, and not writable by group or others within
+/// [`CHMOD_GRACE`]).
 pub fn before(config: &Config) -> Result<Before, TransportError> {
     let uid = euid();
     check_dir(&root_of(config), uid)?;
     let mgmt = global_mgmt_files(&prefix_of(config));
     for m in &mgmt {
-        check_mgmt_owner(m, uid)?;
+        if let Some(mode) = check_mgmt_owner(m, uid)? {
+            wait_until_private(m, uid, mode)?;
+        }
     }
     Ok(Before { mgmt })
 }
 
 /// The checks a launcher (`fuzzloop run`) makes before it starts any process of the domain:
-/// those of [`before`], and every existing `global_mgmt` file must not be writable by group or
-/// others (waited for up to [`CHMOD_GRACE`], as in [`after`]). Creates nothing.
+/// those of [`before`]. Creates nothing.
 pub fn precheck(config: &Config) -> Result<(), TransportError> {
-    let uid = euid();
-    let b = before(config)?;
-    for m in &b.mgmt {
-        if let Some(mode) = check_mgmt_owner(m, uid)? {
-            wait_until_private(m, uid, mode)?;
-        }
-    }
-    Ok(())
+    before(config).map(|_| ())
 }
 
 /// The checks after a node is created: the root and its `services/` and `nodes/`, and each

@@ -246,6 +246,26 @@ fn service_tables_match_the_settings() {
 }
 
 #[test]
+fn the_domain_defaults_match() {
+    let text = section("### iceoryx2 domain: prefix and root path");
+    let prefix = format!(
+        "`{}<uid>{}`",
+        services::IOX_PREFIX_HEAD,
+        services::IOX_PREFIX_TAIL
+    );
+    let root = format!("`{}<uid>{}`", services::IOX_ROOT_HEAD, services::IOX_ROOT_TAIL);
+    assert!(text.contains(&prefix), "PROTOCOL.md §2 must name {prefix}");
+    assert!(text.contains(&root), "PROTOCOL.md §2 must name {root}");
+    // Its example for root (uid 0) is what the code makes.
+    let example = format!(
+        "(root:\n  `{}`, `{}`)",
+        services::default_iox_prefix(0),
+        services::default_iox_root(0)
+    );
+    assert!(text.contains(&example), "PROTOCOL.md §2 must say {example:?}");
+}
+
+#[test]
 fn constants_and_flags_match() {
     use crate::controller_to_plant::*;
     use crate::handshake::*;

@@ -8,6 +8,9 @@
 //!   `fuzzloop run --plant external --lockstep`: the trace, true state included (recorded from the
 //!   plant's telemetry by `run`, never by the controller), equals an in-process `sim` to
 //!   |a − b| ≤ 1e-12 · max(1, |b|), and the report has `"mode": "external"` and an observer.
+//! - `run --plant external` prints the exact `export` lines a foreign plant needs (issue 14): the
+//!   iceoryx2 prefix and root in force, this OS user's own by default, and the loop name; a
+//!   `plant-daemon` given only those lines joins the loop.
 //! - The command line refuses `--plant-timeout` without `--plant external`, and a config without
 //!   `[plant]` for the simulated plant, pointing to `--plant external` (exit 2).
 //! - The worked example of `configs/README.md` is the file `examples/python-plant/arm-controller.toml`,
@@ -18,6 +21,7 @@ mod external_common;
 use std::time::Duration;
 
 use external_common::{CoreLock, Csv, World, finish, json, repo, spawn};
+use fuzzloop_tests::daemon::Daemon;
 use fuzzloop_tests::daemon::{AbortReason, controller_summary};
 use fuzzloop_tests::{example, run_config};
 
@@ -253,5 +257,109 @@ fn the_worked_example_is_the_file_and_check_config_accepts_it() {
         text.contains("[plant]      none: this is a controller config for an external plant")
             && text.contains("1 outputs, 1 inputs and period_ns = 1000000 on loop `my-arm`"),
         "{text}"
+    );
+}
+
+/// The `export K=V` lines of `text`, in order.
+fn export_lines(text: &str) -> Vec<(String, String)> {
+    text.lines()
+        .filter_map(|l| l.trim().strip_prefix("export "))
+        .filter_map(|kv| kv.split_once('='))
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect()
+}
+
+#[test]
+fn run_external_prints_the_lines_a_foreign_plant_needs_and_they_suffice() {
+    let _cores = CoreLock::take();
+    let w = World::new("extenv");
+    let out = w.dir.join("out");
+    let mut cmd = w.bin("fuzzloop");
+    cmd.args([
+        "run",
+        "--plant",
+        "external",
+        "--example",
+        "1",
+        "--lockstep",
+        "--duration",
+        "1s",
+        "--no-plots",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(&out);
+    let mut run = Daemon::spawn("fuzzloop run", cmd);
+    run.wait_for_stderr("export FUZZLOOP_LOOP_NAME=", Duration::from_secs(60));
+    let lines = export_lines(&run.stderr());
+    let want = [
+        ("FUZZLOOP_IOX_PREFIX", w.prefix.clone()),
+        ("FUZZLOOP_IOX_ROOT", w.root_env()),
+        ("FUZZLOOP_LOOP_NAME", w.name.clone()),
+    ];
+    assert_eq!(
+        lines,
+        want.map(|(k, v)| (k.to_string(), v)).to_vec(),
+        "{}",
+        run.stderr()
+    );
+    // A plant that knows nothing but those lines joins the loop.
+    let mut plant = w.bin("plant-daemon");
+    plant.env_remove("FUZZLOOP_IOX_PREFIX");
+    plant.env_remove("FUZZLOOP_IOX_ROOT");
+    plant.envs(lines.iter().map(|(k, v)| (k, v)));
+    let loop_name = &lines[2].1;
+    plant
+        .args(["--example", "1", "--lockstep", "--duration", "1s"])
+        .args(["--loop-name", loop_name])
+        .arg("--out")
+        .arg(w.dir.join("plant"));
+    let p = finish(spawn(plant), "plant-daemon", Duration::from_secs(90));
+    let r = run.finish(Duration::from_secs(90));
+    assert_eq!(
+        (p.code(), r.code()),
+        (Some(0), Some(0)),
+        "plant stderr:\n{}\nrun stderr:\n{}",
+        p.stderr,
+        r.stderr
+    );
+    assert_eq!(json(&out.join("report.json"))["mode"], "external");
+
+    // Without FUZZLOOP_IOX_*, the lines name this OS user's own domain (PROTOCOL.md §2).
+    let mut cmd = w.bin("fuzzloop");
+    cmd.env_remove("FUZZLOOP_IOX_PREFIX");
+    cmd.env_remove("FUZZLOOP_IOX_ROOT");
+    cmd.args([
+        "run",
+        "--plant",
+        "external",
+        "--plant-timeout",
+        "1s",
+        "--duration",
+        "1s",
+        "--no-plots",
+        "--loop-name",
+        &w.name,
+    ])
+    .arg("--out")
+    .arg(w.dir.join("out2"));
+    let r = finish(spawn(cmd), "fuzzloop run", Duration::from_secs(60));
+    assert_eq!(r.code(), Some(3), "{}", r.stderr);
+    let uid = fuzzloop_tests::users::euid();
+    assert_eq!(
+        export_lines(&r.stderr)[..2],
+        [
+            (
+                "FUZZLOOP_IOX_PREFIX".to_string(),
+                fuzzloop_protocol::services::default_iox_prefix(uid)
+            ),
+            (
+                "FUZZLOOP_IOX_ROOT".to_string(),
+                fuzzloop_protocol::services::default_iox_root(uid)
+            ),
+        ],
+        "{}",
+        r.stderr
     );
 }

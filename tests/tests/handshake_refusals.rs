@@ -10,6 +10,10 @@
 //! - the fake plant receives a refusing hello for its run id with the right `mismatch` bits, and
 //!   the plant-side message rebuilt from that hello (`Mismatch::from_hello`) is the same line.
 //!
+//! A controller that accepts the descriptor but never connects its plant-output subscriber (it
+//! died right after its hello, or does not follow section 3) stops `plant-daemon` within
+//! `CONNECT_LIMIT` with one line that says so, exit 1 (issue 14: every set-up step bounded).
+//!
 //! A last test does the same with the Python plant (`plant.py --period 2ms`), whose own message
 //! must be the same line too; it is skipped, with a message, when Python lacks `iceoryx2`.
 
@@ -243,10 +247,9 @@ fn a_service_of_another_payload_type_is_refused_naming_what_differs() {
         root: Some(w.root_env()),
         ..Iceoryx2Options::new(&w.name)
     };
-    let config = opts.config().expect("the world's iceoryx2 config");
-    let node = NodeBuilder::new()
-        .config(&config)
-        .create::<ipc::Service>()
+    // Through the daemons' own path, so that the domain's node counter is 0600 (issue 14).
+    let node = opts
+        .create_node("fuzzloop-test-squatter")
         .expect("a node of the test");
     let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
     // The controller's side opens the command service first: squat it with 16 bytes of u64.
@@ -303,10 +306,8 @@ fn a_controller_started_first_says_what_it_saw_of_a_plant_that_never_announced_i
         .arg("--out")
         .arg(&out);
         let controller = spawn(c);
-        let config = opts.config().expect("the world's iceoryx2 config");
-        let node = NodeBuilder::new()
-            .config(&config)
-            .create::<ipc::Service>()
+        let node = opts
+            .create_node("fuzzloop-test-plant")
             .expect("a node of the test");
         let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
         // A plant of other payload types: iceoryx2 refuses it once the controller has created
@@ -349,4 +350,77 @@ fn a_controller_started_first_says_what_it_saw_of_a_plant_that_never_announced_i
             );
         }
     }
+}
+
+#[test]
+fn a_controller_that_accepts_but_never_subscribes_stops_the_plant_in_bounded_time() {
+    use fuzzloop_protocol::handshake::Expected;
+    use fuzzloop_protocol::services;
+    use fuzzloop_transport::iox::pubsub;
+    let _cores = CoreLock::take();
+    let w = World::new("hsnosub");
+    let opts = Iceoryx2Options {
+        prefix: Some(w.prefix.clone()),
+        root: Some(w.root_env()),
+        ..Iceoryx2Options::new(&w.name)
+    };
+    let mut p = w.bin("plant-daemon");
+    p.args(["--example", "1", "--duration", "1s", "--loop-name", &w.name])
+        .arg("--out")
+        .arg(w.dir.join("plant"));
+    let plant = spawn(p);
+    // A controller of hello and descriptor only: no plant-output subscriber.
+    let node = opts
+        .create_node("fuzzloop-test-controller")
+        .expect("a node of the test");
+    let names = fuzzloop_protocol::ServiceNames::new(&w.name).unwrap();
+    let desc = pubsub::<PlantDescriptor>(&node, names.descriptor(), &services::DESCRIPTOR)
+        .expect("the descriptor service");
+    let hello = pubsub::<ControllerHello>(&node, names.hello(), &services::HELLO)
+        .expect("the hello service");
+    let desc_sub = desc.subscriber_builder().create().unwrap();
+    let hello_pub = hello.publisher_builder().create().unwrap();
+    let t0 = Instant::now();
+    let d = loop {
+        if let Some(s) = desc_sub.receive().unwrap() {
+            break *s.payload();
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no descriptor from plant-daemon"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let expected = Expected {
+        protocol_version: d.protocol_version,
+        n_outputs: d.n_outputs,
+        n_inputs: d.n_inputs,
+        period_ns: d.period_ns,
+    };
+    let controller_id = 0x0e14_0000_0000_0001;
+    hello_pub
+        .send_copy(fuzzloop_protocol::handshake::hello(
+            &d,
+            &expected,
+            controller_id,
+            &Ok(()),
+        ))
+        .unwrap();
+    let sent = Instant::now();
+    let done = finish(plant, "plant-daemon", Duration::from_secs(30));
+    let waited = sent.elapsed();
+    drop((hello_pub, desc_sub, hello, desc, node));
+    assert_eq!(done.code(), Some(1), "{}", done.stderr);
+    let line = format!(
+        "controller {controller_id:#018x} accepted the descriptor, but no subscriber of its \
+         plant-output connected within {}",
+        fuzzloop_rt::duration::format_duration(fuzzloop_node::handshake::CONNECT_LIMIT)
+    );
+    assert!(done.stderr.contains(&line), "{line:?} in\n{}", done.stderr);
+    // Bounded: the limit, plus a process's start and exit.
+    assert!(
+        waited >= fuzzloop_node::handshake::CONNECT_LIMIT
+            && waited < fuzzloop_node::handshake::CONNECT_LIMIT + Duration::from_secs(10),
+        "stopped after {waited:?}"
+    );
 }

@@ -332,10 +332,10 @@ fn squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
 fn a_service_created_first_with_other_settings_is_refused_naming_the_setting() {
     for (tag, opener, service, setting, squat) in squats() {
         let w = World::new(&format!("sq{tag}"));
-        let node = NodeBuilder::new()
-            .config(&w.options().config().unwrap())
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+        // Through the daemons' own path, so that the domain's node counter is 0600 (issue 14).
+        let node = w
+            .options()
+            .create_node("fuzzloop-test-squatter")
             .expect("a node of the test");
         let names = ServiceNames::new(&w.name).unwrap();
         let _held = squat(&node, &names);

@@ -544,11 +544,7 @@ mod tests {
         let rec = Recorder::start(&opts, 1000).unwrap();
         {
             // A plant's telemetry publisher, as PROTOCOL.md sets it up.
-            let node = NodeBuilder::new()
-                .config(&opts.config().unwrap())
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .unwrap();
+            let node = opts.create_node("fuzzloop-test-plant").unwrap();
             let names = ServiceNames::new(&opts.loop_name).unwrap();
             let svc = services::TELEMETRY
                 .apply(

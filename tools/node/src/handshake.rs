@@ -1,8 +1,9 @@
 //! Both ends of the handshake (PROTOCOL.md, section 3), written once for both daemons.
 //!
 //! - [`plant_side`]: publish the [`PlantDescriptor`], re-publish it every
-//!   `DESCRIPTOR_RESEND_PERIOD_MS` until a controller answers, then wait until the controller's
-//!   output subscriber is connected so that sample 0 is not lost.
+//!   `DESCRIPTOR_RESEND_PERIOD_MS` until a controller answers, then wait (at most
+//!   [`CONNECT_LIMIT`]) until the controller's output subscriber is connected so that sample 0
+//!   is not lost.
 //! - [`controller_side`]: wait up to `--plant-timeout` for a descriptor, check it against what
 //!   the config expects ([`check_descriptor`]: version, outputs, inputs, period, consistency),
 //!   and answer with a [`ControllerHello`] that accepts or refuses it.
@@ -18,6 +19,10 @@ use fuzzloop_protocol::{ControllerHello, PlantDescriptor};
 use fuzzloop_rt::clock::monotonic_ns;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_transport::{ControllerTransport, PlantTransport, TransportError};
+
+/// How long the plant waits, after an accepting hello, for the controller's output subscriber
+/// (made before the hello, PROTOCOL.md section 3: normally already there).
+pub const CONNECT_LIMIT: Duration = Duration::from_secs(2);
 
 /// How often a waiting side says what it waits for.
 const NOTE_EVERY_NS: u64 = 5_000_000_000;
@@ -73,10 +78,25 @@ pub fn plant_side<T: PlantTransport>(
         }
         std::thread::sleep(Duration::from_millis(1));
     };
-    // The controller created its subscriber before answering; make sure we see it.
+    // The controller created its subscriber before answering; make sure we see it, within a
+    // bound: a controller that answered and then stopped (or a foreign one that never made
+    // the subscriber) must not hold the plant here without a word (issue 14).
+    let accepted = monotonic_ns();
     while !t.controller_connected()? {
         if stop.requested() {
             return Ok(PlantEnd::Stopped);
+        }
+        if monotonic_ns() - accepted >= fuzzloop_rt::clock::duration_ns(CONNECT_LIMIT) {
+            return Err(TransportError::Setup {
+                what: "the loop with the controller".into(),
+                reason: format!(
+                    "controller {:#018x} accepted the descriptor, but no subscriber of its \
+                     plant-output connected within {}: it stopped right after its hello, or it \
+                     does not follow PROTOCOL.md section 3 (the subscriber before the hello)",
+                    hello.controller_id,
+                    fuzzloop_rt::duration::format_duration(CONNECT_LIMIT)
+                ),
+            });
         }
         std::thread::sleep(Duration::from_micros(200));
     }

@@ -177,12 +177,8 @@ fn every_sample_type_round_trips_between_two_threads() {
 
     // A recorder in the test thread, subscribed to the telemetry service the controller never opens.
     let names = ServiceNames::new(&world.opts.loop_name).unwrap();
-    let recorder_config = world.opts.config().unwrap();
-    let recorder_node = iceoryx2::prelude::NodeBuilder::new()
-        .config(&recorder_config)
-        .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
-        .create::<iceoryx2::prelude::ipc::Service>()
-        .unwrap();
+    // Through the daemons' own path, so that the domain's node counter is 0600 (issue 14).
+    let recorder_node = world.opts.create_node("fuzzloop-test-recorder").unwrap();
     let telemetry_svc = fuzzloop_protocol::services::TELEMETRY
         .apply(
             recorder_node

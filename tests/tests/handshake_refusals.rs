@@ -240,7 +240,6 @@ fn the_python_plant_is_refused_with_the_same_message_on_both_sides() {
 /// service's static config, not only `IncompatibleTypes`.
 #[test]
 fn a_service_of_another_payload_type_is_refused_naming_what_differs() {
-    use iceoryx2::prelude::*;
     let w = World::new("hstypes");
     let opts = Iceoryx2Options {
         prefix: Some(w.prefix.clone()),
@@ -283,7 +282,6 @@ fn a_service_of_another_payload_type_is_refused_naming_what_differs() {
 /// see of the other end, not only that nothing came.
 #[test]
 fn a_controller_started_first_says_what_it_saw_of_a_plant_that_never_announced_itself() {
-    use iceoryx2::prelude::*;
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
     let _cores = CoreLock::take();
     for holds_output in [false, true] {

@@ -94,7 +94,10 @@ fn domain(o: &Opts) -> (String, String) {
         .prefix
         .clone()
         .unwrap_or_else(|| services::default_iox_prefix(uid));
-    let mut root = o.root.clone().unwrap_or_else(|| services::default_iox_root(uid));
+    let mut root = o
+        .root
+        .clone()
+        .unwrap_or_else(|| services::default_iox_root(uid));
     if !root.ends_with('/') {
         root.push('/');
     }

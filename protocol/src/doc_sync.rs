@@ -253,7 +253,11 @@ fn the_domain_defaults_match() {
         services::IOX_PREFIX_HEAD,
         services::IOX_PREFIX_TAIL
     );
-    let root = format!("`{}<uid>{}`", services::IOX_ROOT_HEAD, services::IOX_ROOT_TAIL);
+    let root = format!(
+        "`{}<uid>{}`",
+        services::IOX_ROOT_HEAD,
+        services::IOX_ROOT_TAIL
+    );
     assert!(text.contains(&prefix), "PROTOCOL.md §2 must name {prefix}");
     assert!(text.contains(&root), "PROTOCOL.md §2 must name {root}");
     // Its example for root (uid 0) is what the code makes.
@@ -262,7 +266,10 @@ fn the_domain_defaults_match() {
         services::default_iox_prefix(0),
         services::default_iox_root(0)
     );
-    assert!(text.contains(&example), "PROTOCOL.md §2 must say {example:?}");
+    assert!(
+        text.contains(&example),
+        "PROTOCOL.md §2 must say {example:?}"
+    );
 }
 
 #[test]

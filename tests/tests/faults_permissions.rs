@@ -158,8 +158,8 @@ fn another_user_cannot_join_a_loop_even_through_a_world_writable_root() {
             c.get_envs()
                 .filter_map(|(k, v)| v.map(|v| (k.to_owned(), v.to_owned()))),
         );
-    let intruder =
-        Daemon::spawn("controller-daemon as another user", intruder).finish(Duration::from_secs(30));
+    let intruder = Daemon::spawn("controller-daemon as another user", intruder)
+        .finish(Duration::from_secs(30));
     assert_eq!(intruder.code(), Some(1), "{}", intruder.stderr);
     // Its own domain check refuses a root it does not own (before iceoryx2's file modes would).
     assert!(
@@ -289,8 +289,7 @@ fn a_domain_another_user_holds_or_can_write_is_refused_before_anything_runs() {
             }
             Spoil::CounterWorldWritable => {
                 std::fs::write(&counter, [0u8; 16]).unwrap();
-                std::fs::set_permissions(&counter, std::fs::Permissions::from_mode(0o666))
-                    .unwrap();
+                std::fs::set_permissions(&counter, std::fs::Permissions::from_mode(0o666)).unwrap();
                 (c, "is writable by group or others (mode 666)".to_string())
             }
             Spoil::RootByOther => {
@@ -300,9 +299,11 @@ fn a_domain_another_user_holds_or_can_write_is_refused_before_anything_runs() {
                 (root, format!("is owned by {}", describe_uid(other.uid)))
             }
             Spoil::RootWorldWritable => {
-                std::fs::set_permissions(&w.root, std::fs::Permissions::from_mode(0o777))
-                    .unwrap();
-                (root, "is writable by group or others (mode 777)".to_string())
+                std::fs::set_permissions(&w.root, std::fs::Permissions::from_mode(0o777)).unwrap();
+                (
+                    root,
+                    "is writable by group or others (mode 777)".to_string(),
+                )
             }
         };
         let out = w.out("run");
@@ -317,7 +318,12 @@ fn a_domain_another_user_holds_or_can_write_is_refused_before_anything_runs() {
         let line = format!("refusing the iceoryx2 domain: {path} {problem}");
         let lines: Vec<&str> = d.stderr.lines().filter(|l| l.contains(&line)).collect();
         assert_eq!(d.code(), Some(1), "case {i} {bin}: {}", d.stderr);
-        assert_eq!(lines.len(), 1, "case {i} {bin}: one line {line:?} in\n{}", d.stderr);
+        assert_eq!(
+            lines.len(),
+            1,
+            "case {i} {bin}: one line {line:?} in\n{}",
+            d.stderr
+        );
         assert!(
             !d.stderr.contains("started plant-daemon") && !out.join("plant.csv").exists(),
             "case {i} {bin}: nothing ran\n{}",

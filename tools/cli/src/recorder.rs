@@ -315,17 +315,17 @@ impl Recorder {
                 let setup = || -> Result<_, RecorderError> {
                     // The one node and service path of the daemons: the domain checked as this
                     // OS user's own, the settings for equality (issue 14).
-                    let node = opts
-                        .create_node("fuzzloop-recorder")
-                        .map_err(|e| RecorderError {
-                            what: "the recorder's iceoryx2 node".into(),
-                            reason: e.to_string(),
-                        })?;
+                    let node =
+                        opts.create_node("fuzzloop-recorder")
+                            .map_err(|e| RecorderError {
+                                what: "the recorder's iceoryx2 node".into(),
+                                reason: e.to_string(),
+                            })?;
                     let svc = pubsub::<Telemetry>(&node, names.telemetry(), &services::TELEMETRY)
                         .map_err(|e| RecorderError {
-                            what: format!("service {}", names.telemetry().as_str()),
-                            reason: e.to_string(),
-                        })?;
+                        what: format!("service {}", names.telemetry().as_str()),
+                        reason: e.to_string(),
+                    })?;
                     let sub = svc
                         .subscriber_builder()
                         .create()

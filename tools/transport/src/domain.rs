@@ -266,9 +266,8 @@ pub fn after(config: &Config, before: &Before) -> Result<(), TransportError> {
         }
         if !before.mgmt.contains(&m) {
             // New: this process (or another of this user, at the same moment) created it.
-            std::fs::set_permissions(&m, std::fs::Permissions::from_mode(MGMT_MODE)).map_err(
-                |e| refuse(&m, format!("cannot be set to mode {MGMT_MODE:o} ({e})")),
-            )?;
+            std::fs::set_permissions(&m, std::fs::Permissions::from_mode(MGMT_MODE))
+                .map_err(|e| refuse(&m, format!("cannot be set to mode {MGMT_MODE:o} ({e})")))?;
             continue;
         }
         wait_until_private(&m, uid, mode)?;
@@ -345,7 +344,10 @@ mod tests {
             p
         ));
         assert!(!is_global_mgmt(&format!("{p}{hash}_1234.dynamic"), p));
-        assert!(!is_global_mgmt(&format!("{p}abc_node.0_10_0.global_mgmt"), p));
+        assert!(!is_global_mgmt(
+            &format!("{p}abc_node.0_10_0.global_mgmt"),
+            p
+        ));
         assert!(!is_global_mgmt(
             &format!("iox2_{hash}_node.0_10_0.global_mgmt"),
             p
@@ -364,7 +366,10 @@ mod tests {
         assert!(e.contains("writable by group or others (mode 1777)"), "{e}");
         std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
         let e = check_dir(&dir, euid() + 1).unwrap_err().to_string();
-        assert!(e.contains(&format!("is owned by {}", describe_uid(euid()))), "{e}");
+        assert!(
+            e.contains(&format!("is owned by {}", describe_uid(euid()))),
+            "{e}"
+        );
         assert!(!check_dir(&dir.join("absent"), euid()).unwrap());
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -81,6 +81,12 @@ const FUTURE: usize = 8;
 /// How many plant runs controller.json keeps.
 const RUNS_KEPT: usize = 8;
 
+/// The most plant-output samples the controller reads in one wake-up: twice the subscriber's
+/// queue (PROTOCOL.md §2), so a full queue is always drained, and a flood that refills it as it
+/// is read costs a bounded time per tick (issue 14).
+pub const OUTPUT_DRAIN_MAX: usize =
+    2 * fuzzloop_protocol::services::PLANT_OUTPUT.subscriber_max_buffer_size;
+
 /// One trip of the controller's watchdog (`plant_lost`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Loss {
@@ -553,11 +559,16 @@ impl<L: ControlLaw> ControllerRole<L> {
                 }
                 continue;
             };
-            // Drain the queue: every sample is checked; the newest valid one is answered.
+            // Drain the queue: every sample is checked; the newest valid one is answered. At
+            // most OUTPUT_DRAIN_MAX per wake-up: a flooding publisher that refills the queue as
+            // fast as it is read cannot hold the tick here (the rest waits for the next wake,
+            // where it is checked and counted as any sample).
             let mut best: Option<(PlantOutput, u64)> = None;
             let mut check_last = last;
             let mut next = Some((first, r.at_ns));
+            let mut drained = 0usize;
             while let Some((y, at)) = next {
+                drained += 1;
                 match self.classify(core, &y, &d, check_last, at) {
                     Ok(()) => {
                         if best.is_some() {
@@ -571,7 +582,11 @@ impl<L: ControlLaw> ControllerRole<L> {
                     }
                     Err(reason) => core.reject(reason, y.seq, y.t_plant_s),
                 }
-                next = t.receive_output()?.map(|y| (y, clock.now_ns()));
+                next = if drained < OUTPUT_DRAIN_MAX {
+                    t.receive_output()?.map(|y| (y, clock.now_ns()))
+                } else {
+                    None
+                };
             }
             let Some((y, t_recv)) = best else {
                 continue;

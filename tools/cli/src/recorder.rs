@@ -381,7 +381,6 @@ mod tests {
     use super::*;
     use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 
-    use iceoryx2::prelude::*;
     fn sample(run_id: u64, seq: u64, flags: u32) -> Telemetry {
         let mut t = Telemetry {
             run_id,

@@ -5,7 +5,7 @@
 //! **Isolation.** Each [`Isolation`] has a loop name (`t-<test>-<pid>`), so that its services
 //! never meet another loop's, and moves every iceoryx2 file: `FUZZLOOP_IOX_PREFIX` (iceoryx2's
 //! `global.prefix`, the prefix of its `/dev/shm` files) and `FUZZLOOP_IOX_ROOT` (its
-//! `global.root-path`, default `/tmp/iceoryx2/`), which the daemons read
+//! `global.root-path`; both default to this OS user's own domain), which the daemons read
 //! (`fuzzloop_transport::iox::{ENV_PREFIX, ENV_ROOT}`). Every file of the test's loop is then
 //! attributable: the `/dev/shm` entries that start with the prefix and the files under the root.
 //! [`Isolation::cleanup`] removes them, so that even a test that killed a daemon (whose files

@@ -532,6 +532,38 @@ fn a_controller_without_a_plant_gives_up_after_the_timeout() {
 }
 
 #[test]
+fn a_plant_without_a_controller_gives_up_after_the_timeout() {
+    let _lock = CoreLock::take();
+    let w = World::new("noctl");
+    let p = finish(
+        w.spawn(
+            "plant-daemon",
+            &["--example", "1", "--controller-timeout", "300ms"],
+        ),
+        Duration::from_secs(30),
+    );
+    assert_eq!(p.code(), Some(3), "{}", p.stderr);
+    assert!(
+        p.stderr
+            .contains("controller_timeout: no controller answered the descriptor on loop")
+            && p.stderr.contains("within 300ms"),
+        "{}",
+        p.stderr
+    );
+    let j = w.plant();
+    assert!(
+        matches!(
+            j.aborted.map(|a| a.reason),
+            Some(AbortReason::ControllerTimeout(_))
+        ),
+        "{}",
+        p.stderr
+    );
+    assert_eq!(j.ticks, 0);
+    assert_eq!(w.leftovers(), Vec::<String>::new());
+}
+
+#[test]
 fn bad_command_lines_and_configs_exit_2() {
     let w = World::new("badcli");
     for (bin, args, needle) in [

@@ -23,6 +23,10 @@ pub struct PlantArgs {
     /// Run without a clock: publish y_{k+1} as soon as command k is applied.
     #[arg(long)]
     pub lockstep: bool,
+    /// How long to wait for a controller to answer the descriptor before giving up
+    /// (`controller_timeout`, exit 3).
+    #[arg(long, value_name = "DURATION", value_parser = fuzzloop_rt::duration::parse_duration_arg, default_value = "30s", allow_hyphen_values = true)]
+    pub controller_timeout: std::time::Duration,
 }
 
 /// The role `args` describe: the config read once into a [`Plan`] and the plant built from it.
@@ -30,7 +34,9 @@ pub fn role(args: &PlantArgs) -> Result<PlantRole<Simulated>, NodeError> {
     let (plan, file) =
         Plan::load::<toml::Value, toml::Value, PlantSection>(&args.common, args.lockstep, None)?;
     let plant = crate::config::build_plant(&file.plant)?;
-    Ok(PlantRole::new(plan, Simulated(plant))?)
+    let mut role = PlantRole::new(plan, Simulated(plant))?;
+    role.controller_timeout = args.controller_timeout;
+    Ok(role)
 }
 
 /// Runs the plant daemon and returns its exit code; errors are printed to stderr.

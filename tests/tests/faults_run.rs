@@ -393,19 +393,201 @@ fn the_loop_threads_take_no_page_fault_after_tick_0() {
     nothing_left(&w, &out);
 }
 
-/// A 1 MiB tmpfs mounted for a test, unmounted when dropped.
+/// A tmpfs of `size` (`1m`) mounted for a test, unmounted when dropped.
 struct Tmpfs(std::path::PathBuf);
 
 impl Tmpfs {
-    fn mount(at: &Path) -> Option<Tmpfs> {
+    fn mount(at: &Path, size: &str) -> Option<Tmpfs> {
         std::fs::create_dir_all(at).unwrap();
         let ok = std::process::Command::new("mount")
-            .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
             .arg(at)
             .status()
             .is_ok_and(|s| s.success());
         ok.then(|| Tmpfs(at.to_path_buf()))
     }
+}
+
+/// Another process's part in a test: fills the filesystem of `dir` and keeps it full, taking
+/// every block that comes free, until stopped. Its file is removed when it stops.
+struct Filler {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    full: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<u64>>,
+    path: std::path::PathBuf,
+}
+
+impl Filler {
+    fn start(dir: &Path) -> Filler {
+        use std::io::Write;
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let full = std::sync::Arc::new(AtomicBool::new(false));
+        let path = dir.join("filler.bin");
+        let mut f = std::fs::File::create(&path).unwrap();
+        let (s, fl) = (stop.clone(), full.clone());
+        let thread = std::thread::spawn(move || {
+            let chunk = vec![0x5a_u8; 4096];
+            let mut held = 0u64;
+            while !s.load(Ordering::Relaxed) {
+                match f.write(&chunk) {
+                    Ok(n) => held += n as u64,
+                    Err(e) if e.raw_os_error() == Some(libc::ENOSPC) => {
+                        fl.store(true, Ordering::Relaxed);
+                        std::thread::sleep(Duration::from_micros(200));
+                    }
+                    Err(e) => panic!("filler: {e}"),
+                }
+            }
+            held
+        });
+        let t0 = Instant::now();
+        while !full.load(Ordering::Relaxed) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "the disk never filled"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Filler {
+            stop,
+            full,
+            thread: Some(thread),
+            path,
+        }
+    }
+
+    /// Stops filling and gives the room back; returns the bytes it held.
+    fn stop(mut self) -> u64 {
+        self.halt()
+    }
+
+    fn halt(&mut self) -> u64 {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let held = self
+            .thread
+            .take()
+            .map_or(0, |t| t.join().expect("filler thread"));
+        let _ = std::fs::remove_file(&self.path);
+        held
+    }
+}
+
+impl Drop for Filler {
+    fn drop(&mut self) {
+        let _ = self.full.load(std::sync::atomic::Ordering::Relaxed);
+        self.halt();
+    }
+}
+
+/// Whether `path` is a whole PNG: the signature first and the IEND chunk last.
+fn whole_png(path: &Path) -> bool {
+    let b = std::fs::read(path).unwrap_or_default();
+    b.len() > 20 && b.starts_with(b"\x89PNG\r\n\x1a\n") && b[b.len() - 8..b.len() - 4] == *b"IEND"
+}
+
+#[test]
+fn a_disk_filled_during_the_run_takes_none_of_the_room_its_files_need() {
+    let _cores = CoreLock::take();
+    let w = World::new("flfill");
+    let at = w.out("fill");
+    let Some(disk) = Tmpfs::mount(&at, "64m") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    let out = at.join("run");
+    let mut c = w.command("fuzzloop");
+    c.args(["run", "--example", "2", "--duration", "3s"])
+        .args(["--loop-name", &w.name, "--out"])
+        .arg(&out);
+    let mut run = Daemon::spawn("fuzzloop run", c);
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    // From here to the end of the merge, the disk stays full: every block that comes free
+    // (a reservation given back early, say) is taken at once.
+    let filler = Filler::start(&at);
+    let d = run.finish(Duration::from_secs(60));
+    let held = filler.stop();
+    assert_eq!(d.code(), Some(0), "{}", d.stderr);
+    assert!(held > 1 << 20, "the filler held {held} bytes");
+    assert_eq!(Csv::read(&out.join("trace.csv")).rows.len(), 3000);
+    assert_eq!(Csv::read(&out.join("plant.csv")).rows.len(), 3000);
+    let report = report(&out);
+    assert_eq!(report["ticks"], 3000, "{report}");
+    for f in ["plant.hlog", "controller.hlog", "config.toml"] {
+        assert!(
+            std::fs::metadata(out.join(f)).is_ok_and(|m| m.len() > 0),
+            "{f}"
+        );
+    }
+    let pngs: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    // Example 2: y1, y2, four states, the commands, the latency.
+    assert_eq!(pngs.len(), 8, "{pngs:?}");
+    for p in &pngs {
+        assert!(whole_png(p), "{} is cut", p.display());
+    }
+    nothing_left(&w, &out);
+    drop(disk);
+}
+
+#[test]
+fn a_disk_full_at_the_merge_keeps_the_record_for_a_merge_once_there_is_room() {
+    let _cores = CoreLock::take();
+    let w = World::new("flmfull");
+    let at = w.out("mfull");
+    let Some(disk) = Tmpfs::mount(&at, "64m") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    let out = at.join("hand");
+    let args = ["--example", "2", "--duration", "3s"];
+    let mut ctl = w.daemon("controller-daemon", &out, &args);
+    let mut plant = w.daemon("plant-daemon", &out, &args);
+    plant.wait_for_stderr("accepted", Duration::from_secs(30));
+    // The disk fills during the run and stays full; the controller is killed 1 s in.
+    let filler = Filler::start(&at);
+    std::thread::sleep(Duration::from_millis(1000));
+    ctl.kill9();
+    let p = plant.finish(Duration::from_secs(60));
+    assert!(p.code().is_some(), "{}", p.stderr);
+    drop(ctl);
+    // The plant's own files were written into the room it held.
+    assert_eq!(Csv::read(&out.join("plant.csv")).rows.len(), 3000);
+    assert!(out.join("controller.flight").exists(), "the killed record");
+    // The merge has no room (what the killed controller held went to the filler): it says so,
+    // leaves no file cut and keeps the record.
+    let merge = || {
+        let mut m = w.command("fuzzloop");
+        m.args(["merge", "--no-plots"]).arg(&out);
+        Daemon::spawn("fuzzloop merge", m).finish(Duration::from_secs(60))
+    };
+    let m = merge();
+    assert_eq!(m.code(), Some(1), "{}\n{}", m.stdout, m.stderr);
+    assert!(
+        (m.stderr.contains("bytes free") || m.stderr.contains("No space left"))
+            && m.stderr.contains(&out.display().to_string()),
+        "names the file and the cause: {}",
+        m.stderr
+    );
+    assert!(!out.join("trace.csv").exists(), "no cut trace");
+    assert!(out.join("controller.flight").exists(), "the record is kept");
+    // Once there is room, the same merge writes the whole run.
+    filler.stop();
+    let m = merge();
+    assert_eq!(m.code(), Some(3), "{}\n{}", m.stdout, m.stderr);
+    assert_eq!(estimates_finite_from_first(&out), 3000);
+    let report = report(&out);
+    assert!(
+        fault(&report, "daemon_died").is_some(),
+        "{}",
+        report["faults"]
+    );
+    nothing_left(&w, &out);
+    drop(disk);
 }
 
 impl Drop for Tmpfs {
@@ -418,7 +600,7 @@ impl Drop for Tmpfs {
 fn a_disk_too_small_for_the_run_is_refused_before_tick_0_and_nothing_is_left() {
     let w = World::new("fltiny");
     let at = w.out("tiny");
-    let Some(tiny) = Tmpfs::mount(&at) else {
+    let Some(tiny) = Tmpfs::mount(&at, "1m") else {
         eprintln!("skipped: cannot mount a tmpfs here (needs root)");
         return;
     };

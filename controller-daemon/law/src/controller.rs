@@ -143,33 +143,39 @@ impl Controller {
         &self.params
     }
 
-    /// One tick: y measured at t_k; writes into `v` the command to hold over [t_k, t_k + T] (the
-    /// tick average of the law's v along the integration) and advances the internal state to
-    /// t_k + T. On error nothing changes (the state is rolled back) and `v` is left untouched.
-    pub fn step(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+    /// Refuses a tick's input before anything moves: n outputs and `v_len` = n inputs, a finite
+    /// t and finite y.
+    fn check_input(&self, t: f64, y: &[f64], v_len: usize) -> Result<(), StepError> {
         let n = self.n();
-        if y.len() != n || v.len() != n {
+        if y.len() != n || v_len != n {
             return Err(StepError::BadInput {
-                t: t_k,
+                t,
                 what: format!(
-                    "y has {} and v has {} entries; the controller has {n} outputs and inputs",
-                    y.len(),
-                    v.len()
+                    "y has {} and v has {v_len} entries; the controller has {n} outputs and inputs",
+                    y.len()
                 ),
             });
         }
-        if !t_k.is_finite() {
+        if !t.is_finite() {
             return Err(StepError::BadInput {
-                t: t_k,
+                t,
                 what: "t_k is not finite".into(),
             });
         }
         if let Some(i) = y.iter().position(|x| !x.is_finite()) {
             return Err(StepError::BadInput {
-                t: t_k,
+                t,
                 what: format!("y[{}] = {} is not finite", i + 1, y[i]),
             });
         }
+        Ok(())
+    }
+
+    /// One tick: y measured at t_k; writes into `v` the command to hold over [t_k, t_k + T] (the
+    /// tick average of the law's v along the integration) and advances the internal state to
+    /// t_k + T. On error nothing changes (the state is rolled back) and `v` is left untouched.
+    pub fn step(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+        self.check_input(t_k, y, v.len())?;
         self.backup.copy_from_slice(&self.s);
         for x in self.vbar.iter_mut() {
             *x = 0.0;
@@ -284,29 +290,7 @@ impl Controller {
         v_applied: &[f64],
         freeze: bool,
     ) -> Result<(), StepError> {
-        let n = self.n();
-        if y.len() != n || v_applied.len() != n {
-            return Err(StepError::BadInput {
-                t,
-                what: format!(
-                    "y has {} and v has {} entries; the controller has {n} outputs and inputs",
-                    y.len(),
-                    v_applied.len()
-                ),
-            });
-        }
-        if !t.is_finite() {
-            return Err(StepError::BadInput {
-                t,
-                what: "t is not finite".into(),
-            });
-        }
-        if let Some(i) = y.iter().position(|x| !x.is_finite()) {
-            return Err(StepError::BadInput {
-                t,
-                what: format!("y[{}] = {} is not finite", i + 1, y[i]),
-            });
-        }
+        self.check_input(t, y, v_applied.len())?;
         if let Some(i) = v_applied.iter().position(|x| !x.is_finite()) {
             return Err(StepError::BadInput {
                 t,

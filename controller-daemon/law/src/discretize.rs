@@ -251,18 +251,18 @@ pub(crate) fn applied_rk4_substep(
         ..
     } = ws;
     let [k1, k2, k3, k4, tmp] = rk;
+    // tmp = s + a·h·k, the state a stage is evaluated at.
+    let at = |tmp: &mut [f64], k: &[f64], a: f64| {
+        for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k.iter()) {
+            *x = s0 + a * h * d;
+        }
+    };
     eval_applied(p, v, g, last_xhat, frozen, t, y, v_app, s, k1);
-    for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k1.iter()) {
-        *x = s0 + 0.5 * h * d;
-    }
+    at(tmp, k1, 0.5);
     eval_applied(p, v, g, last_xhat, frozen, t + 0.5 * h, y, v_app, tmp, k2);
-    for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k2.iter()) {
-        *x = s0 + 0.5 * h * d;
-    }
+    at(tmp, k2, 0.5);
     eval_applied(p, v, g, last_xhat, frozen, t + 0.5 * h, y, v_app, tmp, k3);
-    for ((x, s0), d) in tmp.iter_mut().zip(s.iter()).zip(k3.iter()) {
-        *x = s0 + h * d;
-    }
+    at(tmp, k3, 1.0);
     eval_applied(p, v, g, last_xhat, frozen, t + h, y, v_app, tmp, k4);
     for (r, x) in s.iter_mut().enumerate() {
         *x += h / 6.0 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);

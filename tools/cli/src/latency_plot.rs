@@ -161,8 +161,9 @@ fn us_label(v: &f64) -> String {
 /// Draws `dir/latency.png`; returns its path. `title` goes in the header line.
 pub fn plot_latency(dir: &Path, data: &LatencyData, title: &str) -> Result<PathBuf, PlotError> {
     let path = dir.join("latency.png");
+    let mut canvas = vec![0; WIDTH as usize * HEIGHT as usize * 3];
     {
-        let root = BitMapBackend::new(&path, (WIDTH, HEIGHT)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut canvas, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(&path, e))?;
         let root = root
             .titled(
@@ -175,7 +176,7 @@ pub fn plot_latency(dir: &Path, data: &LatencyData, title: &str) -> Result<PathB
         draw_delay_over_time(&bottom, &path, data)?;
         root.present().map_err(|e| err(&path, e))?;
     }
-    Ok(path)
+    crate::plot::save_png(path, &canvas, WIDTH)
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;

@@ -219,16 +219,35 @@ fn headline(what: &str, info: &PlotInfo, offset: u32) -> String {
     }
 }
 
-/// A white bitmap of `height` pixels with `title` across the top; returns the area below it.
+/// A white bitmap of `height` pixels, drawn in `canvas`, with `title` across the top; returns
+/// the area below it. [`save_png`] writes the canvas out.
 fn figure<'a>(
-    path: &'a Path,
+    canvas: &'a mut Vec<u8>,
+    path: &Path,
     height: u32,
     title: &str,
 ) -> Result<DrawingArea<BitMapBackend<'a>, Shift>, PlotError> {
-    let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
+    canvas.clear();
+    canvas.resize(WIDTH as usize * height as usize * 3, 0);
+    let root = BitMapBackend::with_buffer(canvas, (WIDTH, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     root.titled(title, ("sans-serif", 22).into_font().style(FontStyle::Bold))
         .map_err(|e| err(path, e))
+}
+
+/// Writes an RGB `canvas` of `width` pixels a row as the PNG `path` and returns the path.
+/// Through [`fuzzloop_rt::out_dir::write_file`]: into the room a run reserved for it, and under
+/// a temporary name, so that a full disk never leaves a cut plot.
+pub(crate) fn save_png(path: PathBuf, canvas: &[u8], width: u32) -> Result<PathBuf, PlotError> {
+    use image::ImageEncoder;
+    let height = (canvas.len() / (3 * width as usize)) as u32;
+    fuzzloop_rt::out_dir::write_file(&path, |w| {
+        image::codecs::png::PngEncoder::new(w)
+            .write_image(canvas, width, height, image::ColorType::Rgb8)
+            .map_err(std::io::Error::other)
+    })
+    .map_err(|e| err(&path, e))?;
+    Ok(path)
 }
 
 /// How much of the start the full-scale commands panel shows: until |v| has stayed within the
@@ -283,8 +302,10 @@ pub fn plot_run(
         let yr = trace.column(layout.yr(i));
         let e: Vec<f64> = y.iter().zip(&yr).map(|(a, b)| a - b).collect();
         let path = dir.join(format!("y{n}.png"));
+        let mut canvas = Vec::new();
         {
             let root = figure(
+                &mut canvas,
                 &path,
                 2 * PANEL_HEIGHT + 40,
                 &headline(&format!("output y{n} and reference y{n}r"), info, offset),
@@ -331,7 +352,7 @@ pub fn plot_run(
             )?;
             root.present().map_err(|e| err(&path, e))?;
         }
-        written.push(path);
+        written.push(save_png(path, &canvas, WIDTH)?);
         offset += 1;
 
         for _ in 0..m {
@@ -340,8 +361,10 @@ pub fn plot_run(
                 let x = trace.column(xc);
                 let xh = trace.column(layout.xh(state));
                 let path = dir.join(format!("x{s}.png"));
+                let mut canvas = Vec::new();
                 {
                     let root = figure(
+                        &mut canvas,
                         &path,
                         PANEL_HEIGHT + 50,
                         &headline(
@@ -378,15 +401,17 @@ pub fn plot_run(
                     )?;
                     root.present().map_err(|e| err(&path, e))?;
                 }
-                written.push(path);
+                written.push(save_png(path, &canvas, WIDTH)?);
             } else {
                 // No true state (an external plant without telemetry): the estimate alone, and
                 // no observer error, rather than a zero one.
                 let s = &suffixes[state];
                 let xh = trace.column(layout.xh(state));
                 let path = dir.join(format!("xh{s}.png"));
+                let mut canvas = Vec::new();
                 {
                     let root = figure(
+                        &mut canvas,
                         &path,
                         PANEL_HEIGHT + 50,
                         &headline(&format!("observer estimate xh{s}"), info, offset),
@@ -410,7 +435,7 @@ pub fn plot_run(
                     )?;
                     root.present().map_err(|e| err(&path, e))?;
                 }
-                written.push(path);
+                written.push(save_png(path, &canvas, WIDTH)?);
             }
             offset += 1;
             state += 1;
@@ -419,6 +444,7 @@ pub fn plot_run(
 
     // Commands: v over the run (y range from t >= t_clip), v over the start at full scale, u.
     let path = dir.join("commands.png");
+    let mut canvas = Vec::new();
     {
         let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
         let u: Vec<Vec<f64>> = (0..layout.n())
@@ -426,6 +452,7 @@ pub fn plot_run(
             .collect();
         let panels: u32 = if u.is_empty() { 2 } else { 3 };
         let root = figure(
+            &mut canvas,
             &path,
             panels * PANEL_HEIGHT + 40,
             &headline("commands v and plant inputs u", info, offset),
@@ -485,7 +512,7 @@ pub fn plot_run(
         }
         root.present().map_err(|e| err(&path, e))?;
     }
-    written.push(path);
+    written.push(save_png(path, &canvas, WIDTH)?);
     Ok(written)
 }
 

@@ -349,7 +349,8 @@ pub fn execute(
     // The room for every file of the run, checked before anything is created, then the
     // merge's share held until the merge writes (fuzzloop_rt::space).
     let (daemons, merge) = files_bytes(plan);
-    fuzzloop_rt::space::check_free(dir, daemons + merge)?;
+    let merge_bytes: u64 = merge.iter().map(|f| f.1).sum();
+    fuzzloop_rt::space::check_free(dir, daemons + merge_bytes)?;
     // And the room for both daemons' flight records in their tmpfs.
     let n = plan.orders.len();
     let states: usize = plan.orders.iter().sum();
@@ -384,7 +385,7 @@ pub fn execute(
     }
     let existed = dir.exists();
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
-    let reservation = match fuzzloop_rt::space::Reservation::take(dir, "run", merge) {
+    let reservation = match fuzzloop_rt::space::Reservation::take(dir, &merge) {
         Ok(r) => r,
         Err(e) => {
             if !existed {
@@ -394,7 +395,8 @@ pub fn execute(
         }
     };
     let cfg_path = dir.join("config.toml");
-    std::fs::write(&cfg_path, &plan.config_text).map_err(|e| ToolError::io(&cfg_path, e))?;
+    fuzzloop_rt::out_dir::write_file(&cfg_path, |w| w.write_all(plan.config_text.as_bytes()))
+        .map_err(|e| ToolError::io(&cfg_path, e))?;
     // Stale daemon files from an earlier run into the same directory would be merged as ours.
     for role in ["plant", "controller"] {
         for ext in ["csv", "json", "hlog"] {
@@ -428,8 +430,10 @@ pub fn execute(
         console,
     )
     .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    // The merge writes each file into its reserved room; what is left goes back after.
+    let outcome = merge_and_write(plan, sup);
     reservation.release();
-    merge_and_write(plan, sup)
+    outcome
 }
 
 /// Set (to anything) to skip `fuzzloop run`'s stall floor before the run, as `--no-floor` does;
@@ -501,9 +505,9 @@ pub fn pre_run_floor(
     Ok(Some(PreRunFloor { measured }))
 }
 
-/// The bytes the daemons' files and the merge's (trace.csv, report.json, config.toml, the
-/// plots) can take at most, for `plan`.
-pub fn files_bytes(plan: &RunPlan) -> (u64, u64) {
+/// The bytes the daemons' files can take at most, and the merge's files (config.toml,
+/// trace.csv, report.json, the plots), each with the bytes it can take at most, for `plan`.
+pub fn files_bytes(plan: &RunPlan) -> (u64, Vec<(String, u64)>) {
     use fuzzloop_rt::space;
     let n = plan.orders.len();
     let states: usize = plan.orders.iter().sum();
@@ -523,15 +527,28 @@ pub fn files_bytes(plan: &RunPlan) -> (u64, u64) {
         ticks,
         seconds,
     );
-    let plots = if plan.plots {
-        (n + states + 2) as u64 * space::PLOT_BYTES
-    } else {
-        0
-    };
-    let merge = space::csv_bytes(ticks, 1 + 2 * n + 2 * states + 2 * n)
-        + space::JSON_BYTES
-        + plan.config_text.len() as u64
-        + plots;
+    let mut merge = vec![
+        ("config.toml".to_string(), plan.config_text.len() as u64),
+        (
+            "trace.csv".to_string(),
+            space::csv_bytes(ticks, 1 + 2 * n + 2 * states + 2 * n),
+        ),
+        ("report.json".to_string(), space::JSON_BYTES),
+    ];
+    if plan.plots {
+        // The plots run writes (crate::plot::plot_run with the true state, and latency.png).
+        let layout = TraceLayout::new(&plan.orders, true);
+        let names = (1..=n)
+            .map(|i| format!("y{i}.png"))
+            .chain(
+                layout
+                    .state_suffixes()
+                    .into_iter()
+                    .map(|s| format!("x{s}.png")),
+            )
+            .chain(["commands.png".to_string(), "latency.png".to_string()]);
+        merge.extend(names.map(|name| (name, space::PLOT_BYTES)));
+    }
     (plant + controller, merge)
 }
 
@@ -698,6 +715,17 @@ pub fn merge_dir(dir: &Path, no_plots: bool) -> Result<RunOutcome, ToolError> {
         interrupted: None,
         wall_s,
     };
+    // The room for the merge's files, with what killed daemons held given back first: a full
+    // disk is said before anything is written, and the records stay for a merge once there is
+    // room. (config.toml is there already, or not written.)
+    fuzzloop_rt::space::remove_stale(dir);
+    let (_, files) = files_bytes(&plan);
+    let bytes = files
+        .iter()
+        .filter(|f| f.0 != "config.toml")
+        .map(|f| f.1)
+        .sum();
+    fuzzloop_rt::space::check_free(dir, bytes)?;
     merge_and_write(&plan, sup)
 }
 

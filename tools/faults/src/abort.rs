@@ -31,6 +31,9 @@ pub enum AbortReason {
     ProtocolMismatch(String),
     /// `plant_timeout: ...`: no plant announced itself in time.
     PlantTimeout(String),
+    /// `controller_timeout: ...`: no controller answered the plant's descriptor in time
+    /// (`plant-daemon --controller-timeout`).
+    ControllerTimeout(String),
     /// `plant_gone: ...`: the plant left, or stayed silent for `--plant-timeout`.
     PlantGone(String),
     /// `controller_gone: ...`: the controller left (lockstep), or died.
@@ -50,9 +53,10 @@ pub enum AbortReason {
 
 impl AbortReason {
     /// The kinds written as `kind: detail`, in the order they are tried when reading.
-    pub const PREFIXED: [&'static str; 7] = [
+    pub const PREFIXED: [&'static str; 8] = [
         "protocol_mismatch",
         "plant_timeout",
+        "controller_timeout",
         "plant_gone",
         "controller_gone",
         "daemon_died",
@@ -65,6 +69,7 @@ impl AbortReason {
         match self {
             AbortReason::ProtocolMismatch(_) => "protocol_mismatch",
             AbortReason::PlantTimeout(_) => "plant_timeout",
+            AbortReason::ControllerTimeout(_) => "controller_timeout",
             AbortReason::PlantGone(_) => "plant_gone",
             AbortReason::ControllerGone(_) => "controller_gone",
             AbortReason::DaemonDied(_) => "daemon_died",
@@ -79,6 +84,7 @@ impl AbortReason {
         match self {
             AbortReason::ProtocolMismatch(d)
             | AbortReason::PlantTimeout(d)
+            | AbortReason::ControllerTimeout(d)
             | AbortReason::PlantGone(d)
             | AbortReason::ControllerGone(d)
             | AbortReason::DaemonDied(d)
@@ -102,6 +108,7 @@ impl AbortReason {
                 return match kind {
                     "protocol_mismatch" => AbortReason::ProtocolMismatch(d),
                     "plant_timeout" => AbortReason::PlantTimeout(d),
+                    "controller_timeout" => AbortReason::ControllerTimeout(d),
                     "plant_gone" => AbortReason::PlantGone(d),
                     "controller_gone" => AbortReason::ControllerGone(d),
                     "daemon_died" => AbortReason::DaemonDied(d),
@@ -144,6 +151,7 @@ mod tests {
         for text in [
             "protocol_mismatch: period 1ms != 2ms",
             "plant_timeout: no plant announced itself",
+            "controller_timeout: no controller answered within 30s",
             "plant_gone: no sample for 30.0 s (--plant-timeout)",
             "controller_gone: the controller left the loop",
             "daemon_died: plant-daemon was killed by SIGKILL",

@@ -21,12 +21,32 @@ use serde::{Deserialize, Serialize};
 /// The `schema_version` of plant.json and controller.json (contract.md, "JSON files").
 pub const SCHEMA_VERSION: u32 = 1;
 
-/// The bytes a daemon's files (`<role>.csv` of `rows` rows of `csv_width` columns after `seq`,
-/// `<role>.hlog` of `phases` phases, `<role>.json`) can take at most, for a run of `seconds`:
-/// what it reserves before tick 0 ([`fuzzloop_rt::space`]).
-pub fn daemon_files_bytes(csv_width: usize, phases: usize, rows: u64, seconds: f64) -> u64 {
+/// The files a daemon of `role` writes after its loop (`<role>.csv` of `rows` rows of
+/// `csv_width` columns after `seq`, `<role>.hlog` of `phases` phases, `<role>.json`), each with
+/// the bytes it can take at most, for a run of `seconds`: what it reserves before tick 0
+/// ([`fuzzloop_rt::space`]).
+pub fn daemon_files(
+    role: &str,
+    csv_width: usize,
+    phases: usize,
+    rows: u64,
+    seconds: f64,
+) -> Vec<(String, u64)> {
     use fuzzloop_rt::space;
-    space::csv_bytes(rows, csv_width) + space::hlog_bytes(phases, seconds) + space::JSON_BYTES
+    let [csv, hlog, json] = space::daemon_files(role);
+    vec![
+        (csv, space::csv_bytes(rows, csv_width)),
+        (hlog, space::hlog_bytes(phases, seconds)),
+        (json, space::JSON_BYTES),
+    ]
+}
+
+/// The bytes of [`daemon_files`] together.
+pub fn daemon_files_bytes(csv_width: usize, phases: usize, rows: u64, seconds: f64) -> u64 {
+    daemon_files("", csv_width, phases, rows, seconds)
+        .iter()
+        .map(|f| f.1)
+        .sum()
 }
 
 /// How a loop ran.

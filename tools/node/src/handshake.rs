@@ -39,6 +39,8 @@ pub enum PlantEnd {
     Accepted(ControllerHello),
     /// A controller refused it; the loop does not start.
     Refused(Mismatch),
+    /// No controller answered within the plant's `--controller-timeout`.
+    TimedOut,
     /// SIGINT/SIGTERM before a controller answered.
     Stopped,
 }
@@ -49,8 +51,10 @@ pub fn plant_side<T: PlantTransport>(
     d: &PlantDescriptor,
     stop: &Shutdown,
     loop_name: &str,
+    limit: Duration,
 ) -> Result<PlantEnd, TransportError> {
     let resend_ns = DESCRIPTOR_RESEND_PERIOD_MS * 1_000_000;
+    let limit_ns = fuzzloop_rt::clock::duration_ns(limit);
     t.publish_descriptor(d)?;
     let started = monotonic_ns();
     let mut last_resend = started;
@@ -70,14 +74,18 @@ pub fn plant_side<T: PlantTransport>(
         }
         t.refresh()?;
         let now = monotonic_ns();
+        if now - started >= limit_ns {
+            return Ok(PlantEnd::TimedOut);
+        }
         if now - last_resend >= resend_ns {
             t.publish_descriptor(d)?;
             last_resend = now;
         }
         if now - last_note >= NOTE_EVERY_NS {
             eprintln!(
-                "plant-daemon: waiting for a controller on loop `{loop_name}` ({} s)",
-                (now - started) / 1_000_000_000
+                "plant-daemon: waiting for a controller on loop `{loop_name}` ({} s of {})",
+                (now - started) / 1_000_000_000,
+                fuzzloop_rt::duration::format_duration(limit)
             );
             last_note = now;
         }

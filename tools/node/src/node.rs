@@ -297,8 +297,8 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     let (header, flag) = role.csv_header();
     let reservation = Reservation::take(
         &plan.out,
-        R::ROLE,
-        files::daemon_files_bytes(
+        &files::daemon_files(
+            R::ROLE,
             header.len() + usize::from(flag.is_some()),
             R::PHASES.len(),
             role.capacity() as u64,
@@ -405,8 +405,9 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         loop_page_faults,
         fields: role.fields(&core),
     };
-    reservation.release();
+    // Each file written into its reserved room; what is left of the room goes back after.
     write_outputs::<R>(&plan, &core, &summary)?;
+    reservation.release();
     // The files hold all of it now: the live record goes.
     core.rows.record_mut().remove();
     // Every tick counted, also those past a full recording (rows_dropped).

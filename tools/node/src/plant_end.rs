@@ -62,6 +62,7 @@ use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
 use fuzzloop_transport::select::AnyPlant;
 use fuzzloop_transport::{PeerState, PlantTransport, TransportError, WaitPlan};
+use std::time::Duration;
 
 /// The latency phases the plant records, in this order.
 pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
@@ -173,6 +174,9 @@ pub struct PlantRole<M: PlantModel> {
     plan: Plan,
     /// The plant.
     pub plant: M,
+    /// How long the plant waits for a controller to answer its descriptor
+    /// (`--controller-timeout`; [`DEFAULT_CONTROLLER_TIMEOUT`]).
+    pub controller_timeout: Duration,
     /// This run's id.
     pub run_id: u64,
     descriptor: PlantDescriptor,
@@ -200,6 +204,10 @@ pub struct PlantRole<M: PlantModel> {
     v: [f64; MAX_INPUTS],
     u: [f64; MAX_INPUTS],
 }
+
+/// How long a plant waits for a controller by default: as long as a controller waits for a
+/// plant (`controller-daemon --plant-timeout`).
+pub const DEFAULT_CONTROLLER_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// How many controller ids plant.json keeps.
 const CONTROLLERS_KEPT: usize = 8;
@@ -232,6 +240,7 @@ impl<M: PlantModel> PlantRole<M> {
             n: plant.orders().len(),
             plan,
             plant,
+            controller_timeout: DEFAULT_CONTROLLER_TIMEOUT,
             run_id,
             descriptor,
             stale_commands: 0,
@@ -839,17 +848,28 @@ impl<M: PlantModel> Role for PlantRole<M> {
         stop: &Shutdown,
     ) -> Result<LoopEnd, TransportError> {
         eprintln!(
-            "plant-daemon: {} on loop `{}`, run {:#018x}, {} ticks of {} ({}), core {}; waiting for a controller",
+            "plant-daemon: {} on loop `{}`, run {:#018x}, {} ticks of {} ({}), core {}; waiting for a controller (up to {})",
             self.plant.name(),
             self.plan.loop_cfg.name,
             self.run_id,
             self.plan.ticks,
             fuzzloop_rt::duration::format_duration(self.plan.period()),
             self.plan.mode(),
-            self.core()
+            self.core(),
+            fuzzloop_rt::duration::format_duration(self.controller_timeout)
         );
         let d = self.descriptor;
-        match plant_side(link, &d, stop, &self.plan.loop_cfg.name)? {
+        let loop_name = self.plan.loop_cfg.name.clone();
+        match plant_side(link, &d, stop, &loop_name, self.controller_timeout)? {
+            PlantEnd::TimedOut => Ok(LoopEnd::Aborted(Aborted::new(
+                AbortReason::ControllerTimeout(format!(
+                    "no controller answered the descriptor on loop `{loop_name}` within {} \
+                     (is controller-daemon running with the same loop name and the same \
+                     FUZZLOOP_IOX_PREFIX / FUZZLOOP_IOX_ROOT? --controller-timeout waits longer)",
+                    fuzzloop_rt::duration::format_duration(self.controller_timeout)
+                )),
+                0.0,
+            ))),
             PlantEnd::Refused(m) => {
                 eprintln!("plant-daemon: {m}");
                 Ok(refused(&m))

@@ -458,9 +458,11 @@ impl LatencySet {
         path: &std::path::Path,
         opts: &IntervalLogOptions,
     ) -> Result<(), RtError> {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-        self.write_interval_log(&mut f, opts)?;
-        f.flush()?;
+        // Through its reserved room, never cut (crate::out_dir::write_file).
+        crate::out_dir::write_file(path, |mut w| {
+            self.write_interval_log(&mut w, opts)
+                .map_err(std::io::Error::other)
+        })?;
         Ok(())
     }
 

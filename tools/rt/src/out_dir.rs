@@ -41,29 +41,71 @@ pub fn default_out_dir(mode: &str) -> PathBuf {
     PathBuf::from("runs").join(format!("{mode}-{}", utc_stamp(now)))
 }
 
-/// Writes a file through a buffer, naming the path in the error.
-pub fn write_file(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
-) -> std::io::Result<()> {
-    // Written under a temporary name and renamed: a write that fails (a full disk) leaves the
-    // file as it was, never cut.
+/// The temporary name a file is written under before it is renamed (`.trace.csv.tmp`), which
+/// also holds its reserved room ([`crate::space::Reservation`]).
+pub fn tmp_path(path: &Path) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    path.with_file_name(format!(".{name}.tmp"))
+}
+
+/// Writes a file through a buffer, naming the path in the error.
+///
+/// The file is written under [`tmp_path`] and renamed: a write that fails (a full disk) leaves
+/// the file as it was, never cut. Where a [`crate::space::Reservation`] holds the file's room
+/// in that temporary file, it is written in place (opened without truncating, trimmed to what
+/// was written), so that the room is the file's from the reservation to the rename.
+pub fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let tmp = tmp_path(path);
     let named =
         |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
-    let f = std::fs::File::create(&tmp).map_err(named)?;
-    let mut w = std::io::BufWriter::new(f);
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&tmp)
+        .map_err(named)?;
+    let mut w = Counted {
+        inner: std::io::BufWriter::new(f),
+        bytes: 0,
+    };
     let done = write(&mut w)
         .and_then(|_| w.flush())
+        .and_then(|_| {
+            let bytes = w.bytes;
+            w.inner
+                .into_inner()
+                .map_err(|e| e.into_error())?
+                .set_len(bytes)
+        })
         .and_then(|_| std::fs::rename(&tmp, path));
     if done.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     done.map_err(named)
+}
+
+/// A writer that counts the bytes it took.
+struct Counted<W> {
+    inner: W,
+    bytes: u64,
+}
+
+impl<W: Write> Write for Counted<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.bytes += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
 }
 
 #[cfg(test)]
@@ -91,6 +133,12 @@ mod tests {
         assert!(e.to_string().contains("no/such/dir/b.txt"), "{e}");
         let e = write_file(&f, |_| Err(std::io::Error::other("full"))).unwrap_err();
         assert!(e.to_string().contains("a.txt: full"), "{e}");
+        // A temporary file left longer (a reservation, or a killed write) is written over and
+        // trimmed, never read back.
+        std::fs::write(tmp_path(&f), vec![b'#'; 100]).unwrap();
+        write_file(&f, |w| write!(w, "y")).unwrap();
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "y");
+        assert!(!tmp_path(&f).exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -3,11 +3,13 @@
 //! Everything a run writes after its loop (the daemons' CSV, interval log and summary; the
 //! merge's trace.csv, report.json and plots) is estimated from above ([`csv_bytes`] and friends)
 //! before the first tick. [`check_free`] refuses a directory whose filesystem has less room
-//! than that, naming the path and the bytes; [`Reservation::take`] then holds the room with
-//! `fallocate` in a hidden file (`.<who>.reserve`), given back just before the files are
-//! written ([`Reservation::release`]). A reservation left by a killed process is removed by the
-//! merge ([`remove_stale`]). Files are written to a temporary name and renamed
-//! ([`crate::out_dir::write_file`]), so a write that fails anyway leaves no cut file.
+//! than that, naming the path and the bytes; [`Reservation::take`] then holds the room of each
+//! file with `fallocate`, in the temporary file that [`crate::out_dir::write_file`] later
+//! writes that file through, in place, before renaming it. The room is never given back
+//! between the reservation and the write, so another process that fills the disk during the
+//! run, or at the merge, takes none of it. Room held by a killed daemon is given back by the
+//! merge ([`remove_stale`]). A write that fails anyway (a file larger than its estimate, a
+//! filesystem without `fallocate`) leaves no cut file: the old file, or none, stays.
 
 use std::path::{Path, PathBuf};
 
@@ -172,74 +174,89 @@ pub fn check_memory(what: &'static str, bytes: u64) -> Result<(), SpaceError> {
     }
 }
 
-/// The reservation file of `who` in `dir`.
-pub fn reserve_path(dir: &Path, who: &str) -> PathBuf {
-    dir.join(format!(".{who}.reserve"))
+/// The names of the files a daemon of `role` (`plant`, `controller`) writes after its loop,
+/// in the run directory: the ones its [`Reservation`] holds the room of.
+pub fn daemon_files(role: &str) -> [String; 3] {
+    ["csv", "hlog", "json"].map(|ext| format!("{role}.{ext}"))
 }
 
-/// Removes the reservations killed processes left in `dir`.
+/// Removes the room that killed daemons held in `dir` for their files, which they will never
+/// write (the merge reads their flight records instead); also the older `.<who>.reserve` form.
 pub fn remove_stale(dir: &Path) {
+    for role in ["plant", "controller"] {
+        for name in daemon_files(role) {
+            let _ = std::fs::remove_file(crate::out_dir::tmp_path(&dir.join(name)));
+        }
+    }
     for who in ["plant", "controller", "run"] {
-        let _ = std::fs::remove_file(reserve_path(dir, who));
+        let _ = std::fs::remove_file(dir.join(format!(".{who}.reserve")));
     }
 }
 
-/// Room held in a file until the files are written (see the module docs). Dropped, it gives
-/// the room back.
+/// Room held for named files until they are written into it (see the module docs): one
+/// allocated file per name, under the temporary name [`crate::out_dir::write_file`] writes
+/// through. That function writes into it in place, trims it to what it wrote and renames it, so
+/// that no block of the room goes back to the filesystem before the file holds it: another
+/// process filling the disk meanwhile takes nothing the files need. Dropped, a reservation gives
+/// back the room of every file not written.
 #[derive(Debug)]
 pub struct Reservation {
-    path: Option<PathBuf>,
+    slots: Vec<PathBuf>,
 }
 
 impl Reservation {
-    /// Holds `bytes` in `.<who>.reserve` of `dir` (which must exist). A filesystem without
-    /// `fallocate` is checked with [`check_free`] instead.
-    pub fn take(dir: &Path, who: &str, bytes: u64) -> Result<Self, SpaceError> {
+    /// Holds, for each `(name, bytes)` of `files`, `bytes` for the file `name` of `dir` (which
+    /// must exist). A filesystem without `fallocate` is checked with [`check_free`] instead.
+    pub fn take(dir: &Path, files: &[(String, u64)]) -> Result<Self, SpaceError> {
         use std::os::fd::AsRawFd;
-        let path = reserve_path(dir, who);
-        let file = std::fs::File::create(&path).map_err(|e| SpaceError::Io {
-            path: path.clone(),
-            source: e,
-        })?;
-        // SAFETY: a valid descriptor and a length that fits off_t.
-        let rc = unsafe { libc::fallocate(file.as_raw_fd(), 0, 0, bytes as libc::off_t) };
-        if rc == 0 {
-            return Ok(Reservation { path: Some(path) });
-        }
-        let e = std::io::Error::last_os_error();
-        drop(file);
-        let _ = std::fs::remove_file(&path);
-        match e.raw_os_error() {
-            Some(libc::ENOSPC) | Some(libc::EFBIG) => Err(too_small(
-                dir,
-                bytes,
-                free_bytes(dir).unwrap_or(0),
-                FILES,
-                FILES_HINT,
-            )),
-            Some(libc::EOPNOTSUPP) => {
-                check_free(dir, bytes)?;
-                Ok(Reservation { path: None })
+        let total: u64 = files.iter().map(|f| f.1).sum();
+        let mut held = Reservation { slots: Vec::new() };
+        for (name, bytes) in files {
+            let path = crate::out_dir::tmp_path(&dir.join(name));
+            let file = std::fs::File::create(&path).map_err(|e| SpaceError::Io {
+                path: path.clone(),
+                source: e,
+            })?;
+            held.slots.push(path.clone());
+            if *bytes == 0 {
+                continue;
             }
-            _ => Err(SpaceError::Io { path, source: e }),
+            // SAFETY: a valid descriptor and a length that fits off_t.
+            let rc = unsafe { libc::fallocate(file.as_raw_fd(), 0, 0, *bytes as libc::off_t) };
+            if rc == 0 {
+                continue;
+            }
+            let e = std::io::Error::last_os_error();
+            drop(file);
+            // Give back what is held before saying how much is free.
+            drop(held);
+            return match e.raw_os_error() {
+                Some(libc::ENOSPC) | Some(libc::EFBIG) => Err(too_small(
+                    dir,
+                    total,
+                    free_bytes(dir).unwrap_or(0),
+                    FILES,
+                    FILES_HINT,
+                )),
+                Some(libc::EOPNOTSUPP) => {
+                    check_free(dir, total)?;
+                    Ok(Reservation { slots: Vec::new() })
+                }
+                _ => Err(SpaceError::Io { path, source: e }),
+            };
         }
+        Ok(held)
     }
 
-    /// Gives the room back, to write the files into it.
-    pub fn release(mut self) {
-        self.remove();
-    }
-
-    fn remove(&mut self) {
-        if let Some(p) = self.path.take() {
-            let _ = std::fs::remove_file(p);
-        }
-    }
+    /// Gives back the room of the files not written (as dropping it does).
+    pub fn release(self) {}
 }
 
 impl Drop for Reservation {
     fn drop(&mut self) {
-        self.remove();
+        for p in self.slots.drain(..) {
+            let _ = std::fs::remove_file(p);
+        }
     }
 }
 
@@ -260,14 +277,21 @@ mod tests {
     fn a_reservation_holds_the_room_and_gives_it_back() {
         let dir = std::env::temp_dir().join(format!("fuzzloop-space-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let r = Reservation::take(&dir, "t", 1 << 20).unwrap();
-        let p = reserve_path(&dir, "t");
-        assert!(std::fs::metadata(&p).unwrap().len() >= 1 << 20);
+        let files = [("a.csv".to_string(), 1 << 20), ("a.json".to_string(), 4096)];
+        let r = Reservation::take(&dir, &files).unwrap();
+        let slot = crate::out_dir::tmp_path(&dir.join("a.csv"));
+        assert!(std::fs::metadata(&slot).unwrap().len() >= 1 << 20);
+        // Written in place: the file holds what was written, not the room around it.
+        crate::out_dir::write_file(&dir.join("a.csv"), |w| writeln!(w, "t,y")).unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("a.csv")).unwrap(), "t,y\n");
+        assert!(!slot.exists());
+        let unwritten = crate::out_dir::tmp_path(&dir.join("a.json"));
+        assert!(unwritten.exists());
         r.release();
-        assert!(!p.exists());
-        let e = Reservation::take(&dir, "t", 1 << 62).unwrap_err();
+        assert!(!unwritten.exists());
+        let e = Reservation::take(&dir, &[("b.csv".to_string(), 1 << 62)]).unwrap_err();
         assert!(e.to_string().contains("bytes free"), "{e}");
-        assert!(!p.exists());
+        assert!(!crate::out_dir::tmp_path(&dir.join("b.csv")).exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -10,6 +10,11 @@
 //!   samples, whatever came) is the recorder's unit test
 //!   (`a_flood_is_bounded_to_one_sample_per_tick_and_counted`): an RSS figure would not tell a
 //!   few thousand samples from none.
+//! - **A flood of plant output.** A real `controller-daemon` (lockstep) with the injector as
+//!   its plant: before each tick's good sample, [`OUTPUT_FLOOD`] bad ones (repeats of the last
+//!   tick, another run's, a non-finite y, tick 0 again). Every tick is answered, controller.csv
+//!   has exactly one row per tick, and each bad sample read is counted by its reason in
+//!   controller.json's `rejected`.
 //! - **A squatter.** The test process creates one service of the loop first, with the right
 //!   payload type but one setting other than PROTOCOL.md §2's (more publishers, a larger buffer
 //!   or history, more nodes, no safe overflow; more notifiers or listeners, a larger event id, a
@@ -148,6 +153,103 @@ fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
         "{detail}"
     );
     assert_eq!(r["late_commands"], 0, "{r}");
+    assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
+}
+
+/// Bad plant-output samples per tick, before the good one.
+const OUTPUT_FLOOD: u64 = 24;
+
+#[test]
+fn a_plant_output_flood_is_rejected_and_every_tick_still_answered() {
+    // The controller's receiving side: each tick, the plant publishes a burst of bad samples
+    // (repeats of the last tick, another run's, non-finite, tick 0 again) and then the good one.
+    // The controller reads at most OUTPUT_DRAIN_MAX a wake-up, rejects and counts every bad
+    // one it reads, answers every good one, and records one row per tick.
+    let w = World::new("oflood");
+    let out = w.out("ctl");
+    let ctl = w.daemon(
+        "controller-daemon",
+        &out,
+        &[
+            "--example",
+            "1",
+            "--lockstep",
+            "--period",
+            "1ms",
+            "--duration",
+            "400ms",
+            "--plant-timeout",
+            "30s",
+        ],
+    );
+    let run_id = 0x0f10_0d00_0000_0002;
+    let (mut fp, mut plant) = example1_fake_plant(
+        &w.options(),
+        run_id,
+        PERIOD_NS,
+        10,
+        true,
+        Duration::from_secs(30),
+    )
+    .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let n = plant.n_inputs();
+    let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut seen = Vec::new();
+    let mut flooded = 0u64;
+    let mut prev: Option<PlantOutput> = None;
+    let first = fp.output(0, &vec![0.0; n], false);
+    for k in 0..TICKS {
+        // Not before the tick's deadline (an earlier sample is `future`).
+        FakePlant::sleep_until(fp.deadline_ns(k));
+        plant.output(&mut y);
+        let good = fp.output(k, &y, k + 1 == TICKS);
+        for j in 0..OUTPUT_FLOOD {
+            let mut b = good;
+            match (j % 4, prev) {
+                (0, Some(p)) => b = p,
+                (2, _) => b.y[0] = f64::NAN,
+                (3, _) if k >= 2 => b = first,
+                _ => b.run_id ^= 1,
+            }
+            fp.publish(&b).unwrap();
+            flooded += 1;
+        }
+        fp.publish(&good).unwrap();
+        let until = fuzzloop_rt::clock::monotonic_ns() + 5_000_000_000;
+        let c = fp
+            .command_for(k, until, &mut seen)
+            .unwrap()
+            .unwrap_or_else(|| panic!("no command for tick {k}\n{}", ctl.stderr()));
+        v.copy_from_slice(&c.v[..n]);
+        plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
+        prev = Some(good);
+    }
+    let done = ctl.finish(Duration::from_secs(60));
+    drop(fp);
+    assert_eq!(done.code(), Some(0), "controller stderr:\n{}", done.stderr);
+    let rows = Csv::read(&out.join("controller.csv")).rows.len() as u64;
+    assert_eq!(rows, TICKS, "one row per answered tick");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("controller.json")).unwrap())
+            .unwrap();
+    let rejected: u64 = j["rejected"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c.as_u64().unwrap())
+        .sum();
+    assert!(
+        rejected > 0 && rejected <= flooded,
+        "{rejected} rejected of {flooded} flooded: {}",
+        j["rejected"]
+    );
+    for kind in ["duplicate", "foreign_run", "non_finite"] {
+        assert!(
+            j["rejected"][kind].as_u64().unwrap() > 0,
+            "{kind}: {}",
+            j["rejected"]
+        );
+    }
     assert!(w.leftovers().is_empty(), "{:?}", w.leftovers());
 }
 

@@ -62,9 +62,10 @@ pub fn role(args: &ControllerArgs) -> Result<ControllerRole<TongLi>, NodeError> 
     let names = (0..controller.state().len())
         .map(|k| params.state_name(k))
         .collect();
+    let policy = crate::model::gap_policy(&plan.loop_cfg, plan.period_s());
     Ok(ControllerRole::new(
         plan,
-        TongLi(controller),
+        TongLi::new(controller, policy),
         names,
         args.plant_timeout,
     )?)
@@ -118,7 +119,7 @@ mod tests {
             (r.plan().ticks, r.plan().loop_cfg.name.as_str()),
             (500, "x-1")
         );
-        assert_eq!(r.controller.0.n(), 1);
+        assert_eq!(r.controller.controller.n(), 1);
         assert_eq!(r.expected.period_ns, 2_000_000);
     }
 

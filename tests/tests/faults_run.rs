@@ -393,6 +393,54 @@ fn the_loop_threads_take_no_page_fault_after_tick_0() {
     nothing_left(&w, &out);
 }
 
+fn signal(pid: u32, sig: libc::c_int) {
+    // SAFETY: kill(2) on a pid we just found among our child's children.
+    let rc = unsafe { libc::kill(pid as libc::pid_t, sig) };
+    assert_eq!(rc, 0, "kill -{sig} {pid}");
+}
+
+#[test]
+fn a_plant_stopped_three_times_for_40_ms_is_caught_up_and_the_run_stays_bounded() {
+    // Issue 20's real stall: SIGSTOP plant-daemon for 40 ms (4 K) at t = 3, 4.5 and 6 s of a
+    // real 8 s run of Example 1. Asserted: no abort, bounded, and the controller's gap rule
+    // answered after each stall (the peak |v| against sim's, and why they differ, is
+    // docs/timing-faults.md's, measured by hand: a test asserts no figure).
+    let _cores = CoreLock::take();
+    let w = World::new("stall3");
+    let out = w.out("run");
+    let mut c = w.command("fuzzloop");
+    c.args(["run", "--example", "1", "--duration", "8s", "--no-plots"])
+        .args(["--loop-name", &w.name, "--out"])
+        .arg(&out);
+    let mut run = Daemon::spawn("fuzzloop run", c);
+    let plant = child(&mut run, "plant-daemon");
+    run.wait_for_stderr("[plant] plant-daemon: accepted", Duration::from_secs(30));
+    // Tick 0 is 10 ms after the plant was accepted.
+    let t0 = Instant::now() + Duration::from_millis(10);
+    for at in [3.0, 4.5, 6.0] {
+        let when = t0 + Duration::from_secs_f64(at);
+        std::thread::sleep(when.saturating_duration_since(Instant::now()));
+        signal(plant, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(40));
+        signal(plant, libc::SIGCONT);
+    }
+    let d = run.finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(0), "{}", d.stderr);
+    let report = report(&out);
+    assert_eq!(report["bounded"], true, "{report}");
+    assert!(report["aborted"].is_null(), "{}", report["aborted"]);
+    let gaps = controller_summary(&out).fields.gaps;
+    assert!(
+        gaps.answers >= 3 && gaps.longest >= 30 && gaps.ticks_caught_up >= 90,
+        "the gap rule after each stall: {gaps:?}"
+    );
+    assert!(
+        gaps.aligned >= 3,
+        "re-aligned after each safe gap: {gaps:?}"
+    );
+    nothing_left(&w, &out);
+}
+
 /// A tmpfs of `size` (`1m`) mounted for a test, unmounted when dropped.
 struct Tmpfs(std::path::PathBuf);
 

@@ -91,6 +91,9 @@ pub struct GapOutcome {
     pub safe: bool,
     /// [`Controller::align`] ran before the step.
     pub aligned: bool,
+    /// The step of tick k ran with the adaptation frozen (the controller's own flag, or the K
+    /// answers after a gap past `max_catchup`).
+    pub frozen: bool,
 }
 
 /// The controller's memory of its previous answer, and the gap rule's scratch.
@@ -161,6 +164,7 @@ impl GapStepper {
         if self.freeze_left > 0 {
             c.set_adaptation_frozen(true);
         }
+        out.frozen = c.adaptation_frozen();
         let r = c.step(t_k, y_k, v);
         c.set_adaptation_frozen(frozen);
         r?;

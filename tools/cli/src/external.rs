@@ -217,9 +217,25 @@ pub fn execute(
     console: &Console,
 ) -> Result<RunOutcome, ToolError> {
     let dir = &plan.out;
+    // The room for every file of the run, checked, then each of ours held until it is written
+    // (the controller holds its own; fuzzloop_rt::space).
+    let (controller, ours) = files_bytes(plan);
+    let ours_bytes: u64 = ours.iter().map(|f| f.1).sum();
+    fuzzloop_rt::space::check_free(dir, controller + ours_bytes)?;
+    let existed = dir.exists();
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
+    let reservation = match fuzzloop_rt::space::Reservation::take(dir, &ours) {
+        Ok(r) => r,
+        Err(e) => {
+            if !existed {
+                let _ = std::fs::remove_dir(dir);
+            }
+            return Err(e.into());
+        }
+    };
     let cfg_path = dir.join("config.toml");
-    std::fs::write(&cfg_path, &plan.config_text).map_err(|e| ToolError::io(&cfg_path, e))?;
+    fuzzloop_rt::out_dir::write_file(&cfg_path, |w| w.write_all(plan.config_text.as_bytes()))
+        .map_err(|e| ToolError::io(&cfg_path, e))?;
     for f in [
         "plant.csv",
         "plant.json",
@@ -269,7 +285,49 @@ pub fn execute(
     );
     let recording = recorder.stop();
     let sup = sup.map_err(|e| ToolError::Daemon(e.to_string()))?;
-    merge_and_write(plan, sup, &recording, console)
+    let outcome = merge_and_write(plan, sup, &recording, console);
+    reservation.release();
+    outcome
+}
+
+/// The bytes the controller's files can take at most, and ours (config.toml, telemetry.csv,
+/// trace.csv, report.json, the plots), each with the bytes it can take at most, for `plan`. The
+/// plant's telemetry is sized as the controller's config says (a plant with other counts is
+/// recorded anyway, outside the room); its plots are held under both names, `x<ij>.png` with
+/// telemetry and `xh<ij>.png` without.
+pub fn files_bytes(plan: &ExternalPlan) -> (u64, Vec<(String, u64)>) {
+    use fuzzloop_rt::space;
+    let n = plan.orders.len();
+    let states: usize = plan.orders.iter().sum();
+    let ticks = plan.ticks();
+    let controller = fuzzloop_node::files::daemon_files_bytes(
+        1 + 2 * n + states + n,
+        fuzzloop_node::controller_end::CONTROLLER_PHASES.len(),
+        ticks,
+        plan.duration.as_secs_f64(),
+    );
+    let mut ours = vec![
+        ("config.toml".to_string(), plan.config_text.len() as u64),
+        (
+            "telemetry.csv".to_string(),
+            space::csv_bytes(ticks, 1 + states + 2 * n + 1),
+        ),
+        (
+            "trace.csv".to_string(),
+            space::csv_bytes(ticks, 1 + 2 * n + 2 * states + 2 * n),
+        ),
+        ("report.json".to_string(), space::JSON_BYTES),
+    ];
+    if plan.plots {
+        let suffixes = TraceLayout::new(&plan.orders, true).state_suffixes();
+        let names = (1..=n)
+            .map(|i| format!("y{i}.png"))
+            .chain(suffixes.iter().map(|s| format!("x{s}.png")))
+            .chain(suffixes.iter().map(|s| format!("xh{s}.png")))
+            .chain(["commands.png".to_string(), "latency.png".to_string()]);
+        ours.extend(names.map(|name| (name, space::PLOT_BYTES)));
+    }
+    (controller, ours)
 }
 
 /// Merges the controller's files and the recording, and writes trace.csv, report.json,

@@ -982,6 +982,7 @@ mod tests {
                 superseded: 0,
                 method: "semi-implicit".into(),
                 plant: Some("example1".into()),
+                gaps: Default::default(),
             },
         )
     }

@@ -238,9 +238,10 @@ impl Trace {
         w.flush()
     }
 
-    /// Writes `trace.csv` to `path`.
+    /// Writes `trace.csv` to `path` (through its reserved room, never cut:
+    /// [`fuzzloop_rt::out_dir::write_file`]).
     pub fn write_csv_file(&self, path: &Path) -> io::Result<()> {
-        self.write_csv(std::fs::File::create(path)?)
+        fuzzloop_rt::out_dir::write_file(path, |w| self.write_csv(w))
     }
 
     /// Reads a trace written by [`Trace::write_csv`].

@@ -20,21 +20,10 @@
 //! With nothing injected every sample is answered and every command applies: the loop is
 //! exactly `sim`'s plain one. Everything is allocated in [`VirtualLoop::new`].
 
+pub use fuzzloop_controller::model::gap_policy;
 use fuzzloop_faults::inject::Schedule;
 use fuzzloop_law::{Applied, Controller, GapOutcome, GapPolicy, GapSource, GapStepper, StepError};
-use fuzzloop_rt::config::{LoopConfig, ReentryRule, SafeCommand};
-
-/// The gap policy of a `[loop]` at period `period_s`.
-pub fn gap_policy(cfg: &LoopConfig, period_s: f64) -> GapPolicy {
-    GapPolicy {
-        max_catchup: (cfg.max_catchup.as_secs_f64() / period_s).round() as u64,
-        watchdog_ticks: u64::from(cfg.watchdog_ticks),
-        reentry: match cfg.reentry {
-            ReentryRule::Align => fuzzloop_law::Reentry::Align,
-            ReentryRule::None => fuzzloop_law::Reentry::None,
-        },
-    }
-}
+use fuzzloop_rt::config::{LoopConfig, SafeCommand};
 
 /// What the plant applied over tick k, as [`VirtualLoop::tick`] reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -18,9 +18,14 @@
 //!    `superseded`;
 //! 3. record `y_oneway` = receive − t_pub_ns; copy x̂ (before the step) into the row; keep what
 //!    the plant applied over the tick before the sample ([`ControllerRole::applied`], protocol
-//!    v2) beside the plant's safe rule ([`ControllerRole::safe_rule`]), for the gap-aware
-//!    stepping (not acted on yet);
-//! 4. `ControlLaw::step(t_k = sample.t_plant_s, y, v)`, timed as `compute`;
+//!    v2) beside the plant's safe rule ([`ControllerRole::safe_rule`]);
+//! 4. `ControlLaw::answer(k, t_k = sample.t_plant_s, y, gap, v)`, timed as `compute`: one step
+//!    when the previous answer was for k − 1; after a gap (ticks this controller never
+//!    answered: a stall of either side, lost samples) the law's gap rule first integrates the
+//!    gap ticks with the y of the samples drained and not answered (else interpolated) and the
+//!    command the plant applied over each, rebuilt from the sample's `applied_*` fields, K and
+//!    the safe rule (`GapView`; issue 20, `fuzzloop_law::gap`). Counted in controller.json's
+//!    `gaps`;
 //! 5. publish `Command{run_id, seq (echo), t_recv_ns, t_pub_ns, compute_ns, v}`;
 //! 6. store the row (with y_r(t_k), computed after the publish), check the state against
 //!    `run.bound`, and stop after the plant's LAST sample.
@@ -29,8 +34,8 @@
 //! (`loop.watchdog_ticks`), the controller freezes its adaptation (θ, ε̂ stop changing; commands
 //! carry `COMMAND_FLAG_FROZEN`), asks the transport whether the plant is dead or only slow,
 //! reports `plant_lost`, and waits:
-//! - samples of the same run come back: they are answered at once, and the adaptation resumes
-//!   after K of them;
+//! - samples of the same run come back: they are answered at once, through the gap rule, and
+//!   the adaptation resumes at once (a law without a gap rule: after K of them);
 //! - a new plant (a descriptor with another `run_id`) announces itself: it is checked as at the
 //!   handshake and answered; the observer is reset (x̂ ← x̂(0)), θ and ε̂ are kept, and the
 //!   adaptation resumes K samples after its first;
@@ -45,10 +50,10 @@
 
 use std::time::Duration;
 
-use crate::files::{ControllerFields, ControllerLoss, Mode};
+use crate::files::{ControllerFields, ControllerLoss, GapCounts, Mode};
 use crate::handshake::{ControllerEnd, controller_side};
 use crate::loop_core::bound_abort;
-use crate::model::ControlLaw;
+use crate::model::{ControlLaw, GapTicks};
 use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
 use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
@@ -56,8 +61,8 @@ use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
 use fuzzloop_protocol::plant_to_controller::{DESCRIPTOR_FLAG_LOCKSTEP, OUTPUT_FLAG_LAST};
 use fuzzloop_protocol::sequence::{LastOutput, OutputMatch, classify_output};
 use fuzzloop_protocol::{
-    AppliedCommand, Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS, PlantDescriptor,
-    PlantOutput, SafeRule,
+    AppliedCommand, AppliedKind, Command, ControllerHello, MAX_INPUTS, MAX_OUTPUTS,
+    PlantDescriptor, PlantOutput, SafeRule,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
@@ -90,6 +95,127 @@ const RUNS_KEPT: usize = 8;
 /// is read costs a bounded time per tick (issue 14).
 pub const OUTPUT_DRAIN_MAX: usize =
     2 * fuzzloop_protocol::services::PLANT_OUTPUT.subscriber_max_buffer_size;
+
+/// Commands this controller sent that the gap rule can look up (the held command of an
+/// episode is the one sent for `episode_start − 1`).
+const SENT_KEPT: usize = 16;
+
+/// What the gap rule knows of the ticks the controller never answered (issue 20): the valid
+/// samples the last drain read but did not answer (their y), and the last commands it sent
+/// (what the plant held). Fixed-size: nothing allocates per sample.
+#[derive(Debug, Clone)]
+struct GapMemory {
+    drained_seq: [u64; OUTPUT_DRAIN_MAX],
+    drained_y: [[f64; MAX_OUTPUTS]; OUTPUT_DRAIN_MAX],
+    drained: usize,
+    sent_seq: [u64; SENT_KEPT],
+    sent_v: [[f64; MAX_INPUTS]; SENT_KEPT],
+    sent_len: usize,
+    sent_next: usize,
+}
+
+impl Default for GapMemory {
+    fn default() -> Self {
+        GapMemory {
+            drained_seq: [0; OUTPUT_DRAIN_MAX],
+            drained_y: [[0.0; MAX_OUTPUTS]; OUTPUT_DRAIN_MAX],
+            drained: 0,
+            sent_seq: [0; SENT_KEPT],
+            sent_v: [[0.0; MAX_INPUTS]; SENT_KEPT],
+            sent_len: 0,
+            sent_next: 0,
+        }
+    }
+}
+
+impl GapMemory {
+    /// A drained sample of tick `seq` with outputs `y`, not answered.
+    fn keep(&mut self, seq: u64, y: &[f64]) {
+        if self.drained < OUTPUT_DRAIN_MAX {
+            self.drained_seq[self.drained] = seq;
+            self.drained_y[self.drained][..y.len()].copy_from_slice(y);
+            self.drained += 1;
+        }
+    }
+
+    /// The command `v` sent for sample `seq`.
+    fn sent(&mut self, seq: u64, v: &[f64]) {
+        self.sent_seq[self.sent_next] = seq;
+        self.sent_v[self.sent_next][..v.len()].copy_from_slice(v);
+        self.sent_next = (self.sent_next + 1) % SENT_KEPT;
+        self.sent_len = (self.sent_len + 1).min(SENT_KEPT);
+    }
+
+    /// The command sent for sample `seq`, if still kept; else the last one sent (zero before
+    /// any).
+    fn command_for(&self, seq: Option<u64>) -> &[f64; MAX_INPUTS] {
+        const ZERO: [f64; MAX_INPUTS] = [0.0; MAX_INPUTS];
+        if self.sent_len == 0 {
+            return &ZERO;
+        }
+        let newest = (self.sent_next + SENT_KEPT - 1) % SENT_KEPT;
+        seq.and_then(|s| {
+            (0..self.sent_len)
+                .map(|i| (newest + SENT_KEPT - i) % SENT_KEPT)
+                .find(|&i| self.sent_seq[i] == s)
+        })
+        .map_or(&self.sent_v[newest], |i| &self.sent_v[i])
+    }
+}
+
+/// The gap of one answer as the law's gap rule reads it ([`GapTicks`]): the drained samples,
+/// and what the answered sample says the plant applied over the tick before it, extended over
+/// the gap by PROTOCOL.md §7: the ticks of its episode before the K-th held the command of
+/// `episode_start − 1`, the K-th on were safe (`safe_rule`, j = tick − s + 1 from
+/// s = `episode_start` + K − 1). A gap tick outside any episode the sample names (it cannot
+/// be fresh: this controller did not answer it) held the last command sent.
+struct GapView<'a> {
+    memory: &'a GapMemory,
+    applied: &'a AppliedCommand,
+    /// The plant's K (its descriptor's; 0: no safe state).
+    watchdog_ticks: u64,
+    safe_rule: SafeRule,
+    n: usize,
+}
+
+impl GapTicks for GapView<'_> {
+    fn sample_y(&self, tick: u64, y: &mut [f64]) -> bool {
+        let m = self.memory;
+        match (0..m.drained).find(|&i| m.drained_seq[i] == tick) {
+            Some(i) => {
+                y.copy_from_slice(&m.drained_y[i][..self.n]);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn applied(&self, tick: u64, v: &mut [f64]) -> bool {
+        let a = self.applied;
+        let episode = match a.kind {
+            AppliedKind::Held | AppliedKind::Safe => a.episode_start,
+            AppliedKind::New | AppliedKind::None => None,
+        };
+        let held: &[f64] = if a.kind == AppliedKind::Held {
+            &a.v[..self.n]
+        } else {
+            &self
+                .memory
+                .command_for(episode.and_then(|e| e.checked_sub(1)))[..self.n]
+        };
+        match episode {
+            Some(e) if self.watchdog_ticks > 0 && tick >= e + self.watchdog_ticks - 1 => {
+                let s = e + self.watchdog_ticks - 1;
+                self.safe_rule.command(tick - s + 1, held, v);
+                true
+            }
+            _ => {
+                v.copy_from_slice(held);
+                false
+            }
+        }
+    }
+}
 
 /// One trip of the controller's watchdog (`plant_lost`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -162,6 +288,12 @@ pub struct ControllerRole<L: ControlLaw> {
     safe_rule: SafeRule,
     /// What the plant applied over the tick before the last answered sample.
     applied: AppliedCommand,
+    /// What the gap rule knows of the ticks this controller did not answer.
+    gap_memory: GapMemory,
+    /// What the gap rule did.
+    gaps: GapCounts,
+    /// A new plant was picked up and has not answered yet (its first K answers stay frozen).
+    new_plant: bool,
     n: usize,
     yr: [f64; MAX_OUTPUTS],
     v: [f64; MAX_INPUTS],
@@ -211,6 +343,9 @@ impl<L: ControlLaw> ControllerRole<L> {
             absent_since_ns: None,
             safe_rule: SafeRule::Zero,
             applied: AppliedCommand::default(),
+            gap_memory: GapMemory::default(),
+            gaps: GapCounts::default(),
+            new_plant: false,
             n,
             yr: [0.0; MAX_OUTPUTS],
             v: [0.0; MAX_INPUTS],
@@ -248,6 +383,14 @@ impl<L: ControlLaw> ControllerRole<L> {
     fn serve(&mut self, d: &PlantDescriptor) {
         self.safe_rule = d.safe_rule().unwrap_or(SafeRule::Zero);
         self.applied = AppliedCommand::default();
+        // Its ticks are not the old plant's: no gap between the two.
+        self.gap_memory = GapMemory::default();
+        self.controller.forget_answers();
+    }
+
+    /// What the gap rule did so far.
+    pub fn gaps(&self) -> &GapCounts {
+        &self.gaps
     }
 
     fn note_run(&mut self, run_id: u64) {
@@ -346,6 +489,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             return Ok(None);
         }
         self.controller.reset_observer();
+        self.new_plant = true;
         self.peer_left = false;
         self.peer_dead = false;
         self.absent_since_ns = None;
@@ -362,20 +506,32 @@ impl<L: ControlLaw> ControllerRole<L> {
         Ok(Some(hello))
     }
 
-    /// The first valid sample after a trip: the adaptation resumes after K samples.
+    /// The first valid sample after a trip. With the law's gap rule, the same plant's answer
+    /// catches up on the gap and the adaptation resumes at once (the rule freezes it over the
+    /// plant's safe ticks, and for K answers after a gap past `loop.max_catchup`); a new plant,
+    /// or a law without the rule, resumes after K samples.
     fn resume(&mut self, core: &mut LoopCore<Loss>, seq: u64, run_id: u64) {
         self.lost = false;
         self.peer_left = false;
         self.peer_dead = false;
         self.absent_since_ns = None;
-        self.resume_left = self.watchdog_ticks;
         if let Some(l) = core.trips.latest_mut() {
             l.resumed_seq = Some(seq);
         }
-        eprintln!(
-            "controller-daemon: plant run {run_id:#018x} answered again at seq {seq}; adaptation resumes after {} samples",
-            self.watchdog_ticks
-        );
+        if self.controller.has_gap_rule() && !self.new_plant {
+            self.resume_left = 0;
+            self.controller.set_adaptation_frozen(false);
+            eprintln!(
+                "controller-daemon: plant run {run_id:#018x} answered again at seq {seq}; the gap rule catches up on the ticks in between (loop.max_catchup, loop.reentry)"
+            );
+        } else {
+            self.resume_left = self.watchdog_ticks;
+            eprintln!(
+                "controller-daemon: plant run {run_id:#018x} answered again at seq {seq}; adaptation resumes after {} samples",
+                self.watchdog_ticks
+            );
+        }
+        self.new_plant = false;
     }
 
     /// The "plant is gone" rule without the watchdog: its output publisher left, or no sample
@@ -595,6 +751,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             // fast as it is read cannot hold the tick here (the rest waits for the next wake,
             // where it is checked and counted as any sample).
             let mut best: Option<(PlantOutput, u64)> = None;
+            self.gap_memory.drained = 0;
             let mut check_last = last;
             let mut next = Some((first, r.at_ns));
             let mut drained = 0usize;
@@ -602,8 +759,10 @@ impl<L: ControlLaw> ControllerRole<L> {
                 drained += 1;
                 match self.classify(core, &y, &d, check_last, at) {
                     Ok(()) => {
-                        if best.is_some() {
+                        if let Some((older, _)) = &best {
                             self.superseded += 1;
+                            // Its y is the gap rule's, if the newest is answered after a gap.
+                            self.gap_memory.keep(older.seq, &older.y[..n]);
                         }
                         best = Some((y, at));
                         check_last = Some(LastOutput {
@@ -634,17 +793,28 @@ impl<L: ControlLaw> ControllerRole<L> {
             }
             // x̂ as the controller has it when it computes this command.
             self.xhat.copy_from_slice(self.controller.xhat());
-            let frozen = self.controller.adaptation_frozen();
             let t0 = clock.now_ns();
-            if let Err(e) = self
-                .controller
-                .step(y.t_plant_s, &y.y[..n], &mut self.v[..n])
-            {
-                return Ok(LoopEnd::Aborted(Aborted::new(
-                    AbortReason::Unbounded(format!("controller step failed: {e}")),
-                    y.t_plant_s,
-                )));
-            }
+            // The gap rule's view of the ticks since the last answer (none without a gap).
+            let view = GapView {
+                memory: &self.gap_memory,
+                applied: &self.applied,
+                watchdog_ticks: u64::from(d.watchdog_ticks),
+                safe_rule: self.safe_rule,
+                n,
+            };
+            let gap =
+                match self
+                    .controller
+                    .answer(y.seq, y.t_plant_s, &y.y[..n], &view, &mut self.v[..n])
+                {
+                    Ok(g) => g,
+                    Err(e) => {
+                        return Ok(LoopEnd::Aborted(Aborted::new(
+                            AbortReason::Unbounded(format!("controller step failed: {e}")),
+                            y.t_plant_s,
+                        )));
+                    }
+                };
             let t1 = clock.now_ns();
             let last_sample = y.flags & OUTPUT_FLAG_LAST != 0;
             let mut cmd = Command {
@@ -655,7 +825,7 @@ impl<L: ControlLaw> ControllerRole<L> {
                 compute_ns: t1 - t0,
                 n_inputs: n as u32,
                 flags: if last_sample { COMMAND_FLAG_LAST } else { 0 }
-                    | if frozen { COMMAND_FLAG_FROZEN } else { 0 },
+                    | if gap.frozen { COMMAND_FLAG_FROZEN } else { 0 },
                 v: [0.0; MAX_INPUTS],
             };
             cmd.v[..n].copy_from_slice(&self.v[..n]);
@@ -663,6 +833,14 @@ impl<L: ControlLaw> ControllerRole<L> {
             t.publish_command(&cmd)?;
 
             // Off the critical path: bookkeeping.
+            self.gap_memory.sent(y.seq, &self.v[..n]);
+            if gap.gap > 0 {
+                self.gaps.answers += 1;
+                self.gaps.longest = self.gaps.longest.max(gap.gap);
+                self.gaps.ticks_caught_up += gap.caught_up;
+                self.gaps.beyond_catchup += u64::from(gap.beyond_catchup);
+                self.gaps.aligned += u64::from(gap.aligned);
+            }
             if self.resume_left > 0 {
                 self.resume_left -= 1;
                 if self.resume_left == 0 {
@@ -924,6 +1102,7 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
             superseded: self.superseded,
             method: self.controller.method().to_string(),
             plant: self.plant_name.clone(),
+            gaps: self.gaps,
         }
     }
 
@@ -933,5 +1112,94 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
 
     fn final_counts(&self, core: &LoopCore<Loss>) -> String {
         format!("{} skipped, {} superseded", core.overruns, self.superseded)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn applied(kind: AppliedKind, v0: f64, episode: Option<u64>) -> AppliedCommand {
+        let mut v = [0.0; MAX_INPUTS];
+        v[0] = v0;
+        AppliedCommand {
+            v,
+            seq: None,
+            kind,
+            episode_start: episode,
+        }
+    }
+
+    /// PROTOCOL.md §7's example: K = 3, the commands of ticks 5..9 lost; the sample of tick 11
+    /// is the first answered after sample 4.
+    #[test]
+    fn a_gap_is_rebuilt_from_the_episode_k_and_the_safe_rule() {
+        let mut memory = GapMemory::default();
+        memory.sent(3, &[3.0]);
+        memory.sent(4, &[4.0]);
+        memory.keep(9, &[0.9]);
+        // Sample 11 says tick 10 was safe, in the episode that began at tick 5.
+        let a = applied(AppliedKind::Safe, 0.0, Some(5));
+        for (rule, safe_v) in [
+            (SafeRule::Zero, [0.0, 0.0, 0.0]),
+            // A ramp over 4 ticks from the held 4.0: j = 1, 2, 3 at ticks 7, 8, 9.
+            (SafeRule::Ramp { ticks: 4 }, [3.0, 2.0, 1.0]),
+        ] {
+            let view = GapView {
+                memory: &memory,
+                applied: &a,
+                watchdog_ticks: 3,
+                safe_rule: rule,
+                n: 1,
+            };
+            let mut v = [f64::NAN];
+            for tick in [5, 6] {
+                assert!(!view.applied(tick, &mut v), "tick {tick} held");
+                assert_eq!(v[0], 4.0, "the command of episode_start - 1");
+            }
+            for (tick, want) in [7, 8, 9].into_iter().zip(safe_v) {
+                assert!(view.applied(tick, &mut v), "tick {tick} safe");
+                assert_eq!(v[0], want, "{rule:?}, tick {tick}");
+            }
+            let mut y = [f64::NAN];
+            assert!(view.sample_y(9, &mut y) && y[0] == 0.9);
+            assert!(!view.sample_y(8, &mut y));
+        }
+    }
+
+    #[test]
+    fn a_held_gap_uses_the_held_command_the_sample_names_and_no_episode_the_last_sent() {
+        let mut memory = GapMemory::default();
+        memory.sent(7, &[7.0]);
+        let held = applied(AppliedKind::Held, 6.0, Some(7));
+        let view = GapView {
+            memory: &memory,
+            applied: &held,
+            watchdog_ticks: 10,
+            safe_rule: SafeRule::Zero,
+            n: 1,
+        };
+        let mut v = [0.0];
+        assert!(!view.applied(8, &mut v));
+        assert_eq!(v[0], 6.0);
+        // K = 10 from tick 7: tick 16 is the K-th without a command.
+        assert!(view.applied(16, &mut v));
+        assert_eq!(v[0], 0.0);
+        // No episode named (a lost sample between two fresh ticks): the last command sent.
+        let new = applied(AppliedKind::New, 9.0, None);
+        let view = GapView {
+            applied: &new,
+            ..view
+        };
+        assert!(!view.applied(8, &mut v));
+        assert_eq!(v[0], 7.0);
+        // The ring keeps SENT_KEPT commands; an older seq falls back to the newest.
+        let mut m = GapMemory::default();
+        for s in 0..40u64 {
+            m.sent(s, &[s as f64]);
+        }
+        assert_eq!(m.command_for(Some(30))[0], 30.0);
+        assert_eq!(m.command_for(Some(3))[0], 39.0);
+        assert_eq!(GapMemory::default().command_for(None)[0], 0.0);
     }
 }

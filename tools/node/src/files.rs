@@ -179,6 +179,24 @@ pub struct ControllerFields {
     pub method: String,
     /// The plant's name from its descriptor.
     pub plant: Option<String>,
+    /// What the gap rule did (issue 20): answers after ticks the controller never answered.
+    #[serde(default)]
+    pub gaps: GapCounts,
+}
+
+/// The gap rule's counts, as controller.json's `gaps` has them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GapCounts {
+    /// Answers that followed a gap.
+    pub answers: u64,
+    /// The longest gap, in ticks.
+    pub longest: u64,
+    /// Gap ticks integrated (caught up) before their answers.
+    pub ticks_caught_up: u64,
+    /// Gaps longer than `loop.max_catchup`, not integrated (the adaptation frozen K answers).
+    pub beyond_catchup: u64,
+    /// Answers whose unmeasured estimates were re-aligned first (`loop.reentry = "align"`).
+    pub aligned: u64,
 }
 
 /// One trip of the plant's watchdog (`controller_lost`), as plant.json's `watchdog` lists it.

@@ -39,6 +39,6 @@ pub mod rows;
 pub use controller_end::ControllerRole;
 pub use daemon::{DaemonArgs, NodeError};
 pub use loop_core::{LoopCore, Trip};
-pub use model::{ControlLaw, PlantModel};
+pub use model::{ControlLaw, GapDone, GapTicks, PlantModel};
 pub use node::{LoopEnd, Plan, Role};
 pub use plant_end::PlantRole;

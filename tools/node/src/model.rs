@@ -49,4 +49,60 @@ pub trait ControlLaw {
     fn adaptation_frozen(&self) -> bool;
     /// Resets the observer to x̂(0) (a new plant: the old estimate described the dead one).
     fn reset_observer(&mut self);
+
+    /// Whether [`answer`](Self::answer) has a gap rule (issue 20). With one, the controller end
+    /// resumes the adaptation as soon as the plant answers again after a watchdog trip (the law
+    /// itself freezes what must stay frozen); without, the adaptation resumes K samples later.
+    fn has_gap_rule(&self) -> bool {
+        false
+    }
+
+    /// Answers sample `k` (outputs `y` at plant time `t_k`), the command into `v`: a law with a
+    /// gap rule first integrates the ticks since its previous answer that it never answered,
+    /// with what `gap` knows of them (the samples drained, the commands the plant applied). The
+    /// default has none: one [`step`](Self::step).
+    fn answer(
+        &mut self,
+        k: u64,
+        t_k: f64,
+        y: &[f64],
+        gap: &dyn GapTicks,
+        v: &mut [f64],
+    ) -> Result<GapDone, Self::Error> {
+        let _ = (k, gap);
+        let frozen = self.adaptation_frozen();
+        self.step(t_k, y, v).map(|_| GapDone {
+            frozen,
+            ..GapDone::default()
+        })
+    }
+
+    /// Forgets the previous answer (a new plant, whose ticks are not the old one's): the next
+    /// answer has no gap.
+    fn forget_answers(&mut self) {}
+}
+
+/// What the controller end knows of the ticks of a gap, for [`ControlLaw::answer`].
+pub trait GapTicks {
+    /// The y of a sample of gap tick `tick` that was received but not answered, into `y`;
+    /// false when there is none.
+    fn sample_y(&self, tick: u64, y: &mut [f64]) -> bool;
+    /// The command the plant applied over gap tick `tick`, into `v`; true when it was its safe
+    /// command.
+    fn applied(&self, tick: u64, v: &mut [f64]) -> bool;
+}
+
+/// What one [`ControlLaw::answer`] did before its ordinary step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GapDone {
+    /// Ticks since the previous answer, minus one (0: no gap).
+    pub gap: u64,
+    /// Gap ticks integrated.
+    pub caught_up: u64,
+    /// The gap was longer than `loop.max_catchup`, and was not integrated.
+    pub beyond_catchup: bool,
+    /// The unmeasured estimates were re-aligned (`loop.reentry = "align"`).
+    pub aligned: bool,
+    /// The step ran with the adaptation frozen (the command carries `COMMAND_FLAG_FROZEN`).
+    pub frozen: bool,
 }

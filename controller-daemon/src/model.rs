@@ -71,15 +71,15 @@ impl ControlLaw for TongLi {
         gap: &dyn GapTicks,
         v: &mut [f64],
     ) -> Result<GapDone, StepError> {
-        let o = self.stepper.answer(
-            &mut self.controller,
-            &self.policy,
-            k,
-            t_k,
-            y,
-            &Source(gap),
-            v,
-        )?;
+        // The catch-up is bounded in ticks (loop.max_catchup) and by what the controller end can
+        // afford in time.
+        let policy = GapPolicy {
+            max_catchup: self.policy.max_catchup.min(gap.catchup_limit()),
+            ..self.policy
+        };
+        let o = self
+            .stepper
+            .answer(&mut self.controller, &policy, k, t_k, y, &Source(gap), v)?;
         Ok(GapDone {
             gap: o.gap,
             caught_up: o.caught_up,
@@ -91,6 +91,10 @@ impl ControlLaw for TongLi {
 
     fn forget_answers(&mut self) {
         self.stepper.forget();
+    }
+
+    fn limited_ticks(&self) -> Option<&[u64]> {
+        (!self.controller.params().actuator().is_empty()).then(|| self.controller.limited_ticks())
     }
 
     fn orders(&self) -> &[usize] {

@@ -1,11 +1,34 @@
 //! The hot path allocates nothing (issue 2 acceptance): with a counting global allocator, 1000
-//! controller steps of every example and both methods leave the allocation count unchanged.
+//! controller steps of every example and both methods leave the allocation count unchanged, and
+//! so do answers through the gap rule after gaps within and past the watchdog (issue 20: the
+//! catch-up, the frozen safe ticks and the re-entry's alignment).
 
 mod common;
 
 use common::*;
 use fuzzloop_controller::config::MethodChoice;
-use fuzzloop_law::Controller;
+use fuzzloop_law::{Applied, Controller, GapPolicy, GapSource, GapStepper, Reentry};
+
+/// A gap of held ticks, then safe ones from `safe_from` on (v = 0), with no drained sample.
+struct HeldThenSafe {
+    safe_from: u64,
+}
+
+impl GapSource for HeldThenSafe {
+    fn sample_y(&self, _: u64, _: &mut [f64]) -> bool {
+        false
+    }
+
+    fn applied(&self, tick: u64, v: &mut [f64]) -> Applied {
+        if tick >= self.safe_from {
+            v.fill(0.0);
+            Applied::Safe
+        } else {
+            v.fill(0.5);
+            Applied::Held
+        }
+    }
+}
 use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
 
 #[global_allocator]
@@ -30,6 +53,12 @@ fn a_thousand_steps_allocate_nothing() {
         let mut v = vec![0.0; n];
         let mut g = vec![0.0; n];
         let mut dc = vec![0.0; ctl.state().len()];
+        let mut stepper = GapStepper::new(n);
+        let policy = GapPolicy {
+            max_catchup: 100,
+            watchdog_ticks: 10,
+            reentry: Reentry::Align,
+        };
         // Warm up (first-touch, lazy statics).
         ctl.step(0.0, &y, &mut v).unwrap();
         let before = thread_allocations();
@@ -51,6 +80,17 @@ fn a_thousand_steps_allocate_nothing() {
             }
         }
         ctl.set_adaptation_frozen(false);
+        // Answers 1001, then 1007 (a gap of 5 held ticks), then 1040 (32 ticks, safe from the
+        // 10th: caught up, frozen there, and re-aligned).
+        let src = HeldThenSafe { safe_from: 1017 };
+        for k in [1001u64, 1007, 1040] {
+            let t = k as f64 * 1e-3;
+            ctl.reference(t, &mut yr);
+            let out = stepper
+                .answer(&mut ctl, &policy, k, t, &yr, &src, &mut v)
+                .unwrap();
+            assert_eq!(out.aligned, k == 1040, "example {ex}, answer {k}: {out:?}");
+        }
         ctl.reset();
         let after = thread_allocations();
         assert_eq!(

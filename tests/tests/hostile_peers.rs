@@ -38,6 +38,28 @@ const TICKS: u64 = 400;
 const PERIOD_NS: u64 = 1_000_000;
 const PERIOD_S: f64 = 0.001;
 
+/// The injector as a lockstep plant of Example 1 (K = 10) on `w`'s loop, run `run_id`,
+/// connected to the real daemon `peer` (whose stderr a failure shows).
+fn lockstep_plant(w: &World, run_id: u64, peer: &Daemon) -> (FakePlant, fuzzloop_models::PlantSim) {
+    example1_fake_plant(
+        &w.options(),
+        run_id,
+        PERIOD_NS,
+        10,
+        true,
+        Duration::from_secs(30),
+    )
+    .unwrap_or_else(|e| panic!("injector: {e}\npeer stderr:\n{}", peer.stderr()))
+}
+
+/// The command answering tick `k`, waited for up to 5 s (a failure shows `peer`'s stderr).
+fn command_for(fp: &mut FakePlant, k: u64, seen: &mut Vec<Command>, peer: &Daemon) -> Command {
+    let until = fuzzloop_rt::clock::monotonic_ns() + 5_000_000_000;
+    fp.command_for(k, until, seen)
+        .unwrap()
+        .unwrap_or_else(|| panic!("no command for tick {k}\n{}", peer.stderr()))
+}
+
 #[test]
 fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
     let w = World::new("flood");
@@ -65,15 +87,7 @@ fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
     let run = Daemon::spawn("fuzzloop", cmd);
 
     let run_id = 0x0f10_0d00_0000_0001;
-    let (mut fp, mut plant) = example1_fake_plant(
-        &w.options(),
-        run_id,
-        PERIOD_NS,
-        10,
-        true,
-        Duration::from_secs(30),
-    )
-    .unwrap_or_else(|e| panic!("injector: {e}\nrun stderr:\n{}", run.stderr()));
+    let (mut fp, mut plant) = lockstep_plant(&w, run_id, &run);
     let n = plant.n_inputs();
     let ns = plant.state_len();
     let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
@@ -110,11 +124,7 @@ fn a_telemetry_flood_leaves_one_row_per_tick_and_is_counted() {
         plant.output(&mut y);
         let sample = fp.output(k, &y, k + 1 == TICKS);
         fp.publish(&sample).unwrap();
-        let until = fuzzloop_rt::clock::monotonic_ns() + 5_000_000_000;
-        let c = fp
-            .command_for(k, until, &mut seen)
-            .unwrap()
-            .unwrap_or_else(|| panic!("no command for tick {k}\n{}", run.stderr()));
+        let c = command_for(&mut fp, k, &mut seen, &run);
         v.copy_from_slice(&c.v[..n]);
         plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
     }
@@ -183,15 +193,7 @@ fn a_plant_output_flood_is_rejected_and_every_tick_still_answered() {
         ],
     );
     let run_id = 0x0f10_0d00_0000_0002;
-    let (mut fp, mut plant) = example1_fake_plant(
-        &w.options(),
-        run_id,
-        PERIOD_NS,
-        10,
-        true,
-        Duration::from_secs(30),
-    )
-    .unwrap_or_else(|e| panic!("injector: {e}\ncontroller stderr:\n{}", ctl.stderr()));
+    let (mut fp, mut plant) = lockstep_plant(&w, run_id, &ctl);
     let n = plant.n_inputs();
     let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut seen = Vec::new();
@@ -215,11 +217,7 @@ fn a_plant_output_flood_is_rejected_and_every_tick_still_answered() {
             flooded += 1;
         }
         fp.publish(&good).unwrap();
-        let until = fuzzloop_rt::clock::monotonic_ns() + 5_000_000_000;
-        let c = fp
-            .command_for(k, until, &mut seen)
-            .unwrap()
-            .unwrap_or_else(|| panic!("no command for tick {k}\n{}", ctl.stderr()));
+        let c = command_for(&mut fp, k, &mut seen, &ctl);
         v.copy_from_slice(&c.v[..n]);
         plant.advance(k as f64 * PERIOD_S, PERIOD_S, &v, &mut u);
         prev = Some(good);

@@ -173,6 +173,43 @@ fn lockstep_run_equals_sim() {
     iso.cleanup();
 }
 
+/// Example 1 with both commands limited to |v| ≤ 10 (issue 19's actuator limit; its start
+/// reaches about 100) in lockstep: the trace still equals sim's to 1e-9, and report.json counts
+/// the clipped ticks per input exactly as sim does, from controller.json's `limited_ticks`.
+#[test]
+fn a_lockstep_run_with_an_actuator_limit_counts_the_clipped_ticks_as_sim_does() {
+    let _g = serial();
+    let iso = Isolation::new("actuator");
+    let cfg = iso.dir.join("limited.toml");
+    let text = fuzzloop_tools::builtin::example(1).expect("example 1").1;
+    std::fs::create_dir_all(&iso.dir).unwrap();
+    std::fs::write(
+        &cfg,
+        format!("{text}\n[[controller.actuator]]\nmax_abs = 10.0\n\n[[controller.actuator]]\nmax_abs = 10.0\n"),
+    )
+    .unwrap();
+    let (_, out) = lockstep_run(&iso, &["--config", path_arg(&cfg)]);
+    let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
+    let sim = sim_of(&out);
+    assert_traces_agree(&run, &sim.trace, |a, b| (a - b).abs(), "sim");
+    let r = read_report(&out);
+    let mut clipped = 0;
+    for (i, c) in sim.report.commands.iter().enumerate() {
+        let want = c.limited_ticks.expect("sim counts the clipped ticks");
+        assert_eq!(
+            r["commands"][i]["limited_ticks"].as_u64(),
+            Some(want),
+            "v{}: {}",
+            i + 1,
+            r["commands"]
+        );
+        assert!(r["commands"][i]["max_abs"].as_f64().unwrap() <= 10.0 + 1e-12);
+        clipped += want;
+    }
+    assert!(clipped > 0, "the limit clipped the start");
+    iso.cleanup();
+}
+
 /// `fuzzloop run <source..> --period <period> --duration <duration>` in real time, with plots
 /// (`source`: `["--example", "1"]`, or `["--config", path]`).
 fn realtime_run(

@@ -222,20 +222,7 @@ pub fn execute(
     let (controller, ours) = files_bytes(plan);
     let ours_bytes: u64 = ours.iter().map(|f| f.1).sum();
     fuzzloop_rt::space::check_free(dir, controller + ours_bytes)?;
-    let existed = dir.exists();
-    std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
-    let reservation = match fuzzloop_rt::space::Reservation::take(dir, &ours) {
-        Ok(r) => r,
-        Err(e) => {
-            if !existed {
-                let _ = std::fs::remove_dir(dir);
-            }
-            return Err(e.into());
-        }
-    };
-    let cfg_path = dir.join("config.toml");
-    fuzzloop_rt::out_dir::write_file(&cfg_path, |w| w.write_all(plan.config_text.as_bytes()))
-        .map_err(|e| ToolError::io(&cfg_path, e))?;
+    let reservation = crate::run::open_run_dir(dir, &ours, &plan.config_text)?;
     for f in [
         "plant.csv",
         "plant.json",

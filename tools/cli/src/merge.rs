@@ -797,6 +797,16 @@ pub fn fill_run_fields(
     };
     report.late_commands = Some(late);
     report.overruns = Some(overruns);
+    // The controller's clipped ticks per input, when it has actuator limits.
+    if let Some(limited) = controller
+        .summary
+        .as_ref()
+        .and_then(|s| s.fields.limited_ticks.as_ref())
+    {
+        for (c, &l) in report.commands.iter_mut().zip(limited) {
+            c.limited_ticks = Some(l);
+        }
+    }
 
     report.rt = Some(match (rt_of(plant), rt_of(controller)) {
         (Some(p), Some(c)) => p.merge(&c),
@@ -983,6 +993,7 @@ mod tests {
                 method: "semi-implicit".into(),
                 plant: Some("example1".into()),
                 gaps: Default::default(),
+                limited_ticks: None,
             },
         )
     }

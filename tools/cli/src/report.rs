@@ -120,7 +120,7 @@ pub struct CommandStats {
     /// max |v_i|.
     pub max_abs: Option<f64>,
     /// Ticks on which the actuator limit of this input clipped the command (only with a
-    /// `[[controller.actuator]]` limit; `sim` reports it).
+    /// `[[controller.actuator]]` limit; `sim` counts them, `run` takes controller.json's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limited_ticks: Option<u64>,
 }

@@ -383,20 +383,7 @@ pub fn execute(
             .and_then(|c| fuzzloop_transport::domain::precheck(&c))
             .map_err(|e| ToolError::Daemon(e.to_string()))?;
     }
-    let existed = dir.exists();
-    std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
-    let reservation = match fuzzloop_rt::space::Reservation::take(dir, &merge) {
-        Ok(r) => r,
-        Err(e) => {
-            if !existed {
-                let _ = std::fs::remove_dir(dir);
-            }
-            return Err(e.into());
-        }
-    };
-    let cfg_path = dir.join("config.toml");
-    fuzzloop_rt::out_dir::write_file(&cfg_path, |w| w.write_all(plan.config_text.as_bytes()))
-        .map_err(|e| ToolError::io(&cfg_path, e))?;
+    let reservation = open_run_dir(dir, &merge, &plan.config_text)?;
     // Stale daemon files from an earlier run into the same directory would be merged as ours.
     for role in ["plant", "controller"] {
         for ext in ["csv", "json", "hlog"] {
@@ -503,6 +490,31 @@ pub fn pre_run_floor(
     let measured =
         crate::bench::floor::measure(&[lp.plant_core, lp.controller_core], PRE_RUN_FLOOR)?;
     Ok(Some(PreRunFloor { measured }))
+}
+
+/// Makes the run directory `dir` if need be, holds the room of `files` in it until each is
+/// written (fuzzloop_rt::space), and writes `config_text` as `config.toml` into its share. A
+/// refusal leaves no directory behind that it made.
+pub(crate) fn open_run_dir(
+    dir: &Path,
+    files: &[(String, u64)],
+    config_text: &str,
+) -> Result<fuzzloop_rt::space::Reservation, ToolError> {
+    let existed = dir.exists();
+    std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
+    let reservation = match fuzzloop_rt::space::Reservation::take(dir, files) {
+        Ok(r) => r,
+        Err(e) => {
+            if !existed {
+                let _ = std::fs::remove_dir(dir);
+            }
+            return Err(e.into());
+        }
+    };
+    let cfg_path = dir.join("config.toml");
+    fuzzloop_rt::out_dir::write_file(&cfg_path, |w| w.write_all(config_text.as_bytes()))
+        .map_err(|e| ToolError::io(&cfg_path, e))?;
+    Ok(reservation)
 }
 
 /// The bytes the daemons' files can take at most, and the merge's files (config.toml,

@@ -96,6 +96,15 @@ const RUNS_KEPT: usize = 8;
 pub const OUTPUT_DRAIN_MAX: usize =
     2 * fuzzloop_protocol::services::PLANT_OUTPUT.subscriber_max_buffer_size;
 
+/// The time a catch-up may take before its answer: two periods, at least 2 ms. Past it, the gap
+/// is treated as one past `loop.max_catchup` (not integrated), so that a slow law (substeps at
+/// their caps) still answers, and answers SIGTERM, promptly.
+const CATCHUP_BUDGET_PERIODS: u64 = 2;
+const CATCHUP_BUDGET_MIN_NS: u64 = 2_000_000;
+/// A gap tick's cost over an ordinary step's, taken from above (RK4's four evaluations against
+/// the step's one or two, with the observer fed the applied command).
+const CATCHUP_COST_FACTOR: u64 = 4;
+
 /// Commands this controller sent that the gap rule can look up (the held command of an
 /// episode is the one sent for `episode_start − 1`).
 const SENT_KEPT: usize = 16;
@@ -175,10 +184,16 @@ struct GapView<'a> {
     /// The plant's K (its descriptor's; 0: no safe state).
     watchdog_ticks: u64,
     safe_rule: SafeRule,
+    /// The gap ticks the catch-up budget affords.
+    catchup_limit: u64,
     n: usize,
 }
 
 impl GapTicks for GapView<'_> {
+    fn catchup_limit(&self) -> u64 {
+        self.catchup_limit
+    }
+
     fn sample_y(&self, tick: u64, y: &mut [f64]) -> bool {
         let m = self.memory;
         match (0..m.drained).find(|&i| m.drained_seq[i] == tick) {
@@ -294,6 +309,8 @@ pub struct ControllerRole<L: ControlLaw> {
     gaps: GapCounts,
     /// A new plant was picked up and has not answered yet (its first K answers stay frozen).
     new_plant: bool,
+    /// The last answer's compute time per tick it integrated, ns (0 before the first).
+    tick_cost_ns: u64,
     n: usize,
     yr: [f64; MAX_OUTPUTS],
     v: [f64; MAX_INPUTS],
@@ -346,6 +363,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             gap_memory: GapMemory::default(),
             gaps: GapCounts::default(),
             new_plant: false,
+            tick_cost_ns: 0,
             n,
             yr: [0.0; MAX_OUTPUTS],
             v: [0.0; MAX_INPUTS],
@@ -795,11 +813,13 @@ impl<L: ControlLaw> ControllerRole<L> {
             self.xhat.copy_from_slice(self.controller.xhat());
             let t0 = clock.now_ns();
             // The gap rule's view of the ticks since the last answer (none without a gap).
+            let budget_ns = (CATCHUP_BUDGET_PERIODS * period_ns).max(CATCHUP_BUDGET_MIN_NS);
             let view = GapView {
                 memory: &self.gap_memory,
                 applied: &self.applied,
                 watchdog_ticks: u64::from(d.watchdog_ticks),
                 safe_rule: self.safe_rule,
+                catchup_limit: budget_ns / (CATCHUP_COST_FACTOR * self.tick_cost_ns.max(1)),
                 n,
             };
             let gap =
@@ -833,6 +853,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             t.publish_command(&cmd)?;
 
             // Off the critical path: bookkeeping.
+            self.tick_cost_ns = (t1 - t0) / (gap.caught_up + 1);
             self.gap_memory.sent(y.seq, &self.v[..n]);
             if gap.gap > 0 {
                 self.gaps.answers += 1;
@@ -1103,6 +1124,7 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
             method: self.controller.method().to_string(),
             plant: self.plant_name.clone(),
             gaps: self.gaps,
+            limited_ticks: self.controller.limited_ticks().map(<[u64]>::to_vec),
         }
     }
 
@@ -1150,6 +1172,7 @@ mod tests {
                 applied: &a,
                 watchdog_ticks: 3,
                 safe_rule: rule,
+                catchup_limit: u64::MAX,
                 n: 1,
             };
             let mut v = [f64::NAN];
@@ -1177,6 +1200,7 @@ mod tests {
             applied: &held,
             watchdog_ticks: 10,
             safe_rule: SafeRule::Zero,
+            catchup_limit: u64::MAX,
             n: 1,
         };
         let mut v = [0.0];

@@ -182,6 +182,10 @@ pub struct ControllerFields {
     /// What the gap rule did (issue 20): answers after ticks the controller never answered.
     #[serde(default)]
     pub gaps: GapCounts,
+    /// Ticks on which each input's actuator limit clipped the command (only with a
+    /// `[[controller.actuator]]` limit).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limited_ticks: Option<Vec<u64>>,
 }
 
 /// The gap rule's counts, as controller.json's `gaps` has them.

@@ -80,6 +80,12 @@ pub trait ControlLaw {
     /// Forgets the previous answer (a new plant, whose ticks are not the old one's): the next
     /// answer has no gap.
     fn forget_answers(&mut self) {}
+
+    /// The ticks on which each input's actuator limit clipped the command, when the law has
+    /// limits (`None` otherwise).
+    fn limited_ticks(&self) -> Option<&[u64]> {
+        None
+    }
 }
 
 /// What the controller end knows of the ticks of a gap, for [`ControlLaw::answer`].
@@ -90,6 +96,9 @@ pub trait GapTicks {
     /// The command the plant applied over gap tick `tick`, into `v`; true when it was its safe
     /// command.
     fn applied(&self, tick: u64, v: &mut [f64]) -> bool;
+    /// The most gap ticks the controller end can afford to integrate before this answer (a
+    /// catch-up bounded in time: a longer gap is treated as one past `loop.max_catchup`).
+    fn catchup_limit(&self) -> u64;
 }
 
 /// What one [`ControlLaw::answer`] did before its ordinary step.

@@ -441,6 +441,73 @@ fn a_plant_stopped_three_times_for_40_ms_is_caught_up_and_the_run_stays_bounded(
     nothing_left(&w, &out);
 }
 
+#[test]
+fn run_inject_stalls_and_drops_at_the_daemons() {
+    // Issue 20: `run --inject` in real time. The plant really stops for its stall (it sleeps;
+    // the ticker then integrates the stalled ticks, held for K and then safe, as after SIGSTOP),
+    // the controller really stops for its own, samples and commands are really lost. Asserted:
+    // no abort, bounded, the plant safe within K ticks of each stall's start and out of it after,
+    // the gap rule's answers, and each item in report.json with what the daemons counted.
+    let _cores = CoreLock::take();
+    let w = World::new("rtinj");
+    let out = w.out("run");
+    let spec = "stall-plant@2s+40ms,stall-controller@3.5s+40ms,drop-y=0.02,drop-v=0.02,seed=4";
+    let mut c = w.command("fuzzloop");
+    c.args(["run", "--example", "1", "--duration", "5s", "--no-plots"])
+        .args(["--inject", spec, "--loop-name", &w.name, "--out"])
+        .arg(&out);
+    let d = Daemon::spawn("fuzzloop run", c).finish(Duration::from_secs(60));
+    assert_eq!(d.code(), Some(0), "{}", d.stderr);
+    let report = report(&out);
+    assert_eq!(report["bounded"], true, "{report}");
+    assert!(report["aborted"].is_null(), "{}", report["aborted"]);
+    let faults = report["faults"].as_array().unwrap();
+    let injected: Vec<&str> = faults
+        .iter()
+        .filter(|f| f["injected"] == true)
+        .map(|f| f["detail"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        injected,
+        [
+            "stall-plant@2s+40ms",
+            "stall-controller@3500ms+40ms",
+            "drop-y=0.02",
+            "drop-v=0.02"
+        ]
+    );
+    let p = plant_summary(&out);
+    let pi = p.fields.injected.expect("plant.json injected");
+    let ci = controller_summary(&out)
+        .fields
+        .injected
+        .expect("controller.json injected");
+    assert_eq!(pi.spec, ci.spec);
+    // Every stalled tick integrated (the stall's first one, then the ticker's skipped ones).
+    assert_eq!(pi.plant_stalled, 40, "{pi:?}");
+    // About 2 % of 5000 each; a tick the loaded machine skipped publishes nothing to drop.
+    assert!((40..=160).contains(&pi.dropped_y), "{pi:?}");
+    assert!((40..=160).contains(&pi.dropped_v), "{pi:?}");
+    assert!(ci.controller_stalled >= 1, "{ci:?}");
+    // Safe (v = 0) from K ticks after each stall's start to its end, and out of it after: read
+    // from the commands the plant applied (its trip list keeps only the first trips and the
+    // last, and a loaded machine may add trips of its own).
+    let trace = Csv::read(&out.join("trace.csv"));
+    let (v1, v2) = (trace.col("v1"), trace.col("v2"));
+    let zero = |k: usize| v1[k] == 0.0 && v2[k] == 0.0;
+    for start in [2000usize, 3500] {
+        let safe = start + K as usize + 1..start + 40;
+        assert!(safe.clone().all(zero), "not safe over {safe:?}");
+        assert!(
+            (start + 41..start + 400).any(|k| !zero(k)),
+            "still safe after the stall from {start}"
+        );
+    }
+    let gaps = controller_summary(&out).fields.gaps;
+    assert!(gaps.answers >= 2 && gaps.longest >= 30, "{gaps:?}");
+    nothing_left(&w, &out);
+}
+
 /// A tmpfs of `size` (`1m`) mounted for a test, unmounted when dropped.
 struct Tmpfs(std::path::PathBuf);
 

@@ -173,6 +173,75 @@ fn lockstep_run_equals_sim() {
     iso.cleanup();
 }
 
+/// Issue 20: `run --lockstep --inject SPEC` equals `fuzzloop sim --inject SPEC` to 1e-9 relative
+/// (contract.md, Additions), with every item of the grammar at once: the plant daemon stalls,
+/// loses samples and commands and discards the commands its injected delays make late; the
+/// controller daemon stalls; the plant's watchdog goes safe and the controller's gap rule
+/// catches up, both from the same schedule as sim's virtual time. Every column on every tick,
+/// except x̂ on the ticks the controller did not answer (it has no row there; the merge holds its
+/// last one, sim records the estimate it stands at); report.json counts each item as sim does.
+#[test]
+fn a_lockstep_run_with_injected_faults_equals_sim_with_the_same_spec() {
+    let _g = serial();
+    let iso = Isolation::new("ls-inject");
+    let spec = "stall-plant@0.8s+30ms,stall-controller@1.5s+25ms,stall-plant@2.2s+6ms,\
+                drop-y=0.03,drop-v=0.03,delay-v=200us,jitter-y=400us,seed=11";
+    let (_f, out) = lockstep_run(&iso, &["--example", "1", "--inject", spec]);
+    let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
+    let cfg = sim::load_path(&out.join("config.toml")).expect("the run's config.toml parses");
+    let settings = SimSettings::new(&cfg.file, None, None).expect("settings");
+    let inject = fuzzloop_faults::inject::InjectSpec::parse(spec).unwrap();
+    let sim = sim::run_injected(&cfg, &settings, &inject).expect("sim runs");
+    assert_eq!(run.len(), 3000);
+    let answered: std::collections::HashSet<u64> =
+        Trace::read_csv_file(&out.join("controller.csv"))
+            .expect("controller.csv")
+            .rows()
+            .map(|r| r[0] as u64)
+            .collect();
+    assert!(answered.len() < 2900, "the faults left ticks unanswered");
+    let xh = (
+        run.column_index("xh11").unwrap(),
+        run.column_index("v1").unwrap(),
+    );
+    assert_eq!(run.columns(), sim.trace.columns());
+    for (k, (a, b)) in run.rows().zip(sim.trace.rows()).enumerate() {
+        for (c, name) in run.columns().iter().enumerate() {
+            if (xh.0..xh.1).contains(&c) && !answered.contains(&(k as u64)) {
+                continue;
+            }
+            let d = (a[c] - b[c]).abs() / b[c].abs().max(1.0);
+            assert!(
+                d <= 1e-9,
+                "column {name}, tick {k}: run {} vs sim {} ({d:e})",
+                a[c],
+                b[c]
+            );
+        }
+    }
+    // Each injected item counted as sim counts it, and the plant's trips as sim's.
+    let r = read_report(&out);
+    let sim_faults = serde_json::to_value(&sim.report.faults).unwrap();
+    let of = |v: &serde_json::Value| -> Vec<(String, u64, bool)> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| f["injected"] == true || f["kind"] == "controller_lost")
+            .map(|f| {
+                (
+                    f["kind"].as_str().unwrap().to_string(),
+                    f["count"].as_u64().unwrap(),
+                    f["injected"] == true,
+                )
+            })
+            .collect()
+    };
+    assert_eq!(of(&r["faults"]), of(&sim_faults), "{}", r["faults"]);
+    assert_eq!(of(&r["faults"]).iter().filter(|f| f.2).count(), 7);
+    assert!(r["aborted"].is_null() && r["bounded"] == true);
+    iso.cleanup();
+}
+
 /// Example 1 with both commands limited to |v| ≤ 10 (issue 19's actuator limit; its start
 /// reaches about 100) in lockstep: the trace still equals sim's to 1e-9, and report.json counts
 /// the clipped ticks per input exactly as sim does, from controller.json's `limited_ticks`.

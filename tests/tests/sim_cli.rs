@@ -292,6 +292,49 @@ fn a_bad_inject_item_exits_2_naming_it() {
 }
 
 #[test]
+fn run_refuses_what_it_cannot_inject_before_anything_starts() {
+    let dir = scratch_dir("run-inject-refused");
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    for (args, says) in [
+        // A bad item, as for sim, in both modes.
+        (&["run", "--inject", "drop-y=2"][..], "`drop-y=2`"),
+        (
+            &["run", "--lockstep", "--inject", "stall-pump@1s+1ms"][..],
+            "`stall-pump@1s+1ms`",
+        ),
+        // Delays are virtual time only.
+        (&["run", "--inject", "delay-y=1ms"][..], "--inject"),
+        (
+            &["run", "--inject", "stall-plant@1s+5ms,jitter-v=100us"][..],
+            "virtual time",
+        ),
+        // A plant that is not fuzzloop's cannot be made to stall or drop.
+        (
+            &[
+                "run",
+                "--plant",
+                "external",
+                "--inject",
+                "stall-plant@1s+5ms",
+            ][..],
+            "--inject",
+        ),
+    ] {
+        let mut a = args.to_vec();
+        a.extend(["--duration", "1s", "--no-plots", "--out", out]);
+        let o = fuzzloop(&a);
+        let err = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(
+            !Path::new(out).join("config.toml").exists(),
+            "{args:?} started a run"
+        );
+    }
+}
+
+#[test]
 fn sim_inject_lists_the_injected_items_in_the_report() {
     let dir = scratch_dir("sim-inject");
     let out = dir.path().join("run");

@@ -84,9 +84,7 @@ pub struct SimArgs {
 }
 
 /// `--inject`'s value parser: a bad item is refused naming it (exit 2).
-pub fn parse_inject_arg(text: &str) -> Result<InjectSpec, String> {
-    InjectSpec::parse(text).map_err(|e| format!("`{}`: {}", e.item, e.reason))
-}
+pub use fuzzloop_faults::inject::parse_arg as parse_inject_arg;
 
 /// How the controller waits for each sample (contract.md's names).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -199,6 +197,12 @@ pub struct RunArgs {
     /// lockstep, or with FUZZLOOP_NO_FLOOR set).
     #[arg(long)]
     pub no_floor: bool,
+    /// Faults to inject (contract.md, Additions), at the daemons: `stall-plant@T+D` (the plant
+    /// really stops), `stall-controller@T+D`, `drop-y=P`, `drop-v=P`, `seed=N`; with
+    /// `--lockstep` also `delay-y=D`, `delay-v=D`, `jitter-y=D`, `jitter-v=D`. In lockstep the
+    /// trace equals `fuzzloop sim --inject` with the same SPEC.
+    #[arg(long, value_name = "SPEC", value_parser = parse_inject_arg)]
+    pub inject: Option<InjectSpec>,
 }
 
 /// `fuzzloop merge`.

@@ -57,6 +57,13 @@ pub struct RunCommandOutcome {
 /// The caller prints `wrote <dir>` last.
 pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, ToolError> {
     if args.plant == crate::cli::PlantArg::External {
+        if args.inject.as_ref().is_some_and(|s| !s.is_empty()) {
+            return Err(fuzzloop_rt::config::ConfigError::invalid(
+                "--inject",
+                "is injected at fuzzloop's own daemons, and your plant is not one: inject with the simulated plant (`fuzzloop run --inject ..` or `fuzzloop sim --inject ..`)",
+            )
+            .into());
+        }
         return run_external(args, out);
     }
     if args.plant_timeout.is_some() {

@@ -979,6 +979,7 @@ mod tests {
                 controller_ids: vec![9],
                 plant: "example1".into(),
                 late_tolerance_ns: 5000,
+                injected: None,
             },
         )
     }
@@ -994,6 +995,7 @@ mod tests {
                 plant: Some("example1".into()),
                 gaps: Default::default(),
                 limited_ticks: None,
+                injected: None,
             },
         )
     }

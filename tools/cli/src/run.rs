@@ -36,6 +36,7 @@ use crate::sim::{self, ConfigSource, FullConfig, LoadedConfig, SimSettings};
 use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions, Supervision};
 use crate::trace::{Trace, TraceLayout};
 use crate::{builtin, plot};
+use fuzzloop_faults::inject::InjectSpec;
 use fuzzloop_law::reference::Reference;
 use fuzzloop_rt::config::{ConfigError, ConfigFile, WaitStrategy};
 use fuzzloop_rt::duration::format_duration;
@@ -75,6 +76,8 @@ pub struct RunPlan {
     pub transport: TransportKind,
     /// y_r of the config's `[reference]`, for the merge.
     pub reference: Reference,
+    /// `--inject`: given to both daemons, each injecting its part (empty: nothing).
+    pub inject: InjectSpec,
 }
 
 impl RunPlan {
@@ -250,6 +253,17 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
     // The controller and the plant, built and checked against each other as the daemons will.
     let lp = sim::build_loop(&file, settings.period_s())?;
     let lockstep = file.run.lockstep;
+    let inject = args.inject.clone().unwrap_or_default();
+    if !lockstep && inject.has_delays() {
+        return Err(ConfigError::invalid(
+            "--inject",
+            format!(
+                "`{}`: delays and jitter are injected in virtual time only (sim, or run --lockstep); the real-time loop does not delay samples yet",
+                inject.text()
+            ),
+        )
+        .into());
+    }
     let out = args
         .out
         .clone()
@@ -270,6 +284,7 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
         out,
         plots: !args.no_plots,
         transport,
+        inject,
     })
 }
 
@@ -285,9 +300,13 @@ pub fn daemon_args(dir: &Path, loop_name: &str) -> Vec<OsString> {
     ]
 }
 
-/// The two daemons' command lines (controller first): [`daemon_args`] only.
+/// The two daemons' command lines (controller first): [`daemon_args`], and `--inject` when
+/// faults are injected (the same SPEC to both: each injects its own part).
 pub fn daemon_specs(plan: &RunPlan, bins: &DaemonBins) -> Vec<DaemonSpec> {
-    let args = daemon_args(&plan.out, &plan.loop_name);
+    let mut args = daemon_args(&plan.out, &plan.loop_name);
+    if !plan.inject.is_empty() {
+        args.extend(["--inject".into(), plan.inject.text().into()]);
+    }
     vec![
         DaemonSpec {
             role: "controller",
@@ -597,6 +616,29 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
     report.loop_name = Some(plan.loop_name.clone());
     report.wait = Some(plan.wait.to_string());
     report.transport = Some(plan.transport.to_string());
+    if !plan.inject.is_empty() {
+        // Each injected item, with what the daemons counted of it, before the faults that
+        // happened (contract.md, Additions).
+        let injected = [
+            plant
+                .summary
+                .as_ref()
+                .and_then(|s| s.fields.injected.clone()),
+            controller
+                .summary
+                .as_ref()
+                .and_then(|s| s.fields.injected.clone()),
+        ];
+        let [p, c] = injected.map(Option::unwrap_or_default);
+        let counts = fuzzloop_node::files::Injected {
+            spec: plan.inject.text(),
+            controller_stalled: c.controller_stalled,
+            ..p
+        };
+        let mut faults = sim::injected_items(&plan.inject, plan.settings.period, &counts);
+        faults.extend(report.faults.take().unwrap_or_default());
+        report.faults = Some(faults);
+    }
 
     let [trace_path, report_path] =
         crate::report::write_trace_and_report(dir, &merged.trace.trace, &report)?;

@@ -366,31 +366,20 @@ fn injected_faults(
     settings: &SimSettings,
     loop_cfg: &fuzzloop_rt::config::LoopConfig,
 ) -> Vec<fuzzloop_faults::Fault> {
-    use fuzzloop_faults::inject::Item;
     use fuzzloop_faults::{FaultKind, fault_entry};
     let period = settings.period_s();
-    let mut out = Vec::new();
-    for item in inject.items() {
-        let (count, first) = match item {
-            Item::StallPlant { .. } | Item::StallController { .. } => item
-                .window(settings.period)
-                .map_or((0, 0), |w| (w.end - w.start, w.start)),
-            Item::DropY(_) => (c.dropped_y, 0),
-            Item::DropV(_) => (c.dropped_v, 0),
-            Item::Seed(_) => continue,
-            _ => (c.late_v, 0),
-        };
-        let mut f = fault_entry(
-            FaultKind::Injected,
-            count,
-            first,
-            first as f64 * period,
-            None,
-            &item.text(),
-        );
-        f.injected = true;
-        out.push(f);
-    }
+    let mut out = injected_items(
+        inject,
+        settings.period,
+        &fuzzloop_node::files::Injected {
+            spec: inject.text(),
+            plant_stalled: c.plant_stalled,
+            controller_stalled: c.controller_stalled,
+            dropped_y: c.dropped_y,
+            dropped_v: c.dropped_v,
+            late_v: c.late_v,
+        },
+    );
     if c.trips > 0 {
         let first = c.first_trip.unwrap_or(0);
         out.push(fault_entry(
@@ -404,6 +393,41 @@ fn injected_faults(
                 c.held, c.safe, c.gaps, c.max_gap, c.beyond_catchup, c.aligned
             ),
         ));
+    }
+    out
+}
+
+/// One `faults` entry per injected item of `inject` (`"injected": true`), with what it did
+/// (`c`: sim's counts, or the daemons'): a stall's ticks and onset, the samples or commands
+/// lost, the commands late by their delays. Shared by `sim` and `run`.
+pub fn injected_items(
+    inject: &InjectSpec,
+    period: Duration,
+    c: &fuzzloop_node::files::Injected,
+) -> Vec<fuzzloop_faults::Fault> {
+    use fuzzloop_faults::inject::Item;
+    use fuzzloop_faults::{FaultKind, fault_entry};
+    let mut out = Vec::new();
+    for item in inject.items() {
+        let (count, first) = match item {
+            Item::StallPlant { .. } | Item::StallController { .. } => item
+                .window(period)
+                .map_or((0, 0), |w| (w.end - w.start, w.start)),
+            Item::DropY(_) => (c.dropped_y, 0),
+            Item::DropV(_) => (c.dropped_v, 0),
+            Item::Seed(_) => continue,
+            _ => (c.late_v, 0),
+        };
+        let mut f = fault_entry(
+            FaultKind::Injected,
+            count,
+            first,
+            first as f64 * period.as_secs_f64(),
+            None,
+            &item.text(),
+        );
+        f.injected = true;
+        out.push(f);
     }
     out
 }

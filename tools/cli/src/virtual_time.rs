@@ -178,10 +178,9 @@ impl VirtualLoop {
                 self.counts.aligned += u64::from(o.aligned);
             }
             gap = Some(o);
-            let arrival = self.sched.y_delay_s(k) + self.sched.v_delay_s(k);
             if self.sched.drop_v(k) {
                 self.counts.dropped_v += 1;
-            } else if arrival >= self.deadline_s {
+            } else if self.sched.command_late(k, self.deadline_s) {
                 self.counts.late_v += 1;
             } else {
                 fresh = true;

@@ -151,6 +151,12 @@ pub struct InjectError {
     pub reason: String,
 }
 
+/// `--inject`'s value parser for clap (every command that takes it): a bad item is refused
+/// naming it (exit 2).
+pub fn parse_arg(text: &str) -> Result<InjectSpec, String> {
+    InjectSpec::parse(text).map_err(|e| format!("`{}`: {}", e.item, e.reason))
+}
+
 fn refuse(item: &str, reason: impl Into<String>) -> InjectError {
     InjectError {
         item: item.to_string(),
@@ -211,6 +217,16 @@ impl InjectSpec {
     /// The seed of the random items.
     pub fn seed(&self) -> u64 {
         self.seed
+    }
+
+    /// Whether any item delays or jitters a sample or a command (`delay-*`, `jitter-*`).
+    pub fn has_delays(&self) -> bool {
+        self.items.iter().any(|i| {
+            matches!(
+                i,
+                Item::DelayY(_) | Item::DelayV(_) | Item::JitterY(_) | Item::JitterV(_)
+            )
+        })
     }
 
     /// The spec written back (`stall-plant@4s+30ms,seed=3`).
@@ -355,6 +371,35 @@ impl Schedule {
         self.delay_v_s + self.jitter_v_s * self.uniform(Stream::JitterV, k)
     }
 
+    /// Whether nothing is injected at any tick.
+    pub fn is_empty(&self) -> bool {
+        self.stall_plant.is_empty()
+            && self.stall_controller.is_empty()
+            && self.drop_y == 0.0
+            && self.drop_v == 0.0
+            && self.delay_y_s == 0.0
+            && self.delay_v_s == 0.0
+            && self.jitter_y_s == 0.0
+            && self.jitter_v_s == 0.0
+    }
+
+    /// The end (first tick after) of the plant stall covering tick k, if one does: where the
+    /// windows overlap or touch, the end of the whole run of stalled ticks.
+    pub fn plant_stall_end(&self, k: u64) -> Option<u64> {
+        stall_end(&self.stall_plant, k)
+    }
+
+    /// The end of the controller stall covering tick k, as [`Schedule::plant_stall_end`].
+    pub fn controller_stall_end(&self, k: u64) -> Option<u64> {
+        stall_end(&self.stall_controller, k)
+    }
+
+    /// Whether the command answering sample k arrives at or after the plant's deadline `deadline_s`
+    /// after t_k (its delays: `delay-y`, `delay-v` and their jitters), so that it is late.
+    pub fn command_late(&self, k: u64, deadline_s: f64) -> bool {
+        self.y_delay_s(k) + self.v_delay_s(k) >= deadline_s
+    }
+
     /// The stall windows of the plant.
     pub fn plant_stalls(&self) -> &[TickWindow] {
         &self.stall_plant
@@ -382,6 +427,21 @@ impl Schedule {
         z ^= z >> 31;
         (z >> 11) as f64 / (1u64 << 53) as f64
     }
+}
+
+/// The end of the run of stalled ticks (windows `w`) that covers tick k.
+fn stall_end(w: &[TickWindow], k: u64) -> Option<u64> {
+    let mut end = w.iter().filter(|s| s.contains(k)).map(|s| s.end).max()?;
+    // Windows that overlap or touch the run extend it.
+    while let Some(e) = w
+        .iter()
+        .filter(|s| s.start <= end && s.end > end)
+        .map(|s| s.end)
+        .max()
+    {
+        end = e;
+    }
+    Some(end)
 }
 
 #[cfg(test)]
@@ -444,6 +504,22 @@ mod tests {
         assert!(!s.plant_stalled(4030));
         // t_k in [1 ms, 3.5 ms): ticks 1, 2, 3.
         assert_eq!(s.controller_stalls(), &[TickWindow { start: 1, end: 4 }]);
+        assert_eq!(s.plant_stall_end(4000), Some(4030));
+        assert_eq!(s.plant_stall_end(4029), Some(4030));
+        assert_eq!(s.plant_stall_end(4030), None);
+        assert_eq!(s.controller_stall_end(2), Some(4));
+        assert!(!s.is_empty() && Schedule::default().is_empty());
+    }
+
+    #[test]
+    fn overlapping_or_touching_stalls_end_together() {
+        let s =
+            InjectSpec::parse("stall-plant@10ms+5ms,stall-plant@15ms+5ms,stall-plant@12ms+20ms")
+                .unwrap()
+                .schedule(Duration::from_millis(1));
+        assert_eq!(s.plant_stall_end(10), Some(32));
+        assert_eq!(s.plant_stall_end(31), Some(32));
+        assert_eq!(s.plant_stall_end(32), None);
     }
 
     #[test]

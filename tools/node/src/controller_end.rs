@@ -50,7 +50,7 @@
 
 use std::time::Duration;
 
-use crate::files::{ControllerFields, ControllerLoss, GapCounts, Mode};
+use crate::files::{ControllerFields, ControllerLoss, GapCounts, Injected, Mode};
 use crate::handshake::{ControllerEnd, controller_side};
 use crate::loop_core::bound_abort;
 use crate::model::{ControlLaw, GapTicks};
@@ -109,14 +109,22 @@ const CATCHUP_COST_FACTOR: u64 = 4;
 /// episode is the one sent for `episode_start − 1`).
 const SENT_KEPT: usize = 16;
 
-/// What the gap rule knows of the ticks the controller never answered (issue 20): the valid
-/// samples the last drain read but did not answer (their y), and the last commands it sent
-/// (what the plant held). Fixed-size: nothing allocates per sample.
+/// Drained samples the gap rule keeps: as many as the plant-output queue holds besides the
+/// answered one (PROTOCOL.md §2), the newest. So a controller that was away for a while knows
+/// the y of the same ticks whether it read them one by one or all at once on its return, and
+/// `sim --inject`'s virtual queue holds the same.
+const DRAINED_KEPT: usize =
+    fuzzloop_protocol::services::PLANT_OUTPUT.subscriber_max_buffer_size - 1;
+
+/// What the gap rule knows of the ticks the controller never answered (issue 20): the newest
+/// valid samples read since the last answer and not answered (their y), and the last commands
+/// it sent (what the plant held). Fixed-size: nothing allocates per sample.
 #[derive(Debug, Clone)]
 struct GapMemory {
-    drained_seq: [u64; OUTPUT_DRAIN_MAX],
-    drained_y: [[f64; MAX_OUTPUTS]; OUTPUT_DRAIN_MAX],
+    drained_seq: [u64; DRAINED_KEPT],
+    drained_y: [[f64; MAX_OUTPUTS]; DRAINED_KEPT],
     drained: usize,
+    drained_next: usize,
     sent_seq: [u64; SENT_KEPT],
     sent_v: [[f64; MAX_INPUTS]; SENT_KEPT],
     sent_len: usize,
@@ -126,9 +134,10 @@ struct GapMemory {
 impl Default for GapMemory {
     fn default() -> Self {
         GapMemory {
-            drained_seq: [0; OUTPUT_DRAIN_MAX],
-            drained_y: [[0.0; MAX_OUTPUTS]; OUTPUT_DRAIN_MAX],
+            drained_seq: [0; DRAINED_KEPT],
+            drained_y: [[0.0; MAX_OUTPUTS]; DRAINED_KEPT],
             drained: 0,
+            drained_next: 0,
             sent_seq: [0; SENT_KEPT],
             sent_v: [[0.0; MAX_INPUTS]; SENT_KEPT],
             sent_len: 0,
@@ -138,13 +147,20 @@ impl Default for GapMemory {
 }
 
 impl GapMemory {
-    /// A drained sample of tick `seq` with outputs `y`, not answered.
+    /// A drained sample of tick `seq` with outputs `y`, not answered; the oldest kept one goes
+    /// when full.
     fn keep(&mut self, seq: u64, y: &[f64]) {
-        if self.drained < OUTPUT_DRAIN_MAX {
-            self.drained_seq[self.drained] = seq;
-            self.drained_y[self.drained][..y.len()].copy_from_slice(y);
-            self.drained += 1;
-        }
+        let i = self.drained_next;
+        self.drained_seq[i] = seq;
+        self.drained_y[i][..y.len()].copy_from_slice(y);
+        self.drained_next = (i + 1) % DRAINED_KEPT;
+        self.drained = (self.drained + 1).min(DRAINED_KEPT);
+    }
+
+    /// Forgets the drained samples (after an answer).
+    fn clear_drained(&mut self) {
+        self.drained = 0;
+        self.drained_next = 0;
     }
 
     /// The command `v` sent for sample `seq`.
@@ -307,6 +323,10 @@ pub struct ControllerRole<L: ControlLaw> {
     gap_memory: GapMemory,
     /// What the gap rule did.
     gaps: GapCounts,
+    /// What `--inject` did here.
+    injected: Injected,
+    /// Samples of an injected stall are kept for the gap rule until the next answer.
+    stall_carry: bool,
     /// A new plant was picked up and has not answered yet (its first K answers stay frozen).
     new_plant: bool,
     /// The last answer's compute time per tick it integrated, ns (0 before the first).
@@ -362,6 +382,8 @@ impl<L: ControlLaw> ControllerRole<L> {
             applied: AppliedCommand::default(),
             gap_memory: GapMemory::default(),
             gaps: GapCounts::default(),
+            injected: Injected::default(),
+            stall_carry: false,
             new_plant: false,
             tick_cost_ns: 0,
             n,
@@ -593,13 +615,40 @@ impl<L: ControlLaw> ControllerRole<L> {
         }
         match classify_output(y, d.run_id, d.period_ns, last, now_ns) {
             OutputMatch::Next { skipped } => {
-                core.overruns += skipped;
+                core.overruns += skipped.saturating_sub(self.injected_between(last, y.seq));
                 Ok(())
             }
             OutputMatch::Duplicate => Err(DUPLICATE),
             OutputMatch::Old => Err(OLD),
             OutputMatch::ForeignRun => Err(FOREIGN_RUN),
             OutputMatch::Future => Err(FUTURE),
+        }
+    }
+
+    /// Of the ticks after `last` and before `seq` (the samples that never came), those an
+    /// injected fault accounts for (a plant stall, a lost sample, this controller's own stall,
+    /// `--inject`): not overruns.
+    fn injected_between(&self, last: Option<LastOutput>, seq: u64) -> u64 {
+        let s = &self.plan.schedule;
+        let Some(l) = last else { return 0 };
+        if s.is_empty() {
+            return 0;
+        }
+        (l.seq + 1..seq)
+            .filter(|&j| s.plant_stalled(j) || s.drop_y(j) || s.controller_stalled(j))
+            .count() as u64
+    }
+
+    /// Sleeps until `until_ns` (an injected stall of this controller), in slices that notice
+    /// SIGINT/SIGTERM.
+    fn stall_until(clock: &MonotonicClock, until_ns: u64, stop: &Shutdown) {
+        const SLICE_NS: u64 = 50_000_000;
+        loop {
+            let now = clock.now_ns();
+            if now >= until_ns || stop.requested() {
+                return;
+            }
+            clock.sleep_until_ns(until_ns.min(now + SLICE_NS));
         }
     }
 
@@ -769,7 +818,9 @@ impl<L: ControlLaw> ControllerRole<L> {
             // fast as it is read cannot hold the tick here (the rest waits for the next wake,
             // where it is checked and counted as any sample).
             let mut best: Option<(PlantOutput, u64)> = None;
-            self.gap_memory.drained = 0;
+            if !self.stall_carry {
+                self.gap_memory.clear_drained();
+            }
             let mut check_last = last;
             let mut next = Some((first, r.at_ns));
             let mut drained = 0usize;
@@ -799,6 +850,30 @@ impl<L: ControlLaw> ControllerRole<L> {
             let Some((y, t_recv)) = best else {
                 continue;
             };
+            if let Some(end) = self.plan.schedule.controller_stall_end(y.seq) {
+                // `--inject stall-controller`: this sample is not answered. It stays in the gap
+                // rule's memory, as in the queue of a controller that is away; in real time the
+                // controller really stops until the stall's end.
+                self.injected.controller_stalled += 1;
+                self.gap_memory.keep(y.seq, &y.y[..n]);
+                self.stall_carry = true;
+                last = Some(LastOutput {
+                    seq: y.seq,
+                    deadline_ns: y.deadline_ns,
+                });
+                last_recv_ns = t_recv;
+                expected_ns = y.deadline_ns + period_ns;
+                if y.flags & OUTPUT_FLAG_LAST != 0 {
+                    return Ok(LoopEnd::Finished);
+                }
+                if !lockstep {
+                    let until = y.deadline_ns + (end - y.seq) * period_ns;
+                    Self::stall_until(&clock, until, stop);
+                    last_recv_ns = clock.now_ns();
+                }
+                continue;
+            }
+            self.stall_carry = false;
             if self.lost {
                 self.resume(core, y.seq, d.run_id);
             }
@@ -819,7 +894,12 @@ impl<L: ControlLaw> ControllerRole<L> {
                 applied: &self.applied,
                 watchdog_ticks: u64::from(d.watchdog_ticks),
                 safe_rule: self.safe_rule,
-                catchup_limit: budget_ns / (CATCHUP_COST_FACTOR * self.tick_cost_ns.max(1)),
+                // Lockstep has no deadline to answer by: the gap rule alone bounds the catch-up.
+                catchup_limit: if lockstep {
+                    u64::MAX
+                } else {
+                    budget_ns / (CATCHUP_COST_FACTOR * self.tick_cost_ns.max(1))
+                },
                 n,
             };
             let gap =
@@ -1125,6 +1205,7 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
             plant: self.plant_name.clone(),
             gaps: self.gaps,
             limited_ticks: self.controller.limited_ticks().map(<[u64]>::to_vec),
+            injected: self.plan.injected(&self.injected),
         }
     }
 

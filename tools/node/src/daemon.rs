@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
+use fuzzloop_faults::inject::InjectSpec;
 use fuzzloop_rt::RtError;
 use fuzzloop_rt::config::{ConfigError, ConfigSource, Overrides, WaitStrategy};
 use fuzzloop_rt::duration::parse_duration_arg;
@@ -41,6 +42,12 @@ pub struct DaemonArgs {
     /// default: the config's loop.transport (iceoryx2).
     #[arg(long, value_name = "TRANSPORT", value_parser = clap::value_parser!(TransportKind))]
     pub transport: Option<TransportKind>,
+    /// Faults to inject at this daemon (contract.md, Additions): `stall-plant@T+D`,
+    /// `stall-controller@T+D`, `drop-y=P`, `drop-v=P`, `seed=N` (and in lockstep `delay-y=D`,
+    /// `delay-v=D`, `jitter-y=D`, `jitter-v=D`). Give both daemons the same SPEC: each injects
+    /// its own part of it.
+    #[arg(long, value_name = "SPEC", value_parser = fuzzloop_faults::inject::parse_arg)]
+    pub inject: Option<InjectSpec>,
 }
 
 impl DaemonArgs {

@@ -164,6 +164,9 @@ pub struct PlantFields {
     pub plant: String,
     /// The ticker's late tolerance in ns.
     pub late_tolerance_ns: u64,
+    /// The faults `--inject` injected at this daemon (absent without `--inject`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub injected: Option<Injected>,
 }
 
 /// What only controller.json has.
@@ -186,6 +189,28 @@ pub struct ControllerFields {
     /// `[[controller.actuator]]` limit).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limited_ticks: Option<Vec<u64>>,
+    /// The faults `--inject` injected at this daemon (absent without `--inject`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub injected: Option<Injected>,
+}
+
+/// What `--inject` did at one daemon (contract.md, Additions; docs/timing-faults.md): the spec,
+/// and per fault the ticks it hit. The plant injects its own stalls, the lost samples and
+/// commands and the late commands; the controller its own stalls.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Injected {
+    /// The spec as given (`stall-plant@4s+30ms,drop-y=0.05,seed=3`).
+    pub spec: String,
+    /// Ticks the plant was stalled (published nothing, read nothing).
+    pub plant_stalled: u64,
+    /// Ticks the controller was stalled (answered nothing).
+    pub controller_stalled: u64,
+    /// Output samples lost.
+    pub dropped_y: u64,
+    /// Commands lost.
+    pub dropped_v: u64,
+    /// Commands that arrived after the deadline by their injected delays (discarded).
+    pub late_v: u64,
 }
 
 /// The gap rule's counts, as controller.json's `gaps` has them.
@@ -370,6 +395,7 @@ mod tests {
                 controller_ids: vec![9],
                 plant: "example1".into(),
                 late_tolerance_ns: 5000,
+                injected: None,
             },
         }
     }

@@ -24,6 +24,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, SystemTime};
 
+use fuzzloop_faults::inject::{InjectSpec, Schedule};
 use fuzzloop_faults::{Aborted, Fault};
 use fuzzloop_rt::affinity::{LoopThread, RtAsk, enter_loop_thread};
 use fuzzloop_rt::clock::monotonic_ns;
@@ -67,6 +68,10 @@ pub struct Plan {
     pub out: PathBuf,
     /// `--transport`, or the config's `loop.transport`.
     pub transport: TransportKind,
+    /// `--inject` (empty: nothing injected).
+    pub inject: InjectSpec,
+    /// Its per-tick schedule at this period.
+    pub schedule: Schedule,
 }
 
 impl Plan {
@@ -90,6 +95,16 @@ impl Plan {
         let r = args.overrides(wait).apply(&file.run, &file.loop_)?;
         let from_config = loop_transport(&file.loop_)?;
         let lockstep = lockstep || file.run.lockstep;
+        let inject = args.inject.clone().unwrap_or_default();
+        if !lockstep && inject.has_delays() {
+            return Err(ConfigError::invalid(
+                "--inject",
+                format!(
+                    "`{}`: delays and jitter are injected in virtual time only (sim, or --lockstep); the real-time loop does not delay samples yet",
+                    inject.text()
+                ),
+            ));
+        }
         let plan = Plan {
             config_label: source.label(),
             name: file.name.clone(),
@@ -100,6 +115,8 @@ impl Plan {
             lockstep,
             out: args.out_dir(Mode::of(lockstep).name()),
             transport: args.transport.unwrap_or(from_config),
+            schedule: inject.schedule(r.period),
+            inject,
         };
         Ok((plan, file))
     }
@@ -117,6 +134,14 @@ impl Plan {
     /// `run` or `lockstep`.
     pub fn mode(&self) -> Mode {
         Mode::of(self.lockstep)
+    }
+
+    /// What `--inject` did so far, for the summary (`None` without `--inject`).
+    pub fn injected(&self, counts: &crate::files::Injected) -> Option<crate::files::Injected> {
+        (!self.inject.is_empty()).then(|| crate::files::Injected {
+            spec: self.inject.text(),
+            ..counts.clone()
+        })
     }
 
     /// How the loop waits: `blocking` in lockstep, else `loop.wait`.

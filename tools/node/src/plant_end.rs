@@ -37,7 +37,7 @@
 //!
 //! Nothing here allocates, locks or prints per tick; a watchdog trip (a fault) prints a line.
 
-use crate::files::{PlantFields, PlantTrip};
+use crate::files::{Injected, PlantFields, PlantTrip};
 use crate::handshake::{PlantEnd, plant_side};
 use crate::loop_core::bound_abort;
 use crate::model::PlantModel;
@@ -198,6 +198,8 @@ pub struct PlantRole<M: PlantModel> {
     safe_rule: SafeRule,
     /// What the plant applied over the last tick, for the next sample.
     applied: AppliedCommand,
+    /// What `--inject` did here.
+    injected: Injected,
     n: usize,
     y: [f64; MAX_OUTPUTS],
     x: [f64; MAX_STATES],
@@ -235,6 +237,11 @@ impl<M: PlantModel> PlantRole<M> {
             SafeCommand::Ramp { ramp } => SafeRule::ramp_of(ramp.as_secs_f64(), plan.period_s()),
         };
         descriptor.set_safe_rule(safe_rule);
+        if plan.lockstep && !plan.schedule.is_empty() {
+            // Injected faults in lockstep: the watchdog runs on the plant's ticks as in virtual
+            // time, and the controller's gap rule needs its K.
+            descriptor.watchdog_ticks = plan.loop_cfg.watchdog_ticks;
+        }
         Ok(PlantRole {
             state_names: plant.state_names(),
             n: plant.orders().len(),
@@ -254,6 +261,7 @@ impl<M: PlantModel> PlantRole<M> {
             safe: None,
             safe_rule,
             applied: AppliedCommand::default(),
+            injected: Injected::default(),
             y: [0.0; MAX_OUTPUTS],
             x: [0.0; MAX_STATES],
             v: [0.0; MAX_INPUTS],
@@ -578,6 +586,70 @@ impl<M: PlantModel> PlantRole<M> {
         Ok(None)
     }
 
+    /// `--inject` at tick k, before the sample: whether sample k is not published, because the
+    /// plant is stalled or the sample is lost (counted).
+    #[inline]
+    fn inject_silent(&mut self, k: u64) -> bool {
+        let s = &self.plan.schedule;
+        if s.plant_stalled(k) {
+            self.injected.plant_stalled += 1;
+            true
+        } else if s.drop_y(k) {
+            self.injected.dropped_y += 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// `--inject` on the command answering tick k, as it arrives: whether it is lost
+    /// (`drop-v`), or late by its injected delays (`delay-*`, `jitter-*`, virtual time), and so
+    /// not applied (counted).
+    #[inline]
+    fn inject_lost(&mut self, k: u64) -> bool {
+        let s = &self.plan.schedule;
+        if s.drop_v(k) {
+            self.injected.dropped_v += 1;
+            true
+        } else if s.command_late(
+            k,
+            self.plan.loop_cfg.command_deadline * self.plan.period_s(),
+        ) {
+            self.injected.late_v += 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Sleeps until `until_ns` (an injected stall of the plant), in slices that notice
+    /// SIGINT/SIGTERM.
+    fn stall_until(clock: &MonotonicClock, until_ns: u64, stop: &Shutdown) {
+        const SLICE_NS: u64 = 50_000_000;
+        loop {
+            let now = clock.now_ns();
+            if now >= until_ns || stop.requested() {
+                return;
+            }
+            clock.sleep_until_ns(until_ns.min(now + SLICE_NS));
+        }
+    }
+
+    /// The run's LAST sample, at tick `k`, when the tick that should have carried it published
+    /// nothing (an injected stall or loss): the controller still learns that the run is over.
+    fn publish_last<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        k: u64,
+        deadline_ns: u64,
+        flags: u32,
+    ) -> Result<(), TransportError> {
+        self.read_plant();
+        let mut y = self.output(k, deadline_ns, flags | OUTPUT_FLAG_LAST);
+        y.t_pub_ns = MonotonicClock.now_ns().max(y.deadline_ns);
+        t.publish_output(&y)
+    }
+
     /// The real-time loop (see the module docs). `first_tick_ns` is tick 0's deadline.
     pub fn run_realtime<T: PlantTransport>(
         &mut self,
@@ -612,7 +684,11 @@ impl<M: PlantModel> PlantRole<M> {
                     stopping = true;
                     break;
                 }
-                core.overruns += 1;
+                if self.plan.schedule.plant_stalled(j) {
+                    self.injected.plant_stalled += 1;
+                } else {
+                    core.overruns += 1;
+                }
                 self.read_plant();
                 if let Some(a) = self.finish_and_watch(t, core, j, true)? {
                     return Ok(LoopEnd::Aborted(a));
@@ -622,19 +698,40 @@ impl<M: PlantModel> PlantRole<M> {
             if k >= ticks {
                 break;
             }
+            if let Some(end) = self.plan.schedule.plant_stall_end(k) {
+                // `--inject stall-plant`: the plant really stops, publishing and reading nothing,
+                // until the stall's end; then, as after a real stall of the process, the ticker
+                // skips the stalled grid points and they are integrated above (held for K
+                // ticks, then safe).
+                self.injected.plant_stalled += 1;
+                self.read_plant();
+                if let Some(a) = self.finish_and_watch(t, core, k, true)? {
+                    return Ok(LoopEnd::Aborted(a));
+                }
+                Self::stall_until(&clock, ticker.deadline_ns(end.min(ticks)), stop);
+                continue;
+            }
             core.record(WAKE, tick.deadline_ns, tick.lateness_ns());
             self.read_plant();
             last_sent = stopping || k + 1 == ticks;
+            // `--inject drop-y`: the sample is lost; no command can answer it.
+            let lost_y = self.inject_silent(k);
             let mut y = self.output(
                 k,
                 tick.deadline_ns,
                 if last_sent { OUTPUT_FLAG_LAST } else { 0 },
             );
-            y.t_pub_ns = clock.now_ns();
-            t.publish_output(&y)?;
+            if lost_y {
+                // The run's end is told by a LAST sample after the loop.
+                last_sent = false;
+            } else {
+                y.t_pub_ns = clock.now_ns();
+                t.publish_output(&y)?;
+            }
 
             let mut held = true;
-            if !self.controller_done {
+            let mut injected_miss = lost_y || self.plan.schedule.controller_stalled(k);
+            if !self.controller_done && !lost_y {
                 let due_ns = tick.deadline_ns + budget_ns;
                 loop {
                     let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
@@ -644,6 +741,10 @@ impl<M: PlantModel> PlantRole<M> {
                             // Discarded (tick j held its previous command), but timed from t_j.
                             let t_j = ticker.deadline_ns(j);
                             core.record(CONTROL_DELAY, t_j, r.at_ns.saturating_sub(t_j));
+                        }
+                        Verdict::Apply if self.inject_lost(k) => {
+                            injected_miss = true;
+                            break;
                         }
                         Verdict::Apply => {
                             core.record(
@@ -663,10 +764,10 @@ impl<M: PlantModel> PlantRole<M> {
                         Verdict::Discard => {}
                     }
                 }
-            } else {
+            } else if self.controller_done {
                 self.v.fill(0.0);
             }
-            if held {
+            if held && !injected_miss {
                 core.late_commands += 1;
             }
             let was_safe = self.in_safe_state();
@@ -685,11 +786,10 @@ impl<M: PlantModel> PlantRole<M> {
             t.idle()?;
         }
         if !last_sent {
-            // The ticker skipped past the last tick: still tell the controller the run is over.
-            self.read_plant();
-            let mut y = self.output(ticks, ticker.deadline_ns(ticks), OUTPUT_FLAG_LAST);
-            y.t_pub_ns = clock.now_ns().max(y.deadline_ns);
-            t.publish_output(&y)?;
+            // The ticker skipped past the last tick (or its sample was lost or stalled): still
+            // tell the controller the run is over.
+            let k = ticker.next_index().min(ticks);
+            self.publish_last(t, k, ticker.deadline_ns(k), 0)?;
         }
         Ok(if stop.requested() && (core.rows.len() as u64) < ticks {
             LoopEnd::Stopped
@@ -716,26 +816,42 @@ impl<M: PlantModel> PlantRole<M> {
         let slice_ns = 100_000_000;
         core.start_ns = clock.now_ns();
         core.first_ns = core.start_ns;
+        let mut last_published = false;
         for k in 0..self.plan.ticks {
             let stopping = stop.requested();
             let last = stopping || k + 1 == self.plan.ticks;
             let deadline_ns = core.start_ns + k * self.plan.period_ns;
             self.read_plant();
             let flags = OUTPUT_FLAG_LOCKSTEP | if last { OUTPUT_FLAG_LAST } else { 0 };
+            // `--inject` in virtual time: a stalled plant or a lost sample publishes nothing,
+            // and a stalled controller answers nothing; neither is waited for.
+            let silent = self.inject_silent(k);
+            let answered = !silent && !self.plan.schedule.controller_stalled(k);
+            let mut injected_miss = !answered;
             let mut y = self.output(k, deadline_ns, flags);
-            y.t_pub_ns = clock.now_ns();
-            t.publish_output(&y)?;
-            let mut held = self.controller_done;
+            if silent {
+                last_published = false;
+            } else {
+                y.t_pub_ns = clock.now_ns();
+                t.publish_output(&y)?;
+                last_published = last;
+            }
+            let mut held = self.controller_done || !answered;
             if self.controller_done {
                 self.v.fill(0.0);
             }
-            while !self.controller_done {
+            while answered && !self.controller_done {
                 let now = clock.now_ns();
                 let r = t.wait_command(&clock, &plan, now, now + slice_ns)?;
                 match r.value {
                     // Lockstep has no deadlines to be late for: a late answer is only counted.
                     Some(cmd) => {
                         if self.accept(core, &cmd, k) == Verdict::Apply {
+                            if self.inject_lost(k) {
+                                injected_miss = true;
+                                held = true;
+                                break;
+                            }
                             core.record(
                                 V_ONEWAY,
                                 deadline_ns,
@@ -762,18 +878,36 @@ impl<M: PlantModel> PlantRole<M> {
                     }
                 }
             }
-            if held {
+            if held && !injected_miss {
                 core.late_commands += 1;
             }
-            if let Some(a) = self.finish_tick(t, core, k, held)? {
+            // The watchdog is armed only with faults injected (K in the descriptor).
+            if let Some(a) = self.finish_and_watch(t, core, k, held)? {
                 return Ok(LoopEnd::Aborted(a));
             }
             self.once_a_second(t, core, k)?;
             // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
             t.idle()?;
             if stopping {
+                if !last_published {
+                    self.publish_last(
+                        t,
+                        k + 1,
+                        deadline_ns + self.plan.period_ns,
+                        OUTPUT_FLAG_LOCKSTEP,
+                    )?;
+                }
                 return Ok(LoopEnd::Stopped);
             }
+        }
+        if !last_published {
+            let k = self.plan.ticks;
+            self.publish_last(
+                t,
+                k,
+                core.start_ns + k * self.plan.period_ns,
+                OUTPUT_FLAG_LOCKSTEP,
+            )?;
         }
         Ok(LoopEnd::Finished)
     }
@@ -943,6 +1077,7 @@ impl<M: PlantModel> Role for PlantRole<M> {
             controller_ids: self.controller_ids.clone(),
             plant: self.plant.name().to_string(),
             late_tolerance_ns: LATE_TOLERANCE_NS,
+            injected: self.plan.injected(&self.injected),
         }
     }
 

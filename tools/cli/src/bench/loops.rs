@@ -239,6 +239,7 @@ pub fn run_one(
         transport: Some(TransportArg::from(pair.transport)),
         no_plots: true,
         no_floor: true,
+        inject: None,
     };
     let run_plan = crate::run::plan(&args)?;
     // Not a terminal: the live line is printed once, the daemons' lines go to their logs too.

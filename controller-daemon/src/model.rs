@@ -7,7 +7,8 @@ use fuzzloop_node::{ControlLaw, GapDone, GapTicks};
 use fuzzloop_rt::config::{LoopConfig, ReentryRule};
 
 /// The gap policy of a `[loop]` at period `period_s`: `loop.max_catchup` in ticks, the
-/// watchdog's K and `loop.reentry`.
+/// watchdog's K, `loop.reentry` and the robust term's widening (`loop.reentry_widen`,
+/// `loop.reentry_fade`).
 pub fn gap_policy(cfg: &LoopConfig, period_s: f64) -> GapPolicy {
     GapPolicy {
         max_catchup: (cfg.max_catchup.as_secs_f64() / period_s).round() as u64,
@@ -16,6 +17,8 @@ pub fn gap_policy(cfg: &LoopConfig, period_s: f64) -> GapPolicy {
             ReentryRule::Align => Reentry::Align,
             ReentryRule::None => Reentry::None,
         },
+        widen: cfg.reentry_widen,
+        fade_s: cfg.reentry_fade.as_secs_f64(),
     }
 }
 

@@ -58,6 +58,8 @@ fn a_thousand_steps_allocate_nothing() {
             max_catchup: 100,
             watchdog_ticks: 10,
             reentry: Reentry::Align,
+            widen: 1000.0,
+            fade_s: 0.1,
         };
         // Warm up (first-touch, lazy statics).
         ctl.step(0.0, &y, &mut v).unwrap();

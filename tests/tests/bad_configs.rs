@@ -253,6 +253,24 @@ fn cases() -> Vec<Case> {
             "reentry",
         ),
         case(
+            "a re-entry widening below 1",
+            LOOP,
+            "name = \"example1\"\nreentry_widen = 0.5",
+            "loop.reentry_widen",
+        ),
+        case(
+            "a re-entry widening that is not finite",
+            LOOP,
+            "name = \"example1\"\nreentry_widen = inf",
+            "loop.reentry_widen",
+        ),
+        case(
+            "a re-entry fade over a minute",
+            LOOP,
+            "name = \"example1\"\nreentry_fade = \"61s\"",
+            "loop.reentry_fade",
+        ),
+        case(
             "a subsystem of order 0",
             SUB0,
             "order = 0",

@@ -261,25 +261,41 @@ mod injected {
         );
     }
 
-    /// Example 2 within K meets the same-window gate; past K it stays bounded and tracks (tail RMS
-    /// within 5 %), but its peak exceeds the envelope gate (README "Timing faults": the law's
-    /// robust term answers the tracking error the safe state left).
+    /// Example 2 within K meets the same-window gate, and past K (30 and 100 ms, plant and
+    /// controller stalls) the envelope gate, with the re-entry's widened robust term
+    /// (`loop.reentry_widen`, default 1000×); tail RMS within 5 %. Without the widening
+    /// (`reentry_widen = 1`) the same 30 ms stall exceeds the envelope several times (the law's
+    /// robust term answering the tracking error the safe episode left with its gain ε̂/ς).
     #[test]
-    fn example2_stalls_stay_bounded_and_track() {
+    fn example2_stalls_keep_the_command_within_its_envelope_with_the_widened_reentry() {
         let base = baseline(2);
         let o = run(2, "stall-plant@4s+8ms", ReentryRule::Align);
         let r = peak_ratio(&o, &base, (4.008, 4.508), (4.008, 4.508));
         assert!(r <= 1.5, "8 ms: peak ratio {r:.2}");
-        for spec in [
-            "stall-plant@4s+30ms",
-            "stall-plant@4s+100ms",
-            "stall-controller@4s+30ms",
+        for (spec, len_s) in [
+            ("stall-plant@4s+30ms", 0.03),
+            ("stall-plant@4s+100ms", 0.1),
+            ("stall-controller@4s+30ms", 0.03),
         ] {
             let o = run(2, spec, ReentryRule::Align);
             assert!(o.report.bounded, "{spec}: {:?}", o.report.aborted);
+            let resume = 4.0 + len_s;
+            let r = peak_ratio(&o, &base, (resume, resume + 0.5), (1.0, 20.0));
+            assert!(r <= 1.5, "{spec}: envelope ratio {r:.2}");
             let e = rms_ratio(&o, &base);
             assert!(e <= 0.05, "{spec}: tail RMS off by {:.1} %", e * 100.0);
         }
+        let mut cfg = example(2);
+        cfg.file.loop_.reentry_widen = 1.0;
+        let settings = SimSettings::new(&cfg.file, None, None).unwrap();
+        let narrow = run_injected(
+            &cfg,
+            &settings,
+            &InjectSpec::parse("stall-plant@4s+30ms").unwrap(),
+        )
+        .unwrap();
+        let r = peak_ratio(&narrow, &base, (4.03, 4.53), (1.0, 20.0));
+        assert!(r > 3.0, "without the widening: envelope ratio {r:.2}");
     }
 
     /// Seeded random loss of 1, 5 and 10 % of the samples: bounded, and at 5 % the tail RMS is

@@ -62,6 +62,13 @@ pub struct Controller {
     v_lim: Vec<f64>,
     /// Ticks on which each input's limit was active.
     limited: Vec<u64>,
+    /// The factor W(t) ≥ 1 the robust term's width ς_i is widened by after a re-entry
+    /// ([`Controller::widen_robust`]); 1 otherwise.
+    widen: f64,
+    /// Its fade's time constant, s.
+    fade_s: f64,
+    /// ς_i as configured.
+    varsigma0: Vec<f64>,
 }
 
 impl Controller {
@@ -109,6 +116,9 @@ impl Controller {
             has_prev: false,
             v_lim: vec![0.0; n],
             limited: vec![0; n],
+            widen: 1.0,
+            fade_s: 0.0,
+            varsigma0: params.subsystems.iter().map(|s| s.varsigma).collect(),
             params: params.clone(),
         })
     }
@@ -138,7 +148,8 @@ impl Controller {
         self.period
     }
 
-    /// The parameters the controller was built from.
+    /// The parameters the controller was built from (ς_i widened while a re-entry's widening
+    /// lasts, [`Controller::widen_robust`]).
     pub fn params(&self) -> &ControllerParams {
         &self.params
     }
@@ -175,6 +186,41 @@ impl Controller {
     /// tick average of the law's v along the integration) and advances the internal state to
     /// t_k + T. On error nothing changes (the state is rolled back) and `v` is left untouched.
     pub fn step(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+        let r = self.step_law(t_k, y, v);
+        if self.widen > 1.0 {
+            // ς_i(t) = ς_i (1 + (W − 1) e^{−(t − t_r)/τ_f}), one tick further.
+            let w = 1.0 + (self.widen - 1.0) * (-self.period / self.fade_s).exp();
+            self.set_widening(if w < 1.0 + 1e-9 { 1.0 } else { w });
+        }
+        r
+    }
+
+    /// Widens the robust term's tanh width (42, 44), ς_i → `factor`·ς_i for every subsystem, from
+    /// the next step on, fading back to ς_i with time constant `fade_s`:
+    /// ς_i(t) = ς_i·(1 + (W − 1)·e^{−(t − t_r)/τ_f}). It is the gap rule's re-entry after a safe
+    /// episode (issue 20, [`crate::gap`]). The law keeps its form; only its steepest gain
+    /// ε̂_i/ς_i is lowered while the error the episode left is worked off. A `factor` ≤ 1 (or not
+    /// finite) or a non-positive `fade_s` leaves the law as it is.
+    pub fn widen_robust(&mut self, factor: f64, fade_s: f64) {
+        if factor.is_finite() && factor > 1.0 && fade_s.is_finite() && fade_s > 0.0 {
+            self.fade_s = fade_s;
+            self.set_widening(factor);
+        }
+    }
+
+    /// The factor ς_i is widened by now (1 outside a re-entry).
+    pub fn robust_widening(&self) -> f64 {
+        self.widen
+    }
+
+    fn set_widening(&mut self, w: f64) {
+        self.widen = w;
+        for (sp, v0) in self.params.subsystems.iter_mut().zip(&self.varsigma0) {
+            sp.varsigma = v0 * w;
+        }
+    }
+
+    fn step_law(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
         self.check_input(t_k, y, v.len())?;
         self.backup.copy_from_slice(&self.s);
         for x in self.vbar.iter_mut() {
@@ -379,6 +425,7 @@ impl Controller {
     pub fn reset(&mut self) {
         self.s.copy_from_slice(&self.s0);
         self.has_prev = false;
+        self.set_widening(1.0);
     }
 
     /// x̂ <- x̂0 only (a new plant appeared); θ and ε̂ keep what they learnt.

@@ -24,7 +24,13 @@
 //!    backstepping errors χ_{i,j≥2} vanish. The unmeasured states really drifted while u was the
 //!    safe command, and catching up alone is not enough (an independent study of Example 1 found
 //!    peaks of 2.4–22× undisturbed for gaps of 20–100 ticks with the catch-up alone, 1.00–1.33×
-//!    with the alignment);
+//!    with the alignment). With it, the robust term's tanh width is widened
+//!    ([`Controller::widen_robust`]: ς_i → W·ς_i, fading back to ς_i with time constant τ_f,
+//!    `loop.reentry_widen`, `loop.reentry_fade`), and the alignment uses the widened law. The
+//!    tracking error the safe episode left is real, and the robust term −ε̂_i tanh(χ_{i,1}/ς_i)
+//!    (42) answers it with the gain ε̂_i/ς_i, the law's largest (∂α/∂y, spec §8): on Example 2
+//!    that turned a 50-tick gap into commands 13× their normal envelope; widened, the same gap
+//!    stays within 1.3× (docs/timing-faults.md);
 //! 3. steps tick k exactly as [`Controller::step`] always does.
 //!
 //! A tick whose own sample was answered is never re-integrated, even if the plant held an older
@@ -67,7 +73,7 @@ pub enum Reentry {
 }
 
 /// The gap rule's settings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GapPolicy {
     /// The longest gap that is integrated, in ticks (`loop.max_catchup` / T).
     pub max_catchup: u64,
@@ -76,6 +82,11 @@ pub struct GapPolicy {
     pub watchdog_ticks: u64,
     /// Re-entry after the safe state.
     pub reentry: Reentry,
+    /// With [`Reentry::Align`]: the factor W ≥ 1 the robust term's width ς_i is widened by at the
+    /// re-entry (1: not widened; `loop.reentry_widen`).
+    pub widen: f64,
+    /// The time constant τ_f of its fade back to ς_i, in seconds (`loop.reentry_fade`).
+    pub fade_s: f64,
 }
 
 /// What one [`GapStepper::answer`] did before its ordinary step.
@@ -156,6 +167,7 @@ impl GapStepper {
                 self.freeze_left = policy.watchdog_ticks;
             }
             if out.safe && policy.reentry == Reentry::Align {
+                c.widen_robust(policy.widen, policy.fade_s);
                 c.align(t_k, y_k)?;
                 out.aligned = true;
             }
@@ -240,6 +252,8 @@ mod tests {
         max_catchup: 100,
         watchdog_ticks: 10,
         reentry: Reentry::None,
+        widen: 1.0,
+        fade_s: 0.1,
     };
 
     struct NoGap;
@@ -477,5 +491,68 @@ mod tests {
             "adaptation resumes after K answers"
         );
         assert!(!a.adaptation_frozen());
+    }
+
+    #[test]
+    fn a_safe_reentry_widens_the_robust_term_and_it_fades_back() {
+        let p = example_params(2);
+        let (mut a, mut g) = warmed(&p);
+        assert_eq!(
+            a.robust_widening(),
+            1.0,
+            "answers without a gap never widen"
+        );
+        let j = g.last_answered().unwrap();
+        let k = j + 30;
+        let src = Stall {
+            p: &p,
+            from: j,
+            held: vec![0.0; 2],
+            drained: &[],
+        };
+        let policy = GapPolicy {
+            reentry: Reentry::Align,
+            widen: 1000.0,
+            fade_s: 0.05,
+            ..POLICY
+        };
+        let mut y = [0.0; 2];
+        let mut v = [0.0; 2];
+        y_at(&p, k as f64 * T, &mut y);
+        let o = g
+            .answer(&mut a, &policy, k, k as f64 * T, &y, &src, &mut v)
+            .unwrap();
+        assert!(o.aligned);
+        // The re-entry's own step ran with W = 1000; each step after it fades W by e^{-T/τ_f}.
+        let w = |steps: u64| 1.0 + 999.0 * (-(steps as f64) * T / 0.05).exp();
+        assert!((a.robust_widening() - w(1)).abs() < 1e-9 * w(1));
+        let vs = p.subsystems[1].varsigma;
+        assert!((a.params().subsystems[1].varsigma - vs * w(1)).abs() < 1e-12);
+        for q in 1..=2000u64 {
+            let kq = k + q;
+            y_at(&p, kq as f64 * T, &mut y);
+            g.answer(&mut a, &policy, kq, kq as f64 * T, &y, &NoGap, &mut v)
+                .unwrap();
+            if q == 100 {
+                assert!((a.robust_widening() - w(101)).abs() < 1e-9 * w(101));
+            }
+        }
+        assert_eq!(a.robust_widening(), 1.0, "faded back entirely");
+        assert_eq!(a.params().subsystems[1].varsigma, vs);
+        // Without the alignment nothing is widened.
+        let (mut b, mut gb) = warmed(&p);
+        let src = Stall {
+            p: &p,
+            from: gb.last_answered().unwrap(),
+            held: vec![0.0; 2],
+            drained: &[],
+        };
+        let none = GapPolicy {
+            reentry: Reentry::None,
+            ..policy
+        };
+        gb.answer(&mut b, &none, k, k as f64 * T, &y, &src, &mut v)
+            .unwrap();
+        assert_eq!(b.robust_widening(), 1.0);
     }
 }

@@ -457,6 +457,17 @@ pub struct LoopConfig {
     /// What the controller does on the answer after a gap in which the plant was in its safe
     /// state: `align` (re-initialise the unmeasured estimates so that χ_{i,j≥2} = 0) or `none`.
     pub reentry: ReentryRule,
+    /// With `reentry = "align"`: the factor W the robust term's tanh width ς_i is widened by at
+    /// the re-entry, fading back to ς_i with time constant `reentry_fade` (1: not widened). The
+    /// default, 1000, makes the robust term nearly linear for the errors a safe episode leaves;
+    /// measured on Examples 1 and 2 (gaps of 10 to 100 ticks, four onsets): 100 left Example 2's
+    /// 100-tick gap at 2.1× its command envelope, 1000 at 1.6×, 10000 at 1.6× with the tail RMS
+    /// further off (docs/timing-faults.md).
+    pub reentry_widen: f64,
+    /// The widening's fade time constant (default 100 ms: the recovery's peak comes 20–40 ms after
+    /// the resume; a 1 s fade moved the tail RMS 2.6×).
+    #[serde(with = "serde_duration")]
+    pub reentry_fade: Duration,
     /// The transport the daemons meet over: `iceoryx2` (default), `udp` or `uds`. Checked where
     /// the daemons resolve it (`fuzzloop_node::node::Plan::load`, which names this field) and by
     /// `fuzzloop run` and `check-config`: this crate does not know the transports. The daemons'
@@ -481,6 +492,8 @@ impl Default for LoopConfig {
             safe_command: SafeCommand::Zero,
             max_catchup: Duration::from_millis(100),
             reentry: ReentryRule::Align,
+            reentry_widen: 1000.0,
+            reentry_fade: Duration::from_millis(100),
             transport: "iceoryx2".to_string(),
         }
     }
@@ -548,6 +561,24 @@ impl LoopConfig {
         }
         if self.watchdog_ticks == 0 {
             return Err(ConfigError::invalid("loop.watchdog_ticks", "must be >= 1"));
+        }
+        if !(self.reentry_widen.is_finite() && (1.0..=1e9).contains(&self.reentry_widen)) {
+            return Err(ConfigError::invalid(
+                "loop.reentry_widen",
+                format!(
+                    "must be a number in [1, 1e9] (1: the robust term not widened), got {}",
+                    self.reentry_widen
+                ),
+            ));
+        }
+        if self.reentry_fade.is_zero() || self.reentry_fade > Duration::from_secs(60) {
+            return Err(ConfigError::invalid(
+                "loop.reentry_fade",
+                format!(
+                    "must be > 0 and <= 60s, got {}",
+                    crate::duration::format_duration(self.reentry_fade)
+                ),
+            ));
         }
         Ok(())
     }

@@ -264,6 +264,7 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
         )
         .into());
     }
+    fuzzloop_node::node::virtual_time_only(&file.loop_, lockstep)?;
     let out = args
         .out
         .clone()

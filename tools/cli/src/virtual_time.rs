@@ -12,7 +12,15 @@
 //!   PROTOCOL.md §2: the newest samples, the answered one among them), and the samples still in
 //!   it when it answers again are the gap's drained samples;
 //! - the command is lost with `drop-v`'s probability, and is delivered after `delay-v` and its
-//!   jitter; it applies if it arrives before t_k + `command_deadline`·T;
+//!   jitter; it applies if it arrives before t_k + `command_deadline`·T. A late one is
+//!   discarded (`loop.late_policy = "discard"`, the default), or, with `"apply-next"`, it can
+//!   apply at a later tick: at each tick the plant applies the newest delivered command that has
+//!   arrived by that tick's deadline and is newer than the one it applies
+//!   ([`fuzzloop_faults::inject::LateQueue`], shared with plant-daemon's lockstep loop);
+//! - with `loop.delay_feed = "applied"`, an answered tick over which the plant applied another
+//!   command than the answer (a late one, or a held one) is re-integrated from t_k with the
+//!   applied command ([`Controller::step_applied`]), as a controller that learns it from the next
+//!   sample would; the default `"own"` keeps the controller's own command (docs/tolerance.md);
 //! - a plant that got no command for tick k (or was stalled) holds the previous one; at the K-th
 //!   such tick in a row it applies its safe command (`loop.safe_command`) until a command
 //!   applies again, as plant-daemon's watchdog does (`tools/node/src/plant_end.rs`).
@@ -21,9 +29,9 @@
 //! exactly `sim`'s plain one. Everything is allocated in [`VirtualLoop::new`].
 
 pub use fuzzloop_controller::model::gap_policy;
-use fuzzloop_faults::inject::Schedule;
+use fuzzloop_faults::inject::{LateQueue, Schedule};
 use fuzzloop_law::{Applied, Controller, GapOutcome, GapPolicy, GapSource, GapStepper, StepError};
-use fuzzloop_rt::config::{LoopConfig, SafeCommand};
+use fuzzloop_rt::config::{DelayFeed, LatePolicy, LoopConfig, SafeCommand};
 
 /// What the plant applied over tick k, as [`VirtualLoop::tick`] reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -47,8 +55,13 @@ pub struct Counts {
     pub dropped_y: u64,
     /// Commands lost.
     pub dropped_v: u64,
-    /// Commands that arrived after the deadline (discarded).
+    /// Commands that arrived after their own tick's deadline (discarded, or with
+    /// `apply-next` applied later if nothing newer overtook them).
     pub late_v: u64,
+    /// With `apply-next`: ticks at which the plant applied a command older than the tick's own.
+    pub applied_late: u64,
+    /// With `delay_feed = "applied"`: answered ticks re-integrated with the applied command.
+    pub refed: u64,
     /// Ticks the plant held an older command.
     pub held: u64,
     /// Ticks the plant applied its safe command.
@@ -82,6 +95,13 @@ pub struct VirtualLoop {
     v: Vec<f64>,
     /// The controller's answer of this tick.
     v_new: Vec<f64>,
+    late_policy: LatePolicy,
+    delay_feed: DelayFeed,
+    /// `apply-next`'s commands in flight.
+    late: LateQueue,
+    /// The command `apply-next` picked, and the controller's state before its step.
+    v_pick: Vec<f64>,
+    snap: Vec<f64>,
     misses: u64,
     safe_since: Option<u64>,
     safe_v0: Vec<f64>,
@@ -111,7 +131,13 @@ impl VirtualLoop {
         let r = policy.max_catchup as usize + 2;
         // The buffer holds the newest samples; the answered one is among them.
         let q = fuzzloop_protocol::services::PLANT_OUTPUT.subscriber_max_buffer_size - 1;
+        let late = LateQueue::new(n, &sched);
         VirtualLoop {
+            late,
+            late_policy: cfg.late_policy,
+            delay_feed: cfg.delay_feed,
+            v_pick: vec![0.0; n],
+            snap: Vec::new(),
             sched,
             policy,
             stepper: GapStepper::new(n),
@@ -159,6 +185,7 @@ impl VirtualLoop {
     ) -> Result<(TickKind, Option<GapOutcome>), StepError> {
         let mut fresh = false;
         let mut gap = None;
+        let mut answered = false;
         if self.sched.plant_stalled(k) {
             self.counts.plant_stalled += 1;
         } else if self.sched.drop_y(k) {
@@ -167,6 +194,13 @@ impl VirtualLoop {
             self.counts.controller_stalled += 1;
             self.hist.enqueue(k, y);
         } else {
+            let refeed = self.delay_feed == DelayFeed::Applied;
+            if refeed {
+                if self.snap.len() != c.state().len() {
+                    self.snap.resize(c.state().len(), 0.0);
+                }
+                self.snap.copy_from_slice(c.state());
+            }
             let o = self
                 .stepper
                 .answer(c, &self.policy, k, t_k, y, &self.hist, &mut self.v_new)?;
@@ -177,16 +211,42 @@ impl VirtualLoop {
                 self.counts.beyond_catchup += u64::from(o.beyond_catchup);
                 self.counts.aligned += u64::from(o.aligned);
             }
+            // Re-feeding is defined for a plain step (no catch-up before it).
+            answered = refeed && o.gap == 0;
             gap = Some(o);
             if self.sched.drop_v(k) {
                 self.counts.dropped_v += 1;
-            } else if self.sched.command_late(k, self.deadline_s) {
-                self.counts.late_v += 1;
             } else {
+                let late = self.sched.command_late(k, self.deadline_s);
+                if late {
+                    self.counts.late_v += 1;
+                }
+                match self.late_policy {
+                    LatePolicy::Discard => fresh = !late,
+                    LatePolicy::ApplyNext => self.late.push(k, &self.v_new),
+                }
+            }
+        }
+        if self.late_policy == LatePolicy::ApplyNext {
+            fresh = false;
+            if !self.sched.plant_stalled(k)
+                && let Some(i) = self.late.pick(&self.sched, k, self.deadline_s, &mut self.v_pick)
+            {
+                if i != k {
+                    self.counts.applied_late += 1;
+                }
                 fresh = true;
             }
         }
-        let kind = self.watchdog(k, fresh);
+        let from_pick = self.late_policy == LatePolicy::ApplyNext;
+        let kind = self.watchdog(k, fresh, from_pick);
+        if answered && self.v != self.v_new {
+            // `delay_feed = "applied"`: the tick again from t_k, the observer fed what the plant
+            // applied over it.
+            c.set_state(&self.snap)?;
+            c.step_applied(t_k, y, &self.v, kind == TickKind::Safe)?;
+            self.counts.refed += 1;
+        }
         self.hist.record(k, &self.v, kind == TickKind::Safe);
         Ok((kind, gap))
     }
@@ -194,9 +254,11 @@ impl VirtualLoop {
     /// plant-daemon's watchdog (`plant_end.rs`): a fresh command applies and ends the safe
     /// state; otherwise the previous command is held, and at the K-th miss in a row the safe
     /// command applies, while it lasts.
-    fn watchdog(&mut self, k: u64, fresh: bool) -> TickKind {
+    /// `from_pick`: the fresh command is `apply-next`'s pick, not this tick's answer.
+    fn watchdog(&mut self, k: u64, fresh: bool, from_pick: bool) -> TickKind {
         if fresh {
-            self.v.copy_from_slice(&self.v_new);
+            self.v
+                .copy_from_slice(if from_pick { &self.v_pick } else { &self.v_new });
             self.misses = 0;
             self.safe_since = None;
             return TickKind::New;

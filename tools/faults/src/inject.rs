@@ -400,6 +400,19 @@ impl Schedule {
         self.y_delay_s(k) + self.v_delay_s(k) >= deadline_s
     }
 
+    /// The longest any command can take from t_k to the plant, s: `delay-y` + `delay-v` and
+    /// both jitters at their maximum.
+    pub fn max_delay_s(&self) -> f64 {
+        self.delay_y_s + self.delay_v_s + self.jitter_y_s + self.jitter_v_s
+    }
+
+    /// Whether the command answering sample i has reached the plant by tick k's deadline,
+    /// t_k + `deadline_s` (k >= i): its delays are below (k − i)·T + `deadline_s`. For k = i this
+    /// is `!command_late(i, deadline_s)`.
+    pub fn arrived_by(&self, i: u64, k: u64, deadline_s: f64) -> bool {
+        self.y_delay_s(i) + self.v_delay_s(i) < (k - i) as f64 * self.period_s + deadline_s
+    }
+
     /// The stall windows of the plant.
     pub fn plant_stalls(&self) -> &[TickWindow] {
         &self.stall_plant
@@ -426,6 +439,80 @@ impl Schedule {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^= z >> 31;
         (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// `loop.late_policy = "apply-next"`: the commands in flight and the rule that picks the one the
+/// plant applies at tick k, shared by virtual time (`fuzzloop sim`) and plant-daemon's lockstep
+/// loop so that both apply the same command from the same schedule.
+///
+/// The rule: at each tick k at which it is not stalled, the plant applies the newest command c_i
+/// (the answer to sample i) that
+/// - was delivered (answered and not lost),
+/// - has arrived by tick k's deadline t_k + `command_deadline`·T ([`Schedule::arrived_by`]),
+/// - is newer than the command it applied last (i > the last applied i), and
+/// - is at most H ticks old, k − i <= H, with H = ⌈[`Schedule::max_delay_s`] / T⌉ + 1: no
+///   command can be in flight longer, so an older one has been applied or superseded already,
+///   unless it arrived while the plant was stalled, and then it is stale.
+///
+/// If there is none, the plant holds its previous command (a miss for the watchdog). With no
+/// delay every c_k arrives on time and this is the discard rule's "apply c_k". With delays over a
+/// whole period, c_k arrives at a later tick and applies there if nothing newer has arrived by
+/// then: under a steady delay of d·T past the deadline the plant applies c_{k−⌈d⌉} at tick k.
+/// Everything is allocated in [`LateQueue::new`].
+#[derive(Debug, Clone)]
+pub struct LateQueue {
+    n: usize,
+    horizon: u64,
+    /// The tick each slot holds (`u64::MAX`: empty) and its command.
+    ticks: Vec<u64>,
+    v: Vec<f64>,
+    last_applied: Option<u64>,
+}
+
+impl LateQueue {
+    /// A queue for commands of `n` inputs under `sched`.
+    pub fn new(n: usize, sched: &Schedule) -> Self {
+        let horizon = if sched.period_s > 0.0 {
+            (sched.max_delay_s() / sched.period_s).ceil() as u64 + 1
+        } else {
+            1
+        };
+        let slots = horizon as usize + 1;
+        LateQueue {
+            n,
+            horizon,
+            ticks: vec![u64::MAX; slots],
+            v: vec![0.0; slots * n],
+            last_applied: None,
+        }
+    }
+
+    /// H, the oldest a command can be and still apply, in ticks.
+    pub fn horizon(&self) -> u64 {
+        self.horizon
+    }
+
+    /// The command answering sample k was delivered (it will reach the plant after its delays).
+    pub fn push(&mut self, k: u64, v: &[f64]) {
+        let slot = (k % self.ticks.len() as u64) as usize;
+        self.ticks[slot] = k;
+        self.v[slot * self.n..(slot + 1) * self.n].copy_from_slice(&v[..self.n]);
+    }
+
+    /// The command the plant applies at tick k by the rule above, copied into `v`; its sample's
+    /// tick, or `None` (hold). `deadline_s` is `command_deadline`·T.
+    pub fn pick(&mut self, sched: &Schedule, k: u64, deadline_s: f64, v: &mut [f64]) -> Option<u64> {
+        let oldest = k.saturating_sub(self.horizon);
+        let oldest = self.last_applied.map_or(oldest, |l| oldest.max(l + 1));
+        let len = self.ticks.len() as u64;
+        let i = (oldest..=k)
+            .rev()
+            .find(|&i| self.ticks[(i % len) as usize] == i && sched.arrived_by(i, k, deadline_s))?;
+        let slot = (i % len) as usize;
+        v[..self.n].copy_from_slice(&self.v[slot * self.n..(slot + 1) * self.n]);
+        self.last_applied = Some(i);
+        Some(i)
     }
 }
 
@@ -520,6 +607,44 @@ mod tests {
         assert_eq!(s.plant_stall_end(10), Some(32));
         assert_eq!(s.plant_stall_end(31), Some(32));
         assert_eq!(s.plant_stall_end(32), None);
+    }
+
+    #[test]
+    fn apply_next_applies_the_newest_command_arrived_by_each_deadline() {
+        let ms = Duration::from_millis(1);
+        let deadline = 0.5e-3;
+        // No delay: every command applies at its own tick.
+        let s = InjectSpec::parse("").unwrap().schedule(ms);
+        let mut q = LateQueue::new(1, &s);
+        let mut v = [0.0];
+        for k in 0..5 {
+            q.push(k, &[k as f64]);
+            assert_eq!(q.pick(&s, k, deadline, &mut v), Some(k));
+            assert_eq!(v[0], k as f64);
+        }
+        // 2.2 ms in all: c_i arrives at t_i + 2.2 ms, by tick i + 2's deadline (2.5 ms), not
+        // by i + 1's (1.5 ms): the plant applies c_{k-2} at tick k, and holds at ticks 0 and 1.
+        let s = InjectSpec::parse("delay-y=1200us,delay-v=1ms").unwrap().schedule(ms);
+        let mut q = LateQueue::new(1, &s);
+        assert_eq!(q.horizon(), 4);
+        let picked: Vec<Option<u64>> = (0..6)
+            .map(|k| {
+                q.push(k, &[k as f64]);
+                q.pick(&s, k, deadline, &mut v)
+            })
+            .collect();
+        assert_eq!(picked, [None, None, Some(0), Some(1), Some(2), Some(3)]);
+        // A command not delivered (never pushed) is skipped; nothing older than the last
+        // applied one applies again.
+        let mut q = LateQueue::new(1, &s);
+        for k in 0..4 {
+            if k != 1 {
+                q.push(k, &[k as f64]);
+            }
+            q.pick(&s, k, deadline, &mut v);
+        }
+        assert_eq!(q.pick(&s, 4, deadline, &mut v), Some(2));
+        assert_eq!(q.pick(&s, 4, deadline, &mut v), None);
     }
 
     #[test]

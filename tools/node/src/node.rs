@@ -105,6 +105,7 @@ impl Plan {
                 ),
             ));
         }
+        virtual_time_only(&r.loop_cfg, lockstep)?;
         let plan = Plan {
             config_label: source.label(),
             name: file.name.clone(),
@@ -152,6 +153,27 @@ impl Plan {
             self.loop_cfg.wait
         }
     }
+}
+
+/// Refuses the `[loop]` settings that exist in virtual time only: `late_policy = "apply-next"`
+/// outside lockstep (plant-daemon's real-time loop discards a late command, as the protocol
+/// says), and `delay_feed = "applied"` in any daemon run (controller-daemon feeds its observer
+/// its own command; the other choice is measured in `sim`, docs/tolerance.md).
+pub fn virtual_time_only(loop_cfg: &LoopConfig, lockstep: bool) -> Result<(), ConfigError> {
+    use fuzzloop_rt::config::{DelayFeed, LatePolicy};
+    if !lockstep && loop_cfg.late_policy == LatePolicy::ApplyNext {
+        return Err(ConfigError::invalid(
+            "loop.late_policy",
+            "\"apply-next\" runs in virtual time only (sim, or run --lockstep); plant-daemon's real-time loop discards a late command (the protocol's rule)",
+        ));
+    }
+    if loop_cfg.delay_feed == DelayFeed::Applied {
+        return Err(ConfigError::invalid(
+            "loop.delay_feed",
+            "\"applied\" is measured in sim only (docs/tolerance.md); the daemons feed the observer their own command (\"own\")",
+        ));
+    }
+    Ok(())
 }
 
 /// The config's `loop.transport`, checked: a name the transports do not know is a

@@ -57,7 +57,8 @@ use fuzzloop_protocol::{
     PlantDescriptor, PlantOutput, SafeRule, Telemetry, encode_name,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
-use fuzzloop_rt::config::{ConfigError, SafeCommand, WaitStrategy};
+use fuzzloop_faults::inject::LateQueue;
+use fuzzloop_rt::config::{ConfigError, LatePolicy, SafeCommand, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
 use fuzzloop_transport::select::AnyPlant;
@@ -200,6 +201,9 @@ pub struct PlantRole<M: PlantModel> {
     applied: AppliedCommand,
     /// What `--inject` did here.
     injected: Injected,
+    /// `loop.late_policy = "apply-next"` in lockstep: the commands in flight, as virtual time
+    /// keeps them.
+    late: LateQueue,
     n: usize,
     y: [f64; MAX_OUTPUTS],
     x: [f64; MAX_STATES],
@@ -242,6 +246,7 @@ impl<M: PlantModel> PlantRole<M> {
             // time, and the controller's gap rule needs its K.
             descriptor.watchdog_ticks = plan.loop_cfg.watchdog_ticks;
         }
+        let late = LateQueue::new(plant.orders().len(), &plan.schedule);
         Ok(PlantRole {
             state_names: plant.state_names(),
             n: plant.orders().len(),
@@ -262,6 +267,7 @@ impl<M: PlantModel> PlantRole<M> {
             safe_rule,
             applied: AppliedCommand::default(),
             injected: Injected::default(),
+            late,
             y: [0.0; MAX_OUTPUTS],
             x: [0.0; MAX_STATES],
             v: [0.0; MAX_INPUTS],
@@ -622,6 +628,25 @@ impl<M: PlantModel> PlantRole<M> {
         }
     }
 
+    /// `loop.late_policy = "apply-next"`, on the command answering tick k as it arrives: lost
+    /// (`drop-v`, counted), or into the queue of commands in flight (counted late if its delays
+    /// miss its own deadline); [`LateQueue::pick`] then chooses what applies.
+    #[inline]
+    fn inject_queue(&mut self, k: u64, cmd: &Command) {
+        let s = &self.plan.schedule;
+        if s.drop_v(k) {
+            self.injected.dropped_v += 1;
+            return;
+        }
+        if s.command_late(
+            k,
+            self.plan.loop_cfg.command_deadline * self.plan.period_s(),
+        ) {
+            self.injected.late_v += 1;
+        }
+        self.late.push(k, &cmd.v[..self.n]);
+    }
+
     /// Sleeps until `until_ns` (an injected stall of the plant), in slices that notice
     /// SIGINT/SIGTERM.
     fn stall_until(clock: &MonotonicClock, until_ns: u64, stop: &Shutdown) {
@@ -817,6 +842,8 @@ impl<M: PlantModel> PlantRole<M> {
         core.start_ns = clock.now_ns();
         core.first_ns = core.start_ns;
         let mut last_published = false;
+        let apply_next = self.plan.loop_cfg.late_policy == LatePolicy::ApplyNext;
+        let deadline_s = self.plan.loop_cfg.command_deadline * self.plan.period_s();
         for k in 0..self.plan.ticks {
             let stopping = stop.requested();
             let last = stopping || k + 1 == self.plan.ticks;
@@ -847,6 +874,11 @@ impl<M: PlantModel> PlantRole<M> {
                     // Lockstep has no deadlines to be late for: a late answer is only counted.
                     Some(cmd) => {
                         if self.accept(core, &cmd, k) == Verdict::Apply {
+                            if apply_next {
+                                // Queued; the pick below decides, as virtual time does.
+                                self.inject_queue(k, &cmd);
+                                break;
+                            }
                             if self.inject_lost(k) {
                                 injected_miss = true;
                                 held = true;
@@ -877,6 +909,16 @@ impl<M: PlantModel> PlantRole<M> {
                         }
                     }
                 }
+            }
+            if apply_next && !self.controller_done {
+                // `apply-next`: the newest command arrived by this tick's deadline, if any
+                // (`LateQueue`'s rule, the same as virtual time's); a stalled plant reads none.
+                held = self.plan.schedule.plant_stalled(k)
+                    || self
+                        .late
+                        .pick(&self.plan.schedule, k, deadline_s, &mut self.v)
+                        .is_none();
+                injected_miss = held;
             }
             if held && !injected_miss {
                 core.late_commands += 1;

@@ -415,6 +415,52 @@ impl std::fmt::Display for ReentryRule {
     }
 }
 
+/// `loop.late_policy`: what the plant does with a command that arrives after its tick's deadline
+/// (t_k + `command_deadline`·T).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatePolicy {
+    /// Discard it and hold the previous command (the protocol's rule, the default).
+    #[default]
+    Discard,
+    /// Apply it at a later tick: at each tick the plant applies the newest command that has
+    /// arrived by that tick's deadline and is newer than the one it applies
+    /// (`fuzzloop_faults::inject::LateQueue` has the exact rule). Virtual time only: `sim` and
+    /// `run --lockstep`.
+    ApplyNext,
+}
+
+impl std::fmt::Display for LatePolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LatePolicy::Discard => "discard",
+            LatePolicy::ApplyNext => "apply-next",
+        })
+    }
+}
+
+/// `loop.delay_feed`: the command the controller's observer (21) integrates over a tick it
+/// answered when the plant applied another one there (a late, held or older command).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DelayFeed {
+    /// Its own, undelayed command (the default: docs/tolerance.md measures why).
+    #[default]
+    Own,
+    /// The command the plant applied, learnt from the next sample (the tick is re-integrated).
+    /// Measured in `sim` only; the daemons refuse it.
+    Applied,
+}
+
+impl std::fmt::Display for DelayFeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DelayFeed::Own => "own",
+            DelayFeed::Applied => "applied",
+        })
+    }
+}
+
 /// `[loop]`: everything about the two-process real-time loop.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -457,6 +503,12 @@ pub struct LoopConfig {
     /// What the controller does on the answer after a gap in which the plant was in its safe
     /// state: `align` (re-initialise the unmeasured estimates so that χ_{i,j≥2} = 0) or `none`.
     pub reentry: ReentryRule,
+    /// What the plant does with a command that misses its deadline: `discard` (the default) or
+    /// `apply-next` ([`LatePolicy`]).
+    pub late_policy: LatePolicy,
+    /// What the controller's observer is fed on an answered tick over which the plant applied
+    /// another command: `own` (the default) or `applied` ([`DelayFeed`]).
+    pub delay_feed: DelayFeed,
     /// The transport the daemons meet over: `iceoryx2` (default), `udp` or `uds`. Checked where
     /// the daemons resolve it (`fuzzloop_node::node::Plan::load`, which names this field) and by
     /// `fuzzloop run` and `check-config`: this crate does not know the transports. The daemons'
@@ -481,6 +533,8 @@ impl Default for LoopConfig {
             safe_command: SafeCommand::Zero,
             max_catchup: Duration::from_millis(100),
             reentry: ReentryRule::Align,
+            late_policy: LatePolicy::Discard,
+            delay_feed: DelayFeed::Own,
             transport: "iceoryx2".to_string(),
         }
     }
@@ -619,6 +673,33 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(field(short).as_deref(), Some("--duration"));
+    }
+
+    #[test]
+    fn the_late_policy_and_the_delay_feed_are_named_values() {
+        type Opaque = ConfigFile<toml::Value, toml::Value, toml::Value>;
+        let with = |v: &str| {
+            Opaque::from_toml(&format!(
+                "name = \"t\"\n[loop]\n{v}\n[reference]\n[controller]\n[plant]\n"
+            ))
+        };
+        let d = with("").unwrap().loop_;
+        assert_eq!((d.late_policy, d.delay_feed), (LatePolicy::Discard, DelayFeed::Own));
+        let l = with("late_policy = \"apply-next\"\ndelay_feed = \"applied\"")
+            .unwrap()
+            .loop_;
+        assert_eq!(
+            (l.late_policy, l.delay_feed),
+            (LatePolicy::ApplyNext, DelayFeed::Applied)
+        );
+        assert_eq!(
+            (l.late_policy.to_string(), l.delay_feed.to_string()),
+            ("apply-next".into(), "applied".into())
+        );
+        for bad in ["late_policy = \"next\"", "delay_feed = \"delayed\""] {
+            let e = with(bad).unwrap_err().to_string();
+            assert!(e.contains("late_policy") || e.contains("delay_feed"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -186,7 +186,39 @@ fn a_lockstep_run_with_injected_faults_equals_sim_with_the_same_spec() {
     let iso = Isolation::new("ls-inject");
     let spec = "stall-plant@0.8s+30ms,stall-controller@1.5s+25ms,stall-plant@2.2s+6ms,\
                 drop-y=0.03,drop-v=0.03,delay-v=200us,jitter-y=400us,seed=11";
-    let (_f, out) = lockstep_run(&iso, &["--example", "1", "--inject", spec]);
+    lockstep_equals_sim_with(&iso, &["--example", "1"], spec, 7);
+    iso.cleanup();
+}
+
+/// Issue 19: `loop.late_policy = "apply-next"` with delays past a whole period (so that late
+/// commands apply at later ticks, reordered by the jitter), with stalls and losses: the lockstep
+/// plant picks the same command as virtual time at every tick, and the trace equals sim's.
+#[test]
+fn a_lockstep_run_under_apply_next_with_long_delays_equals_sim() {
+    let _g = serial();
+    let iso = Isolation::new("ls-next");
+    let text = std::fs::read_to_string(repo_config("example1.toml")).unwrap();
+    let text = text.replacen("[loop]", "[loop]\nlate_policy = \"apply-next\"", 1);
+    let cfg = iso.dir.join("example1-apply-next.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let spec = "stall-plant@0.8s+30ms,stall-controller@1.5s+25ms,drop-y=0.03,drop-v=0.03,\
+                delay-v=1200us,jitter-v=2ms,jitter-y=300us,seed=5";
+    let out = lockstep_equals_sim_with(&iso, &["--config", path_arg(&cfg)], spec, 6);
+    let c = sim::load_path(&out.join("config.toml")).expect("config.toml");
+    assert_eq!(
+        c.file.loop_.late_policy,
+        fuzzloop_rt::config::LatePolicy::ApplyNext
+    );
+    iso.cleanup();
+}
+
+/// A lockstep run of `source` with `--inject spec` equals `sim --inject spec` of the run's
+/// config to 1e-9 (the observer columns on ticks the controller answered), with every injected
+/// item (`items` of them) counted as sim counts it. Returns the run's directory.
+fn lockstep_equals_sim_with(iso: &Isolation, source: &[&str], spec: &str, items: usize) -> PathBuf {
+    let mut args = source.to_vec();
+    args.extend(["--inject", spec]);
+    let (_f, out) = lockstep_run(iso, &args);
     let run = Trace::read_csv_file(&out.join("trace.csv")).expect("trace.csv");
     let cfg = sim::load_path(&out.join("config.toml")).expect("the run's config.toml parses");
     let settings = SimSettings::new(&cfg.file, None, None).expect("settings");
@@ -237,9 +269,9 @@ fn a_lockstep_run_with_injected_faults_equals_sim_with_the_same_spec() {
             .collect()
     };
     assert_eq!(of(&r["faults"]), of(&sim_faults), "{}", r["faults"]);
-    assert_eq!(of(&r["faults"]).iter().filter(|f| f.2).count(), 7);
+    assert_eq!(of(&r["faults"]).iter().filter(|f| f.2).count(), items);
     assert!(r["aborted"].is_null() && r["bounded"] == true);
-    iso.cleanup();
+    out
 }
 
 /// Example 1 with both commands limited to |v| ≤ 10 (issue 19's actuator limit; its start

@@ -380,11 +380,69 @@ fn sim_inject_lists_the_injected_items_in_the_report() {
     );
 }
 
+/// Issue 19: a delay sweep (fixed delay and jitter, both late policies, both delay feeds) is
+/// the same twice over, apart from its wall time; the discard policy falls off the command
+/// deadline's cliff and apply-next does not; sweep.md marks the cliff.
+#[test]
+fn a_delay_sweep_is_deterministic_and_shows_the_deadline_cliff() {
+    let dir = scratch_dir("sweep-det");
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        let o = fuzzloop(&[
+            "sweep",
+            "--grid",
+            "delay",
+            "--duration",
+            "3s",
+            "--no-plots",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+        let mut f: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap())
+                .unwrap();
+        assert!(f["wall_time_s"].as_f64().unwrap() > 0.0);
+        f.as_object_mut().unwrap().remove("wall_time_s");
+        (f, std::fs::read_to_string(out.join("sweep.md")).unwrap())
+    };
+    let (a, md) = run("a");
+    let (b, _) = run("b");
+    assert_eq!(a, b, "two sweeps differ");
+    let points = a["points"].as_array().unwrap();
+    assert!(points.len() >= 30, "{}", points.len());
+    let deadline = a["command_deadline_s"].as_f64().unwrap();
+    let at = |fault: &str, policy: &str, feed: &str| {
+        points
+            .iter()
+            .find(|p| p["fault"] == fault && p["late_policy"] == policy && p["delay_feed"] == feed)
+            .unwrap_or_else(|| panic!("{fault} {policy} {feed}"))
+    };
+    // Every command late from the deadline on: discard goes safe (and Example 1 leaves its
+    // bound); apply-next applies each command one tick late and tracks.
+    assert!((deadline - 0.5e-3).abs() < 1e-12);
+    assert!(at("delay-v=400us", "discard", "own")["bounded"] == true);
+    let cliff = at("delay-v=500us", "discard", "own");
+    assert!(cliff["bounded"] == false && cliff["safe_trips"].as_u64().unwrap() >= 1);
+    let next = at("delay-v=1ms", "apply-next", "own");
+    assert!(next["bounded"] == true && next["safe_trips"] == 0);
+    assert!(md.contains("## The command-deadline cliff"), "{md}");
+    assert!(md.contains("- `delay-v` (discard): at `delay-v=500us` (unbounded)"), "{md}");
+}
+
 #[test]
 fn sweep_writes_its_points_and_refuses_real() {
     let dir = scratch_dir("sweep");
     let out = dir.path().join("sweep");
-    let o = fuzzloop(&["sweep", "--grid", "dropout", "--out", out.to_str().unwrap()]);
+    let o = fuzzloop(&[
+        "sweep",
+        "--grid",
+        "dropout",
+        "--duration",
+        "4s",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
     let f: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
@@ -392,7 +450,16 @@ fn sweep_writes_its_points_and_refuses_real() {
     assert_eq!(f["example"], "example1");
     assert_eq!(f["baseline"]["fault"], "");
     let points = f["points"].as_array().unwrap();
-    assert_eq!(points.len(), 8);
+    // drop-y and drop-v at 8 rates, under both late policies.
+    assert_eq!(points.len(), 32);
+    // With no delay every delivered command is on time: the late policy changes nothing.
+    let (discard, next): (Vec<_>, Vec<_>) = points
+        .iter()
+        .partition(|p| p["late_policy"] == "discard");
+    assert_eq!(discard.len(), 16);
+    for (a, b) in discard.iter().zip(&next) {
+        assert_eq!((&a["fault"], &a["outputs"]), (&b["fault"], &b["outputs"]));
+    }
     for p in points {
         assert!(p["fault"].as_str().unwrap().starts_with("drop-"));
         assert!(p["bounded"].as_bool().unwrap());
@@ -409,7 +476,7 @@ fn sweep_writes_its_points_and_refuses_real() {
             .unwrap()
             .contains("drop-y=0.05")
     );
-    assert!(out.join("sweep-drop-y.png").exists());
+    assert!(out.join("sweep-dropout.png").exists());
     let o = fuzzloop(&["sweep", "--real", "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
 }

@@ -11,12 +11,22 @@
 //! Grids:
 //! - `stall`: `stall-plant` gaps of 5, 10, 20, 50, 100 and 200 ticks at onsets 2, 4, 6 and 8 s,
 //!   each under `loop.reentry = "align"` and `"none"` (issue 20's table);
-//! - `dropout`: `drop-y` and `drop-v` of 1, 5, 10 and 20 %, seeded;
-//! - `delay`: `delay-y` and `jitter-y` from 0.1 to 2 periods (in virtual time a delay matters
-//!   only once the command misses `loop.command_deadline`);
+//! - `dropout`: `drop-y` and `drop-v` of 1 to 90 %, seeded, under both late policies (with no
+//!   delay every delivered command is on time, so the two give the same figures);
+//! - `delay`: a fixed command delay `delay-v` and a jitter `jitter-v` (uniform in [0, D]) of 0.1
+//!   to 20 periods, each under `loop.late_policy = "discard"` and `"apply-next"`, and the fixed
+//!   delay under `apply-next` with `loop.delay_feed = "applied"` too (in virtual time only the
+//!   sum of a command's delays matters, so `delay-y` would give the same figures as `delay-v`);
 //! - `all`: all three.
 //!
-//! The points are independent and run on every core. `--real` (the daemons) is not built yet.
+//! Each axis's degradation point is the first size at which the worst output's tail RMS exceeds
+//! 1.1× the baseline's, or the worst command's peak |v| exceeds 1.5× the baseline's over the
+//! same window, or the run leaves its bound; the plots mark it, and the command deadline
+//! (`loop.command_deadline`·T, where the discard policy's cliff is) on the delay plot.
+//!
+//! The points are independent and run on every core, in a fixed order of jobs, so that two
+//! sweeps write the same `sweep.json` apart from `wall_time_s`. `--real` (the daemons) is not
+//! built yet.
 
 use crate::cli::ConfigChoice;
 use crate::error::ToolError;
@@ -25,7 +35,7 @@ use crate::sim::{self, LoadedConfig, SimOutcome, SimSettings};
 use crate::trace::TraceLayout;
 use clap::{Args, ValueEnum};
 use fuzzloop_faults::inject::{InjectSpec, Item};
-use fuzzloop_rt::config::ReentryRule;
+use fuzzloop_rt::config::{DelayFeed, LatePolicy, ReentryRule};
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -50,6 +60,9 @@ pub struct SweepArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// How long each point runs, with a unit; default: the config's run.duration.
+    #[arg(long, value_parser = fuzzloop_rt::duration::parse_duration)]
+    pub duration: Option<Duration>,
 }
 
 /// `--grid`.
@@ -59,7 +72,7 @@ pub enum Grid {
     Stall,
     /// Random loss of samples and commands.
     Dropout,
-    /// Fixed delay and jitter of the samples.
+    /// Fixed delay and jitter of the commands, under both late policies.
     Delay,
     /// All of them.
     #[default]
@@ -104,6 +117,12 @@ pub struct Point {
     pub ticks: Option<u64>,
     /// `loop.reentry` of the run.
     pub reentry: String,
+    /// `loop.late_policy` of the run.
+    pub late_policy: String,
+    /// `loop.delay_feed` of the run.
+    pub delay_feed: String,
+    /// The plant's watchdog trips (entries into its safe state).
+    pub safe_trips: u64,
     /// Per output.
     pub outputs: Vec<OutputPoint>,
     /// Per command.
@@ -121,17 +140,21 @@ pub struct SweepFile {
     pub example: String,
     /// The run with nothing injected.
     pub baseline: Point,
+    /// `loop.command_deadline`·T, s: a command whose delays reach it misses its tick.
+    pub command_deadline_s: f64,
     /// The points.
     pub points: Vec<Point>,
     /// Wall time of the sweep, s (informative; not compared between runs).
     pub wall_time_s: f64,
 }
 
-/// A point to run: the item and the re-entry rule.
+/// A point to run: the item, the re-entry rule, the late policy and the delay feed.
 #[derive(Debug, Clone)]
 struct Job {
     item: Option<Item>,
     reentry: ReentryRule,
+    late: LatePolicy,
+    feed: DelayFeed,
 }
 
 fn ms(x: f64) -> Duration {
@@ -141,35 +164,44 @@ fn ms(x: f64) -> Duration {
 fn jobs(grid: Grid, period: Duration) -> Vec<Job> {
     let mut out = Vec::new();
     let t = period.as_secs_f64() * 1e3;
-    let job = |item, reentry| Job {
+    let job = |item, reentry, late, feed| Job {
         item: Some(item),
         reentry,
+        late,
+        feed,
     };
+    let (discard, next) = (LatePolicy::Discard, LatePolicy::ApplyNext);
+    let (own, applied) = (DelayFeed::Own, DelayFeed::Applied);
     if matches!(grid, Grid::Stall | Grid::All) {
         for reentry in [ReentryRule::Align, ReentryRule::None] {
             for onset in [2u64, 4, 6, 8] {
                 for g in [5u32, 10, 20, 50, 100, 200] {
-                    out.push(job(
-                        Item::StallPlant {
-                            at: Duration::from_secs(onset),
-                            length: period * g,
-                        },
-                        reentry,
-                    ));
+                    let item = Item::StallPlant {
+                        at: Duration::from_secs(onset),
+                        length: period * g,
+                    };
+                    out.push(job(item, reentry, discard, own));
                 }
             }
         }
     }
     if matches!(grid, Grid::Dropout | Grid::All) {
-        for p in [0.01, 0.05, 0.1, 0.2] {
-            out.push(job(Item::DropY(p), ReentryRule::Align));
-            out.push(job(Item::DropV(p), ReentryRule::Align));
+        for late in [discard, next] {
+            for p in [0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9] {
+                out.push(job(Item::DropY(p), ReentryRule::Align, late, own));
+                out.push(job(Item::DropV(p), ReentryRule::Align, late, own));
+            }
         }
     }
     if matches!(grid, Grid::Delay | Grid::All) {
-        for f in [0.1, 0.25, 0.4, 0.5, 1.0, 2.0] {
-            out.push(job(Item::DelayY(ms(f * t)), ReentryRule::Align));
-            out.push(job(Item::JitterY(ms(f * t)), ReentryRule::Align));
+        let sizes = [0.1, 0.25, 0.4, 0.5, 0.75, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0];
+        for (late, feed) in [(discard, own), (next, own), (next, applied)] {
+            for f in sizes {
+                out.push(job(Item::DelayV(ms(f * t)), ReentryRule::Align, late, feed));
+                if feed == own {
+                    out.push(job(Item::JitterV(ms(f * t)), ReentryRule::Align, late, feed));
+                }
+            }
         }
     }
     out
@@ -228,6 +260,15 @@ fn point(job: &Job, o: &SimOutcome, base: Option<&SimOutcome>, period: Duration)
             .and_then(|i| i.window(period))
             .map(|w| w.end - w.start),
         reentry: job.reentry.to_string(),
+        late_policy: job.late.to_string(),
+        delay_feed: job.feed.to_string(),
+        safe_trips: r
+            .faults
+            .iter()
+            .flatten()
+            .filter(|f| f.kind == fuzzloop_faults::FaultKind::ControllerLost)
+            .map(|f| f.count)
+            .sum(),
         outputs: r
             .outputs
             .iter()
@@ -245,6 +286,8 @@ fn point(job: &Job, o: &SimOutcome, base: Option<&SimOutcome>, period: Duration)
 fn run_job(cfg: &LoadedConfig, settings: &SimSettings, job: &Job) -> Result<SimOutcome, ToolError> {
     let mut cfg = cfg.clone();
     cfg.file.loop_.reentry = job.reentry;
+    cfg.file.loop_.late_policy = job.late;
+    cfg.file.loop_.delay_feed = job.feed;
     let spec = match job.item {
         Some(i) => InjectSpec::parse(&i.text()).map_err(|e| ToolError::Usage(e.to_string()))?,
         None => InjectSpec::default(),
@@ -263,7 +306,7 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
     }
     let started = std::time::Instant::now();
     let cfg = sim::load(&args.choice)?;
-    let settings = SimSettings::new(&cfg.file, None, None)?;
+    let settings = SimSettings::new(&cfg.file, None, args.duration)?;
     let dir = args
         .out
         .clone()
@@ -272,6 +315,8 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
     let base_job = Job {
         item: None,
         reentry: cfg.file.loop_.reentry,
+        late: cfg.file.loop_.late_policy,
+        feed: cfg.file.loop_.delay_feed,
     };
     let base = run_job(&cfg, &settings, &base_job)?;
     let jobs = jobs(args.grid, settings.period);
@@ -294,7 +339,7 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
                             .map(|o| point(job, &o, Some(&base), settings.period));
                         mine.push((i, p));
                         let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        eprint!("\rsweep: {d}/{} points", jobs.len());
+                        progress(d, jobs.len(), workers, started);
                     }
                     mine
                 })
@@ -318,6 +363,7 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
             .example()
             .unwrap_or_else(|| cfg.file.name.clone()),
         baseline: point(&base_job, &base, None, settings.period),
+        command_deadline_s: cfg.file.loop_.command_deadline * settings.period_s(),
         points,
         wall_time_s: started.elapsed().as_secs_f64(),
     };
@@ -333,6 +379,18 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
     out.write_all(md.as_bytes())
         .map_err(|e| ToolError::io(&dir, e))?;
     Ok(dir)
+}
+
+/// The progress bar on stderr: `sweep [#######.............] 40/135 points, 2 threads, 12 s`.
+fn progress(done: usize, total: usize, workers: usize, started: std::time::Instant) {
+    const WIDTH: usize = 30;
+    let filled = WIDTH * done / total.max(1);
+    eprint!(
+        "\rsweep [{}{}] {done}/{total} points, {workers} threads, {:.0} s",
+        "#".repeat(filled),
+        ".".repeat(WIDTH - filled),
+        started.elapsed().as_secs_f64()
+    );
 }
 
 /// The worst ratio over the commands.
@@ -434,19 +492,31 @@ pub fn markdown(f: &SweepFile) -> String {
     if !others.is_empty() {
         let _ = writeln!(
             s,
-            "## Loss, delay and jitter\n\n| fault | bounded | worst tail RMS / undisturbed | worst peak \\|v\\| / undisturbed |\n|---|---|---|---|"
+            "## Loss, delay and jitter\n\nPeak |v| over the whole run against the undisturbed run's; \
+             tail figures over the tail window. `late_policy`: what the plant does with a command \
+             past its deadline; `delay_feed`: what the controller's observer integrates over a \
+             tick where another command applied.\n\n\
+             | fault | late_policy | delay_feed | bounded | worst tail RMS / undisturbed | worst tail max / undisturbed | worst peak \\|v\\| / undisturbed | safe trips |\n|---|---|---|---|---|---|---|---|"
         );
         for p in &others {
             if p.bounded {
                 let _ = writeln!(
                     s,
-                    "| `{}` | yes | {:.3} | {:.2} |",
+                    "| `{}` | {} | {} | yes | {:.3} | {:.3} | {:.2} | {} |",
                     p.fault,
+                    p.late_policy,
+                    p.delay_feed,
                     rms_ratio(p, b),
-                    worst(p, |c| c.peak_window)
+                    max_ratio(p, b),
+                    worst(p, |c| c.peak_window),
+                    p.safe_trips
                 );
             } else {
-                let _ = writeln!(s, "| `{}` | **no** | – | – |", p.fault);
+                let _ = writeln!(
+                    s,
+                    "| `{}` | {} | {} | **no** | – | – | – | {} |",
+                    p.fault, p.late_policy, p.delay_feed, p.safe_trips
+                );
             }
         }
         let _ = writeln!(s);
@@ -454,31 +524,120 @@ pub fn markdown(f: &SweepFile) -> String {
     let _ = writeln!(
         s,
         "## Where each axis degrades\n\nThe first size at which the worst output's tail RMS exceeds \
-         1.1× undisturbed, or peak |v| exceeds 1.5× undisturbed (over the same window), or the run \
-         is unbounded.\n"
+         1.1× undisturbed, or peak |v| exceeds 1.5× undisturbed (over the same window: the whole \
+         run for loss, delay and jitter), or the run is unbounded, whichever comes first; the \
+         plots mark it.\n"
     );
-    for (axis, reentry) in axes(f) {
-        let pts = axis_points(f, &axis, &reentry);
-        let first = pts
-            .iter()
-            .find(|p| !p.bounded || rms_ratio(p, b) > 1.1 || worst(p, |c| c.peak_window) > 1.5);
+    for (axis, variant) in axes(f) {
+        let pts = axis_points(f, &axis, &variant);
+        let why = |p: &Point| {
+            if !p.bounded {
+                "unbounded".to_string()
+            } else {
+                format!(
+                    "tail RMS {:.3}×, peak {:.2}×",
+                    rms_ratio(p, b),
+                    worst(p, |c| c.peak_window)
+                )
+            }
+        };
         let _ = writeln!(
             s,
-            "- `{axis}` (reentry {reentry}): {}",
-            first.map_or("not within the grid".to_string(), |p| format!(
-                "at `{}`",
-                p.fault
+            "- `{axis}` ({variant}): {}",
+            degraded(&pts, b).map_or("not within the grid".to_string(), |p| format!(
+                "at `{}` ({})",
+                p.fault,
+                why(p)
             ))
         );
+    }
+    let delays: Vec<&Point> = others
+        .iter()
+        .copied()
+        .filter(|p| p.fault.starts_with("delay-"))
+        .collect();
+    if !delays.is_empty() {
+        let dl = f.command_deadline_s;
+        let _ = writeln!(
+            s,
+            "\n## The command-deadline cliff\n\nA command whose delays reach `loop.command_deadline`·T = \
+             {:.3} ms misses its own tick. With a fixed delay that is every command from that size \
+             on. Per late policy, the last fixed delay below the deadline and the first at or \
+             past it:\n",
+            dl * 1e3
+        );
+        for (policy, feed) in [("discard", "own"), ("apply-next", "own"), ("apply-next", "applied")]
+        {
+            let pts: Vec<&Point> = delays
+                .iter()
+                .copied()
+                .filter(|p| p.late_policy == policy && p.delay_feed == feed)
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let desc = |p: Option<&&Point>| {
+                p.map_or("–".to_string(), |p| {
+                    if p.bounded {
+                        format!(
+                            "`{}`: tail RMS {:.3}×, peak {:.2}×, {} safe trips",
+                            p.fault,
+                            rms_ratio(p, b),
+                            worst(p, |c| c.peak_window),
+                            p.safe_trips
+                        )
+                    } else {
+                        format!("`{}`: unbounded, {} safe trips", p.fault, p.safe_trips)
+                    }
+                })
+            };
+            let below = pts.iter().rev().find(|p| p.size < dl - 1e-12);
+            let past = pts.iter().find(|p| p.size >= dl - 1e-12);
+            let _ = writeln!(
+                s,
+                "- {policy}, delay_feed {feed}: below {}; at or past {}",
+                desc(below),
+                desc(past)
+            );
+        }
     }
     s
 }
 
-/// The fault axes of a sweep: (item name with its onset for stalls, re-entry).
+/// The first degraded point of an axis's points (sorted by size): tail RMS over 1.1×, peak over
+/// 1.5×, or unbounded.
+fn degraded<'a>(pts: &[&'a Point], base: &Point) -> Option<&'a Point> {
+    pts.iter()
+        .copied()
+        .find(|p| !p.bounded || rms_ratio(p, base) > 1.1 || worst(p, |c| c.peak_window) > 1.5)
+}
+
+/// The worst tail max |e| ratio over the outputs.
+fn max_ratio(p: &Point, base: &Point) -> f64 {
+    p.outputs
+        .iter()
+        .zip(&base.outputs)
+        .map(|(a, b)| a.max_abs_err / b.max_abs_err)
+        .fold(0.0, f64::max)
+}
+
+/// The setting a point's axis is swept under: the re-entry rule for stalls, the late policy
+/// (and a non-default delay feed) otherwise.
+fn variant(p: &Point) -> String {
+    if p.ticks.is_some() {
+        format!("reentry {}", p.reentry)
+    } else if p.delay_feed == "own" {
+        p.late_policy.clone()
+    } else {
+        format!("{}, delay_feed {}", p.late_policy, p.delay_feed)
+    }
+}
+
+/// The fault axes of a sweep: (item name with its onset for stalls, variant).
 fn axes(f: &SweepFile) -> Vec<(String, String)> {
     let mut out: Vec<(String, String)> = Vec::new();
     for p in &f.points {
-        let a = (axis_of(p), p.reentry.clone());
+        let a = (axis_of(p), variant(p));
         if !out.contains(&a) {
             out.push(a);
         }
@@ -493,32 +652,60 @@ fn axis_of(p: &Point) -> String {
     }
 }
 
-fn axis_points<'a>(f: &'a SweepFile, axis: &str, reentry: &str) -> Vec<&'a Point> {
+fn axis_points<'a>(f: &'a SweepFile, axis: &str, variant_: &str) -> Vec<&'a Point> {
     let mut pts: Vec<&Point> = f
         .points
         .iter()
-        .filter(|p| axis_of(p) == axis && p.reentry == reentry)
+        .filter(|p| axis_of(p) == axis && variant(p) == variant_)
         .collect();
     pts.sort_by(|a, b| a.size.total_cmp(&b.size));
     pts
 }
 
-/// A plotted line: its label and (size, tail RMS ratio, peak ratio) per point.
-type Series = (String, Vec<(f64, f64, f64)>);
+/// The plot a fault kind goes on: `stall`, `dropout` or `delay` (fixed delay and jitter together).
+fn plot_group(fault: &str) -> &'static str {
+    if fault.starts_with("stall") {
+        "stall"
+    } else if fault.starts_with("drop") {
+        "dropout"
+    } else {
+        "delay"
+    }
+}
 
-/// One PNG per fault kind: worst tail RMS ratio and worst peak ratio against the fault's size.
+/// The lines' colours, distinct from the deadline's red.
+const COLORS: [plotters::style::RGBColor; 8] = [
+    plotters::style::RGBColor(31, 119, 180),
+    plotters::style::RGBColor(255, 127, 14),
+    plotters::style::RGBColor(44, 160, 44),
+    plotters::style::RGBColor(148, 103, 189),
+    plotters::style::RGBColor(140, 86, 75),
+    plotters::style::RGBColor(23, 190, 207),
+    plotters::style::RGBColor(127, 127, 127),
+    plotters::style::RGBColor(188, 189, 34),
+];
+
+/// A plotted point: size, tail RMS ratio, tail max ratio, peak ratio, bounded.
+type Plotted = (f64, f64, f64, f64, bool);
+/// A plotted line: its label, its points, and the index of its degradation point.
+type Series = (String, Vec<Plotted>, Option<usize>);
+
+/// One PNG per fault group (`sweep-stall.png`, `sweep-dropout.png`, `sweep-delay.png`): worst
+/// tail RMS, worst tail max and worst peak |v| against the undisturbed run's, against the
+/// fault's size; each line's degradation point ringed, unbounded points as crosses at the top,
+/// and on the delay plot the command deadline.
 fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
     use plotters::prelude::*;
-    let mut kinds: Vec<String> = Vec::new();
+    let mut groups: Vec<&'static str> = Vec::new();
     for p in &f.points {
-        let k = p.fault.split(['@', '=']).next().unwrap_or("").to_string();
-        if !kinds.contains(&k) {
-            kinds.push(k);
+        let g = plot_group(&p.fault);
+        if !groups.contains(&g) {
+            groups.push(g);
         }
     }
-    for kind in kinds {
-        let path = dir.join(format!("sweep-{kind}.png"));
-        let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
+    for group in groups {
+        let path = dir.join(format!("sweep-{group}.png"));
+        let root = BitMapBackend::new(&path, (1100, 1100)).into_drawing_area();
         let perr = |e: &dyn std::fmt::Display| {
             ToolError::Plot(crate::plot::PlotError {
                 path: path.display().to_string(),
@@ -528,59 +715,73 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
         root.fill(&WHITE).map_err(|e| perr(&e))?;
         let series: Vec<Series> = axes(f)
             .into_iter()
-            .filter(|(a, _)| a.starts_with(&kind))
-            .map(|(a, r)| {
-                let pts = axis_points(f, &a, &r)
-                    .into_iter()
-                    .filter(|p| p.bounded)
+            .filter(|(a, _)| plot_group(a) == group)
+            .map(|(a, v)| {
+                let pts = axis_points(f, &a, &v);
+                let first = degraded(&pts, &f.baseline)
+                    .and_then(|d| pts.iter().position(|p| std::ptr::eq(*p, d)));
+                let plotted = pts
+                    .iter()
                     .map(|p| {
                         (
                             p.size.max(1e-9),
                             rms_ratio(p, &f.baseline),
+                            max_ratio(p, &f.baseline),
                             worst(p, |c| c.peak_window),
+                            p.bounded,
                         )
                     })
                     .collect();
-                (format!("{a} ({r})"), pts)
+                (format!("{a} ({v})"), plotted, first)
             })
             .collect();
-        let xs = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
+        let xs = series.iter().flat_map(|(_, p, _)| p.iter().map(|q| q.0));
         let (lo, hi) = xs.fold((f64::MAX, f64::MIN), |(l, h), x| (l.min(x), h.max(x)));
         if lo > hi {
             continue;
         }
-        let ymax = series
-            .iter()
-            .flat_map(|(_, p)| p.iter().map(|q| q.2.max(q.1)))
-            .fold(2.0, f64::max)
-            .min(1e4);
-        let areas = root.split_evenly((2, 1));
+        let (x0, x1) = (lo * 0.8, hi * 1.25);
+        let areas = root.split_evenly((3, 1));
         for (ai, area) in areas.iter().enumerate() {
-            let what = if ai == 0 {
-                "worst tail RMS / undisturbed"
-            } else {
-                "worst peak |v| / undisturbed (same window)"
+            let (what, limit) = match ai {
+                0 => ("worst tail RMS error / undisturbed", 1.1),
+                1 => ("worst tail max |error| / undisturbed", f64::NAN),
+                _ => ("worst peak |v| / undisturbed", 1.5),
             };
+            let pick = |q: &Plotted| match ai {
+                0 => q.1,
+                1 => q.2,
+                _ => q.3,
+            };
+            let ymax = series
+                .iter()
+                .flat_map(|(_, p, _)| p.iter().filter(|q| q.4).map(pick))
+                .filter(|y| y.is_finite())
+                .fold(2.0, f64::max)
+                .min(1e4);
+            let top = ymax * 1.5;
             let mut chart = ChartBuilder::on(area)
-                .caption(format!("{}: {kind}, {what}", f.example), ("sans-serif", 18))
+                .caption(format!("{}: {group}, {what}", f.example), ("sans-serif", 18))
                 .margin(10)
                 .x_label_area_size(35)
                 .y_label_area_size(60)
-                .build_cartesian_2d(
-                    (lo * 0.8..hi * 1.25).log_scale(),
-                    (0.5..ymax * 1.2).log_scale(),
-                )
+                .build_cartesian_2d((x0..x1).log_scale(), (0.5..top * 1.1).log_scale())
                 .map_err(|e| perr(&e))?;
             chart
                 .configure_mesh()
-                .x_desc("size (s, or probability)")
+                .x_desc(if group == "dropout" {
+                    "probability"
+                } else {
+                    "size (s)"
+                })
                 .draw()
                 .map_err(|e| perr(&e))?;
-            for (si, (name, pts)) in series.iter().enumerate() {
-                let color = Palette99::pick(si).to_rgba();
+            for (si, (name, pts, first)) in series.iter().enumerate() {
+                let color = COLORS[si % COLORS.len()].to_rgba();
                 let line: Vec<(f64, f64)> = pts
                     .iter()
-                    .map(|q| (q.0, if ai == 0 { q.1 } else { q.2 }.clamp(0.5, ymax)))
+                    .filter(|q| q.4)
+                    .map(|q| (q.0, pick(q).clamp(0.5, ymax)))
                     .collect();
                 chart
                     .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
@@ -590,16 +791,48 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
                 chart
                     .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
                     .map_err(|e| perr(&e))?;
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .filter(|q| !q.4)
+                            .map(|q| Cross::new((q.0, top), 6, color.stroke_width(2))),
+                    )
+                    .map_err(|e| perr(&e))?;
+                if let Some(&q) = first.and_then(|i| pts.get(i)) {
+                    let y = if q.4 { pick(&q).clamp(0.5, ymax) } else { top };
+                    chart
+                        .draw_series([Circle::new((q.0, y), 9, color.stroke_width(2))])
+                        .map_err(|e| perr(&e))?;
+                }
             }
-            let limit = if ai == 0 { 1.1 } else { 1.5 };
-            chart
-                .draw_series(LineSeries::new(
-                    [(lo * 0.8, limit), (hi * 1.25, limit)],
-                    BLACK.mix(0.4),
-                ))
-                .map_err(|e| perr(&e))?;
+            if limit.is_finite() {
+                chart
+                    .draw_series(LineSeries::new([(x0, limit), (x1, limit)], BLACK.mix(0.4)))
+                    .map_err(|e| perr(&e))?;
+            }
+            if group == "delay" {
+                let d = f.command_deadline_s;
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(d, 0.5), (d, top * 1.1)],
+                        6,
+                        4,
+                        RED.mix(0.7).stroke_width(2),
+                    ))
+                    .map_err(|e| perr(&e))?
+                    .label(format!(
+                        "command deadline {:.2} ms (discard: every command late)",
+                        d * 1e3
+                    ))
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
+            }
+            if ai != 0 {
+                continue;
+            }
             chart
                 .configure_series_labels()
+                .position(SeriesLabelPosition::MiddleLeft)
+                .label_font(("sans-serif", 12))
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .draw()

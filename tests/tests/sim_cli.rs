@@ -427,7 +427,10 @@ fn a_delay_sweep_is_deterministic_and_shows_the_deadline_cliff() {
     let next = at("delay-v=1ms", "apply-next", "own");
     assert!(next["bounded"] == true && next["safe_trips"] == 0);
     assert!(md.contains("## The command-deadline cliff"), "{md}");
-    assert!(md.contains("- `delay-v` (discard): at `delay-v=500us` (unbounded)"), "{md}");
+    assert!(
+        md.contains("- `delay-v` (discard): at `delay-v=500us` (unbounded)"),
+        "{md}"
+    );
 }
 
 #[test]
@@ -453,9 +456,8 @@ fn sweep_writes_its_points_and_refuses_real() {
     // drop-y and drop-v at 8 rates, under both late policies.
     assert_eq!(points.len(), 32);
     // With no delay every delivered command is on time: the late policy changes nothing.
-    let (discard, next): (Vec<_>, Vec<_>) = points
-        .iter()
-        .partition(|p| p["late_policy"] == "discard");
+    let (discard, next): (Vec<_>, Vec<_>) =
+        points.iter().partition(|p| p["late_policy"] == "discard");
     assert_eq!(discard.len(), 16);
     for (a, b) in discard.iter().zip(&next) {
         assert_eq!((&a["fault"], &a["outputs"]), (&b["fault"], &b["outputs"]));

@@ -199,7 +199,12 @@ fn jobs(grid: Grid, period: Duration) -> Vec<Job> {
             for f in sizes {
                 out.push(job(Item::DelayV(ms(f * t)), ReentryRule::Align, late, feed));
                 if feed == own {
-                    out.push(job(Item::JitterV(ms(f * t)), ReentryRule::Align, late, feed));
+                    out.push(job(
+                        Item::JitterV(ms(f * t)),
+                        ReentryRule::Align,
+                        late,
+                        feed,
+                    ));
                 }
             }
         }
@@ -566,8 +571,11 @@ pub fn markdown(f: &SweepFile) -> String {
              past it:\n",
             dl * 1e3
         );
-        for (policy, feed) in [("discard", "own"), ("apply-next", "own"), ("apply-next", "applied")]
-        {
+        for (policy, feed) in [
+            ("discard", "own"),
+            ("apply-next", "own"),
+            ("apply-next", "applied"),
+        ] {
             let pts: Vec<&Point> = delays
                 .iter()
                 .copied()
@@ -761,7 +769,10 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
                 .min(1e4);
             let top = ymax * 1.5;
             let mut chart = ChartBuilder::on(area)
-                .caption(format!("{}: {group}, {what}", f.example), ("sans-serif", 18))
+                .caption(
+                    format!("{}: {group}, {what}", f.example),
+                    ("sans-serif", 18),
+                )
                 .margin(10)
                 .x_label_area_size(35)
                 .y_label_area_size(60)

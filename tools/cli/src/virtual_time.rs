@@ -230,7 +230,9 @@ impl VirtualLoop {
         if self.late_policy == LatePolicy::ApplyNext {
             fresh = false;
             if !self.sched.plant_stalled(k)
-                && let Some(i) = self.late.pick(&self.sched, k, self.deadline_s, &mut self.v_pick)
+                && let Some(i) = self
+                    .late
+                    .pick(&self.sched, k, self.deadline_s, &mut self.v_pick)
             {
                 if i != k {
                     self.counts.applied_late += 1;

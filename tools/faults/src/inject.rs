@@ -458,7 +458,8 @@ impl Schedule {
 /// If there is none, the plant holds its previous command (a miss for the watchdog). With no
 /// delay every c_k arrives on time and this is the discard rule's "apply c_k". With delays over a
 /// whole period, c_k arrives at a later tick and applies there if nothing newer has arrived by
-/// then: under a steady delay of d·T past the deadline the plant applies c_{k−⌈d⌉} at tick k.
+/// then: under a steady total delay d >= `command_deadline`·T the plant applies c_{k−j} at tick
+/// k, j = ⌊(d − `command_deadline`·T)/T⌋ + 1.
 /// Everything is allocated in [`LateQueue::new`].
 #[derive(Debug, Clone)]
 pub struct LateQueue {
@@ -502,7 +503,13 @@ impl LateQueue {
 
     /// The command the plant applies at tick k by the rule above, copied into `v`; its sample's
     /// tick, or `None` (hold). `deadline_s` is `command_deadline`·T.
-    pub fn pick(&mut self, sched: &Schedule, k: u64, deadline_s: f64, v: &mut [f64]) -> Option<u64> {
+    pub fn pick(
+        &mut self,
+        sched: &Schedule,
+        k: u64,
+        deadline_s: f64,
+        v: &mut [f64],
+    ) -> Option<u64> {
         let oldest = k.saturating_sub(self.horizon);
         let oldest = self.last_applied.map_or(oldest, |l| oldest.max(l + 1));
         let len = self.ticks.len() as u64;
@@ -624,7 +631,9 @@ mod tests {
         }
         // 2.2 ms in all: c_i arrives at t_i + 2.2 ms, by tick i + 2's deadline (2.5 ms), not
         // by i + 1's (1.5 ms): the plant applies c_{k-2} at tick k, and holds at ticks 0 and 1.
-        let s = InjectSpec::parse("delay-y=1200us,delay-v=1ms").unwrap().schedule(ms);
+        let s = InjectSpec::parse("delay-y=1200us,delay-v=1ms")
+            .unwrap()
+            .schedule(ms);
         let mut q = LateQueue::new(1, &s);
         assert_eq!(q.horizon(), 4);
         let picked: Vec<Option<u64>> = (0..6)

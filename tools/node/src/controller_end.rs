@@ -55,6 +55,7 @@ use crate::handshake::{ControllerEnd, controller_side};
 use crate::loop_core::bound_abort;
 use crate::model::{ControlLaw, GapTicks};
 use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
+use fuzzloop_faults::inject::{LateQueue, Schedule};
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
 use fuzzloop_protocol::controller_to_plant::{COMMAND_FLAG_FROZEN, COMMAND_FLAG_LAST};
 use fuzzloop_protocol::handshake::{self, Expected, check_descriptor};
@@ -65,7 +66,7 @@ use fuzzloop_protocol::{
     PlantDescriptor, PlantOutput, SafeRule,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
-use fuzzloop_rt::config::{ConfigError, WaitStrategy};
+use fuzzloop_rt::config::{ConfigError, LatePolicy, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_transport::select::AnyController;
 use fuzzloop_transport::{ControllerTransport, PeerState, Received, TransportError, WaitPlan};
@@ -188,6 +189,74 @@ impl GapMemory {
     }
 }
 
+/// Lockstep under `loop.late_policy = "apply-next"`: the plant's choice of command replayed from
+/// the schedule and the commands this controller sent ([`LateQueue`], the rule plant-daemon and
+/// virtual time apply), so that the gap rule knows what the plant applied over a tick this
+/// controller did not answer even when that was a late command, as virtual time knows it. A
+/// tick is replayed once every command that could apply at it has been sent: the gap ticks at
+/// the next answer, an answered tick after its command. Allocated in [`LateMirror::new`].
+#[derive(Debug, Clone)]
+struct LateMirror {
+    queue: LateQueue,
+    deadline_s: f64,
+    /// The next tick to replay.
+    next: u64,
+    /// What the plant applies (the last command it picked).
+    current: [f64; MAX_INPUTS],
+    /// Ring of what it applied per tick: (tick, v).
+    ticks: Vec<u64>,
+    v: Vec<[f64; MAX_INPUTS]>,
+    n: usize,
+}
+
+impl LateMirror {
+    fn new(n: usize, sched: &Schedule, deadline_s: f64, kept: usize) -> Self {
+        LateMirror {
+            queue: LateQueue::new(n, sched),
+            deadline_s,
+            next: 0,
+            current: [0.0; MAX_INPUTS],
+            ticks: vec![u64::MAX; kept.max(2)],
+            v: vec![[0.0; MAX_INPUTS]; kept.max(2)],
+            n,
+        }
+    }
+
+    /// Replays the plant's ticks up to `end` (exclusive): a stalled plant reads nothing; else
+    /// it applies its pick, or holds.
+    fn replay_to(&mut self, sched: &Schedule, end: u64) {
+        let mut pick = [0.0; MAX_INPUTS];
+        while self.next < end {
+            let j = self.next;
+            if !sched.plant_stalled(j)
+                && self
+                    .queue
+                    .pick(sched, j, self.deadline_s, &mut pick[..self.n])
+                    .is_some()
+            {
+                self.current = pick;
+            }
+            let slot = (j % self.ticks.len() as u64) as usize;
+            self.ticks[slot] = j;
+            self.v[slot] = self.current;
+            self.next += 1;
+        }
+    }
+
+    /// The command answering sample k was sent: delivered unless `drop-v` loses it.
+    fn sent(&mut self, sched: &Schedule, k: u64, v: &[f64]) {
+        if !sched.drop_v(k) {
+            self.queue.push(k, v);
+        }
+    }
+
+    /// What the plant applied over `tick`, if replayed and still kept.
+    fn applied(&self, tick: u64) -> Option<&[f64]> {
+        let slot = (tick % self.ticks.len() as u64) as usize;
+        (self.ticks[slot] == tick).then(|| &self.v[slot][..self.n])
+    }
+}
+
 /// The gap of one answer as the law's gap rule reads it ([`GapTicks`]): the drained samples,
 /// and what the answered sample says the plant applied over the tick before it, extended over
 /// the gap by PROTOCOL.md §7: the ticks of its episode before the K-th held the command of
@@ -196,6 +265,8 @@ impl GapMemory {
 /// be fresh: this controller did not answer it) held the last command sent.
 struct GapView<'a> {
     memory: &'a GapMemory,
+    /// Lockstep under `apply-next`: what the plant applied per tick, replayed.
+    mirror: Option<&'a LateMirror>,
     applied: &'a AppliedCommand,
     /// The plant's K (its descriptor's; 0: no safe state).
     watchdog_ticks: u64,
@@ -241,7 +312,10 @@ impl GapTicks for GapView<'_> {
                 true
             }
             _ => {
-                v.copy_from_slice(held);
+                match self.mirror.and_then(|m| m.applied(tick)) {
+                    Some(x) => v.copy_from_slice(x),
+                    None => v.copy_from_slice(held),
+                }
                 false
             }
         }
@@ -321,6 +395,8 @@ pub struct ControllerRole<L: ControlLaw> {
     applied: AppliedCommand,
     /// What the gap rule knows of the ticks this controller did not answer.
     gap_memory: GapMemory,
+    /// Lockstep under `apply-next`: the plant's picks replayed.
+    late_mirror: Option<LateMirror>,
     /// What the gap rule did.
     gaps: GapCounts,
     /// What `--inject` did here.
@@ -359,6 +435,17 @@ impl<L: ControlLaw> ControllerRole<L> {
                 ),
             ));
         }
+        let late_mirror = (plan.lockstep && plan.loop_cfg.late_policy == LatePolicy::ApplyNext)
+            .then(|| {
+                LateMirror::new(
+                    n,
+                    &plan.schedule,
+                    plan.loop_cfg.command_deadline * plan.period_s(),
+                    (plan.loop_cfg.max_catchup.as_nanos() / u128::from(plan.period_ns.max(1)))
+                        as usize
+                        + 2,
+                )
+            });
         Ok(ControllerRole {
             expected: Expected::new(n as u32, n as u32, plan.period_ns),
             controller_id: fuzzloop_rt::process::random_u64(),
@@ -380,6 +467,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             absent_since_ns: None,
             safe_rule: SafeRule::Zero,
             applied: AppliedCommand::default(),
+            late_mirror,
             gap_memory: GapMemory::default(),
             gaps: GapCounts::default(),
             injected: Injected::default(),
@@ -889,8 +977,12 @@ impl<L: ControlLaw> ControllerRole<L> {
             let t0 = clock.now_ns();
             // The gap rule's view of the ticks since the last answer (none without a gap).
             let budget_ns = (CATCHUP_BUDGET_PERIODS * period_ns).max(CATCHUP_BUDGET_MIN_NS);
+            if let Some(m) = self.late_mirror.as_mut() {
+                m.replay_to(&self.plan.schedule, y.seq);
+            }
             let view = GapView {
                 memory: &self.gap_memory,
+                mirror: self.late_mirror.as_ref(),
                 applied: &self.applied,
                 watchdog_ticks: u64::from(d.watchdog_ticks),
                 safe_rule: self.safe_rule,
@@ -935,6 +1027,10 @@ impl<L: ControlLaw> ControllerRole<L> {
             // Off the critical path: bookkeeping.
             self.tick_cost_ns = (t1 - t0) / (gap.caught_up + 1);
             self.gap_memory.sent(y.seq, &self.v[..n]);
+            if let Some(m) = self.late_mirror.as_mut() {
+                m.sent(&self.plan.schedule, y.seq, &self.v[..n]);
+                m.replay_to(&self.plan.schedule, y.seq + 1);
+            }
             if gap.gap > 0 {
                 self.gaps.answers += 1;
                 self.gaps.longest = self.gaps.longest.max(gap.gap);
@@ -1250,6 +1346,7 @@ mod tests {
         ] {
             let view = GapView {
                 memory: &memory,
+                mirror: None,
                 applied: &a,
                 watchdog_ticks: 3,
                 safe_rule: rule,
@@ -1278,6 +1375,7 @@ mod tests {
         let held = applied(AppliedKind::Held, 6.0, Some(7));
         let view = GapView {
             memory: &memory,
+            mirror: None,
             applied: &held,
             watchdog_ticks: 10,
             safe_rule: SafeRule::Zero,

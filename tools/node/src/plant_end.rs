@@ -42,6 +42,7 @@ use crate::handshake::{PlantEnd, plant_side};
 use crate::loop_core::bound_abort;
 use crate::model::PlantModel;
 use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
+use fuzzloop_faults::inject::LateQueue;
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::handshake::Mismatch;
@@ -57,7 +58,6 @@ use fuzzloop_protocol::{
     PlantDescriptor, PlantOutput, SafeRule, Telemetry, encode_name,
 };
 use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
-use fuzzloop_faults::inject::LateQueue;
 use fuzzloop_rt::config::{ConfigError, LatePolicy, SafeCommand, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};

@@ -684,7 +684,10 @@ mod tests {
             ))
         };
         let d = with("").unwrap().loop_;
-        assert_eq!((d.late_policy, d.delay_feed), (LatePolicy::Discard, DelayFeed::Own));
+        assert_eq!(
+            (d.late_policy, d.delay_feed),
+            (LatePolicy::Discard, DelayFeed::Own)
+        );
         let l = with("late_policy = \"apply-next\"\ndelay_feed = \"applied\"")
             .unwrap()
             .loop_;
@@ -698,7 +701,10 @@ mod tests {
         );
         for bad in ["late_policy = \"next\"", "delay_feed = \"delayed\""] {
             let e = with(bad).unwrap_err().to_string();
-            assert!(e.contains("late_policy") || e.contains("delay_feed"), "{bad}: {e}");
+            assert!(
+                e.contains("late_policy") || e.contains("delay_feed"),
+                "{bad}: {e}"
+            );
         }
     }
 

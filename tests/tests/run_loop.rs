@@ -203,7 +203,7 @@ fn a_lockstep_run_under_apply_next_with_long_delays_equals_sim() {
     std::fs::write(&cfg, text).unwrap();
     let spec = "stall-plant@0.8s+30ms,stall-controller@1.5s+25ms,drop-y=0.03,drop-v=0.03,\
                 delay-v=1200us,jitter-v=2ms,jitter-y=300us,seed=5";
-    let out = lockstep_equals_sim_with(&iso, &["--config", path_arg(&cfg)], spec, 6);
+    let out = lockstep_equals_sim_with(&iso, &["--config", path_arg(&cfg)], spec, 7);
     let c = sim::load_path(&out.join("config.toml")).expect("config.toml");
     assert_eq!(
         c.file.loop_.late_policy,

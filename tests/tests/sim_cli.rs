@@ -482,3 +482,67 @@ fn sweep_writes_its_points_and_refuses_real() {
     let o = fuzzloop(&["sweep", "--real", "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
 }
+
+/// Issue 19: `loop.late_policy = "apply-next"` and `loop.delay_feed = "applied"` run in `sim`;
+/// `run` in real time refuses the first and any daemon run the second, naming the field, before
+/// anything starts (exit 2).
+#[test]
+fn the_virtual_time_only_loop_settings_run_in_sim_and_are_refused_in_real_time() {
+    let dir = scratch_dir("late-policy");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/example1.toml"
+    ))
+    .unwrap();
+    for (setting, field) in [
+        ("late_policy = \"apply-next\"", "loop.late_policy"),
+        ("delay_feed = \"applied\"", "loop.delay_feed"),
+    ] {
+        let cfg = dir.path().join(format!("{}.toml", &field[5..]));
+        std::fs::write(
+            &cfg,
+            text.replacen("[loop]", &format!("[loop]\n{setting}"), 1),
+        )
+        .unwrap();
+        let sim_out = dir.path().join(format!("sim-{}", &field[5..]));
+        let o = fuzzloop(&[
+            "sim",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "1s",
+            "--no-plots",
+            "--inject",
+            "delay-v=800us",
+            "--out",
+            sim_out.to_str().unwrap(),
+        ]);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{setting}: {}",
+            text_of(&o.stderr)
+        );
+        let run_out = dir.path().join(format!("run-{}", &field[5..]));
+        let o = fuzzloop(&[
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "1s",
+            "--out",
+            run_out.to_str().unwrap(),
+        ]);
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{setting}: {}",
+            text_of(&o.stderr)
+        );
+        assert!(text_of(&o.stderr).contains(field), "{}", text_of(&o.stderr));
+    }
+}
+
+fn text_of(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}

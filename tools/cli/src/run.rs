@@ -254,17 +254,7 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
     let lp = sim::build_loop(&file, settings.period_s())?;
     let lockstep = file.run.lockstep;
     let inject = args.inject.clone().unwrap_or_default();
-    if !lockstep && inject.has_delays() {
-        return Err(ConfigError::invalid(
-            "--inject",
-            format!(
-                "`{}`: delays and jitter are injected in virtual time only (sim, or run --lockstep); the real-time loop does not delay samples yet",
-                inject.text()
-            ),
-        )
-        .into());
-    }
-    fuzzloop_node::node::virtual_time_only(&file.loop_, lockstep)?;
+    fuzzloop_node::node::virtual_time_only(&file.loop_, &inject, lockstep)?;
     let out = args
         .out
         .clone()

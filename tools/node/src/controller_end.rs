@@ -727,19 +727,6 @@ impl<L: ControlLaw> ControllerRole<L> {
             .count() as u64
     }
 
-    /// Sleeps until `until_ns` (an injected stall of this controller), in slices that notice
-    /// SIGINT/SIGTERM.
-    fn stall_until(clock: &MonotonicClock, until_ns: u64, stop: &Shutdown) {
-        const SLICE_NS: u64 = 50_000_000;
-        loop {
-            let now = clock.now_ns();
-            if now >= until_ns || stop.requested() {
-                return;
-            }
-            clock.sleep_until_ns(until_ns.min(now + SLICE_NS));
-        }
-    }
-
     /// The `predict` wait with a cache warm-up: take a sample that is already queued; else sleep
     /// until `expected − spin_window`, evaluate the law once at the current state
     /// ([`ControlLaw::warm_up`]: scratch only) so that the step's code and data are in cache
@@ -956,7 +943,7 @@ impl<L: ControlLaw> ControllerRole<L> {
                 }
                 if !lockstep {
                     let until = y.deadline_ns + (end - y.seq) * period_ns;
-                    Self::stall_until(&clock, until, stop);
+                    crate::loop_core::stall_until(&clock, until, stop);
                     last_recv_ns = clock.now_ns();
                 }
                 continue;

@@ -373,6 +373,24 @@ pub fn bound_abort(
     Some(Aborted::new(AbortReason::Unbounded(reason), t_s))
 }
 
+/// Sleeps until `until_ns` on `clock`: an injected stall of a daemon (`--inject stall-plant`,
+/// `stall-controller`), in slices that notice SIGINT/SIGTERM.
+pub(crate) fn stall_until(
+    clock: &fuzzloop_rt::clock::MonotonicClock,
+    until_ns: u64,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+) {
+    use fuzzloop_rt::clock::Clock;
+    const SLICE_NS: u64 = 50_000_000;
+    loop {
+        let now = clock.now_ns();
+        if now >= until_ns || stop.requested() {
+            return;
+        }
+        clock.sleep_until_ns(until_ns.min(now + SLICE_NS));
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -96,16 +96,7 @@ impl Plan {
         let from_config = loop_transport(&file.loop_)?;
         let lockstep = lockstep || file.run.lockstep;
         let inject = args.inject.clone().unwrap_or_default();
-        if !lockstep && inject.has_delays() {
-            return Err(ConfigError::invalid(
-                "--inject",
-                format!(
-                    "`{}`: delays and jitter are injected in virtual time only (sim, or --lockstep); the real-time loop does not delay samples yet",
-                    inject.text()
-                ),
-            ));
-        }
-        virtual_time_only(&r.loop_cfg, lockstep)?;
+        virtual_time_only(&r.loop_cfg, &inject, lockstep)?;
         let plan = Plan {
             config_label: source.label(),
             name: file.name.clone(),
@@ -155,12 +146,26 @@ impl Plan {
     }
 }
 
-/// Refuses the `[loop]` settings that exist in virtual time only: `late_policy = "apply-next"`
-/// outside lockstep (plant-daemon's real-time loop discards a late command, as the protocol
-/// says), and `delay_feed = "applied"` in any daemon run (controller-daemon feeds its observer
-/// its own command; the other choice is measured in `sim`, docs/tolerance.md).
-pub fn virtual_time_only(loop_cfg: &LoopConfig, lockstep: bool) -> Result<(), ConfigError> {
+/// Refuses what exists in virtual time only: `late_policy = "apply-next"` and injected delays or
+/// jitter (`--inject delay-y=..`) outside lockstep (plant-daemon's real-time loop discards a late
+/// command, as the protocol says, and delays nothing), and `delay_feed = "applied"` in any daemon
+/// run (controller-daemon feeds its observer its own command; the other choice is measured in
+/// `sim`, docs/tolerance.md). Both daemons and `fuzzloop run` ask.
+pub fn virtual_time_only(
+    loop_cfg: &LoopConfig,
+    inject: &InjectSpec,
+    lockstep: bool,
+) -> Result<(), ConfigError> {
     use fuzzloop_rt::config::{DelayFeed, LatePolicy};
+    if !lockstep && inject.has_delays() {
+        return Err(ConfigError::invalid(
+            "--inject",
+            format!(
+                "`{}`: delays and jitter are injected in virtual time only (sim, or run --lockstep); the real-time loop does not delay samples yet",
+                inject.text()
+            ),
+        ));
+    }
     if !lockstep && loop_cfg.late_policy == LatePolicy::ApplyNext {
         return Err(ConfigError::invalid(
             "loop.late_policy",

@@ -647,19 +647,6 @@ impl<M: PlantModel> PlantRole<M> {
         self.late.push(k, &cmd.v[..self.n]);
     }
 
-    /// Sleeps until `until_ns` (an injected stall of the plant), in slices that notice
-    /// SIGINT/SIGTERM.
-    fn stall_until(clock: &MonotonicClock, until_ns: u64, stop: &Shutdown) {
-        const SLICE_NS: u64 = 50_000_000;
-        loop {
-            let now = clock.now_ns();
-            if now >= until_ns || stop.requested() {
-                return;
-            }
-            clock.sleep_until_ns(until_ns.min(now + SLICE_NS));
-        }
-    }
-
     /// The run's LAST sample, at tick `k`, when the tick that should have carried it published
     /// nothing (an injected stall or loss): the controller still learns that the run is over.
     fn publish_last<T: PlantTransport>(
@@ -733,7 +720,7 @@ impl<M: PlantModel> PlantRole<M> {
                 if let Some(a) = self.finish_and_watch(t, core, k, true)? {
                     return Ok(LoopEnd::Aborted(a));
                 }
-                Self::stall_until(&clock, ticker.deadline_ns(end.min(ticks)), stop);
+                crate::loop_core::stall_until(&clock, ticker.deadline_ns(end.min(ticks)), stop);
                 continue;
             }
             core.record(WAKE, tick.deadline_ns, tick.lateness_ns());

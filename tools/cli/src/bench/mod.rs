@@ -33,6 +33,7 @@ pub mod floor;
 pub mod hist;
 pub mod loops;
 pub mod matrix;
+pub mod payload;
 pub mod peer;
 pub mod pingpong;
 pub mod plot;

@@ -158,9 +158,23 @@ pub fn write_config_as(
 ) -> Result<PathBuf, ToolError> {
     let (_, text) = crate::builtin::example(1)
         .ok_or_else(|| ToolError::Usage("the built-in Example 1 is missing".into()))?;
+    write_config_text(plan, dir, name, "Example 1", text, edits, remove)
+}
+
+/// Writes `dir/<name>`: the config `text` (called `what` in its header) with the bench's `[loop]`
+/// settings, then `edits` written into `[loop]` and the keys of `remove` removed.
+pub fn write_config_text(
+    plan: &BenchPlan,
+    dir: &Path,
+    name: &str,
+    what: &str,
+    text: &str,
+    edits: &[(&str, toml::Value)],
+    remove: &[&str],
+) -> Result<PathBuf, ToolError> {
     let mut doc: toml::Table = text
         .parse()
-        .map_err(|e: toml::de::Error| ToolError::Usage(format!("Example 1: {e}")))?;
+        .map_err(|e: toml::de::Error| ToolError::Usage(format!("{what}: {e}")))?;
     set(
         &mut doc,
         "loop",
@@ -196,7 +210,7 @@ pub fn write_config_as(
     std::fs::write(
         &path,
         format!(
-            "# fuzzloop bench: Example 1 with the bench's [loop] settings (cores, spin window, RT).\n\n{body}"
+            "# fuzzloop bench: {what} with the bench's [loop] settings (cores, spin window, RT).\n\n{body}"
         ),
     )
     .map_err(|e| ToolError::io(&path, e))?;
@@ -215,6 +229,22 @@ pub fn run_one(
     dir: &Path,
     stop: &Shutdown,
 ) -> Result<LoopRun, ToolError> {
+    run_one_for(plan, bins, config, pair, period, plan.duration, rel, dir, stop)
+}
+
+/// [`run_one`] for `duration` rather than the plan's.
+#[allow(clippy::too_many_arguments)]
+pub fn run_one_for(
+    plan: &BenchPlan,
+    bins: &Binaries,
+    config: &Path,
+    pair: Pair,
+    period: Duration,
+    duration: Duration,
+    rel: &str,
+    dir: &Path,
+    stop: &Shutdown,
+) -> Result<LoopRun, ToolError> {
     let out = dir.join(rel);
     // Short (a Unix socket path has 107 bytes): `b<pid>-uds-spin-r1`, `b<pid>-sweep-500us`.
     let short = rel
@@ -228,7 +258,7 @@ pub fn run_one(
             example: None,
             config: Some(config.to_path_buf()),
         },
-        duration: Some(plan.duration),
+        duration: Some(duration),
         period: Some(period),
         out: Some(out.clone()),
         lockstep: false,

@@ -18,6 +18,13 @@
 //!    a drift in the machine's speed hits every pair alike. The rounds of a pair are merged.
 //! 4. **the rate sweep** (`--sweep-period 2ms,1ms,…`): the default loop (`iceoryx2-predict`) at
 //!    each period: late commands and the control delay.
+//! 5. **the payload sweep** ([`payload`], issue 16): one message of 64 B … 4 MiB over iceoryx2
+//!    zero-copy, a Unix stream socket and UDP, one-way, beside the machine's own copy of the
+//!    bytes (`payload_sweep`, `payload_memcpy`; `payload-sweep.png`). `--quick` runs it too.
+//! 6. **the cost of the law as the system grows** ([`size`], issue 16; not with `--quick`):
+//!    `Controller::step` for n chains of m integrators, n ∈ {1, 2, 4, 8}, m ∈ {2, 3, 4}, both
+//!    methods, in a virtual loop (compute p50/p99, the shortest period with p99 ≤ 25 % of T) and
+//!    in short real loops at 1 ms and 500 µs with full spin (`system_size`; `system-size.png`).
 //!
 //! Then it prints one table ([`table`]) — per transport-wait pair and phase p50/p90/p99/p99.9/
 //! p99.99/max, the ratio to `iceoryx2` with the same wait and to the default `iceoryx2-predict`,
@@ -29,7 +36,9 @@
 //! daemons' files, their per-tick traces only with `--keep-traces`. Before it starts it prints how long the whole run will take.
 
 pub mod baseline;
+pub mod curves;
 pub mod floor;
+pub mod growth_table;
 pub mod hist;
 pub mod loops;
 pub mod matrix;
@@ -37,6 +46,7 @@ pub mod payload;
 pub mod peer;
 pub mod pingpong;
 pub mod plot;
+pub mod size;
 pub mod table;
 
 use std::collections::BTreeMap;
@@ -109,6 +119,9 @@ pub struct BenchArgs {
     /// Skip the closed-loop runs and the RT matrix (only the floors and the baseline).
     #[arg(long)]
     pub no_loops: bool,
+    /// Skip the cost-of-the-law table (issue 16; the full bench runs it, --quick never does).
+    #[arg(long)]
+    pub no_size: bool,
     /// Keep every loop run's per-tick traces (trace.csv, plant.csv, controller.csv: about
     /// 250 MB for a full bench). Without it they are removed once read; the reports, logs and
     /// HdrHistogram logs stay.
@@ -241,6 +254,10 @@ pub struct BenchPlan {
     pub command_deadline: f64,
     /// The RT matrix's settings ([`matrix`]).
     pub matrix: Vec<matrix::Setting>,
+    /// The payload sweep ([`payload`]).
+    pub payload: payload::SweepPlan,
+    /// The cost table ([`size`]); `None` with `--quick` or `--no-size`.
+    pub size: Option<size::SizePlan>,
 }
 
 /// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
@@ -368,6 +385,20 @@ impl BenchPlan {
             } else {
                 matrix::settings(q)
             },
+            payload: payload::SweepPlan {
+                cores,
+                sizes: payload::SIZES.to_vec(),
+                transports: payload::TRANSPORTS.iter().map(|t| t.to_string()).collect(),
+                n: if q { 30 } else { 1_000 },
+                warmup: if q { 5 } else { 50 },
+            },
+            size: (!q && !a.no_size).then(|| {
+                let mut sp = size::SizePlan::full(cores[1]);
+                if a.no_loops {
+                    sp.real = None;
+                }
+                sp
+            }),
         })
     }
 
@@ -397,8 +428,8 @@ impl BenchPlan {
     }
 
     /// How long the whole run should take, in seconds: (stall floor, baseline, ping-pong, loops,
-    /// RT matrix, sweep).
-    pub fn estimate_s(&self) -> [f64; 6] {
+    /// RT matrix, sweep, payload sweep, cost table).
+    pub fn estimate_s(&self) -> [f64; 8] {
         let n = self.pairs.len() as f64;
         let baseline = 4.0 * self.baseline.as_secs_f64() + 0.3;
         let trips = (self.pingpong_n + self.warmup()) as f64;
@@ -415,7 +446,9 @@ impl BenchPlan {
         let matrix = self.matrix.len() as f64
             * self.rounds as f64
             * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S);
-        [floor, baseline, pingpong, loops, matrix, sweep]
+        let payload = self.payload.estimate_s();
+        let size = self.size.as_ref().map_or(0.0, size::SizePlan::estimate_s);
+        [floor, baseline, pingpong, loops, matrix, sweep, payload, size]
     }
 
     /// The RT arguments of a config (`loop.fifo_priority`, `loop.mlockall`).
@@ -641,6 +674,13 @@ pub struct BenchReport {
     pub stall_floor: BTreeMap<String, floor::FloorEntry>,
     /// The RT matrix ([`matrix`]), by setting.
     pub rt_matrix: BTreeMap<String, matrix::MatrixResult>,
+    /// The payload sweep ([`payload`]): transport → size in bytes → `{"one_way": P}`.
+    pub payload_sweep: payload::PayloadSweep,
+    /// Addition: one core's copy of each size (`memcpy`), beside the payload sweep.
+    pub payload_memcpy: payload::MemcpyFloor,
+    /// Addition: the cost of the law as the system grows ([`size`]); the full bench only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub system_size: Option<size::SizeReport>,
     /// Addition: issue 4's targets, as measured.
     pub targets: Vec<Target>,
 }
@@ -719,13 +759,13 @@ pub fn run(
             .map(|d| d.as_secs())
             .unwrap_or(0),
     );
-    let [tf, tb, tp, tl, tm, ts] = plan.estimate_s();
+    let [tf, tb, tp, tl, tm, ts, tpl, tsz] = plan.estimate_s();
     progress(
         out,
         &format!(
             "fuzzloop bench: {} pairs ({}), cores {},{}, T = {}{}; this will take about {} \
              (stall floor {}, timer baseline {}, ping-pong {} x {} round trips {}, closed loop {} x {} round(s) \
-             of {} {}, RT matrix {} settings {}{})",
+             of {} {}, RT matrix {} settings {}{}, payload sweep {}{})",
             plan.pairs.len(),
             plan.pairs
                 .iter()
@@ -736,7 +776,7 @@ pub fn run(
             plan.cores[1],
             format_duration(plan.period),
             if plan.rt { ", --rt" } else { "" },
-            human_s(tf + tb + tp + tl + tm + ts),
+            human_s(tf + tb + tp + tl + tm + ts + tpl + tsz),
             human_s(tf),
             human_s(tb),
             plan.pairs.len(),
@@ -752,6 +792,12 @@ pub fn run(
                 String::new()
             } else {
                 format!(", sweep of {} periods {}", plan.sweep.len(), human_s(ts))
+            },
+            human_s(tpl),
+            if plan.size.is_some() {
+                format!(", cost table {}", human_s(tsz))
+            } else {
+                String::new()
             }
         ),
     );
@@ -805,6 +851,23 @@ pub fn run(
         pingpong_hists.insert(tag, r.hists);
         check_stop(stop)?;
     }
+
+    // The payload sweep (issue 16).
+    progress(
+        out,
+        &format!(
+            "[2/4] payload sweep: {} at {} ...",
+            plan.payload.transports.join(", "),
+            plan.payload
+                .sizes
+                .iter()
+                .map(|s| curves::bytes_label(*s as f64))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    );
+    let (payload_sweep, payload_memcpy) = payload::run(&plan.payload)?;
+    check_stop(stop)?;
 
     // (b) the closed loops, interleaved.
     let mut loop_runs: BTreeMap<String, loops::PairRuns> = BTreeMap::new();
@@ -938,6 +1001,14 @@ pub fn run(
         sweep = Some(points);
     }
 
+    // The cost of the law as the system grows (issue 16).
+    let system_size = match &plan.size {
+        Some(sp) => Some(size::run(sp, &plan, bins, &dir, stop, &mut |t| {
+            progress(out, t)
+        })?),
+        None => None,
+    };
+
     let loops_json: BTreeMap<String, LoopResult> = loop_runs
         .iter()
         .map(|(k, r)| (k.clone(), r.result()))
@@ -975,6 +1046,9 @@ pub fn run(
         sweep,
         stall_floor,
         rt_matrix,
+        payload_sweep,
+        payload_memcpy,
+        system_size,
         targets: Vec::new(),
     };
     report.targets = table::targets(&report);
@@ -1033,9 +1107,104 @@ pub fn run(
             ),
         )?);
     }
+    files.push(payload_plot(&dir, &report)?);
+    if let Some(sr) = &report.system_size {
+        files.push(size_plot(&dir, &report, sr)?);
+    }
     progress(out, "");
     progress(out, &md);
     Ok(BenchOutcome { dir, report, files })
+}
+
+/// `payload-sweep.png`: one-way p50 (solid) and p99 (dashed) per transport against the size,
+/// with the one-core copy in grey.
+fn payload_plot(dir: &Path, r: &BenchReport) -> Result<PathBuf, ToolError> {
+    let mut series = Vec::new();
+    for (i, t) in payload::TRANSPORTS.iter().enumerate() {
+        let Some(m) = r.payload_sweep.get(*t) else {
+            continue;
+        };
+        for (q, dashed) in [("p50", false), ("p99", true)] {
+            let points: Vec<(f64, f64)> = payload::SIZES
+                .iter()
+                .filter_map(|s| {
+                    let o = m.get(&payload::key(*s))?.one_way.as_ref()?;
+                    let v = if dashed { o.p99 } else { o.p50 };
+                    Some((*s as f64, v as f64 / 1e3))
+                })
+                .collect();
+            series.push(curves::Series {
+                name: format!("{t} {q}"),
+                color: curves::PALETTE[i],
+                dashed,
+                points,
+            });
+        }
+    }
+    series.push(curves::Series {
+        name: "memcpy p50 (one core copies the bytes)".into(),
+        color: curves::PALETTE[3],
+        dashed: false,
+        points: payload::SIZES
+            .iter()
+            .filter_map(|s| {
+                let p = r.payload_memcpy.get(&payload::key(*s))?;
+                Some((*s as f64, p.p50 as f64 / 1e3))
+            })
+            .collect(),
+    });
+    Ok(curves::plot_loglog(
+        &dir.join("payload-sweep.png"),
+        &format!(
+            "fuzzloop bench: one-way time against the payload (payload complete → last byte read)  —  {} CPUs, kernel {}",
+            r.machine.cpus, r.machine.kernel
+        ),
+        "payload (bytes, log scale)",
+        "one-way (µs, log scale)",
+        &series,
+        &|v| curves::bytes_label(*v),
+    )?)
+}
+
+/// `system-size.png`: the virtual loop's median step against n, per order m and method (the last
+/// FLS reading every x̂).
+fn size_plot(dir: &Path, r: &BenchReport, sr: &size::SizeReport) -> Result<PathBuf, ToolError> {
+    let mut series = Vec::new();
+    for (mi, m) in [2usize, 3, 4].into_iter().enumerate() {
+        for (method, dashed) in [("rosenbrock", false), ("semi-implicit", true)] {
+            let points: Vec<(f64, f64)> = [1usize, 2, 4, 8]
+                .into_iter()
+                .filter_map(|n| {
+                    let key = format!(
+                        "{}/{method}",
+                        fuzzloop_controller::chain::ChainSize::new(n, m).key()
+                    );
+                    let p = sr.points.get(&key)?;
+                    let c = p.compute.as_ref().filter(|_| p.bounded)?;
+                    Some((n as f64, c.p50 as f64 / 1e3))
+                })
+                .collect();
+            if !points.is_empty() {
+                series.push(curves::Series {
+                    name: format!("m = {m}, {method}"),
+                    color: curves::PALETTE[mi],
+                    dashed,
+                    points,
+                });
+            }
+        }
+    }
+    Ok(curves::plot_loglog(
+        &dir.join("system-size.png"),
+        &format!(
+            "fuzzloop bench: Controller::step median (virtual loop, T = 1 ms) for n chains of m integrators  —  {} CPUs",
+            r.machine.cpus
+        ),
+        "subsystems n (log scale)",
+        "step (µs, log scale)",
+        &series,
+        &|v| format!("{v:.0}"),
+    )?)
 }
 
 fn check_stop(stop: &fuzzloop_rt::shutdown::Shutdown) -> Result<(), ToolError> {

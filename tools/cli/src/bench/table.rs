@@ -313,6 +313,8 @@ pub fn markdown(r: &BenchReport) -> String {
 
     floor_sections(&mut s, r, &pairs);
     matrix_section(&mut s, r);
+    super::growth_table::payload_section(&mut s, r);
+    super::growth_table::size_section(&mut s, r.system_size.as_ref());
 
     let _ = writeln!(
         s,
@@ -615,6 +617,12 @@ pub fn targets(r: &BenchReport) -> Vec<Target> {
         lp(&def).map(|x| x.cpu_pct.controller),
         "<= 10",
         |v| v <= 10.0,
+    ));
+    t.push(target(
+        "payload sweep one_way p50 at 1 MiB, uds / iceoryx2 (issue 16)".into(),
+        super::payload::ratio_p50(&r.payload_sweep, "iceoryx2", "uds", 1 << 20),
+        ">= 10",
+        |v| v >= 10.0,
     ));
     let shortest = r.sweep.as_ref().and_then(|s| {
         s.iter()

@@ -6,7 +6,9 @@
 //! floor (`stall_floor`: each loop core alone and both at once, gap percentiles that rise,
 //! rates per second that fall with the threshold) and the RT matrix (`rt_matrix`: quick's four
 //! settings with the loop fields, their late commands within their ticks, the PM QoS asked for
-//! and whether it was held; `rt-matrix.png`). It checks no speed figure: the machines are noisy.
+//! and whether it was held; `rt-matrix.png`). Issue 16's payload sweep (`payload_sweep`: every
+//! size for iceoryx2 and UDS, UDP up to its datagram limit; `payload-sweep.png`). It checks no
+//! speed figure: the machines are noisy.
 
 use fuzzloop_rt::latency::read_interval_log_file;
 use fuzzloop_tests::run::{Isolation, is_global_mgmt, run_bins, run_to_end};
@@ -79,6 +81,56 @@ fn check_p(v: &Value, what: &str) {
         q.windows(2).all(|w| w[0] <= w[1]),
         "{what}: not monotonic: {v}"
     );
+}
+
+/// The sizes of the payload sweep, as bench.json keys them (issue 16).
+const PAYLOAD_SIZES: [&str; 5] = ["64", "4096", "65536", "1048576", "4194304"];
+
+/// `payload_sweep`: every size for iceoryx2 and UDS with a one-way P; UDP measured up to its
+/// datagram limit and `null` with a reason beyond; the memcpy floor, the plot, the table, the
+/// 1 MiB target (its value, not whether it is met: that is a speed figure).
+fn check_payload(v: &Value, out: &Path) {
+    let sw = v["payload_sweep"].as_object().expect("payload_sweep");
+    let keys: Vec<&str> = sw.keys().map(String::as_str).collect();
+    assert_eq!(keys, ["iceoryx2", "udp", "uds"]);
+    for size in PAYLOAD_SIZES {
+        for t in ["iceoryx2", "uds"] {
+            check_p(
+                &sw[t][size]["one_way"],
+                &format!("payload_sweep.{t}.{size}"),
+            );
+        }
+        let udp = &sw["udp"][size];
+        if size.parse::<usize>().unwrap() <= 65_507 {
+            check_p(&udp["one_way"], &format!("payload_sweep.udp.{size}"));
+        } else {
+            assert!(udp["one_way"].is_null(), "udp {size}: {udp}");
+            assert!(
+                udp["not_applicable"].as_str().is_some(),
+                "udp {size}: {udp}"
+            );
+        }
+        check_p(
+            &v["payload_memcpy"][size],
+            &format!("payload_memcpy.{size}"),
+        );
+    }
+    assert_eq!(
+        sw["iceoryx2"].as_object().unwrap().len(),
+        PAYLOAD_SIZES.len()
+    );
+    let png = std::fs::read(out.join("payload-sweep.png")).expect("the payload plot");
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
+    let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
+    assert!(md.contains("### Payload sweep"), "{md}");
+    assert!(md.contains("Crossover"), "{md}");
+    let t = v["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"].as_str().is_some_and(|n| n.contains("1 MiB")))
+        .expect("the 1 MiB target");
+    assert!(t["value"].as_f64().is_some_and(|r| r > 0.0), "{t}");
 }
 
 fn bench(iso: &Isolation, sockets: &Path, args: &[&str]) -> Value {
@@ -256,6 +308,8 @@ fn bench_quick_measures_every_transport_and_wait() {
         assert!(md.contains(section), "bench.md has no {section}");
     }
     assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
+    check_payload(&v, &out);
+    assert!(v.get("system_size").is_none(), "--quick runs no cost table");
 
     // Nothing left behind: the socket directories and the loops' shared memory.
     let left: Vec<_> = std::fs::read_dir(&sockets)
@@ -308,6 +362,9 @@ fn bench_sweep_reports_each_period() {
         "--no-loops runs no matrix"
     );
     check_floor(&v);
+    let sw = v["payload_sweep"].as_object().expect("payload_sweep");
+    let keys: Vec<&str> = sw.keys().map(String::as_str).collect();
+    assert_eq!(keys, ["iceoryx2"], "the payload sweep follows --transports");
     let _ = std::fs::remove_dir_all(&sockets);
     iso.cleanup();
 }

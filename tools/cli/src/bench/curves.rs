@@ -116,11 +116,7 @@ pub fn plot_loglog(
                 PathElement::new(vec![(x, y), (x + 30, y)], col.stroke_width(w))
             });
             chart
-                .draw_series(
-                    s.points
-                        .iter()
-                        .map(|&p| Circle::new(p, 4, col.filled())),
-                )
+                .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, col.filled())))
                 .map_err(|e| err(path, e))?;
         }
         chart
@@ -135,6 +131,18 @@ pub fn plot_loglog(
         root.present().map_err(|e| err(path, e))?;
     }
     Ok(path.to_path_buf())
+}
+
+/// An axis tick of bytes in decimal units (the log axis' decades): `100 B`, `10 kB`, `1 MB`.
+pub fn bytes_tick(b: f64) -> String {
+    let b = b.round();
+    if b >= 1e6 {
+        format!("{} MB", b / 1e6)
+    } else if b >= 1e3 {
+        format!("{} kB", b / 1e3)
+    } else {
+        format!("{b} B")
+    }
 }
 
 /// Bytes as `64 B`, `4 KiB`, `1 MiB`.
@@ -159,6 +167,9 @@ mod tests {
         assert_eq!(bytes_label(4096.0), "4 KiB");
         assert_eq!(bytes_label(4194304.0), "4 MiB");
         assert_eq!(bytes_label(1000.0), "1000 B");
+        assert_eq!(bytes_tick(100.0), "100 B");
+        assert_eq!(bytes_tick(10_000.0), "10 kB");
+        assert_eq!(bytes_tick(1e6), "1 MB");
         assert_eq!(decades([0.8, 2.0, 35.0].into_iter()), (0.1, 100.0));
         assert_eq!(decades(std::iter::empty()), (1.0, 10.0));
     }

@@ -111,7 +111,11 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
                 "{} / {}{}",
                 r.late_commands,
                 r.ticks,
-                if r.aborted.is_some() { " (stopped)" } else { "" }
+                if r.aborted.is_some() {
+                    " (stopped)"
+                } else {
+                    ""
+                }
             ),
             None => "–".into(),
         };
@@ -130,7 +134,9 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
             p.last_fls_inputs,
             p.states,
             p.min_period_s
-                .map(|t| fuzzloop_rt::duration::format_duration(std::time::Duration::from_secs_f64(t)))
+                .map(|t| fuzzloop_rt::duration::format_duration(
+                    std::time::Duration::from_secs_f64(t)
+                ))
                 .unwrap_or_else(|| "–".into()),
             real("1ms"),
             real("500us"),

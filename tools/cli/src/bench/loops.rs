@@ -229,7 +229,17 @@ pub fn run_one(
     dir: &Path,
     stop: &Shutdown,
 ) -> Result<LoopRun, ToolError> {
-    run_one_for(plan, bins, config, pair, period, plan.duration, rel, dir, stop)
+    run_one_for(
+        plan,
+        bins,
+        config,
+        pair,
+        period,
+        plan.duration,
+        rel,
+        dir,
+        stop,
+    )
 }
 
 /// [`run_one`] for `duration` rather than the plan's.

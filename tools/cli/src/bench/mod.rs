@@ -388,7 +388,12 @@ impl BenchPlan {
             payload: payload::SweepPlan {
                 cores,
                 sizes: payload::SIZES.to_vec(),
-                transports: payload::TRANSPORTS.iter().map(|t| t.to_string()).collect(),
+                // --transports' order, those the sweep knows.
+                transports: transports
+                    .iter()
+                    .map(|t| t.to_string())
+                    .filter(|t| payload::TRANSPORTS.contains(&t.as_str()))
+                    .collect(),
                 n: if q { 30 } else { 1_000 },
                 warmup: if q { 5 } else { 50 },
             },
@@ -448,7 +453,9 @@ impl BenchPlan {
             * (self.duration.as_secs_f64() + LOOP_OVERHEAD_S);
         let payload = self.payload.estimate_s();
         let size = self.size.as_ref().map_or(0.0, size::SizePlan::estimate_s);
-        [floor, baseline, pingpong, loops, matrix, sweep, payload, size]
+        [
+            floor, baseline, pingpong, loops, matrix, sweep, payload, size,
+        ]
     }
 
     /// The RT arguments of a config (`loop.fifo_priority`, `loop.mlockall`).
@@ -1159,10 +1166,10 @@ fn payload_plot(dir: &Path, r: &BenchReport) -> Result<PathBuf, ToolError> {
             "fuzzloop bench: one-way time against the payload (payload complete → last byte read)  —  {} CPUs, kernel {}",
             r.machine.cpus, r.machine.kernel
         ),
-        "payload (bytes, log scale)",
+        "payload (log scale; the points are 64 B, 4 KiB, 64 KiB, 1 MiB, 4 MiB)",
         "one-way (µs, log scale)",
         &series,
-        &|v| curves::bytes_label(*v),
+        &|v| curves::bytes_tick(*v),
     )?)
 }
 

@@ -135,7 +135,10 @@ pub fn run(plan: &SweepPlan) -> Result<(PayloadSweep, MemcpyFloor), ToolError> {
     let mut memcpy = BTreeMap::new();
     for &size in &plan.sizes {
         let n = plan.n_for(size);
-        memcpy.insert(key(size), memcpy_floor(size, n, plan.cores[0])?);
+        memcpy.insert(
+            key(size),
+            memcpy_floor(size, n, plan.warmup, plan.cores[0])?,
+        );
         for t in &plan.transports {
             let point = match t.as_str() {
                 "udp" if size > UDP_MAX => PayloadPoint {
@@ -154,8 +157,8 @@ pub fn run(plan: &SweepPlan) -> Result<(PayloadSweep, MemcpyFloor), ToolError> {
     Ok((sweep, memcpy))
 }
 
-/// The one-core copy of `size` bytes from one buffer into another, `n` times.
-fn memcpy_floor(size: usize, n: u64, core: usize) -> Result<Percentiles, ToolError> {
+/// The one-core copy of `size` bytes from one buffer into another, `n` times after `warmup`.
+fn memcpy_floor(size: usize, n: u64, warmup: u64, core: usize) -> Result<Percentiles, ToolError> {
     let clock = MonotonicClock;
     std::thread::scope(|s| {
         s.spawn(|| {
@@ -163,14 +166,16 @@ fn memcpy_floor(size: usize, n: u64, core: usize) -> Result<Percentiles, ToolErr
             let mut a = vec![0u8; size];
             let mut b = vec![0u8; size];
             let mut h = new_hist();
-            for k in 0..n {
+            for k in 0..warmup + n {
                 a.fill(fill_byte(k));
                 let t0 = clock.now_ns();
                 b.copy_from_slice(&a);
                 let last = std::hint::black_box(b[size - 1]);
                 let t1 = clock.now_ns();
                 debug_assert_eq!(last, fill_byte(k));
-                let _ = h.record((t1 - t0).max(1));
+                if k >= warmup {
+                    let _ = h.record((t1 - t0).max(1));
+                }
             }
             Percentiles::from_histogram(&h)
         })
@@ -193,8 +198,7 @@ trait Sender {
 trait Receiver {
     /// Spins until a whole message has been read (its last byte included), then answers with the
     /// stamp taken right after. `false`: `stop` was set.
-    fn serve_one(&mut self, clock: &MonotonicClock, stop: &AtomicBool)
-    -> Result<bool, ToolError>;
+    fn serve_one(&mut self, clock: &MonotonicClock, stop: &AtomicBool) -> Result<bool, ToolError>;
 }
 
 /// Measures one transport at one size.
@@ -238,7 +242,9 @@ fn measure(
             let _ = fuzzloop_rt::affinity::pin_to_core(cores[1]);
             let built: Result<Box<dyn Receiver>, ToolError> = match transport.as_str() {
                 "iceoryx2" => IoxEnd::new(&name, size, false).map(|e| Box::new(e) as _),
-                "uds" => SockEnd::stream(uds_b.expect("made above"), size).map(|e| Box::new(e) as _),
+                "uds" => {
+                    SockEnd::stream(uds_b.expect("made above"), size).map(|e| Box::new(e) as _)
+                }
                 _ => SockEnd::udp(udp_b.expect("made above"), size).map(|e| Box::new(e) as _),
             };
             ready.wait();
@@ -249,41 +255,50 @@ fn measure(
             Ok(())
         })
     };
-    let tx_result = (|| -> Result<PayloadPoint, ToolError> {
-        let _ = fuzzloop_rt::affinity::pin_to_core(cores[0]);
-        let built: Result<Box<dyn Sender>, ToolError> = match transport.as_str() {
-            "iceoryx2" => IoxEnd::new(&name, size, true).map(|e| Box::new(e) as _),
-            "uds" => SockEnd::stream(uds_a.expect("made above"), size).map(|e| Box::new(e) as _),
-            _ => SockEnd::udp(udp_a.expect("made above"), size).map(|e| Box::new(e) as _),
-        };
-        ready.wait();
-        let mut end = built?;
-        ready.wait();
-        let clock = MonotonicClock;
-        let mut h = new_hist();
-        let mut lost = 0;
-        for seq in 0..warmup + n {
-            let t0 = end.send(seq, &clock)?;
-            match end.ack(&clock)? {
-                Some(t1) if seq >= warmup => {
-                    let _ = h.record(t1.saturating_sub(t0).max(1));
+    // The sender in a thread of its own too: pinning is per thread, the caller stays unpinned.
+    let tx = {
+        let (ready, name, transport) = (ready.clone(), name.clone(), transport.clone());
+        std::thread::spawn(move || -> Result<PayloadPoint, ToolError> {
+            let _ = fuzzloop_rt::affinity::pin_to_core(cores[0]);
+            let built: Result<Box<dyn Sender>, ToolError> = match transport.as_str() {
+                "iceoryx2" => IoxEnd::new(&name, size, true).map(|e| Box::new(e) as _),
+                "uds" => {
+                    SockEnd::stream(uds_a.expect("made above"), size).map(|e| Box::new(e) as _)
                 }
-                Some(_) => {}
-                None if seq >= warmup => lost += 1,
-                None => {}
+                _ => SockEnd::udp(udp_a.expect("made above"), size).map(|e| Box::new(e) as _),
+            };
+            ready.wait();
+            let mut end = built?;
+            ready.wait();
+            let clock = MonotonicClock;
+            let mut h = new_hist();
+            let mut lost = 0;
+            for seq in 0..warmup + n {
+                let t0 = end.send(seq, &clock)?;
+                match end.ack(&clock)? {
+                    Some(t1) if seq >= warmup => {
+                        let _ = h.record(t1.saturating_sub(t0).max(1));
+                    }
+                    Some(_) => {}
+                    None if seq >= warmup => lost += 1,
+                    None => {}
+                }
             }
-        }
-        Ok(PayloadPoint {
-            one_way: Some(Percentiles::from_histogram(&h)),
-            lost,
-            not_applicable: None,
+            Ok(PayloadPoint {
+                one_way: Some(Percentiles::from_histogram(&h)),
+                lost,
+                not_applicable: None,
+            })
         })
-    })();
+    };
+    let tx_result = tx
+        .join()
+        .map_err(|_| err(&transport, "the sending thread panicked"));
     stop.store(true, Ordering::Relaxed);
     let rx_result = rx
         .join()
         .map_err(|_| err(&transport, "the receiving thread panicked"))?;
-    let point = tx_result?;
+    let point = tx_result??;
     rx_result?;
     Ok(point)
 }
@@ -420,11 +435,7 @@ impl Sender for IoxEnd {
 }
 
 impl Receiver for IoxEnd {
-    fn serve_one(
-        &mut self,
-        clock: &MonotonicClock,
-        stop: &AtomicBool,
-    ) -> Result<bool, ToolError> {
+    fn serve_one(&mut self, clock: &MonotonicClock, stop: &AtomicBool) -> Result<bool, ToolError> {
         let s = self.data_sub.as_ref().expect("a receiver");
         loop {
             if let Some(sample) = s
@@ -611,11 +622,7 @@ impl Sender for SockEnd {
 }
 
 impl Receiver for SockEnd {
-    fn serve_one(
-        &mut self,
-        clock: &MonotonicClock,
-        stop: &AtomicBool,
-    ) -> Result<bool, ToolError> {
+    fn serve_one(&mut self, clock: &MonotonicClock, stop: &AtomicBool) -> Result<bool, ToolError> {
         let size = self.size;
         if self
             .read_msg(size, || stop.load(Ordering::Relaxed))?

@@ -493,7 +493,10 @@ mod tests {
 
     #[test]
     fn a_slope_is_the_exponent_of_a_power_law() {
-        let pts: Vec<(f64, f64)> = [1.0, 2.0, 4.0, 8.0].iter().map(|&n| (n, 3.0 * n * n)).collect();
+        let pts: Vec<(f64, f64)> = [1.0, 2.0, 4.0, 8.0]
+            .iter()
+            .map(|&n| (n, 3.0 * n * n))
+            .collect();
         assert!((loglog_slope(&pts).unwrap() - 2.0).abs() < 1e-12);
         assert_eq!(loglog_slope(&pts[..1]), None);
     }

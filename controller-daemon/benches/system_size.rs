@@ -5,8 +5,12 @@
 //!
 //! As `controller_step.rs`: each benchmark first records the outputs y_k of a 2 s closed loop with
 //! the generated chain plant, then times the controller alone replaying them in order (reset at
-//! the end of the record). `fuzzloop bench` runs the same configs in a virtual loop for the compute
-//! p99 and the real loop's late commands (docs/system-size.md).
+//! the end of the record). Where the closed loop leaves its bound (the m = 4 chains with these
+//! gains diverge within a few ticks), controller and plant are reset there and the record goes
+//! on, and the replay resets the controller where a step fails: the figure is then the cost of
+//! the steps near the initial state, which run the same operations. `fuzzloop bench` runs the
+//! same configs in a virtual loop for the compute p99 and the real loop's late commands
+//! (docs/payload-and-size.md).
 //!
 //! Run: `cargo bench -p fuzzloop-controller --bench system_size` (a filter such as `n8` narrows
 //! it). `FUZZLOOP_SIZES=n1-m2,n8-m4` picks the sizes.
@@ -23,8 +27,8 @@ use std::time::Duration;
 const PERIOD: f64 = 1e-3;
 const RECORD: usize = 2_000;
 
-/// The params of `size` with `method`, and the outputs of a closed loop; `None` where the method
-/// is refused (semi-implicit failing the stiffness check) or the loop does not stay bounded.
+/// The params of `size` with `method`, and the outputs of a closed loop (reset where it leaves
+/// its bound); `None` where the method is refused (semi-implicit failing the stiffness check).
 fn setup(size: ChainSize, method: &str) -> Option<(ControllerParams, Vec<Vec<f64>>)> {
     let text = chain_config(size, "1ms", "2s", method);
     let f = ConfigFile::<ControllerSection, ReferenceSection, PlantSection>::from_toml(&text)
@@ -39,8 +43,14 @@ fn setup(size: ChainSize, method: &str) -> Option<(ControllerParams, Vec<Vec<f64
         let t = k as f64 * PERIOD;
         sim.output(&mut y);
         record.push(y.clone());
-        ctl.step(t, &y, &mut v).ok()?;
-        sim.advance(t, PERIOD, &v, &mut u);
+        let ok = ctl.step(t, &y, &mut v).is_ok()
+            && ctl.state().iter().all(|x| x.is_finite() && x.abs() < 1e6);
+        if ok {
+            sim.advance(t, PERIOD, &v, &mut u);
+        } else {
+            ctl.reset();
+            sim = build_plant(&f.plant).expect("plant");
+        }
     }
     Some((p, record))
 }
@@ -68,7 +78,10 @@ fn bench(c: &mut Criterion) {
     for size in sizes() {
         for method in ["semi-implicit", "rosenbrock"] {
             let Some((p, record)) = setup(size, method) else {
-                eprintln!("{}/{method}: refused or unbounded, skipped", size.key());
+                eprintln!(
+                    "{}/{method}: refused by the stiffness check, skipped",
+                    size.key()
+                );
                 continue;
             };
             let mut ctl = Controller::new(&p, PERIOD).expect("controller");
@@ -81,8 +94,12 @@ fn bench(c: &mut Criterion) {
                         ctl.reset();
                     }
                     let t = k as f64 * PERIOD;
-                    ctl.step(black_box(t), black_box(&record[k]), &mut v)
-                        .expect("step");
+                    if ctl
+                        .step(black_box(t), black_box(&record[k]), &mut v)
+                        .is_err()
+                    {
+                        ctl.reset();
+                    }
                     k += 1;
                     black_box(&v);
                 })

@@ -96,13 +96,17 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
         "\n### Cost of the law as the system grows (`system-size.png`)\n\n\
          n chains of m integrators, the paper's FLS layout (5 rules per step; the last step's \
          FLS reads every x̂, `all`, or its own subsystem's, `own`). Virtual loop at T = 1 ms on the \
-         controller's core: compute per step (µs). `T min`: the shortest period of the grid \
-         (20 µs … 50 ms) at which the virtual loop keeps compute p99 ≤ 25 % of T. `late @1ms`, \
-         `@500us`: late commands / ticks of a real run with the full-spin waits.\n"
+         controller's core: compute per step (µs) on `CLOCK_MONOTONIC` (p50, p99, max: what a loop \
+         sees) and on the thread's CPU clock (`cpu p50`, `cpu p99`: the law's own work, without \
+         other processes' preemptions). `resets`: times the loop left its bound (±1e6) and was \
+         restarted from the initial state (its figures are then those of the steps near it). \
+         `T min`: the shortest period of the grid (20 µs … 50 ms) at which the virtual loop keeps \
+         compute p99 ≤ 25 % of T. `late @1ms`, `@500us`: late commands / ticks of a real run with \
+         the full-spin waits (bounded loops only).\n"
     );
     let _ = writeln!(
         s,
-        "| size | last FLS | n_c | method | p50 | p99 | max | T min | late @1ms | late @500us |\n|---|---|---:|---|---:|---:|---:|---:|---:|---:|"
+        "| size | last FLS | n_c | method | p50 | p99 | max | cpu p50 | cpu p99 | resets | T min | late @1ms | late @500us |\n|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     for (k, p) in &sr.points {
         let size = k.split('/').next().unwrap_or(k);
@@ -123,6 +127,10 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
             Some(c) => (us(c.p50), us(c.p99), us(c.max)),
             None => ("–".into(), "–".into(), "–".into()),
         };
+        let (cpu50, cpu99) = match &p.compute_cpu {
+            Some(c) => (us(c.p50), us(c.p99)),
+            None => ("–".into(), "–".into()),
+        };
         let method = match (&p.refused, p.bounded) {
             (Some(_), _) => format!("{} (refused)", p.method),
             (None, false) => format!("{} (unbounded)", p.method),
@@ -130,9 +138,10 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
         };
         let _ = writeln!(
             s,
-            "| {size} | {} | {} | {method} | {p50} | {p99} | {max} | {} | {} | {} |",
+            "| {size} | {} | {} | {method} | {p50} | {p99} | {max} | {cpu50} | {cpu99} | {} | {} | {} | {} |",
             p.last_fls_inputs,
             p.states,
+            p.resets,
             p.min_period_s
                 .map(|t| fuzzloop_rt::duration::format_duration(
                     std::time::Duration::from_secs_f64(t)
@@ -143,7 +152,7 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
         );
     }
     if !sr.growth.is_empty() {
-        let _ = writeln!(s, "\nMeasured growth of the median:\n");
+        let _ = writeln!(s, "\nMeasured growth of the median on the CPU clock:\n");
         for g in &sr.growth {
             let _ = writeln!(s, "- {}: {:.2}", g.what, g.value);
         }

@@ -1173,8 +1173,8 @@ fn payload_plot(dir: &Path, r: &BenchReport) -> Result<PathBuf, ToolError> {
     )?)
 }
 
-/// `system-size.png`: the virtual loop's median step against n, per order m and method (the last
-/// FLS reading every x̂).
+/// `system-size.png`: the virtual loop's median step (the thread's CPU clock) against n, per
+/// order m and method (the last FLS reading every x̂).
 fn size_plot(dir: &Path, r: &BenchReport, sr: &size::SizeReport) -> Result<PathBuf, ToolError> {
     let mut series = Vec::new();
     for (mi, m) in [2usize, 3, 4].into_iter().enumerate() {
@@ -1186,9 +1186,8 @@ fn size_plot(dir: &Path, r: &BenchReport, sr: &size::SizeReport) -> Result<PathB
                         "{}/{method}",
                         fuzzloop_controller::chain::ChainSize::new(n, m).key()
                     );
-                    let p = sr.points.get(&key)?;
-                    let c = p.compute.as_ref().filter(|_| p.bounded)?;
-                    Some((n as f64, c.p50 as f64 / 1e3))
+                    let c = sr.points.get(&key)?.compute_cpu.as_ref()?;
+                    Some((n as f64, c.p50 as f64 / 1e3)).filter(|p| p.1 > 0.0)
                 })
                 .collect();
             if !points.is_empty() {
@@ -1204,7 +1203,7 @@ fn size_plot(dir: &Path, r: &BenchReport, sr: &size::SizeReport) -> Result<PathB
     Ok(curves::plot_loglog(
         &dir.join("system-size.png"),
         &format!(
-            "fuzzloop bench: Controller::step median (virtual loop, T = 1 ms) for n chains of m integrators  —  {} CPUs",
+            "fuzzloop bench: Controller::step median, CPU clock (virtual loop, T = 1 ms), n chains of m integrators  —  {} CPUs",
             r.machine.cpus
         ),
         "subsystems n (log scale)",
@@ -1254,16 +1253,21 @@ mod tests {
     }
 
     #[test]
-    fn the_default_full_run_fits_in_ten_minutes_and_quick_in_45_s() {
+    fn the_default_full_run_fits_in_thirteen_minutes_and_quick_in_45_s() {
         let p = plan(&[]).unwrap();
         assert_eq!(p.pairs.len(), 9);
         assert_eq!(p.pairs[0].key(), "iceoryx2-spin");
         assert_eq!(p.pairs[8].key(), "uds-blocking");
         let total: f64 = p.estimate_s().iter().sum();
-        assert!(total <= 10.0 * 60.0, "{total} s");
+        // Ten minutes before issue 16; its cost table adds about two and a half.
+        assert!(total <= 13.0 * 60.0, "{total} s");
+        assert!(p.size.is_some(), "the full bench writes the cost table");
         let q = plan(&["--quick"]).unwrap();
         let total: f64 = q.estimate_s().iter().sum();
         assert!(total <= 45.0, "{total} s");
+        assert!(q.size.is_none(), "--quick writes no cost table");
+        assert_eq!(q.payload.sizes.len(), 5);
+        assert!(plan(&["--no-size"]).unwrap().size.is_none());
     }
 
     #[test]

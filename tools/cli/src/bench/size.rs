@@ -6,7 +6,11 @@
 //!
 //! - **the virtual loop**: the controller and the generated plant in this process, in lockstep at
 //!   T = 1 ms (no IPC, no clock but the one reading each step's cost), on the controller's core:
-//!   the compute time of every step (p50, p99, max) and whether the loop stayed bounded;
+//!   the compute time of every step (p50, p99, max), on `CLOCK_MONOTONIC` (`compute`, what a loop
+//!   sees, other processes' preemptions included) and on the thread's CPU clock (`compute_cpu`,
+//!   the law's own work), and whether the loop stayed bounded. A loop that leaves its bound (the
+//!   m = 4 chains with these gains, within a few ticks) is reset there, controller and plant, and
+//!   goes on: its figures are then the cost of the steps near the initial state;
 //! - **the shortest period** of the grid 20 µs … 50 ms at which the same virtual loop, run at that
 //!   period, keeps its compute p99 ≤ 25 % of T (and is allowed and bounded there);
 //! - **the real loop** (the full bench only): `fuzzloop run` of the generated config at 1 ms and at
@@ -141,10 +145,15 @@ pub struct SizePoint {
     pub method: String,
     /// `Controller::new` refused the method at T = 1 ms (the stiffness check), with its reason.
     pub refused: Option<String>,
-    /// The virtual loop's compute time per step at T = 1 ms (ns); `null` when refused.
+    /// The virtual loop's compute time per step at T = 1 ms (ns, `CLOCK_MONOTONIC`); `null` when
+    /// refused.
     pub compute: Option<Percentiles>,
-    /// The virtual loop stayed bounded (every step succeeded).
+    /// The same steps on the thread's CPU clock (ns): without the time other work preempted it.
+    pub compute_cpu: Option<Percentiles>,
+    /// The virtual loop stayed bounded (every step succeeded, every state within ±1e6).
     pub bounded: bool,
+    /// How many times the virtual loop left its bound and was reset.
+    pub resets: u64,
     /// The shortest period of the grid at which compute p99 ≤ 25 % of T, s.
     pub min_period_s: Option<f64>,
     /// The real loop at 1 ms and 500 µs, full spin, keyed `1ms`, `500us`.
@@ -200,10 +209,28 @@ fn config_text(size: ChainSize, period: Duration, method: &str) -> String {
 /// The outcome of one virtual loop.
 #[derive(Debug, Clone)]
 pub struct Virtual {
-    /// Compute per step, ns.
+    /// Compute per step, ns (`CLOCK_MONOTONIC`).
     pub compute: Percentiles,
-    /// Every step succeeded and the state stayed finite.
+    /// Compute per step, ns (the thread's CPU clock).
+    pub compute_cpu: Percentiles,
+    /// Every step succeeded and the state stayed within the bound.
     pub bounded: bool,
+    /// Resets after leaving the bound.
+    pub resets: u64,
+}
+
+/// This thread's CPU time, ns (`CLOCK_THREAD_CPUTIME_ID`).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// Runs `size` with `method` in a virtual loop of `ticks` at `period`: `Err(reason)` when the
@@ -226,24 +253,41 @@ pub fn virtual_loop(
     let n = ctl.n();
     let (mut y, mut v, mut u) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let clock = MonotonicClock;
-    let mut h = new_hist();
-    let mut bounded = true;
+    let (mut h, mut hc) = (new_hist(), new_hist());
+    let mut resets = 0;
+    let mut t0_tick = 0;
     for k in 0..ticks {
-        let t = k as f64 * t_s;
+        let t = (k - t0_tick) as f64 * t_s;
         sim.output(&mut y);
+        let c0 = thread_cpu_ns();
         let t0 = clock.now_ns();
         let r = ctl.step(t, &y, &mut v);
         let t1 = clock.now_ns();
-        let _ = h.record((t1 - t0).max(1));
-        if r.is_err() || !ctl.state().iter().all(|x| x.is_finite() && x.abs() < 1e6) {
-            bounded = false;
-            break;
+        let c1 = thread_cpu_ns();
+        if r.is_ok() {
+            let _ = h.record((t1 - t0).max(1));
+            let _ = hc.record(c1.saturating_sub(c0).max(1));
+        }
+        let within = sim
+            .state()
+            .iter()
+            .chain(ctl.state())
+            .all(|x| x.is_finite() && x.abs() < 1e6);
+        if r.is_err() || !within {
+            // Outside the timed step: start again from the initial state.
+            resets += 1;
+            ctl.reset();
+            sim = build_plant(&f.plant)?;
+            t0_tick = k + 1;
+            continue;
         }
         sim.advance(t, t_s, &v, &mut u);
     }
     Ok(Ok(Virtual {
         compute: Percentiles::from_histogram(&h),
-        bounded,
+        compute_cpu: Percentiles::from_histogram(&hc),
+        bounded: resets == 0,
+        resets,
     }))
 }
 
@@ -322,7 +366,9 @@ pub fn run(
                 method: method.into(),
                 refused: None,
                 compute: None,
+                compute_cpu: None,
                 bounded: false,
+                resets: 0,
                 min_period_s: min.map(|d| d.as_secs_f64()),
                 real: BTreeMap::new(),
             };
@@ -330,7 +376,9 @@ pub fn run(
                 Err(reason) => point.refused = Some(reason),
                 Ok(v) => {
                     point.compute = Some(v.compute);
+                    point.compute_cpu = Some(v.compute_cpu);
                     point.bounded = v.bounded;
+                    point.resets = v.resets;
                 }
             }
             if stop.requested() {
@@ -445,13 +493,15 @@ pub fn loglog_slope(pts: &[(f64, f64)]) -> Option<f64> {
     (sxx > 0.0).then(|| sxy / sxx)
 }
 
-/// The measured growth of the median compute: for each (m, method) the log-log slope in n over
-/// all n and over the last two (n = 4, 8: the asymptotic regime), and for each (n, method) the
-/// mean factor per order from m = 2 to 4. Only sizes with the last FLS reading every x̂.
+/// The measured growth of the median compute on the thread's CPU clock (the law's own work):
+/// for each (m, method) the log-log slope in n over all n and over the last two (n = 4, 8: the
+/// asymptotic regime), and for each (n, method) the mean factor per order from m = 2 to 4. Only
+/// sizes with the last FLS reading every x̂; loops that were reset count (their steps run the
+/// same operations).
 pub fn fit(points: &BTreeMap<String, SizePoint>) -> Vec<Growth> {
     let p50 = |n: usize, m: usize, method: &str| -> Option<f64> {
         let p = points.get(&format!("{}/{method}", ChainSize::new(n, m).key()))?;
-        Some(p.compute.as_ref()?.p50 as f64).filter(|_| p.bounded)
+        Some(p.compute_cpu.as_ref()?.p50 as f64).filter(|v| *v > 0.0)
     };
     let mut out = Vec::new();
     for method in METHODS {
@@ -508,7 +558,21 @@ mod tests {
             .unwrap()
             .unwrap();
         assert!(v.bounded);
-        assert_eq!(v.compute.count, 200);
+        assert_eq!(
+            (v.compute.count, v.compute_cpu.count, v.resets),
+            (200, 200, 0)
+        );
+        // An m = 4 chain leaves its bound at once with these gains: reset, and measured still.
+        let v4 = virtual_loop(
+            ChainSize::new(1, 4),
+            "rosenbrock",
+            Duration::from_millis(1),
+            20,
+        )
+        .unwrap()
+        .unwrap();
+        assert!(!v4.bounded && v4.resets > 0);
+        assert!(v4.compute.count > 0);
         let t = min_period(size, "rosenbrock", v.compute.p99, 200).unwrap();
         let t = t.expect("n = 1, m = 2 holds some period of the grid");
         assert!(PERIOD_GRID_US.contains(&(t.as_micros() as u64)));
@@ -529,11 +593,13 @@ mod tests {
                         states: s.states(),
                         method: "rosenbrock".into(),
                         refused: None,
-                        compute: Some(Percentiles {
+                        compute: None,
+                        compute_cpu: Some(Percentiles {
                             p50: (100 * n.pow(3) * 9usize.pow(m as u32 - 2)) as u64,
                             ..Default::default()
                         }),
                         bounded: true,
+                        resets: 0,
                         min_period_s: None,
                         real: BTreeMap::new(),
                     },

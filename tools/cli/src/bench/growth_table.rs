@@ -154,7 +154,12 @@ pub fn size_section(s: &mut String, sr: Option<&SizeReport>) {
     if !sr.growth.is_empty() {
         let _ = writeln!(s, "\nMeasured growth of the median on the CPU clock:\n");
         for g in &sr.growth {
-            let _ = writeln!(s, "- {}: {:.2}", g.what, g.value);
+            let v = if g.value.abs() >= 0.01 || g.value == 0.0 {
+                format!("{:.2}", g.value)
+            } else {
+                format!("{:.3e}", g.value)
+            };
+            let _ = writeln!(s, "- {}: {v}", g.what);
         }
     }
 }

@@ -97,7 +97,8 @@ impl SizePlan {
 
     /// A rough estimate of the real loops' share, seconds.
     pub fn estimate_s(&self) -> f64 {
-        let virt = self.sizes.len() as f64 * 2.0 * 1.5;
+        // Each virtual loop at most MAX_WALL, its period search up to four shorter ones.
+        let virt = self.sizes.len() as f64 * 2.0 * 2.5;
         let real = self.real.map_or(0.0, |d| {
             let with_real = self
                 .sizes
@@ -233,8 +234,15 @@ fn thread_cpu_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Runs `size` with `method` in a virtual loop of `ticks` at `period`: `Err(reason)` when the
-/// controller refuses the method there.
+/// The longest a virtual loop runs once it has [`MIN_TICKS`] steps: a dear size (n = 8, m = 4
+/// takes ~17 ms a step) is measured over fewer ticks, and its `count` says how many.
+pub const MAX_WALL: Duration = Duration::from_secs(2);
+/// The fewest steps of a virtual loop.
+pub const MIN_TICKS: u64 = 50;
+
+/// Runs `size` with `method` in a virtual loop of `ticks` at `period` (or [`MAX_WALL`], whichever
+/// ends first, after at least [`MIN_TICKS`]): `Err(reason)` when the controller refuses the method
+/// there.
 pub fn virtual_loop(
     size: ChainSize,
     method: &str,
@@ -256,7 +264,11 @@ pub fn virtual_loop(
     let (mut h, mut hc) = (new_hist(), new_hist());
     let mut resets = 0;
     let mut t0_tick = 0;
+    let wall0 = clock.now_ns();
     for k in 0..ticks {
+        if k >= MIN_TICKS && clock.now_ns() - wall0 > MAX_WALL.as_nanos() as u64 {
+            break;
+        }
         let t = (k - t0_tick) as f64 * t_s;
         sim.output(&mut y);
         let c0 = thread_cpu_ns();
@@ -534,6 +546,102 @@ pub fn fit(points: &BTreeMap<String, SizePoint>) -> Vec<Growth> {
             }
         }
     }
+    out.extend(model_fit(&p50));
+    out
+}
+
+/// Dual64 evaluations of one subsystem's law in one Rosenbrock step: one per Jacobian column for
+/// each subsystem the column moves: θ and ε̂ columns (n(R·m + 1)) move their own subsystem, x̂
+/// columns (n·m) every subsystem whose last FLS reads them, all n here.
+pub fn evaluations(n: usize, m: usize) -> f64 {
+    let r = fuzzloop_controller::chain::RULES;
+    (n * (r * m + 1) + n * n * m) as f64
+}
+
+/// The model fits (docs/payload-and-size.md): Rosenbrock t = a_m·E(n, m) + b·n_c³ (a_m: one Dual64
+/// evaluation of an order-m subsystem, E: [`evaluations`], n_c³: the dense LU), semi-implicit
+/// (m = 2) t = a·n + c·R·m·n² (the chain per subsystem, the last FLS's n·m inputs per subsystem),
+/// by least squares on relative error. Reports the coefficients (µs) and the smallest and
+/// largest measured / model ratio.
+fn model_fit(p50: &dyn Fn(usize, usize, &str) -> Option<f64>) -> Vec<Growth> {
+    use nalgebra::{DMatrix, DVector};
+    let r = fuzzloop_controller::chain::RULES as f64;
+    let mut out = Vec::new();
+    let mut fit = |method: &str,
+                   names: &[&str],
+                   pts: &[(usize, usize)],
+                   feat: &dyn Fn(usize, usize) -> Vec<f64>| {
+        let rows: Vec<(Vec<f64>, f64)> = pts
+            .iter()
+            .filter_map(|&(n, m)| p50(n, m, method).map(|t| (feat(n, m), t / 1e3)))
+            .collect();
+        if rows.len() <= names.len() {
+            return;
+        }
+        let a = DMatrix::from_fn(rows.len(), names.len(), |i, j| rows[i].0[j] / rows[i].1);
+        let b = DVector::from_element(rows.len(), 1.0);
+        let Ok(x) = a.svd(true, true).solve(&b, 1e-15) else {
+            return;
+        };
+        for (j, name) in names.iter().enumerate() {
+            out.push(Growth {
+                what: format!("model {method}: {name}, µs"),
+                value: x[j],
+            });
+        }
+        let ratios: Vec<f64> = rows
+            .iter()
+            .map(|(f, t)| t / f.iter().zip(x.iter()).map(|(a, b)| a * b).sum::<f64>())
+            .collect();
+        let (lo, hi) = ratios
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), v| (l.min(*v), h.max(*v)));
+        out.push(Growth {
+            what: format!(
+                "model {method}: smallest measured / model over {} sizes",
+                rows.len()
+            ),
+            value: lo,
+        });
+        out.push(Growth {
+            what: format!(
+                "model {method}: largest measured / model over {} sizes",
+                rows.len()
+            ),
+            value: hi,
+        });
+    };
+    let all: Vec<(usize, usize)> = [1, 2, 4, 8]
+        .into_iter()
+        .flat_map(|n| [2, 3, 4].into_iter().map(move |m| (n, m)))
+        .collect();
+    fit(
+        "rosenbrock",
+        &[
+            "a_2 per evaluation",
+            "a_3 per evaluation",
+            "a_4 per evaluation",
+            "b per n_c^3",
+        ],
+        &all,
+        &|n, m| {
+            let e = evaluations(n, m);
+            let nc = ChainSize::new(n, m).states() as f64;
+            vec![
+                if m == 2 { e } else { 0.0 },
+                if m == 3 { e } else { 0.0 },
+                if m == 4 { e } else { 0.0 },
+                nc * nc * nc,
+            ]
+        },
+    );
+    let m2: Vec<(usize, usize)> = [1, 2, 4, 8].into_iter().map(|n| (n, 2)).collect();
+    fit(
+        "semi-implicit",
+        &["a per subsystem", "c per R·m·n^2"],
+        &m2,
+        &|n, m| vec![n as f64, r * (m * n * n) as f64],
+    );
     out
 }
 
@@ -611,5 +719,23 @@ mod tests {
         assert!((get("slope in n, m = 2, rosenbrock, n 1..8") - 3.0).abs() < 1e-9);
         assert!((get("slope in n, m = 4, rosenbrock, n 4..8") - 3.0).abs() < 1e-9);
         assert!((get("factor per order m, n = 2, rosenbrock, m 2..4") - 9.0).abs() < 1e-9);
+        // Too few sizes (no m = 3) for the four-term model: not fitted.
+        assert!(!g.iter().any(|x| x.what.starts_with("model rosenbrock")));
+    }
+
+    #[test]
+    fn the_model_fit_recovers_its_own_coefficients() {
+        let truth = |n: usize, m: usize| {
+            let nc = ChainSize::new(n, m).states() as f64;
+            let a = [2.0, 8.0, 36.0][m - 2];
+            1e3 * (a * evaluations(n, m) + 2e-4 * nc * nc * nc)
+        };
+        let g = model_fit(&|n, m, method| (method == "rosenbrock").then(|| truth(n, m)));
+        let get = |w: &str| g.iter().find(|x| x.what == w).map(|x| x.value).unwrap();
+        assert!((get("model rosenbrock: a_3 per evaluation, µs") - 8.0).abs() < 1e-6);
+        assert!((get("model rosenbrock: b per n_c^3, µs") - 2e-4).abs() < 1e-9);
+        assert!(
+            (get("model rosenbrock: largest measured / model over 12 sizes") - 1.0).abs() < 1e-9
+        );
     }
 }

@@ -148,9 +148,9 @@ pub fn bytes_tick(b: f64) -> String {
 /// Bytes as `64 B`, `4 KiB`, `1 MiB`.
 pub fn bytes_label(b: f64) -> String {
     let b = b.round() as u64;
-    if b >= 1 << 20 && b % (1 << 20) == 0 {
+    if b >= 1 << 20 && b.is_multiple_of(1 << 20) {
         format!("{} MiB", b >> 20)
-    } else if b >= 1 << 10 && b % (1 << 10) == 0 {
+    } else if b >= 1 << 10 && b.is_multiple_of(1 << 10) {
         format!("{} KiB", b >> 10)
     } else {
         format!("{b} B")

@@ -719,8 +719,11 @@ mod tests {
         assert!((get("slope in n, m = 2, rosenbrock, n 1..8") - 3.0).abs() < 1e-9);
         assert!((get("slope in n, m = 4, rosenbrock, n 4..8") - 3.0).abs() < 1e-9);
         assert!((get("factor per order m, n = 2, rosenbrock, m 2..4") - 9.0).abs() < 1e-9);
-        // Too few sizes (no m = 3) for the four-term model: not fitted.
-        assert!(!g.iter().any(|x| x.what.starts_with("model rosenbrock")));
+        // The model is fitted too (8 sizes for its four terms; a_3 has no size).
+        assert!(
+            g.iter()
+                .any(|x| x.what.starts_with("model rosenbrock: largest"))
+        );
     }
 
     #[test]

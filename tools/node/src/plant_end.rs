@@ -829,6 +829,7 @@ impl<M: PlantModel> PlantRole<M> {
         core.start_ns = clock.now_ns();
         core.first_ns = core.start_ns;
         let mut last_published = false;
+        let (mut ran, mut stopped) = (0, false);
         let apply_next = self.plan.loop_cfg.late_policy == LatePolicy::ApplyNext;
         let deadline_s = self.plan.loop_cfg.command_deadline * self.plan.period_s();
         for k in 0..self.plan.ticks {
@@ -917,28 +918,27 @@ impl<M: PlantModel> PlantRole<M> {
             self.once_a_second(t, core, k)?;
             // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
             t.idle()?;
+            ran = k + 1;
             if stopping {
-                if !last_published {
-                    self.publish_last(
-                        t,
-                        k + 1,
-                        deadline_ns + self.plan.period_ns,
-                        OUTPUT_FLAG_LOCKSTEP,
-                    )?;
-                }
-                return Ok(LoopEnd::Stopped);
+                stopped = true;
+                break;
             }
         }
         if !last_published {
-            let k = self.plan.ticks;
+            // The tick that should have carried LAST published nothing (an injected stall or
+            // loss): the sample after the last tick run says the run is over.
             self.publish_last(
                 t,
-                k,
-                core.start_ns + k * self.plan.period_ns,
+                ran,
+                core.start_ns + ran * self.plan.period_ns,
                 OUTPUT_FLAG_LOCKSTEP,
             )?;
         }
-        Ok(LoopEnd::Finished)
+        Ok(if stopped {
+            LoopEnd::Stopped
+        } else {
+            LoopEnd::Finished
+        })
     }
 
     fn trip_text(&self, tr: &SafeTrip) -> String {

@@ -69,7 +69,12 @@ pub struct Controller {
     fade_s: f64,
     /// ς_i as configured.
     varsigma0: Vec<f64>,
+    /// Scratch for [`Controller::shape_reference`].
+    shaped: Vec<Option<crate::reference::Transient>>,
 }
+
+/// λ·s past which a shaped reference's transient is dropped ([`Controller::step`]).
+const TRANSIENT_END: f64 = 40.0;
 
 impl Controller {
     /// A controller for `params` stepping every `period_s` seconds. Allocates all scratch here.
@@ -119,6 +124,7 @@ impl Controller {
             widen: 1.0,
             fade_s: 0.0,
             varsigma0: params.subsystems.iter().map(|s| s.varsigma).collect(),
+            shaped: vec![None; n],
             params: params.clone(),
         })
     }
@@ -192,7 +198,69 @@ impl Controller {
             let w = 1.0 + (self.widen - 1.0) * (-self.period / self.fade_s).exp();
             self.set_widening(if w < 1.0 + 1e-9 { 1.0 } else { w });
         }
+        if r.is_ok() {
+            // A shaped reference's transient ends once e^{−λ s} < e^{−40}: (a + b s)·e^{−λ s} is
+            // then below 1e-17·(|a| + |b|/λ), far below rounding.
+            let t_end = t_k + self.period;
+            for q in self.params.transient.iter_mut() {
+                if q.is_some_and(|q| (t_end - q.t0) * q.lambda > TRANSIENT_END) {
+                    *q = None;
+                }
+            }
+        }
         r
+    }
+
+    /// Shapes the reference the law tracks from time `t` on (the gap rule's shaped re-entry, issue
+    /// 20, [`crate::gap::ReentryReference`]): y_{i,r} → y_{i,r} + q_i, with the transient
+    /// q_i(t') = (a_i + b_i s)·e^{−s/τ}, s = t' − t, and its exact derivatives. It starts where the
+    /// plant is: a_i = y_i − y_{i,r}(t), so χ_{i,1} = 0; given `dy` (an estimate of y'_i(t)), also
+    /// q_i'(t) = dy_i − y'_{i,r}(t), i.e. b_i = dy_i − y'_{i,r}(t) + a_i/τ; otherwise b_i = 0
+    /// (q_i'(t) = −a_i/τ). It then returns to y_{i,r} over a few τ, and ends by itself (once
+    /// s > 40 τ). A transient already running is replaced. The law keeps its form: only the demand
+    /// it tracks is smoothed. [`Controller::reference`] stays y_{i,r}. On error (a bad input, a
+    /// non-positive τ) nothing changes.
+    pub fn shape_reference(
+        &mut self,
+        t: f64,
+        y: &[f64],
+        dy: Option<&[f64]>,
+        tau_s: f64,
+    ) -> Result<(), StepError> {
+        self.check_input(t, y, dy.map_or(y.len(), <[f64]>::len))?;
+        if !(tau_s.is_finite() && tau_s > 0.0) {
+            return Err(StepError::BadInput {
+                t,
+                what: format!("the shaped reference's time constant must be > 0, got {tau_s}"),
+            });
+        }
+        let lambda = 1.0 / tau_s;
+        for i in 0..self.n() {
+            let mut yd = [0.0; 2];
+            self.params.reference.outputs[i].derivatives(t, &mut yd);
+            let a = y[i] - yd[0];
+            let b = dy.map_or(0.0, |d| d[i] - yd[1] + lambda * a);
+            if !(a.is_finite() && b.is_finite()) {
+                return Err(StepError::BadInput {
+                    t,
+                    what: format!("the shaped reference of output {} is not finite", i + 1),
+                });
+            }
+            self.shaped[i] = Some(crate::reference::Transient {
+                t0: t,
+                a,
+                b,
+                lambda,
+            });
+        }
+        self.params.transient.copy_from_slice(&self.shaped);
+        Ok(())
+    }
+
+    /// The shaped reference's transient of each output while one lasts
+    /// ([`Controller::shape_reference`]).
+    pub fn reference_transient(&self) -> &[Option<crate::reference::Transient>] {
+        &self.params.transient
     }
 
     /// Widens the robust term's tanh width (42, 44), ς_i → `factor`·ς_i for every subsystem, from
@@ -386,7 +454,7 @@ impl Controller {
                 frozen: self.frozen,
             };
             let mut yr = [0.0; crate::MAX_ORDER + 1];
-            self.params.reference.outputs[i].derivatives(t, &mut yr);
+            self.params.law_reference(i, t, &mut yr);
             for j in 1..sp.order {
                 let w = law.vars_from_state(y[i], &yr, &self.s);
                 let Some(a) = law.alpha(j, &w) else { break };
@@ -426,6 +494,7 @@ impl Controller {
         self.s.copy_from_slice(&self.s0);
         self.has_prev = false;
         self.set_widening(1.0);
+        self.params.transient.fill(None);
     }
 
     /// x̂ <- x̂0 only (a new plant appeared); θ and ε̂ keep what they learnt.

@@ -415,6 +415,30 @@ impl std::fmt::Display for ReentryRule {
     }
 }
 
+/// `loop.reentry_reference`: with `reentry = "align"`, the reference the law tracks after the
+/// re-entry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReentryReference {
+    /// y_r as configured: the law answers the whole tracking error the safe episode left at once.
+    Fixed,
+    /// y_r + (y(t_r) − y_r(t_r))·e^{−(t − t_r)/τ}: starts at the measured y (χ_{i,1} = 0).
+    Position,
+    /// As `position`, with a linear term so that its slope starts at the observer's estimate of
+    /// y' (the default).
+    Velocity,
+}
+
+impl std::fmt::Display for ReentryReference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ReentryReference::Fixed => "fixed",
+            ReentryReference::Position => "position",
+            ReentryReference::Velocity => "velocity",
+        })
+    }
+}
+
 /// `loop.late_policy`: what the plant does with a command that arrives after its tick's deadline
 /// (t_k + `command_deadline`·T).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -514,6 +538,13 @@ pub struct LoopConfig {
     /// the resume; a 1 s fade moved the tail RMS 2.6×).
     #[serde(with = "serde_duration")]
     pub reentry_fade: Duration,
+    /// With `reentry = "align"`: the reference the law tracks after the re-entry: `fixed` (y_r),
+    /// `position` or `velocity` (a transient from where the plant is back to y_r, time constant
+    /// `reentry_settle`; [`ReentryReference`]).
+    pub reentry_reference: ReentryReference,
+    /// The shaped reference's time constant τ back to y_r.
+    #[serde(with = "serde_duration")]
+    pub reentry_settle: Duration,
     /// What the plant does with a command that misses its deadline: `discard` (the default) or
     /// `apply-next` ([`LatePolicy`]).
     pub late_policy: LatePolicy,
@@ -546,6 +577,8 @@ impl Default for LoopConfig {
             reentry: ReentryRule::Align,
             reentry_widen: 1000.0,
             reentry_fade: Duration::from_millis(100),
+            reentry_reference: ReentryReference::Fixed,
+            reentry_settle: Duration::from_millis(100),
             late_policy: LatePolicy::Discard,
             delay_feed: DelayFeed::Own,
             transport: "iceoryx2".to_string(),
@@ -622,6 +655,15 @@ impl LoopConfig {
                 format!(
                     "must be a number in [1, 1e9] (1: the robust term not widened), got {}",
                     self.reentry_widen
+                ),
+            ));
+        }
+        if self.reentry_settle.is_zero() || self.reentry_settle > Duration::from_secs(60) {
+            return Err(ConfigError::invalid(
+                "loop.reentry_settle",
+                format!(
+                    "must be > 0 and <= 60s, got {}",
+                    crate::duration::format_duration(self.reentry_settle)
                 ),
             ));
         }

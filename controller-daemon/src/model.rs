@@ -2,11 +2,9 @@
 //! gap rule ([`fuzzloop_law::GapStepper`], issue 20) as the controller end of a loop sees it
 //! ([`fuzzloop_node::ControlLaw`]).
 
-use fuzzloop_law::{
-    Applied, Controller, GapPolicy, GapSource, GapStepper, Reentry, ReentryReference, StepError,
-};
+use fuzzloop_law::{Applied, Controller, GapPolicy, GapSource, GapStepper, Reentry, StepError};
 use fuzzloop_node::{ControlLaw, GapDone, GapTicks};
-use fuzzloop_rt::config::{self, LoopConfig, ReentryRule};
+use fuzzloop_rt::config::{LoopConfig, ReentryRule};
 
 /// The gap policy of a `[loop]` at period `period_s`: `loop.max_catchup` in ticks, the
 /// watchdog's K, `loop.reentry` and the robust term's widening (`loop.reentry_widen`,
@@ -21,12 +19,8 @@ pub fn gap_policy(cfg: &LoopConfig, period_s: f64) -> GapPolicy {
         },
         widen: cfg.reentry_widen,
         fade_s: cfg.reentry_fade.as_secs_f64(),
-        reference: match cfg.reentry_reference {
-            config::ReentryReference::Fixed => ReentryReference::Fixed,
-            config::ReentryReference::Position => ReentryReference::Position,
-            config::ReentryReference::Velocity => ReentryReference::Velocity,
-        },
-        settle_s: cfg.reentry_settle.as_secs_f64(),
+        bound: cfg.reentry_bound,
+        envelope_s: cfg.reentry_envelope.as_secs_f64(),
     }
 }
 

@@ -7,9 +7,7 @@ mod common;
 
 use common::*;
 use fuzzloop_controller::config::MethodChoice;
-use fuzzloop_law::{
-    Applied, Controller, GapPolicy, GapSource, GapStepper, Reentry, ReentryReference,
-};
+use fuzzloop_law::{Applied, Controller, GapPolicy, GapSource, GapStepper, Reentry};
 
 /// A gap of held ticks, then safe ones from `safe_from` on (v = 0), with no drained sample.
 struct HeldThenSafe {
@@ -62,8 +60,8 @@ fn a_thousand_steps_allocate_nothing() {
             reentry: Reentry::Align,
             widen: 1000.0,
             fade_s: 0.1,
-            reference: ReentryReference::Velocity,
-            settle_s: 0.1,
+            bound: 1.4,
+            envelope_s: 2.0,
         };
         // Warm up (first-touch, lazy statics).
         ctl.step(0.0, &y, &mut v).unwrap();

@@ -69,12 +69,25 @@ pub struct Controller {
     fade_s: f64,
     /// ς_i as configured.
     varsigma0: Vec<f64>,
-    /// Scratch for [`Controller::shape_reference`].
-    shaped: Vec<Option<crate::reference::Transient>>,
+    /// The command envelope of normal operation ([`Controller::command_envelope`]): per input,
+    /// the peak |v_i| of each of the last `ENVELOPE_BUCKETS` buckets of `env_len` ticks,
+    /// bucket-major; `env_head` is the bucket being filled, `env_fill` its ticks so far.
+    env: Vec<f64>,
+    env_len: u64,
+    env_head: usize,
+    env_fill: u64,
+    env_window_s: f64,
+    /// The re-entry bound ([`Controller::bound_commands`]): factor c and ticks left.
+    bound: f64,
+    bound_left: u64,
+    /// Scratch: the bounded command.
+    v_bound: Vec<f64>,
+    /// Ticks on which the re-entry bound clipped each input.
+    bounded: Vec<u64>,
 }
 
-/// λ·s past which a shaped reference's transient is dropped ([`Controller::step`]).
-const TRANSIENT_END: f64 = 40.0;
+/// The buckets of the command envelope: its window is [window − bucket, window] long.
+const ENVELOPE_BUCKETS: usize = 5;
 
 impl Controller {
     /// A controller for `params` stepping every `period_s` seconds. Allocates all scratch here.
@@ -124,7 +137,15 @@ impl Controller {
             widen: 1.0,
             fade_s: 0.0,
             varsigma0: params.subsystems.iter().map(|s| s.varsigma).collect(),
-            shaped: vec![None; n],
+            env: vec![0.0; n * ENVELOPE_BUCKETS],
+            env_len: 0,
+            env_head: 0,
+            env_fill: 0,
+            env_window_s: 0.0,
+            bound: 0.0,
+            bound_left: 0,
+            v_bound: vec![0.0; n],
+            bounded: vec![0; n],
             params: params.clone(),
         })
     }
@@ -192,75 +213,115 @@ impl Controller {
     /// tick average of the law's v along the integration) and advances the internal state to
     /// t_k + T. On error nothing changes (the state is rolled back) and `v` is left untouched.
     pub fn step(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
-        let r = self.step_law(t_k, y, v);
+        let mut r = self.step_law(t_k, y, v);
+        if r.is_ok() {
+            r = if self.bound_left > 0 {
+                self.bound_tick(t_k, y, v)
+            } else {
+                self.record_envelope(v);
+                Ok(())
+            };
+        }
         if self.widen > 1.0 {
             // ς_i(t) = ς_i (1 + (W − 1) e^{−(t − t_r)/τ_f}), one tick further.
             let w = 1.0 + (self.widen - 1.0) * (-self.period / self.fade_s).exp();
             self.set_widening(if w < 1.0 + 1e-9 { 1.0 } else { w });
         }
-        if r.is_ok() {
-            // A shaped reference's transient ends once e^{−λ s} < e^{−40}: (a + b s)·e^{−λ s} is
-            // then below 1e-17·(|a| + |b|/λ), far below rounding.
-            let t_end = t_k + self.period;
-            for q in self.params.transient.iter_mut() {
-                if q.is_some_and(|q| (t_end - q.t0) * q.lambda > TRANSIENT_END) {
-                    *q = None;
-                }
-            }
-        }
         r
     }
 
-    /// Shapes the reference the law tracks from time `t` on (the gap rule's shaped re-entry, issue
-    /// 20, [`crate::gap::ReentryReference`]): y_{i,r} → y_{i,r} + q_i, with the transient
-    /// q_i(t') = (a_i + b_i s)·e^{−s/τ}, s = t' − t, and its exact derivatives. It starts where the
-    /// plant is: a_i = y_i − y_{i,r}(t), so χ_{i,1} = 0; given `dy` (an estimate of y'_i(t)), also
-    /// q_i'(t) = dy_i − y'_{i,r}(t), i.e. b_i = dy_i − y'_{i,r}(t) + a_i/τ; otherwise b_i = 0
-    /// (q_i'(t) = −a_i/τ). It then returns to y_{i,r} over a few τ, and ends by itself (once
-    /// s > 40 τ). A transient already running is replaced. The law keeps its form: only the demand
-    /// it tracks is smoothed. [`Controller::reference`] stays y_{i,r}. On error (a bad input, a
-    /// non-positive τ) nothing changes.
-    pub fn shape_reference(
-        &mut self,
-        t: f64,
-        y: &[f64],
-        dy: Option<&[f64]>,
-        tau_s: f64,
-    ) -> Result<(), StepError> {
-        self.check_input(t, y, dy.map_or(y.len(), <[f64]>::len))?;
-        if !(tau_s.is_finite() && tau_s > 0.0) {
-            return Err(StepError::BadInput {
-                t,
-                what: format!("the shaped reference's time constant must be > 0, got {tau_s}"),
-            });
+    /// Keeps the command envelope of normal operation over a window of `window_s` seconds (0:
+    /// none): the peak |v_i| of the commands [`Controller::step`] returned over roughly the last
+    /// `window_s` (between 4/5 and all of it: five buckets of `window_s`/4 ticks, the newest
+    /// filling), leaving out the ticks under a re-entry bound ([`Controller::bound_commands`]).
+    /// Reading it changes nothing in the law. A new window forgets what was recorded.
+    pub fn set_envelope_window(&mut self, window_s: f64) {
+        let w = if window_s.is_finite() && window_s > 0.0 {
+            window_s
+        } else {
+            0.0
+        };
+        if w == self.env_window_s {
+            return;
         }
-        let lambda = 1.0 / tau_s;
-        for i in 0..self.n() {
-            let mut yd = [0.0; 2];
-            self.params.reference.outputs[i].derivatives(t, &mut yd);
-            let a = y[i] - yd[0];
-            let b = dy.map_or(0.0, |d| d[i] - yd[1] + lambda * a);
-            if !(a.is_finite() && b.is_finite()) {
-                return Err(StepError::BadInput {
-                    t,
-                    what: format!("the shaped reference of output {} is not finite", i + 1),
-                });
-            }
-            self.shaped[i] = Some(crate::reference::Transient {
-                t0: t,
-                a,
-                b,
-                lambda,
-            });
-        }
-        self.params.transient.copy_from_slice(&self.shaped);
-        Ok(())
+        self.env_window_s = w;
+        self.env_len = ((w / (ENVELOPE_BUCKETS - 1) as f64) / self.period).ceil() as u64;
+        self.env.fill(0.0);
+        self.env_head = 0;
+        self.env_fill = 0;
     }
 
-    /// The shaped reference's transient of each output while one lasts
-    /// ([`Controller::shape_reference`]).
-    pub fn reference_transient(&self) -> &[Option<crate::reference::Transient>] {
-        &self.params.transient
+    /// The command envelope of input `i` ([`Controller::set_envelope_window`]): the peak |v_i|
+    /// over the window; 0 with no window or nothing recorded yet.
+    pub fn command_envelope(&self, i: usize) -> f64 {
+        let n = self.n();
+        (0..ENVELOPE_BUCKETS)
+            .map(|b| self.env[b * n + i])
+            .fold(0.0, f64::max)
+    }
+
+    fn record_envelope(&mut self, v: &[f64]) {
+        if self.env_len == 0 {
+            return;
+        }
+        let n = self.n();
+        let head = self.env_head * n;
+        for (e, x) in self.env[head..head + n].iter_mut().zip(v) {
+            *e = e.max(x.abs());
+        }
+        self.env_fill += 1;
+        if self.env_fill == self.env_len {
+            self.env_head = (self.env_head + 1) % ENVELOPE_BUCKETS;
+            let head = self.env_head * n;
+            self.env[head..head + n].fill(0.0);
+            self.env_fill = 0;
+        }
+    }
+
+    /// Bounds the commands of the next `ticks` steps to |v_i| <= `factor`·E_i, E_i the command
+    /// envelope of normal operation ([`Controller::command_envelope`]; an input with E_i = 0 is
+    /// not bounded). It is the gap rule's re-entry bound (issue 20, [`crate::gap`]): a clipped
+    /// tick is re-integrated from its start with the observer and the adaptation fed the bounded
+    /// command, as an actuator limit's tick is ([`LimitFeed::Limited`]), so that x̂ follows what
+    /// the plant gets. A `factor` that is not finite and > 0, or `ticks` = 0, leaves the law
+    /// unbounded.
+    pub fn bound_commands(&mut self, factor: f64, ticks: u64) {
+        if factor.is_finite() && factor > 0.0 && ticks > 0 && self.env_len > 0 {
+            self.bound = factor;
+            self.bound_left = ticks;
+        }
+    }
+
+    /// Ticks on which the re-entry bound clipped each input ([`Controller::bound_commands`]).
+    pub fn bounded_ticks(&self) -> &[u64] {
+        &self.bounded
+    }
+
+    /// One tick under the re-entry bound; `self.backup` holds the state at t_k.
+    fn bound_tick(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+        self.bound_left -= 1;
+        let mut clipped = false;
+        for i in 0..self.n() {
+            let b = self.bound * self.command_envelope(i);
+            let x = if b > 0.0 { v[i].clamp(-b, b) } else { v[i] };
+            if x != v[i] {
+                self.bounded[i] += 1;
+                clipped = true;
+            }
+            self.v_bound[i] = x;
+        }
+        if clipped {
+            self.s.copy_from_slice(&self.backup);
+            let vb = std::mem::take(&mut self.v_bound);
+            let r = self.step_applied(t_k, y, &vb, false);
+            self.v_bound = vb;
+            r?;
+            v.copy_from_slice(&self.v_bound);
+            if self.has_prev {
+                self.v_prev.copy_from_slice(v);
+            }
+        }
+        Ok(())
     }
 
     /// Widens the robust term's tanh width (42, 44), ς_i → `factor`·ς_i for every subsystem, from
@@ -454,7 +515,7 @@ impl Controller {
                 frozen: self.frozen,
             };
             let mut yr = [0.0; crate::MAX_ORDER + 1];
-            self.params.law_reference(i, t, &mut yr);
+            self.params.reference.outputs[i].derivatives(t, &mut yr);
             for j in 1..sp.order {
                 let w = law.vars_from_state(y[i], &yr, &self.s);
                 let Some(a) = law.alpha(j, &w) else { break };
@@ -494,7 +555,10 @@ impl Controller {
         self.s.copy_from_slice(&self.s0);
         self.has_prev = false;
         self.set_widening(1.0);
-        self.params.transient.fill(None);
+        self.env.fill(0.0);
+        self.env_head = 0;
+        self.env_fill = 0;
+        self.bound_left = 0;
     }
 
     /// x̂ <- x̂0 only (a new plant appeared); θ and ε̂ keep what they learnt.

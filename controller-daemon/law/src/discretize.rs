@@ -183,7 +183,7 @@ impl Workspace {
 #[inline]
 fn yr_f64(p: &ControllerParams, i: usize, t: f64) -> [f64; MAX_ORDER + 1] {
     let mut yr = [0.0; MAX_ORDER + 1];
-    p.law_reference(i, t, &mut yr);
+    p.reference.outputs[i].derivatives(t, &mut yr);
     yr
 }
 
@@ -313,7 +313,7 @@ pub(crate) fn jacobian(
         for (i, sp) in p.subsystems.iter().enumerate() {
             let law = Law { sub: sp, frozen };
             let mut yr = [Dual64::from(0.0); MAX_ORDER + 1];
-            p.law_reference(i, td, &mut yr);
+            p.reference.outputs[i].derivatives(td, &mut yr);
             let out = law.subsystem_rhs(y[i], &yr, &ws.sd, Some(&mut ws.dsd));
             ws.v[i] = out.v.re;
             ws.vt[i] = out.v.eps;

@@ -72,25 +72,6 @@ pub enum Reentry {
     None,
 }
 
-/// With [`Reentry::Align`]: the reference the law tracks after the re-entry
-/// (`loop.reentry_reference`, [`Controller::shape_reference`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum ReentryReference {
-    /// y_{i,r} as configured: the law answers the whole tracking error the safe episode left at
-    /// once.
-    #[default]
-    Fixed,
-    /// y_{i,r} + a_i·e^{−s/τ} ([`Controller::shape_reference`]): starts at the measured y_i
-    /// (χ_{i,1} = 0) and returns to y_{i,r} with time constant
-    /// [`GapPolicy::settle_s`].
-    Position,
-    /// As `Position`, and its slope starts at y'_i as the measured y gives it: the derivative at
-    /// t_k of the parabola through the three newest measured samples (y_k, and the newest two of
-    /// the drained gap samples, y_j and the answer before j), exact while the acceleration is
-    /// constant.
-    Velocity,
-}
-
 /// The gap rule's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GapPolicy {
@@ -106,12 +87,17 @@ pub struct GapPolicy {
     pub widen: f64,
     /// The time constant τ_f of its fade back to ς_i, in seconds (`loop.reentry_fade`).
     pub fade_s: f64,
-    /// With [`Reentry::Align`]: the reference tracked after the re-entry
-    /// (`loop.reentry_reference`).
-    pub reference: ReentryReference,
-    /// Its time constant τ back to y_{i,r}, in seconds (`loop.reentry_settle`).
-    pub settle_s: f64,
+    /// With [`Reentry::Align`]: the re-entry bound's factor c (`loop.reentry_bound`; 0: none):
+    /// for 5 τ_f after the re-entry, |v_i| <= c·E_i, E_i the peak |v_i| of normal operation over
+    /// the last [`GapPolicy::envelope_s`] ([`Controller::bound_commands`]).
+    pub bound: f64,
+    /// The window of that envelope, in seconds (`loop.reentry_envelope`).
+    pub envelope_s: f64,
 }
+
+/// How long the re-entry bound lasts, in widening fade time constants τ_f (by then W − 1 has
+/// fallen to e^{−5} < 1 % of its start).
+pub const BOUND_FADES: f64 = 5.0;
 
 /// What one [`GapStepper::answer`] did before its ordinary step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -136,13 +122,6 @@ pub struct GapOutcome {
 pub struct GapStepper {
     last: Option<u64>,
     y_last: Vec<f64>,
-    /// The answer before `last`, and its y.
-    prev: Option<u64>,
-    y_prev: Vec<f64>,
-    /// The newest two drained gap samples of the current answer (tick, y), newest first.
-    drained: [Option<u64>; 2],
-    y_drained: [Vec<f64>; 2],
-    dy: Vec<f64>,
     y_gap: Vec<f64>,
     v_gap: Vec<f64>,
     freeze_left: u64,
@@ -154,11 +133,6 @@ impl GapStepper {
         GapStepper {
             last: None,
             y_last: vec![0.0; n],
-            prev: None,
-            y_prev: vec![0.0; n],
-            drained: [None; 2],
-            y_drained: [vec![0.0; n], vec![0.0; n]],
-            dy: vec![0.0; n],
             y_gap: vec![0.0; n],
             v_gap: vec![0.0; n],
             freeze_left: 0,
@@ -169,7 +143,6 @@ impl GapStepper {
     /// gap.
     pub fn forget(&mut self) {
         self.last = None;
-        self.prev = None;
         self.freeze_left = 0;
     }
 
@@ -192,7 +165,9 @@ impl GapStepper {
         v: &mut [f64],
     ) -> Result<GapOutcome, StepError> {
         let mut out = GapOutcome::default();
-        self.drained = [None; 2];
+        if policy.bound > 0.0 {
+            c.set_envelope_window(policy.envelope_s);
+        }
         if let Some(j) = self.last
             && k > j + 1
         {
@@ -206,16 +181,9 @@ impl GapStepper {
             }
             if out.safe && policy.reentry == Reentry::Align {
                 c.widen_robust(policy.widen, policy.fade_s);
-                match policy.reference {
-                    ReentryReference::Fixed => {}
-                    ReentryReference::Position => {
-                        c.shape_reference(t_k, y_k, None, policy.settle_s)?
-                    }
-                    ReentryReference::Velocity => {
-                        let period = c.period();
-                        let dy = self.slope_at(k, y_k, period);
-                        c.shape_reference(t_k, y_k, dy, policy.settle_s)?
-                    }
+                if policy.bound > 0.0 && !out.beyond_catchup {
+                    let ticks = (BOUND_FADES * policy.fade_s / c.period()).round() as u64;
+                    c.bound_commands(policy.bound, ticks);
                 }
                 c.align(t_k, y_k)?;
                 out.aligned = true;
@@ -230,56 +198,9 @@ impl GapStepper {
         c.set_adaptation_frozen(frozen);
         r?;
         self.freeze_left = self.freeze_left.saturating_sub(1);
-        self.prev = self.last;
-        std::mem::swap(&mut self.y_prev, &mut self.y_last);
         self.last = Some(k);
         self.y_last.copy_from_slice(y_k);
         Ok(out)
-    }
-
-    /// y'(t_k) from the measured samples ([`ReentryReference::Velocity`]): the derivative at t_k
-    /// of the parabola through (t_k, y_k) and the two newest earlier measured samples (drained
-    /// gap samples first, then the last two answers); the line through two, if only one is
-    /// known; `None` with none.
-    fn slope_at(&mut self, k: u64, y_k: &[f64], period: f64) -> Option<&[f64]> {
-        let mut pts: [(f64, &[f64]); 2] = [(0.0, &[]); 2];
-        let mut n = 0;
-        let older = [
-            (self.drained[0], &self.y_drained[0]),
-            (self.drained[1], &self.y_drained[1]),
-            (self.last, &self.y_last),
-            (self.prev, &self.y_prev),
-        ];
-        for (tick, y) in older {
-            if let Some(tk) = tick
-                && tk < k
-                && n < 2
-            {
-                // Ticks before k, in seconds relative to t_k (negative).
-                pts[n] = (-((k - tk) as f64) * period, &y[..]);
-                n += 1;
-            }
-        }
-        match n {
-            0 => return None,
-            1 => {
-                let (t1, y1) = pts[0];
-                for ((d, &a), &b) in self.dy.iter_mut().zip(y_k).zip(y1) {
-                    *d = (a - b) / -t1;
-                }
-            }
-            _ => {
-                // Lagrange through (t0, y0), (t1, y1), (0, y_k), differentiated at 0.
-                let ((t1, y1), (t0, y0)) = (pts[0], pts[1]);
-                let c0 = -t1 / ((t0 - t1) * t0);
-                let c1 = -t0 / ((t1 - t0) * t1);
-                let c2 = (-t0 - t1) / (t0 * t1);
-                for (i, d) in self.dy.iter_mut().enumerate() {
-                    *d = c0 * y0[i] + c1 * y1[i] + c2 * y_k[i];
-                }
-            }
-        }
-        Some(&self.dy)
     }
 
     /// Integrates gap ticks j+1 .. k−1 with the y and v rules.
@@ -296,12 +217,7 @@ impl GapStepper {
         let period = c.period();
         let span = (k - j) as f64;
         for i in j + 1..k {
-            if src.sample_y(i, &mut self.y_gap) {
-                self.drained.swap(0, 1);
-                self.y_drained.swap(0, 1);
-                self.drained[0] = Some(i);
-                self.y_drained[0].copy_from_slice(&self.y_gap);
-            } else {
+            if !src.sample_y(i, &mut self.y_gap) {
                 let a = (i - j) as f64 / span;
                 for ((g, &yj), &yk) in self.y_gap.iter_mut().zip(&self.y_last).zip(y_k) {
                     *g = yj + a * (yk - yj);
@@ -355,8 +271,8 @@ mod tests {
         reentry: Reentry::None,
         widen: 1.0,
         fade_s: 0.1,
-        reference: ReentryReference::Fixed,
-        settle_s: 0.1,
+        bound: 0.0,
+        envelope_s: 2.0,
     };
 
     struct NoGap;

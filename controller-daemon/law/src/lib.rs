@@ -32,9 +32,7 @@ pub mod scalar;
 
 pub use controller::{Controller, StepError};
 pub use discretize::{StiffnessFigure, stiffness_figure};
-pub use gap::{
-    Applied, GapOutcome, GapPolicy, GapSource, GapStepper, Reentry, ReentryReference,
-};
+pub use gap::{Applied, GapOutcome, GapPolicy, GapSource, GapStepper, Reentry};
 pub use params::{
     ActuatorLimit, ControllerParams, LimitFeed, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls,
     SubsystemDesign, SubsystemParams, hurwitz_failure,

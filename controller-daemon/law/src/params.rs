@@ -380,9 +380,6 @@ pub struct ControllerParams {
     /// One per input, or empty (no limit, the paper's case).
     pub(crate) actuator: Vec<ActuatorLimit>,
     pub(crate) limit_feed: LimitFeed,
-    /// Per subsystem, a transient the gap rule's shaped re-entry adds to y_{i,r} for a while
-    /// (`Controller::shape_reference`); `None` outside one.
-    pub(crate) transient: Vec<Option<crate::reference::Transient>>,
 }
 
 impl ControllerParams {
@@ -503,7 +500,6 @@ impl ControllerParams {
             s.eps_off = off;
             off += 1;
         }
-        let n_sub = subsystems.len();
         ControllerParams {
             subsystems,
             reference,
@@ -513,7 +509,6 @@ impl ControllerParams {
             n_state: off,
             actuator: Vec::new(),
             limit_feed: LimitFeed::Limited,
-            transient: vec![None; n_sub],
         }
     }
 
@@ -569,15 +564,6 @@ impl ControllerParams {
     /// The reference signals, one per subsystem.
     pub fn reference(&self) -> &Reference {
         &self.reference
-    }
-    /// The reference the law tracks, y_{i,r}^(k)(t) into `out[k]`: [`Self::reference`], plus the
-    /// shaped re-entry's transient while one lasts (`Controller::shape_reference`).
-    #[inline]
-    pub fn law_reference<D: crate::scalar::Real>(&self, i: usize, t: D, out: &mut [D]) {
-        self.reference.outputs[i].derivatives(t, out);
-        if let Some(q) = &self.transient[i] {
-            q.add(t, out);
-        }
     }
     /// The discretization ("auto" already resolved).
     pub fn method(&self) -> Method {

@@ -63,37 +63,6 @@ impl RefSignal {
     }
 }
 
-/// A transient added to a reference for a while: q(t) = (a + b·s)·e^{−λ s}, s = t − t0, for
-/// t >= t0 (the gap rule's shaped re-entry, [`crate::gap::ReentryReference`]). Its derivatives are
-/// exact: by Leibniz, q^(k)(t) = e^{−λ s}·[(−λ)^k (a + b s) + k (−λ)^{k−1} b].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Transient {
-    /// t0, s.
-    pub t0: f64,
-    /// a = q(t0).
-    pub a: f64,
-    /// b = q'(t0) + λ a.
-    pub b: f64,
-    /// λ = 1/τ, 1/s.
-    pub lambda: f64,
-}
-
-impl Transient {
-    /// Adds q^(k)(t) to `out[k]` for k = 0..out.len(). No allocation.
-    #[inline]
-    pub fn add<D: Real>(&self, t: D, out: &mut [D]) {
-        let s = t - D::from(self.t0);
-        let e = (s * -self.lambda).exp();
-        let base = e * (s * self.b + self.a);
-        let (mut pk, mut prev) = (1.0, 0.0); // (−λ)^k and (−λ)^{k−1}
-        for (k, o) in out.iter_mut().enumerate() {
-            *o += base * pk + e * (k as f64 * prev * self.b);
-            prev = pk;
-            pk *= -self.lambda;
-        }
-    }
-}
-
 /// The references of all outputs, one per subsystem.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Reference {
@@ -171,37 +140,5 @@ mod tests {
             assert!((dd[k].eps - d[k + 1]).abs() < 1e-13, "k = {k}");
         }
         assert!((r.value(0.0) - (1.5 + 3.0 + 0.3f64.sin())).abs() < 1e-14);
-    }
-
-    #[test]
-    fn a_transients_derivatives_are_exact() {
-        let q = Transient {
-            t0: 0.4,
-            a: 0.3,
-            b: -2.0,
-            lambda: 25.0,
-        };
-        let f = |t: f64| (q.a + q.b * (t - q.t0)) * (-(q.lambda) * (t - q.t0)).exp();
-        let t = 0.43;
-        let mut d = [0.0; 5];
-        q.add(t, &mut d);
-        assert!((d[0] - f(t)).abs() < 1e-15);
-        // Each order against the dual number of the one before it.
-        let mut dd = [Dual64::from(0.0); 4];
-        q.add(Dual64::new(t, 1.0), &mut dd);
-        for k in 0..4 {
-            assert!((dd[k].re - d[k]).abs() < 1e-12 * d[k].abs().max(1.0));
-            assert!(
-                (dd[k].eps - d[k + 1]).abs() < 1e-10 * d[k + 1].abs().max(1.0),
-                "k = {k}: {} vs {}",
-                dd[k].eps,
-                d[k + 1]
-            );
-        }
-        // At t0 it starts at a with slope b − λ a.
-        let mut d0 = [0.0; 2];
-        q.add(q.t0, &mut d0);
-        assert_eq!(d0[0], q.a);
-        assert!((d0[1] - (q.b - q.lambda * q.a)).abs() < 1e-12);
     }
 }

@@ -415,30 +415,6 @@ impl std::fmt::Display for ReentryRule {
     }
 }
 
-/// `loop.reentry_reference`: with `reentry = "align"`, the reference the law tracks after the
-/// re-entry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ReentryReference {
-    /// y_r as configured: the law answers the whole tracking error the safe episode left at once.
-    Fixed,
-    /// y_r + (y(t_r) − y_r(t_r))·e^{−(t − t_r)/τ}: starts at the measured y (χ_{i,1} = 0).
-    Position,
-    /// As `position`, with a linear term so that its slope starts at the observer's estimate of
-    /// y' (the default).
-    Velocity,
-}
-
-impl std::fmt::Display for ReentryReference {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            ReentryReference::Fixed => "fixed",
-            ReentryReference::Position => "position",
-            ReentryReference::Velocity => "velocity",
-        })
-    }
-}
-
 /// `loop.late_policy`: what the plant does with a command that arrives after its tick's deadline
 /// (t_k + `command_deadline`·T).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -538,13 +514,13 @@ pub struct LoopConfig {
     /// the resume; a 1 s fade moved the tail RMS 2.6×).
     #[serde(with = "serde_duration")]
     pub reentry_fade: Duration,
-    /// With `reentry = "align"`: the reference the law tracks after the re-entry: `fixed` (y_r),
-    /// `position` or `velocity` (a transient from where the plant is back to y_r, time constant
-    /// `reentry_settle`; [`ReentryReference`]).
-    pub reentry_reference: ReentryReference,
-    /// The shaped reference's time constant τ back to y_r.
+    /// With `reentry = "align"`: the re-entry bound c (0: none). For 5·`reentry_fade` after a
+    /// re-entry each command is clipped to c times its envelope of normal operation (its peak
+    /// |v_i| over the last `reentry_envelope`), and the observer is fed the clipped command.
+    pub reentry_bound: f64,
+    /// The window of that envelope.
     #[serde(with = "serde_duration")]
-    pub reentry_settle: Duration,
+    pub reentry_envelope: Duration,
     /// What the plant does with a command that misses its deadline: `discard` (the default) or
     /// `apply-next` ([`LatePolicy`]).
     pub late_policy: LatePolicy,
@@ -577,8 +553,8 @@ impl Default for LoopConfig {
             reentry: ReentryRule::Align,
             reentry_widen: 1000.0,
             reentry_fade: Duration::from_millis(100),
-            reentry_reference: ReentryReference::Fixed,
-            reentry_settle: Duration::from_millis(100),
+            reentry_bound: 1.4,
+            reentry_envelope: Duration::from_secs(2),
             late_policy: LatePolicy::Discard,
             delay_feed: DelayFeed::Own,
             transport: "iceoryx2".to_string(),
@@ -658,12 +634,21 @@ impl LoopConfig {
                 ),
             ));
         }
-        if self.reentry_settle.is_zero() || self.reentry_settle > Duration::from_secs(60) {
+        if !(self.reentry_bound.is_finite() && (0.0..=1e6).contains(&self.reentry_bound)) {
             return Err(ConfigError::invalid(
-                "loop.reentry_settle",
+                "loop.reentry_bound",
                 format!(
-                    "must be > 0 and <= 60s, got {}",
-                    crate::duration::format_duration(self.reentry_settle)
+                    "must be a number in [0, 1e6] (0: no bound), got {}",
+                    self.reentry_bound
+                ),
+            ));
+        }
+        if self.reentry_envelope.is_zero() || self.reentry_envelope > Duration::from_secs(3600) {
+            return Err(ConfigError::invalid(
+                "loop.reentry_envelope",
+                format!(
+                    "must be > 0 and <= 1h, got {}",
+                    crate::duration::format_duration(self.reentry_envelope)
                 ),
             ));
         }

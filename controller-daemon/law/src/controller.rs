@@ -80,8 +80,6 @@ pub struct Controller {
     /// The re-entry bound ([`Controller::bound_commands`]): factor c and ticks left.
     bound: f64,
     bound_left: u64,
-    /// Scratch: the bounded command.
-    v_bound: Vec<f64>,
     /// Ticks on which the re-entry bound clipped each input.
     bounded: Vec<u64>,
 }
@@ -144,7 +142,6 @@ impl Controller {
             env_window_s: 0.0,
             bound: 0.0,
             bound_left: 0,
-            v_bound: vec![0.0; n],
             bounded: vec![0; n],
             params: params.clone(),
         })
@@ -213,14 +210,13 @@ impl Controller {
     /// tick average of the law's v along the integration) and advances the internal state to
     /// t_k + T. On error nothing changes (the state is rolled back) and `v` is left untouched.
     pub fn step(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
-        let mut r = self.step_law(t_k, y, v);
+        let r = self.step_law(t_k, y, v);
         if r.is_ok() {
-            r = if self.bound_left > 0 {
-                self.bound_tick(t_k, y, v)
+            if self.bound_left > 0 {
+                self.bound_tick(v);
             } else {
                 self.record_envelope(v);
-                Ok(())
-            };
+            }
         }
         if self.widen > 1.0 {
             // ς_i(t) = ς_i (1 + (W − 1) e^{−(t − t_r)/τ_f}), one tick further.
@@ -280,11 +276,13 @@ impl Controller {
 
     /// Bounds the commands of the next `ticks` steps to |v_i| <= `factor`·E_i, E_i the command
     /// envelope of normal operation ([`Controller::command_envelope`]; an input with E_i = 0 is
-    /// not bounded). It is the gap rule's re-entry bound (issue 20, [`crate::gap`]): a clipped
-    /// tick is re-integrated from its start with the observer and the adaptation fed the bounded
-    /// command, as an actuator limit's tick is ([`LimitFeed::Limited`]), so that x̂ follows what
-    /// the plant gets. A `factor` that is not finite and > 0, or `ticks` = 0, leaves the law
-    /// unbounded.
+    /// not bounded). It is the gap rule's re-entry bound (issue 20, [`crate::gap`]). Only the
+    /// command returned is clipped: the controller's state evolves exactly as without the bound
+    /// (its observer keeps the law's own command, as it does on a tick whose command was lost;
+    /// feeding it the clipped command, as an actuator limit's tick does with
+    /// [`LimitFeed::Limited`], winds the law up while it is clipped, and measured far worse on a
+    /// third-order plant). A `factor` that is not finite and > 0, or `ticks` = 0, or no envelope
+    /// window, leaves the law unbounded.
     pub fn bound_commands(&mut self, factor: f64, ticks: u64) {
         if factor.is_finite() && factor > 0.0 && ticks > 0 && self.env_len > 0 {
             self.bound = factor;
@@ -297,31 +295,25 @@ impl Controller {
         &self.bounded
     }
 
-    /// One tick under the re-entry bound; `self.backup` holds the state at t_k.
-    fn bound_tick(&mut self, t_k: f64, y: &[f64], v: &mut [f64]) -> Result<(), StepError> {
+    /// One tick under the re-entry bound: clips the command `v` of the step just taken.
+    fn bound_tick(&mut self, v: &mut [f64]) {
+        // Only the command sent is clipped: the state stays the law's own (its observer keeps the
+        // law's v, as on a tick whose command was lost). Re-integrating the tick with the clipped
+        // v winds the law up while it is clipped, and it slams when the bound ends: Example 3
+        // reached 740× its envelope that way.
         self.bound_left -= 1;
         let mut clipped = false;
         for i in 0..self.n() {
             let b = self.bound * self.command_envelope(i);
-            let x = if b > 0.0 { v[i].clamp(-b, b) } else { v[i] };
-            if x != v[i] {
+            if b > 0.0 && v[i].abs() > b {
+                v[i] = v[i].clamp(-b, b);
                 self.bounded[i] += 1;
                 clipped = true;
             }
-            self.v_bound[i] = x;
         }
-        if clipped {
-            self.s.copy_from_slice(&self.backup);
-            let vb = std::mem::take(&mut self.v_bound);
-            let r = self.step_applied(t_k, y, &vb, false);
-            self.v_bound = vb;
-            r?;
-            v.copy_from_slice(&self.v_bound);
-            if self.has_prev {
-                self.v_prev.copy_from_slice(v);
-            }
+        if clipped && self.has_prev {
+            self.v_prev.copy_from_slice(v);
         }
-        Ok(())
     }
 
     /// Widens the robust term's tanh width (42, 44), ς_i → `factor`·ς_i for every subsystem, from

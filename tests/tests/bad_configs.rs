@@ -271,6 +271,30 @@ fn cases() -> Vec<Case> {
             "loop.reentry_fade",
         ),
         case(
+            "a negative re-entry bound",
+            LOOP,
+            "name = \"example1\"\nreentry_bound = -1.0",
+            "loop.reentry_bound",
+        ),
+        case(
+            "a re-entry bound that is not finite",
+            LOOP,
+            "name = \"example1\"\nreentry_bound = nan",
+            "loop.reentry_bound",
+        ),
+        case(
+            "a zero re-entry envelope window",
+            LOOP,
+            "name = \"example1\"\nreentry_envelope = \"0s\"",
+            "loop.reentry_envelope",
+        ),
+        case(
+            "a re-entry envelope window over an hour",
+            LOOP,
+            "name = \"example1\"\nreentry_envelope = \"61m\"",
+            "loop.reentry_envelope",
+        ),
+        case(
             "a subsystem of order 0",
             SUB0,
             "order = 0",

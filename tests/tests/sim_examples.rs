@@ -262,30 +262,46 @@ mod injected {
     }
 
     /// Example 2 within K meets the same-window gate, and past K (30 and 100 ms, plant and
-    /// controller stalls) the envelope gate, with the re-entry's widened robust term
-    /// (`loop.reentry_widen`, default 1000×); tail RMS within 5 %. Without the widening
-    /// (`reentry_widen = 1`) the same 30 ms stall exceeds the envelope several times (the law's
-    /// robust term answering the tracking error the safe episode left with its gain ε̂/ς).
+    /// controller stalls, onsets 4, 6 and 8 s) the envelope gate, with the re-entry's widened
+    /// robust term (`loop.reentry_widen`, default 1000×) and its bound (`loop.reentry_bound`,
+    /// default 1.4× the command's envelope of the last 2 s); tail RMS within 5 %. Without the
+    /// widening (`reentry_widen = 1`, and no bound) the same 30 ms stall exceeds the envelope
+    /// several times (the law's robust term answering the tracking error the safe episode left
+    /// with its gain ε̂/ς); without the bound the 100 ms stall at 6 s reaches 1.63×, a sustained
+    /// recovery effort after 90 ms of zero input to the pendulums.
     #[test]
     fn example2_stalls_keep_the_command_within_its_envelope_with_the_widened_reentry() {
         let base = baseline(2);
         let o = run(2, "stall-plant@4s+8ms", ReentryRule::Align);
         let r = peak_ratio(&o, &base, (4.008, 4.508), (4.008, 4.508));
         assert!(r <= 1.5, "8 ms: peak ratio {r:.2}");
-        for (spec, len_s) in [
-            ("stall-plant@4s+30ms", 0.03),
-            ("stall-plant@4s+100ms", 0.1),
-            ("stall-controller@4s+30ms", 0.03),
+        for (spec, resume) in [
+            ("stall-plant@4s+30ms", 4.03),
+            ("stall-plant@4s+100ms", 4.1),
+            ("stall-controller@4s+30ms", 4.03),
+            ("stall-plant@6s+100ms", 6.1),
+            ("stall-plant@8s+100ms", 8.1),
+            ("stall-controller@6s+100ms", 6.1),
+            ("stall-controller@8s+100ms", 8.1),
         ] {
             let o = run(2, spec, ReentryRule::Align);
             assert!(o.report.bounded, "{spec}: {:?}", o.report.aborted);
-            let resume = 4.0 + len_s;
             let r = peak_ratio(&o, &base, (resume, resume + 0.5), (1.0, 20.0));
             assert!(r <= 1.5, "{spec}: envelope ratio {r:.2}");
             let e = rms_ratio(&o, &base);
             assert!(e <= 0.05, "{spec}: tail RMS off by {:.1} %", e * 100.0);
         }
         let mut cfg = example(2);
+        cfg.file.loop_.reentry_bound = 0.0;
+        let settings = SimSettings::new(&cfg.file, None, None).unwrap();
+        let unbounded = run_injected(
+            &cfg,
+            &settings,
+            &InjectSpec::parse("stall-plant@6s+100ms").unwrap(),
+        )
+        .unwrap();
+        let r = peak_ratio(&unbounded, &base, (6.1, 6.6), (1.0, 20.0));
+        assert!(r > 1.5, "without the bound: envelope ratio {r:.2}");
         cfg.file.loop_.reentry_widen = 1.0;
         let settings = SimSettings::new(&cfg.file, None, None).unwrap();
         let narrow = run_injected(

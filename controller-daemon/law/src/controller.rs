@@ -84,7 +84,7 @@ pub struct Controller {
     bounded: Vec<u64>,
 }
 
-/// The buckets of the command envelope: its window is [window − bucket, window] long.
+/// The buckets of the command envelope, each a quarter window: it spans 1 to 1.25 windows.
 const ENVELOPE_BUCKETS: usize = 5;
 
 impl Controller {
@@ -227,9 +227,9 @@ impl Controller {
     }
 
     /// Keeps the command envelope of normal operation over a window of `window_s` seconds (0:
-    /// none): the peak |v_i| of the commands [`Controller::step`] returned over roughly the last
-    /// `window_s` (between 4/5 and all of it: five buckets of `window_s`/4 ticks, the newest
-    /// filling), leaving out the ticks under a re-entry bound ([`Controller::bound_commands`]).
+    /// none): the peak |v_i| of the commands [`Controller::step`] returned over the last 1 to 1.25
+    /// `window_s` (five buckets of `window_s`/4 each: four full ones and the newest, filling),
+    /// leaving out the ticks under a re-entry bound ([`Controller::bound_commands`]).
     /// Reading it changes nothing in the law. A new window forgets what was recorded.
     pub fn set_envelope_window(&mut self, window_s: f64) {
         let w = if window_s.is_finite() && window_s > 0.0 {

@@ -30,7 +30,12 @@
 //!    tracking error the safe episode left is real, and the robust term −ε̂_i tanh(χ_{i,1}/ς_i)
 //!    (42) answers it with the gain ε̂_i/ς_i, the law's largest (∂α/∂y, spec §8): on Example 2
 //!    that turned a 50-tick gap into commands 13× their normal envelope; widened, the same gap
-//!    stays within 1.3× (docs/timing-faults.md);
+//!    stays within 1.3× (docs/timing-faults.md). And, after a gap that was caught up, the
+//!    commands sent are bounded for 5 τ_f ([`Controller::bound_commands`], `loop.reentry_bound`):
+//!    |v_i| <= c·E_i, E_i the command's peak over the last `loop.reentry_envelope` of normal
+//!    answers; only the command is clipped, the controller's state stays the law's own. What the
+//!    widening leaves on Example 2 after 100 ms is a sustained recovery at 1.6× the envelope;
+//!    the bound spreads it over a few more ticks;
 //! 3. steps tick k exactly as [`Controller::step`] always does.
 //!
 //! A tick whose own sample was answered is never re-integrated, even if the plant held an older
@@ -573,5 +578,93 @@ mod tests {
         gb.answer(&mut b, &none, k, k as f64 * T, &y, &src, &mut v)
             .unwrap();
         assert_eq!(b.robust_widening(), 1.0);
+    }
+
+    /// The re-entry bound (`loop.reentry_bound`): after a safe gap, for 5 τ_f, each command is
+    /// clipped to c·E_i, E_i its peak |v_i| over the envelope window of normal answers; the
+    /// controller's state is exactly the unbounded one's throughout, and outside the bound's
+    /// ticks so is every command (with no gap at all, the bound changes nothing).
+    #[test]
+    fn a_safe_reentry_bounds_the_command_by_its_envelope_and_leaves_the_state_alone() {
+        for ex in [1, 2, 3] {
+            let p = example_params(ex);
+            let bounded = GapPolicy {
+                reentry: Reentry::Align,
+                widen: 1000.0,
+                fade_s: 0.02,
+                bound: 0.5,
+                envelope_s: 0.1,
+                ..POLICY
+            };
+            let free = GapPolicy {
+                bound: 0.0,
+                ..bounded
+            };
+            let mut a = Controller::new(&p, T).unwrap();
+            let mut b = a.clone();
+            let (mut ga, mut gb) = (GapStepper::new(a.n()), GapStepper::new(a.n()));
+            let n = a.n();
+            let (mut y, mut va, mut vb) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            for k in 0..300u64 {
+                let t = k as f64 * T;
+                y_at(&p, t, &mut y);
+                ga.answer(&mut a, &bounded, k, t, &y, &NoGap, &mut va)
+                    .unwrap();
+                gb.answer(&mut b, &free, k, t, &y, &NoGap, &mut vb).unwrap();
+                assert_eq!(va, vb, "example {ex}: no gap, tick {k}");
+            }
+            assert_eq!(a.state(), b.state());
+            let env: Vec<f64> = (0..n).map(|i| a.command_envelope(i)).collect();
+            assert!(env.iter().all(|&e| e > 0.0), "example {ex}: {env:?}");
+            let j = ga.last_answered().unwrap();
+            let k = j + 30;
+            let src = Stall {
+                p: &p,
+                from: j,
+                held: vec![0.0; n],
+                drained: &[],
+            };
+            let ticks = (BOUND_FADES * bounded.fade_s / T).round() as u64;
+            for q in 0..ticks + 100 {
+                let kq = k + q;
+                let t = kq as f64 * T;
+                y_at(&p, t, &mut y);
+                let (sa, sb): (&dyn GapSource, &dyn GapSource) = if q == 0 {
+                    (&src, &src)
+                } else {
+                    (&NoGap, &NoGap)
+                };
+                ga.answer(&mut a, &bounded, kq, t, &y, &Dyn(sa), &mut va)
+                    .unwrap();
+                gb.answer(&mut b, &free, kq, t, &y, &Dyn(sb), &mut vb)
+                    .unwrap();
+                assert_eq!(a.state(), b.state(), "example {ex}: tick {q} after the gap");
+                for i in 0..n {
+                    let want = if q < ticks {
+                        let c = bounded.bound * env[i];
+                        vb[i].clamp(-c, c)
+                    } else {
+                        vb[i]
+                    };
+                    assert_eq!(va[i], want, "example {ex}: v[{i}], tick {q} after the gap");
+                }
+            }
+            assert!(
+                a.bounded_ticks().iter().any(|&c| c > 0),
+                "example {ex}: the test needs a clipped re-entry"
+            );
+            assert!(b.bounded_ticks().iter().all(|&c| c == 0));
+        }
+    }
+
+    /// A `&dyn GapSource` as a `GapSource`.
+    struct Dyn<'a>(&'a dyn GapSource);
+    impl GapSource for Dyn<'_> {
+        fn sample_y(&self, tick: u64, y: &mut [f64]) -> bool {
+            self.0.sample_y(tick, y)
+        }
+        fn applied(&self, tick: u64, v: &mut [f64]) -> Applied {
+            self.0.applied(tick, v)
+        }
     }
 }

@@ -286,7 +286,7 @@ fn cases() -> Vec<Case> {
             "a zero re-entry envelope window",
             LOOP,
             "name = \"example1\"\nreentry_envelope = \"0s\"",
-            "loop.reentry_envelope",
+            "reentry_envelope",
         ),
         case(
             "a re-entry envelope window over an hour",

@@ -77,9 +77,11 @@ pub struct Controller {
     env_head: usize,
     env_fill: u64,
     env_window_s: f64,
-    /// The re-entry bound ([`Controller::bound_commands`]): factor c and ticks left.
+    /// The re-entry bound ([`Controller::bound_commands`]): factor c, ticks left, and c·E_i as
+    /// it was at the re-entry.
     bound: f64,
     bound_left: u64,
+    bound_at: Vec<f64>,
     /// Ticks on which the re-entry bound clipped each input.
     bounded: Vec<u64>,
 }
@@ -142,6 +144,7 @@ impl Controller {
             env_window_s: 0.0,
             bound: 0.0,
             bound_left: 0,
+            bound_at: vec![0.0; n],
             bounded: vec![0; n],
             params: params.clone(),
         })
@@ -214,9 +217,8 @@ impl Controller {
         if r.is_ok() {
             if self.bound_left > 0 {
                 self.bound_tick(v);
-            } else {
-                self.record_envelope(v);
             }
+            self.record_envelope(v);
         }
         if self.widen > 1.0 {
             // ς_i(t) = ς_i (1 + (W − 1) e^{−(t − t_r)/τ_f}), one tick further.
@@ -227,9 +229,9 @@ impl Controller {
     }
 
     /// Keeps the command envelope of normal operation over a window of `window_s` seconds (0:
-    /// none): the peak |v_i| of the commands [`Controller::step`] returned over the last 1 to 1.25
-    /// `window_s` (five buckets of `window_s`/4 each: four full ones and the newest, filling),
-    /// leaving out the ticks under a re-entry bound ([`Controller::bound_commands`]).
+    /// none): the peak |v_i| of the commands [`Controller::step`] returned (bounded ones as sent,
+    /// [`Controller::bound_commands`]) over the last 1 to 1.25 `window_s` (five buckets of
+    /// `window_s`/4 each: four full ones and the newest, filling).
     /// Reading it changes nothing in the law. A new window forgets what was recorded.
     pub fn set_envelope_window(&mut self, window_s: f64) {
         let w = if window_s.is_finite() && window_s > 0.0 {
@@ -275,8 +277,8 @@ impl Controller {
     }
 
     /// Bounds the commands of the next `ticks` steps to |v_i| <= `factor`·E_i, E_i the command
-    /// envelope of normal operation ([`Controller::command_envelope`]; an input with E_i = 0 is
-    /// not bounded). It is the gap rule's re-entry bound (issue 20, [`crate::gap`]). Only the
+    /// envelope ([`Controller::command_envelope`]) as it is now, before the re-entry's own step
+    /// (an input with E_i = 0 is not bounded). It is the gap rule's re-entry bound (issue 20, [`crate::gap`]). Only the
     /// command returned is clipped: the controller's state evolves exactly as without the bound
     /// (its observer keeps the law's own command, as it does on a tick whose command was lost;
     /// feeding it the clipped command, as an actuator limit's tick does with
@@ -287,6 +289,9 @@ impl Controller {
         if factor.is_finite() && factor > 0.0 && ticks > 0 && self.env_len > 0 {
             self.bound = factor;
             self.bound_left = ticks;
+            for i in 0..self.n() {
+                self.bound_at[i] = factor * self.command_envelope(i);
+            }
         }
     }
 
@@ -304,7 +309,7 @@ impl Controller {
         self.bound_left -= 1;
         let mut clipped = false;
         for i in 0..self.n() {
-            let b = self.bound * self.command_envelope(i);
+            let b = self.bound_at[i];
             if b > 0.0 && v[i].abs() > b {
                 v[i] = v[i].clamp(-b, b);
                 self.bounded[i] += 1;

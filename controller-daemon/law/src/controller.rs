@@ -69,7 +69,7 @@ pub struct Controller {
     fade_s: f64,
     /// ς_i as configured.
     varsigma0: Vec<f64>,
-    /// The command envelope of normal operation ([`Controller::command_envelope`]): per input,
+    /// The command envelope (the commands sent) ([`Controller::command_envelope`]): per input,
     /// the peak |v_i| of each of the last `ENVELOPE_BUCKETS` buckets of `env_len` ticks,
     /// bucket-major; `env_head` is the bucket being filled, `env_fill` its ticks so far.
     env: Vec<f64>,
@@ -228,7 +228,7 @@ impl Controller {
         r
     }
 
-    /// Keeps the command envelope of normal operation over a window of `window_s` seconds (0:
+    /// Keeps the command envelope over a window of `window_s` seconds (0:
     /// none): the peak |v_i| of the commands [`Controller::step`] returned (bounded ones as sent,
     /// [`Controller::bound_commands`]) over the last 1 to 1.25 `window_s` (five buckets of
     /// `window_s`/4 each: four full ones and the newest, filling).

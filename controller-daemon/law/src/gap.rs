@@ -32,8 +32,8 @@
 //!    that turned a 50-tick gap into commands 13× their normal envelope; widened, the same gap
 //!    stays within 1.3× (docs/timing-faults.md). And, after a gap that was caught up, the
 //!    commands sent are bounded for 5 τ_f ([`Controller::bound_commands`], `loop.reentry_bound`):
-//!    |v_i| <= c·E_i, E_i the command's peak over the last `loop.reentry_envelope` of normal
-//!    answers; only the command is clipped, the controller's state stays the law's own. What the
+//!    |v_i| <= c·E_i, E_i the command's peak over the `loop.reentry_envelope` of commands sent
+//!    before the re-entry; only the command is clipped, the controller's state stays the law's own. What the
 //!    widening leaves on Example 2 after 100 ms is a sustained recovery at 1.6× the envelope;
 //!    the bound spreads it over a few more ticks;
 //! 3. steps tick k exactly as [`Controller::step`] always does.
@@ -93,8 +93,8 @@ pub struct GapPolicy {
     /// The time constant τ_f of its fade back to ς_i, in seconds (`loop.reentry_fade`).
     pub fade_s: f64,
     /// With [`Reentry::Align`]: the re-entry bound's factor c (`loop.reentry_bound`; 0: none):
-    /// for 5 τ_f after the re-entry, |v_i| <= c·E_i, E_i the peak |v_i| of normal operation over
-    /// the last [`GapPolicy::envelope_s`] ([`Controller::bound_commands`]).
+    /// for 5 τ_f after the re-entry, |v_i| <= c·E_i, E_i the peak |v_i| sent over the
+    /// [`GapPolicy::envelope_s`] before it ([`Controller::bound_commands`]).
     pub bound: f64,
     /// The window of that envelope, in seconds (`loop.reentry_envelope`).
     pub envelope_s: f64,
@@ -581,7 +581,7 @@ mod tests {
     }
 
     /// The re-entry bound (`loop.reentry_bound`): after a safe gap, for 5 τ_f, each command is
-    /// clipped to c·E_i, E_i its peak |v_i| over the envelope window of normal answers; the
+    /// clipped to c·E_i, E_i its peak |v_i| over the envelope window before the re-entry; the
     /// controller's state is exactly the unbounded one's throughout, and outside the bound's
     /// ticks so is every command (with no gap at all, the bound changes nothing).
     #[test]

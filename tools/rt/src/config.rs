@@ -515,8 +515,9 @@ pub struct LoopConfig {
     #[serde(with = "serde_duration")]
     pub reentry_fade: Duration,
     /// With `reentry = "align"`: the re-entry bound c (0: none). For 5·`reentry_fade` after a
-    /// re-entry each command is clipped to c times its envelope of normal operation (its peak
-    /// |v_i| over the last `reentry_envelope`), and the observer is fed the clipped command.
+    /// re-entry (one that was caught up) each command sent is clipped to c times its envelope
+    /// (its peak |v_i| over the `reentry_envelope` before the re-entry); the controller's state
+    /// stays the law's own.
     pub reentry_bound: f64,
     /// The window of that envelope.
     #[serde(with = "serde_duration")]

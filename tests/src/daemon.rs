@@ -4,7 +4,7 @@
 //! stopped with SIGTERM by their pid, and their files read back.
 //!
 //! The daemons pin cores 0 and 1, so every test that starts one holds [`CoreLock`] (the same
-//! `$TMPDIR/fuzzloop-cores.lock` as `controller-daemon/tests/daemons.rs`), and runs alone.
+//! `$TMPDIR/fuzzloop-cores.lock` as `tests/tests/suite/controller_daemons.rs`), and runs alone.
 
 pub use fuzzloop_faults::{AbortReason, Fault, FaultKind};
 pub use fuzzloop_node::files::{self, ControllerSummary, Mode, PlantSummary};

@@ -2,12 +2,18 @@
 //! chosen period and method, error figures over a time window, comparing a run against a finer
 //! reference run, and finding (or building) the `fuzzloop` binary for command-line tests.
 //! [`run`] has the helpers of the two-process tests (`fuzzloop run` over real iceoryx2);
-//! [`users`] a second OS user for the tests that need one.
+//! [`users`] a second OS user for the tests that need one; [`law_loop`] the controller's closed
+//! loop in memory at a fixed period; [`plant_loop`] the plant's loop against a controller in
+//! memory; [`external`] a plant program of another language in a world of its own. The tests
+//! themselves are one binary, `tests/tests/suite`.
 
 pub mod run;
 
 pub mod daemon;
+pub mod external;
 pub mod inject;
+pub mod law_loop;
+pub mod plant_loop;
 pub mod users;
 
 use fuzzloop_controller::config::MethodChoice;

@@ -78,7 +78,7 @@
 //! y crosses the reference; ∂v/∂t ~ G·∂²α/∂y∂t (G ~ 1e6) is then extrapolated linearly across a
 //! strongly nonlinear tanh band and the held average is off by thousands (subsystem 2 loses the
 //! reference at t ≈ 0.53 s and never recovers). With time explicit both examples meet spec §7 at 1 ms
-//! and at 0.1 ms (`controller-daemon/tests/closed_loop.rs`); the time-augmented variant needs ~10
+//! and at 0.1 ms (`tests/tests/suite/controller_closed_loop.rs`); the time-augmented variant needs ~10
 //! substeps at 1 ms.
 //!
 //! Jacobian columns are cheap to get exactly because a column seeded on subsystem i's θ or ε̂ moves

@@ -206,11 +206,6 @@ impl Trace {
         self.rows().map(|r| r[c]).collect()
     }
 
-    /// The column called `name`, as a vector.
-    pub fn column_by_name(&self, name: &str) -> Option<Vec<f64>> {
-        self.column_index(name).map(|c| self.column(c))
-    }
-
     /// Keeps every `step`-th row (row 0, step, 2·step, ...).
     pub fn decimate(&self, step: usize) -> Trace {
         let step = step.max(1);

@@ -676,11 +676,6 @@ impl FlightView {
         }
         Ok(set)
     }
-
-    /// Rejections in all.
-    pub fn rejected_total(&self) -> u64 {
-        self.rejected.iter().map(|(_, n)| n).sum()
-    }
 }
 
 /// The live record a role left in `dir` (its symlink's target), if there is one.

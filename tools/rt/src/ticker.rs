@@ -79,7 +79,6 @@
 use crate::clock::Clock;
 use crate::error::RtError;
 use crate::wait::sleep_then_spin_until;
-use std::time::Duration;
 
 /// What the ticker does with deadlines that passed while the tick body was still running. See the
 /// [module docs](self) for timing diagrams.
@@ -155,15 +154,6 @@ impl Ticker {
             overruns: 0,
             skipped: 0,
         })
-    }
-
-    /// A ticker with a [`Duration`] period (the config's `run.period`).
-    pub fn with_period(
-        start_ns: u64,
-        period: Duration,
-        policy: OverrunPolicy,
-    ) -> Result<Self, RtError> {
-        Ticker::new(start_ns, crate::clock::duration_ns(period), policy)
     }
 
     /// Builder: under [`OverrunPolicy::Skip`], a deadline that passed at most `ns` before `wait`

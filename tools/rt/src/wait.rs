@@ -25,7 +25,6 @@
 //! [`MockClock`](crate::clock::MockClock).
 
 use crate::clock::Clock;
-use std::time::Duration;
 
 /// Sleeps until `t_ns − spin_window_ns`, then spins on the clock until `now >= t_ns`; returns the
 /// first clock reading at or after `t_ns` (the wake-up instant), or the current time when `t_ns`
@@ -70,12 +69,6 @@ impl SpinWait {
     /// A wait that wakes `spin_window_ns` before the expected instant to start spinning.
     pub const fn new(spin_window_ns: u64) -> Self {
         SpinWait { spin_window_ns }
-    }
-
-    /// A wait that wakes `spin_window` before the expected instant (the `[loop] spin_window` of the
-    /// config). Saturates at `u64::MAX` ns.
-    pub fn from_duration(spin_window: Duration) -> Self {
-        SpinWait::new(crate::clock::duration_ns(spin_window))
     }
 
     /// The spin window in nanoseconds.

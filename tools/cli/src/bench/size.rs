@@ -162,11 +162,6 @@ pub struct SizePoint {
 }
 
 impl SizePoint {
-    /// `n4-m3` (or `n8-m2-own`).
-    pub fn size_key(&self) -> String {
-        self.size().key()
-    }
-
     fn size(&self) -> ChainSize {
         ChainSize {
             n: self.n,

@@ -16,13 +16,11 @@
 //! - The worked example of `configs/README.md` is the file `examples/python-plant/arm-controller.toml`,
 //!   and `check-config` accepts it as a config for an external plant.
 
-mod external_common;
-
 use std::time::Duration;
 
-use external_common::{CoreLock, Csv, World, finish, json, repo, spawn};
 use fuzzloop_tests::daemon::Daemon;
 use fuzzloop_tests::daemon::{AbortReason, controller_summary};
+use fuzzloop_tests::external::{CoreLock, Csv, World, finish, json, repo, spawn};
 use fuzzloop_tests::{example, run_config};
 
 #[test]

@@ -9,17 +9,15 @@
 //!   run cleanly; neither leaves shared-memory files behind;
 //! - a controller without a plant gives up after `--plant-timeout`; bad command lines exit 2.
 //!
-//! The binaries are built once per test process with a nested `cargo build`. Every run has its own
-//! loop name and its own iceoryx2 prefix and root (the `FUZZLOOP_IOX_*` variables). The daemons
-//! pin cores 0 and 1, so the tests that start them hold a file lock
-//! (`$TMPDIR/fuzzloop-cores.lock`) and run one at a time, also across test binaries that take the
-//! same lock.
+//! The binaries are built once per test process with a nested `cargo build`
+//! (`fuzzloop_tests::daemon::bin_dir`). Every run has its own loop name and its own iceoryx2
+//! prefix and root (the `FUZZLOOP_IOX_*` variables). The daemons pin cores 0 and 1, so the tests
+//! that start them hold a file lock (`$TMPDIR/fuzzloop-cores.lock`) and run one at a time.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::path::PathBuf;
+use std::process::{Child, Command};
+use std::time::Duration;
 
 use fuzzloop_controller::config::{ControllerSection, ReferenceSection, build_params};
 use fuzzloop_faults::AbortReason;
@@ -27,87 +25,27 @@ use fuzzloop_law::Controller;
 use fuzzloop_node::files::{self, ControllerSummary, Mode, PlantSummary};
 use fuzzloop_plant::config::{PlantSection, build_plant};
 use fuzzloop_rt::config::ConfigFile;
+use fuzzloop_tests::daemon::{CoreLock, Csv, Done};
 
-/// The directory holding both daemons, built once.
-fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .args([
-                "build",
-                "-p",
-                "fuzzloop-plant",
-                "-p",
-                "fuzzloop-controller",
-                "--bins",
-            ])
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .status()
-            .expect("run cargo build");
-        assert!(status.success(), "cargo build of the daemons failed");
-        let controller = PathBuf::from(env!("CARGO_BIN_EXE_controller-daemon"));
-        let dir = controller.parent().unwrap().to_path_buf();
-        assert!(dir.join("plant-daemon").exists(), "{}", dir.display());
-        dir
-    })
-}
-
-/// Holds the cross-process lock of the tests that pin cores.
-struct CoreLock(#[allow(dead_code)] std::fs::File);
-
-impl CoreLock {
-    fn take() -> Self {
-        use std::os::fd::AsRawFd;
-        let path = std::env::temp_dir().join("fuzzloop-cores.lock");
-        let f = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-            .unwrap();
-        // SAFETY: a valid open file descriptor; flock blocks until the lock is ours.
-        let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
-        assert_eq!(rc, 0, "flock {}", path.display());
-        CoreLock(f)
-    }
-}
-
-/// One run's isolated world: loop name, iceoryx2 prefix and root, output directory.
+/// One run's world ([`fuzzloop_tests::daemon::World`]: loop name, iceoryx2 prefix and root) and
+/// the one output directory both daemons write into.
 struct World {
-    name: String,
-    prefix: String,
-    root: PathBuf,
+    base: fuzzloop_tests::daemon::World,
     out: PathBuf,
 }
 
 impl World {
     fn new(test: &str) -> Self {
-        let tag = format!("{}-{test}", std::process::id());
-        let base = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("daemons-{tag}"));
-        let _ = std::fs::remove_dir_all(&base);
-        // Short: iceoryx2's event sockets live under the root, and a Unix socket path has at
-        // most 108 bytes.
-        let root = std::env::temp_dir().join(format!("fzld-{tag}"));
-        let _ = std::fs::remove_dir_all(&root);
-        std::fs::create_dir_all(&root).unwrap();
-        World {
-            name: format!("t{tag}"),
-            prefix: format!("fzld_{}_{test}_", std::process::id()),
-            root,
-            out: base.join("out"),
-        }
+        let base = fuzzloop_tests::daemon::World::new(&format!("d-{test}"));
+        let out = base.out("out");
+        World { base, out }
     }
 
     fn command(&self, bin: &str, args: &[&str]) -> Command {
-        let mut c = Command::new(bin_dir().join(bin));
+        let mut c = self.base.command(bin);
         c.args(args)
-            .args(["--loop-name", &self.name, "--out"])
-            .arg(&self.out)
-            .env("FUZZLOOP_IOX_PREFIX", &self.prefix)
-            .env("FUZZLOOP_IOX_ROOT", format!("{}/", self.root.display()))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+            .args(["--loop-name", &self.base.name, "--out"])
+            .arg(&self.out);
         c
     }
 
@@ -129,113 +67,15 @@ impl World {
         Csv::read(&self.out.join(format!("{role}.csv")))
     }
 
-    /// Files of this world left in /dev/shm (iceoryx2's per-prefix `global_mgmt` file aside) or
-    /// under its root.
+    /// Files of this world left in /dev/shm, under its root or among its flight records.
     fn leftovers(&self) -> Vec<String> {
-        let mut left = Vec::new();
-        for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
-            let n = e.file_name().to_string_lossy().into_owned();
-            if n.starts_with(&self.prefix) && !n.ends_with(".global_mgmt") {
-                left.push(n);
-            }
-        }
-        fn walk(p: &Path, left: &mut Vec<String>) {
-            for e in std::fs::read_dir(p).into_iter().flatten().flatten() {
-                if e.path().is_dir() {
-                    walk(&e.path(), left);
-                } else {
-                    left.push(e.path().display().to_string());
-                }
-            }
-        }
-        walk(&self.root, &mut left);
-        left
+        self.base.leftovers()
     }
 }
 
-impl Drop for World {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.root);
-        for e in std::fs::read_dir("/dev/shm")
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            if e.file_name().to_string_lossy().starts_with(&self.prefix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
-}
-
-/// A finished daemon: exit status and its output.
-struct Done {
-    status: ExitStatus,
-    stdout: String,
-    stderr: String,
-}
-
-impl Done {
-    fn code(&self) -> Option<i32> {
-        self.status.code()
-    }
-}
-
-/// Waits for `child` for at most `limit`; kills it (by its pid) past that and fails.
-fn finish(mut child: Child, limit: Duration) -> Done {
-    let t0 = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            break;
-        }
-        if t0.elapsed() > limit {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "daemon did not finish within {limit:?}\nstderr:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let out = child.wait_with_output().unwrap();
-    Done {
-        status: out.status,
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    }
-}
-
-/// A CSV file with a header.
-struct Csv {
-    header: HashMap<String, usize>,
-    rows: Vec<Vec<f64>>,
-}
-
-impl Csv {
-    fn read(path: &Path) -> Self {
-        let text = std::fs::read_to_string(path).unwrap();
-        let mut lines = text.lines();
-        let header = lines
-            .next()
-            .unwrap()
-            .split(',')
-            .enumerate()
-            .map(|(i, h)| (h.to_string(), i))
-            .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-            .collect();
-        Csv { header, rows }
-    }
-
-    fn col(&self, name: &str) -> Vec<f64> {
-        let i = *self
-            .header
-            .get(name)
-            .unwrap_or_else(|| panic!("no column {name}"));
-        self.rows.iter().map(|r| r[i]).collect()
-    }
+/// Waits for a daemon for at most `limit`; kills it past that and fails.
+fn finish(child: Child, limit: Duration) -> Done {
+    fuzzloop_tests::external::finish(child, "daemon", limit)
 }
 
 /// The values of an in-process loop, in `fuzzloop sim`'s order: per tick, y = output, y_r,

@@ -3,7 +3,7 @@
 //! one is answered) under a counting global allocator, armed only on the loop's thread while the
 //! loop runs. The loop over real iceoryx2 is tested in `daemons.rs`.
 
-use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
+use fuzzloop_rt::alloc_count::thread_allocations;
 use std::time::Duration;
 
 use fuzzloop_controller::cli::{ControllerArgs, role};
@@ -18,9 +18,6 @@ use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::{ControllerTransport, TransportError};
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
 
 const RUN: u64 = 7;
 const T_NS: u64 = 1_000_000;

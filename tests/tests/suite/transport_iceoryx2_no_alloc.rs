@@ -9,7 +9,7 @@
 //! without a loan (`send_copy` loans too). The test pins that down: at most one allocation per
 //! send, none anywhere else; if an iceoryx2 upgrade adds any, it fails.
 
-use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
+use fuzzloop_rt::alloc_count::thread_allocations;
 use std::time::Duration;
 
 use fuzzloop_protocol::{Command, PlantOutput, Telemetry};
@@ -17,9 +17,6 @@ use fuzzloop_rt::clock::{Clock, MonotonicClock};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_transport::iox::{Iceoryx2Controller, Iceoryx2Options, Iceoryx2Plant};
 use fuzzloop_transport::{ControllerTransport, PlantTransport, WaitPlan};
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn iceoryx2_round_trips_allocate_only_its_one_rc_per_send() {

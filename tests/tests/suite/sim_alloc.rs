@@ -7,13 +7,10 @@
 
 use fuzzloop_models::{DeadZone, ExprPlant, ExprSpec, ExprSubsystem, MAX_OPERANDS, PlantSim};
 use fuzzloop_plant::config::build_plant;
-use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
+use fuzzloop_rt::alloc_count::thread_allocations;
 use fuzzloop_tests::example;
 use fuzzloop_tools::sim::{SimSettings, build_loop, simulate};
 use std::time::Duration;
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
 
 fn allocations() -> u64 {
     thread_allocations()

@@ -8,11 +8,9 @@
 //! within a few hundredths of the 0.1 ms ones after 2 s; Example 3 (m = 3) bounded with tail error
 //! below 0.1 (reference amplitude 1).
 
-mod common;
-
-use common::*;
 use fuzzloop_controller::config::{MethodChoice, build_params};
 use fuzzloop_law::{Controller, Method, StepError, stiffness_figure};
+use fuzzloop_tests::law_loop::*;
 
 /// Spec §7: (max, RMS) tail tracking error per output, continuous time.
 fn spec_tracking(ex: usize) -> [(f64, f64); 2] {

@@ -1,6 +1,5 @@
 //! Shared helpers of the integration tests: the example configs, and the closed loop of a
 //! `Controller` with a `fuzzloop_models::PlantSim` at a fixed period.
-#![allow(dead_code)]
 
 use fuzzloop_controller::config::{
     ControllerSection, MethodChoice, ReferenceSection, build_params,
@@ -15,9 +14,9 @@ pub type File = ConfigFile<ControllerSection, ReferenceSection, PlantSection>;
 /// `configs/exampleN.toml`.
 pub fn example_text(n: usize) -> &'static str {
     match n {
-        1 => include_str!("../../../configs/example1.toml"),
-        2 => include_str!("../../../configs/example2.toml"),
-        _ => include_str!("../../../configs/example3.toml"),
+        1 => include_str!("../../configs/example1.toml"),
+        2 => include_str!("../../configs/example2.toml"),
+        _ => include_str!("../../configs/example3.toml"),
     }
 }
 

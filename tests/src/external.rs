@@ -1,10 +1,8 @@
 //! Helpers shared by the external-plant and handshake tests (`external_*.rs`, `handshake_*.rs`):
 //! the Python interpreter with `iceoryx2` and `plant.py`, and, on top of
-//! [`fuzzloop_tests::daemon`] (the binaries of this build, the cross-process core lock, one
+//! [`crate::daemon`] (the binaries of this build, the cross-process core lock, one
 //! isolated iceoryx2 world per test, the CSV reader), commands for any program in a world and
 //! waiting for a plain child process.
-
-#![allow(dead_code)]
 
 use std::ops::Deref;
 use std::path::{Path, PathBuf};
@@ -13,7 +11,7 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 #[allow(unused_imports)] // each test file uses some of them
-pub use fuzzloop_tests::daemon::{CoreLock, Csv, Done, bin_dir};
+pub use crate::daemon::{CoreLock, Csv, Done, bin_dir};
 
 /// The repository root.
 pub fn repo() -> PathBuf {
@@ -52,17 +50,17 @@ pub fn python() -> Option<String> {
     .clone()
 }
 
-/// One test's isolated world ([`fuzzloop_tests::daemon::World`]: loop name, iceoryx2 prefix and
+/// One test's isolated world ([`crate::daemon::World`]: loop name, iceoryx2 prefix and
 /// root, output directory, all removed after a passing test), with the external tests' own
 /// commands.
 pub struct World {
-    inner: fuzzloop_tests::daemon::World,
+    inner: crate::daemon::World,
     /// The directory for the run's files.
     pub dir: PathBuf,
 }
 
 impl Deref for World {
-    type Target = fuzzloop_tests::daemon::World;
+    type Target = crate::daemon::World;
     fn deref(&self) -> &Self::Target {
         &self.inner
     }
@@ -71,7 +69,7 @@ impl Deref for World {
 impl World {
     /// A fresh world named after the test.
     pub fn new(test: &str) -> Self {
-        let inner = fuzzloop_tests::daemon::World::new(test);
+        let inner = crate::daemon::World::new(test);
         World {
             dir: inner.base.clone(),
             inner,

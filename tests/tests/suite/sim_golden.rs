@@ -6,7 +6,7 @@
 //! value passes when |got - golden| <= 1e-6 · (1 + |golden|): far above rounding differences
 //! between machines or libm versions (runs on one machine are bit-identical), far below any change
 //! to the law, the discretization or the plant. When the law changes on purpose, regenerate the file with
-//! `FUZZLOOP_BLESS=1 cargo test -p fuzzloop-tests --test sim_golden` and review the diff.
+//! `FUZZLOOP_BLESS=1 cargo test -p fuzzloop-tests --test suite sim_golden::` and review the diff.
 
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_tests::run_example;

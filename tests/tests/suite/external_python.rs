@@ -23,11 +23,9 @@
 //! Skipped, with a message, when `python3 -c "import iceoryx2"` fails (`.ci/run` installs it;
 //! `FUZZLOOP_PYTHON` may name another interpreter).
 
-mod external_common;
-
 use std::time::Duration;
 
-use external_common::{CoreLock, Csv, World, finish, json, python, repo, spawn};
+use fuzzloop_tests::external::{CoreLock, Csv, World, finish, json, python, repo, spawn};
 use fuzzloop_tests::{example, run_config};
 
 /// Runs controller-daemon and plant.py together; returns both finished, and the directory of the
@@ -38,7 +36,10 @@ fn pair(
     controller_args: &[&str],
     plant_args: &[&str],
     limit: Duration,
-) -> (external_common::Done, external_common::Done) {
+) -> (
+    fuzzloop_tests::external::Done,
+    fuzzloop_tests::external::Done,
+) {
     let mut cmd = w.bin("controller-daemon");
     cmd.args(controller_args)
         .args(["--plant-timeout", "30s", "--loop-name", &w.name])
@@ -233,7 +234,7 @@ fn run_external(
     py: &str,
     run_args: &[&str],
     plant_args: &[&str],
-) -> (std::path::PathBuf, external_common::Done) {
+) -> (std::path::PathBuf, fuzzloop_tests::external::Done) {
     let out = w.dir.join("run");
     let mut cmd = w.bin("fuzzloop");
     cmd.args(["run", "--plant", "external", "--loop-name", &w.name])

@@ -3,12 +3,10 @@
 //! for m_i = 3 and 4 the AD partials of α_{i,m-1}, a_y and D_F α_{i,m-1} (hence H and v) equal
 //! 8th-order central finite differences within a rounding bound the test computes.
 
-mod common;
-
-use common::*;
 use fuzzloop_controller::config::build_params;
 use fuzzloop_law::law::{Law, Vars};
 use fuzzloop_law::{Controller, ControllerParams, MAX_ORDER};
+use fuzzloop_tests::law_loop::*;
 use num_dual::Dual64;
 
 /// A deterministic pseudo-random number in [-1, 1).

@@ -2,18 +2,13 @@
 //! in-memory transport (a controller that answers every sample at once) under a counting global
 //! allocator, armed only on the loop's thread and only while the loop runs.
 //!
-//! The transport here is a test double of the seam (`common::MemController`), not an IPC test.
+//! The transport here is a test double of the seam (`fuzzloop_tests::plant_loop::MemController`), not an IPC test.
 
-mod common;
-
-use common::{MemController, plant_loop};
 use fuzzloop_node::LoopEnd;
-use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
+use fuzzloop_rt::alloc_count::thread_allocations;
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::shutdown::Shutdown;
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+use fuzzloop_tests::plant_loop::{MemController, plant_loop};
 
 fn armed<T>(f: impl FnOnce() -> T) -> (T, u64) {
     let before = thread_allocations();

@@ -1,9 +1,6 @@
 //! What the plant's in-process loop tests share: the Example 1 plant loop, and a controller in
 //! memory behind the transport seam (a test double, not an IPC test: the loops over real
-//! iceoryx2 are tested in `controller-daemon/tests/daemons.rs` and `tests/`).
-
-// Each test binary compiles this module and uses part of it.
-#![allow(dead_code)]
+//! iceoryx2 are tested in `tests/tests/suite/controller_daemons.rs` and the other suite modules).
 
 use std::collections::VecDeque;
 use std::time::Duration;

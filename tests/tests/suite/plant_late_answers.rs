@@ -4,14 +4,12 @@
 //! (`stale_commands`), and `control_delay` times it all the same, so that the delay's tail shows
 //! the late ticks and not only the timely ones.
 //!
-//! The transport is a test double of the seam (`common::MemController`), not an IPC test.
+//! The transport is a test double of the seam (`fuzzloop_tests::plant_loop::MemController`), not an IPC test.
 
-mod common;
-
-use common::{MemController, plant_loop};
 use fuzzloop_node::LoopEnd;
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_tests::plant_loop::{MemController, plant_loop};
 
 /// The command a withheld (late) answer carries: if it were ever applied, the plant's trace
 /// would show it.

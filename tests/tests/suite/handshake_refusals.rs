@@ -23,11 +23,8 @@
 //! Both sides get the one version line, not iceoryx2's `IncompatibleTypes`: the daemons open the
 //! handshake services first and `plant-output` only after the handshake accepted.
 
-mod external_common;
-
 use std::time::{Duration, Instant};
 
-use external_common::{CoreLock, Done, World, finish, python, spawn};
 use fuzzloop_protocol::handshake::{
     MISMATCH_INPUTS, MISMATCH_OUTPUTS, MISMATCH_PERIOD, MISMATCH_VERSION, Mismatch,
 };
@@ -35,6 +32,7 @@ use fuzzloop_protocol::{
     ControllerHello, MAX_OUTPUTS, PROTOCOL_VERSION, PlantDescriptor, encode_name,
 };
 use fuzzloop_tests::daemon::{AbortReason, controller_summary};
+use fuzzloop_tests::external::{CoreLock, Done, World, finish, python, spawn};
 use fuzzloop_transport::iox::{Iceoryx2Controller, Iceoryx2Options, Iceoryx2Plant};
 use fuzzloop_transport::{ControllerTransport, PlantTransport};
 use iceoryx2::prelude::ZeroCopySend;

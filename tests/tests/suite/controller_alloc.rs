@@ -3,11 +3,9 @@
 //! so do answers through the gap rule after gaps within and past the watchdog (issue 20: the
 //! catch-up, the frozen safe ticks and the re-entry's alignment).
 
-mod common;
-
-use common::*;
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_law::{Applied, Controller, GapPolicy, GapSource, GapStepper, Reentry};
+use fuzzloop_tests::law_loop::*;
 
 /// A gap of held ticks, then safe ones from `safe_from` on (v = 0), with no drained sample.
 struct HeldThenSafe {
@@ -29,10 +27,7 @@ impl GapSource for HeldThenSafe {
         }
     }
 }
-use fuzzloop_rt::alloc_count::{CountingAllocator, thread_allocations};
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+use fuzzloop_rt::alloc_count::thread_allocations;
 
 #[test]
 fn a_thousand_steps_allocate_nothing() {

@@ -53,7 +53,7 @@ use std::time::Duration;
 use crate::files::{ControllerFields, ControllerLoss, GapCounts, Injected, Mode};
 use crate::handshake::{ControllerEnd, controller_side};
 use crate::loop_core::bound_abort;
-use crate::model::{ControlLaw, GapTicks};
+use crate::model::{ControlLaw, GapDone, GapTicks};
 use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
 use fuzzloop_faults::inject::{LateQueue, Schedule};
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
@@ -353,6 +353,55 @@ impl Trip for Loss {
     }
     fn rejected(&self) -> u64 {
         self.rejected
+    }
+}
+
+/// How long one wait for a sample lasts before the loop looks around (stop, descriptor, peer)
+/// when no sample is expected on a grid (lockstep, or before the first sample).
+const WAIT_SLICE_NS: u64 = 100_000_000;
+
+/// The plant being served and where the loop stands with it (a new plant replaces it after a
+/// loss).
+struct Serving {
+    /// Its descriptor.
+    d: PlantDescriptor,
+    /// Our hello to it, sent again while it re-publishes its descriptor.
+    hello: ControllerHello,
+    /// Its last sample answered (or stalled over).
+    last: Option<LastOutput>,
+    /// When its next sample is due.
+    expected_ns: u64,
+    /// When a sample of it was last received.
+    last_recv_ns: u64,
+}
+
+/// The waits of the loop: the configured one, and the first one (before any sample: spin, or
+/// blocking where the loop blocks). Lockstep always blocks.
+struct Waits {
+    lockstep: bool,
+    strategy: WaitStrategy,
+    plan: WaitPlan,
+    first: WaitPlan,
+}
+
+impl Waits {
+    fn new(lockstep: bool, cfg: &fuzzloop_rt::config::LoopConfig) -> Self {
+        let strategy = if lockstep {
+            WaitStrategy::Blocking
+        } else {
+            cfg.wait
+        };
+        let first = if strategy == WaitStrategy::Blocking {
+            WaitStrategy::Blocking
+        } else {
+            WaitStrategy::Spin
+        };
+        Waits {
+            lockstep,
+            strategy,
+            plan: WaitPlan::new(strategy, cfg.spin_window),
+            first: WaitPlan::new(first, Duration::ZERO),
+        }
     }
 }
 
@@ -773,315 +822,395 @@ impl<L: ControlLaw> ControllerRole<L> {
     ) -> Result<LoopEnd, TransportError> {
         let clock = MonotonicClock;
         let lockstep = descriptor.flags & DESCRIPTOR_FLAG_LOCKSTEP != 0;
-        // The plant being served: a new one replaces it after a loss.
-        let mut d = descriptor;
-        let mut hello = hello;
-        let period_ns = d.period_ns;
-        let slice_ns = 100_000_000;
-        let plant_timeout_ns = fuzzloop_rt::clock::duration_ns(self.plant_timeout);
-        let strategy = if lockstep {
-            WaitStrategy::Blocking
-        } else {
-            self.plan.loop_cfg.wait
-        };
-        let plan = WaitPlan::new(strategy, self.plan.loop_cfg.spin_window);
-        let first_plan = WaitPlan::new(
-            if strategy == WaitStrategy::Blocking {
-                WaitStrategy::Blocking
-            } else {
-                WaitStrategy::Spin
-            },
-            Duration::ZERO,
-        );
+        let waits = Waits::new(lockstep, &self.plan.loop_cfg);
         // The watchdog is a real-time rule.
         let watchdog_ns = if lockstep {
             0
         } else {
-            self.watchdog_ticks * period_ns
+            self.watchdog_ticks * descriptor.period_ns
         };
-        let n = self.n;
-        self.note_run(d.run_id);
-        self.serve(&d);
-        let mut last: Option<LastOutput> = None;
-        let mut expected_ns = 0u64;
-        let mut last_recv_ns = clock.now_ns();
+        self.note_run(descriptor.run_id);
+        self.serve(&descriptor);
+        let mut s = Serving {
+            d: descriptor,
+            hello,
+            last: None,
+            expected_ns: 0,
+            last_recv_ns: clock.now_ns(),
+        };
         loop {
             if stop.requested() {
                 return Ok(LoopEnd::Stopped);
             }
-            let now = clock.now_ns();
-            let r = match last {
-                Some(_) if !lockstep => {
-                    // The plant's grid: skip grid points whose answer would already be too late.
-                    while expected_ns + d.command_budget_ns <= now {
-                        expected_ns += period_ns;
-                    }
-                    let due_ns = expected_ns + d.command_budget_ns;
-                    if strategy == WaitStrategy::Predict {
-                        self.predict(t, &clock, expected_ns, due_ns)?
-                    } else {
-                        t.wait_output(&clock, &plan, expected_ns, due_ns)?
-                    }
-                }
-                Some(_) => t.wait_output(&clock, &plan, now, now + slice_ns)?,
-                None => t.wait_output(&clock, &first_plan, now, now + slice_ns)?,
-            };
+            let r = self.wait_sample(t, &clock, &waits, &s)?;
             let Some(first) = r.value else {
-                let now = clock.now_ns();
-                let descriptor = if self.lost || last.is_none() {
-                    t.receive_descriptor()?
-                } else {
-                    None
-                };
-                if let Some(nd) = descriptor {
-                    if nd.run_id == d.run_id {
-                        // The plant re-publishes its descriptor until it sees our hello: answer
-                        // again (before its first sample).
-                        if last.is_none() {
-                            t.publish_hello(&hello)?;
-                        }
-                    } else if self.lost
-                        && let Some(h) = self.take_new_plant(t, core, &nd, lockstep)?
-                    {
-                        // A new plant announced itself while ours was lost.
-                        self.serve(&nd);
-                        d = nd;
-                        hello = h;
-                        last = None;
-                        expected_ns = 0;
-                        last_recv_ns = now;
-                    }
-                }
-                self.poll_peer(t, core)?;
-                let last_t_s = self.last_t_s;
-                let gone = |detail: String| {
-                    Ok(LoopEnd::Aborted(Aborted::new(
-                        AbortReason::PlantGone(detail),
-                        last_t_s,
-                    )))
-                };
-                if watchdog_ns > 0 {
-                    if let Some(l) = last
-                        && !self.lost
-                        && now.saturating_sub(last_recv_ns) >= watchdog_ns
-                    {
-                        self.trip(t, core, l);
-                    }
-                    // The plant left cleanly without a LAST sample: nothing to wait for.
-                    if self.plant_left(t, core, self.lost || last.is_none(), now, watchdog_ns)? {
-                        return gone(
-                            "the plant's output publisher left the loop without a LAST sample"
-                                .into(),
-                        );
-                    }
-                    // Lost (or never heard) for the whole --plant-timeout: give up.
-                    if now.saturating_sub(last_recv_ns) >= plant_timeout_ns {
-                        return gone(format!(
-                            "no sample for {:.1} s (--plant-timeout), and no new plant",
-                            (now - last_recv_ns) as f64 * 1e-9
-                        ));
-                    }
-                } else if let Some(why) =
-                    Self::plant_silent(t, now, last_recv_ns, plant_timeout_ns)?
-                {
-                    return Ok(LoopEnd::Aborted(Aborted::new(why, self.last_t_s)));
+                if let Some(end) = self.no_sample(t, core, &mut s, lockstep, watchdog_ns)? {
+                    return Ok(end);
                 }
                 continue;
             };
-            // Drain the queue: every sample is checked; the newest valid one is answered. At
-            // most OUTPUT_DRAIN_MAX per wake-up: a flooding publisher that refills the queue as
-            // fast as it is read cannot hold the tick here (the rest waits for the next wake,
-            // where it is checked and counted as any sample).
-            let mut best: Option<(PlantOutput, u64)> = None;
-            if !self.stall_carry {
-                self.gap_memory.clear_drained();
-            }
-            let mut check_last = last;
-            let mut next = Some((first, r.at_ns));
-            let mut drained = 0usize;
-            while let Some((y, at)) = next {
-                drained += 1;
-                match self.classify(core, &y, &d, check_last, at) {
-                    Ok(()) => {
-                        if let Some((older, _)) = &best {
-                            self.superseded += 1;
-                            // Its y is the gap rule's, if the newest is answered after a gap.
-                            self.gap_memory.keep(older.seq, &older.y[..n]);
-                        }
-                        best = Some((y, at));
-                        check_last = Some(LastOutput {
-                            seq: y.seq,
-                            deadline_ns: y.deadline_ns,
-                        });
-                    }
-                    Err(reason) => core.reject(reason, y.seq, y.t_plant_s),
-                }
-                next = if drained < OUTPUT_DRAIN_MAX {
-                    t.receive_output()?.map(|y| (y, clock.now_ns()))
-                } else {
-                    None
-                };
-            }
-            let Some((y, t_recv)) = best else {
+            let Some((y, t_recv)) = self.drain(t, core, &clock, &s, first, r.at_ns)? else {
                 continue;
             };
             if let Some(end) = self.plan.schedule.controller_stall_end(y.seq) {
-                // `--inject stall-controller`: this sample is not answered. It stays in the gap
-                // rule's memory, as in the queue of a controller that is away; in real time the
-                // controller really stops until the stall's end.
-                self.injected.controller_stalled += 1;
-                self.gap_memory.keep(y.seq, &y.y[..n]);
-                self.stall_carry = true;
-                last = Some(LastOutput {
-                    seq: y.seq,
-                    deadline_ns: y.deadline_ns,
-                });
-                last_recv_ns = t_recv;
-                expected_ns = y.deadline_ns + period_ns;
-                if y.flags & OUTPUT_FLAG_LAST != 0 {
+                if self.injected_stall(&clock, &mut s, &y, t_recv, end, lockstep, stop) {
                     return Ok(LoopEnd::Finished);
-                }
-                if !lockstep {
-                    let until = y.deadline_ns + (end - y.seq) * period_ns;
-                    crate::loop_core::stall_until(&clock, until, stop);
-                    last_recv_ns = clock.now_ns();
                 }
                 continue;
             }
-            self.stall_carry = false;
-            if self.lost {
-                self.resume(core, y.seq, d.run_id);
+            if let Some(end) = self.answer_sample(t, core, &clock, &mut s, &y, t_recv, lockstep)? {
+                return Ok(end);
             }
-            if core.peer_pending() {
-                self.poll_peer(t, core)?;
-            }
-            // What the plant applied over the tick before y (checked: a known kind).
-            if let Some(a) = y.applied() {
-                self.applied = a;
-            }
-            // x̂ as the controller has it when it computes this command.
-            self.xhat.copy_from_slice(self.controller.xhat());
-            let t0 = clock.now_ns();
-            // The gap rule's view of the ticks since the last answer (none without a gap).
-            let budget_ns = (CATCHUP_BUDGET_PERIODS * period_ns).max(CATCHUP_BUDGET_MIN_NS);
-            if let Some(m) = self.late_mirror.as_mut() {
-                m.replay_to(&self.plan.schedule, y.seq);
-            }
-            let view = GapView {
-                memory: &self.gap_memory,
-                mirror: self.late_mirror.as_ref(),
-                applied: &self.applied,
-                watchdog_ticks: u64::from(d.watchdog_ticks),
-                safe_rule: self.safe_rule,
-                // Lockstep has no deadline to answer by: the gap rule alone bounds the catch-up.
-                catchup_limit: if lockstep {
-                    u64::MAX
-                } else {
-                    budget_ns / (CATCHUP_COST_FACTOR * self.tick_cost_ns.max(1))
-                },
-                n,
-            };
-            let gap =
-                match self
-                    .controller
-                    .answer(y.seq, y.t_plant_s, &y.y[..n], &view, &mut self.v[..n])
-                {
-                    Ok(g) => g,
-                    Err(e) => {
-                        return Ok(LoopEnd::Aborted(Aborted::new(
-                            AbortReason::Unbounded(format!("controller step failed: {e}")),
-                            y.t_plant_s,
-                        )));
-                    }
-                };
-            let t1 = clock.now_ns();
-            let last_sample = y.flags & OUTPUT_FLAG_LAST != 0;
-            let mut cmd = Command {
-                run_id: d.run_id,
-                seq: y.seq,
-                t_recv_ns: t_recv,
-                t_pub_ns: 0,
-                compute_ns: t1 - t0,
-                n_inputs: n as u32,
-                flags: if last_sample { COMMAND_FLAG_LAST } else { 0 }
-                    | if gap.frozen { COMMAND_FLAG_FROZEN } else { 0 },
-                v: [0.0; MAX_INPUTS],
-            };
-            cmd.v[..n].copy_from_slice(&self.v[..n]);
-            cmd.t_pub_ns = clock.now_ns();
-            t.publish_command(&cmd)?;
+        }
+    }
 
-            // Off the critical path: bookkeeping.
-            self.tick_cost_ns = (t1 - t0) / (gap.caught_up + 1);
-            self.gap_memory.sent(y.seq, &self.v[..n]);
-            if let Some(m) = self.late_mirror.as_mut() {
-                m.sent(&self.plan.schedule, y.seq, &self.v[..n]);
-                m.replay_to(&self.plan.schedule, y.seq + 1);
-            }
-            if gap.gap > 0 {
-                self.gaps.answers += 1;
-                self.gaps.longest = self.gaps.longest.max(gap.gap);
-                self.gaps.ticks_caught_up += gap.caught_up;
-                self.gaps.beyond_catchup += u64::from(gap.beyond_catchup);
-                self.gaps.aligned += u64::from(gap.aligned);
-            }
-            if self.resume_left > 0 {
-                self.resume_left -= 1;
-                if self.resume_left == 0 {
-                    self.controller.set_adaptation_frozen(false);
+    /// Waits for the next sample of the plant being served: on the plant's grid in real time
+    /// (skipping grid points whose answer would already be too late), in slices otherwise.
+    fn wait_sample<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        clock: &MonotonicClock,
+        waits: &Waits,
+        s: &Serving,
+    ) -> Result<Received<PlantOutput>, TransportError> {
+        let now = clock.now_ns();
+        match s.last {
+            Some(_) if !waits.lockstep => {
+                let mut expected_ns = s.expected_ns;
+                while expected_ns + s.d.command_budget_ns <= now {
+                    expected_ns += s.d.period_ns;
+                }
+                let due_ns = expected_ns + s.d.command_budget_ns;
+                if waits.strategy == WaitStrategy::Predict {
+                    self.predict(t, clock, expected_ns, due_ns)
+                } else {
+                    t.wait_output(clock, &waits.plan, expected_ns, due_ns)
                 }
             }
-            if core.first_ns == 0 {
-                core.first_ns = t_recv;
-                core.start_ns = y.deadline_ns;
+            Some(_) => t.wait_output(clock, &waits.plan, now, now + WAIT_SLICE_NS),
+            None => t.wait_output(clock, &waits.first, now, now + WAIT_SLICE_NS),
+        }
+    }
+
+    /// A wake-up without a sample: answer a re-published descriptor, take a new plant while ours
+    /// is lost, ask after the peer, run the watchdog and the plant timeout. `Some` ends the loop.
+    fn no_sample<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+        s: &mut Serving,
+        lockstep: bool,
+        watchdog_ns: u64,
+    ) -> Result<Option<LoopEnd>, TransportError> {
+        let now = MonotonicClock.now_ns();
+        let descriptor = if self.lost || s.last.is_none() {
+            t.receive_descriptor()?
+        } else {
+            None
+        };
+        if let Some(nd) = descriptor {
+            if nd.run_id == s.d.run_id {
+                // The plant re-publishes its descriptor until it sees our hello: answer again
+                // (before its first sample).
+                if s.last.is_none() {
+                    t.publish_hello(&s.hello)?;
+                }
+            } else if self.lost
+                && let Some(h) = self.take_new_plant(t, core, &nd, lockstep)?
+            {
+                // A new plant announced itself while ours was lost.
+                self.serve(&nd);
+                *s = Serving {
+                    d: nd,
+                    hello: h,
+                    last: None,
+                    expected_ns: 0,
+                    last_recv_ns: now,
+                };
             }
-            core.record(Y_ONEWAY, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
-            core.record(COMPUTE, y.deadline_ns, t1 - t0);
-            self.controller.reference(y.t_plant_s, &mut self.yr[..n]);
-            if !lockstep && cmd.t_pub_ns > y.deadline_ns + d.command_budget_ns {
-                core.late_commands += 1;
+        }
+        self.poll_peer(t, core)?;
+        let gone = |detail: String, t_s: f64| {
+            Some(LoopEnd::Aborted(Aborted::new(
+                AbortReason::PlantGone(detail),
+                t_s,
+            )))
+        };
+        if watchdog_ns == 0 {
+            let silent = Self::plant_silent(t, now, s.last_recv_ns, self.plant_timeout_ns())?;
+            return Ok(silent.map(|why| LoopEnd::Aborted(Aborted::new(why, self.last_t_s))));
+        }
+        if let Some(l) = s.last
+            && !self.lost
+            && now.saturating_sub(s.last_recv_ns) >= watchdog_ns
+        {
+            self.trip(t, core, l);
+        }
+        // The plant left cleanly without a LAST sample: nothing to wait for.
+        if self.plant_left(t, core, self.lost || s.last.is_none(), now, watchdog_ns)? {
+            return Ok(gone(
+                "the plant's output publisher left the loop without a LAST sample".into(),
+                self.last_t_s,
+            ));
+        }
+        // Lost (or never heard) for the whole --plant-timeout: give up.
+        if now.saturating_sub(s.last_recv_ns) >= self.plant_timeout_ns() {
+            return Ok(gone(
+                format!(
+                    "no sample for {:.1} s (--plant-timeout), and no new plant",
+                    (now - s.last_recv_ns) as f64 * 1e-9
+                ),
+                self.last_t_s,
+            ));
+        }
+        Ok(None)
+    }
+
+    fn plant_timeout_ns(&self) -> u64 {
+        fuzzloop_rt::clock::duration_ns(self.plant_timeout)
+    }
+
+    /// Drains the queue: every sample is checked; the newest valid one is returned, to be
+    /// answered. At most OUTPUT_DRAIN_MAX per wake-up: a flooding publisher that refills the queue
+    /// as fast as it is read cannot hold the tick here (the rest waits for the next wake, where it
+    /// is checked and counted as any sample).
+    fn drain<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+        clock: &MonotonicClock,
+        s: &Serving,
+        first: PlantOutput,
+        at_ns: u64,
+    ) -> Result<Option<(PlantOutput, u64)>, TransportError> {
+        let n = self.n;
+        let mut best: Option<(PlantOutput, u64)> = None;
+        if !self.stall_carry {
+            self.gap_memory.clear_drained();
+        }
+        let mut check_last = s.last;
+        let mut next = Some((first, at_ns));
+        let mut drained = 0usize;
+        while let Some((y, at)) = next {
+            drained += 1;
+            match self.classify(core, &y, &s.d, check_last, at) {
+                Ok(()) => {
+                    if let Some((older, _)) = &best {
+                        self.superseded += 1;
+                        // Its y is the gap rule's, if the newest is answered after a gap.
+                        self.gap_memory.keep(older.seq, &older.y[..n]);
+                    }
+                    best = Some((y, at));
+                    check_last = Some(LastOutput {
+                        seq: y.seq,
+                        deadline_ns: y.deadline_ns,
+                    });
+                }
+                Err(reason) => core.reject(reason, y.seq, y.t_plant_s),
             }
-            core.mark_valid();
-            core.push_row(
-                y.seq,
-                &[
-                    &[y.t_plant_s],
-                    &self.yr[..n],
-                    &y.y[..n],
-                    &self.xhat,
-                    &self.v[..n],
-                ],
-                false,
-                y.run_id,
-            );
-            last = Some(LastOutput {
-                seq: y.seq,
-                deadline_ns: y.deadline_ns,
-            });
-            self.last_y[..n].copy_from_slice(&y.y[..n]);
-            expected_ns = y.deadline_ns + period_ns;
-            last_recv_ns = t_recv;
-            self.last_t_s = y.t_plant_s;
-            let names = &self.state_names;
-            if let Some(a) = bound_abort(
-                "controller",
-                self.controller.state(),
-                self.plan.bound,
-                y.t_plant_s,
-                |i| {
-                    names
-                        .get(i)
-                        .cloned()
-                        .unwrap_or_else(|| format!("state[{i}]"))
-                },
-            ) {
-                return Ok(LoopEnd::Aborted(a));
+            next = if drained < OUTPUT_DRAIN_MAX {
+                t.receive_output()?.map(|y| (y, clock.now_ns()))
+            } else {
+                None
+            };
+        }
+        Ok(best)
+    }
+
+    /// `--inject stall-controller`: sample `y` is not answered. It stays in the gap rule's
+    /// memory, as in the queue of a controller that is away; in real time the controller really
+    /// stops until the stall's `end`. True when `y` was the plant's LAST sample.
+    fn injected_stall(
+        &mut self,
+        clock: &MonotonicClock,
+        s: &mut Serving,
+        y: &PlantOutput,
+        t_recv: u64,
+        end: u64,
+        lockstep: bool,
+        stop: &Shutdown,
+    ) -> bool {
+        let period_ns = s.d.period_ns;
+        self.injected.controller_stalled += 1;
+        self.gap_memory.keep(y.seq, &y.y[..self.n]);
+        self.stall_carry = true;
+        s.last = Some(LastOutput {
+            seq: y.seq,
+            deadline_ns: y.deadline_ns,
+        });
+        s.last_recv_ns = t_recv;
+        s.expected_ns = y.deadline_ns + period_ns;
+        if y.flags & OUTPUT_FLAG_LAST != 0 {
+            return true;
+        }
+        if !lockstep {
+            let until = y.deadline_ns + (end - y.seq) * period_ns;
+            crate::loop_core::stall_until(clock, until, stop);
+            s.last_recv_ns = clock.now_ns();
+        }
+        false
+    }
+
+    /// Answers sample `y` (received at `t_recv`): the law through the gap rule, the command
+    /// published, then, off the critical path, the bookkeeping and the record. `Some` ends the
+    /// loop (the plant's LAST sample answered, or the law left its bound).
+    fn answer_sample<T: ControllerTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<Loss>,
+        clock: &MonotonicClock,
+        s: &mut Serving,
+        y: &PlantOutput,
+        t_recv: u64,
+        lockstep: bool,
+    ) -> Result<Option<LoopEnd>, TransportError> {
+        self.stall_carry = false;
+        if self.lost {
+            self.resume(core, y.seq, s.d.run_id);
+        }
+        if core.peer_pending() {
+            self.poll_peer(t, core)?;
+        }
+        // What the plant applied over the tick before y (checked: a known kind).
+        if let Some(a) = y.applied() {
+            self.applied = a;
+        }
+        // x̂ as the controller has it when it computes this command.
+        self.xhat.copy_from_slice(self.controller.xhat());
+        let t0 = clock.now_ns();
+        let gap = match self.step_law(y, &s.d, lockstep) {
+            Ok(g) => g,
+            Err(e) => {
+                return Ok(Some(LoopEnd::Aborted(Aborted::new(
+                    AbortReason::Unbounded(format!("controller step failed: {e}")),
+                    y.t_plant_s,
+                ))));
             }
-            core.status(y.seq, y.t_plant_s);
-            // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
-            t.idle()?;
-            if last_sample {
-                return Ok(LoopEnd::Finished);
+        };
+        let t1 = clock.now_ns();
+        let last_sample = y.flags & OUTPUT_FLAG_LAST != 0;
+        let n = self.n;
+        let mut cmd = Command {
+            run_id: s.d.run_id,
+            seq: y.seq,
+            t_recv_ns: t_recv,
+            t_pub_ns: 0,
+            compute_ns: t1 - t0,
+            n_inputs: n as u32,
+            flags: if last_sample { COMMAND_FLAG_LAST } else { 0 }
+                | if gap.frozen { COMMAND_FLAG_FROZEN } else { 0 },
+            v: [0.0; MAX_INPUTS],
+        };
+        cmd.v[..n].copy_from_slice(&self.v[..n]);
+        cmd.t_pub_ns = clock.now_ns();
+        t.publish_command(&cmd)?;
+
+        // Off the critical path: bookkeeping.
+        self.after_answer(y, &gap, t1 - t0);
+        if core.first_ns == 0 {
+            core.first_ns = t_recv;
+            core.start_ns = y.deadline_ns;
+        }
+        core.record(Y_ONEWAY, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
+        core.record(COMPUTE, y.deadline_ns, t1 - t0);
+        self.controller.reference(y.t_plant_s, &mut self.yr[..n]);
+        if !lockstep && cmd.t_pub_ns > y.deadline_ns + s.d.command_budget_ns {
+            core.late_commands += 1;
+        }
+        core.mark_valid();
+        core.push_row(
+            y.seq,
+            &[
+                &[y.t_plant_s],
+                &self.yr[..n],
+                &y.y[..n],
+                &self.xhat,
+                &self.v[..n],
+            ],
+            false,
+            y.run_id,
+        );
+        s.last = Some(LastOutput {
+            seq: y.seq,
+            deadline_ns: y.deadline_ns,
+        });
+        self.last_y[..n].copy_from_slice(&y.y[..n]);
+        s.expected_ns = y.deadline_ns + s.d.period_ns;
+        s.last_recv_ns = t_recv;
+        self.last_t_s = y.t_plant_s;
+        let names = &self.state_names;
+        if let Some(a) = bound_abort(
+            "controller",
+            self.controller.state(),
+            self.plan.bound,
+            y.t_plant_s,
+            |i| {
+                names
+                    .get(i)
+                    .cloned()
+                    .unwrap_or_else(|| format!("state[{i}]"))
+            },
+        ) {
+            return Ok(Some(LoopEnd::Aborted(a)));
+        }
+        core.status(y.seq, y.t_plant_s);
+        // Off the path: let the transport prepare the next send (iceoryx2 loans its slot).
+        t.idle()?;
+        Ok(last_sample.then_some(LoopEnd::Finished))
+    }
+
+    /// The law's answer to `y` through the gap rule, into `self.v`: the gap rule's view of the
+    /// ticks since the last answer (none without a gap), its catch-up bounded in time.
+    fn step_law(
+        &mut self,
+        y: &PlantOutput,
+        d: &PlantDescriptor,
+        lockstep: bool,
+    ) -> Result<GapDone, L::Error> {
+        let n = self.n;
+        let budget_ns = (CATCHUP_BUDGET_PERIODS * d.period_ns).max(CATCHUP_BUDGET_MIN_NS);
+        if let Some(m) = self.late_mirror.as_mut() {
+            m.replay_to(&self.plan.schedule, y.seq);
+        }
+        let view = GapView {
+            memory: &self.gap_memory,
+            mirror: self.late_mirror.as_ref(),
+            applied: &self.applied,
+            watchdog_ticks: u64::from(d.watchdog_ticks),
+            safe_rule: self.safe_rule,
+            // Lockstep has no deadline to answer by: the gap rule alone bounds the catch-up.
+            catchup_limit: if lockstep {
+                u64::MAX
+            } else {
+                budget_ns / (CATCHUP_COST_FACTOR * self.tick_cost_ns.max(1))
+            },
+            n,
+        };
+        self.controller
+            .answer(y.seq, y.t_plant_s, &y.y[..n], &view, &mut self.v[..n])
+    }
+
+    /// The bookkeeping after an answer: the step's cost per tick integrated, the gap rule's
+    /// memory and the late-command mirror, the gap counts, the adaptation's resume countdown.
+    fn after_answer(&mut self, y: &PlantOutput, gap: &GapDone, step_ns: u64) {
+        let n = self.n;
+        self.tick_cost_ns = step_ns / (gap.caught_up + 1);
+        self.gap_memory.sent(y.seq, &self.v[..n]);
+        if let Some(m) = self.late_mirror.as_mut() {
+            m.sent(&self.plan.schedule, y.seq, &self.v[..n]);
+            m.replay_to(&self.plan.schedule, y.seq + 1);
+        }
+        if gap.gap > 0 {
+            self.gaps.answers += 1;
+            self.gaps.longest = self.gaps.longest.max(gap.gap);
+            self.gaps.ticks_caught_up += gap.caught_up;
+            self.gaps.beyond_catchup += u64::from(gap.beyond_catchup);
+            self.gaps.aligned += u64::from(gap.aligned);
+        }
+        if self.resume_left > 0 {
+            self.resume_left -= 1;
+            if self.resume_left == 0 {
+                self.controller.set_adaptation_frozen(false);
             }
         }
     }

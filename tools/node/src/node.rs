@@ -307,6 +307,42 @@ fn core_spec<R: Role>(
     }
 }
 
+/// The room for the files written after the loop (held until then, `fuzzloop_rt::space`) and
+/// the recording in memory: the flight record (tmpfs is memory) and the latency phases' raw
+/// samples, all touched before tick 0.
+fn prepare_recording<R: Role>(
+    role: &R,
+    plan: &Plan,
+    about: RecordAbout,
+    board: StatusBoard,
+) -> Result<(Reservation, LoopCore<R::Trip>), NodeError> {
+    // Room for the files written after the loop, held until then (fuzzloop_rt::space).
+    let (header, flag) = role.csv_header();
+    let reservation = Reservation::take(
+        &plan.out,
+        &files::daemon_files(
+            R::ROLE,
+            header.len() + usize::from(flag.is_some()),
+            R::PHASES.len(),
+            role.capacity() as u64,
+            role.capacity() as f64 * plan.period_s(),
+        ),
+    )
+    .map_err(NodeError::from)?;
+    // The recording, in memory: the flight record (tmpfs is memory) and the latency phases' raw
+    // samples, all touched before tick 0.
+    let recording = flight::record_bytes(
+        header.len(),
+        flag.is_some(),
+        R::PHASES.len(),
+        role.capacity() as u64,
+    ) + (R::PHASES.len() * 16) as u64 * role.capacity() as u64;
+    fuzzloop_rt::space::check_memory("the recording", recording).map_err(NodeError::from)?;
+    let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
+    let core = LoopCore::new(core_spec(role, (header, flag), about, Some(live)), board)?;
+    Ok((reservation, core))
+}
+
 /// The loop thread's stack touched before the loop (see
 /// [`fuzzloop_rt::memory::populate_mappings`]).
 const LOOP_STACK_BYTES: usize = 256 * 1024;
@@ -345,31 +381,7 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         mode: role.mode(),
         transport: R::link_name(&link).to_string(),
     };
-    // Room for the files written after the loop, held until then (fuzzloop_rt::space).
-    let (header, flag) = role.csv_header();
-    let reservation = Reservation::take(
-        &plan.out,
-        &files::daemon_files(
-            R::ROLE,
-            header.len() + usize::from(flag.is_some()),
-            R::PHASES.len(),
-            role.capacity() as u64,
-            role.capacity() as f64 * plan.period_s(),
-        ),
-    )
-    .map_err(|e| refused(e.into()))?;
-    // The recording, in memory: the flight record (tmpfs is memory) and the latency phases' raw
-    // samples, all touched before tick 0.
-    let recording = flight::record_bytes(
-        header.len(),
-        flag.is_some(),
-        R::PHASES.len(),
-        role.capacity() as u64,
-    ) + (R::PHASES.len() * 16) as u64 * role.capacity() as u64;
-    fuzzloop_rt::space::check_memory("the recording", recording).map_err(|e| refused(e.into()))?;
-    let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
-    let mut core = LoopCore::new(core_spec(role, (header, flag), about, Some(live)), board)
-        .map_err(&refused)?;
+    let (reservation, mut core) = prepare_recording(role, &plan, about, board).map_err(&refused)?;
     // Code, constants and shared segments mapped now, not by page faults in the loop.
     let populated = fuzzloop_rt::memory::populate_mappings(LOOP_STACK_BYTES);
     if populated.refused > 0 {
@@ -410,53 +422,17 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
             a.reason
         );
     }
-    let wall_s = end_ns.saturating_sub(wall0) as f64 * 1e-9;
-    // CPU over the handshake and the loop, both measured over the same span (the setup before
-    // it, which a very short run would otherwise divide by its few milliseconds, is not in it).
-    let cpu_loop_s = (cpu.total() - cpu0.total()).max(0.0);
-    let mode = role.mode();
-    let faults = core
-        .rejected
-        .fault(role.rejected_what())
-        .into_iter()
-        .chain(role.watchdog_fault(&core))
-        .collect();
-    let summary = Summary {
-        schema_version: SCHEMA_VERSION,
-        role: R::ROLE.to_string(),
-        run_id: role.run_id(),
-        mode,
-        ticks: core.rows.len() as u64,
-        period_s: plan.period_s(),
-        late_commands: core.late_commands,
-        overruns: core.overruns,
-        rejected: core.rejected.map(),
-        latency_ns: core.latency.percentiles(),
+    let measured = Measured {
         rt,
-        cpu_s: cpu,
-        wall_s,
-        cpu_pct: if wall_s > 0.0 {
-            100.0 * cpu_loop_s / wall_s
-        } else {
-            0.0
-        },
-        faults,
-        watchdog: role.watchdog_entries(&core),
+        cpu,
+        cpu0,
+        wall_ns: end_ns.saturating_sub(wall0),
         aborted,
-        config: plan.config_label.clone(),
-        loop_name: plan.loop_cfg.name.clone(),
         transport: transport.to_string(),
-        wait: if mode == Mode::Lockstep {
-            WaitStrategy::Blocking.to_string()
-        } else {
-            plan.loop_cfg.wait.to_string()
-        },
-        rows_dropped: core.rows.dropped(),
-        recording_bytes_per_tick: core.recording_bytes_per_tick(),
         stopped_by: stop.signal_name().map(str::to_string),
         loop_page_faults,
-        fields: role.fields(&core),
     };
+    let summary = summarize(role, &plan, &core, measured);
     // Each file written into its reserved room; what is left of the room goes back after.
     write_outputs::<R>(&plan, &core, &summary)?;
     reservation.release();
@@ -485,6 +461,74 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     } else {
         exit::OK
     })
+}
+
+/// What the node measured of a run, beside the loop core's own record.
+struct Measured {
+    rt: fuzzloop_rt::affinity::RtReport,
+    cpu: fuzzloop_rt::process::CpuTimes,
+    cpu0: fuzzloop_rt::process::CpuTimes,
+    wall_ns: u64,
+    aborted: Option<Aborted>,
+    transport: String,
+    stopped_by: Option<String>,
+    loop_page_faults: Option<fuzzloop_rt::process::PageFaults>,
+}
+
+/// The daemon's summary file (`<role>.json`) of a finished run.
+fn summarize<R: Role>(
+    role: &R,
+    plan: &Plan,
+    core: &LoopCore<R::Trip>,
+    m: Measured,
+) -> Summary<R::Fields, R::Entry> {
+    let wall_s = m.wall_ns as f64 * 1e-9;
+    // CPU over the handshake and the loop, both measured over the same span (the setup before
+    // it, which a very short run would otherwise divide by its few milliseconds, is not in it).
+    let cpu_loop_s = (m.cpu.total() - m.cpu0.total()).max(0.0);
+    let mode = role.mode();
+    let faults = core
+        .rejected
+        .fault(role.rejected_what())
+        .into_iter()
+        .chain(role.watchdog_fault(core))
+        .collect();
+    Summary {
+        schema_version: SCHEMA_VERSION,
+        role: R::ROLE.to_string(),
+        run_id: role.run_id(),
+        mode,
+        ticks: core.rows.len() as u64,
+        period_s: plan.period_s(),
+        late_commands: core.late_commands,
+        overruns: core.overruns,
+        rejected: core.rejected.map(),
+        latency_ns: core.latency.percentiles(),
+        rt: m.rt,
+        cpu_s: m.cpu,
+        wall_s,
+        cpu_pct: if wall_s > 0.0 {
+            100.0 * cpu_loop_s / wall_s
+        } else {
+            0.0
+        },
+        faults,
+        watchdog: role.watchdog_entries(core),
+        aborted: m.aborted,
+        config: plan.config_label.clone(),
+        loop_name: plan.loop_cfg.name.clone(),
+        transport: m.transport,
+        wait: if mode == Mode::Lockstep {
+            WaitStrategy::Blocking.to_string()
+        } else {
+            plan.loop_cfg.wait.to_string()
+        },
+        rows_dropped: core.rows.dropped(),
+        recording_bytes_per_tick: core.recording_bytes_per_tick(),
+        stopped_by: m.stopped_by,
+        loop_page_faults: m.loop_page_faults,
+        fields: role.fields(core),
+    }
 }
 
 fn write_outputs<R: Role>(

@@ -662,6 +662,44 @@ impl<M: PlantModel> PlantRole<M> {
         t.publish_output(&y)
     }
 
+    /// Waits until `due_ns` for the command answering tick `k` (sample `y`, deadline
+    /// `deadline_ns`): applies it, or discards what is late, foreign or old. Returns whether one
+    /// was applied, and whether `--inject drop-v` lost it.
+    fn await_command<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        ticker: &Ticker,
+        plan: &WaitPlan,
+        y: &PlantOutput,
+        deadline_ns: u64,
+        due_ns: u64,
+    ) -> Result<(bool, bool), TransportError> {
+        let clock = MonotonicClock;
+        let k = y.seq;
+        loop {
+            let r = t.wait_command(&clock, plan, y.t_pub_ns, due_ns)?;
+            let Some(cmd) = r.value else {
+                return Ok((false, false));
+            };
+            match self.accept(core, &cmd, k) {
+                Verdict::LateFirst(j) => {
+                    // Discarded (tick j held its previous command), but timed from t_j.
+                    let t_j = ticker.deadline_ns(j);
+                    core.record(CONTROL_DELAY, t_j, r.at_ns.saturating_sub(t_j));
+                }
+                Verdict::Apply if self.inject_lost(k) => return Ok((false, true)),
+                Verdict::Apply => {
+                    core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                    core.record(CONTROL_DELAY, deadline_ns, r.at_ns - deadline_ns);
+                    self.apply(&cmd);
+                    return Ok((true, false));
+                }
+                Verdict::Discard => {}
+            }
+        }
+    }
+
     /// The real-time loop (see the module docs). `first_tick_ns` is tick 0's deadline.
     pub fn run_realtime<T: PlantTransport>(
         &mut self,
@@ -745,37 +783,10 @@ impl<M: PlantModel> PlantRole<M> {
             let mut injected_miss = lost_y || self.plan.schedule.controller_stalled(k);
             if !self.controller_done && !lost_y {
                 let due_ns = tick.deadline_ns + budget_ns;
-                loop {
-                    let r = t.wait_command(&clock, &plan, y.t_pub_ns, due_ns)?;
-                    let Some(cmd) = r.value else { break };
-                    match self.accept(core, &cmd, k) {
-                        Verdict::LateFirst(j) => {
-                            // Discarded (tick j held its previous command), but timed from t_j.
-                            let t_j = ticker.deadline_ns(j);
-                            core.record(CONTROL_DELAY, t_j, r.at_ns.saturating_sub(t_j));
-                        }
-                        Verdict::Apply if self.inject_lost(k) => {
-                            injected_miss = true;
-                            break;
-                        }
-                        Verdict::Apply => {
-                            core.record(
-                                V_ONEWAY,
-                                tick.deadline_ns,
-                                r.at_ns.saturating_sub(cmd.t_pub_ns),
-                            );
-                            core.record(
-                                CONTROL_DELAY,
-                                tick.deadline_ns,
-                                r.at_ns - tick.deadline_ns,
-                            );
-                            self.apply(&cmd);
-                            held = false;
-                            break;
-                        }
-                        Verdict::Discard => {}
-                    }
-                }
+                let (applied, lost_v) =
+                    self.await_command(t, core, &ticker, &plan, &y, tick.deadline_ns, due_ns)?;
+                held = !applied;
+                injected_miss |= lost_v;
             } else if self.controller_done {
                 self.v.fill(0.0);
             }

@@ -24,48 +24,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// A config value that is wrong, with the dotted path of the field (`controller.subsystem[0].k`).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
-    /// The TOML did not parse, or did not fit the schema (unknown field, wrong type, missing field).
-    /// The message is the TOML parser's, which names the key and the line.
-    #[error("{0}")]
-    Parse(String),
-    /// A field parsed but its value is not acceptable.
-    #[error("{field}: {message}")]
-    Invalid {
-        /// Dotted path of the offending field, e.g. `controller.subsystem[1].k`.
-        field: String,
-        /// What is wrong and what would be right.
-        message: String,
-    },
-    /// The file could not be read.
-    #[error("cannot read config {path}: {message}")]
-    Io {
-        /// The path that was tried.
-        path: String,
-        /// The OS error.
-        message: String,
-    },
-}
-
-impl ConfigError {
-    /// Shorthand for [`ConfigError::Invalid`].
-    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
-        ConfigError::Invalid {
-            field: field.into(),
-            message: message.into(),
-        }
-    }
-
-    /// The field this error names, when it names one.
-    pub fn field(&self) -> Option<&str> {
-        match self {
-            ConfigError::Invalid { field, .. } => Some(field),
-            _ => None,
-        }
-    }
-}
+pub use crate::error::ConfigError;
 
 /// Checks that a number is finite; the error names `field`.
 pub fn finite(field: &str, v: f64) -> Result<f64, ConfigError> {

@@ -1,4 +1,6 @@
-//! The error type of the loop machinery ([`RtError`]).
+//! The error types of fuzzloop-rt: the loop machinery's ([`RtError`]), and the one every config
+//! section reports through ([`ConfigError`], re-exported by [`crate::config`]; here so that
+//! [`crate::limits`] and [`crate::config`] both use it without importing each other).
 //!
 //! Only what stops a loop from being set up is an error: a core that does not exist, a period of
 //! zero, a histogram that cannot be built, a log that cannot be written or read. A real-time setting
@@ -52,4 +54,47 @@ pub enum RtError {
     /// The signal handlers could not be installed.
     #[error("cannot install the SIGINT/SIGTERM handler: {0}")]
     Signal(String),
+}
+
+/// A config value that is wrong, with the dotted path of the field (`controller.subsystem[0].k`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// The TOML did not parse, or did not fit the schema (unknown field, wrong type, missing field).
+    /// The message is the TOML parser's, which names the key and the line.
+    #[error("{0}")]
+    Parse(String),
+    /// A field parsed but its value is not acceptable.
+    #[error("{field}: {message}")]
+    Invalid {
+        /// Dotted path of the offending field, e.g. `controller.subsystem[1].k`.
+        field: String,
+        /// What is wrong and what would be right.
+        message: String,
+    },
+    /// The file could not be read.
+    #[error("cannot read config {path}: {message}")]
+    Io {
+        /// The path that was tried.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+}
+
+impl ConfigError {
+    /// Shorthand for [`ConfigError::Invalid`].
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
+        ConfigError::Invalid {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The field this error names, when it names one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ConfigError::Invalid { field, .. } => Some(field),
+            _ => None,
+        }
+    }
 }

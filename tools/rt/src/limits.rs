@@ -16,8 +16,8 @@
 
 use std::time::Duration;
 
-use crate::config::ConfigError;
 use crate::duration::format_duration;
+use crate::error::ConfigError;
 
 /// The shortest period accepted.
 pub const MIN_PERIOD: Duration = Duration::from_micros(10);

@@ -26,8 +26,8 @@
 //!    answered. `overruns` are the sample numbers the controller never received (the plant
 //!    skipped them, or a newer sample superseded them).
 
+use crate::args::RunArgs;
 use crate::check::{ControllerConfig, build_controller};
-use crate::cli::RunArgs;
 use crate::error::ToolError;
 use crate::latency_plot::{self, LatencyData};
 use crate::merge::{self, PlantOutput};

@@ -15,6 +15,7 @@
 //! - [`commands`]: each subcommand end to end. [`error`]: the error type the binary maps to exit
 //!   codes.
 
+pub mod args;
 pub mod bench;
 pub mod builtin;
 pub mod check;

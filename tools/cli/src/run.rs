@@ -27,7 +27,7 @@
 //! stopped early on its own (its reason, as it wrote it), or when one had to be stopped at the
 //! deadline.
 
-use crate::cli::RunArgs;
+use crate::args::RunArgs;
 use crate::error::ToolError;
 use crate::latency_plot::{self, LatencyData};
 use crate::merge::{self, AbortSource};

@@ -16,7 +16,7 @@
 //!
 //! The trace is preallocated for all N ticks, so the loop itself allocates nothing.
 
-use crate::cli::ConfigChoice;
+use crate::args::ConfigChoice;
 use crate::report::{AbortReason, Aborted, Report, RunInfo};
 use crate::trace::{Trace, TraceLayout};
 use crate::virtual_time::{Counts, VirtualLoop};

@@ -27,7 +27,7 @@
 //!
 //! This is not part of CI (`--duration 10m` takes ten minutes); the README has a result.
 
-use crate::cli::{ConfigChoice, RunArgs, WaitArg, parse_duration_arg};
+use crate::args::{ConfigChoice, RunArgs, WaitArg, parse_duration_arg};
 use crate::error::ToolError;
 use crate::run::{self, DaemonBins, RunOutcome};
 use crate::supervise::Console;

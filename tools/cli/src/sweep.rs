@@ -28,7 +28,7 @@
 //! sweeps write the same `sweep.json` apart from `wall_time_s`. `--real` (the daemons) is not
 //! built yet.
 
-use crate::cli::ConfigChoice;
+use crate::args::ConfigChoice;
 use crate::error::ToolError;
 use crate::report::Report;
 use crate::sim::{self, LoadedConfig, SimOutcome, SimSettings};

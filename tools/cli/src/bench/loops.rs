@@ -21,7 +21,7 @@ use fuzzloop_rt::shutdown::Shutdown;
 
 use super::hist::{self, Hist};
 use super::{BenchPlan, Binaries, CpuPct, LoopResult, Pair, SweepPoint, relative, wait_arg};
-use crate::cli::{ConfigChoice, PlantArg, RunArgs, TransportArg};
+use crate::args::{ConfigChoice, PlantArg, RunArgs, TransportArg};
 use crate::error::ToolError;
 use crate::supervise::Console;
 

@@ -62,7 +62,7 @@ use fuzzloop_rt::latency::Percentiles;
 use fuzzloop_transport::select::TransportKind;
 use serde::Serialize;
 
-use crate::cli::{WaitArg, parse_duration_arg};
+use crate::args::{WaitArg, parse_duration_arg};
 use crate::error::ToolError;
 
 /// The SCHED_FIFO priority every bench process asks for with `--rt`.

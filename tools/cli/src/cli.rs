@@ -97,6 +97,7 @@ pub struct CheckConfigArgs {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fuzzloop_rt::config::WaitStrategy;
 
     #[test]
     fn parses_sim_and_check_config() {

@@ -273,77 +273,14 @@ impl BenchPlan {
         let (_, example) = crate::builtin::example(1)
             .ok_or_else(|| ToolError::Usage("the built-in Example 1 is missing".into()))?;
         let file = crate::sim::FullConfig::from_toml(example)?;
-        let cores = match a.cores.as_deref() {
-            None => [file.loop_.plant_core, file.loop_.controller_core],
-            Some([p, c]) if p != c => [*p, *c],
-            Some(other) => {
-                return Err(ToolError::Usage(format!(
-                    "--cores: expected two different cores `A,B` (plant, controller), got {other:?}"
-                )));
-            }
-        };
-        let available = fuzzloop_rt::affinity::available_cores();
-        for c in cores {
-            if !available.is_empty() && !available.contains(&c) {
-                return Err(ToolError::Usage(format!(
-                    "--cores: core {c} does not exist; the available cores are {available:?}"
-                )));
-            }
-        }
-        let transports = a
-            .transports
-            .clone()
-            .unwrap_or_else(|| TransportKind::ALL.to_vec());
-        let waits: Vec<WaitStrategy> = a
-            .waits
-            .clone()
-            .unwrap_or_else(|| vec![WaitArg::Spin, WaitArg::Predict, WaitArg::Blocking])
-            .into_iter()
-            .map(WaitStrategy::from)
-            .collect();
-        let mut pairs = Vec::new();
-        for &transport in &transports {
-            for &wait in &waits {
-                let p = Pair { transport, wait };
-                if !pairs.contains(&p) {
-                    pairs.push(p);
-                }
-            }
-        }
-        if pairs.is_empty() {
-            return Err(ToolError::Usage(
-                "--transports / --waits: nothing to run".into(),
-            ));
-        }
-        let period = a.period.unwrap_or(Duration::from_millis(1));
-        let duration = a.duration.unwrap_or(if q {
-            Duration::from_millis(500)
-        } else {
-            Duration::from_secs(10)
-        });
-        if duration < period * 10 {
-            return Err(ToolError::Usage(format!(
-                "--duration: must be at least 10 periods ({}), got {}",
-                format_duration(period * 10),
-                format_duration(duration)
-            )));
-        }
-        let spin_window = a.spin_window.unwrap_or(file.loop_.spin_window);
-        if spin_window >= period {
-            return Err(ToolError::Usage(format!(
-                "--spin-window: {} must be shorter than the period {}",
-                format_duration(spin_window),
-                format_duration(period)
-            )));
-        }
-        let sweep = a.sweep_period.clone().unwrap_or_default();
-        if let Some(p) = sweep.iter().find(|p| p.is_zero() || duration < **p * 10) {
-            return Err(ToolError::Usage(format!(
-                "--sweep-period: {} does not fit 10 times into --duration {}",
-                format_duration(*p),
-                format_duration(duration)
-            )));
-        }
+        let cores = resolve_cores(a, &file)?;
+        let (transports, pairs) = resolve_pairs(a)?;
+        let Timing {
+            period,
+            duration,
+            spin_window,
+            sweep,
+        } = resolve_timing(a, file.loop_.spin_window)?;
         let rounds = a.rounds.unwrap_or(if q { 1 } else { 2 });
         if rounds == 0 {
             return Err(ToolError::Usage("--rounds: must be at least 1".into()));
@@ -462,6 +399,111 @@ impl BenchPlan {
     pub fn fifo(&self) -> Option<i32> {
         self.rt.then_some(RT_PRIORITY)
     }
+}
+
+/// `--cores`, or Example 1's plant and controller cores: two different cores that exist.
+fn resolve_cores(a: &BenchArgs, file: &crate::sim::FullConfig) -> Result<[usize; 2], ToolError> {
+    let cores = match a.cores.as_deref() {
+        None => [file.loop_.plant_core, file.loop_.controller_core],
+        Some([p, c]) if p != c => [*p, *c],
+        Some(other) => {
+            return Err(ToolError::Usage(format!(
+                "--cores: expected two different cores `A,B` (plant, controller), got {other:?}"
+            )));
+        }
+    };
+    let available = fuzzloop_rt::affinity::available_cores();
+    for c in cores {
+        if !available.is_empty() && !available.contains(&c) {
+            return Err(ToolError::Usage(format!(
+                "--cores: core {c} does not exist; the available cores are {available:?}"
+            )));
+        }
+    }
+    Ok(cores)
+}
+
+/// `--transports` (in their order) and the pairs of `--transports` × `--waits`, without
+/// repeats; at least one.
+fn resolve_pairs(a: &BenchArgs) -> Result<(Vec<TransportKind>, Vec<Pair>), ToolError> {
+    let transports = a
+        .transports
+        .clone()
+        .unwrap_or_else(|| TransportKind::ALL.to_vec());
+    let waits: Vec<WaitStrategy> = a
+        .waits
+        .clone()
+        .unwrap_or_else(|| vec![WaitArg::Spin, WaitArg::Predict, WaitArg::Blocking])
+        .into_iter()
+        .map(WaitStrategy::from)
+        .collect();
+    let mut pairs = Vec::new();
+    for &transport in &transports {
+        for &wait in &waits {
+            let p = Pair { transport, wait };
+            if !pairs.contains(&p) {
+                pairs.push(p);
+            }
+        }
+    }
+    if pairs.is_empty() {
+        return Err(ToolError::Usage(
+            "--transports / --waits: nothing to run".into(),
+        ));
+    }
+    Ok((transports, pairs))
+}
+
+/// The plan's times, resolved by [`resolve_timing`].
+struct Timing {
+    /// `--period`.
+    period: Duration,
+    /// `--duration`.
+    duration: Duration,
+    /// `--spin-window`.
+    spin_window: Duration,
+    /// `--sweep-period`.
+    sweep: Vec<Duration>,
+}
+
+/// `--period`, `--duration`, `--spin-window` (default `default_spin`) and `--sweep-period`,
+/// checked against each other.
+fn resolve_timing(a: &BenchArgs, default_spin: Duration) -> Result<Timing, ToolError> {
+    let period = a.period.unwrap_or(Duration::from_millis(1));
+    let duration = a.duration.unwrap_or(if a.quick {
+        Duration::from_millis(500)
+    } else {
+        Duration::from_secs(10)
+    });
+    if duration < period * 10 {
+        return Err(ToolError::Usage(format!(
+            "--duration: must be at least 10 periods ({}), got {}",
+            format_duration(period * 10),
+            format_duration(duration)
+        )));
+    }
+    let spin_window = a.spin_window.unwrap_or(default_spin);
+    if spin_window >= period {
+        return Err(ToolError::Usage(format!(
+            "--spin-window: {} must be shorter than the period {}",
+            format_duration(spin_window),
+            format_duration(period)
+        )));
+    }
+    let sweep = a.sweep_period.clone().unwrap_or_default();
+    if let Some(p) = sweep.iter().find(|p| p.is_zero() || duration < **p * 10) {
+        return Err(ToolError::Usage(format!(
+            "--sweep-period: {} does not fit 10 times into --duration {}",
+            format_duration(*p),
+            format_duration(duration)
+        )));
+    }
+    Ok(Timing {
+        period,
+        duration,
+        spin_window,
+        sweep,
+    })
 }
 
 /// `machine` of bench.json.
@@ -766,6 +808,74 @@ pub fn run(
             .map(|d| d.as_secs())
             .unwrap_or(0),
     );
+    announce_plan(&plan, out);
+    let (stall_floor, timer) = run_floor_and_baseline(&plan, bins, &dir, stop, out)?;
+    let pp = run_pingpongs(&plan, bins, &dir, stop, out)?;
+    let (payload_sweep, payload_memcpy) = run_payload_sweep(&plan, stop, out)?;
+    let (loop_runs, rt) = run_closed_loops(&plan, bins, &dir, stop, out)?;
+    let rt_matrix = run_rt_matrix(&plan, bins, &dir, stop, out)?;
+    let sweep = run_rate_sweep(&plan, bins, &dir, stop, out)?;
+
+    // The cost of the law as the system grows (issue 16).
+    let system_size = match &plan.size {
+        Some(sp) => Some(size::run(sp, &plan, bins, &dir, stop, &mut |t| {
+            progress(out, t)
+        })?),
+        None => None,
+    };
+
+    let loops_json: BTreeMap<String, LoopResult> = loop_runs
+        .iter()
+        .map(|(k, r)| (k.clone(), r.result()))
+        .collect();
+    let settings = Settings {
+        period_s: plan.period.as_secs_f64(),
+        duration_s_per_loop: plan.duration.as_secs_f64(),
+        cores: plan.cores,
+        rt: rt.unwrap_or_else(|| RtReport {
+            cores: plan.cores.to_vec(),
+            ..Default::default()
+        }),
+        rounds: plan.rounds,
+        pingpong_n: plan.pingpong_n,
+        pingpong_interval_s: plan.period.as_secs_f64(),
+        spin_window_s: plan.spin_window.as_secs_f64(),
+        baseline_duration_s: plan.baseline.as_secs_f64(),
+        floor_s: plan.floor.as_secs_f64(),
+        command_deadline: plan.command_deadline,
+        pairs: plan.pairs.iter().map(Pair::key).collect(),
+        quick: plan.quick,
+        command: command.to_string(),
+        started_utc,
+        wall_s: started.elapsed().as_secs_f64(),
+        loadavg: [load0, loadavg()],
+    };
+    let mut report = BenchReport {
+        schema_version: SCHEMA_VERSION,
+        machine: Machine::this(),
+        settings,
+        pingpong: pp.paced,
+        pingpong_hot: pp.hot,
+        loops: loops_json,
+        timer_baseline: timer.result.clone(),
+        sweep,
+        stall_floor,
+        rt_matrix,
+        payload_sweep,
+        payload_memcpy,
+        system_size,
+        targets: Vec::new(),
+    };
+    report.targets = table::targets(&report);
+
+    let (files, md) = write_files(&plan, &dir, &report, &timer, &pp.hists, &loop_runs)?;
+    progress(out, "");
+    progress(out, &md);
+    Ok(BenchOutcome { dir, report, files })
+}
+
+/// Prints what the run will do and how long it should take, phase by phase.
+fn announce_plan(plan: &BenchPlan, out: &mut dyn Write) {
     let [tf, tb, tp, tl, tm, ts, tpl, tsz] = plan.estimate_s();
     progress(
         out,
@@ -808,8 +918,17 @@ pub fn run(
             }
         ),
     );
+}
 
-    // The stall floor, first: what no loop here can beat.
+/// The stall floor, first (what no loop here can beat), then (c) the timer baseline, on a
+/// quiet machine.
+fn run_floor_and_baseline(
+    plan: &BenchPlan,
+    bins: &Binaries,
+    dir: &Path,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<(BTreeMap<String, floor::FloorEntry>, baseline::Baseline), ToolError> {
     progress(
         out,
         &format!(
@@ -822,14 +941,33 @@ pub fn run(
     let (stall_floor, _) = floor::bench_floor(&plan.cores, plan.floor, plan.deadline())?;
     check_stop(stop)?;
 
-    // (c) the timer baseline, on a quiet machine.
     progress(out, "[1/4] timer baseline (no IPC) ...");
-    let timer = baseline::run(&plan, bins, &dir)?;
+    let timer = baseline::run(plan, bins, dir)?;
     check_stop(stop)?;
+    Ok((stall_floor, timer))
+}
 
-    // (a) the floor.
-    let mut pingpong = BTreeMap::new();
-    let mut pingpong_hists = BTreeMap::new();
+/// The ping-pongs of [`run_pingpongs`]: bench.json's two parts and every histogram by tag.
+struct PingPongs {
+    /// `pingpong`, by pair, paced at the loop's period.
+    paced: BTreeMap<String, PingPongResult>,
+    /// `pingpong_hot`, by `<transport>-spin`.
+    hot: BTreeMap<String, PingPongResult>,
+    /// The histograms by phase, per pair key (paced) or `<pair>-hot`.
+    hists: BTreeMap<String, BTreeMap<String, hist::Hist>>,
+}
+
+/// (a) the transport floor: every pair's ping-pong at the loop's period, then the hot floor
+/// (back to back, spinning) per transport.
+fn run_pingpongs(
+    plan: &BenchPlan,
+    bins: &Binaries,
+    dir: &Path,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<PingPongs, ToolError> {
+    let mut paced = BTreeMap::new();
+    let mut hists = BTreeMap::new();
     for (i, pair) in plan.pairs.iter().enumerate() {
         progress(
             out,
@@ -840,26 +978,32 @@ pub fn run(
                 plan.pairs.len()
             ),
         );
-        let r = pingpong::run_pair(&plan, bins, *pair, plan.period, &pair.key(), &dir)?;
-        pingpong.insert(pair.key(), r.result);
-        pingpong_hists.insert(pair.key(), r.hists);
+        let r = pingpong::run_pair(plan, bins, *pair, plan.period, &pair.key(), dir)?;
+        paced.insert(pair.key(), r.result);
+        hists.insert(pair.key(), r.hists);
         check_stop(stop)?;
     }
-    // The hot floor: back to back, spinning, per transport.
-    let mut pingpong_hot = BTreeMap::new();
+    let mut hot = BTreeMap::new();
     for pair in plan.hot_pairs() {
         progress(
             out,
             &format!("[2/4] ping-pong {} hot (back to back) ...", pair.key()),
         );
         let tag = format!("{}-hot", pair.key());
-        let r = pingpong::run_pair(&plan, bins, pair, pingpong::HOT_INTERVAL, &tag, &dir)?;
-        pingpong_hot.insert(pair.key(), r.result);
-        pingpong_hists.insert(tag, r.hists);
+        let r = pingpong::run_pair(plan, bins, pair, pingpong::HOT_INTERVAL, &tag, dir)?;
+        hot.insert(pair.key(), r.result);
+        hists.insert(tag, r.hists);
         check_stop(stop)?;
     }
+    Ok(PingPongs { paced, hot, hists })
+}
 
-    // The payload sweep (issue 16).
+/// The payload sweep (issue 16).
+fn run_payload_sweep(
+    plan: &BenchPlan,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<(payload::PayloadSweep, payload::MemcpyFloor), ToolError> {
     progress(
         out,
         &format!(
@@ -873,57 +1017,82 @@ pub fn run(
                 .join(", ")
         ),
     );
-    let (payload_sweep, payload_memcpy) = payload::run(&plan.payload)?;
+    let swept = payload::run(&plan.payload)?;
     check_stop(stop)?;
+    Ok(swept)
+}
 
-    // (b) the closed loops, interleaved.
+/// Prints a warning when a loop run stopped early.
+fn warn_if_aborted(out: &mut dyn Write, run: &loops::LoopRun) {
+    if let Some(a) = &run.aborted {
+        progress(out, &format!("      WARNING: this run stopped early: {a}"));
+    }
+}
+
+/// (b) the closed loops, interleaved: every pair once per round. Returns the runs by pair and
+/// what the daemons were granted, merged (`None` with `--no-loops`).
+fn run_closed_loops(
+    plan: &BenchPlan,
+    bins: &Binaries,
+    dir: &Path,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<(BTreeMap<String, loops::PairRuns>, Option<RtReport>), ToolError> {
     let mut loop_runs: BTreeMap<String, loops::PairRuns> = BTreeMap::new();
     let mut rt = None::<RtReport>;
-    if !plan.no_loops {
-        let config = loops::write_config(&plan, &dir)?;
-        for round in 0..plan.rounds {
-            for (i, pair) in plan.pairs.iter().enumerate() {
-                progress(
-                    out,
-                    &format!(
-                        "[3/4] loop {} round {}/{} ({}/{}) ...",
-                        pair.key(),
-                        round + 1,
-                        plan.rounds,
-                        i + 1,
-                        plan.pairs.len()
-                    ),
-                );
-                let run = loops::run_one(
-                    &plan,
-                    bins,
-                    &config,
-                    *pair,
-                    plan.period,
-                    &format!("loop/{}/round-{}", pair.key(), round + 1),
-                    &dir,
-                    stop,
-                )?;
-                if let Some(a) = &run.aborted {
-                    progress(out, &format!("      WARNING: this run stopped early: {a}"));
-                }
-                rt = Some(match rt {
-                    None => run.rt.clone(),
-                    Some(r) => r.merge(&run.rt),
-                });
-                loop_runs.entry(pair.key()).or_default().add(run);
-                check_stop(stop)?;
-            }
+    if plan.no_loops {
+        return Ok((loop_runs, rt));
+    }
+    let config = loops::write_config(plan, dir)?;
+    for round in 0..plan.rounds {
+        for (i, pair) in plan.pairs.iter().enumerate() {
+            progress(
+                out,
+                &format!(
+                    "[3/4] loop {} round {}/{} ({}/{}) ...",
+                    pair.key(),
+                    round + 1,
+                    plan.rounds,
+                    i + 1,
+                    plan.pairs.len()
+                ),
+            );
+            let run = loops::run_one(
+                plan,
+                bins,
+                &config,
+                *pair,
+                plan.period,
+                &format!("loop/{}/round-{}", pair.key(), round + 1),
+                dir,
+                stop,
+            )?;
+            warn_if_aborted(out, &run);
+            rt = Some(match rt {
+                None => run.rt.clone(),
+                Some(r) => r.merge(&run.rt),
+            });
+            loop_runs.entry(pair.key()).or_default().add(run);
+            check_stop(stop)?;
         }
     }
+    Ok((loop_runs, rt))
+}
 
-    // The RT matrix, interleaved as the loops are.
+/// The RT matrix, interleaved as the loops are; bench.json's `rt_matrix`, by setting.
+fn run_rt_matrix(
+    plan: &BenchPlan,
+    bins: &Binaries,
+    dir: &Path,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<BTreeMap<String, matrix::MatrixResult>, ToolError> {
     let mut matrix_runs: BTreeMap<&'static str, matrix::SettingRuns> = BTreeMap::new();
     if !plan.matrix.is_empty() {
         let configs: Vec<PathBuf> = plan
             .matrix
             .iter()
-            .map(|m| m.write_config(&plan, &dir))
+            .map(|m| m.write_config(plan, dir))
             .collect::<Result<_, _>>()?;
         for round in 0..plan.rounds {
             for (i, (setting, config)) in plan.matrix.iter().zip(&configs).enumerate() {
@@ -940,18 +1109,16 @@ pub fn run(
                 );
                 let machine = fuzzloop_rt::pm_qos::current_us();
                 let run = loops::run_one(
-                    &plan,
+                    plan,
                     bins,
                     config,
                     setting.pair(),
                     plan.period,
                     &format!("matrix/{}/round-{}", setting.key, round + 1),
-                    &dir,
+                    dir,
                     stop,
                 )?;
-                if let Some(a) = &run.aborted {
-                    progress(out, &format!("      WARNING: this run stopped early: {a}"));
-                }
+                warn_if_aborted(out, &run);
                 let e = matrix_runs.entry(setting.key).or_default();
                 e.machine_pm_qos_us.push(machine);
                 e.rt = Some(match e.rt.take() {
@@ -963,119 +1130,98 @@ pub fn run(
             }
         }
     }
-    let rt_matrix: BTreeMap<String, matrix::MatrixResult> = plan
+    Ok(plan
         .matrix
         .iter()
         .filter_map(|m| {
             matrix_runs
                 .get(m.key)
-                .map(|r| (m.key.to_string(), r.result(m, &plan)))
+                .map(|r| (m.key.to_string(), r.result(m, plan)))
         })
-        .collect();
+        .collect())
+}
 
-    // The rate sweep.
-    let mut sweep = None;
-    if !plan.sweep.is_empty() {
-        let config = loops::write_config(&plan, &dir)?;
-        let mut points = Vec::new();
-        for (i, period) in plan.sweep.iter().enumerate() {
-            progress(
-                out,
-                &format!(
-                    "[4/4] sweep {} at T = {} ({}/{}) ...",
-                    Pair::DEFAULT.key(),
-                    format_duration(*period),
-                    i + 1,
-                    plan.sweep.len()
-                ),
-            );
-            let run = loops::run_one(
-                &plan,
-                bins,
-                &config,
-                Pair::DEFAULT,
-                *period,
-                &format!("sweep/{}", format_duration(*period)),
-                &dir,
-                stop,
-            )?;
-            if let Some(a) = &run.aborted {
-                progress(out, &format!("      WARNING: this run stopped early: {a}"));
-            }
-            points.push(run.sweep_point(*period));
-            check_stop(stop)?;
-        }
-        sweep = Some(points);
+/// The rate sweep: the default loop at each `--sweep-period` (`None` without it).
+fn run_rate_sweep(
+    plan: &BenchPlan,
+    bins: &Binaries,
+    dir: &Path,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    out: &mut dyn Write,
+) -> Result<Option<Vec<SweepPoint>>, ToolError> {
+    if plan.sweep.is_empty() {
+        return Ok(None);
     }
+    let config = loops::write_config(plan, dir)?;
+    let mut points = Vec::new();
+    for (i, period) in plan.sweep.iter().enumerate() {
+        progress(
+            out,
+            &format!(
+                "[4/4] sweep {} at T = {} ({}/{}) ...",
+                Pair::DEFAULT.key(),
+                format_duration(*period),
+                i + 1,
+                plan.sweep.len()
+            ),
+        );
+        let run = loops::run_one(
+            plan,
+            bins,
+            &config,
+            Pair::DEFAULT,
+            *period,
+            &format!("sweep/{}", format_duration(*period)),
+            dir,
+            stop,
+        )?;
+        warn_if_aborted(out, &run);
+        points.push(run.sweep_point(*period));
+        check_stop(stop)?;
+    }
+    Ok(Some(points))
+}
 
-    // The cost of the law as the system grows (issue 16).
-    let system_size = match &plan.size {
-        Some(sp) => Some(size::run(sp, &plan, bins, &dir, stop, &mut |t| {
-            progress(out, t)
-        })?),
-        None => None,
-    };
-
-    let loops_json: BTreeMap<String, LoopResult> = loop_runs
-        .iter()
-        .map(|(k, r)| (k.clone(), r.result()))
-        .collect();
-    let settings = Settings {
-        period_s: plan.period.as_secs_f64(),
-        duration_s_per_loop: plan.duration.as_secs_f64(),
-        cores: plan.cores,
-        rt: rt.unwrap_or_else(|| RtReport {
-            cores: plan.cores.to_vec(),
-            ..Default::default()
-        }),
-        rounds: plan.rounds,
-        pingpong_n: plan.pingpong_n,
-        pingpong_interval_s: plan.period.as_secs_f64(),
-        spin_window_s: plan.spin_window.as_secs_f64(),
-        baseline_duration_s: plan.baseline.as_secs_f64(),
-        floor_s: plan.floor.as_secs_f64(),
-        command_deadline: plan.command_deadline,
-        pairs: plan.pairs.iter().map(Pair::key).collect(),
-        quick: plan.quick,
-        command: command.to_string(),
-        started_utc,
-        wall_s: started.elapsed().as_secs_f64(),
-        loadavg: [load0, loadavg()],
-    };
-    let mut report = BenchReport {
-        schema_version: SCHEMA_VERSION,
-        machine: Machine::this(),
-        settings,
-        pingpong,
-        pingpong_hot,
-        loops: loops_json,
-        timer_baseline: timer.result.clone(),
-        sweep,
-        stall_floor,
-        rt_matrix,
-        payload_sweep,
-        payload_memcpy,
-        system_size,
-        targets: Vec::new(),
-    };
-    report.targets = table::targets(&report);
-
+/// Writes bench.json, the HdrHistogram logs, bench.md and the plots into `dir`. Returns the
+/// files written and bench.md's text.
+fn write_files(
+    plan: &BenchPlan,
+    dir: &Path,
+    report: &BenchReport,
+    timer: &baseline::Baseline,
+    pingpong_hists: &BTreeMap<String, BTreeMap<String, hist::Hist>>,
+    loop_runs: &BTreeMap<String, loops::PairRuns>,
+) -> Result<(Vec<PathBuf>, String), ToolError> {
     let mut files = Vec::new();
     let json_path = dir.join("bench.json");
     let json =
-        serde_json::to_string_pretty(&report).map_err(|e| ToolError::Daemon(e.to_string()))?;
+        serde_json::to_string_pretty(report).map_err(|e| ToolError::Daemon(e.to_string()))?;
     std::fs::write(&json_path, format!("{json}\n")).map_err(|e| ToolError::io(&json_path, e))?;
     files.push(json_path);
     files.extend(hist::write_logs(
-        &dir,
+        dir,
         &timer.hists,
-        &pingpong_hists,
-        &loop_runs,
+        pingpong_hists,
+        loop_runs,
     )?);
-    let md = table::markdown(&report);
+    let md = table::markdown(report);
     let md_path = dir.join("bench.md");
     std::fs::write(&md_path, &md).map_err(|e| ToolError::io(&md_path, e))?;
     files.push(md_path);
+    files.extend(write_plots(plan, dir, report, timer, loop_runs)?);
+    Ok((files, md))
+}
+
+/// The plots: bench-percentiles.png, rt-matrix.png (when the matrix ran), payload-sweep.png
+/// and system-size.png (when the cost table ran).
+fn write_plots(
+    plan: &BenchPlan,
+    dir: &Path,
+    report: &BenchReport,
+    timer: &baseline::Baseline,
+    loop_runs: &BTreeMap<String, loops::PairRuns>,
+) -> Result<Vec<PathBuf>, ToolError> {
+    let mut files = Vec::new();
     let curves: Vec<plot::Curve> = plan
         .pairs
         .iter()
@@ -1114,13 +1260,11 @@ pub fn run(
             ),
         )?);
     }
-    files.push(payload_plot(&dir, &report)?);
+    files.push(payload_plot(dir, report)?);
     if let Some(sr) = &report.system_size {
-        files.push(size_plot(&dir, &report, sr)?);
+        files.push(size_plot(dir, report, sr)?);
     }
-    progress(out, "");
-    progress(out, &md);
-    Ok(BenchOutcome { dir, report, files })
+    Ok(files)
 }
 
 /// `payload-sweep.png`: one-way p50 (solid) and p99 (dashed) per transport against the size,

@@ -85,6 +85,28 @@ const RULE: &str = "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|";
 /// All the tables, as Markdown.
 pub fn markdown(r: &BenchReport) -> String {
     let mut s = String::new();
+    header_section(&mut s, r);
+    let pairs: Vec<Pair> = r
+        .settings
+        .pairs
+        .iter()
+        .filter_map(|k| parse_pair(k))
+        .collect();
+    pingpong_section(&mut s, r, &pairs);
+    hot_floor_section(&mut s, r);
+    closed_loop_section(&mut s, r, &pairs);
+    timer_section(&mut s, r);
+    sweep_section(&mut s, r);
+    floor_sections(&mut s, r, &pairs);
+    matrix_section(&mut s, r);
+    super::growth_table::payload_section(&mut s, r);
+    super::growth_table::size_section(&mut s, r.system_size.as_ref());
+    targets_section(&mut s, r);
+    s
+}
+
+/// The title: the machine, the settings, the load; and how to read the ratios.
+fn header_section(s: &mut String, r: &BenchReport) {
     let m = &r.machine;
     let st = &r.settings;
     let _ = writeln!(
@@ -129,15 +151,16 @@ pub fn markdown(r: &BenchReport) -> String {
         "Latencies in µs. Ratios: the pair's figure over `iceoryx2` with the same wait, and over \
          the default `iceoryx2-predict` (p50 / p99; 5 = five times slower).\n"
     );
+}
 
-    let pairs: Vec<Pair> = st.pairs.iter().filter_map(|k| parse_pair(k)).collect();
-
+/// (a) The transport floor: ping-pong at T, per pair.
+fn pingpong_section(s: &mut String, r: &BenchReport, pairs: &[Pair]) {
     let _ = writeln!(
         s,
         "### (a) Transport floor: ping-pong of one sample, two pinned processes\n"
     );
     let _ = writeln!(s, "{HEADER}\n{RULE}");
-    for pair in &pairs {
+    for pair in pairs {
         let Some(pp) = r.pingpong.get(&pair.key()) else {
             continue;
         };
@@ -168,91 +191,103 @@ pub fn markdown(r: &BenchReport) -> String {
             );
         }
     }
+}
 
-    if !r.pingpong_hot.is_empty() {
-        let _ = writeln!(
-            s,
-            "\n### (a′) Hot floor: the same ping-pong back to back (20 µs pace), spinning, caches hot\n"
-        );
-        let _ = writeln!(s, "{HEADER}\n{RULE}");
-        let iox = r.pingpong_hot.get("iceoryx2-spin");
-        for (key, pp) in &r.pingpong_hot {
-            for (phase, p, rp) in [
-                ("one_way = rtt/2", &pp.one_way, iox.map(|x| &x.one_way)),
-                ("y_oneway", &pp.y_oneway, iox.map(|x| &x.y_oneway)),
-                ("rtt", &pp.rtt, iox.map(|x| &x.rtt)),
-            ] {
-                let _ = writeln!(
-                    s,
-                    "| {key} | {phase} | {} | {} | – |",
-                    cells(p),
-                    ratios(p, rp)
-                );
-            }
-        }
+/// (a′) The hot floor, when it ran.
+fn hot_floor_section(s: &mut String, r: &BenchReport) {
+    if r.pingpong_hot.is_empty() {
+        return;
     }
-
-    if !r.loops.is_empty() {
-        let _ = writeln!(
-            s,
-            "\n### (b) Closed loop: Example 1, both daemons, interleaved rounds\n"
-        );
-        let _ = writeln!(
-            s,
-            "| pair | late commands | ticks | overruns | CPU plant % | CPU controller % | CPU total % | ×default CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|"
-        );
-        let def_cpu = r
-            .loops
-            .get(&Pair::DEFAULT.key())
-            .map(|l| l.cpu_pct.plant + l.cpu_pct.controller);
-        for pair in &pairs {
-            let Some(l) = r.loops.get(&pair.key()) else {
-                continue;
-            };
-            let total = l.cpu_pct.plant + l.cpu_pct.controller;
+    let _ = writeln!(
+        s,
+        "\n### (a′) Hot floor: the same ping-pong back to back (20 µs pace), spinning, caches hot\n"
+    );
+    let _ = writeln!(s, "{HEADER}\n{RULE}");
+    let iox = r.pingpong_hot.get("iceoryx2-spin");
+    for (key, pp) in &r.pingpong_hot {
+        for (phase, p, rp) in [
+            ("one_way = rtt/2", &pp.one_way, iox.map(|x| &x.one_way)),
+            ("y_oneway", &pp.y_oneway, iox.map(|x| &x.y_oneway)),
+            ("rtt", &pp.rtt, iox.map(|x| &x.rtt)),
+        ] {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {} |",
-                pair.key(),
-                l.late_commands,
-                l.ticks,
-                l.overruns,
-                l.cpu_pct.plant,
-                l.cpu_pct.controller,
-                total,
-                def_cpu
-                    .filter(|d| *d > 0.0)
-                    .map(|d| format!("{:.2}", total / d))
-                    .unwrap_or_else(|| "–".into())
+                "| {key} | {phase} | {} | {} | – |",
+                cells(p),
+                ratios(p, rp)
             );
         }
-        let _ = writeln!(s, "\n{HEADER}\n{RULE}");
-        for pair in &pairs {
-            let Some(l) = r.loops.get(&pair.key()) else {
-                continue;
-            };
-            let same = r.loops.get(&pair.iceoryx2_same_wait().key());
-            let def = r.loops.get(&Pair::DEFAULT.key());
-            let phases: [(&str, Phase); 5] = [
-                ("wake", |l| &l.wake),
-                ("y_oneway", |l| &l.y_oneway),
-                ("compute", |l| &l.compute),
-                ("v_oneway", |l| &l.v_oneway),
-                ("control_delay", |l| &l.control_delay),
-            ];
-            for (phase, f) in phases {
-                let _ = writeln!(
-                    s,
-                    "| {} | {phase} | {} | {} | {} |",
-                    pair.key(),
-                    cells(f(l)),
-                    ratios(f(l), same.map(f)),
-                    ratios(f(l), def.map(f))
-                );
-            }
+    }
+}
+
+/// (b) The closed loop, when it ran: late commands and CPU per pair, then the phases.
+fn closed_loop_section(s: &mut String, r: &BenchReport, pairs: &[Pair]) {
+    if r.loops.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "\n### (b) Closed loop: Example 1, both daemons, interleaved rounds\n"
+    );
+    let _ = writeln!(
+        s,
+        "| pair | late commands | ticks | overruns | CPU plant % | CPU controller % | CPU total % | ×default CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    let def_cpu = r
+        .loops
+        .get(&Pair::DEFAULT.key())
+        .map(|l| l.cpu_pct.plant + l.cpu_pct.controller);
+    for pair in pairs {
+        let Some(l) = r.loops.get(&pair.key()) else {
+            continue;
+        };
+        let total = l.cpu_pct.plant + l.cpu_pct.controller;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {} |",
+            pair.key(),
+            l.late_commands,
+            l.ticks,
+            l.overruns,
+            l.cpu_pct.plant,
+            l.cpu_pct.controller,
+            total,
+            def_cpu
+                .filter(|d| *d > 0.0)
+                .map(|d| format!("{:.2}", total / d))
+                .unwrap_or_else(|| "–".into())
+        );
+    }
+    let _ = writeln!(s, "\n{HEADER}\n{RULE}");
+    for pair in pairs {
+        let Some(l) = r.loops.get(&pair.key()) else {
+            continue;
+        };
+        let same = r.loops.get(&pair.iceoryx2_same_wait().key());
+        let def = r.loops.get(&Pair::DEFAULT.key());
+        let phases: [(&str, Phase); 5] = [
+            ("wake", |l| &l.wake),
+            ("y_oneway", |l| &l.y_oneway),
+            ("compute", |l| &l.compute),
+            ("v_oneway", |l| &l.v_oneway),
+            ("control_delay", |l| &l.control_delay),
+        ];
+        for (phase, f) in phases {
+            let _ = writeln!(
+                s,
+                "| {} | {phase} | {} | {} | {} |",
+                pair.key(),
+                cells(f(l)),
+                ratios(f(l), same.map(f)),
+                ratios(f(l), def.map(f))
+            );
         }
     }
+}
 
+/// (c) The timer baseline.
+fn timer_section(s: &mut String, r: &BenchReport) {
+    let st = &r.settings;
     let _ = writeln!(
         s,
         "\n### (c) Timer baseline: the plant's ticker on core {}, no IPC\n",
@@ -283,39 +318,41 @@ pub fn markdown(r: &BenchReport) -> String {
         "| sleep only, default 50 µs timer slack | {} |",
         cells(&r.timer_baseline.wake_sleep_only_default_slack)
     );
+}
 
-    if let Some(sweep) = &r.sweep {
-        let _ = writeln!(s, "\n### Rate sweep: iceoryx2-predict\n");
+/// The rate sweep, when asked for.
+fn sweep_section(s: &mut String, r: &BenchReport) {
+    let Some(sweep) = &r.sweep else {
+        return;
+    };
+    let _ = writeln!(s, "\n### Rate sweep: iceoryx2-predict\n");
+    let _ = writeln!(
+        s,
+        "| period | ticks | late commands | late % | overruns | control delay p50 | p99 | p99.9 | max |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for p in sweep {
         let _ = writeln!(
             s,
-            "| period | ticks | late commands | late % | overruns | control delay p50 | p99 | p99.9 | max |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+            "| {} µs | {} | {} | {:.3} | {} | {} | {} | {} | {} |{}",
+            p.period_s * 1e6,
+            p.ticks,
+            p.late_commands,
+            p.late_pct,
+            p.overruns,
+            us(p.control_delay.p50),
+            us(p.control_delay.p99),
+            us(p.control_delay.p999),
+            us(p.control_delay.max),
+            p.aborted
+                .as_ref()
+                .map(|a| format!(" aborted: {a}"))
+                .unwrap_or_default()
         );
-        for p in sweep {
-            let _ = writeln!(
-                s,
-                "| {} µs | {} | {} | {:.3} | {} | {} | {} | {} | {} |{}",
-                p.period_s * 1e6,
-                p.ticks,
-                p.late_commands,
-                p.late_pct,
-                p.overruns,
-                us(p.control_delay.p50),
-                us(p.control_delay.p99),
-                us(p.control_delay.p999),
-                us(p.control_delay.max),
-                p.aborted
-                    .as_ref()
-                    .map(|a| format!(" aborted: {a}"))
-                    .unwrap_or_default()
-            );
-        }
     }
+}
 
-    floor_sections(&mut s, r, &pairs);
-    matrix_section(&mut s, r);
-    super::growth_table::payload_section(&mut s, r);
-    super::growth_table::size_section(&mut s, r.system_size.as_ref());
-
+/// Issue 3's, 4's and 15's targets, as measured.
+fn targets_section(s: &mut String, r: &BenchReport) {
     let _ = writeln!(
         s,
         "\n### Targets (issues 3, 4 and 15), as measured in this run\n"
@@ -344,9 +381,7 @@ pub fn markdown(r: &BenchReport) -> String {
             }
         );
     }
-    s
 }
-
 /// Late commands per second of loop time.
 fn late_per_s(late: u64, ticks: u64, period_s: f64) -> f64 {
     let secs = ticks as f64 * period_s;

@@ -337,7 +337,6 @@ pub fn run(
     progress: &mut dyn FnMut(&str),
 ) -> Result<SizeReport, ToolError> {
     let mut points = BTreeMap::new();
-    let core = sp.core;
     for (i, &size) in sp.sizes.iter().enumerate() {
         for method in METHODS {
             progress(&format!(
@@ -346,48 +345,7 @@ pub fn run(
                 i + 1,
                 sp.sizes.len()
             ));
-            // On the controller's core, in a thread of its own (the caller stays unpinned).
-            let (ticks, search) = (sp.ticks, sp.search_ticks);
-            let measured = std::thread::scope(|s| {
-                s.spawn(move || -> Result<_, ToolError> {
-                    let _ = fuzzloop_rt::affinity::pin_to_core(core);
-                    let v = virtual_loop(size, method, Duration::from_millis(1), ticks)?;
-                    let min = match &v {
-                        Ok(v) if v.bounded => min_period(size, method, v.compute.p99, search)?,
-                        _ => None,
-                    };
-                    Ok((v, min))
-                })
-                .join()
-                .map_err(|_| ToolError::Daemon("bench: a virtual loop panicked".into()))
-            })??;
-            let (v, min) = measured;
-            let mut point = SizePoint {
-                n: size.n,
-                m: size.m,
-                last_fls_inputs: match size.last {
-                    LastInputs::All => "all".into(),
-                    LastInputs::Own => "own".into(),
-                },
-                states: size.states(),
-                method: method.into(),
-                refused: None,
-                compute: None,
-                compute_cpu: None,
-                bounded: false,
-                resets: 0,
-                min_period_s: min.map(|d| d.as_secs_f64()),
-                real: BTreeMap::new(),
-            };
-            match v {
-                Err(reason) => point.refused = Some(reason),
-                Ok(v) => {
-                    point.compute = Some(v.compute);
-                    point.compute_cpu = Some(v.compute_cpu);
-                    point.bounded = v.bounded;
-                    point.resets = v.resets;
-                }
-            }
+            let point = virtual_point(sp, size, method)?;
             if stop.requested() {
                 return Err(ToolError::Daemon("fuzzloop bench: interrupted".into()));
             }
@@ -400,6 +358,13 @@ pub fn run(
             .filter(|(_, p)| p.refused.is_none() && p.bounded && p.last_fls_inputs == "all")
             .map(|(k, _)| k.clone())
             .collect();
+        let real = RealLoop {
+            bench,
+            bins,
+            dir,
+            stop,
+            duration,
+        };
         for (i, k) in keys.iter().enumerate() {
             let (size, method) = {
                 let p = &points[k];
@@ -413,62 +378,7 @@ pub fn run(
                     i + 1,
                     keys.len()
                 ));
-                let text = config_text(size, period, &method);
-                let name = format!(
-                    "size-config-{}-{method}-{}.toml",
-                    size.key(),
-                    format_duration(period)
-                );
-                let config = super::loops::write_config_text(
-                    bench,
-                    dir,
-                    &name,
-                    &format!("the generated {}", size.key()),
-                    &text,
-                    &[
-                        ("wait", "spin".into()),
-                        ("spin_window", format_duration(period).into()),
-                        ("pm_qos_us", "off".into()),
-                        ("timer_slack", "1ns".into()),
-                    ],
-                    &[],
-                )?;
-                let rel = format!("size/{}-{method}/{}", size.key(), format_duration(period));
-                let run = super::loops::run_one_for(
-                    bench,
-                    bins,
-                    &config,
-                    Pair {
-                        wait: fuzzloop_rt::config::WaitStrategy::Spin,
-                        ..Pair::DEFAULT
-                    },
-                    period,
-                    duration,
-                    &rel,
-                    dir,
-                    stop,
-                )?;
-                if let Some(a) = &run.aborted {
-                    progress(&format!("      WARNING: this run stopped early: {a}"));
-                }
-                let compute = run
-                    .hists
-                    .get("compute")
-                    .map(super::hist::percentiles)
-                    .unwrap_or_default();
-                let point = RealPoint {
-                    period_s: period.as_secs_f64(),
-                    late_commands: run.late_commands,
-                    ticks: run.ticks,
-                    late_pct: if run.ticks > 0 {
-                        100.0 * run.late_commands as f64 / run.ticks as f64
-                    } else {
-                        0.0
-                    },
-                    compute,
-                    run: run.rel.clone(),
-                    aborted: run.aborted.clone(),
-                };
+                let point = real.point(size, &method, period, progress)?;
                 if let Some(p) = points.get_mut(k) {
                     p.real.insert(format_duration(period), point);
                 }
@@ -480,6 +390,138 @@ pub fn run(
     }
     let growth = fit(&points);
     Ok(SizeReport { points, growth })
+}
+
+/// One size and method in the virtual loop at 1 ms, with its shortest period, measured on the
+/// controller's core in a thread of its own (the caller stays unpinned).
+fn virtual_point(sp: &SizePlan, size: ChainSize, method: &str) -> Result<SizePoint, ToolError> {
+    let core = sp.core;
+    let (ticks, search) = (sp.ticks, sp.search_ticks);
+    let measured = std::thread::scope(|s| {
+        s.spawn(move || -> Result<_, ToolError> {
+            let _ = fuzzloop_rt::affinity::pin_to_core(core);
+            let v = virtual_loop(size, method, Duration::from_millis(1), ticks)?;
+            let min = match &v {
+                Ok(v) if v.bounded => min_period(size, method, v.compute.p99, search)?,
+                _ => None,
+            };
+            Ok((v, min))
+        })
+        .join()
+        .map_err(|_| ToolError::Daemon("bench: a virtual loop panicked".into()))
+    })??;
+    let (v, min) = measured;
+    let mut point = SizePoint {
+        n: size.n,
+        m: size.m,
+        last_fls_inputs: match size.last {
+            LastInputs::All => "all".into(),
+            LastInputs::Own => "own".into(),
+        },
+        states: size.states(),
+        method: method.into(),
+        refused: None,
+        compute: None,
+        compute_cpu: None,
+        bounded: false,
+        resets: 0,
+        min_period_s: min.map(|d| d.as_secs_f64()),
+        real: BTreeMap::new(),
+    };
+    match v {
+        Err(reason) => point.refused = Some(reason),
+        Ok(v) => {
+            point.compute = Some(v.compute);
+            point.compute_cpu = Some(v.compute_cpu);
+            point.bounded = v.bounded;
+            point.resets = v.resets;
+        }
+    }
+    Ok(point)
+}
+
+/// What a real loop of the table runs with: the bench's plan and binaries, its output
+/// directory, the stop flag and each run's length.
+struct RealLoop<'a> {
+    /// The bench's plan.
+    bench: &'a BenchPlan,
+    /// The daemons.
+    bins: &'a Binaries,
+    /// The bench's output directory.
+    dir: &'a Path,
+    /// Ctrl-C.
+    stop: &'a Shutdown,
+    /// Each run's length.
+    duration: Duration,
+}
+
+impl RealLoop<'_> {
+    /// One size and method in a real loop at `period` with full spin (its generated config
+    /// written into the output directory).
+    fn point(
+        &self,
+        size: ChainSize,
+        method: &str,
+        period: Duration,
+        progress: &mut dyn FnMut(&str),
+    ) -> Result<RealPoint, ToolError> {
+        let text = config_text(size, period, method);
+        let name = format!(
+            "size-config-{}-{method}-{}.toml",
+            size.key(),
+            format_duration(period)
+        );
+        let config = super::loops::write_config_text(
+            self.bench,
+            self.dir,
+            &name,
+            &format!("the generated {}", size.key()),
+            &text,
+            &[
+                ("wait", "spin".into()),
+                ("spin_window", format_duration(period).into()),
+                ("pm_qos_us", "off".into()),
+                ("timer_slack", "1ns".into()),
+            ],
+            &[],
+        )?;
+        let rel = format!("size/{}-{method}/{}", size.key(), format_duration(period));
+        let run = super::loops::run_one_for(
+            self.bench,
+            self.bins,
+            &config,
+            Pair {
+                wait: fuzzloop_rt::config::WaitStrategy::Spin,
+                ..Pair::DEFAULT
+            },
+            period,
+            self.duration,
+            &rel,
+            self.dir,
+            self.stop,
+        )?;
+        if let Some(a) = &run.aborted {
+            progress(&format!("      WARNING: this run stopped early: {a}"));
+        }
+        let compute = run
+            .hists
+            .get("compute")
+            .map(super::hist::percentiles)
+            .unwrap_or_default();
+        Ok(RealPoint {
+            period_s: period.as_secs_f64(),
+            late_commands: run.late_commands,
+            ticks: run.ticks,
+            late_pct: if run.ticks > 0 {
+                100.0 * run.late_commands as f64 / run.ticks as f64
+            } else {
+                0.0
+            },
+            compute,
+            run: run.rel.clone(),
+            aborted: run.aborted.clone(),
+        })
+    }
 }
 
 /// The least-squares slope of log y against log x.

@@ -184,31 +184,8 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
         n_inputs: 1,
         ..Default::default()
     };
-    let t0 = clock.now_ns();
-    let mut sent = 0;
-    loop {
-        if stop.requested() {
-            return Ok(());
-        }
-        let now = clock.now_ns();
-        if now - t0 > MEET_TIMEOUT_NS {
-            return Err(ToolError::Daemon(format!(
-                "bench-peer ping: no pong on {} loop `{}` within 15 s",
-                args.transport, args.loop_name
-            )));
-        }
-        if now >= sent {
-            t.publish_descriptor(&d).map_err(transport_err)?;
-            sent = now + 20_000_000;
-        }
-        t.refresh().map_err(transport_err)?;
-        if let Some(h) = t.receive_hello().map_err(transport_err)?
-            && h.accepts(run_id)
-            && t.controller_connected().map_err(transport_err)?
-        {
-            break;
-        }
-        std::thread::sleep(Duration::from_micros(500));
+    if !meet_pong(&mut t, args, &stop, &d)? {
+        return Ok(());
     }
 
     let cpu0 = fuzzloop_rt::process::cpu_times();
@@ -263,7 +240,60 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
     }
     let wall_s = (clock.now_ns() - start_ns) as f64 * 1e-9;
     let cpu_pct = fuzzloop_rt::process::cpu_times().percent_since(&cpu0, wall_s);
-    // Tell the pong to stop (re-sent: a LAST that is lost would leave it waiting).
+    stop_pong(&mut t, run_id, total)?;
+    drop(t);
+    let summary = PeerSummary {
+        schema_version: SCHEMA_VERSION,
+        role: "ping".into(),
+        recorded: set.get("rtt").map(|p| p.histogram().count()).unwrap_or(0),
+        lost,
+        rt,
+        cpu_pct,
+    };
+    write_results(&path, &set, start_ns, &summary)
+}
+
+/// Meets the pong: publishes the descriptor `d` (re-sent every 20 ms) until a hello accepts
+/// it. `false` when asked to stop first; an error after [`MEET_TIMEOUT_NS`].
+fn meet_pong<T: PlantTransport>(
+    t: &mut T,
+    args: &BenchPeerArgs,
+    stop: &Shutdown,
+    d: &PlantDescriptor,
+) -> Result<bool, ToolError> {
+    let clock = MonotonicClock;
+    let t0 = clock.now_ns();
+    let mut sent = 0;
+    loop {
+        if stop.requested() {
+            return Ok(false);
+        }
+        let now = clock.now_ns();
+        if now - t0 > MEET_TIMEOUT_NS {
+            return Err(ToolError::Daemon(format!(
+                "bench-peer ping: no pong on {} loop `{}` within 15 s",
+                args.transport, args.loop_name
+            )));
+        }
+        if now >= sent {
+            t.publish_descriptor(d).map_err(transport_err)?;
+            sent = now + 20_000_000;
+        }
+        t.refresh().map_err(transport_err)?;
+        if let Some(h) = t.receive_hello().map_err(transport_err)?
+            && h.accepts(d.run_id)
+            && t.controller_connected().map_err(transport_err)?
+        {
+            return Ok(true);
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+}
+
+/// Tells the pong to stop: the sample `total` with `OUTPUT_FLAG_LAST`, re-sent up to three
+/// times until echoed (a LAST that is lost would leave it waiting).
+fn stop_pong<T: PlantTransport>(t: &mut T, run_id: u64, total: u64) -> Result<(), ToolError> {
+    let clock = MonotonicClock;
     let last = PlantOutput {
         run_id,
         seq: total,
@@ -288,16 +318,7 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
             break;
         }
     }
-    drop(t);
-    let summary = PeerSummary {
-        schema_version: SCHEMA_VERSION,
-        role: "ping".into(),
-        recorded: set.get("rtt").map(|p| p.histogram().count()).unwrap_or(0),
-        lost,
-        rt,
-        cpu_pct,
-    };
-    write_results(&path, &set, start_ns, &summary)
+    Ok(())
 }
 
 fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {

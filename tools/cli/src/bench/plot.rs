@@ -58,32 +58,18 @@ fn us_label(v: &f64) -> String {
     }
 }
 
-/// Draws the chart into `path`; returns it. `subtitle` names the machine and the settings.
-pub fn plot_percentiles(
-    path: &Path,
-    curves: &[Curve],
-    baseline: Option<&Hist>,
-    subtitle: &str,
-) -> Result<PathBuf, PlotError> {
-    let lines: Vec<(&Curve, Vec<(f64, f64)>)> = curves
-        .iter()
-        .map(|c| {
-            let pts = distribution(&c.hist);
-            (
-                c,
-                pts.into_iter()
-                    .map(|(x, y)| (x, y.max(FLOOR_US)))
-                    .collect::<Vec<_>>(),
-            )
-        })
-        .filter(|(_, pts)| !pts.is_empty())
-        .collect();
-    let base_pts: Vec<(f64, f64)> = baseline
-        .map(distribution)
-        .unwrap_or_default()
+/// A histogram's percentile distribution (x in nines, y in µs), every y at least
+/// [`FLOOR_US`].
+fn floored_distribution(h: &Hist) -> Vec<(f64, f64)> {
+    distribution(h)
         .into_iter()
         .map(|(x, y)| (x, y.max(FLOOR_US)))
-        .collect();
+        .collect()
+}
+
+/// The chart's extents over every curve and the baseline: the last nine drawn, and the y
+/// axis' decades (low, high).
+fn extents(lines: &[(&Curve, Vec<(f64, f64)>)], base_pts: &[(f64, f64)]) -> (f64, f64, f64) {
     let all = || {
         lines
             .iter()
@@ -104,6 +90,34 @@ pub fn plot_percentiles(
     // Below 0.1 µs is the spin's own resolution (a wake-up on the deadline): drawn at the floor.
     let ylo = 10f64.powf(lo.max(FLOOR_US).log10().floor());
     let yhi = 10f64.powf(hi.log10().ceil()).max(ylo * 10.0);
+    (top, ylo, yhi)
+}
+
+/// A curve's legend: its name and p50, p99, p99.9 and max.
+fn legend_text(name: &str, h: &Hist) -> String {
+    format!(
+        "{name}: p50 {}, p99 {}, p99.9 {}, max {}",
+        short_ns(h.value_at_quantile(0.5)),
+        short_ns(h.value_at_quantile(0.99)),
+        short_ns(h.value_at_quantile(0.999)),
+        short_ns(h.max())
+    )
+}
+
+/// Draws the chart into `path`; returns it. `subtitle` names the machine and the settings.
+pub fn plot_percentiles(
+    path: &Path,
+    curves: &[Curve],
+    baseline: Option<&Hist>,
+    subtitle: &str,
+) -> Result<PathBuf, PlotError> {
+    let lines: Vec<(&Curve, Vec<(f64, f64)>)> = curves
+        .iter()
+        .map(|c| (c, floored_distribution(&c.hist)))
+        .filter(|(_, pts)| !pts.is_empty())
+        .collect();
+    let base_pts: Vec<(f64, f64)> = baseline.map(floored_distribution).unwrap_or_default();
+    let (top, ylo, yhi) = extents(&lines, &base_pts);
     {
         let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(path, e))?;
@@ -131,15 +145,6 @@ pub fn plot_percentiles(
             .draw()
             .map_err(|e| err(path, e))?;
 
-        let legend_text = |name: &str, h: &Hist| {
-            format!(
-                "{name}: p50 {}, p99 {}, p99.9 {}, max {}",
-                short_ns(h.value_at_quantile(0.5)),
-                short_ns(h.value_at_quantile(0.99)),
-                short_ns(h.value_at_quantile(0.999)),
-                short_ns(h.max())
-            )
-        };
         if let (Some(h), false) = (baseline, base_pts.is_empty()) {
             let grey = RGBColor(120, 120, 120);
             chart

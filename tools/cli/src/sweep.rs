@@ -433,99 +433,124 @@ pub fn markdown(f: &SweepFile) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    stalls_section(&mut s, f);
+    others_section(&mut s, f);
+    degradation_section(&mut s, f);
+    cliff_section(&mut s, f);
+    s
+}
+
+/// `sweep.md`'s plant stalls: per re-entry rule, a table of gap against onset.
+fn stalls_section(s: &mut String, f: &SweepFile) {
+    use std::fmt::Write as _;
+    let b = &f.baseline;
     let stalls: Vec<&Point> = f.points.iter().filter(|p| p.ticks.is_some()).collect();
-    if !stalls.is_empty() {
-        let _ = writeln!(
-            s,
-            "## Plant stalls\n\nEach cell: the worst command's peak |v| over [resume, resume + 0.5 s] \
-             against the undisturbed run's peak over the same window / over [1 s, D] (its \
-             envelope), then the worst output's tail RMS against undisturbed. Unbounded runs are \
-             marked.\n"
-        );
-        let mut onsets: Vec<String> = Vec::new();
-        for p in &stalls {
-            let onset = p.fault.split(['@', '+']).nth(1).unwrap_or("").to_string();
-            if !onsets.contains(&onset) {
-                onsets.push(onset);
-            }
-        }
-        for reentry in ["align", "none"] {
-            let _ = writeln!(s, "### `loop.reentry = \"{reentry}\"`\n");
-            let _ = writeln!(
-                s,
-                "| gap (ticks) | {} |\n|---|{}",
-                onsets
-                    .iter()
-                    .map(|o| format!("onset {o}"))
-                    .collect::<Vec<_>>()
-                    .join(" | "),
-                "---|".repeat(onsets.len())
-            );
-            let mut gaps: Vec<u64> = stalls.iter().filter_map(|p| p.ticks).collect();
-            gaps.sort_unstable();
-            gaps.dedup();
-            for g in gaps {
-                let cells: Vec<String> = onsets
-                    .iter()
-                    .map(|o| {
-                        stalls
-                            .iter()
-                            .find(|p| {
-                                p.reentry == reentry
-                                    && p.ticks == Some(g)
-                                    && p.fault.contains(&format!("@{o}+"))
-                            })
-                            .map_or("–".into(), |p| {
-                                if !p.bounded {
-                                    return "unbounded".into();
-                                }
-                                format!(
-                                    "{:.2}× / {:.2}×, RMS {:.3}",
-                                    worst(p, |c| c.peak_window),
-                                    worst(p, |c| c.peak_envelope),
-                                    rms_ratio(p, b)
-                                )
-                            })
-                    })
-                    .collect();
-                let _ = writeln!(s, "| {g} | {} |", cells.join(" | "));
-            }
-            let _ = writeln!(s);
+    if stalls.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "## Plant stalls\n\nEach cell: the worst command's peak |v| over [resume, resume + 0.5 s] \
+         against the undisturbed run's peak over the same window / over [1 s, D] (its \
+         envelope), then the worst output's tail RMS against undisturbed. Unbounded runs are \
+         marked.\n"
+    );
+    let mut onsets: Vec<String> = Vec::new();
+    for p in &stalls {
+        let onset = p.fault.split(['@', '+']).nth(1).unwrap_or("").to_string();
+        if !onsets.contains(&onset) {
+            onsets.push(onset);
         }
     }
-    let others: Vec<&Point> = f.points.iter().filter(|p| p.ticks.is_none()).collect();
-    if !others.is_empty() {
+    for reentry in ["align", "none"] {
+        let _ = writeln!(s, "### `loop.reentry = \"{reentry}\"`\n");
         let _ = writeln!(
             s,
-            "## Loss, delay and jitter\n\nPeak |v| over the whole run against the undisturbed run's; \
-             tail figures over the tail window. `late_policy`: what the plant does with a command \
-             past its deadline; `delay_feed`: what the controller's observer integrates over a \
-             tick where another command applied.\n\n\
-             | fault | late_policy | delay_feed | bounded | worst tail RMS / undisturbed | worst tail max / undisturbed | worst peak \\|v\\| / undisturbed | safe trips |\n|---|---|---|---|---|---|---|---|"
+            "| gap (ticks) | {} |\n|---|{}",
+            onsets
+                .iter()
+                .map(|o| format!("onset {o}"))
+                .collect::<Vec<_>>()
+                .join(" | "),
+            "---|".repeat(onsets.len())
         );
-        for p in &others {
-            if p.bounded {
-                let _ = writeln!(
-                    s,
-                    "| `{}` | {} | {} | yes | {:.3} | {:.3} | {:.2} | {} |",
-                    p.fault,
-                    p.late_policy,
-                    p.delay_feed,
-                    rms_ratio(p, b),
-                    max_ratio(p, b),
-                    worst(p, |c| c.peak_window),
-                    p.safe_trips
-                );
-            } else {
-                let _ = writeln!(
-                    s,
-                    "| `{}` | {} | {} | **no** | – | – | – | {} |",
-                    p.fault, p.late_policy, p.delay_feed, p.safe_trips
-                );
-            }
+        let mut gaps: Vec<u64> = stalls.iter().filter_map(|p| p.ticks).collect();
+        gaps.sort_unstable();
+        gaps.dedup();
+        for g in gaps {
+            let cells: Vec<String> = onsets
+                .iter()
+                .map(|o| {
+                    stalls
+                        .iter()
+                        .find(|p| {
+                            p.reentry == reentry
+                                && p.ticks == Some(g)
+                                && p.fault.contains(&format!("@{o}+"))
+                        })
+                        .map_or("–".into(), |p| {
+                            if !p.bounded {
+                                return "unbounded".into();
+                            }
+                            format!(
+                                "{:.2}× / {:.2}×, RMS {:.3}",
+                                worst(p, |c| c.peak_window),
+                                worst(p, |c| c.peak_envelope),
+                                rms_ratio(p, b)
+                            )
+                        })
+                })
+                .collect();
+            let _ = writeln!(s, "| {g} | {} |", cells.join(" | "));
         }
         let _ = writeln!(s);
     }
+}
+
+/// `sweep.md`'s loss, delay and jitter: one row per fault.
+fn others_section(s: &mut String, f: &SweepFile) {
+    use std::fmt::Write as _;
+    let b = &f.baseline;
+    let others: Vec<&Point> = f.points.iter().filter(|p| p.ticks.is_none()).collect();
+    if others.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "## Loss, delay and jitter\n\nPeak |v| over the whole run against the undisturbed run's; \
+         tail figures over the tail window. `late_policy`: what the plant does with a command \
+         past its deadline; `delay_feed`: what the controller's observer integrates over a \
+         tick where another command applied.\n\n\
+         | fault | late_policy | delay_feed | bounded | worst tail RMS / undisturbed | worst tail max / undisturbed | worst peak \\|v\\| / undisturbed | safe trips |\n|---|---|---|---|---|---|---|---|"
+    );
+    for p in &others {
+        if p.bounded {
+            let _ = writeln!(
+                s,
+                "| `{}` | {} | {} | yes | {:.3} | {:.3} | {:.2} | {} |",
+                p.fault,
+                p.late_policy,
+                p.delay_feed,
+                rms_ratio(p, b),
+                max_ratio(p, b),
+                worst(p, |c| c.peak_window),
+                p.safe_trips
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "| `{}` | {} | {} | **no** | – | – | – | {} |",
+                p.fault, p.late_policy, p.delay_feed, p.safe_trips
+            );
+        }
+    }
+    let _ = writeln!(s);
+}
+
+/// `sweep.md`'s first degraded size of each axis.
+fn degradation_section(s: &mut String, f: &SweepFile) {
+    use std::fmt::Write as _;
+    let b = &f.baseline;
     let _ = writeln!(
         s,
         "## Where each axis degrades\n\nThe first size at which the worst output's tail RMS exceeds \
@@ -556,62 +581,68 @@ pub fn markdown(f: &SweepFile) -> String {
             ))
         );
     }
+}
+
+/// `sweep.md`'s command-deadline cliff: per late policy, the fixed delays either side of the deadline.
+fn cliff_section(s: &mut String, f: &SweepFile) {
+    use std::fmt::Write as _;
+    let b = &f.baseline;
+    let others: Vec<&Point> = f.points.iter().filter(|p| p.ticks.is_none()).collect();
     let delays: Vec<&Point> = others
         .iter()
         .copied()
         .filter(|p| p.fault.starts_with("delay-"))
         .collect();
-    if !delays.is_empty() {
-        let dl = f.command_deadline_s;
+    if delays.is_empty() {
+        return;
+    }
+    let dl = f.command_deadline_s;
+    let _ = writeln!(
+        s,
+        "\n## The command-deadline cliff\n\nA command whose delays reach `loop.command_deadline`·T = \
+         {:.3} ms misses its own tick. With a fixed delay that is every command from that size \
+         on. Per late policy, the last fixed delay below the deadline and the first at or \
+         past it:\n",
+        dl * 1e3
+    );
+    for (policy, feed) in [
+        ("discard", "own"),
+        ("apply-next", "own"),
+        ("apply-next", "applied"),
+    ] {
+        let pts: Vec<&Point> = delays
+            .iter()
+            .copied()
+            .filter(|p| p.late_policy == policy && p.delay_feed == feed)
+            .collect();
+        if pts.is_empty() {
+            continue;
+        }
+        let desc = |p: Option<&&Point>| {
+            p.map_or("–".to_string(), |p| {
+                if p.bounded {
+                    format!(
+                        "`{}`: tail RMS {:.3}×, peak {:.2}×, {} safe trips",
+                        p.fault,
+                        rms_ratio(p, b),
+                        worst(p, |c| c.peak_window),
+                        p.safe_trips
+                    )
+                } else {
+                    format!("`{}`: unbounded, {} safe trips", p.fault, p.safe_trips)
+                }
+            })
+        };
+        let below = pts.iter().rev().find(|p| p.size < dl - 1e-12);
+        let past = pts.iter().find(|p| p.size >= dl - 1e-12);
         let _ = writeln!(
             s,
-            "\n## The command-deadline cliff\n\nA command whose delays reach `loop.command_deadline`·T = \
-             {:.3} ms misses its own tick. With a fixed delay that is every command from that size \
-             on. Per late policy, the last fixed delay below the deadline and the first at or \
-             past it:\n",
-            dl * 1e3
+            "- {policy}, delay_feed {feed}: below {}; at or past {}",
+            desc(below),
+            desc(past)
         );
-        for (policy, feed) in [
-            ("discard", "own"),
-            ("apply-next", "own"),
-            ("apply-next", "applied"),
-        ] {
-            let pts: Vec<&Point> = delays
-                .iter()
-                .copied()
-                .filter(|p| p.late_policy == policy && p.delay_feed == feed)
-                .collect();
-            if pts.is_empty() {
-                continue;
-            }
-            let desc = |p: Option<&&Point>| {
-                p.map_or("–".to_string(), |p| {
-                    if p.bounded {
-                        format!(
-                            "`{}`: tail RMS {:.3}×, peak {:.2}×, {} safe trips",
-                            p.fault,
-                            rms_ratio(p, b),
-                            worst(p, |c| c.peak_window),
-                            p.safe_trips
-                        )
-                    } else {
-                        format!("`{}`: unbounded, {} safe trips", p.fault, p.safe_trips)
-                    }
-                })
-            };
-            let below = pts.iter().rev().find(|p| p.size < dl - 1e-12);
-            let past = pts.iter().find(|p| p.size >= dl - 1e-12);
-            let _ = writeln!(
-                s,
-                "- {policy}, delay_feed {feed}: below {}; at or past {}",
-                desc(below),
-                desc(past)
-            );
-        }
     }
-    s
 }
-
 /// The first degraded point of an axis's points (sorted by size): tail RMS over 1.1×, peak over
 /// 1.5×, or unbounded.
 fn degraded<'a>(pts: &[&'a Point], base: &Point) -> Option<&'a Point> {

@@ -752,28 +752,7 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
             })
         };
         root.fill(&WHITE).map_err(|e| perr(&e))?;
-        let series: Vec<Series> = axes(f)
-            .into_iter()
-            .filter(|(a, _)| plot_group(a) == group)
-            .map(|(a, v)| {
-                let pts = axis_points(f, &a, &v);
-                let first = degraded(&pts, &f.baseline)
-                    .and_then(|d| pts.iter().position(|p| std::ptr::eq(*p, d)));
-                let plotted = pts
-                    .iter()
-                    .map(|p| {
-                        (
-                            p.size.max(1e-9),
-                            rms_ratio(p, &f.baseline),
-                            max_ratio(p, &f.baseline),
-                            worst(p, |c| c.peak_window),
-                            p.bounded,
-                        )
-                    })
-                    .collect();
-                (format!("{a} ({v})"), plotted, first)
-            })
-            .collect();
+        let series = plot_series(f, group);
         let xs = series.iter().flat_map(|(_, p, _)| p.iter().map(|q| q.0));
         let (lo, hi) = xs.fold((f64::MAX, f64::MIN), |(l, h), x| (l.min(x), h.max(x)));
         if lo > hi {
@@ -782,105 +761,158 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
         let (x0, x1) = (lo * 0.8, hi * 1.25);
         let areas = root.split_evenly((3, 1));
         for (ai, area) in areas.iter().enumerate() {
-            let (what, limit) = match ai {
-                0 => ("worst tail RMS error / undisturbed", 1.1),
-                1 => ("worst tail max |error| / undisturbed", f64::NAN),
-                _ => ("worst peak |v| / undisturbed", 1.5),
-            };
-            let pick = |q: &Plotted| match ai {
-                0 => q.1,
-                1 => q.2,
-                _ => q.3,
-            };
-            let ymax = series
-                .iter()
-                .flat_map(|(_, p, _)| p.iter().filter(|q| q.4).map(pick))
-                .filter(|y| y.is_finite())
-                .fold(2.0, f64::max)
-                .min(1e4);
-            let top = ymax * 1.5;
-            let mut chart = ChartBuilder::on(area)
-                .caption(
-                    format!("{}: {group}, {what}", f.example),
-                    ("sans-serif", 18),
-                )
-                .margin(10)
-                .x_label_area_size(35)
-                .y_label_area_size(60)
-                .build_cartesian_2d((x0..x1).log_scale(), (0.5..top * 1.1).log_scale())
-                .map_err(|e| perr(&e))?;
-            chart
-                .configure_mesh()
-                .x_desc(if group == "dropout" {
-                    "probability"
-                } else {
-                    "size (s)"
-                })
-                .draw()
-                .map_err(|e| perr(&e))?;
-            for (si, (name, pts, first)) in series.iter().enumerate() {
-                let color = COLORS[si % COLORS.len()].to_rgba();
-                let line: Vec<(f64, f64)> = pts
-                    .iter()
-                    .filter(|q| q.4)
-                    .map(|q| (q.0, pick(q).clamp(0.5, ymax)))
-                    .collect();
-                chart
-                    .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
-                    .map_err(|e| perr(&e))?
-                    .label(name.clone())
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color));
-                chart
-                    .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
-                    .map_err(|e| perr(&e))?;
-                chart
-                    .draw_series(
-                        pts.iter()
-                            .filter(|q| !q.4)
-                            .map(|q| Cross::new((q.0, top), 6, color.stroke_width(2))),
-                    )
-                    .map_err(|e| perr(&e))?;
-                if let Some(&q) = first.and_then(|i| pts.get(i)) {
-                    let y = if q.4 { pick(&q).clamp(0.5, ymax) } else { top };
-                    chart
-                        .draw_series([Circle::new((q.0, y), 9, color.stroke_width(2))])
-                        .map_err(|e| perr(&e))?;
-                }
-            }
-            if limit.is_finite() {
-                chart
-                    .draw_series(LineSeries::new([(x0, limit), (x1, limit)], BLACK.mix(0.4)))
-                    .map_err(|e| perr(&e))?;
-            }
-            if group == "delay" {
-                let d = f.command_deadline_s;
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        [(d, 0.5), (d, top * 1.1)],
-                        6,
-                        4,
-                        RED.mix(0.7).stroke_width(2),
-                    ))
-                    .map_err(|e| perr(&e))?
-                    .label(format!(
-                        "command deadline {:.2} ms (discard: every command late)",
-                        d * 1e3
-                    ))
-                    .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
-            }
-            if ai != 0 {
-                continue;
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::MiddleLeft)
-                .label_font(("sans-serif", 12))
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| perr(&e))?;
+            draw_panel(area, &path, f, group, ai, &series, (x0, x1))?;
         }
         root.present().map_err(|e| perr(&e))?;
     }
+    Ok(())
+}
+
+/// The lines of one plot group: every axis of the group, its points as ratios to the
+/// undisturbed run, and its degradation point.
+fn plot_series(f: &SweepFile, group: &str) -> Vec<Series> {
+    axes(f)
+        .into_iter()
+        .filter(|(a, _)| plot_group(a) == group)
+        .map(|(a, v)| {
+            let pts = axis_points(f, &a, &v);
+            let first = degraded(&pts, &f.baseline)
+                .and_then(|d| pts.iter().position(|p| std::ptr::eq(*p, d)));
+            let plotted = pts
+                .iter()
+                .map(|p| {
+                    (
+                        p.size.max(1e-9),
+                        rms_ratio(p, &f.baseline),
+                        max_ratio(p, &f.baseline),
+                        worst(p, |c| c.peak_window),
+                        p.bounded,
+                    )
+                })
+                .collect();
+            (format!("{a} ({v})"), plotted, first)
+        })
+        .collect()
+}
+
+/// Draws panel `ai` of a group's plot (0: tail RMS, 1: tail max, 2: peak |v|) into `area`:
+/// the lines, the unbounded points, the degradation rings, the limit and, for delays, the
+/// command deadline.
+fn draw_panel(
+    area: &plotters::drawing::DrawingArea<
+        plotters::prelude::BitMapBackend<'_>,
+        plotters::coord::Shift,
+    >,
+    path: &Path,
+    f: &SweepFile,
+    group: &str,
+    ai: usize,
+    series: &[Series],
+    (x0, x1): (f64, f64),
+) -> Result<(), ToolError> {
+    use plotters::prelude::*;
+    let perr = |e: &dyn std::fmt::Display| {
+        ToolError::Plot(crate::plot::PlotError {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })
+    };
+    let (what, limit) = match ai {
+        0 => ("worst tail RMS error / undisturbed", 1.1),
+        1 => ("worst tail max |error| / undisturbed", f64::NAN),
+        _ => ("worst peak |v| / undisturbed", 1.5),
+    };
+    let pick = |q: &Plotted| match ai {
+        0 => q.1,
+        1 => q.2,
+        _ => q.3,
+    };
+    let ymax = series
+        .iter()
+        .flat_map(|(_, p, _)| p.iter().filter(|q| q.4).map(pick))
+        .filter(|y| y.is_finite())
+        .fold(2.0, f64::max)
+        .min(1e4);
+    let top = ymax * 1.5;
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            format!("{}: {group}, {what}", f.example),
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d((x0..x1).log_scale(), (0.5..top * 1.1).log_scale())
+        .map_err(|e| perr(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc(if group == "dropout" {
+            "probability"
+        } else {
+            "size (s)"
+        })
+        .draw()
+        .map_err(|e| perr(&e))?;
+    for (si, (name, pts, first)) in series.iter().enumerate() {
+        let color = COLORS[si % COLORS.len()].to_rgba();
+        let line: Vec<(f64, f64)> = pts
+            .iter()
+            .filter(|q| q.4)
+            .map(|q| (q.0, pick(q).clamp(0.5, ymax)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
+            .map_err(|e| perr(&e))?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color));
+        chart
+            .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
+            .map_err(|e| perr(&e))?;
+        chart
+            .draw_series(
+                pts.iter()
+                    .filter(|q| !q.4)
+                    .map(|q| Cross::new((q.0, top), 6, color.stroke_width(2))),
+            )
+            .map_err(|e| perr(&e))?;
+        if let Some(&q) = first.and_then(|i| pts.get(i)) {
+            let y = if q.4 { pick(&q).clamp(0.5, ymax) } else { top };
+            chart
+                .draw_series([Circle::new((q.0, y), 9, color.stroke_width(2))])
+                .map_err(|e| perr(&e))?;
+        }
+    }
+    if limit.is_finite() {
+        chart
+            .draw_series(LineSeries::new([(x0, limit), (x1, limit)], BLACK.mix(0.4)))
+            .map_err(|e| perr(&e))?;
+    }
+    if group == "delay" {
+        let d = f.command_deadline_s;
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(d, 0.5), (d, top * 1.1)],
+                6,
+                4,
+                RED.mix(0.7).stroke_width(2),
+            ))
+            .map_err(|e| perr(&e))?
+            .label(format!(
+                "command deadline {:.2} ms (discard: every command late)",
+                d * 1e3
+            ))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
+    }
+    if ai != 0 {
+        return Ok(());
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::MiddleLeft)
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| perr(&e))?;
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `fuzzloop bench --quick` end to end, as CI runs it (issue 4's acceptance): the real `fuzzloop`
-//! starts its `bench-peer` processes and the real daemons over iceoryx2, UDP and Unix datagram
-//! sockets. The test checks that every transport-wait pair produced counts and percentiles in
-//! every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
+//! starts its `fuzzloop-bench-peer` processes and the real daemons over iceoryx2, UDP and Unix
+//! datagram sockets. The test checks that every transport-wait pair produced counts and
+//! percentiles in every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
 //! written, and that no socket or shared-memory file is left behind. Issue 15's parts: the stall
 //! floor (`stall_floor`: each loop core alone and both at once, gap percentiles that rise,
 //! rates per second that fall with the threshold) and the RT matrix (`rt_matrix`: quick's four
@@ -166,14 +166,8 @@ fn bench(iso: &Isolation, sockets: &Path, args: &[&str]) -> Value {
     v
 }
 
-#[test]
-fn bench_quick_measures_every_transport_and_wait() {
-    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-    let iso = Isolation::new("bench_smoke");
-    let sockets = socket_dir("q");
-    let v = bench(&iso, &sockets, &["--quick"]);
-    let out = iso.dir.join("bench");
-
+/// `machine` and `settings`: the machine named, the quick plan's settings, the RT fields.
+fn check_machine_and_settings(v: &Value) {
     for k in ["cpus", "cpu_model", "kernel"] {
         assert!(!v["machine"][k].is_null(), "machine.{k}");
     }
@@ -184,7 +178,12 @@ fn bench_quick_measures_every_transport_and_wait() {
     for k in ["cores", "fifo_priority", "mlockall", "refused"] {
         assert!(s["rt"].get(k).is_some(), "settings.rt.{k}");
     }
+}
 
+/// `pingpong` and `loop`: all nine pairs with counts and percentiles in every phase, each
+/// matching its HdrHistogram log; each loop run's directory keeps its report and logs, not its
+/// traces.
+fn check_pairs(v: &Value, out: &Path) {
     assert_eq!(v["pingpong"].as_object().unwrap().len(), 9);
     assert_eq!(v["loop"].as_object().unwrap().len(), 9);
     for pair in PAIRS {
@@ -233,20 +232,11 @@ fn bench_quick_measures_every_transport_and_wait() {
             "{pair}"
         );
     }
-    for t in ["iceoryx2", "udp", "uds"] {
-        let hot = &v["pingpong_hot"][format!("{t}-spin")];
-        check_p(&hot["one_way"], &format!("pingpong_hot.{t}-spin.one_way"));
-    }
-    check_p(&v["timer_baseline"]["wake"], "timer_baseline.wake");
-    check_p(
-        &v["timer_baseline"]["wake_sleep_only"],
-        "timer_baseline.wake_sleep_only",
-    );
-    assert!(v.get("sweep").is_none(), "no sweep was asked for");
+}
 
-    // The stall floor: the two loop cores alone, then both.
-    check_floor(&v);
-    // The RT matrix: --quick's four settings, each with the loop fields.
+/// `rt_matrix`: --quick's four settings with the loop fields, their late commands within their
+/// ticks, the PM QoS asked for and whether it was held; `rt-matrix.png`.
+fn check_rt_matrix(v: &Value, out: &Path) {
     let m = v["rt_matrix"].as_object().expect("rt_matrix");
     let keys: Vec<&str> = m.keys().map(String::as_str).collect();
     assert_eq!(
@@ -299,20 +289,11 @@ fn bench_quick_measures_every_transport_and_wait() {
     assert_eq!(m["full-spin"]["spin_window_s"].as_f64(), Some(0.001));
     let png = std::fs::read(out.join("rt-matrix.png")).expect("the RT matrix plot");
     assert!(png.starts_with(b"\x89PNG"), "not a PNG");
-    let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
-    for section in [
-        "### Stall floor",
-        "### Every loop beside the floor",
-        "### RT matrix",
-    ] {
-        assert!(md.contains(section), "bench.md has no {section}");
-    }
-    assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
-    check_payload(&v, &out);
-    assert!(v.get("system_size").is_none(), "--quick runs no cost table");
+}
 
-    // Nothing left behind: the socket directories and the loops' shared memory.
-    let left: Vec<_> = std::fs::read_dir(&sockets)
+/// No socket file left in `sockets` and no shared memory of the loops'.
+fn check_nothing_left(iso: &Isolation, sockets: &Path) {
+    let left: Vec<_> = std::fs::read_dir(sockets)
         .unwrap()
         .flatten()
         .map(|e| e.path())
@@ -324,6 +305,45 @@ fn bench_quick_measures_every_transport_and_wait() {
         .filter(|n| !is_global_mgmt(n))
         .collect();
     assert!(shm.is_empty(), "shared memory left: {shm:?}");
+}
+
+#[test]
+fn bench_quick_measures_every_transport_and_wait() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let iso = Isolation::new("bench_smoke");
+    let sockets = socket_dir("q");
+    let v = bench(&iso, &sockets, &["--quick"]);
+    let out = iso.dir.join("bench");
+
+    check_machine_and_settings(&v);
+    check_pairs(&v, &out);
+    for t in ["iceoryx2", "udp", "uds"] {
+        let hot = &v["pingpong_hot"][format!("{t}-spin")];
+        check_p(&hot["one_way"], &format!("pingpong_hot.{t}-spin.one_way"));
+    }
+    check_p(&v["timer_baseline"]["wake"], "timer_baseline.wake");
+    check_p(
+        &v["timer_baseline"]["wake_sleep_only"],
+        "timer_baseline.wake_sleep_only",
+    );
+    assert!(v.get("sweep").is_none(), "no sweep was asked for");
+    // The stall floor: the two loop cores alone, then both.
+    check_floor(&v);
+    // The RT matrix: --quick's four settings, each with the loop fields.
+    check_rt_matrix(&v, &out);
+    let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
+    for section in [
+        "### Stall floor",
+        "### Every loop beside the floor",
+        "### RT matrix",
+    ] {
+        assert!(md.contains(section), "bench.md has no {section}");
+    }
+    assert!(v["targets"].as_array().is_some_and(|t| !t.is_empty()));
+    check_payload(&v, &out);
+    assert!(v.get("system_size").is_none(), "--quick runs no cost table");
+    // Nothing left behind: the socket directories and the loops' shared memory.
+    check_nothing_left(&iso, &sockets);
     let _ = std::fs::remove_dir_all(&sockets);
     iso.cleanup();
 }

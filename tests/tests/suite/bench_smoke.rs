@@ -1,14 +1,14 @@
 //! `fuzzloop bench --quick` end to end, as CI runs it (issue 4's acceptance): the real `fuzzloop`
 //! starts its `fuzzloop-bench-peer` processes and the real daemons over iceoryx2, UDP and Unix
-//! datagram sockets. The test checks that every transport-wait pair produced counts and
-//! percentiles in every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
+//! datagram sockets. The test checks that every transport-wait pair produced counts and percentiles
+//! in every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
 //! written, and that no socket or shared-memory file is left behind. Issue 15's parts: the stall
-//! floor (`stall_floor`: each loop core alone and both at once, gap percentiles that rise,
-//! rates per second that fall with the threshold) and the RT matrix (`rt_matrix`: quick's four
-//! settings with the loop fields, their late commands within their ticks, the PM QoS asked for
-//! and whether it was held; `rt-matrix.png`). Issue 16's payload sweep (`payload_sweep`: every
-//! size for iceoryx2 and UDS, UDP up to its datagram limit; `payload-sweep.png`). It checks no
-//! speed figure: the machines are noisy.
+//! floor (`stall_floor`: each loop core alone and both at once, gap percentiles that rise, rates
+//! per second that fall with the threshold) and the RT matrix (`rt_matrix`: quick's four settings
+//! with the loop fields, their late commands within their ticks, the PM QoS asked for and whether
+//! it was held; `rt-matrix.png`). Issue 16's payload sweep (`payload_sweep`: every size for
+//! iceoryx2 and UDS, UDP up to its datagram limit; `payload-sweep.png`). It checks no speed figure:
+//! the machines are noisy.
 
 use fuzzloop_rt::latency::read_interval_log_file;
 use fuzzloop_tests::run::{Isolation, is_global_mgmt, run_bins, run_to_end};

@@ -42,9 +42,6 @@ pub enum Command {
     /// Merge what the daemons left in DIR (a run of the daemons by hand, a killed daemon's flight
     /// record) into trace.csv, report.json and plots, written into DIR.
     Merge(MergeArgs),
-    /// One process of `fuzzloop bench` (started by it, not by hand).
-    #[command(hide = true)]
-    BenchPeer(crate::bench::BenchPeerArgs),
 }
 
 /// Which config a run uses: a built-in example or a file (neither: Example 1).
@@ -342,8 +339,8 @@ mod tests {
         assert!(b.quick);
         assert_eq!(b.transports.map(|t| t.len()), Some(2));
         assert_eq!(b.sweep_period.map(|p| p.len()), Some(2));
-        // The peer subcommand exists but is hidden from the help.
-        assert!(Cli::try_parse_from(["fuzzloop", "bench-peer", "--role", "timer"]).is_ok());
+        // The peer is a binary of its own (fuzzloop-bench-peer): `fuzzloop` refuses it.
+        assert!(Cli::try_parse_from(["fuzzloop", "bench-peer", "--role", "timer"]).is_err());
         let help = <Cli as clap::CommandFactory>::command()
             .render_help()
             .to_string();

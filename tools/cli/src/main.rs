@@ -58,7 +58,6 @@ fn main() -> ExitCode {
             let _ = writeln!(stdout, "wrote {}", dir.display());
             exit::OK
         }),
-        Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| exit::OK),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -1,8 +1,8 @@
 //! (c) The timer baseline, cyclictest-style: a bare timer loop on the plant's core, no IPC.
 //!
-//! The peer process (`bench-peer --role timer`) pins itself to the plant's core, takes the same RT
-//! settings as the loop (and, as the daemons do, a timer slack of 1 ns), and runs the plant's
-//! [`Ticker`] (drift-free grid, `Skip` policy, the plant's late tolerance) in four modes,
+//! The peer process (`fuzzloop-bench-peer --role timer`) pins itself to the plant's core, takes
+//! the same RT settings as the loop (and, as the daemons do, a timer slack of 1 ns), and runs the
+//! plant's [`Ticker`] (drift-free grid, `Skip` policy, the plant's late tolerance) in four modes,
 //! `--baseline-duration` each, recording every tick's wake-up lateness (woke − deadline):
 //!
 //! - `wake`: with the loop's hybrid wait (sleep until deadline − spin window, then spin): what

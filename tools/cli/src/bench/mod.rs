@@ -8,7 +8,7 @@
 //!    (`wake`), then sleeping only, as cyclictest does (`wake_sleep_only`). It shows how much of
 //!    the loop's jitter is the kernel's (the VM's vCPU wake-up) and how much is the loop's.
 //! 2. **(a) the transport floor** ([`pingpong`]): a ping-pong of one sample between two pinned
-//!    processes (`fuzzloop bench-peer --role ping|pong`, this binary itself) for every transport
+//!    processes (`fuzzloop-bench-peer --role ping|pong`, beside `fuzzloop`) for every transport
 //!    and wait strategy, paced at the loop's period, n round trips: `rtt`, `one_way = rtt/2`,
 //!    and the one-way latencies measured on the shared `CLOCK_MONOTONIC` (`y_oneway`,
 //!    `v_oneway`).
@@ -129,7 +129,7 @@ pub struct BenchArgs {
     pub keep_traces: bool,
 }
 
-/// The role of a `fuzzloop bench-peer` process.
+/// The role of a `fuzzloop-bench-peer` process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PeerRole {
     /// The ping-pong's initiator (the plant's side of the transport), on the plant's core.
@@ -140,7 +140,7 @@ pub enum PeerRole {
     Timer,
 }
 
-/// `fuzzloop bench-peer` (hidden): one process of the benchmark, started by `bench`.
+/// `fuzzloop-bench-peer`'s command line: one process of the benchmark, started by `bench`.
 #[derive(Debug, Clone, Args)]
 pub struct BenchPeerArgs {
     /// Which process this is.
@@ -745,19 +745,23 @@ pub struct BenchOutcome {
     pub files: Vec<PathBuf>,
 }
 
-/// Where the bench's processes come from: the running `fuzzloop` (for `bench-peer`) and the
-/// daemons of the same build.
+/// The binary of the bench's peer processes ([`peer`]), beside `fuzzloop`.
+pub const PEER_BIN: &str = "fuzzloop-bench-peer";
+
+/// Where the bench's processes come from: `fuzzloop-bench-peer` and the daemons of the same
+/// build.
 #[derive(Debug, Clone)]
 pub struct Binaries {
-    /// `fuzzloop` itself.
-    pub fuzzloop: PathBuf,
+    /// `fuzzloop-bench-peer`.
+    pub peer: PathBuf,
     /// The daemons.
     pub daemons: crate::run::DaemonBins,
 }
 
 impl Binaries {
-    /// The binaries of this build. `fuzzloop`: the running executable, or (from a test binary)
-    /// the `fuzzloop` beside it.
+    /// The binaries of this build. `fuzzloop-bench-peer`: beside `fuzzloop` (the running
+    /// executable, or, from a test binary, the `fuzzloop` beside it); an error naming the path
+    /// when it is not there.
     pub fn of_this_build() -> Result<Self, ToolError> {
         let exe = std::env::current_exe()
             .map_err(|e| ToolError::Daemon(format!("cannot locate fuzzloop itself: {e}")))?;
@@ -766,8 +770,18 @@ impl Binaries {
         } else {
             crate::supervise::sibling_binary("fuzzloop").map_err(ToolError::Daemon)?
         };
+        let peer = fuzzloop.with_file_name(format!("{PEER_BIN}{}", std::env::consts::EXE_SUFFIX));
+        if !peer.is_file() {
+            return Err(ToolError::Daemon(format!(
+                "{PEER_BIN} not found at {} (fuzzloop bench runs its ping-pong and timer \
+                 processes with it, from beside {}); build it with \
+                 `cargo build -p fuzzloop-tools --bins`",
+                peer.display(),
+                fuzzloop.display()
+            )));
+        }
         Ok(Binaries {
-            fuzzloop,
+            peer,
             daemons: crate::run::DaemonBins::of_this_build()?,
         })
     }
@@ -1369,7 +1383,7 @@ fn check_stop(stop: &fuzzloop_rt::shutdown::Shutdown) -> Result<(), ToolError> {
     }
 }
 
-/// `bench-peer`: runs one process of the benchmark.
+/// `fuzzloop-bench-peer`: runs one process of the benchmark.
 pub fn run_peer(args: &BenchPeerArgs) -> Result<(), ToolError> {
     peer::run(args)
 }

@@ -1,5 +1,6 @@
-//! `fuzzloop bench-peer`: the processes of the ping-pong floor and of the timer baseline, run
-//! by `bench` as children of its own (never by hand).
+//! `fuzzloop-bench-peer` (a binary of its own, beside `fuzzloop`): the processes of the
+//! ping-pong floor and of the timer baseline, run by `bench` as children of its own (never by
+//! hand).
 //!
 //! **ping** (the plant's side of the transport, on the plant's core): publishes a
 //! [`PlantOutput`] at every grid point `start + k·interval` (the plant's ticker and hybrid wait),
@@ -143,7 +144,7 @@ pub fn write_results(
 ) -> Result<(), ToolError> {
     let mut opts = IntervalLogOptions::new(start_ns);
     opts.comments
-        .push(format!("fuzzloop bench-peer --role {}", summary.role));
+        .push(format!("fuzzloop-bench-peer --role {}", summary.role));
     set.write_interval_log_file(path, &opts)
         .map_err(|e| ToolError::Daemon(format!("{}: {e}", path.display())))?;
     let json_path = path.with_extension("json");

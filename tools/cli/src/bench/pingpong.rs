@@ -1,4 +1,4 @@
-//! (a) The transport floor: one pair's ping-pong, run as two `bench-peer` processes (the pong on
+//! (a) The transport floor: one pair's ping-pong, run as two `fuzzloop-bench-peer` processes (the pong on
 //! the controller's core first, then the ping on the plant's core), and the helpers that start
 //! and wait for any peer process. The peers themselves are in [`super::peer`].
 
@@ -23,7 +23,7 @@ pub struct PairPingPong {
     pub hists: BTreeMap<String, Hist>,
 }
 
-/// Starts `fuzzloop bench-peer --role <role> <args>`, its output into `dir/logs/<name>.log`.
+/// Starts `fuzzloop-bench-peer --role <role> <args>`, its output into `dir/logs/<name>.log`.
 pub fn spawn_peer(
     bins: &Binaries,
     role: PeerRole,
@@ -41,8 +41,7 @@ pub fn spawn_peer(
         PeerRole::Pong => "pong",
         PeerRole::Timer => "timer",
     };
-    Command::new(&bins.fuzzloop)
-        .arg("bench-peer")
+    Command::new(&bins.peer)
         .arg("--role")
         .arg(role)
         .args(args)
@@ -52,8 +51,8 @@ pub fn spawn_peer(
         .spawn()
         .map_err(|e| {
             ToolError::Daemon(format!(
-                "cannot start {} bench-peer: {e}",
-                bins.fuzzloop.display()
+                "cannot start {} --role {role}: {e}",
+                bins.peer.display()
             ))
         })
 }

@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use super::BenchReport;
 use super::payload::{self, SIZES};
 use super::size::SizeReport;
-use super::table::us;
+use super::us;
 use crate::bench::curves::bytes_label;
 
 fn ratio(r: Option<f64>) -> String {

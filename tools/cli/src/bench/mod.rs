@@ -1388,6 +1388,18 @@ pub fn run_peer(args: &BenchPeerArgs) -> Result<(), ToolError> {
     peer::run(args)
 }
 
+/// A latency in ns as µs with a precision that suits its size.
+pub fn us(ns: u64) -> String {
+    let v = ns as f64 / 1e3;
+    if v < 10.0 {
+        format!("{v:.2}")
+    } else if v < 100.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.0}")
+    }
+}
+
 /// The directory part of `p` relative to `base`, for bench.json.
 pub(crate) fn relative(p: &Path, base: &Path) -> String {
     p.strip_prefix(base).unwrap_or(p).display().to_string()

@@ -40,6 +40,7 @@ use fuzzloop_rt::clock::{Clock, MonotonicClock, duration_ns};
 use fuzzloop_rt::config::WaitStrategy;
 use fuzzloop_rt::latency::{IntervalLogOptions, LatencySet};
 use fuzzloop_rt::shutdown::Shutdown;
+use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
 use fuzzloop_rt::wait::sleep_then_spin_until;
 use fuzzloop_transport::select::{open_controller, open_plant};
 use fuzzloop_transport::{ControllerTransport, PlantTransport, TransportError, WaitPlan};
@@ -125,7 +126,7 @@ pub fn run(args: &BenchPeerArgs) -> Result<(), ToolError> {
     match args.role {
         PeerRole::Ping => ping(args),
         PeerRole::Pong => pong(args),
-        PeerRole::Timer => super::baseline::timer_peer(args),
+        PeerRole::Timer => timer_peer(args),
     }
 }
 
@@ -420,6 +421,61 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
         }
         expected = Some(y.deadline_ns + interval_ns);
     }
+}
+
+/// The plant's late tolerance (a deadline passed by at most this much is fired late, not
+/// skipped), as in `plant-daemon`.
+const LATE_TOLERANCE_NS: u64 = 5_000;
+
+/// The timer peer of the baseline ([`super::baseline`]): both timer modes, then the log.
+pub fn timer_peer(args: &BenchPeerArgs) -> Result<(), ToolError> {
+    let path = args.out.clone().ok_or_else(|| {
+        ToolError::Usage("fuzzloop-bench-peer --role timer: --out is required".into())
+    })?;
+    let rt = set_up(args.core, args.rt)?;
+    let stop = Shutdown::install().map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let clock = MonotonicClock;
+    let period_ns = duration_ns(args.interval).max(1);
+    let ticks = (duration_ns(args.duration) / period_ns).max(1);
+    let mut set = LatencySet::new(&TIMER_PHASES, 1_000_000_000, ticks as usize)
+        .map_err(|e| ToolError::Daemon(e.to_string()))?;
+    let cpu0 = fuzzloop_rt::process::cpu_times();
+    let t_start = clock.now_ns();
+    let start_ns = t_start + 10 * period_ns.max(1_000_000);
+    let mut overruns = 0;
+    let mut next_start = start_ns;
+    let window = duration_ns(args.spin_window);
+    // (phase, spin window, timer slack in ns: 0 = the thread's default, 50 µs).
+    let modes = [
+        (TIMER_PHASES[0], window, 1),
+        (TIMER_PHASES[1], 0, 1),
+        (TIMER_PHASES[2], window, 0),
+        (TIMER_PHASES[3], 0, 0),
+    ];
+    for (phase, window_ns, slack) in modes {
+        // SAFETY: PR_SET_TIMERSLACK takes a plain integer (0 restores the default).
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, slack as libc::c_ulong, 0, 0, 0) };
+        let id = set.id(phase).expect("named above");
+        let mut ticker = Ticker::new(next_start, period_ns, OverrunPolicy::Skip)
+            .map_err(|e| ToolError::Daemon(e.to_string()))?
+            .with_late_tolerance(LATE_TOLERANCE_NS);
+        while ticker.next_index() < ticks && !stop.requested() {
+            let tick = ticker.wait(&clock, window_ns);
+            set.record(id, tick.deadline_ns, tick.lateness_ns());
+        }
+        overruns += ticker.overruns();
+        next_start = ticker.deadline_ns(ticks) + period_ns;
+    }
+    let wall_s = (clock.now_ns() - t_start) as f64 * 1e-9;
+    let summary = PeerSummary {
+        schema_version: SCHEMA_VERSION,
+        role: "timer".into(),
+        recorded: set.get("wake").map(|p| p.histogram().count()).unwrap_or(0),
+        lost: overruns,
+        rt,
+        cpu_pct: fuzzloop_rt::process::cpu_times().percent_since(&cpu0, wall_s),
+    };
+    write_results(&path, &set, start_ns, &summary)
 }
 
 #[cfg(test)]

@@ -13,17 +13,7 @@ use fuzzloop_transport::select::TransportKind;
 use super::{BenchReport, Pair, Target};
 use fuzzloop_rt::config::WaitStrategy;
 
-/// A latency in ns as µs with a precision that suits its size.
-pub fn us(ns: u64) -> String {
-    let v = ns as f64 / 1e3;
-    if v < 10.0 {
-        format!("{v:.2}")
-    } else if v < 100.0 {
-        format!("{v:.1}")
-    } else {
-        format!("{v:.0}")
-    }
-}
+pub use super::us;
 
 fn ratio(a: u64, b: u64) -> Option<f64> {
     (a > 0 && b > 0).then(|| a as f64 / b as f64)

@@ -386,20 +386,17 @@ fn build_subsystem(
     .map_err(|e| param_error(e.within(&p)))
 }
 
-fn build_fls(
+/// The inputs of FLS `f` (field path `fp`) of step f.step of subsystem `i` (0-based, order `m`),
+/// 0-based (subsystem, state) pairs, each checked against the system's `orders` and spec §2's
+/// rule for the steps before the last.
+fn fls_inputs(
     fp: &str,
     i: usize,
     f: &FlsSection,
     m: usize,
     orders: &[usize],
-) -> Result<StepFls, ConfigError> {
+) -> Result<Vec<(usize, usize)>, ConfigError> {
     let j = f.step;
-    if f.inputs.is_empty() {
-        return Err(ConfigError::invalid(
-            format!("{fp}.inputs"),
-            "needs at least one (subsystem, state) pair",
-        ));
-    }
     let mut inputs = Vec::with_capacity(f.inputs.len());
     for (q, &[si, xi]) in f.inputs.iter().enumerate() {
         let field = format!("{fp}.inputs[{q}]");
@@ -439,6 +436,73 @@ fn build_fls(
         }
         inputs.push(pair);
     }
+    Ok(inputs)
+}
+
+/// The Gaussian widths of FLS `f`, one per centre (`n_in` inputs, `n_centres` centres in all):
+/// one `width` for all, or `widths` of the shape of `centers`.
+fn fls_widths(
+    fp: &str,
+    f: &FlsSection,
+    n_in: usize,
+    n_centres: usize,
+) -> Result<Vec<f64>, ConfigError> {
+    let n_rules = f.centers.len();
+    Ok(match (&f.width, &f.widths) {
+        (Some(w), None) => {
+            positive(&format!("{fp}.width"), *w)?;
+            vec![*w; n_centres]
+        }
+        (None, Some(ws)) => {
+            if ws.len() != n_rules {
+                return Err(ConfigError::invalid(
+                    format!("{fp}.widths"),
+                    format!("needs {n_rules} rows (like centers), got {}", ws.len()),
+                ));
+            }
+            let mut out = Vec::with_capacity(n_centres);
+            for (l, row) in ws.iter().enumerate() {
+                if row.len() != n_in {
+                    return Err(ConfigError::invalid(
+                        format!("{fp}.widths[{l}]"),
+                        format!("needs {n_in} widths (one per input), got {}", row.len()),
+                    ));
+                }
+                for (q, x) in row.iter().enumerate() {
+                    out.push(positive(&format!("{fp}.widths[{l}][{q}]"), *x)?);
+                }
+            }
+            out
+        }
+        (Some(_), Some(_)) => {
+            return Err(ConfigError::invalid(
+                format!("{fp}.width"),
+                "give either `width` or `widths`, not both",
+            ));
+        }
+        (None, None) => {
+            return Err(ConfigError::invalid(
+                format!("{fp}.width"),
+                "missing: give `width` (one value) or `widths` (the shape of centers)",
+            ));
+        }
+    })
+}
+
+fn build_fls(
+    fp: &str,
+    i: usize,
+    f: &FlsSection,
+    m: usize,
+    orders: &[usize],
+) -> Result<StepFls, ConfigError> {
+    if f.inputs.is_empty() {
+        return Err(ConfigError::invalid(
+            format!("{fp}.inputs"),
+            "needs at least one (subsystem, state) pair",
+        ));
+    }
+    let inputs = fls_inputs(fp, i, f, m, orders)?;
     let n_in = inputs.len();
     let gamma = positive(&format!("{fp}.gamma"), f.gamma)?;
     let sigma = positive(&format!("{fp}.sigma"), f.sigma)?;
@@ -465,45 +529,7 @@ fn build_fls(
         }
     }
     let n_rules = f.centers.len();
-    let widths = match (&f.width, &f.widths) {
-        (Some(w), None) => {
-            positive(&format!("{fp}.width"), *w)?;
-            vec![*w; centers.len()]
-        }
-        (None, Some(ws)) => {
-            if ws.len() != n_rules {
-                return Err(ConfigError::invalid(
-                    format!("{fp}.widths"),
-                    format!("needs {n_rules} rows (like centers), got {}", ws.len()),
-                ));
-            }
-            let mut out = Vec::with_capacity(centers.len());
-            for (l, row) in ws.iter().enumerate() {
-                if row.len() != n_in {
-                    return Err(ConfigError::invalid(
-                        format!("{fp}.widths[{l}]"),
-                        format!("needs {n_in} widths (one per input), got {}", row.len()),
-                    ));
-                }
-                for (q, x) in row.iter().enumerate() {
-                    out.push(positive(&format!("{fp}.widths[{l}][{q}]"), *x)?);
-                }
-            }
-            out
-        }
-        (Some(_), Some(_)) => {
-            return Err(ConfigError::invalid(
-                format!("{fp}.width"),
-                "give either `width` or `widths`, not both",
-            ));
-        }
-        (None, None) => {
-            return Err(ConfigError::invalid(
-                format!("{fp}.width"),
-                "missing: give `width` (one value) or `widths` (the shape of centers)",
-            ));
-        }
-    };
+    let widths = fls_widths(fp, f, n_in, centers.len())?;
     let theta0 = match &f.theta0 {
         None => vec![0.0; n_rules],
         Some(v) => {
@@ -624,7 +650,7 @@ width = 4.0
     }
 
     #[test]
-    fn refuses_bad_values_naming_the_field() {
+    fn refuses_bad_gains_and_orders_naming_the_field() {
         let cases: Vec<(String, &str)> = vec![
             (
                 edited("k = [3.0, 20.0]", "k = [3.0]"),
@@ -670,6 +696,15 @@ width = 4.0
                 edited("sigma_bar = 0.1", "sigma_bar = -0.1"),
                 "controller.subsystem[0].sigma_bar",
             ),
+        ];
+        for (text, want) in cases {
+            assert_eq!(field_of(&text), want, "config:\n{text}");
+        }
+    }
+
+    #[test]
+    fn refuses_bad_fls_and_reference_values_naming_the_field() {
+        let cases: Vec<(String, &str)> = vec![
             (
                 edited("width = 4.0", "width = 0.0"),
                 "controller.subsystem[0].fls[0].width",

@@ -44,10 +44,8 @@
 
 use crate::error::RtError;
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::interval_log::{
-    IntervalLogIterator, IntervalLogWriterBuilder, LogEntry, Tag,
-};
-use hdrhistogram::serialization::{Deserializer, V2DeflateSerializer};
+use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry, Tag};
+use hdrhistogram::serialization::{Deserializer, Serializer, V2DeflateSerializer};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -59,6 +57,16 @@ pub const SIGFIG: u8 = 3;
 
 /// A default largest trackable latency: 1 s. A histogram with this bound holds about 190 KiB.
 pub const DEFAULT_MAX_NS: u64 = 1_000_000_000;
+
+/// The interval-log format version written in the header (`#[Histogram log format version 1.3]`).
+pub const LOG_FORMAT_VERSION: &str = "1.3";
+
+/// The legend line HdrHistogram's Java `HistogramLogWriter` writes before the first interval.
+pub const LOG_LEGEND: &str =
+    "\"StartTimestamp\",\"Interval_Length\",\"Interval_Max\",\"Interval_Compressed_Histogram\"";
+
+/// What the Java writer divides an interval's largest value by for `Interval_Max`: ns to ms.
+pub const MAX_VALUE_DIVISOR: f64 = 1e6;
 
 /// The phase names fuzzloop records, as `contract.md`'s `latency_ns` names them.
 pub const PHASES: [&str; 5] = ["wake", "y_oneway", "compute", "v_oneway", "control_delay"];
@@ -390,29 +398,51 @@ impl LatencySet {
             .collect();
         let bucket = |s: &Sample| s.at_ns.saturating_sub(opts.start_ns) / interval_ns;
 
-        let mut builder = IntervalLogWriterBuilder::new();
-        builder.add_comment("[Histogram log format version 1.3]");
-        builder.add_comment(
+        // The header as HdrHistogram's Java `HistogramLogWriter` writes it: comments, StartTime,
+        // BaseTime, the format version and the legend line.
+        writeln!(out, "#[Histogram log format version {LOG_FORMAT_VERSION}]")?;
+        for c in [
             "fuzzloop latency log: values in nanoseconds, one tag per phase; timestamps in seconds since the run's start",
-        );
+            "Interval_Max is in milliseconds (the interval's largest value in ns / 1e6), as HdrHistogram's Java writer has it",
+            "every interval is tagged: read one phase at a time, `HistogramLogProcessor -i FILE -tag PHASE -outputValueUnitRatio 1000` (µs)",
+        ] {
+            writeln!(out, "#{c}")?;
+        }
         for c in &opts.comments {
-            builder.add_comment(c);
+            for line in c.lines() {
+                writeln!(out, "#{line}")?;
+            }
         }
         for p in &self.phases {
-            builder.add_comment(&format!(
-                "phase {}: {} values, {} saturated at {} ns, {} not in this log (raw buffer full)",
+            writeln!(
+                out,
+                "#phase {}: {} values, {} saturated at {} ns, {} not in this log (raw buffer full)",
                 p.name,
                 p.hist.count(),
                 p.hist.saturated(),
                 p.hist.max_ns(),
                 p.dropped
-            ));
+            )?;
         }
         if let Some(wall) = opts.wall_start {
-            builder.with_start_time(wall).with_base_time(wall);
+            let s = wall
+                .duration_since(SystemTime::UNIX_EPOCH)
+                .unwrap_or_default()
+                .as_secs_f64();
+            writeln!(
+                out,
+                "#[StartTime: {} (seconds since epoch)]",
+                java_fixed(s, 3)
+            )?;
+            writeln!(
+                out,
+                "#[BaseTime: {} (seconds since epoch)]",
+                java_fixed(s, 3)
+            )?;
         }
+        writeln!(out, "{LOG_LEGEND}")?;
         let mut serializer = V2DeflateSerializer::new();
-        let mut writer = builder.begin_log_with(out, &mut serializer)?;
+        let mut encoded = Vec::new();
 
         let mut cursor = vec![0usize; sorted.len()];
         let mut scratch: Vec<Histogram<u64>> = self
@@ -439,14 +469,15 @@ impl LatencySet {
                 if h.is_empty() {
                     continue;
                 }
-                writer
-                    .write_histogram(
-                        h,
-                        Duration::from_nanos(b.saturating_mul(interval_ns)),
-                        Duration::from_nanos(interval_ns),
-                        Tag::new(&p.name),
-                    )
-                    .map_err(|e| RtError::Log(e.to_string()))?;
+                write_interval(
+                    out,
+                    &mut serializer,
+                    &mut encoded,
+                    Some(&p.name),
+                    Duration::from_nanos(b.saturating_mul(interval_ns)),
+                    Duration::from_nanos(interval_ns),
+                    h,
+                )?;
             }
         }
         Ok(())
@@ -479,6 +510,257 @@ impl LatencySet {
         }
         Ok(())
     }
+}
+
+/// Writes one interval line as HdrHistogram's Java `HistogramLogWriter` does:
+/// `[Tag=<tag>,]<start s>,<length s>,<max / 1e6>,<base64 V2-deflate histogram>`, the three numbers
+/// with three decimals ([`java_fixed`]) and `Interval_Max` in ms ([`MAX_VALUE_DIVISOR`]).
+/// `encoded` is scratch space, reused between calls.
+pub fn write_interval<W: Write>(
+    out: &mut W,
+    serializer: &mut V2DeflateSerializer,
+    encoded: &mut Vec<u8>,
+    tag: Option<&str>,
+    start: Duration,
+    length: Duration,
+    h: &Histogram<u64>,
+) -> Result<(), RtError> {
+    use base64::Engine as _;
+    if let Some(t) = tag {
+        if Tag::new(t).is_none() || t.is_empty() {
+            return Err(RtError::Log(format!("`{t}` cannot be an interval tag")));
+        }
+        write!(out, "Tag={t},")?;
+    }
+    encoded.clear();
+    serializer
+        .serialize(h, encoded)
+        .map_err(|e| RtError::Log(format!("cannot encode an interval: {e:?}")))?;
+    writeln!(
+        out,
+        "{},{},{},{}",
+        java_fixed(start.as_secs_f64(), 3),
+        java_fixed(length.as_secs_f64(), 3),
+        java_fixed(h.max() as f64 / MAX_VALUE_DIVISOR, 3),
+        base64::engine::general_purpose::STANDARD.encode(&encoded)
+    )?;
+    Ok(())
+}
+
+/// `x` with `decimals` decimals as Java's `String.format("%.Nf")` prints it: the shortest decimal
+/// that reads back as `x`, rounded half up (Rust's `{:.N}` rounds the exact binary value instead,
+/// so 0.0015 gives 0.001 there and 0.002 in Java). Non-finite values print as Java does
+/// (`NaN`, `Infinity`, `-Infinity`).
+pub fn java_fixed(x: f64, decimals: usize) -> String {
+    if x.is_nan() {
+        return "NaN".into();
+    }
+    if x.is_infinite() {
+        return if x > 0.0 { "Infinity" } else { "-Infinity" }.into();
+    }
+    // Shortest round-trip digits and exponent: `{:e}` gives d.ddddde±x.
+    let sci = format!("{:e}", x.abs());
+    let (mantissa, exp) = sci.split_once('e').unwrap_or((&sci, "0"));
+    let exp: i64 = exp.parse().unwrap_or(0);
+    let mut digits: Vec<u8> = mantissa
+        .bytes()
+        .filter(u8::is_ascii_digit)
+        .map(|b| b - b'0')
+        .collect();
+    // Value = 0.d1d2d3... × 10^(exp + 1): `point` digits before the decimal point.
+    let mut point = exp + 1;
+    // Pad so that there are digits for every integer place and `decimals` fraction places + 1.
+    if point <= 0 {
+        let lead = (-point) as usize + 1;
+        let mut v = vec![0u8; lead];
+        v.extend_from_slice(&digits);
+        digits = v;
+        point = 1;
+    }
+    let keep = point as usize + decimals;
+    if digits.len() < keep + 1 {
+        digits.resize(keep + 1, 0);
+    }
+    let round_up = digits[keep] >= 5;
+    digits.truncate(keep);
+    if round_up {
+        let mut i = keep;
+        loop {
+            if i == 0 {
+                digits.insert(0, 1);
+                point += 1;
+                break;
+            }
+            i -= 1;
+            if digits[i] == 9 {
+                digits[i] = 0;
+            } else {
+                digits[i] += 1;
+                break;
+            }
+        }
+    }
+    let point = point as usize;
+    let int: String = digits[..point]
+        .iter()
+        .map(|d| char::from(b'0' + d))
+        .collect();
+    let int = int.trim_start_matches('0');
+    let int = if int.is_empty() { "0" } else { int };
+    let frac: String = digits[point..]
+        .iter()
+        .map(|d| char::from(b'0' + d))
+        .collect();
+    let negative = x < 0.0 && digits.iter().any(|&d| d != 0);
+    let sign = if negative { "-" } else { "" };
+    if decimals == 0 {
+        format!("{sign}{int}")
+    } else {
+        format!("{sign}{int}.{frac}")
+    }
+}
+
+/// `%<width>.<decimals>f` in Java: [`java_fixed`] right-aligned in `width` characters.
+fn java_width(x: f64, width: usize, decimals: usize) -> String {
+    format!("{:>width$}", java_fixed(x, decimals))
+}
+
+/// The histograms `hs` added up as HdrHistogram's Java `HistogramLogProcessor` adds a log's
+/// intervals: into a copy of the first one's shape (its bounds and precision), emptied and made
+/// auto-resizing. `None` when `hs` is empty.
+pub fn java_accumulate<'a>(
+    hs: impl IntoIterator<Item = &'a Histogram<u64>>,
+) -> Result<Option<Histogram<u64>>, RtError> {
+    let mut acc: Option<Histogram<u64>> = None;
+    for h in hs {
+        let a = acc.get_or_insert_with(|| {
+            let mut a = h.clone();
+            a.reset();
+            a.auto(true);
+            a
+        });
+        a.add(h)
+            .map_err(|e| RtError::Log(format!("cannot add an interval: {e:?}")))?;
+    }
+    Ok(acc)
+}
+
+/// HdrHistogram's percentile distribution text (the `.hgrm` format), written by the rules of the
+/// Java `AbstractHistogram.outputPercentileDistribution(out, ticksPerHalfDistance,
+/// outputValueUnitScalingRatio)`, so that it reads the same as `HistogramLogProcessor`'s output
+/// for the same histogram:
+///
+/// - a header `Value Percentile TotalCount 1/(1-Percentile)` and an empty line;
+/// - one row per percentile tick: the ticks start at 0 % and step by 100 / (`ticks` · 2^(k+1)) %
+///   where k = ⌊log₂(100 / (100 − level))⌋ (`ticks` steps per halving of the distance to
+///   100 %); a tick's row is at the first recorded value whose cumulative share reaches the tick,
+///   shows the highest value equivalent to it divided by `unit_ratio` with as many decimals as the
+///   histogram has significant digits, the tick level (not the share reached) as a fraction, the
+///   cumulative count and 1/(1 − level); several ticks reached at one value give several rows,
+///   except at the largest value, which gives one, then a last row at 100 % without the last
+///   column;
+/// - the footer `#[Mean = .., StdDeviation = ..]`, `#[Max = .., Total count = ..]`,
+///   `#[Buckets = .., SubBuckets = ..]`, the mean and deviation taken over each value's median
+///   equivalent, as Java does, and SubBuckets the count per bucket (2048 at 3 digits), not the
+///   histogram's array length.
+///
+/// Numbers are formatted as Java's `Formatter` does ([`java_fixed`]). `ticks` of 0 is taken as 1.
+pub fn percentile_distribution(h: &Histogram<u64>, ticks: u32, unit_ratio: f64) -> String {
+    use std::fmt::Write as _;
+    let ticks = u64::from(ticks.max(1));
+    let digits = usize::from(h.sigfig());
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        "{:>12} {:>14} {:>10} {:>14}\n\n",
+        "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+    );
+    let total = h.len();
+    if total > 0 {
+        let mut level = 0.0f64;
+        let mut cumulative = 0u64;
+        let mut last_value = 0u64;
+        'values: for v in h.iter_recorded() {
+            cumulative += v.count_at_value();
+            let value = h.highest_equivalent(v.value_iterated_to());
+            last_value = value;
+            let share = (100.0 * cumulative as f64) / total as f64;
+            while share >= level {
+                let q = level / 100.0;
+                let _ = writeln!(
+                    s,
+                    "{} {} {:>10} {}",
+                    java_width(value as f64 / unit_ratio, 12, digits),
+                    java_fixed(q, 12),
+                    cumulative,
+                    java_width(1.0 / (1.0 - q), 14, 2)
+                );
+                // Java's PercentileIterator.incrementIterationLevel, operation for operation.
+                let halvings = ((100.0 / (100.0 - level)).ln() / 2f64.ln()) as i64 + 1;
+                let reporting_ticks =
+                    ticks.saturating_mul(2f64.powi(halvings.clamp(0, 62) as i32) as u64);
+                level += 100.0 / reporting_ticks as f64;
+                if cumulative >= total {
+                    break 'values;
+                }
+            }
+        }
+        let _ = writeln!(
+            s,
+            "{} {} {:>10}",
+            java_width(last_value as f64 / unit_ratio, 12, digits),
+            java_fixed(1.0, 12),
+            total
+        );
+    }
+    let (mean, sd) = java_mean_sd(h);
+    let _ = writeln!(
+        s,
+        "#[Mean    = {}, StdDeviation   = {}]",
+        java_width(mean / unit_ratio, 12, digits),
+        java_width(sd / unit_ratio, 12, digits)
+    );
+    let _ = writeln!(
+        s,
+        "#[Max     = {}, Total count    = {:>12}]",
+        java_width(h.max() as f64 / unit_ratio, 12, digits),
+        total
+    );
+    let _ = writeln!(
+        s,
+        "#[Buckets = {:>12}, SubBuckets     = {:>12}]",
+        h.buckets(),
+        sub_bucket_count(h.sigfig())
+    );
+    s
+}
+
+/// The sub-bucket count of a histogram with `sigfig` significant digits, as Java computes it:
+/// 2^⌈log₂(2·10^sigfig)⌉ (2048 at 3 digits).
+fn sub_bucket_count(sigfig: u8) -> u64 {
+    let largest_single_unit = 2.0 * 10f64.powi(i32::from(sigfig));
+    let magnitude = (largest_single_unit.ln() / 2f64.ln()).ceil() as u32;
+    1u64 << magnitude.min(62)
+}
+
+/// Java's `getMean` and `getStdDeviation`: over each recorded value's median equivalent, in
+/// ascending order. 0 for an empty histogram.
+fn java_mean_sd(h: &Histogram<u64>) -> (f64, f64) {
+    let total = h.len();
+    if total == 0 {
+        return (0.0, 0.0);
+    }
+    let mut sum = 0.0;
+    for v in h.iter_recorded() {
+        sum += h.median_equivalent(v.value_iterated_to()) as f64 * v.count_at_value() as f64;
+    }
+    let mean = sum / total as f64;
+    let mut dev = 0.0;
+    for v in h.iter_recorded() {
+        let d = h.median_equivalent(v.value_iterated_to()) as f64 - mean;
+        dev += d * d * v.count_at_value() as f64;
+    }
+    (mean, (dev / total as f64).sqrt())
 }
 
 /// One interval read back from an interval log.

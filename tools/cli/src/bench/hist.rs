@@ -7,19 +7,25 @@
 //! - `loop-<pair>.hlog`: the pair's loop phases, one interval per phase and round (tag = phase),
 //!   in HdrHistogram's interval-log format (`HistogramLogProcessor` reads it);
 //! - `<part>-<pair>-<phase>.hgrm`: the percentile distribution of one phase in HdrHistogram's
-//!   text format (`outputPercentileDistribution`, values in µs), which HdrHistogram's online
-//!   plotter draws: `pingpong-*-one_way`, `loop-*-control_delay`, `loop-*-y_oneway`,
-//!   `timer-baseline-wake*`.
+//!   text format, values in µs, which HdrHistogram's online plotter draws:
+//!   `pingpong-*-one_way`, `loop-*-control_delay`, `loop-*-y_oneway`, `timer-baseline-wake*`.
+//!   Each is what HdrHistogram's Java tool prints for the log and tag it comes from
+//!   (`HistogramLogProcessor -i hlog/loop-<pair>.hlog -tag control_delay -outputValueUnitRatio
+//!   1000`, without the tool's `#[StartTime ..]` line): the log's intervals of that tag are added
+//!   up as the tool adds them ([`java_accumulate`]) and written by the rules of its
+//!   `outputPercentileDistribution` ([`percentile_distribution`]).
 
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use fuzzloop_rt::latency::{Percentiles, read_interval_log_file};
+use fuzzloop_rt::latency::{
+    LOG_FORMAT_VERSION, LOG_LEGEND, Percentiles, java_accumulate, percentile_distribution,
+    read_interval_log_file, write_interval,
+};
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;
-use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 
 use super::loops::PairRuns;
 use crate::error::ToolError;
@@ -44,57 +50,36 @@ pub fn percentiles(h: &Hist) -> Percentiles {
     Percentiles::from_histogram(h)
 }
 
-/// Reads an interval log and merges its intervals per tag.
+/// Reads an interval log and merges its intervals per tag, as HdrHistogram's Java
+/// `HistogramLogProcessor -tag` does ([`java_accumulate`]: the first interval's shape, growing).
 pub fn read_log(path: &Path) -> Result<BTreeMap<String, Hist>, ToolError> {
     let log = read_interval_log_file(path)
         .map_err(|e| ToolError::Daemon(format!("{}: {e}", path.display())))?;
-    let mut out: BTreeMap<String, Hist> = BTreeMap::new();
+    let mut tags: Vec<String> = Vec::new();
     for i in &log.intervals {
         let tag = i.tag.clone().unwrap_or_default();
-        add(out.entry(tag).or_insert_with(empty), &i.histogram);
+        if !tags.contains(&tag) {
+            tags.push(tag);
+        }
+    }
+    let mut out: BTreeMap<String, Hist> = BTreeMap::new();
+    for tag in tags {
+        let of_tag = log
+            .intervals
+            .iter()
+            .filter(|i| i.tag.as_deref().unwrap_or("") == tag)
+            .map(|i| &i.histogram);
+        let acc = java_accumulate(of_tag)
+            .map_err(|e| ToolError::Daemon(format!("{}: {e}", path.display())))?;
+        out.insert(tag, acc.unwrap_or_else(empty));
     }
     Ok(out)
 }
 
-/// `h`'s percentile distribution in HdrHistogram's text format, values scaled to µs.
+/// `h`'s percentile distribution in HdrHistogram's text format, values in µs: Java's
+/// `outputPercentileDistribution(out, 5, 1000.0)` ([`percentile_distribution`]).
 pub fn hgrm(h: &Hist) -> String {
-    let mut s = String::new();
-    s.push_str(&format!(
-        "{:>12} {:>14} {:>10} {:>14}\n\n",
-        "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
-    ));
-    if !h.is_empty() {
-        let mut total = 0u64;
-        for v in h.iter_quantiles(5) {
-            total += v.count_since_last_iteration();
-            let q = v.quantile_iterated_to();
-            let value = v.value_iterated_to() as f64 / 1e3;
-            if q < 1.0 {
-                s.push_str(&format!(
-                    "{value:12.3} {q:2.12} {total:10} {:14.2}\n",
-                    1.0 / (1.0 - q)
-                ));
-            } else {
-                s.push_str(&format!("{value:12.3} {q:2.12} {total:10}\n"));
-            }
-        }
-    }
-    s.push_str(&format!(
-        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]\n",
-        h.mean() / 1e3,
-        h.stdev() / 1e3
-    ));
-    s.push_str(&format!(
-        "#[Max     = {:12.3}, Total count    = {:12}]\n",
-        h.max() as f64 / 1e3,
-        h.len()
-    ));
-    s.push_str(&format!(
-        "#[Buckets = {:12}, SubBuckets     = {:12}]\n",
-        h.buckets(),
-        h.distinct_values()
-    ));
-    s
+    percentile_distribution(h, 5, 1e3)
 }
 
 fn write_hgrm(path: &Path, h: &Hist) -> Result<PathBuf, ToolError> {
@@ -127,46 +112,65 @@ pub fn write_logs(
         }
     }
     for (pair, runs) in loops {
-        for phase in ["control_delay", "y_oneway"] {
-            files.push(write_hgrm(
-                &hdir.join(format!("loop-{pair}-{phase}.hgrm")),
-                &runs.hist(phase),
-            )?);
-        }
         let path = hdir.join(format!("loop-{pair}.hlog"));
         let mut f = std::io::BufWriter::new(
             std::fs::File::create(&path).map_err(|e| ToolError::io(&path, e))?,
         );
-        let mut builder = IntervalLogWriterBuilder::new();
-        builder.add_comment("[Histogram log format version 1.3]");
-        builder.add_comment(&format!(
-            "fuzzloop bench, closed loop {pair}: values in ns, one interval per phase and round \
-             (the interval's start is the round's index in seconds)"
-        ));
-        let mut ser = V2DeflateSerializer::new();
-        {
-            let mut w = builder
-                .begin_log_with(&mut f, &mut ser)
-                .map_err(|e| ToolError::io(&path, e))?;
-            for (r, run) in runs.runs.iter().enumerate() {
-                for (phase, h) in &run.hists {
-                    if h.is_empty() {
-                        continue;
-                    }
-                    w.write_histogram(
-                        h,
-                        Duration::from_secs(r as u64),
-                        Duration::from_secs(1),
-                        Tag::new(phase),
-                    )
-                    .map_err(|e| ToolError::Daemon(format!("{}: {e:?}", path.display())))?;
-                }
-            }
+        write_loop_log(&mut f, pair, runs)
+            .and_then(|()| f.flush().map_err(fuzzloop_rt::RtError::from))
+            .map_err(|e| ToolError::Daemon(format!("{}: {e}", path.display())))?;
+        drop(f);
+        // The .hgrm files from the log just written, as the Java tool reads it.
+        let back = read_log(&path)?;
+        for phase in ["control_delay", "y_oneway"] {
+            let h = back.get(phase).cloned().unwrap_or_else(empty);
+            files.push(write_hgrm(
+                &hdir.join(format!("loop-{pair}-{phase}.hgrm")),
+                &h,
+            )?);
         }
-        f.flush().map_err(|e| ToolError::io(&path, e))?;
         files.push(path);
     }
     Ok(files)
+}
+
+/// `loop-<pair>.hlog`: one interval per phase and round, in HdrHistogram's interval-log format
+/// with the Java writer's header and legend line (`fuzzloop_rt::latency::write_interval`).
+fn write_loop_log<W: Write>(
+    out: &mut W,
+    pair: &str,
+    runs: &PairRuns,
+) -> Result<(), fuzzloop_rt::RtError> {
+    writeln!(out, "#[Histogram log format version {LOG_FORMAT_VERSION}]")?;
+    writeln!(
+        out,
+        "#fuzzloop bench, closed loop {pair}: values in ns, one interval per phase and round \
+         (the interval's start is the round's index in seconds); Interval_Max in ms (ns / 1e6)"
+    )?;
+    writeln!(
+        out,
+        "#every interval is tagged: read one phase at a time, `HistogramLogProcessor -i FILE -tag PHASE`"
+    )?;
+    writeln!(out, "{LOG_LEGEND}")?;
+    let mut ser = V2DeflateSerializer::new();
+    let mut scratch = Vec::new();
+    for (r, run) in runs.runs.iter().enumerate() {
+        for (phase, h) in &run.hists {
+            if h.is_empty() {
+                continue;
+            }
+            write_interval(
+                out,
+                &mut ser,
+                &mut scratch,
+                Some(phase),
+                Duration::from_secs(r as u64),
+                Duration::from_secs(1),
+                h,
+            )?;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

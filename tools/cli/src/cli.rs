@@ -76,6 +76,9 @@ pub struct SimArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// `--format svg` also writes each plot as SVG beside its PNG.
+    #[arg(long, value_enum, default_value_t)]
+    pub format: crate::plot::PlotFormat,
     /// Faults to inject, in virtual time (contract.md, Additions): a comma-separated list of
     /// `stall-plant@T+D`, `stall-controller@T+D`, `drop-y=P`, `drop-v=P`, `delay-y=D`,
     /// `delay-v=D`, `jitter-y=D`, `jitter-v=D`, `seed=N`.
@@ -193,6 +196,9 @@ pub struct RunArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// `--format svg` also writes each plot as SVG beside its PNG.
+    #[arg(long, value_enum, default_value_t)]
+    pub format: crate::plot::PlotFormat,
     /// Do not measure the machine's stall floor for 2 s before the run (it is not measured in
     /// lockstep, or with FUZZLOOP_NO_FLOOR set).
     #[arg(long)]
@@ -214,6 +220,9 @@ pub struct MergeArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// `--format svg` also writes each plot as SVG beside its PNG.
+    #[arg(long, value_enum, default_value_t)]
+    pub format: crate::plot::PlotFormat,
 }
 
 /// `fuzzloop check-config`.

@@ -32,7 +32,7 @@ pub fn sim<W: Write>(args: &SimArgs, out: &mut W) -> Result<SimCommandOutcome, T
         .out
         .clone()
         .unwrap_or_else(|| out_dir::default_out_dir("sim"));
-    let files = sim::write_outputs(&dir, &outcome, !args.no_plots)?;
+    let files = sim::write_outputs(&dir, &outcome, (!args.no_plots).then_some(args.format))?;
     summary::write_summary(out, &outcome.report).map_err(|e| ToolError::io(&dir, e))?;
     Ok(SimCommandOutcome {
         dir,
@@ -97,7 +97,7 @@ pub fn merge<W: Write>(
     args: &crate::cli::MergeArgs,
     out: &mut W,
 ) -> Result<RunCommandOutcome, ToolError> {
-    let outcome = crate::run::merge_dir(&args.dir, args.no_plots)?;
+    let outcome = crate::run::merge_dir(&args.dir, args.no_plots, args.format)?;
     summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&args.dir, e))?;
     Ok(RunCommandOutcome {
         dir: outcome.dir,

@@ -428,6 +428,7 @@ pub fn merge_and_write(
         let info = plot::PlotInfo {
             title: title.clone(),
             first_figure: report.example.as_deref().and_then(builtin::first_figure),
+            ..plot::PlotInfo::default()
         };
         files.extend(plot::plot_run(dir, layout, &merged.trace.trace, &info)?);
         let logs: Vec<_> = controller_out.hlog.iter().collect();

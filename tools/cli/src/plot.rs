@@ -8,10 +8,18 @@
 //! [`clip_time`]; the start is drawn clipped and shown in full in a separate "start" panel of the
 //! commands figure. Long traces are reduced to a min/max envelope per pixel column, which keeps
 //! spikes visible.
+//!
+//! Every time panel also shows what happened to the loop ([`PlotMarks`]): fault episodes are
+//! shaded across the panel (the injected stalls of `--inject` in orange, the episodes the plant
+//! spent on its safe command in purple), and each late tick (a tick whose command was not the
+//! answer to its own sample, held instead) is a short red mark along the bottom. With
+//! [`PlotFormat::Svg`] each figure is also written as SVG beside the PNG, from the same drawing.
 
 use crate::trace::{Trace, TraceLayout};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+
 use std::path::{Path, PathBuf};
 
 /// Why a plot could not be drawn.
@@ -25,14 +33,119 @@ pub struct PlotError {
 }
 
 /// Labels for the figures of one run.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct PlotInfo {
     /// Shown in every title (`example1, semi-implicit, T = 1ms`).
     pub title: String,
     /// The paper's number of the first figure (2 for Example 1, 9 for Example 2), when the run
     /// reproduces a paper example; the others follow in the paper's order.
     pub first_figure: Option<u32>,
+    /// The fault episodes and late ticks every time panel marks.
+    pub marks: PlotMarks,
+    /// The files each figure is written as.
+    pub format: PlotFormat,
 }
+
+/// The image formats of the plots (`--format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum PlotFormat {
+    /// PNG only.
+    #[default]
+    Png,
+    /// SVG beside the PNG (`y1.svg` beside `y1.png`), drawn from the same figure.
+    Svg,
+}
+
+/// What an episode is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EpisodeKind {
+    /// A fault of `--inject` (a plant or controller stall).
+    Injected,
+    /// Ticks on which the plant applied its safe command (its watchdog had tripped).
+    Safe,
+}
+
+/// A span of time a panel shades.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    /// What it is.
+    pub kind: EpisodeKind,
+    /// Its start (s).
+    pub t0: f64,
+    /// Its end (s), after `t0`.
+    pub t1: f64,
+}
+
+/// The marks of the time panels: shaded episodes and late ticks.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PlotMarks {
+    /// Shaded spans.
+    pub episodes: Vec<Episode>,
+    /// The times of the late ticks (commands held).
+    pub late: Vec<f64>,
+}
+
+impl PlotMarks {
+    /// The stalls of `inject` at `period`, as injected episodes.
+    pub fn from_inject(inject: &fuzzloop_faults::inject::InjectSpec, period_s: f64) -> Self {
+        let period = std::time::Duration::from_secs_f64(period_s.max(1e-9));
+        let mut m = PlotMarks::default();
+        for item in inject.items() {
+            if let Some(w) = item.window(period) {
+                m.add_ticks(EpisodeKind::Injected, w.start, w.end, period_s);
+            }
+        }
+        m
+    }
+
+    /// Adds the episode of ticks `start..end` (nothing when it is empty).
+    pub fn add_ticks(&mut self, kind: EpisodeKind, start: u64, end: u64, period_s: f64) {
+        if end > start {
+            self.episodes.push(Episode {
+                kind,
+                t0: start as f64 * period_s,
+                t1: end as f64 * period_s,
+            });
+        }
+    }
+
+    /// Adds the safe episodes (runs of ticks where `safe(k)`) and the late ticks (`late(k)`)
+    /// of ticks `0..ticks`.
+    pub fn add_per_tick(
+        &mut self,
+        ticks: u64,
+        period_s: f64,
+        safe: impl Fn(u64) -> bool,
+        late: impl Fn(u64) -> bool,
+    ) {
+        let mut since = None;
+        for k in 0..ticks {
+            if late(k) {
+                self.late.push(k as f64 * period_s);
+            }
+            match (safe(k), since) {
+                (true, None) => since = Some(k),
+                (false, Some(s)) => {
+                    self.add_ticks(EpisodeKind::Safe, s, k, period_s);
+                    since = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s) = since {
+            self.add_ticks(EpisodeKind::Safe, s, ticks, period_s);
+        }
+    }
+
+    /// Whether there is nothing to mark.
+    pub fn is_empty(&self) -> bool {
+        self.episodes.is_empty() && self.late.is_empty()
+    }
+}
+
+const INJECTED_SHADE: RGBColor = RGBColor(255, 160, 40);
+const SAFE_SHADE: RGBColor = RGBColor(150, 90, 200);
+const LATE_MARK: RGBColor = RGBColor(220, 0, 0);
 
 const WIDTH: u32 = 1100;
 const PANEL_HEIGHT: u32 = 380;
@@ -116,15 +229,82 @@ fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
     }
 }
 
+/// Shades `marks`' episodes over the whole height and draws each late tick as a short mark along
+/// the bottom (one per pixel column at most), each kind in the legend once.
+fn draw_marks<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    path: &Path,
+    marks: &PlotMarks,
+    (t0, t1): (f64, f64),
+    (ylo, yhi): (f64, f64),
+    columns: u32,
+) -> Result<(), PlotError> {
+    for (kind, color, label) in [
+        (EpisodeKind::Injected, INJECTED_SHADE, "injected fault"),
+        (EpisodeKind::Safe, SAFE_SHADE, "safe command"),
+    ] {
+        let spans: Vec<(f64, f64)> = marks
+            .episodes
+            .iter()
+            .filter(|e| e.kind == kind && e.t1 > t0 && e.t0 < t1)
+            .map(|e| (e.t0.max(t0), e.t1.min(t1)))
+            .collect();
+        if spans.is_empty() {
+            continue;
+        }
+        // At least a pixel wide, so that a 100 ms stall in a 20 s run still shows.
+        let min_width = (t1 - t0) / f64::from(columns.max(1));
+        chart
+            .draw_series(spans.into_iter().map(|(a, b)| {
+                let b = b.max(a + min_width);
+                Rectangle::new([(a, ylo), (b, yhi)], color.mix(0.3).filled())
+            }))
+            .map_err(|e| err(path, e))?
+            .label(label)
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 24, y + 6)], color.mix(0.3).filled())
+            });
+    }
+    let column = (t1 - t0) / f64::from(columns.max(1));
+    let mut late: Vec<f64> = marks
+        .late
+        .iter()
+        .copied()
+        .filter(|t| *t >= t0 && *t <= t1)
+        .map(|t| t0 + ((t - t0) / column).floor() * column)
+        .collect();
+    late.dedup();
+    if !late.is_empty() {
+        let top = ylo + 0.06 * (yhi - ylo);
+        let count = marks.late.iter().filter(|t| **t >= t0 && **t <= t1).count();
+        chart
+            .draw_series(
+                late.into_iter()
+                    .map(|t| PathElement::new(vec![(t, ylo), (t, top)], LATE_MARK.stroke_width(1))),
+            )
+            .map_err(|e| err(path, e))?
+            .label(format!("late tick ({count})"))
+            .legend(|(x, y)| {
+                PathElement::new(
+                    vec![(x + 12, y - 6), (x + 12, y + 6)],
+                    LATE_MARK.stroke_width(2),
+                )
+            });
+    }
+    Ok(())
+}
+
 /// Draws one panel: `lines` over [t0, t1] with y range `yr`, clipped to the plotting area.
-fn panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+#[allow(clippy::too_many_arguments)]
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
     path: &Path,
     caption: &str,
     y_desc: &str,
     (t0, t1): (f64, f64),
     (ylo, yhi): (f64, f64),
     lines: &[Line<'_>],
+    marks: &PlotMarks,
 ) -> Result<(), PlotError> {
     let mut chart = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", 17))
@@ -151,6 +331,7 @@ fn panel(
         .map_err(|e| err(path, e))?;
     let (columns, rows) = chart.plotting_area().dim_in_pixel();
     let pixel = (yhi - ylo) / f64::from(rows.max(1));
+    draw_marks(&mut chart, path, marks, (t0, t1), (ylo, yhi), columns)?;
     for line in lines {
         let pts = envelope(line.t, line.y, t0, t1, columns as usize);
         // Clamp to just outside the y range so that clipped excursions show as flat tops rather
@@ -250,6 +431,56 @@ pub(crate) fn save_png(path: PathBuf, canvas: &[u8], width: u32) -> Result<PathB
     Ok(path)
 }
 
+/// A white SVG of `height` pixels, drawn into `text`, with `title` across the top; returns the
+/// area below it (the SVG counterpart of [`figure`]).
+fn svg_figure<'a>(
+    text: &'a mut String,
+    path: &Path,
+    height: u32,
+    title: &str,
+) -> Result<DrawingArea<SVGBackend<'a>, Shift>, PlotError> {
+    text.clear();
+    let root = SVGBackend::with_string(text, (WIDTH, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    root.titled(title, ("sans-serif", 22).into_font().style(FontStyle::Bold))
+        .map_err(|e| err(path, e))
+}
+
+/// Writes the SVG `text` as `path` (through [`fuzzloop_rt::out_dir::write_file`], as
+/// [`save_png`]) and returns the path.
+pub(crate) fn save_svg(path: PathBuf, text: &str) -> Result<PathBuf, PlotError> {
+    fuzzloop_rt::out_dir::write_file(&path, |w| w.write_all(text.as_bytes()))
+        .map_err(|e| err(&path, e))?;
+    Ok(path)
+}
+
+/// Draws one figure of `$height` pixels titled `$title`: `$body` draws into `$root` (the area
+/// below the title), once on a bitmap written as `$path` (PNG) and, with `$info.format` SVG, once
+/// more on an SVG written beside it; the files are pushed onto `$written`.
+macro_rules! draw_figure {
+    ($written:ident, $info:ident, $path:ident, $height:expr, $title:expr, |$root:ident| $body:block) => {{
+        let height: u32 = $height;
+        let title: &str = $title;
+        let mut canvas = Vec::new();
+        {
+            let $root = figure(&mut canvas, &$path, height, title)?;
+            $body
+            $root.present().map_err(|e| err(&$path, e))?;
+        }
+        $written.push(save_png($path.clone(), &canvas, WIDTH)?);
+        if $info.format == PlotFormat::Svg {
+            let svg = $path.with_extension("svg");
+            let mut text = String::new();
+            {
+                let $root = svg_figure(&mut text, &svg, height, title)?;
+                $body
+                $root.present().map_err(|e| err(&svg, e))?;
+            }
+            $written.push(save_svg(svg, &text)?);
+        }
+    }};
+}
+
 /// How much of the start the full-scale commands panel shows: until |v| has stayed within the
 /// tail's range `tail_max` (times 1.5) for good, doubled, between 20 ms and `t_clip`.
 fn start_window(t: &[f64], v: &[Vec<f64>], tail_max: f64, t_clip: f64) -> f64 {
@@ -302,57 +533,57 @@ pub fn plot_run(
         let yr = trace.column(layout.yr(i));
         let e: Vec<f64> = y.iter().zip(&yr).map(|(a, b)| a - b).collect();
         let path = dir.join(format!("y{n}.png"));
-        let mut canvas = Vec::new();
-        {
-            let root = figure(
-                &mut canvas,
-                &path,
-                2 * PANEL_HEIGHT + 40,
-                &headline(&format!("output y{n} and reference y{n}r"), info, offset),
-            )?;
-            let (top, bottom) = root.split_vertically(PANEL_HEIGHT + 20);
-            panel(
-                &top,
-                &path,
-                &format!("y{n} against y{n}r"),
-                &format!("y{n}, y{n}r"),
-                range,
-                y_range(&[(&t, &y, t_clip), (&t, &yr, 0.0)]),
-                &[
-                    Line {
-                        label: format!("y{n}"),
+        draw_figure!(
+            written,
+            info,
+            path,
+            2 * PANEL_HEIGHT + 40,
+            &headline(&format!("output y{n} and reference y{n}r"), info, offset),
+            |root| {
+                let (top, bottom) = root.split_vertically(PANEL_HEIGHT + 20);
+                panel(
+                    &top,
+                    &path,
+                    &format!("y{n} against y{n}r"),
+                    &format!("y{n}, y{n}r"),
+                    range,
+                    y_range(&[(&t, &y, t_clip), (&t, &yr, 0.0)]),
+                    &[
+                        Line {
+                            label: format!("y{n}"),
+                            t: &t,
+                            y: &y,
+                            color: TRUE_COLOR,
+                            width: 2,
+                        },
+                        Line {
+                            label: format!("y{n}r (reference)"),
+                            t: &t,
+                            y: &yr,
+                            color: EST_COLOR,
+                            width: 1,
+                        },
+                    ],
+                    &info.marks,
+                )?;
+                panel(
+                    &bottom,
+                    &path,
+                    &format!("tracking error y{n} - y{n}r (y range from t >= {t_clip_s} s)"),
+                    &format!("y{n} - y{n}r"),
+                    range,
+                    y_range(&[(&t, &e, t_clip)]),
+                    &[Line {
+                        label: format!("y{n} - y{n}r"),
                         t: &t,
-                        y: &y,
+                        y: &e,
                         color: TRUE_COLOR,
-                        width: 2,
-                    },
-                    Line {
-                        label: format!("y{n}r (reference)"),
-                        t: &t,
-                        y: &yr,
-                        color: EST_COLOR,
                         width: 1,
-                    },
-                ],
-            )?;
-            panel(
-                &bottom,
-                &path,
-                &format!("tracking error y{n} - y{n}r (y range from t >= {t_clip_s} s)"),
-                &format!("y{n} - y{n}r"),
-                range,
-                y_range(&[(&t, &e, t_clip)]),
-                &[Line {
-                    label: format!("y{n} - y{n}r"),
-                    t: &t,
-                    y: &e,
-                    color: TRUE_COLOR,
-                    width: 1,
-                }],
-            )?;
-            root.present().map_err(|e| err(&path, e))?;
-        }
-        written.push(save_png(path, &canvas, WIDTH)?);
+                    }],
+                    &info.marks,
+                )?;
+            }
+        );
         offset += 1;
 
         for _ in 0..m {
@@ -361,81 +592,79 @@ pub fn plot_run(
                 let x = trace.column(xc);
                 let xh = trace.column(layout.xh(state));
                 let path = dir.join(format!("x{s}.png"));
-                let mut canvas = Vec::new();
-                {
-                    let root = figure(
-                        &mut canvas,
-                        &path,
-                        PANEL_HEIGHT + 50,
-                        &headline(
-                            &format!("state x{s} and observer estimate xh{s}"),
-                            info,
-                            offset,
-                        ),
-                    )?;
-                    panel(
-                        &root,
-                        &path,
-                        &format!(
-                            "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip_s} s)"
-                        ),
-                        &format!("x{s}, xh{s}"),
-                        range,
-                        y_range(&[(&t, &x, 0.0), (&t, &xh, t_clip)]),
-                        &[
-                            Line {
-                                label: format!("x{s} (true)"),
-                                t: &t,
-                                y: &x,
-                                color: TRUE_COLOR,
-                                width: 2,
-                            },
-                            Line {
-                                label: format!("xh{s} (observer)"),
-                                t: &t,
-                                y: &xh,
-                                color: EST_COLOR,
-                                width: 1,
-                            },
-                        ],
-                    )?;
-                    root.present().map_err(|e| err(&path, e))?;
-                }
-                written.push(save_png(path, &canvas, WIDTH)?);
+                draw_figure!(
+                    written,
+                    info,
+                    path,
+                    PANEL_HEIGHT + 50,
+                    &headline(
+                        &format!("state x{s} and observer estimate xh{s}"),
+                        info,
+                        offset,
+                    ),
+                    |root| {
+                        panel(
+                            &root,
+                            &path,
+                            &format!(
+                                "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip_s} s)"
+                            ),
+                            &format!("x{s}, xh{s}"),
+                            range,
+                            y_range(&[(&t, &x, 0.0), (&t, &xh, t_clip)]),
+                            &[
+                                Line {
+                                    label: format!("x{s} (true)"),
+                                    t: &t,
+                                    y: &x,
+                                    color: TRUE_COLOR,
+                                    width: 2,
+                                },
+                                Line {
+                                    label: format!("xh{s} (observer)"),
+                                    t: &t,
+                                    y: &xh,
+                                    color: EST_COLOR,
+                                    width: 1,
+                                },
+                            ],
+                            &info.marks,
+                        )?;
+                    }
+                );
             } else {
                 // No true state (an external plant without telemetry): the estimate alone, and
                 // no observer error, rather than a zero one.
                 let s = &suffixes[state];
                 let xh = trace.column(layout.xh(state));
                 let path = dir.join(format!("xh{s}.png"));
-                let mut canvas = Vec::new();
-                {
-                    let root = figure(
-                        &mut canvas,
-                        &path,
-                        PANEL_HEIGHT + 50,
-                        &headline(&format!("observer estimate xh{s}"), info, offset),
-                    )?;
-                    panel(
-                        &root,
-                        &path,
-                        &format!(
-                            "xh{s} (eq. 21); the plant publishes no true state, so no x{s} and no observer error (y range after {t_clip_s} s)"
-                        ),
-                        &format!("xh{s}"),
-                        range,
-                        y_range(&[(&t, &xh, t_clip)]),
-                        &[Line {
-                            label: format!("xh{s} (observer)"),
-                            t: &t,
-                            y: &xh,
-                            color: EST_COLOR,
-                            width: 1,
-                        }],
-                    )?;
-                    root.present().map_err(|e| err(&path, e))?;
-                }
-                written.push(save_png(path, &canvas, WIDTH)?);
+                draw_figure!(
+                    written,
+                    info,
+                    path,
+                    PANEL_HEIGHT + 50,
+                    &headline(&format!("observer estimate xh{s}"), info, offset),
+                    |root| {
+                        panel(
+                            &root,
+                            &path,
+                            &format!(
+                                "xh{s} (eq. 21); the plant publishes no true state, so no x{s} and no observer error (y range after {t_clip_s} s)"
+                            ),
+                            &format!("xh{s}"),
+                            range,
+                            y_range(&[(&t, &xh, t_clip)]),
+                            &[Line {
+                                label: format!("xh{s} (observer)"),
+                                t: &t,
+                                y: &xh,
+                                color: EST_COLOR,
+                                width: 1,
+                            }],
+                            &info.marks,
+                        )?;
+                    }
+                );
             }
             offset += 1;
             state += 1;
@@ -444,75 +673,76 @@ pub fn plot_run(
 
     // Commands: v over the run (y range from t >= t_clip), v over the start at full scale, u.
     let path = dir.join("commands.png");
-    let mut canvas = Vec::new();
-    {
-        let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
-        let u: Vec<Vec<f64>> = (0..layout.n())
-            .filter_map(|i| layout.u(i).map(|c| trace.column(c)))
-            .collect();
-        let panels: u32 = if u.is_empty() { 2 } else { 3 };
-        let root = figure(
-            &mut canvas,
-            &path,
-            panels * PANEL_HEIGHT + 40,
-            &headline("commands v and plant inputs u", info, offset),
-        )?;
-        let areas = root.split_evenly((panels as usize, 1));
-        let t_ref: &[f64] = &t;
-        let v_lines = signal_lines(t_ref, &v, "v");
-        let tail: Vec<(&[f64], &[f64], f64)> =
-            v.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
-        let tail_range = y_range(&tail);
-        let peak = v
-            .iter()
-            .flat_map(|s| s.iter())
-            .filter(|x| x.is_finite())
-            .fold(0.0f64, |m, x| m.max(x.abs()));
-        panel(
-            &areas[0],
-            &path,
-            &format!(
-                "commands v (y range from t >= {t_clip_s} s; the start, clipped here, peaks at |v| = {peak:.1})"
-            ),
-            "v",
-            range,
-            tail_range,
-            &v_lines,
-        )?;
-        let t_start = start_window(
-            t_ref,
-            &v,
-            tail_range.0.abs().max(tail_range.1.abs()),
-            t_clip,
-        );
-        let full: Vec<(&[f64], &[f64], f64)> =
-            v.iter().map(|s| (t_ref, s.as_slice(), 0.0)).collect();
-        panel(
-            &areas[1],
-            &path,
-            &format!("commands v over the first {t_start:.3} s, full scale"),
-            "v",
-            (0.0, t_start),
-            y_range(&full),
-            &v_lines,
-        )?;
-        if !u.is_empty() {
-            let u_lines = signal_lines(t_ref, &u, "u");
+    let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
+    let u: Vec<Vec<f64>> = (0..layout.n())
+        .filter_map(|i| layout.u(i).map(|c| trace.column(c)))
+        .collect();
+    let panels: u32 = if u.is_empty() { 2 } else { 3 };
+    draw_figure!(
+        written,
+        info,
+        path,
+        panels * PANEL_HEIGHT + 40,
+        &headline("commands v and plant inputs u", info, offset),
+        |root| {
+            let areas = root.split_evenly((panels as usize, 1));
+            let t_ref: &[f64] = &t;
+            let v_lines = signal_lines(t_ref, &v, "v");
             let tail: Vec<(&[f64], &[f64], f64)> =
-                u.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+                v.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+            let tail_range = y_range(&tail);
+            let peak = v
+                .iter()
+                .flat_map(|s| s.iter())
+                .filter(|x| x.is_finite())
+                .fold(0.0f64, |m, x| m.max(x.abs()));
             panel(
-                &areas[2],
+                &areas[0],
                 &path,
-                &format!("plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip_s} s)"),
-                "u",
+                &format!(
+                    "commands v (y range from t >= {t_clip_s} s; the start, clipped here, peaks at |v| = {peak:.1})"
+                ),
+                "v",
                 range,
-                y_range(&tail),
-                &u_lines,
+                tail_range,
+                &v_lines,
+                &info.marks,
             )?;
+            let t_start = start_window(
+                t_ref,
+                &v,
+                tail_range.0.abs().max(tail_range.1.abs()),
+                t_clip,
+            );
+            let full: Vec<(&[f64], &[f64], f64)> =
+                v.iter().map(|s| (t_ref, s.as_slice(), 0.0)).collect();
+            panel(
+                &areas[1],
+                &path,
+                &format!("commands v over the first {t_start:.3} s, full scale"),
+                "v",
+                (0.0, t_start),
+                y_range(&full),
+                &v_lines,
+                &info.marks,
+            )?;
+            if !u.is_empty() {
+                let u_lines = signal_lines(t_ref, &u, "u");
+                let tail: Vec<(&[f64], &[f64], f64)> =
+                    u.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+                panel(
+                    &areas[2],
+                    &path,
+                    &format!("plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip_s} s)"),
+                    "u",
+                    range,
+                    y_range(&tail),
+                    &u_lines,
+                    &info.marks,
+                )?;
+            }
         }
-        root.present().map_err(|e| err(&path, e))?;
-    }
-    written.push(save_png(path, &canvas, WIDTH)?);
+    );
     Ok(written)
 }
 
@@ -545,7 +775,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let info = PlotInfo {
             title: "test".into(),
-            first_figure: None,
+            ..PlotInfo::default()
         };
         let files = plot_run(&dir, &layout, &trace, &info).unwrap();
         let names: Vec<String> = files

@@ -68,6 +68,8 @@ pub struct RunPlan {
     pub out: PathBuf,
     /// Draw the PNGs.
     pub plots: bool,
+    /// `--format`: PNG, or SVG beside PNG.
+    pub plot_format: plot::PlotFormat,
     /// The subsystem orders.
     pub orders: Vec<usize>,
     /// The controller's discretization.
@@ -274,6 +276,7 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
         lockstep,
         out,
         plots: !args.no_plots,
+        plot_format: args.format,
         transport,
         inject,
     })
@@ -569,7 +572,14 @@ pub fn files_bytes(plan: &RunPlan) -> (u64, Vec<(String, u64)>) {
                     .map(|s| format!("x{s}.png")),
             )
             .chain(["commands.png".to_string(), "latency.png".to_string()]);
-        merge.extend(names.map(|name| (name, space::PLOT_BYTES)));
+        let svg = plan.plot_format == plot::PlotFormat::Svg;
+        for name in names {
+            // --format svg: each time plot's SVG beside it (latency.png has none).
+            if svg && name != "latency.png" {
+                merge.push((name.replace(".png", ".svg"), space::PLOT_BYTES));
+            }
+            merge.push((name, space::PLOT_BYTES));
+        }
     }
     (plant + controller, merge)
 }
@@ -664,7 +674,11 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
 /// The config is `DIR/config.toml` where `run` wrote one, else the one the daemons name (their
 /// summary's or flight record's `config`: a path or a built-in name). The period, the planned
 /// ticks, the loop name and the mode are the daemons' own (the plant's first).
-pub fn merge_dir(dir: &Path, no_plots: bool) -> Result<RunOutcome, ToolError> {
+pub fn merge_dir(
+    dir: &Path,
+    no_plots: bool,
+    format: plot::PlotFormat,
+) -> Result<RunOutcome, ToolError> {
     if !dir.is_dir() {
         return Err(ToolError::io(
             dir,
@@ -745,6 +759,7 @@ pub fn merge_dir(dir: &Path, no_plots: bool) -> Result<RunOutcome, ToolError> {
     args.loop_name = Some(own.loop_name);
     args.out = Some(dir.to_path_buf());
     args.no_plots = no_plots;
+    args.format = format;
     let mut plan = plan(&args)?;
     plan.out = dir.to_path_buf();
     let wall_s = [
@@ -793,6 +808,8 @@ fn write_plots(
     let info = plot::PlotInfo {
         title: title.clone(),
         first_figure: report.example.as_deref().and_then(builtin::first_figure),
+        marks: run_marks(plan, trace.len() as u64, plant),
+        format: plan.plot_format,
     };
     let mut files = plot::plot_run(dir, layout, trace, &info)?;
     let logs: Vec<_> = [&plant.hlog, &controller.hlog]
@@ -806,6 +823,28 @@ fn write_plots(
     let data = LatencyData::from_logs(&logs, deadline_ns);
     files.push(latency_plot::plot_latency(dir, &data, &title)?);
     Ok(files)
+}
+
+/// What a run's plots mark: the stalls of `--inject`, the plant's safe episodes (plant.json's
+/// watchdog trips, from the trip's tick until a valid command answered again, or the end) and
+/// the late ticks (plant.csv's `late`).
+fn run_marks(plan: &RunPlan, ticks: u64, plant: &merge::PlantOutput) -> plot::PlotMarks {
+    let period_s = plan.settings.period_s();
+    let mut marks = plot::PlotMarks::from_inject(&plan.inject, period_s);
+    if let Some(s) = &plant.summary {
+        for trip in &s.watchdog {
+            let end = trip.recovered_tick.unwrap_or(ticks).max(trip.tick);
+            marks.add_ticks(plot::EpisodeKind::Safe, trip.tick, end, period_s);
+        }
+    }
+    if let Some(csv) = &plant.csv
+        && let (Some(late), Some(t)) = (csv.column_index("late"), csv.column_index("t"))
+    {
+        marks
+            .late
+            .extend(csv.rows().filter(|r| r[late] != 0.0).map(|r| r[t]));
+    }
+    marks
 }
 
 #[cfg(test)]

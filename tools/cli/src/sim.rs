@@ -19,7 +19,7 @@
 use crate::cli::ConfigChoice;
 use crate::report::{AbortReason, Aborted, Report, RunInfo};
 use crate::trace::{Trace, TraceLayout};
-use crate::virtual_time::{Counts, VirtualLoop};
+use crate::virtual_time::{Counts, TickKind, VirtualLoop};
 use crate::{builtin, error::ToolError, plot};
 use fuzzloop_controller::config::{
     ControllerSection, ReferenceSection, build_controller, build_params,
@@ -173,6 +173,8 @@ pub struct SimRun {
     pub aborted: Option<Aborted>,
     /// Wall-clock time of the loop (informative).
     pub wall_time: Duration,
+    /// What the plant applied over each tick run.
+    pub kinds: Vec<TickKind>,
 }
 
 /// Why the states are not acceptable, or `None`. Allocates only when it reports.
@@ -229,6 +231,7 @@ pub fn simulate_with(lp: &mut ClosedLoop, settings: &SimSettings, vl: &mut Virtu
     let mut row = vec![0.0; layout.width()];
     let n_states = layout.n_states();
     let mut aborted = None;
+    let mut kinds = Vec::with_capacity(ticks as usize);
     for k in 0..ticks {
         let t = k as f64 * period_s;
         if let Some(reason) = check_states(lp, settings.bound) {
@@ -246,12 +249,15 @@ pub fn simulate_with(lp: &mut ClosedLoop, settings: &SimSettings, vl: &mut Virtu
         row[x0..x0 + n_states].copy_from_slice(lp.plant.state());
         let xh0 = layout.xh(0);
         row[xh0..xh0 + n_states].copy_from_slice(&lp.controller.xhat()[..n_states]);
-        if let Err(e) = vl.tick(&mut lp.controller, k, t, &y) {
-            aborted = Some(Aborted::new(
-                AbortReason::Unbounded(format!("controller step failed: {e}")),
-                t,
-            ));
-            break;
+        match vl.tick(&mut lp.controller, k, t, &y) {
+            Ok((kind, _)) => kinds.push(kind),
+            Err(e) => {
+                aborted = Some(Aborted::new(
+                    AbortReason::Unbounded(format!("controller step failed: {e}")),
+                    t,
+                ));
+                break;
+            }
         }
         v.copy_from_slice(vl.applied());
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
@@ -283,6 +289,7 @@ pub fn simulate_with(lp: &mut ClosedLoop, settings: &SimSettings, vl: &mut Virtu
         trace,
         aborted,
         wall_time: start.elapsed(),
+        kinds,
     }
 }
 
@@ -295,6 +302,8 @@ pub struct SimOutcome {
     pub trace: Trace,
     /// The report (`report.json`).
     pub report: Report,
+    /// What the plots mark: the injected stalls, the safe episodes and the late (held) ticks.
+    pub marks: plot::PlotMarks,
 }
 
 /// Builds the loop of `cfg`, simulates it with `settings` and computes the report. This is the
@@ -351,10 +360,18 @@ pub fn run_injected(
             &cfg.file.loop_,
         ));
     }
+    let mut marks = plot::PlotMarks::from_inject(inject, settings.period_s());
+    marks.add_per_tick(
+        sim.kinds.len() as u64,
+        settings.period_s(),
+        |k| sim.kinds[k as usize] == TickKind::Safe,
+        |k| sim.kinds[k as usize] == TickKind::Held,
+    );
     Ok(SimOutcome {
         layout: sim.layout,
         trace: sim.trace,
         report,
+        marks,
     })
 }
 
@@ -432,17 +449,17 @@ pub fn injected_items(
     out
 }
 
-/// Writes `trace.csv`, `report.json` and (with `plots`) the PNGs into `dir`, creating it.
-/// Returns the files written.
+/// Writes `trace.csv`, `report.json` and (with `plots`) the plots in that format into `dir`,
+/// creating it. Returns the files written.
 pub fn write_outputs(
     dir: &Path,
     outcome: &SimOutcome,
-    plots: bool,
+    plots: Option<plot::PlotFormat>,
 ) -> Result<Vec<PathBuf>, ToolError> {
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
     let mut files =
         crate::report::write_trace_and_report(dir, &outcome.trace, &outcome.report)?.to_vec();
-    if plots {
+    if let Some(format) = plots {
         let r = &outcome.report;
         let info = plot::PlotInfo {
             title: format!(
@@ -452,6 +469,8 @@ pub fn write_outputs(
                 fuzzloop_rt::duration::format_duration(Duration::from_secs_f64(r.period_s))
             ),
             first_figure: r.example.as_deref().and_then(builtin::first_figure),
+            marks: outcome.marks.clone(),
+            format,
         };
         files.extend(plot::plot_run(dir, &outcome.layout, &outcome.trace, &info)?);
     }

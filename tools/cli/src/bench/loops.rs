@@ -278,6 +278,7 @@ pub fn run_one_for(
         plant_timeout: None,
         transport: Some(TransportArg::from(pair.transport)),
         no_plots: true,
+        format: Default::default(),
         no_floor: true,
         inject: None,
     };

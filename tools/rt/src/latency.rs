@@ -1090,6 +1090,74 @@ mod tests {
         );
     }
 
+    /// One interval of a real run's `control_delay` (`testdata/control_delay.hlog`) and what
+    /// HdrHistogram 2.1.11's `HistogramLogProcessor -tag control_delay -outputValueUnitRatio 1000`
+    /// printed for it (`testdata/control_delay.hgrm`, without its `#[StartTime ..]` line): our
+    /// rendering is the same text, byte for byte.
+    #[test]
+    fn percentile_distribution_is_what_java_printed() {
+        let log = read_interval_log(include_bytes!("../testdata/control_delay.hlog")).unwrap();
+        let acc = java_accumulate(log.intervals.iter().map(|i| &i.histogram))
+            .unwrap()
+            .unwrap();
+        let ours = percentile_distribution(&acc, 5, 1e3);
+        let java = include_str!("../testdata/control_delay.hgrm");
+        assert_eq!(ours, java);
+        // The header, an empty line and 52 rows (the 100 % one included), then the footer.
+        assert_eq!(java.lines().filter(|l| !l.starts_with('#')).count(), 54);
+        assert!(ours.ends_with("SubBuckets     =         2048]\n"), "{ours}");
+    }
+
+    #[test]
+    fn java_fixed_rounds_the_shortest_decimal_half_up() {
+        assert_eq!(java_fixed(0.0015, 3), "0.002"); // Rust's {:.3} gives 0.001
+        assert_eq!(java_fixed(0.125, 2), "0.13");
+        assert_eq!(java_fixed(5611.519, 3), "5611.519");
+        assert_eq!(java_fixed(9.9996, 3), "10.000");
+        assert_eq!(java_fixed(-0.0004, 3), "0.000");
+        assert_eq!(java_fixed(-2.5, 0), "-3");
+        assert_eq!(java_fixed(1e-20, 2), "0.00");
+        assert_eq!(java_fixed(123456789.0, 1), "123456789.0");
+        assert_eq!(java_fixed(f64::NAN, 3), "NaN");
+        assert_eq!(java_fixed(f64::INFINITY, 3), "Infinity");
+    }
+
+    #[test]
+    fn interval_log_has_the_java_legend_and_max_in_ms() {
+        let mut set = LatencySet::new(&["wake"], 1_000_000_000, 10).unwrap();
+        set.record(PhaseId(0), 0, 1_234_567);
+        let mut buf = Vec::new();
+        set.write_interval_log(&mut buf, &IntervalLogOptions::new(0))
+            .unwrap();
+        let text = String::from_utf8(buf.clone()).unwrap();
+        let legend = text.lines().position(|l| l == LOG_LEGEND).unwrap();
+        let first = text.lines().position(|l| l.starts_with("Tag=")).unwrap();
+        assert!(legend < first, "{text}");
+        // 1 234 567 ns is recorded as 1 234 943 (the highest value of its bucket): 1.235 ms.
+        assert!(text.contains("Tag=wake,0.000,1.000,1.235,HISTF"), "{text}");
+        assert!(text.contains("-tag PHASE"), "{text}");
+        assert_eq!(read_interval_log(&buf).unwrap().intervals.len(), 1);
+        // An empty accumulation is None, not a panic; bad tags are refused.
+        assert!(java_accumulate(std::iter::empty()).unwrap().is_none());
+        let h = set.phases()[0].histogram().histogram();
+        let mut out = Vec::new();
+        let mut ser = V2DeflateSerializer::new();
+        let err = write_interval(
+            &mut out,
+            &mut ser,
+            &mut Vec::new(),
+            Some("a b"),
+            Duration::ZERO,
+            Duration::from_secs(1),
+            h,
+        );
+        assert!(err.is_err());
+        // An empty histogram has a header and a footer and no row.
+        let empty = Histogram::<u64>::new(3).unwrap();
+        let text = percentile_distribution(&empty, 5, 1e3);
+        assert_eq!(text.lines().count(), 5, "{text}");
+    }
+
     #[test]
     fn samples_csv_has_one_row_per_kept_sample() {
         let mut set = LatencySet::new(&["wake", "compute"], 1_000_000, 10).unwrap();

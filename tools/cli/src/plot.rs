@@ -788,6 +788,117 @@ mod tests {
     }
 
     #[test]
+    fn per_tick_states_become_episodes_and_late_ticks() {
+        let mut m = PlotMarks::default();
+        // Safe over 3..6 and from 9 to the end; late at 2 and 7.
+        m.add_per_tick(
+            10,
+            0.5,
+            |k| (3..6).contains(&k) || k >= 9,
+            |k| k == 2 || k == 7,
+        );
+        assert_eq!(
+            m.episodes,
+            [
+                Episode {
+                    kind: EpisodeKind::Safe,
+                    t0: 1.5,
+                    t1: 3.0
+                },
+                Episode {
+                    kind: EpisodeKind::Safe,
+                    t0: 4.5,
+                    t1: 5.0
+                },
+            ]
+        );
+        assert_eq!(m.late, [1.0, 3.5]);
+        let spec =
+            fuzzloop_faults::inject::InjectSpec::parse("stall-plant@4s+100ms,drop-y=0.1").unwrap();
+        let m = PlotMarks::from_inject(&spec, 1e-3);
+        assert_eq!(m.episodes.len(), 1, "{m:?}");
+        assert_eq!(m.episodes[0].kind, EpisodeKind::Injected);
+        assert!((m.episodes[0].t0 - 4.0).abs() < 1e-12 && (m.episodes[0].t1 - 4.1).abs() < 1e-12);
+        assert!(PlotMarks::default().is_empty());
+    }
+
+    /// Counts the pixels of `png` within 6 of `rgb` in every channel.
+    fn pixels_near(png: &Path, rgb: [u8; 3]) -> usize {
+        let img = image::open(png).unwrap().to_rgb8();
+        img.pixels()
+            .filter(|p| p.0.iter().zip(rgb).all(|(a, b)| a.abs_diff(b) <= 6))
+            .count()
+    }
+
+    #[test]
+    fn the_shading_and_the_late_marks_are_in_the_png_and_the_svg() {
+        let layout = TraceLayout::new(&[1], true);
+        let mut trace = Trace::with_layout(&layout, 2000);
+        for k in 0..2000 {
+            let t = k as f64 * 1e-3;
+            // t, yr1, y1, x11, xh11, v1, u1
+            trace.push(&[t, t.sin(), t.sin(), t.sin(), t.sin(), t.cos(), t.cos()]);
+        }
+        let dir = std::env::temp_dir().join(format!("fuzzloop-plot-marks-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut marks = PlotMarks::default();
+        marks.add_ticks(EpisodeKind::Injected, 500, 700, 1e-3);
+        marks.add_ticks(EpisodeKind::Safe, 1200, 1300, 1e-3);
+        marks.late.extend([0.71, 0.72, 1.9]);
+        let info = PlotInfo {
+            title: "marks".into(),
+            marks,
+            format: PlotFormat::Svg,
+            ..PlotInfo::default()
+        };
+        let files = plot_run(&dir, &layout, &trace, &info).unwrap();
+        let names: Vec<String> = files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "y1.png",
+                "y1.svg",
+                "x11.png",
+                "x11.svg",
+                "commands.png",
+                "commands.svg"
+            ]
+        );
+        // White under 30 % of each shade, and the late marks' red.
+        let shade = |c: RGBColor| {
+            let m = |x: u8| (0.3 * f64::from(x) + 0.7 * 255.0).round() as u8;
+            [m(c.0), m(c.1), m(c.2)]
+        };
+        let y1 = dir.join("y1.png");
+        let injected = pixels_near(&y1, shade(INJECTED_SHADE));
+        let safe = pixels_near(&y1, shade(SAFE_SHADE));
+        let late = pixels_near(&y1, [LATE_MARK.0, LATE_MARK.1, LATE_MARK.2]);
+        // 0.2 s of 2 s across a ~1000-pixel panel, 300 pixels high, twice: tens of thousands.
+        assert!(injected > 10_000, "{injected}");
+        assert!(safe > 5_000 && safe < injected, "{safe} {injected}");
+        assert!(late > 20, "{late}");
+        let svg = std::fs::read_to_string(dir.join("y1.svg")).unwrap();
+        assert!(
+            svg.contains("late tick (3)"),
+            "the legend counts the late ticks"
+        );
+        // Unmarked, none of it.
+        let plain = PlotInfo {
+            title: "plain".into(),
+            ..PlotInfo::default()
+        };
+        let files = plot_run(&dir, &layout, &trace, &plain).unwrap();
+        assert_eq!(files.len(), 3, "PNG only");
+        assert_eq!(pixels_near(&y1, shade(INJECTED_SHADE)), 0);
+        assert_eq!(pixels_near(&y1, shade(SAFE_SHADE)), 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn y_range_ignores_the_start_and_non_finite() {
         let t = [0.0, 0.5, 1.0, 2.0];
         let y = [1000.0, f64::NAN, -1.0, 1.0];

@@ -196,6 +196,28 @@ mod tests {
             "{last_data}"
         );
         assert!(text.contains("Total count    =         1000"), "{text}");
+        // Java's footer: the sub-bucket count (2048 at 3 digits), not the counts array's length.
+        assert!(text.contains("SubBuckets     =         2048]"), "{text}");
+        // The rows of Java's iteration: 0 %, then ten steps to 50 %, five to 75 %, ...
+        let levels: Vec<&str> = text
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.contains("Value") && !l.is_empty())
+            .map(|l| l.split_whitespace().nth(1).unwrap())
+            .take(8)
+            .collect();
+        assert_eq!(
+            levels,
+            [
+                "0.000000000000",
+                "0.100000000000",
+                "0.200000000000",
+                "0.300000000000",
+                "0.400000000000",
+                "0.500000000000",
+                "0.550000000000",
+                "0.600000000000"
+            ]
+        );
         let mut a = empty();
         add(&mut a, &h);
         add(&mut a, &h);

@@ -17,11 +17,17 @@
 //!
 //! After the loop (never per tick), the raw samples are written:
 //!
-//! - as an HdrHistogram **interval log** ([`LatencySet::write_interval_log`]): the standard format
-//!   of HdrHistogram's `HistogramLogWriter`, readable by `HistogramLogProcessor` and the other
-//!   HdrHistogram tools. One interval per second by default, each phase's intervals tagged with the
-//!   phase name (`Tag=wake,0.000,1.000,<max>,<base64 V2 deflate histogram>`), all in one `.hlog`
-//!   file. Values are nanoseconds.
+//! - as an HdrHistogram **interval log** ([`LatencySet::write_interval_log`]): the format of the
+//!   Java `HistogramLogWriter` (its header, the legend line [`LOG_LEGEND`], one line per
+//!   interval), readable by `HistogramLogProcessor` and the other HdrHistogram tools. One interval
+//!   per second by default, each phase's intervals tagged with the phase name
+//!   (`Tag=wake,0.000,1.000,<max ms>,<base64 V2 deflate histogram>`), all in one `.hlog` file.
+//!   Values are nanoseconds; `Interval_Max` is in ms, as the Java writer divides it
+//!   ([`MAX_VALUE_DIVISOR`]). Since every interval is tagged, the Java tool reads one phase per
+//!   run: `HistogramLogProcessor -i plant.hlog -tag control_delay`.
+//! - [`percentile_distribution`] renders a histogram as the Java `outputPercentileDistribution`
+//!   does (the `.hgrm` text), and [`java_accumulate`] adds intervals up as the Java tool does, so
+//!   that the two give the tool's output for a log and tag.
 //! - as CSV for plotting latency against time ([`LatencySet::write_samples_csv`]).
 //!
 //! [`read_interval_log`] reads a log back, and [`IntervalLog::percentiles_by_tag`] /

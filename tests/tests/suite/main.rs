@@ -30,6 +30,7 @@ mod faults_permissions;
 mod faults_run;
 mod faults_watchdog;
 mod handshake_refusals;
+mod hdr_java;
 mod hostile_peers;
 mod hostile_props;
 mod plant_late_answers;

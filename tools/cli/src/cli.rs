@@ -65,6 +65,9 @@ pub struct SimArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// `--format svg` also writes each plot as SVG beside its PNG.
+    #[arg(long, value_enum, default_value_t)]
+    pub format: crate::plot::PlotFormat,
     /// Faults to inject, in virtual time (contract.md, Additions): a comma-separated list of
     /// `stall-plant@T+D`, `stall-controller@T+D`, `drop-y=P`, `drop-v=P`, `delay-y=D`,
     /// `delay-v=D`, `jitter-y=D`, `jitter-v=D`, `seed=N`.
@@ -81,6 +84,9 @@ pub struct MergeArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// `--format svg` also writes each plot as SVG beside its PNG.
+    #[arg(long, value_enum, default_value_t)]
+    pub format: crate::plot::PlotFormat,
 }
 
 /// `fuzzloop check-config`.

@@ -27,7 +27,6 @@ use fuzzloop_rt::latency::{
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;
 
-use super::loops::PairRuns;
 use crate::error::ToolError;
 
 /// A latency histogram (ns).
@@ -87,12 +86,15 @@ fn write_hgrm(path: &Path, h: &Hist) -> Result<PathBuf, ToolError> {
     Ok(path.to_path_buf())
 }
 
+/// The phases' histograms of each round of one pair's closed loop, in round order.
+pub type Rounds<'a> = Vec<&'a BTreeMap<String, Hist>>;
+
 /// Writes `loop-<pair>.hlog` and the `.hgrm` files (module docs); returns their paths.
 pub fn write_logs(
     dir: &Path,
     timer: &BTreeMap<String, Hist>,
     pingpong: &BTreeMap<String, BTreeMap<String, Hist>>,
-    loops: &BTreeMap<String, PairRuns>,
+    loops: &BTreeMap<String, Rounds<'_>>,
 ) -> Result<Vec<PathBuf>, ToolError> {
     let hdir = dir.join("hlog");
     std::fs::create_dir_all(&hdir).map_err(|e| ToolError::io(&hdir, e))?;
@@ -139,7 +141,7 @@ pub fn write_logs(
 fn write_loop_log<W: Write>(
     out: &mut W,
     pair: &str,
-    runs: &PairRuns,
+    runs: &[&BTreeMap<String, Hist>],
 ) -> Result<(), fuzzloop_rt::RtError> {
     writeln!(out, "#[Histogram log format version {LOG_FORMAT_VERSION}]")?;
     writeln!(
@@ -154,8 +156,8 @@ fn write_loop_log<W: Write>(
     writeln!(out, "{LOG_LEGEND}")?;
     let mut ser = V2DeflateSerializer::new();
     let mut scratch = Vec::new();
-    for (r, run) in runs.runs.iter().enumerate() {
-        for (phase, h) in &run.hists {
+    for (r, hists) in runs.iter().enumerate() {
+        for (phase, h) in *hists {
             if h.is_empty() {
                 continue;
             }

@@ -87,6 +87,11 @@ impl PairRuns {
         self.runs.push(run);
     }
 
+    /// Each run's phase histograms, in order (`hist::write_logs`' rounds).
+    pub fn rounds(&self) -> hist::Rounds<'_> {
+        self.runs.iter().map(|r| &r.hists).collect()
+    }
+
     /// A phase over all runs.
     pub fn hist(&self, phase: &str) -> Hist {
         let mut acc = hist::empty();

@@ -1212,11 +1212,15 @@ fn write_files(
         serde_json::to_string_pretty(report).map_err(|e| ToolError::Daemon(e.to_string()))?;
     std::fs::write(&json_path, format!("{json}\n")).map_err(|e| ToolError::io(&json_path, e))?;
     files.push(json_path);
+    let rounds = loop_runs
+        .iter()
+        .map(|(pair, runs)| (pair.clone(), runs.rounds()))
+        .collect();
     files.extend(hist::write_logs(
         dir,
         &timer.hists,
         pingpong_hists,
-        loop_runs,
+        &rounds,
     )?);
     let md = table::markdown(report);
     let md_path = dir.join("bench.md");

@@ -522,12 +522,58 @@ pub fn plot_run(
         let s = format!("{t_clip:.4}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     };
-    let range = (0.0, t_end);
+    let fig = RunFigures {
+        dir,
+        layout,
+        trace,
+        info,
+        t: &t,
+        range: (0.0, t_end),
+        t_clip,
+        t_clip_s: &t_clip_s,
+    };
     let suffixes = layout.state_suffixes();
-
     let mut offset = 0;
     let mut state = 0;
     for (i, &m) in layout.orders.iter().enumerate() {
+        fig.output(&mut written, i, offset)?;
+        offset += 1;
+        for _ in 0..m {
+            fig.state(&mut written, state, &suffixes[state], offset)?;
+            offset += 1;
+            state += 1;
+        }
+    }
+    fig.commands(&mut written, offset)?;
+    Ok(written)
+}
+
+/// What every figure of a run shares: the trace, its time column and range, the time from which
+/// the y ranges are taken (`t_clip`, past the start-up transient), and the captions' info.
+struct RunFigures<'a> {
+    dir: &'a Path,
+    layout: &'a TraceLayout,
+    trace: &'a Trace,
+    info: &'a PlotInfo,
+    t: &'a [f64],
+    range: (f64, f64),
+    t_clip: f64,
+    t_clip_s: &'a str,
+}
+
+impl RunFigures<'_> {
+    /// `y<n>.png`: output i against its reference, and the tracking error.
+    fn output(&self, written: &mut Vec<PathBuf>, i: usize, offset: u32) -> Result<(), PlotError> {
+        let RunFigures {
+            dir,
+            layout,
+            trace,
+            info,
+            t,
+            range,
+            t_clip,
+            t_clip_s,
+        } = *self;
         let n = i + 1;
         let y = trace.column(layout.y(i));
         let yr = trace.column(layout.yr(i));
@@ -547,18 +593,18 @@ pub fn plot_run(
                     &format!("y{n} against y{n}r"),
                     &format!("y{n}, y{n}r"),
                     range,
-                    y_range(&[(&t, &y, t_clip), (&t, &yr, 0.0)]),
+                    y_range(&[(t, &y, t_clip), (t, &yr, 0.0)]),
                     &[
                         Line {
                             label: format!("y{n}"),
-                            t: &t,
+                            t,
                             y: &y,
                             color: TRUE_COLOR,
                             width: 2,
                         },
                         Line {
                             label: format!("y{n}r (reference)"),
-                            t: &t,
+                            t,
                             y: &yr,
                             color: EST_COLOR,
                             width: 1,
@@ -572,10 +618,10 @@ pub fn plot_run(
                     &format!("tracking error y{n} - y{n}r (y range from t >= {t_clip_s} s)"),
                     &format!("y{n} - y{n}r"),
                     range,
-                    y_range(&[(&t, &e, t_clip)]),
+                    y_range(&[(t, &e, t_clip)]),
                     &[Line {
                         label: format!("y{n} - y{n}r"),
-                        t: &t,
+                        t,
                         y: &e,
                         color: TRUE_COLOR,
                         width: 1,
@@ -584,166 +630,197 @@ pub fn plot_run(
                 )?;
             }
         );
-        offset += 1;
+        Ok(())
+    }
 
-        for _ in 0..m {
-            if let Some(xc) = layout.x(state) {
-                let s = &suffixes[state];
-                let x = trace.column(xc);
-                let xh = trace.column(layout.xh(state));
-                let path = dir.join(format!("x{s}.png"));
-                draw_figure!(
-                    written,
+    /// `x<s>.png` (the state against the observer's estimate), or `xh<s>.png` (the estimate
+    /// alone) for a plant that publishes no true state.
+    fn state(
+        &self,
+        written: &mut Vec<PathBuf>,
+        state: usize,
+        s: &str,
+        offset: u32,
+    ) -> Result<(), PlotError> {
+        let RunFigures {
+            dir,
+            layout,
+            trace,
+            info,
+            t,
+            range,
+            t_clip,
+            t_clip_s,
+        } = *self;
+        if let Some(xc) = layout.x(state) {
+            let x = trace.column(xc);
+            let xh = trace.column(layout.xh(state));
+            let path = dir.join(format!("x{s}.png"));
+            draw_figure!(
+                written,
+                info,
+                path,
+                PANEL_HEIGHT + 50,
+                &headline(
+                    &format!("state x{s} and observer estimate xh{s}"),
                     info,
-                    path,
-                    PANEL_HEIGHT + 50,
-                    &headline(
-                        &format!("state x{s} and observer estimate xh{s}"),
-                        info,
-                        offset,
-                    ),
-                    |root| {
-                        panel(
-                            &root,
-                            &path,
-                            &format!(
-                                "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip_s} s)"
-                            ),
-                            &format!("x{s}, xh{s}"),
-                            range,
-                            y_range(&[(&t, &x, 0.0), (&t, &xh, t_clip)]),
-                            &[
-                                Line {
-                                    label: format!("x{s} (true)"),
-                                    t: &t,
-                                    y: &x,
-                                    color: TRUE_COLOR,
-                                    width: 2,
-                                },
-                                Line {
-                                    label: format!("xh{s} (observer)"),
-                                    t: &t,
-                                    y: &xh,
-                                    color: EST_COLOR,
-                                    width: 1,
-                                },
-                            ],
-                            &info.marks,
-                        )?;
-                    }
-                );
-            } else {
-                // No true state (an external plant without telemetry): the estimate alone, and
-                // no observer error, rather than a zero one.
-                let s = &suffixes[state];
-                let xh = trace.column(layout.xh(state));
-                let path = dir.join(format!("xh{s}.png"));
-                draw_figure!(
-                    written,
-                    info,
-                    path,
-                    PANEL_HEIGHT + 50,
-                    &headline(&format!("observer estimate xh{s}"), info, offset),
-                    |root| {
-                        panel(
-                            &root,
-                            &path,
-                            &format!(
-                                "xh{s} (eq. 21); the plant publishes no true state, so no x{s} and no observer error (y range after {t_clip_s} s)"
-                            ),
-                            &format!("xh{s}"),
-                            range,
-                            y_range(&[(&t, &xh, t_clip)]),
-                            &[Line {
+                    offset,
+                ),
+                |root| {
+                    panel(
+                        &root,
+                        &path,
+                        &format!(
+                            "x{s} against xh{s} (eq. 21; y range from x and from xh after {t_clip_s} s)"
+                        ),
+                        &format!("x{s}, xh{s}"),
+                        range,
+                        y_range(&[(t, &x, 0.0), (t, &xh, t_clip)]),
+                        &[
+                            Line {
+                                label: format!("x{s} (true)"),
+                                t,
+                                y: &x,
+                                color: TRUE_COLOR,
+                                width: 2,
+                            },
+                            Line {
                                 label: format!("xh{s} (observer)"),
-                                t: &t,
+                                t,
                                 y: &xh,
                                 color: EST_COLOR,
                                 width: 1,
-                            }],
-                            &info.marks,
-                        )?;
-                    }
-                );
-            }
-            offset += 1;
-            state += 1;
+                            },
+                        ],
+                        &info.marks,
+                    )?;
+                }
+            );
+        } else {
+            // No true state (an external plant without telemetry): the estimate alone, and
+            // no observer error, rather than a zero one.
+            let xh = trace.column(layout.xh(state));
+            let path = dir.join(format!("xh{s}.png"));
+            draw_figure!(
+                written,
+                info,
+                path,
+                PANEL_HEIGHT + 50,
+                &headline(&format!("observer estimate xh{s}"), info, offset),
+                |root| {
+                    panel(
+                        &root,
+                        &path,
+                        &format!(
+                            "xh{s} (eq. 21); the plant publishes no true state, so no x{s} and no observer error (y range after {t_clip_s} s)"
+                        ),
+                        &format!("xh{s}"),
+                        range,
+                        y_range(&[(t, &xh, t_clip)]),
+                        &[Line {
+                            label: format!("xh{s} (observer)"),
+                            t,
+                            y: &xh,
+                            color: EST_COLOR,
+                            width: 1,
+                        }],
+                        &info.marks,
+                    )?;
+                }
+            );
         }
+        Ok(())
     }
 
-    // Commands: v over the run (y range from t >= t_clip), v over the start at full scale, u.
-    let path = dir.join("commands.png");
-    let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
-    let u: Vec<Vec<f64>> = (0..layout.n())
-        .filter_map(|i| layout.u(i).map(|c| trace.column(c)))
-        .collect();
-    let panels: u32 = if u.is_empty() { 2 } else { 3 };
-    draw_figure!(
-        written,
-        info,
-        path,
-        panels * PANEL_HEIGHT + 40,
-        &headline("commands v and plant inputs u", info, offset),
-        |root| {
-            let areas = root.split_evenly((panels as usize, 1));
-            let t_ref: &[f64] = &t;
-            let v_lines = signal_lines(t_ref, &v, "v");
-            let tail: Vec<(&[f64], &[f64], f64)> =
-                v.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
-            let tail_range = y_range(&tail);
-            let peak = v
-                .iter()
-                .flat_map(|s| s.iter())
-                .filter(|x| x.is_finite())
-                .fold(0.0f64, |m, x| m.max(x.abs()));
-            panel(
-                &areas[0],
-                &path,
-                &format!(
-                    "commands v (y range from t >= {t_clip_s} s; the start, clipped here, peaks at |v| = {peak:.1})"
-                ),
-                "v",
-                range,
-                tail_range,
-                &v_lines,
-                &info.marks,
-            )?;
-            let t_start = start_window(
-                t_ref,
-                &v,
-                tail_range.0.abs().max(tail_range.1.abs()),
-                t_clip,
-            );
-            let full: Vec<(&[f64], &[f64], f64)> =
-                v.iter().map(|s| (t_ref, s.as_slice(), 0.0)).collect();
-            panel(
-                &areas[1],
-                &path,
-                &format!("commands v over the first {t_start:.3} s, full scale"),
-                "v",
-                (0.0, t_start),
-                y_range(&full),
-                &v_lines,
-                &info.marks,
-            )?;
-            if !u.is_empty() {
-                let u_lines = signal_lines(t_ref, &u, "u");
+    /// `commands.png`: v over the run (y range from t >= t_clip), v over the start at full
+    /// scale, and u where the trace has it.
+    fn commands(&self, written: &mut Vec<PathBuf>, offset: u32) -> Result<(), PlotError> {
+        let RunFigures {
+            dir,
+            layout,
+            trace,
+            info,
+            t,
+            range,
+            t_clip,
+            t_clip_s,
+        } = *self;
+        // Commands: v over the run (y range from t >= t_clip), v over the start at full scale, u.
+        let path = dir.join("commands.png");
+        let v: Vec<Vec<f64>> = (0..layout.n()).map(|i| trace.column(layout.v(i))).collect();
+        let u: Vec<Vec<f64>> = (0..layout.n())
+            .filter_map(|i| layout.u(i).map(|c| trace.column(c)))
+            .collect();
+        let panels: u32 = if u.is_empty() { 2 } else { 3 };
+        draw_figure!(
+            written,
+            info,
+            path,
+            panels * PANEL_HEIGHT + 40,
+            &headline("commands v and plant inputs u", info, offset),
+            |root| {
+                let areas = root.split_evenly((panels as usize, 1));
+                let t_ref: &[f64] = t;
+                let v_lines = signal_lines(t_ref, &v, "v");
                 let tail: Vec<(&[f64], &[f64], f64)> =
-                    u.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+                    v.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+                let tail_range = y_range(&tail);
+                let peak = v
+                    .iter()
+                    .flat_map(|s| s.iter())
+                    .filter(|x| x.is_finite())
+                    .fold(0.0f64, |m, x| m.max(x.abs()));
                 panel(
-                    &areas[2],
+                    &areas[0],
                     &path,
-                    &format!("plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip_s} s)"),
-                    "u",
+                    &format!(
+                        "commands v (y range from t >= {t_clip_s} s; the start, clipped here, peaks at |v| = {peak:.1})"
+                    ),
+                    "v",
                     range,
-                    y_range(&tail),
-                    &u_lines,
+                    tail_range,
+                    &v_lines,
                     &info.marks,
                 )?;
+                let t_start = start_window(
+                    t_ref,
+                    &v,
+                    tail_range.0.abs().max(tail_range.1.abs()),
+                    t_clip,
+                );
+                let full: Vec<(&[f64], &[f64], f64)> =
+                    v.iter().map(|s| (t_ref, s.as_slice(), 0.0)).collect();
+                panel(
+                    &areas[1],
+                    &path,
+                    &format!("commands v over the first {t_start:.3} s, full scale"),
+                    "v",
+                    (0.0, t_start),
+                    y_range(&full),
+                    &v_lines,
+                    &info.marks,
+                )?;
+                if !u.is_empty() {
+                    let u_lines = signal_lines(t_ref, &u, "u");
+                    let tail: Vec<(&[f64], &[f64], f64)> =
+                        u.iter().map(|s| (t_ref, s.as_slice(), t_clip)).collect();
+                    panel(
+                        &areas[2],
+                        &path,
+                        &format!(
+                            "plant inputs u = DZ(v), eq. (2) (y range from t >= {t_clip_s} s)"
+                        ),
+                        "u",
+                        range,
+                        y_range(&tail),
+                        &u_lines,
+                        &info.marks,
+                    )?;
+                }
             }
-        }
-    );
-    Ok(written)
+        );
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -162,6 +162,59 @@ fn descriptor(run_id: u64) -> Result<PlantDescriptor, Box<dyn core::error::Error
     Ok(d)
 }
 
+/// The plant's sample of tick `k` of `ticks` (deadline `deadline_ns`): y_1 = k.
+fn output(run_id: u64, k: u64, ticks: u64, deadline_ns: u64) -> PlantOutput {
+    PlantOutput {
+        run_id,
+        seq: k,
+        t_plant_s: k as f64 * PERIOD_NS as f64 * 1e-9,
+        t_pub_ns: now_ns().max(deadline_ns),
+        deadline_ns,
+        n_outputs: 1,
+        flags: if k + 1 == ticks { OUTPUT_FLAG_LAST } else { 0 },
+        y: [k as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        // This plant integrates nothing: it applies no command (v = 0, kind none) over a
+        // run that is one episode from tick 0 (PROTOCOL.md §7).
+        applied_seq: NO_SEQ,
+        episode_start: if k == 0 { NO_TICK } else { 0 },
+        n_inputs: 1,
+        applied_kind: APPLIED_NONE,
+        applied_v: [0.0; MAX_INPUTS],
+    }
+}
+
+/// Dead or only slow? Asks iceoryx2 about the nodes on the command service (off the hot path),
+/// and removes the resources of dead ones.
+fn report_peers(
+    cmd_svc: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        Command,
+        (),
+    >,
+) -> Result<(), Box<dyn core::error::Error>> {
+    cmd_svc.nodes(|state| {
+        match state {
+            NodeState::Alive(v) => {
+                println!("plant:   peer alive {}", v.id().value())
+            }
+            NodeState::Dead(v) => println!("plant:   peer dead {}", v.id().value()),
+            NodeState::Inaccessible(id) => {
+                println!("plant:   peer inaccessible {}", id.value())
+            }
+            NodeState::Undefined(id) => {
+                println!("plant:   peer undefined {}", id.value())
+            }
+        }
+        CallbackProgression::Continue
+    })?;
+    let c = cmd_svc.try_cleanup_dead_nodes();
+    println!(
+        "plant:   cleanup: {} removed, {} failed",
+        c.cleanups, c.failed_cleanups
+    );
+    Ok(())
+}
+
 fn plant(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
     let names = ServiceNames::new(&o.loop_name)?;
     let node = node(o, "pingpong-plant")?;
@@ -250,27 +303,7 @@ fn plant(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
     for k in 0..o.ticks {
         let deadline_ns = start + k * PERIOD_NS;
         let sample = out_pub.loan_uninit()?;
-        let y = PlantOutput {
-            run_id,
-            seq: k,
-            t_plant_s: k as f64 * PERIOD_NS as f64 * 1e-9,
-            t_pub_ns: now_ns().max(deadline_ns),
-            deadline_ns,
-            n_outputs: 1,
-            flags: if k + 1 == o.ticks {
-                OUTPUT_FLAG_LAST
-            } else {
-                0
-            },
-            y: [k as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            // This plant integrates nothing: it applies no command (v = 0, kind none) over a
-            // run that is one episode from tick 0 (PROTOCOL.md §7).
-            applied_seq: NO_SEQ,
-            episode_start: if k == 0 { NO_TICK } else { 0 },
-            n_inputs: 1,
-            applied_kind: APPLIED_NONE,
-            applied_v: [0.0; MAX_INPUTS],
-        };
+        let y = output(run_id, k, o.ticks, deadline_ns);
         sample.write_payload(y).send()?;
         notifier.notify()?;
 
@@ -294,28 +327,7 @@ fn plant(o: &Opts) -> Result<(), Box<dyn core::error::Error>> {
                     // It only sees the descriptor (history) once we update connections, and
                     // only sees y_k if we send it again (history 0).
                     println!("plant: no answer to tick {k} for 1 s, re-publishing");
-                    // Dead or only slow? Ask iceoryx2 about the nodes on the command service
-                    // (off the hot path), and remove the resources of dead ones.
-                    cmd_svc.nodes(|state| {
-                        match state {
-                            NodeState::Alive(v) => {
-                                println!("plant:   peer alive {}", v.id().value())
-                            }
-                            NodeState::Dead(v) => println!("plant:   peer dead {}", v.id().value()),
-                            NodeState::Inaccessible(id) => {
-                                println!("plant:   peer inaccessible {}", id.value())
-                            }
-                            NodeState::Undefined(id) => {
-                                println!("plant:   peer undefined {}", id.value())
-                            }
-                        }
-                        CallbackProgression::Continue
-                    })?;
-                    let c = cmd_svc.try_cleanup_dead_nodes();
-                    println!(
-                        "plant:   cleanup: {} removed, {} failed",
-                        c.cleanups, c.failed_cleanups
-                    );
+                    report_peers(&cmd_svc)?;
                     desc_pub.update_connections()?;
                     out_pub.send_copy(y)?;
                     notifier.notify()?;

@@ -292,6 +292,14 @@ fn event_squat(
 
 /// The squats: one setting each, on every kind of service, more than the case.
 fn squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
+    let mut all = pubsub_squats();
+    all.extend(event_squats());
+    all.extend(telemetry_squats());
+    all
+}
+
+/// Squats of the controller's publish-subscribe services.
+fn pubsub_squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
     use services::*;
     vec![
         (
@@ -352,6 +360,13 @@ fn squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
                 pubsub_squat::<PlantDescriptor>(n, s.descriptor(), v)
             },
         ),
+    ]
+}
+
+/// Squats of the event services.
+fn event_squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
+    use services::*;
+    vec![
         (
             "notif2",
             Opener::Controller,
@@ -387,6 +402,13 @@ fn squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
                 })
             },
         ),
+    ]
+}
+
+/// Squats of the telemetry service (the plant's and the recorder's side).
+fn telemetry_squats() -> Vec<(&'static str, Opener, &'static str, &'static str, Squat)> {
+    use services::*;
+    vec![
         (
             "tsubs",
             Opener::Plant,

@@ -65,7 +65,25 @@ macro_rules! expr_sub1 {
 
 const FLS0: &str = "step = 1              # backstepping step j\ninputs = [[1, 1]]     # (subsystem, state), 1-based: x̂_{1,1}";
 
+/// Every malformed config, section by section.
 fn cases() -> Vec<Case> {
+    [
+        run_cases(),
+        loop_cases(),
+        controller_cases(),
+        subsystem_cases(),
+        reference_cases(),
+        plant_cases(),
+        expr_plant_cases(),
+        toml_cases(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// The `[run]` section.
+fn run_cases() -> Vec<Case> {
     vec![
         // [run]
         case(
@@ -129,6 +147,12 @@ fn cases() -> Vec<Case> {
             "name = \"example1\"\ncolour = 3\n",
             "colour",
         ),
+    ]
+}
+
+/// The `[loop]` section.
+fn loop_cases() -> Vec<Case> {
+    vec![
         // [loop]
         case(
             "a loop name with a slash",
@@ -209,6 +233,12 @@ fn cases() -> Vec<Case> {
             "name = \"example1\"\nsafe_command = { kind = \"ramp\", ramp = \"50\" }",
             "safe_command",
         ),
+    ]
+}
+
+/// The `[controller]` section.
+fn controller_cases() -> Vec<Case> {
+    vec![
         // [controller]
         case(
             "an unknown method",
@@ -294,6 +324,12 @@ fn cases() -> Vec<Case> {
             "name = \"example1\"\nreentry_envelope = \"61m\"",
             "loop.reentry_envelope",
         ),
+    ]
+}
+
+/// The `[[controller.subsystem]]` tables: orders, gains, initial values and the FLS.
+fn subsystem_cases() -> Vec<Case> {
+    vec![
         case(
             "a subsystem of order 0",
             SUB0,
@@ -354,6 +390,12 @@ fn cases() -> Vec<Case> {
             "theta0 = [0.0, 0.0]   # θ_{1,1}(0)",
             "controller.subsystem[0].fls[0].theta0",
         ),
+    ]
+}
+
+/// The `[reference]` section.
+fn reference_cases() -> Vec<Case> {
+    vec![
         // [reference]
         case(
             "a NaN reference frequency",
@@ -367,6 +409,12 @@ fn cases() -> Vec<Case> {
             "sines = [{ amplitude = 1.0, omega = 1.0, phase = 0.0, freq = 2.0 }]   # A [-]",
             "freq",
         ),
+    ]
+}
+
+/// The `[plant]` section, built-in models.
+fn plant_cases() -> Vec<Case> {
+    vec![
         // [plant]
         case(
             "an unknown plant model",
@@ -416,6 +464,12 @@ fn cases() -> Vec<Case> {
             "integrator = \"euler\"\nsubsteps = 10 ",
             "integrator",
         ),
+    ]
+}
+
+/// The `[plant]` section with `model = "expr"`.
+fn expr_plant_cases() -> Vec<Case> {
+    vec![
         // [plant] model = "expr" (issue 17): one case per class of expression error, and the shape
         case(
             "an expression with a syntax error",
@@ -475,6 +529,12 @@ fn cases() -> Vec<Case> {
             "substeps = 10\n[[plant.subsystem]]\nf = [\"0\", \"0\"]",
             "plant.subsystem",
         ),
+    ]
+}
+
+/// TOML itself.
+fn toml_cases() -> Vec<Case> {
+    vec![
         // TOML itself
         case(
             "a key given twice",

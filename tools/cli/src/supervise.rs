@@ -487,30 +487,18 @@ pub struct SuperviseOptions {
     pub startup: Duration,
 }
 
-/// Starts the daemons in order, supervises them until both have ended (see the module docs),
-/// and returns how they ended. `stop` is `run`'s own SIGINT/SIGTERM flag.
-///
-/// Should the second daemon fail to start, the first gets SIGTERM and is waited for, and the
-/// error is returned.
-pub fn supervise(
+/// Starts the daemons in order; should one fail to start, the ones started get SIGTERM and
+/// are waited for (SIGKILL after [`kill_after`]), and the error is returned.
+fn spawn_all(
     specs: &[DaemonSpec],
     opts: &SuperviseOptions,
-    stop: &fuzzloop_rt::shutdown::Shutdown,
+    shared: &Arc<Mutex<Shared>>,
     console: &Console,
-) -> Result<Supervision, SpawnError> {
-    let shared = Arc::new(Mutex::new(Shared {
-        clock_role: if specs.iter().any(|s| s.role == "plant") {
-            "plant"
-        } else {
-            "controller"
-        },
-        ..Shared::default()
-    }));
-    let t0 = Instant::now();
+) -> Result<(Vec<Running>, Vec<std::thread::JoinHandle<()>>), SpawnError> {
     let mut running: Vec<Running> = Vec::new();
     let mut readers = Vec::new();
     for spec in specs {
-        match spawn_one(spec, opts, &shared, console) {
+        match spawn_one(spec, opts, shared, console) {
             Ok((r, mut threads)) => {
                 console.line(&format!(
                     "fuzzloop: started {} (pid {})",
@@ -539,44 +527,133 @@ pub fn supervise(
         }
     }
 
+    Ok((running, readers))
+}
+
+/// Reaps the daemons that have ended, each with its last status and stderr line; the first
+/// that died is noted in `first_death`.
+fn reap(
+    running: &mut [Running],
+    shared: &Arc<Mutex<Shared>>,
+    console: &Console,
+    first_death: &mut Option<&'static str>,
+) {
+    for r in running.iter_mut().filter(|r| r.end.is_none()) {
+        if let Some((exit, cpu)) = try_reap(r.pid) {
+            let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
+            let end = ChildEnd {
+                role: r.spec.role,
+                name: r.spec.name(),
+                pid: r.pid,
+                exit,
+                cpu,
+                lifetime_s: r.started.elapsed().as_secs_f64(),
+                signalled_by_us: r.signalled,
+                timed_out: r.timed_out,
+                killed: r.killed,
+                last_status: sh.status.get(r.spec.role).map(|(s, _)| s.clone()),
+                last_stderr: sh.last_stderr.get(r.spec.role).cloned(),
+                reaped_at_t_s: sh.status.get("plant").map(|(s, _)| s.t_s),
+            };
+            drop(sh);
+            if end.died() && first_death.is_none() {
+                *first_death = Some(r.spec.role);
+            }
+            let msg = format!(
+                "fuzzloop: {} (pid {}) ended: {}{}",
+                end.name,
+                end.pid,
+                exit.describe(),
+                if end.died() { " — it died" } else { "" }
+            );
+            console.line(&msg);
+            r.end = Some(end);
+        }
+    }
+}
+
+/// The run's deadline (the planned end plus grace from the plant's tick 0, or from the start in
+/// lockstep, pushed on by the plant's progress there): SIGTERM past it, SIGKILL `kill_after`
+/// after a SIGTERM.
+fn enforce_deadline(
+    running: &mut [Running],
+    opts: &SuperviseOptions,
+    t0: Instant,
+    shared: &Arc<Mutex<Shared>>,
+    first_death: Option<&'static str>,
+    console: &Console,
+) {
+    let now = Instant::now();
+    let deadline = {
+        let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
+        let base = if opts.lockstep {
+            t0 + opts.startup
+        } else {
+            sh.plant_tick0.unwrap_or(t0 + opts.startup)
+        };
+        let mut d = base + opts.duration + grace(opts.duration);
+        if opts.lockstep
+            && first_death.is_none()
+            && let Some((_, at)) = sh.plant_progress
+        {
+            d = d.max(at + LOCKSTEP_PROGRESS_WINDOW);
+        }
+        d
+    };
+    for r in running.iter_mut().filter(|r| r.end.is_none()) {
+        if now >= deadline && r.term_at.is_none() {
+            console.line(&format!(
+                "fuzzloop: {} is still running past the planned end plus grace: SIGTERM",
+                r.spec.name()
+            ));
+            send_signal(r.pid, libc::SIGTERM);
+            r.signalled.get_or_insert(libc::SIGTERM);
+            r.term_at = Some(now);
+            r.timed_out = true;
+        }
+        if let Some(t) = r.term_at
+            && !r.killed
+            && now.duration_since(t) >= opts.kill_after
+        {
+            console.line(&format!(
+                "fuzzloop: {} did not stop {} s after SIGTERM: SIGKILL",
+                r.spec.name(),
+                opts.kill_after.as_secs()
+            ));
+            send_signal(r.pid, libc::SIGKILL);
+            r.killed = true;
+        }
+    }
+}
+
+/// Starts the daemons in order, supervises them until both have ended (see the module docs),
+/// and returns how they ended. `stop` is `run`'s own SIGINT/SIGTERM flag.
+///
+/// Should the second daemon fail to start, the first gets SIGTERM and is waited for, and the
+/// error is returned.
+pub fn supervise(
+    specs: &[DaemonSpec],
+    opts: &SuperviseOptions,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+    console: &Console,
+) -> Result<Supervision, SpawnError> {
+    let shared = Arc::new(Mutex::new(Shared {
+        clock_role: if specs.iter().any(|s| s.role == "plant") {
+            "plant"
+        } else {
+            "controller"
+        },
+        ..Shared::default()
+    }));
+    let t0 = Instant::now();
+    let (mut running, readers) = spawn_all(specs, opts, &shared, console)?;
+
     let duration_s = opts.duration.as_secs_f64();
     let mut interrupted = None;
     let mut first_death = None;
     let mut last_live = Instant::now() - Duration::from_secs(1);
     loop {
-        // Reap.
-        for r in running.iter_mut().filter(|r| r.end.is_none()) {
-            if let Some((exit, cpu)) = try_reap(r.pid) {
-                let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
-                let end = ChildEnd {
-                    role: r.spec.role,
-                    name: r.spec.name(),
-                    pid: r.pid,
-                    exit,
-                    cpu,
-                    lifetime_s: r.started.elapsed().as_secs_f64(),
-                    signalled_by_us: r.signalled,
-                    timed_out: r.timed_out,
-                    killed: r.killed,
-                    last_status: sh.status.get(r.spec.role).map(|(s, _)| s.clone()),
-                    last_stderr: sh.last_stderr.get(r.spec.role).cloned(),
-                    reaped_at_t_s: sh.status.get("plant").map(|(s, _)| s.t_s),
-                };
-                drop(sh);
-                if end.died() && first_death.is_none() {
-                    first_death = Some(r.spec.role);
-                }
-                let msg = format!(
-                    "fuzzloop: {} (pid {}) ended: {}{}",
-                    end.name,
-                    end.pid,
-                    exit.describe(),
-                    if end.died() { " — it died" } else { "" }
-                );
-                console.line(&msg);
-                r.end = Some(end);
-            }
-        }
+        reap(&mut running, &shared, console, &mut first_death);
         if running.iter().all(|r| r.end.is_some()) {
             break;
         }
@@ -592,48 +669,7 @@ pub fn supervise(
             }
         }
 
-        // The deadline.
-        let now = Instant::now();
-        let deadline = {
-            let sh = shared.lock().unwrap_or_else(|p| p.into_inner());
-            let base = if opts.lockstep {
-                t0 + opts.startup
-            } else {
-                sh.plant_tick0.unwrap_or(t0 + opts.startup)
-            };
-            let mut d = base + opts.duration + grace(opts.duration);
-            if opts.lockstep
-                && first_death.is_none()
-                && let Some((_, at)) = sh.plant_progress
-            {
-                d = d.max(at + LOCKSTEP_PROGRESS_WINDOW);
-            }
-            d
-        };
-        for r in running.iter_mut().filter(|r| r.end.is_none()) {
-            if now >= deadline && r.term_at.is_none() {
-                console.line(&format!(
-                    "fuzzloop: {} is still running past the planned end plus grace: SIGTERM",
-                    r.spec.name()
-                ));
-                send_signal(r.pid, libc::SIGTERM);
-                r.signalled.get_or_insert(libc::SIGTERM);
-                r.term_at = Some(now);
-                r.timed_out = true;
-            }
-            if let Some(t) = r.term_at
-                && !r.killed
-                && now.duration_since(t) >= opts.kill_after
-            {
-                console.line(&format!(
-                    "fuzzloop: {} did not stop {} s after SIGTERM: SIGKILL",
-                    r.spec.name(),
-                    opts.kill_after.as_secs()
-                ));
-                send_signal(r.pid, libc::SIGKILL);
-                r.killed = true;
-            }
-        }
+        enforce_deadline(&mut running, opts, t0, &shared, first_death, console);
 
         // The live line.
         if last_live.elapsed() >= Duration::from_millis(250) {

@@ -8,7 +8,7 @@
 
 pub use fuzzloop_faults::{AbortReason, Fault, FaultKind};
 pub use fuzzloop_node::files::{self, ControllerSummary, Mode, PlantSummary};
-use fuzzloop_tools::supervise::{StatusLine, parse_status_line};
+use fuzzloop_tools::runner::supervise::{StatusLine, parse_status_line};
 use fuzzloop_transport::iox::Iceoryx2Options;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read};

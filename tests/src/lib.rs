@@ -17,8 +17,8 @@ pub mod plant_loop;
 pub mod users;
 
 use fuzzloop_controller::config::MethodChoice;
+use fuzzloop_tools::runner::trace::{Trace, TraceLayout};
 use fuzzloop_tools::sim::{self, LoadedConfig, SimOutcome, SimSettings};
-use fuzzloop_tools::trace::{Trace, TraceLayout};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;

@@ -323,7 +323,7 @@ pub fn read_report(dir: &Path) -> serde_json::Value {
     let v: serde_json::Value = serde_json::from_str(&text).expect("report.json is JSON");
     assert_eq!(
         v["schema_version"],
-        fuzzloop_tools::report::SCHEMA_VERSION,
+        fuzzloop_tools::runner::report::SCHEMA_VERSION,
         "{}/report.json's schema_version",
         dir.display()
     );

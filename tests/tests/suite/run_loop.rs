@@ -29,8 +29,8 @@ use fuzzloop_tests::run::{
     Finished, Isolation, Running, children_named, is_global_mgmt, missing_run_fields, poll_until,
     read_report, run_to_end,
 };
+use fuzzloop_tools::runner::trace::Trace;
 use fuzzloop_tools::sim::{self, SimSettings};
-use fuzzloop_tools::trace::Trace;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 use std::time::Duration;

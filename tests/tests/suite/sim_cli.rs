@@ -158,7 +158,7 @@ fn out_is_honoured_and_wrote_is_the_last_line() {
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(
         report["schema_version"],
-        fuzzloop_tools::report::SCHEMA_VERSION
+        fuzzloop_tools::runner::report::SCHEMA_VERSION
     );
     assert_eq!(report["mode"], "sim");
     assert_eq!(report["example"], "example2");

@@ -20,8 +20,8 @@
 
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_tests::{output_deviation, reference_run, run_example, window_max, within_rel};
+use fuzzloop_tools::runner::summary::spec_figures;
 use fuzzloop_tools::sim::SimOutcome;
-use fuzzloop_tools::summary::spec_figures;
 use std::time::Duration;
 
 const MS: Duration = Duration::from_millis(1);

@@ -10,7 +10,7 @@
 
 use fuzzloop_controller::config::MethodChoice;
 use fuzzloop_tests::run_example;
-use fuzzloop_tools::trace::Trace;
+use fuzzloop_tools::runner::trace::Trace;
 use std::path::PathBuf;
 use std::time::Duration;
 

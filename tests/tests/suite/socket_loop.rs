@@ -4,8 +4,8 @@
 //! that the socket path changes nothing — and leaves no socket file behind.
 
 use fuzzloop_tests::run::{Isolation, run_to_end};
+use fuzzloop_tools::runner::trace::Trace;
 use fuzzloop_tools::sim::{self, SimSettings};
-use fuzzloop_tools::trace::Trace;
 use fuzzloop_transport::socket::ENV_SOCKET_DIR;
 use std::path::Path;
 use std::time::Duration;

@@ -134,7 +134,7 @@ pub struct RunArgs {
     pub no_plots: bool,
     /// `--format svg` also writes each plot as SVG beside its PNG.
     #[arg(long, value_enum, default_value_t)]
-    pub format: crate::plot::PlotFormat,
+    pub format: crate::runner::plot::PlotFormat,
     /// Do not measure the machine's stall floor for 2 s before the run (it is not measured in
     /// lockstep, or with FUZZLOOP_NO_FLOOR set).
     #[arg(long)]

@@ -67,7 +67,7 @@ pub struct SimArgs {
     pub no_plots: bool,
     /// `--format svg` also writes each plot as SVG beside its PNG.
     #[arg(long, value_enum, default_value_t)]
-    pub format: crate::plot::PlotFormat,
+    pub format: crate::runner::plot::PlotFormat,
     /// Faults to inject, in virtual time (contract.md, Additions): a comma-separated list of
     /// `stall-plant@T+D`, `stall-controller@T+D`, `drop-y=P`, `drop-v=P`, `delay-y=D`,
     /// `delay-v=D`, `jitter-y=D`, `jitter-v=D`, `seed=N`.
@@ -86,7 +86,7 @@ pub struct MergeArgs {
     pub no_plots: bool,
     /// `--format svg` also writes each plot as SVG beside its PNG.
     #[arg(long, value_enum, default_value_t)]
-    pub format: crate::plot::PlotFormat,
+    pub format: crate::runner::plot::PlotFormat,
 }
 
 /// `fuzzloop check-config`.

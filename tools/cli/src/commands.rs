@@ -2,8 +2,8 @@
 
 use crate::cli::{CheckConfigArgs, RunArgs, SimArgs};
 use crate::error::ToolError;
+use crate::runner::summary;
 use crate::sim::{self, SimSettings};
-use crate::summary;
 use fuzzloop_rt::out_dir;
 use std::io::Write;
 use std::path::PathBuf;
@@ -77,7 +77,7 @@ pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, T
     let bins = crate::run::DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
-    let console = crate::supervise::Console::stderr();
+    let console = crate::runner::supervise::Console::stderr();
     let floor = crate::run::pre_run_floor(args, &plan, &console)?;
     let outcome = crate::run::execute(&plan, &bins, &stop, &console)?;
     summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
@@ -133,7 +133,7 @@ fn run_external<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutco
     let bins = crate::run::DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
-    let console = crate::supervise::Console::stderr();
+    let console = crate::runner::supervise::Console::stderr();
     let outcome = crate::external::execute(&plan, &bins, &stop, &console)?;
     summary::write_run_summary(out, &outcome.report).map_err(|e| ToolError::io(&plan.out, e))?;
     Ok(RunCommandOutcome {

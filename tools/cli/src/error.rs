@@ -29,7 +29,7 @@ pub enum ToolError {
     Space(#[from] fuzzloop_rt::space::SpaceError),
     /// A plot could not be drawn. Exit code 1.
     #[error(transparent)]
-    Plot(#[from] crate::plot::PlotError),
+    Plot(#[from] crate::runner::plot::PlotError),
 }
 
 impl ToolError {

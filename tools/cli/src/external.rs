@@ -7,16 +7,16 @@
 //!    and ignored); the controller is built and checked. The table is `DIR/config.toml`, the
 //!    controller's whole configuration. A bad value exits 2, naming the field or the flag. The
 //!    external mode runs over iceoryx2 only (a stranger's plant implements PROTOCOL.md).
-//! 2. **Recorder** ([`crate::recorder`]): the `telemetry` subscriber is created before the
+//! 2. **Recorder** ([`crate::runner::recorder`]): the `telemetry` subscriber is created before the
 //!    controller starts, so whatever true state the plant publishes is recorded from its first
 //!    tick. The controller itself never subscribes to it (output feedback).
-//! 3. **Controller** ([`crate::supervise`]): `controller-daemon` with `--config DIR/config.toml
+//! 3. **Controller** ([`crate::runner::supervise`]): `controller-daemon` with `--config DIR/config.toml
 //!    --out DIR --loop-name NAME` and `--plant-timeout` (`run --plant-timeout`, default 60 s):
 //!    it waits that long for a descriptor and stops with `plant_timeout: ...` (exit 3) when none
 //!    comes. `run` says on stderr what it waits for and
 //!    how to start the Python example. The deadline follows the controller's progress: the plant
 //!    may start late, and may run in lockstep or in real time.
-//! 4. **Merge** ([`crate::merge`]): with telemetry that fits the controller's orders, the trace
+//! 4. **Merge** ([`crate::runner::merge`]): with telemetry that fits the controller's orders, the trace
 //!    gets the true state (`x..`, `u..`) from it and y from the controller's rows, and
 //!    `telemetry.csv` holds the raw samples. Without, the trace has no `x..`/`u..` columns,
 //!    `report.json` has `"observer": null`, and the plots show y, y_r, x̂ and v and leave the
@@ -27,17 +27,18 @@
 //!    skipped them, or a newer sample superseded them).
 
 use crate::args::RunArgs;
+use crate::builtin;
 use crate::check::{ControllerConfig, build_controller};
 use crate::error::ToolError;
-use crate::latency_plot::{self, LatencyData};
-use crate::merge::{self, PlantOutput};
-use crate::recorder::{Recorder, Recording};
-use crate::report::RunInfo;
 use crate::run::{DaemonBins, EffectiveConfig, RunOutcome};
+use crate::runner::latency_plot::{self, LatencyData};
+use crate::runner::merge::{self, PlantOutput};
+use crate::runner::plot;
+use crate::runner::recorder::{Recorder, Recording};
+use crate::runner::report::RunInfo;
+use crate::runner::supervise::{self, Console, DaemonSpec, SuperviseOptions};
+use crate::runner::trace::TraceLayout;
 use crate::sim::ConfigSource;
-use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions};
-use crate::trace::TraceLayout;
-use crate::{builtin, plot};
 use fuzzloop_law::reference::Reference;
 use fuzzloop_rt::config::{ConfigError, WaitStrategy};
 use fuzzloop_rt::duration::format_duration;
@@ -412,7 +413,7 @@ pub fn merge_and_write(
     // The external mode is iceoryx2 only (a stranger's plant implements PROTOCOL.md).
     report.transport = Some(fuzzloop_transport::select::TransportKind::Iceoryx2.to_string());
 
-    files.extend(crate::report::write_trace_and_report(
+    files.extend(crate::runner::report::write_trace_and_report(
         dir,
         &merged.trace.trace,
         &report,

@@ -5,13 +5,15 @@
 //! - [`builtin`]: the three built-in configs, embedded from `configs/`.
 //! - [`sim`]: the in-process closed loop ([`sim::run`], [`sim::simulate`]) and its outputs;
 //!   [`virtual_time`]: the same loop with `--inject`'s faults, in virtual time.
-//! - [`run`]: the two-process loop (`fuzzloop run`): [`supervise`] starts and watches the
-//!   daemons, [`merge`] turns their files into the sim's trace and report, [`latency_plot`] draws
-//!   `latency.png`. [`external`] is `run --plant external`, whose [`recorder`] records the plant's telemetry.
-//! - [`trace`]: `trace.csv`. [`report`]: `report.json`. [`plot`]: the PNG figures.
+//! - [`run`]: the two-process loop (`fuzzloop run`). [`external`] is `run --plant external`.
+//! - [`runner`]: what the commands' runs are made of: [`runner::supervise`] starts and watches
+//!   the daemons, [`runner::merge`] turns their files into the sim's trace and report,
+//!   [`runner::recorder`] records an external plant's telemetry; [`runner::trace`]: `trace.csv`,
+//!   [`runner::report`]: `report.json`, [`runner::plot`] and [`runner::latency_plot`]: the
+//!   figures; [`runner::summary`]: the human summary and spec §7's figures.
 //! - [`sweep`]: `fuzzloop sweep`, the loop over a grid of injected faults, in sim.
 //! - [`soak`]: `fuzzloop soak`, the run watched for drift (memory, descriptors, latency).
-//! - [`summary`]: the human summary and spec §7's figures. [`check`]: `check-config`.
+//! - [`check`]: `check-config`. [`args`]: the argument types several commands share.
 //! - [`commands`]: each subcommand end to end. [`error`]: the error type the binary maps to exit
 //!   codes.
 
@@ -23,18 +25,11 @@ pub mod cli;
 pub mod commands;
 pub mod error;
 pub mod external;
-pub mod latency_plot;
-pub mod merge;
-pub mod plot;
-pub mod recorder;
-pub mod report;
 pub mod run;
+pub mod runner;
 pub mod sim;
 pub mod soak;
-pub mod summary;
-pub mod supervise;
 pub mod sweep;
-pub mod trace;
 pub mod virtual_time;
 
 pub use error::ToolError;

@@ -13,14 +13,14 @@
 //!    this one file and get nothing else but `--out` and `--loop-name`, so they cannot disagree
 //!    with each other or with `run`, and `fuzzloop sim --config DIR/config.toml` reproduces the
 //!    run's maths.
-//! 3. **Daemons** ([`crate::supervise`]): `controller-daemon` first (it waits for the plant's
+//! 3. **Daemons** ([`crate::runner::supervise`]): `controller-daemon` first (it waits for the plant's
 //!    descriptor), then `plant-daemon`, each as a direct child process (the binaries next to
 //!    `fuzzloop`), with `--config DIR/config.toml --out DIR --loop-name NAME`. Progress and the
 //!    latest p99 values are shown from their `status` lines; their other output goes to
 //!    `DIR/plant.log` and `DIR/controller.log` and, prefixed, to `run`'s stderr.
-//! 4. **Merge** ([`crate::merge`]): `trace.csv` (y_r from the effective config's `[reference]`),
+//! 4. **Merge** ([`crate::runner::merge`]): `trace.csv` (y_r from the effective config's `[reference]`),
 //!    `report.json` (every `run` field of contract.md), the sim's plots and `latency.png`
-//!    ([`crate::latency_plot`]).
+//!    ([`crate::runner::latency_plot`]).
 //!
 //! The run has `aborted` set (exit 3) when a daemon died, when `run` was interrupted
 //! (SIGINT/SIGTERM: the daemons are stopped cleanly and their files merged), when a daemon
@@ -28,14 +28,15 @@
 //! deadline.
 
 use crate::args::RunArgs;
+use crate::builtin;
 use crate::error::ToolError;
-use crate::latency_plot::{self, LatencyData};
-use crate::merge::{self, AbortSource};
-use crate::report::{Report, RunInfo};
+use crate::runner::latency_plot::{self, LatencyData};
+use crate::runner::merge::{self, AbortSource};
+use crate::runner::plot;
+use crate::runner::report::{Report, RunInfo};
+use crate::runner::supervise::{self, Console, DaemonSpec, SuperviseOptions, Supervision};
+use crate::runner::trace::{Trace, TraceLayout};
 use crate::sim::{self, ConfigSource, FullConfig, LoadedConfig, SimSettings};
-use crate::supervise::{self, Console, DaemonSpec, SuperviseOptions, Supervision};
-use crate::trace::{Trace, TraceLayout};
-use crate::{builtin, plot};
 use fuzzloop_faults::inject::InjectSpec;
 use fuzzloop_law::reference::Reference;
 use fuzzloop_rt::config::{ConfigError, ConfigFile, WaitStrategy};
@@ -478,7 +479,7 @@ impl PreRunFloor {
                 .collect::<Vec<_>>()
                 .join(","),
             format_duration(PRE_RUN_FLOOR),
-            crate::supervise::short_ns(gaps.max),
+            crate::runner::supervise::short_ns(gaps.max),
         )
     }
 }
@@ -561,7 +562,7 @@ pub fn files_bytes(plan: &RunPlan) -> (u64, Vec<(String, u64)>) {
         ("report.json".to_string(), space::JSON_BYTES),
     ];
     if plan.plots {
-        // The plots run writes (crate::plot::plot_run with the true state, and latency.png).
+        // The plots run writes (crate::runner::plot::plot_run with the true state, and latency.png).
         let layout = TraceLayout::new(&plan.orders, true);
         let names = (1..=n)
             .map(|i| format!("y{i}.png"))
@@ -642,7 +643,7 @@ pub fn merge_and_write(plan: &RunPlan, sup: Supervision) -> Result<RunOutcome, T
     }
 
     let [trace_path, report_path] =
-        crate::report::write_trace_and_report(dir, &merged.trace.trace, &report)?;
+        crate::runner::report::write_trace_and_report(dir, &merged.trace.trace, &report)?;
     let mut files = vec![dir.join("config.toml"), trace_path, report_path];
     if plan.plots {
         files.extend(write_plots(

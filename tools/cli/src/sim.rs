@@ -17,10 +17,11 @@
 //! The trace is preallocated for all N ticks, so the loop itself allocates nothing.
 
 use crate::args::ConfigChoice;
-use crate::report::{AbortReason, Aborted, Report, RunInfo};
-use crate::trace::{Trace, TraceLayout};
+use crate::runner::plot;
+use crate::runner::report::{AbortReason, Aborted, Report, RunInfo};
+use crate::runner::trace::{Trace, TraceLayout};
 use crate::virtual_time::{Counts, TickKind, VirtualLoop};
-use crate::{builtin, error::ToolError, plot};
+use crate::{builtin, error::ToolError};
 use fuzzloop_controller::config::{
     ControllerSection, ReferenceSection, build_controller, build_params,
 };
@@ -458,7 +459,8 @@ pub fn write_outputs(
 ) -> Result<Vec<PathBuf>, ToolError> {
     std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, e))?;
     let mut files =
-        crate::report::write_trace_and_report(dir, &outcome.trace, &outcome.report)?.to_vec();
+        crate::runner::report::write_trace_and_report(dir, &outcome.trace, &outcome.report)?
+            .to_vec();
     if let Some(format) = plots {
         let r = &outcome.report;
         let info = plot::PlotInfo {

@@ -30,7 +30,7 @@
 use crate::args::{ConfigChoice, RunArgs, WaitArg, parse_duration_arg};
 use crate::error::ToolError;
 use crate::run::{self, DaemonBins, RunOutcome};
-use crate::supervise::Console;
+use crate::runner::supervise::Console;
 use clap::Args;
 use fuzzloop_rt::duration::format_duration;
 use fuzzloop_rt::latency::{Percentiles, read_interval_log_file};

@@ -30,9 +30,9 @@
 
 use crate::args::ConfigChoice;
 use crate::error::ToolError;
-use crate::report::Report;
+use crate::runner::report::Report;
+use crate::runner::trace::TraceLayout;
 use crate::sim::{self, LoadedConfig, SimOutcome, SimSettings};
-use crate::trace::TraceLayout;
 use clap::{Args, ValueEnum};
 use fuzzloop_faults::inject::{InjectSpec, Item};
 use fuzzloop_rt::config::{DelayFeed, LatePolicy, ReentryRule};
@@ -746,7 +746,7 @@ fn plot_axes(dir: &Path, f: &SweepFile) -> Result<(), ToolError> {
         let path = dir.join(format!("sweep-{group}.png"));
         let root = BitMapBackend::new(&path, (1100, 1100)).into_drawing_area();
         let perr = |e: &dyn std::fmt::Display| {
-            ToolError::Plot(crate::plot::PlotError {
+            ToolError::Plot(crate::runner::plot::PlotError {
                 path: path.display().to_string(),
                 message: e.to_string(),
             })
@@ -812,7 +812,7 @@ fn draw_panel(
 ) -> Result<(), ToolError> {
     use plotters::prelude::*;
     let perr = |e: &dyn std::fmt::Display| {
-        ToolError::Plot(crate::plot::PlotError {
+        ToolError::Plot(crate::runner::plot::PlotError {
             path: path.display().to_string(),
             message: e.to_string(),
         })

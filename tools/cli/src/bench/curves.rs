@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::plot::PlotError;
+use crate::runner::plot::PlotError;
 
 const WIDTH: u32 = 1300;
 const HEIGHT: u32 = 820;

@@ -23,7 +23,7 @@ use super::hist::{self, Hist};
 use super::{BenchPlan, Binaries, CpuPct, LoopResult, Pair, SweepPoint, relative, wait_arg};
 use crate::args::{ConfigChoice, PlantArg, RunArgs, TransportArg};
 use crate::error::ToolError;
-use crate::supervise::Console;
+use crate::runner::supervise::Console;
 
 /// The per-tick traces of a loop run (about 1 MB a second of loop at 1 kHz), removed once the
 /// run is read unless `--keep-traces`.
@@ -295,8 +295,8 @@ pub fn run_one_for(
 
     let mut hists: BTreeMap<String, Hist> = BTreeMap::new();
     let logs = [
-        crate::merge::read_plant(&out).hlog,
-        crate::merge::read_controller(&out).hlog,
+        crate::runner::merge::read_plant(&out).hlog,
+        crate::runner::merge::read_controller(&out).hlog,
     ];
     for log in logs.iter().flatten() {
         for i in &log.intervals {

@@ -45,7 +45,7 @@ use serde::Serialize;
 use super::loops::PairRuns;
 use super::{BenchPlan, LoopResult, Pair, RT_PRIORITY};
 use crate::error::ToolError;
-use crate::plot::PlotError;
+use crate::runner::plot::PlotError;
 
 /// One setting of the matrix.
 #[derive(Debug, Clone, PartialEq)]

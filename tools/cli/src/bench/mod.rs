@@ -768,7 +768,7 @@ impl Binaries {
         let fuzzloop = if exe.file_stem().is_some_and(|s| s == "fuzzloop") {
             exe
         } else {
-            crate::supervise::sibling_binary("fuzzloop").map_err(ToolError::Daemon)?
+            crate::runner::supervise::sibling_binary("fuzzloop").map_err(ToolError::Daemon)?
         };
         let peer = fuzzloop.with_file_name(format!("{PEER_BIN}{}", std::env::consts::EXE_SUFFIX));
         if !peer.is_file() {

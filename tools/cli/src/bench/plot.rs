@@ -16,9 +16,9 @@ use plotters::prelude::*;
 
 use super::Pair;
 use super::hist::Hist;
-use crate::latency_plot::{distribution, nines_label};
-use crate::plot::PlotError;
-use crate::supervise::short_ns;
+use crate::runner::latency_plot::{distribution, nines_label};
+use crate::runner::plot::PlotError;
+use crate::runner::supervise::short_ns;
 
 const WIDTH: u32 = 1400;
 const HEIGHT: u32 = 860;

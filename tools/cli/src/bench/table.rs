@@ -521,7 +521,7 @@ fn matrix_section(s: &mut String, r: &BenchReport) {
                 .map(|p| p.to_string())
                 .unwrap_or_else(|| "–".into()),
             if m.mlockall_asked { "yes" } else { "–" },
-            crate::supervise::short_ns(m.timer_slack_ns),
+            crate::runner::supervise::short_ns(m.timer_slack_ns),
             l.late_commands,
             super::matrix::late_pct(l),
             us(l.control_delay.p50),

@@ -15,7 +15,7 @@
 //! answer to its own sample, held instead) is a short red mark along the bottom. With
 //! [`PlotFormat::Svg`] each figure is also written as SVG beside the PNG, from the same drawing.
 
-use crate::trace::{Trace, TraceLayout};
+use crate::runner::trace::{Trace, TraceLayout};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;

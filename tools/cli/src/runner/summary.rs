@@ -1,6 +1,6 @@
 //! The short human summary `fuzzloop sim` prints, and the spec §7 figures it compares against.
 
-use crate::report::Report;
+use crate::runner::report::Report;
 use std::io::{self, Write};
 use std::time::Duration;
 
@@ -227,12 +227,12 @@ pub fn write_run_summary<W: Write>(w: &mut W, r: &Report) -> io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::{OutputStats, Report};
+    use crate::runner::report::{OutputStats, Report};
 
     #[test]
     fn summary_names_the_method_and_compares_with_the_spec() {
         let r = Report {
-            schema_version: crate::report::SCHEMA_VERSION,
+            schema_version: crate::runner::report::SCHEMA_VERSION,
             mode: "sim".into(),
             example: Some("example1".into()),
             config: "example1".into(),

@@ -10,7 +10,7 @@
 //!    scale, with the plant's command deadline (`loop.command_deadline`·T) as a dashed line: a
 //!    command later than that is a late command.
 
-use crate::plot::PlotError;
+use crate::runner::plot::PlotError;
 use fuzzloop_rt::latency::IntervalLog;
 use hdrhistogram::Histogram;
 use plotters::prelude::*;
@@ -176,7 +176,7 @@ pub fn plot_latency(dir: &Path, data: &LatencyData, title: &str) -> Result<PathB
         draw_delay_over_time(&bottom, &path, data)?;
         root.present().map_err(|e| err(&path, e))?;
     }
-    crate::plot::save_png(path, &canvas, WIDTH)
+    crate::runner::plot::save_png(path, &canvas, WIDTH)
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
@@ -254,7 +254,7 @@ fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result
             .map_err(|e| err(path, e))?
             .label(format!(
                 "command deadline {}",
-                crate::supervise::short_ns(d)
+                crate::runner::supervise::short_ns(d)
             ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.mix(0.6)));
     }
@@ -280,9 +280,9 @@ fn draw_distribution(area: &Area<'_>, path: &Path, data: &LatencyData) -> Result
                 series
                     .label(format!(
                         "{name}: p50 {}, p99 {}, max {}",
-                        crate::supervise::short_ns(h.value_at_quantile(0.5)),
-                        crate::supervise::short_ns(p99),
-                        crate::supervise::short_ns(h.max())
+                        crate::runner::supervise::short_ns(h.value_at_quantile(0.5)),
+                        crate::runner::supervise::short_ns(p99),
+                        crate::runner::supervise::short_ns(h.max())
                     ))
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
@@ -350,7 +350,7 @@ fn draw_delay_over_time(area: &Area<'_>, path: &Path, data: &LatencyData) -> Res
             .map_err(|e| err(path, e))?
             .label(format!(
                 "command deadline {} (later: a late command)",
-                crate::supervise::short_ns(d)
+                crate::runner::supervise::short_ns(d)
             ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.mix(0.6)));
     }

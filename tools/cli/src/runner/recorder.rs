@@ -36,7 +36,7 @@ use fuzzloop_protocol::plant_to_recorder::TELEMETRY_FLAG_HELD;
 use fuzzloop_protocol::{ServiceNames, Telemetry, services};
 use fuzzloop_transport::iox::{Iceoryx2Options, pubsub};
 
-use crate::trace::Trace;
+use crate::runner::trace::Trace;
 
 /// Why the recorder could not start.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

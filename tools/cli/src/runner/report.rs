@@ -8,7 +8,7 @@
 //! [`AbortReason`] (contract.md's string, `plant_gone: ...`), a fault kind a [`FaultKind`].
 //! Every report carries [`SCHEMA_VERSION`] at its top level (contract.md, "JSON files").
 
-use crate::trace::{Trace, TraceLayout};
+use crate::runner::trace::{Trace, TraceLayout};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -359,7 +359,7 @@ impl Report {
 /// still leaves the report; each under a temporary name and renamed, so neither is ever cut.
 pub fn write_trace_and_report(
     dir: &std::path::Path,
-    trace: &crate::trace::Trace,
+    trace: &crate::runner::trace::Trace,
     report: &Report,
 ) -> Result<[std::path::PathBuf; 2], crate::error::ToolError> {
     let report_path = dir.join("report.json");

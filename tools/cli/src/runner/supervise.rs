@@ -23,7 +23,7 @@
 //!
 //! All of this runs in the parent, off the daemons' hot paths; it may allocate and lock freely.
 
-use crate::report::CpuTimes;
+use crate::runner::report::CpuTimes;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::ffi::OsString;

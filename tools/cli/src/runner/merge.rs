@@ -33,12 +33,12 @@
 //! back to the daemons' last status lines for late commands and overruns. A role with a record
 //! but no summary and no supervisor's word (a run of the daemons by hand) is a daemon that died.
 
-use crate::report::{
+use crate::runner::report::{
     AbortReason, Aborted, DaemonReport, Daemons, Fault, FaultKind, Latencies, Report, RtReport,
     RunInfo,
 };
-use crate::supervise::{ChildEnd, ExitKind, Supervision};
-use crate::trace::{Trace, TraceLayout};
+use crate::runner::supervise::{ChildEnd, ExitKind, Supervision};
+use crate::runner::trace::{Trace, TraceLayout};
 use fuzzloop_law::reference::Reference;
 use fuzzloop_node::files::{
     self, ControllerFields, ControllerLoss, Mode, PlantFields, PlantTrip, Summary,
@@ -579,7 +579,7 @@ pub fn run_aborted(
             Aborted::new(
                 AbortReason::Interrupted(format!(
                     "fuzzloop run got {} and stopped both daemons",
-                    crate::supervise::signal_name(sig)
+                    crate::runner::supervise::signal_name(sig)
                 )),
                 reached,
             ),
@@ -915,8 +915,8 @@ pub fn merge(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::CpuTimes;
-    use crate::supervise::StatusLine;
+    use crate::runner::report::CpuTimes;
+    use crate::runner::supervise::StatusLine;
     use fuzzloop_law::reference::{RefSignal, Sine};
     use fuzzloop_node::files::{ControllerSummary, Mode, PlantSummary, SCHEMA_VERSION};
 

@@ -77,7 +77,7 @@ fn cases() -> Vec<Case> {
         case(
             "a period with an unknown unit",
             "period = \"1ms\"",
-            "period = \"1h\"",
+            "period = \"1d\"",
             "period",
         ),
         case("a negative duration", RUN, "duration = \"-5s\"", "duration"),

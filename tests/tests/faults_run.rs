@@ -184,15 +184,16 @@ fn a_stuck_plant_is_the_one_the_timeout_names() {
 // recorded up to a SIGKILL is in its record, and the merge (`run`'s, or `fuzzloop merge DIR`)
 // puts it in trace.csv and report.json, then removes the record.
 
-/// plant.csv's rows whose command was applied (late = 0) before `t_kill`: each is a sample
-/// the controller answered, so the controller recorded at least that many rows.
+/// plant.csv's rows whose command was applied (late = 0 and skipped = 0) before `t_kill`:
+/// each is a sample the controller answered, so the controller recorded at least that many rows.
 fn applied_before(out: &Path, t_kill: f64) -> usize {
     let plant = Csv::read(&out.join("plant.csv"));
+    let (late, skipped) = (plant.col("late"), plant.col("skipped"));
     plant
         .col("t")
         .iter()
-        .zip(plant.col("late"))
-        .filter(|(t, late)| **t < t_kill && *late == 0.0)
+        .enumerate()
+        .filter(|(k, t)| **t < t_kill && late[*k] == 0.0 && skipped[*k] == 0.0)
         .count()
 }
 

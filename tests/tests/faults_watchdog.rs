@@ -131,7 +131,14 @@ fn a_killed_controller_puts_the_plant_in_its_safe_state_and_a_new_one_resumes_th
 
     // plant.csv: the last applied command before the gap, the held ones, then v = 0 exactly.
     let csv = Csv::read(&po.join("plant.csv"));
-    let late = csv.col("late");
+    // Held: a late command, or an overrun (skipped) tick, which has no command either.
+    let skipped = csv.col("skipped");
+    let late: Vec<f64> = csv
+        .col("late")
+        .iter()
+        .zip(&skipped)
+        .map(|(l, s)| l + s)
+        .collect();
     let (v1, v2) = (csv.col("v1"), csv.col("v2"));
     let trip_tick = trip.tick as usize;
     let last_ok = trip

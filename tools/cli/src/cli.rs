@@ -42,6 +42,12 @@ pub enum Command {
     /// Merge what the daemons left in DIR (a run of the daemons by hand, a killed daemon's flight
     /// record) into trace.csv, report.json and plots, written into DIR.
     Merge(MergeArgs),
+    /// Print a shell completion script for SHELL to stdout (e.g. `fuzzloop completions bash >
+    /// ~/.local/share/bash-completion/completions/fuzzloop`).
+    Completions(CompletionsArgs),
+    /// Print fuzzloop's man page (roff) to stdout (e.g. `fuzzloop man > fuzzloop.1; man
+    /// ./fuzzloop.1`).
+    Man,
     /// One process of `fuzzloop bench` (started by it, not by hand).
     #[command(hide = true)]
     BenchPeer(crate::bench::BenchPeerArgs),
@@ -73,6 +79,10 @@ pub struct SimArgs {
     /// Where to write; default runs/sim-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -169,6 +179,10 @@ pub struct RunArgs {
     /// Where to write; default runs/run-<UTC timestamp>/ (runs/lockstep-... with --lockstep).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// Lockstep: no clock, the plant waits for every command (deterministic; equals `sim`).
     #[arg(long)]
     pub lockstep: bool,
@@ -214,6 +228,14 @@ pub struct MergeArgs {
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+}
+
+/// `fuzzloop completions`.
+#[derive(Debug, Clone, Args)]
+pub struct CompletionsArgs {
+    /// The shell: bash, zsh, fish, elvish or powershell.
+    #[arg(value_name = "SHELL", value_enum)]
+    pub shell: clap_complete::Shell,
 }
 
 /// `fuzzloop check-config`.

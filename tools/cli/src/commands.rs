@@ -8,6 +8,22 @@ use fuzzloop_rt::out_dir;
 use std::io::Write;
 use std::path::PathBuf;
 
+/// The `--out` habit of `sim`, `run`, `bench`, `soak` and `sweep`
+/// ([`out_dir::prepare`]): a non-empty `dir` is refused (exit 2) unless `force`, and with
+/// `force` fuzzloop's own files in it are removed first (said on stderr).
+pub fn prepare_out(dir: &std::path::Path, force: bool) -> Result<(), ToolError> {
+    match out_dir::prepare(dir, force) {
+        Ok(removed) => {
+            if let Some(line) = out_dir::removed_line(dir, &removed) {
+                eprintln!("fuzzloop: {line}");
+            }
+            Ok(())
+        }
+        Err(e @ out_dir::OutDirError::NotEmpty(_)) => Err(ToolError::Usage(e.to_string())),
+        Err(out_dir::OutDirError::Io { path, source }) => Err(ToolError::io(&path, source)),
+    }
+}
+
 /// What `fuzzloop sim` did.
 #[derive(Debug, Clone)]
 pub struct SimCommandOutcome {
@@ -24,14 +40,18 @@ pub struct SimCommandOutcome {
 pub fn sim<W: Write>(args: &SimArgs, out: &mut W) -> Result<SimCommandOutcome, ToolError> {
     let cfg = sim::load(&args.choice)?;
     let settings = SimSettings::new(&cfg.file, args.period, args.duration)?;
-    let outcome = match &args.inject {
-        Some(spec) => sim::run_injected(&cfg, &settings, spec)?,
-        None => sim::run(&cfg, &settings)?,
-    };
+    if let Some(w) = settings.tick_warning() {
+        eprintln!("fuzzloop: {w}");
+    }
     let dir = args
         .out
         .clone()
         .unwrap_or_else(|| out_dir::default_out_dir("sim"));
+    prepare_out(&dir, args.force)?;
+    let outcome = match &args.inject {
+        Some(spec) => sim::run_injected(&cfg, &settings, spec)?,
+        None => sim::run(&cfg, &settings)?,
+    };
     let files = sim::write_outputs(&dir, &outcome, !args.no_plots)?;
     summary::write_summary(out, &outcome.report).map_err(|e| ToolError::io(&dir, e))?;
     Ok(SimCommandOutcome {
@@ -74,6 +94,7 @@ pub fn run<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, T
         .into());
     }
     let plan = crate::run::plan(args)?;
+    prepare_out(&plan.out, args.force)?;
     let bins = crate::run::DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
@@ -130,6 +151,7 @@ pub const DEFAULT_PLANT_TIMEOUT: std::time::Duration = std::time::Duration::from
 fn run_external<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutcome, ToolError> {
     let timeout = args.plant_timeout.unwrap_or(DEFAULT_PLANT_TIMEOUT);
     let plan = crate::external::plan(args, timeout)?;
+    prepare_out(&plan.out, args.force)?;
     let bins = crate::run::DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
@@ -141,6 +163,47 @@ fn run_external<W: Write>(args: &RunArgs, out: &mut W) -> Result<RunCommandOutco
         files: outcome.files,
         aborted: outcome.report.aborted.is_some(),
     })
+}
+
+/// `fuzzloop completions SHELL`: the completion script of SHELL for the whole command line,
+/// to `out`.
+pub fn completions<W: Write>(shell: clap_complete::Shell, out: &mut W) -> Result<(), ToolError> {
+    let mut cmd = <crate::cli::Cli as clap::CommandFactory>::command();
+    // Into memory first: clap_complete panics on a failed write (a closed pipe).
+    let mut script = Vec::new();
+    clap_complete::generate(shell, &mut cmd, "fuzzloop", &mut script);
+    out.write_all(&script)
+        .and_then(|()| out.flush())
+        .or_else(stdout_closed)
+}
+
+/// A reader that stopped early (`fuzzloop man | head`) is no error; any other write error is.
+fn stdout_closed(e: std::io::Error) -> Result<(), ToolError> {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        Ok(())
+    } else {
+        Err(ToolError::io(std::path::Path::new("<stdout>"), e))
+    }
+}
+
+/// `fuzzloop man`: the man page (roff), every subcommand in it, to `out`.
+pub fn man<W: Write>(out: &mut W) -> Result<(), ToolError> {
+    let cmd = <crate::cli::Cli as clap::CommandFactory>::command();
+    let write = |out: &mut W| -> std::io::Result<()> {
+        clap_mangen::Man::new(cmd.clone()).render(out)?;
+        // Then each visible subcommand's own page (`fuzzloop-sim`, as git's are named), in the
+        // same stream: its synopsis and every option.
+        for sub in cmd.get_subcommands().filter(|s| !s.is_hide_set()) {
+            let page = sub
+                .clone()
+                .name(format!("fuzzloop-{}", sub.get_name()))
+                .bin_name(format!("fuzzloop {}", sub.get_name()))
+                .version(cmd.get_version().unwrap_or_default().to_string());
+            clap_mangen::Man::new(page).render(out)?;
+        }
+        out.flush()
+    };
+    write(out).or_else(stdout_closed)
 }
 
 /// `fuzzloop check-config FILE`: prints the checked parameters to `out`, or returns the error.

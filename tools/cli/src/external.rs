@@ -82,9 +82,9 @@ pub struct ExternalPlan {
 }
 
 impl ExternalPlan {
-    /// N = round(D / T).
+    /// N = ⌈D / T⌉.
     pub fn ticks(&self) -> u64 {
-        (self.duration.as_secs_f64() / self.period.as_secs_f64()).round() as u64
+        fuzzloop_rt::duration::ticks(self.duration, self.period)
     }
 
     /// The loop name.
@@ -95,9 +95,10 @@ impl ExternalPlan {
 
 /// Reads and validates everything before anything is started.
 pub fn plan(args: &RunArgs, plant_timeout: Duration) -> Result<ExternalPlan, ToolError> {
-    let cfg = EffectiveConfig::read(args)?;
+    let mut cfg = EffectiveConfig::read(args)?;
+    let mut file: ControllerConfig = cfg.parse()?;
+    cfg.whole_ticks(&mut file.run);
     let config_text = cfg.text()?;
-    let file: ControllerConfig = cfg.parse()?;
     let transport =
         fuzzloop_node::node::loop_transport(&file.loop_).map_err(|e| cfg.name_the_flag(e))?;
     if transport != TransportKind::Iceoryx2 {

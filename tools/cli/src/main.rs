@@ -58,6 +58,10 @@ fn main() -> ExitCode {
             let _ = writeln!(stdout, "wrote {}", dir.display());
             exit::OK
         }),
+        Command::Completions(args) => {
+            commands::completions(args.shell, &mut stdout).map(|()| exit::OK)
+        }
+        Command::Man => commands::man(&mut stdout).map(|()| exit::OK),
         Command::BenchPeer(args) => fuzzloop_tools::bench::run_peer(args).map(|()| exit::OK),
     };
     match result {

@@ -5,7 +5,7 @@
 //!
 //! | file | written by | what the merge takes |
 //! |---|---|---|
-//! | `plant.csv` `seq,t,y1..,x11..,v1..,u1..,late` | plant | t, y, x at t_k; v the command the plant *applied*; u = DZ(v) |
+//! | `plant.csv` `seq,t,y1..,x11..,v1..,u1..,late,skipped` | plant | t, y, x at t_k; v the command the plant *applied*; u = DZ(v) (docs/files.md) |
 //! | `controller.csv` `seq,t,yr1..,y1..,xh11..,v1..` | controller | y_r and x̂ of the sample with the same `seq` |
 //! | `plant.hlog`, `controller.hlog` | both | the latency phases, merged per tag |
 //! | `plant.json`, `controller.json` | both | late commands, overruns, rt, faults, aborted, CPU |
@@ -679,14 +679,16 @@ fn stuck<'a>(
     }
 }
 
-/// The time of the first tick of the trailing run of late commands (`late` = 1) in plant.csv, or
-/// the end of the trace if the last row is on time.
+/// The time of the first tick of the trailing run of held ticks in plant.csv (`late` = 1, or
+/// `skipped` = 1: an overrun tick has no command either), or the end of the trace if the last
+/// row is on time.
 fn died_controller_t(plant: &Trace, period_s: f64) -> Option<f64> {
     let late = plant.column_index("late")?;
+    let skipped = plant.column_index("skipped");
     let t = plant.column_index("t")?;
     let mut first_late = None;
     for r in plant.rows() {
-        if r[late] != 0.0 {
+        if r[late] != 0.0 || skipped.is_some_and(|s| r[s] != 0.0) {
             first_late.get_or_insert(r[t]);
         } else {
             first_late = None;

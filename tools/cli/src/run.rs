@@ -227,6 +227,25 @@ impl EffectiveConfig {
         ConfigError::invalid(flag.map_or(field, str::to_string), message)
     }
 
+    /// A `run.duration` that is not a whole number of periods: warns on stderr with the tick
+    /// count, and writes the duration of those ⌈D/T⌉ ticks into the table and `run`, so that the
+    /// daemons run the same ticks without warning again.
+    pub fn whole_ticks(&mut self, run: &mut fuzzloop_rt::config::RunConfig) {
+        if let Some(w) = fuzzloop_rt::duration::tick_warning(run.duration, run.period) {
+            eprintln!("fuzzloop: {w}");
+            let n = fuzzloop_rt::duration::ticks(run.duration, run.period);
+            let ns = u64::try_from(run.period.as_nanos().saturating_mul(u128::from(n)))
+                .unwrap_or(u64::MAX);
+            run.duration = std::time::Duration::from_nanos(ns);
+            set(
+                &mut self.table,
+                "run",
+                "duration",
+                format_duration(run.duration).into(),
+            );
+        }
+    }
+
     /// Whether the file has a `[plant]`.
     pub fn has_plant(&self) -> bool {
         self.table.contains_key("plant")
@@ -235,7 +254,7 @@ impl EffectiveConfig {
 
 /// Reads and validates everything before anything is started (see the module docs).
 pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
-    let cfg = EffectiveConfig::read(args)?;
+    let mut cfg = EffectiveConfig::read(args)?;
     // A controller config for the user's own plant has no [plant]: say what to do.
     if !cfg.has_plant() {
         return Err(ConfigError::invalid(
@@ -245,8 +264,9 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
         )
         .into());
     }
+    let mut file: FullConfig = cfg.parse()?;
+    cfg.whole_ticks(&mut file.run);
     let config_text = cfg.text()?;
-    let file: FullConfig = cfg.parse()?;
     let transport =
         fuzzloop_node::node::loop_transport(&file.loop_).map_err(|e| cfg.name_the_flag(e))?;
     let settings = SimSettings::from_run(&file.run);
@@ -288,6 +308,8 @@ pub fn daemon_args(dir: &Path, loop_name: &str) -> Vec<OsString> {
         dir.into(),
         "--loop-name".into(),
         loop_name.into(),
+        // `run` checked the directory itself (`--out`, `--force`): the daemons write into it.
+        "--force".into(),
     ]
 }
 
@@ -893,10 +915,10 @@ mod tests {
             .iter()
             .map(|s| s.to_string_lossy().into_owned())
             .collect();
-        // Everything else is in the effective config.
+        // Everything else is in the effective config; `run` checked --out itself.
         assert_eq!(
             c.join(" "),
-            "--config /tmp/x/config.toml --out /tmp/x --loop-name t-42"
+            "--config /tmp/x/config.toml --out /tmp/x --loop-name t-42 --force"
         );
         assert_eq!(specs[1].role, "plant");
         assert_eq!(specs[1].args, specs[0].args);

@@ -156,9 +156,14 @@ impl SimSettings {
         self.period.as_secs_f64()
     }
 
-    /// The number of ticks N = round(D / T).
+    /// The number of ticks N = ⌈D / T⌉.
     pub fn ticks(&self) -> u64 {
-        (self.duration.as_secs_f64() / self.period_s()).round() as u64
+        fuzzloop_rt::duration::ticks(self.duration, self.period)
+    }
+
+    /// The warning when D is not a whole number of periods (the tick count run), if it is not.
+    pub fn tick_warning(&self) -> Option<String> {
+        fuzzloop_rt::duration::tick_warning(self.duration, self.period)
     }
 }
 

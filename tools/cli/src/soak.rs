@@ -71,6 +71,10 @@ pub struct SoakArgs {
     /// Where to write; default runs/soak-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -569,6 +573,7 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
         .clone()
         .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("soak"));
     let plan = run::plan(&run_args(args, dir.clone()))?;
+    crate::commands::prepare_out(&dir, args.force)?;
     let bins = DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;

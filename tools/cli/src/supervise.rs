@@ -238,7 +238,11 @@ impl Console {
         let st = self.lock();
         let mut err = std::io::stderr().lock();
         if st.tty && st.live.is_some() {
-            let _ = write!(err, "\r\x1b[2K{text}\n{}", st.live.as_deref().unwrap_or(""));
+            // The live line redrawn as `live` draws it, cut to the terminal's width: an uncut
+            // one would wrap, and the next `\r\x1b[2K` would erase only its last row, leaving a
+            // stale copy above every message.
+            let shown = fit(st.live.as_deref().unwrap_or(""), terminal_width());
+            let _ = write!(err, "\r\x1b[2K{text}\n{shown}");
         } else {
             let _ = writeln!(err, "{text}");
         }
@@ -251,8 +255,7 @@ impl Console {
         let mut err = std::io::stderr().lock();
         if st.tty {
             // A line wider than the terminal would wrap, and `\r` would redraw only its last row.
-            let width = terminal_width().unwrap_or(usize::MAX).saturating_sub(1);
-            let shown: String = text.chars().take(width).collect();
+            let shown = fit(&text, terminal_width());
             let _ = write!(err, "\r\x1b[2K{shown}");
         } else if st.last_plain.is_none_or(|t| t.elapsed() >= st.plain_every) {
             st.last_plain = Some(Instant::now());
@@ -277,6 +280,13 @@ impl Console {
         st.live = None;
         st.printed = None;
     }
+}
+
+/// The live line as drawn on a terminal `width` columns wide (unknown: uncut): at most
+/// `width − 1` characters, so that it never wraps, nor leaves the cursor past the last column.
+pub fn fit(text: &str, width: Option<usize>) -> String {
+    let width = width.unwrap_or(usize::MAX).saturating_sub(1);
+    text.chars().take(width).collect()
 }
 
 /// The width of the terminal on stderr, if it is one.
@@ -788,6 +798,17 @@ pub fn sibling_binary(name: &str) -> Result<PathBuf, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_live_line_fits_the_terminal() {
+        let line = "run t   20.0 / 20.0 s [####################] 100%  p99: wake 16.6µs";
+        assert_eq!(fit(line, Some(11)), "run t   20");
+        assert_eq!(fit(line, None), line);
+        assert_eq!(fit(line, Some(200)), line);
+        assert_eq!(fit(line, Some(0)), "");
+        // Characters, not bytes: µ is one column.
+        assert_eq!(fit("wake 16.6µs", Some(11)).chars().count(), 10);
+    }
 
     #[test]
     fn parses_status_lines_and_nothing_else() {

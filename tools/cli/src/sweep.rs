@@ -57,6 +57,10 @@ pub struct SweepArgs {
     /// Where to write; default runs/sweep-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -316,6 +320,7 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
         .out
         .clone()
         .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("sweep"));
+    crate::commands::prepare_out(&dir, args.force)?;
     std::fs::create_dir_all(&dir).map_err(|e| ToolError::io(&dir, e))?;
     let base_job = Job {
         item: None,

@@ -1051,7 +1051,7 @@ impl<L: ControlLaw> ControllerRole<L> {
                     &self.xhat,
                     &self.v[..n],
                 ],
-                false,
+                0,
                 y.run_id,
             );
             last = Some(LastOutput {
@@ -1128,7 +1128,7 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
         self.plan.loop_cfg.controller_core
     }
 
-    fn csv_header(&self) -> (Vec<String>, Option<&'static str>) {
+    fn csv_header(&self) -> (Vec<String>, &'static [&'static str]) {
         let n = self.n;
         let mut h = vec!["t".to_string()];
         h.extend((1..=n).map(|i| format!("yr{i}")));
@@ -1137,7 +1137,7 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
             h.extend((1..=m).map(|j| format!("xh{}{j}", i + 1)));
         }
         h.extend((1..=n).map(|i| format!("v{i}")));
-        (h, None)
+        (h, &[])
     }
 
     fn capacity(&self) -> usize {

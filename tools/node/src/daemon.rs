@@ -27,6 +27,11 @@ pub struct DaemonArgs {
     /// (`<role>.csv`, `.hlog`, `.json`); default `runs/<mode>-<UTC timestamp>/`.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write over this daemon's own files in --out (`<role>.csv`, `.hlog`, `.json`,
+    /// `.flight`), which are removed first. Without it a --out that holds any of them is refused
+    /// (exit 2); other files there (the other daemon's, `fuzzloop run`'s) never are.
+    #[arg(long)]
+    pub force: bool,
     /// The period T, with a unit (`1ms`, `100us`); default: the config's run.period. The plant's
     /// and the controller's must be equal (the handshake checks).
     #[arg(long, value_name = "PERIOD", value_parser = parse_duration_arg, allow_hyphen_values = true)]
@@ -72,6 +77,46 @@ impl DaemonArgs {
             .clone()
             .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir(mode))
     }
+}
+
+/// The files of daemon `role` in its `--out`: `<role>.csv`, `.hlog`, `.json` and the flight
+/// record's symlink `<role>.flight`.
+pub fn own_files(role: &str) -> [String; 4] {
+    ["csv", "hlog", "json", "flight"].map(|ext| format!("{role}.{ext}"))
+}
+
+/// The daemons' `--out` habit: refuses (exit 2) a `dir` that already holds one of `role`'s own
+/// files ([`own_files`]) unless `force`, which removes them. Nothing else in `dir` matters, so
+/// that both daemons, and `fuzzloop run`, share one directory.
+pub fn check_own_files(dir: &std::path::Path, role: &str, force: bool) -> Result<(), NodeError> {
+    let there: Vec<String> = own_files(role)
+        .into_iter()
+        .filter(|f| std::fs::symlink_metadata(dir.join(f)).is_ok())
+        .collect();
+    if there.is_empty() {
+        return Ok(());
+    }
+    if !force {
+        return Err(ConfigError::invalid(
+            "--out",
+            format!(
+                "{} already holds {}: choose another directory, or pass --force to write over them",
+                dir.display(),
+                there.join(", ")
+            ),
+        )
+        .into());
+    }
+    for f in there {
+        let path = dir.join(&f);
+        std::fs::remove_file(&path).map_err(|e| {
+            NodeError::Io(std::io::Error::new(
+                e.kind(),
+                format!("cannot remove {}: {e}", path.display()),
+            ))
+        })?;
+    }
+    Ok(())
 }
 
 /// Why a daemon's node could not run.

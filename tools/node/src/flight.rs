@@ -18,7 +18,7 @@
 //! |---|---|
 //! | 0 .. 1 KiB | counters, at the word indexes `W_*` below, updated in place |
 //! | 1 KiB .. 64 KiB | [`FlightMeta`] as JSON (its length in word `W_META_LEN`), written before tick 0 |
-//! | 64 KiB .. | `capacity` rows of `1 + width (+ 1)` words: `seq`, the row's floats (bits), the flag |
+//! | 64 KiB .. | `capacity` rows of `1 + width (+ 1)` words: `seq`, the row's floats (bits), the flags (bit i: the i-th flag column) |
 //! | then | per phase, `capacity` latency samples of 2 words: the tick's deadline, the value (ns) |
 //!
 //! **Commit.** A row's words are stored first, then (after a compiler fence) the row count: a
@@ -41,7 +41,7 @@ use crate::files::Mode;
 /// `FZLFLT01`: the first word of a flight record.
 pub const MAGIC: u64 = u64::from_le_bytes(*b"FZLFLT01");
 /// The [`FlightMeta::schema_version`] this build writes and reads.
-pub const FLIGHT_SCHEMA_VERSION: u32 = 1;
+pub const FLIGHT_SCHEMA_VERSION: u32 = 2;
 /// The bytes before the rows: counters and the JSON metadata.
 pub const META_BYTES: usize = 64 * 1024;
 /// The most rejection reasons a record counts.
@@ -86,8 +86,9 @@ pub struct FlightMeta {
     pub pid: u32,
     /// The CSV's columns after `seq`.
     pub header: Vec<String>,
-    /// The CSV's 0/1 flag column, if any.
-    pub flag: Option<String>,
+    /// The CSV's 0/1 flag columns, last (the plant's `late`, `skipped`), at most 64: one word
+    /// of the row holds them, bit i the i-th (schema 2; schema 1 had one `flag`).
+    pub flags: Vec<String>,
     /// The latency phases, in the daemon's order.
     pub phases: Vec<String>,
     /// The rejection reasons, in the daemon's order.
@@ -106,8 +107,8 @@ pub struct FlightMeta {
     pub transport: String,
 }
 
-/// The bytes of a record of `capacity` rows of `csv_width` floats (plus `seq` and the flag
-/// column, if `flag`) and `phases` latency phases.
+/// The bytes of a record of `capacity` rows of `csv_width` floats (plus `seq` and the word of
+/// the flag columns, if `flag`) and `phases` latency phases.
 pub fn record_bytes(csv_width: usize, flag: bool, phases: usize, capacity: u64) -> u64 {
     let stride = 1 + csv_width + usize::from(flag);
     META_BYTES as u64 + (WORD * (stride + 2 * phases)) as u64 * capacity
@@ -115,14 +116,14 @@ pub fn record_bytes(csv_width: usize, flag: bool, phases: usize, capacity: u64) 
 
 impl FlightMeta {
     fn stride(&self) -> usize {
-        1 + self.header.len() + usize::from(self.flag.is_some())
+        1 + self.header.len() + usize::from(!self.flags.is_empty())
     }
 
     /// The record's size in bytes.
     pub fn bytes(&self) -> u64 {
         record_bytes(
             self.header.len(),
-            self.flag.is_some(),
+            !self.flags.is_empty(),
             self.phases.len(),
             self.capacity,
         )
@@ -408,9 +409,10 @@ impl FlightRecord {
         self.meta.capacity
     }
 
-    /// Writes a row and commits it. Returns false (counting it as dropped) when full.
+    /// Writes a row and commits it; `flags` holds the flag columns' bits (bit i: the i-th), when
+    /// the record has flag columns. Returns false (counting it as dropped) when full.
     #[inline]
-    pub fn push_row(&mut self, seq: u64, parts: &[&[f64]], flag: Option<bool>) -> bool {
+    pub fn push_row(&mut self, seq: u64, parts: &[&[f64]], flags: Option<u64>) -> bool {
         if self.rows >= self.meta.capacity {
             let d = self.words()[W_DROPPED] + 1;
             self.put(W_DROPPED, d);
@@ -427,8 +429,8 @@ impl FlightRecord {
                 i += 1;
             }
         }
-        if let Some(f) = flag {
-            row[i] = u64::from(f);
+        if let Some(f) = flags {
+            row[i] = f;
         }
         self.rows += 1;
         self.put(W_ROWS, self.rows);
@@ -478,7 +480,7 @@ impl FlightRecord {
         }
     }
 
-    /// The committed rows as a CSV (`seq`, the header, the flag), as the daemon writes it.
+    /// The committed rows as a CSV (`seq`, the header, the flag columns), as the daemon writes it.
     pub fn write_csv<W: Write + ?Sized>(&self, out: &mut W) -> std::io::Result<()> {
         write_csv(&self.meta, self.words(), self.rows, out)
     }
@@ -522,7 +524,7 @@ fn write_csv<W: Write + ?Sized>(
     out: &mut W,
 ) -> std::io::Result<()> {
     write!(out, "seq")?;
-    for h in meta.header.iter().chain(&meta.flag) {
+    for h in meta.header.iter().chain(&meta.flags) {
         write!(out, ",{h}")?;
     }
     writeln!(out)?;
@@ -535,8 +537,11 @@ fn write_csv<W: Write + ?Sized>(
         for v in &row[1..1 + width] {
             write!(out, ",{}", CsvFloat(f64::from_bits(*v)))?;
         }
-        if meta.flag.is_some() {
-            write!(out, ",{}", row[1 + width])?;
+        if !meta.flags.is_empty() {
+            let bits = row[1 + width];
+            for i in 0..meta.flags.len() {
+                write!(out, ",{}", (bits >> i) & 1)?;
+            }
         }
         writeln!(out)?;
     }
@@ -710,7 +715,7 @@ mod tests {
             daemon: "plant-daemon".into(),
             pid: std::process::id(),
             header: vec!["t".into(), "y1".into()],
-            flag: Some("late".into()),
+            flags: vec!["late".into(), "skipped".into()],
             phases: vec!["wake".into(), "control_delay".into()],
             reasons: vec!["nan".into(), "stale".into()],
             capacity,
@@ -728,7 +733,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let link = link_path(&dir, "plant");
         let mut r = FlightRecord::create(meta(3), &dir, &link).unwrap();
-        assert!(r.push_row(0, &[&[0.0], &[1.5]], Some(false)));
+        assert!(r.push_row(0, &[&[0.0], &[1.5]], Some(0)));
         r.push_sample(1, 1000, 42);
         r.put_counters(&Counters {
             seq: 0,
@@ -741,10 +746,11 @@ mod tests {
             first_reject: Some((0, 0.0)),
             rejected: &[0, 3],
         });
-        assert!(r.push_row(1, &[&[0.001], &[-2.0]], Some(true)));
+        assert!(r.push_row(1, &[&[0.001], &[-2.0]], Some(1)));
+        assert!(r.push_row(2, &[&[0.002], &[-3.0]], Some(2)));
         // Read while the writer still has it mapped, as after a kill.
         let v = FlightView::read(&link).unwrap();
-        assert_eq!((v.rows, v.late_commands, v.overruns, v.trips), (2, 2, 1, 1));
+        assert_eq!((v.rows, v.late_commands, v.overruns, v.trips), (3, 2, 1, 1));
         assert_eq!(v.first_trip, Some((0, 0.0)));
         assert_eq!(v.rejected[1], ("stale".to_string(), 3));
         assert_eq!(v.run_id, 7);
@@ -752,9 +758,9 @@ mod tests {
         v.write_csv(&mut csv).unwrap();
         assert_eq!(
             String::from_utf8(csv).unwrap(),
-            "seq,t,y1,late\n0,0,1.5,0\n1,0.001,-2,1\n"
+            "seq,t,y1,late,skipped\n0,0,1.5,0,0\n1,0.001,-2,1,0\n2,0.002,-3,0,1\n"
         );
-        assert_eq!(v.last_t(), Some(0.001));
+        assert_eq!(v.last_t(), Some(0.002));
         let lat = v.latency().unwrap();
         assert_eq!(lat.get("control_delay").unwrap().samples().len(), 1);
         assert_eq!(lat.get("wake").unwrap().samples().len(), 0);
@@ -767,8 +773,8 @@ mod tests {
     #[test]
     fn a_full_record_counts_what_does_not_fit() {
         let mut r = FlightRecord::in_memory(meta(1));
-        assert!(r.push_row(0, &[&[0.0, 1.0]], Some(false)));
-        assert!(!r.push_row(1, &[&[0.0, 1.0]], Some(false)));
+        assert!(r.push_row(0, &[&[0.0, 1.0]], Some(0)));
+        assert!(!r.push_row(1, &[&[0.0, 1.0]], Some(0)));
         assert_eq!((r.rows(), r.dropped()), (1, 1));
         assert_eq!(r.meta().bytes_per_tick(), 8 * (4 + 4));
     }

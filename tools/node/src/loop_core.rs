@@ -75,8 +75,8 @@ pub struct CoreSpec {
     pub reasons: &'static [&'static str],
     /// The CSV's columns after `seq`.
     pub header: Vec<String>,
-    /// The CSV's 0/1 flag column, if any.
-    pub flag: Option<&'static str>,
+    /// The CSV's 0/1 flag columns, last (none, or the plant's `late`, `skipped`).
+    pub flags: &'static [&'static str],
     /// Rows (and latency samples) to reserve.
     pub capacity: usize,
     /// T in seconds (the status line's cadence).
@@ -156,7 +156,7 @@ impl<T: Trip> LoopCore<T> {
             daemon: spec.daemon.to_string(),
             pid: std::process::id(),
             header: spec.header,
-            flag: spec.flag.map(str::to_string),
+            flags: spec.flags.iter().map(|f| f.to_string()).collect(),
             phases: spec.phases.iter().map(|p| p.to_string()).collect(),
             reasons: spec.reasons.iter().map(|p| p.to_string()).collect(),
             capacity: spec.capacity as u64,
@@ -201,8 +201,8 @@ impl<T: Trip> LoopCore<T> {
     /// Appends the tick's row (see [`Rows::push`]) and stores the counters beside it in the
     /// flight record, so that a kill after this call leaves both. `run_id` is the plant's run.
     #[inline]
-    pub fn push_row(&mut self, seq: u64, parts: &[&[f64]], flag: bool, run_id: u64) -> bool {
-        let pushed = self.rows.push(seq, parts, flag);
+    pub fn push_row(&mut self, seq: u64, parts: &[&[f64]], flags: u64, run_id: u64) -> bool {
+        let pushed = self.rows.push(seq, parts, flags);
         let t_s = parts
             .first()
             .and_then(|p| p.first())

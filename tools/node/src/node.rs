@@ -66,6 +66,8 @@ pub struct Plan {
     pub lockstep: bool,
     /// The run directory.
     pub out: PathBuf,
+    /// `--force`: write over this daemon's own files in `out`.
+    pub force: bool,
     /// `--transport`, or the config's `loop.transport`.
     pub transport: TransportKind,
     /// `--inject` (empty: nothing injected).
@@ -93,6 +95,9 @@ impl Plan {
         let source = args.source()?;
         let file = ConfigFile::<C, R, P>::load(&source)?;
         let r = args.overrides(wait).apply(&file.run, &file.loop_)?;
+        if let Some(w) = fuzzloop_rt::duration::tick_warning(r.duration, r.period) {
+            eprintln!("{w}");
+        }
         let from_config = loop_transport(&file.loop_)?;
         let lockstep = lockstep || file.run.lockstep;
         let inject = args.inject.clone().unwrap_or_default();
@@ -106,6 +111,7 @@ impl Plan {
             bound: file.run.bound,
             lockstep,
             out: args.out_dir(Mode::of(lockstep).name()),
+            force: args.force,
             transport: args.transport.unwrap_or(from_config),
             schedule: inject.schedule(r.period),
             inject,
@@ -232,8 +238,8 @@ pub trait Role {
     fn plan(&self) -> &Plan;
     /// The core the loop thread is pinned to.
     fn core(&self) -> usize;
-    /// The CSV's columns after `seq`, and its flag column.
-    fn csv_header(&self) -> (Vec<String>, Option<&'static str>);
+    /// The CSV's columns after `seq`, and its 0/1 flag columns (last).
+    fn csv_header(&self) -> (Vec<String>, &'static [&'static str]);
     /// Rows to reserve.
     fn capacity(&self) -> usize;
     /// Opens the role's end of the loop.
@@ -288,7 +294,7 @@ pub fn new_core<R: Role>(role: &R, board: StatusBoard) -> Result<LoopCore<R::Tri
 /// The spec of `role`'s core; `csv` is its `csv_header()`, computed once by the caller.
 fn core_spec<R: Role>(
     role: &R,
-    (header, flag): (Vec<String>, Option<&'static str>),
+    (header, flags): (Vec<String>, &'static [&'static str]),
     about: RecordAbout,
     live: Option<(std::path::PathBuf, std::path::PathBuf)>,
 ) -> CoreSpec {
@@ -298,7 +304,7 @@ fn core_spec<R: Role>(
         phases: R::PHASES,
         reasons: R::REJECT_REASONS,
         header,
-        flag,
+        flags,
         capacity: role.capacity(),
         period_s: role.plan().period_s(),
         role: R::ROLE,
@@ -316,6 +322,7 @@ const LOOP_STACK_BYTES: usize = 256 * 1024;
 pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     let plan = role.plan().clone();
     let existed = plan.out.exists();
+    crate::daemon::check_own_files(&plan.out, R::ROLE, plan.force)?;
     create_out_dir(&plan.out)?;
     // A refusal before tick 0 leaves no directory this daemon created (it is empty then).
     let refused = |e: NodeError| {
@@ -346,12 +353,12 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         transport: R::link_name(&link).to_string(),
     };
     // Room for the files written after the loop, held until then (fuzzloop_rt::space).
-    let (header, flag) = role.csv_header();
+    let (header, flags) = role.csv_header();
     let reservation = Reservation::take(
         &plan.out,
         &files::daemon_files(
             R::ROLE,
-            header.len() + usize::from(flag.is_some()),
+            header.len() + flags.len(),
             R::PHASES.len(),
             role.capacity() as u64,
             role.capacity() as f64 * plan.period_s(),
@@ -362,13 +369,13 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     // samples, all touched before tick 0.
     let recording = flight::record_bytes(
         header.len(),
-        flag.is_some(),
+        !flags.is_empty(),
         R::PHASES.len(),
         role.capacity() as u64,
     ) + (R::PHASES.len() * 16) as u64 * role.capacity() as u64;
     fuzzloop_rt::space::check_memory("the recording", recording).map_err(|e| refused(e.into()))?;
     let live = (flight::flight_dir(), flight::link_path(&plan.out, R::ROLE));
-    let mut core = LoopCore::new(core_spec(role, (header, flag), about, Some(live)), board)
+    let mut core = LoopCore::new(core_spec(role, (header, flags), about, Some(live)), board)
         .map_err(&refused)?;
     // Code, constants and shared segments mapped now, not by page faults in the loop.
     let populated = fuzzloop_rt::memory::populate_mappings(LOOP_STACK_BYTES);

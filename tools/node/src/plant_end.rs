@@ -67,6 +67,14 @@ use std::time::Duration;
 
 /// The latency phases the plant records, in this order.
 pub const PLANT_PHASES: [&str; 3] = ["wake", "v_oneway", "control_delay"];
+/// plant.csv's flag columns (docs/files.md): `late`, the tick held its previous command because
+/// the command answering it was late (counted in `late_commands`); `skipped`, the grid point was
+/// overrun and integrated afterwards with the held command (counted in `overruns`).
+pub const PLANT_FLAGS: [&str; 2] = ["late", "skipped"];
+/// The bit of `late` in a row's flags.
+pub const FLAG_LATE: u64 = 1;
+/// The bit of `skipped` in a row's flags.
+pub const FLAG_SKIPPED: u64 = 2;
 const WAKE: usize = 0;
 const V_ONEWAY: usize = 1;
 const CONTROL_DELAY: usize = 2;
@@ -481,6 +489,7 @@ impl<M: PlantModel> PlantRole<M> {
         core: &mut LoopCore<SafeTrip>,
         k: u64,
         held: bool,
+        flags: u64,
     ) -> Result<Option<Aborted>, TransportError> {
         let n = self.n;
         let ns = self.plant.state().len();
@@ -504,7 +513,7 @@ impl<M: PlantModel> PlantRole<M> {
                 &self.v[..n],
                 &self.u[..n],
             ],
-            held,
+            flags,
             self.run_id,
         );
         let mut tel = Telemetry {
@@ -581,9 +590,10 @@ impl<M: PlantModel> PlantRole<M> {
         core: &mut LoopCore<SafeTrip>,
         k: u64,
         held: bool,
+        flags: u64,
     ) -> Result<Option<Aborted>, TransportError> {
         let tripped = self.watchdog(core, k, held);
-        if let Some(a) = self.finish_tick(t, core, k, held)? {
+        if let Some(a) = self.finish_tick(t, core, k, held, flags)? {
             return Ok(Some(a));
         }
         if let Some(trip) = tripped {
@@ -696,13 +706,15 @@ impl<M: PlantModel> PlantRole<M> {
                     stopping = true;
                     break;
                 }
-                if self.plan.schedule.plant_stalled(j) {
+                let flags = if self.plan.schedule.plant_stalled(j) {
                     self.injected.plant_stalled += 1;
+                    0
                 } else {
                     core.overruns += 1;
-                }
+                    FLAG_SKIPPED
+                };
                 self.read_plant();
-                if let Some(a) = self.finish_and_watch(t, core, j, true)? {
+                if let Some(a) = self.finish_and_watch(t, core, j, true, flags)? {
                     return Ok(LoopEnd::Aborted(a));
                 }
             }
@@ -717,7 +729,7 @@ impl<M: PlantModel> PlantRole<M> {
                 // ticks, then safe).
                 self.injected.plant_stalled += 1;
                 self.read_plant();
-                if let Some(a) = self.finish_and_watch(t, core, k, true)? {
+                if let Some(a) = self.finish_and_watch(t, core, k, true, 0)? {
                     return Ok(LoopEnd::Aborted(a));
                 }
                 crate::loop_core::stall_until(&clock, ticker.deadline_ns(end.min(ticks)), stop);
@@ -779,11 +791,13 @@ impl<M: PlantModel> PlantRole<M> {
             } else if self.controller_done {
                 self.v.fill(0.0);
             }
-            if held && !injected_miss {
+            let late = held && !injected_miss;
+            if late {
                 core.late_commands += 1;
             }
             let was_safe = self.in_safe_state();
-            if let Some(a) = self.finish_and_watch(t, core, k, held)? {
+            let flags = if late { FLAG_LATE } else { 0 };
+            if let Some(a) = self.finish_and_watch(t, core, k, held, flags)? {
                 return Ok(LoopEnd::Aborted(a));
             }
             if was_safe && !self.in_safe_state() {
@@ -908,11 +922,13 @@ impl<M: PlantModel> PlantRole<M> {
                         .is_none();
                 injected_miss = held;
             }
-            if held && !injected_miss {
+            let late = held && !injected_miss;
+            if late {
                 core.late_commands += 1;
             }
             // The watchdog is armed only with faults injected (K in the descriptor).
-            if let Some(a) = self.finish_and_watch(t, core, k, held)? {
+            let flags = if late { FLAG_LATE } else { 0 };
+            if let Some(a) = self.finish_and_watch(t, core, k, held, flags)? {
                 return Ok(LoopEnd::Aborted(a));
             }
             self.once_a_second(t, core, k)?;
@@ -981,14 +997,14 @@ impl<M: PlantModel> Role for PlantRole<M> {
         self.plan.loop_cfg.plant_core
     }
 
-    fn csv_header(&self) -> (Vec<String>, Option<&'static str>) {
+    fn csv_header(&self) -> (Vec<String>, &'static [&'static str]) {
         let n = self.n;
         let mut h = vec!["t".to_string()];
         h.extend((1..=n).map(|i| format!("y{i}")));
         h.extend(self.state_names.iter().cloned());
         h.extend((1..=n).map(|i| format!("v{i}")));
         h.extend((1..=n).map(|i| format!("u{i}")));
-        (h, Some("late"))
+        (h, &PLANT_FLAGS)
     }
 
     fn capacity(&self) -> usize {

@@ -3,7 +3,7 @@
 //! in a file that outlives the process when the record is live.
 //!
 //! A row is a sequence number, a fixed number of floats that the role lays out, and optionally
-//! one 0/1 flag column (the plant's `late`). [`Rows::push`] copies the row's parts in place and
+//! 0/1 flag columns last (the plant's `late` and `skipped`), held as the bits of one word. [`Rows::push`] copies the row's parts in place and
 //! allocates nothing; a row beyond the capacity is counted in [`Rows::dropped`], not stored.
 
 use std::io::Write;
@@ -21,15 +21,15 @@ pub struct Rows {
 
 impl Rows {
     /// Room for `capacity` rows in memory only. `header` names the columns after `seq` (its
-    /// length is the row's width); `flag` names the last, 0/1 column, if there is one.
-    pub fn new(header: Vec<String>, flag: Option<&str>, capacity: usize) -> Self {
+    /// length is the row's width); `flags` names the last, 0/1 columns, if there are any.
+    pub fn new(header: Vec<String>, flags: &[&str], capacity: usize) -> Self {
         Self::in_record(FlightRecord::in_memory(FlightMeta {
             schema_version: FLIGHT_SCHEMA_VERSION,
             role: String::new(),
             daemon: String::new(),
             pid: std::process::id(),
             header,
-            flag: flag.map(str::to_string),
+            flags: flags.iter().map(|f| f.to_string()).collect(),
             phases: Vec::new(),
             reasons: Vec::new(),
             capacity: capacity as u64,
@@ -44,7 +44,7 @@ impl Rows {
     /// The rows of `record` (its header and flag are the CSV's).
     pub fn in_record(record: FlightRecord) -> Self {
         Rows {
-            flag: record.meta().flag.is_some(),
+            flag: !record.meta().flags.is_empty(),
             width: record.meta().header.len(),
             record,
         }
@@ -65,12 +65,13 @@ impl Rows {
         std::mem::size_of::<u64>() * (1 + self.width + usize::from(self.flag))
     }
 
-    /// Appends a row: `parts` laid end to end must make the header's width. Allocates nothing.
-    /// Returns false (and counts the row as dropped) when the rows are full.
+    /// Appends a row: `parts` laid end to end must make the header's width; `flags` holds the
+    /// flag columns' bits (bit i: the i-th). Allocates nothing. Returns false (and counts the
+    /// row as dropped) when the rows are full.
     #[inline]
-    pub fn push(&mut self, seq: u64, parts: &[&[f64]], flag: bool) -> bool {
+    pub fn push(&mut self, seq: u64, parts: &[&[f64]], flags: u64) -> bool {
         debug_assert_eq!(parts.iter().map(|p| p.len()).sum::<usize>(), self.width);
-        self.record.push_row(seq, parts, self.flag.then_some(flag))
+        self.record.push_row(seq, parts, self.flag.then_some(flags))
     }
 
     /// The number of rows stored.
@@ -105,9 +106,9 @@ mod tests {
 
     #[test]
     fn rows_write_as_csv_and_count_what_does_not_fit() {
-        let mut rows = Rows::new(names(&["t", "y1", "v1"]), None, 1);
-        assert!(rows.push(3, &[&[0.003], &[0.5], &[-1.5]], false));
-        assert!(!rows.push(4, &[&[0.004], &[0.0], &[0.0]], false));
+        let mut rows = Rows::new(names(&["t", "y1", "v1"]), &[], 1);
+        assert!(rows.push(3, &[&[0.003], &[0.5], &[-1.5]], 0));
+        assert!(!rows.push(4, &[&[0.004], &[0.0], &[0.0]], 0));
         assert_eq!((rows.len(), rows.dropped()), (1, 1));
         let mut out = Vec::new();
         rows.write_csv(&mut out).unwrap();
@@ -118,15 +119,16 @@ mod tests {
     }
 
     #[test]
-    fn a_flag_column_comes_last() {
-        let mut rows = Rows::new(names(&["t", "x"]), Some("late"), 4);
-        rows.push(0, &[&[0.0, 1.0]], false);
-        rows.push(1, &[&[0.001, 2.0]], true);
+    fn the_flag_columns_come_last() {
+        let mut rows = Rows::new(names(&["t", "x"]), &["late", "skipped"], 4);
+        rows.push(0, &[&[0.0, 1.0]], 0);
+        rows.push(1, &[&[0.001, 2.0]], 1);
+        rows.push(2, &[&[0.002, 3.0]], 2);
         let mut out = Vec::new();
         rows.write_csv(&mut out).unwrap();
         assert_eq!(
             String::from_utf8(out).unwrap(),
-            "seq,t,x,late\n0,0,1,0\n1,0.001,2,1\n"
+            "seq,t,x,late,skipped\n0,0,1,0,0\n1,0.001,2,1,0\n2,0.002,3,0,1\n"
         );
         assert_eq!(rows.bytes_per_row(), 8 + 8 + 16);
     }

@@ -249,7 +249,7 @@ pub struct Resolved {
     pub period: Duration,
     /// The duration D.
     pub duration: Duration,
-    /// N = round(D / T) ≥ 1.
+    /// N = ⌈D / T⌉ ≥ 1.
     pub ticks: u64,
 }
 
@@ -272,7 +272,7 @@ impl Overrides {
         }
         let period = self.period.unwrap_or(run.period);
         let duration = self.duration.unwrap_or(run.duration);
-        let ticks = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
+        let ticks = crate::duration::ticks(duration, period);
         let field = if self.duration.is_some() {
             "--duration"
         } else if self.period.is_some() {
@@ -353,9 +353,10 @@ impl RunConfig {
         crate::limits::check_ticks("run.duration", self.ticks(), self.period)
     }
 
-    /// The number of ticks, N = duration / period (rounded to the nearest whole tick).
+    /// The number of ticks, N = ⌈duration / period⌉ (a duration that is not a whole number of
+    /// periods runs to the next whole tick; [`crate::duration::tick_warning`] says so).
     pub fn ticks(&self) -> u64 {
-        (self.duration.as_secs_f64() / self.period.as_secs_f64()).round() as u64
+        crate::duration::ticks(self.duration, self.period)
     }
 }
 

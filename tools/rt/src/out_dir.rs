@@ -1,5 +1,7 @@
-//! The default run directory, `runs/<mode>-<UTC timestamp>/` (contract.md), and writing the
-//! files into it.
+//! The default run directory, `runs/<mode>-<UTC timestamp>/` (contract.md), writing the files
+//! into it, and the `--out` habit: a run refuses a non-empty directory unless `--force`
+//! ([`prepare`]), and with `--force` first removes the files fuzzloop itself writes there
+//! ([`is_ours`]), so that nothing stale is left looking like the new run's.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -108,9 +110,167 @@ impl<W: Write> Write for Counted<W> {
     }
 }
 
+/// The files fuzzloop's commands write into a run directory, by name: `sim`, `run`, `merge`,
+/// `soak`, `sweep`, `bench` and the daemons (docs/files.md lists each).
+const OUR_FILES: [&str; 20] = [
+    "trace.csv",
+    "report.json",
+    "config.toml",
+    "plant.csv",
+    "controller.csv",
+    "telemetry.csv",
+    "plant.json",
+    "controller.json",
+    "plant.hlog",
+    "controller.hlog",
+    "plant.log",
+    "controller.log",
+    "plant.flight",
+    "controller.flight",
+    "sweep.json",
+    "sweep.md",
+    "soak.json",
+    "bench.json",
+    "bench.md",
+    "bench-config.toml",
+];
+
+/// The subdirectories `fuzzloop bench` writes (its loop runs, histograms and logs), removed
+/// whole by `--force`.
+const OUR_DIRS: [&str; 6] = ["loop", "matrix", "sweep", "size", "hlog", "logs"];
+
+/// Whether `name`, a file in a run directory, is one fuzzloop writes: the names of
+/// [`OUR_FILES`], every `*.png` and `*.hlog`, bench's `bench-config-*.toml` and
+/// `size-config-*.toml`, and the temporary `.<name>.tmp` of [`write_file`].
+pub fn is_ours(name: &str) -> bool {
+    OUR_FILES.contains(&name)
+        || name.ends_with(".png")
+        || name.ends_with(".hlog")
+        || (name.ends_with(".toml")
+            && (name.starts_with("bench-config-") || name.starts_with("size-config-")))
+        || (name.starts_with('.') && name.ends_with(".tmp"))
+}
+
+/// Why an `--out` directory was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum OutDirError {
+    /// The directory has files in it and `--force` was not given (exit 2).
+    #[error(
+        "--out {0} is not empty: choose another directory, or pass --force to write into it (fuzzloop's own files there are removed first)"
+    )]
+    NotEmpty(PathBuf),
+    /// The directory could not be read, or a file in it removed (exit 1).
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+/// The `--out` habit of `sim`, `run`, `bench`, `soak` and `sweep`: a directory that does not
+/// exist or is empty is taken as it is; a non-empty one is refused unless `force`, and with
+/// `force` the files fuzzloop writes ([`is_ours`], and bench's subdirectories) are removed from
+/// it first. Returns the names removed; anything else in the directory is left alone.
+pub fn prepare(dir: &Path, force: bool) -> Result<Vec<String>, OutDirError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| OutDirError::Io { path, source }
+    };
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io(dir)(e)),
+    };
+    let mut names = Vec::new();
+    for e in entries {
+        let e = e.map_err(io(dir))?;
+        names.push(e.file_name().to_string_lossy().into_owned());
+    }
+    if names.is_empty() {
+        return Ok(Vec::new());
+    }
+    if !force {
+        return Err(OutDirError::NotEmpty(dir.to_path_buf()));
+    }
+    names.sort();
+    let mut removed = Vec::new();
+    for name in names {
+        let path = dir.join(&name);
+        let meta = std::fs::symlink_metadata(&path).map_err(io(&path))?;
+        if meta.is_dir() && OUR_DIRS.contains(&name.as_str()) {
+            std::fs::remove_dir_all(&path).map_err(io(&path))?;
+        } else if !meta.is_dir() && is_ours(&name) {
+            std::fs::remove_file(&path).map_err(io(&path))?;
+        } else {
+            continue;
+        }
+        removed.push(name);
+    }
+    Ok(removed)
+}
+
+/// The one line a command prints (on stderr) for what [`prepare`] removed, if anything.
+pub fn removed_line(dir: &Path, removed: &[String]) -> Option<String> {
+    (!removed.is_empty()).then(|| {
+        format!(
+            "--force: removed {} earlier file(s) of fuzzloop from {}: {}",
+            removed.len(),
+            dir.display(),
+            removed.join(", ")
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn prepare_refuses_a_non_empty_dir_and_force_removes_only_ours() {
+        let dir = std::env::temp_dir().join(format!("fuzzloop-prepare-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        // Missing, then empty: taken.
+        assert!(prepare(&dir, false).unwrap().is_empty());
+        std::fs::create_dir_all(dir.join("loop/a")).unwrap();
+        std::fs::remove_dir_all(dir.join("loop")).unwrap();
+        assert!(prepare(&dir, false).unwrap().is_empty());
+        for f in [
+            "y2.png",
+            "x21.png",
+            "trace.csv",
+            "notes.txt",
+            ".trace.csv.tmp",
+        ] {
+            std::fs::write(dir.join(f), "old").unwrap();
+        }
+        std::fs::create_dir_all(dir.join("hlog")).unwrap();
+        std::fs::write(dir.join("hlog/loop-x.hlog"), "old").unwrap();
+        std::fs::create_dir_all(dir.join("mine")).unwrap();
+        let e = prepare(&dir, false).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(e, OutDirError::NotEmpty(_))
+                && msg.contains(&dir.display().to_string())
+                && msg.contains("--force"),
+            "{msg}"
+        );
+        let removed = prepare(&dir, true).unwrap();
+        assert_eq!(
+            removed,
+            [".trace.csv.tmp", "hlog", "trace.csv", "x21.png", "y2.png"]
+        );
+        let mut left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["mine", "notes.txt"]);
+        assert!(removed_line(&dir, &removed).unwrap().contains("y2.png"));
+        assert_eq!(removed_line(&dir, &[]), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn stamps_known_dates() {

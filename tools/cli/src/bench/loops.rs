@@ -280,6 +280,8 @@ pub fn run_one_for(
         no_plots: true,
         no_floor: true,
         inject: None,
+        // A run directory of its own, under the bench's --out (checked by the bench).
+        force: true,
     };
     let run_plan = crate::run::plan(&args)?;
     // Not a terminal: the live line is printed once, the daemons' lines go to their logs too.

@@ -93,6 +93,10 @@ pub struct BenchArgs {
     /// Where to write; default runs/bench-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// A short smoke run (for CI): 300 round trips, 0.5 s loops, one round, 0.2 s baselines.
     #[arg(long)]
     pub quick: bool,
@@ -757,6 +761,7 @@ pub fn run(
 ) -> Result<BenchOutcome, ToolError> {
     let plan = BenchPlan::new(args)?;
     let dir = plan.out.clone();
+    crate::commands::prepare_out(&dir, args.force)?;
     std::fs::create_dir_all(dir.join("hlog")).map_err(|e| ToolError::io(&dir, e))?;
     let started = std::time::Instant::now();
     let load0 = loadavg();

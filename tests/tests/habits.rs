@@ -192,7 +192,7 @@ fn run_shares_its_dir_with_its_daemons_which_refuse_only_their_own_files() {
 
     // A daemon by hand: refused where its own files are, naming them and --force.
     let w = World::new("habitsd");
-    let mut plant = w.daemon(
+    let plant = w.daemon(
         "plant-daemon",
         &out,
         &["--lockstep", "--controller-timeout", "1s"],

@@ -276,7 +276,7 @@ fn completions_and_the_man_page_print_to_stdout() {
 
 #[test]
 fn extended_durations_and_the_whole_tick_rule() {
-    let iso = Isolation::new("habits_durations");
+    let iso = Isolation::new("hdur");
     let out = |n: &str| iso.dir.join(n);
     // 10.5 ms at 1 ms: ⌈10.5⌉ = 11 ticks, with a warning that gives the count.
     let d = out("ceil");
@@ -338,10 +338,11 @@ fn extended_durations_and_the_whole_tick_rule() {
         TIMEOUT,
     );
     expect_exit(&f, 0, "run --duration 20.5ms");
+    assert!(f.stderr.contains("running 21 ticks"), "{}", f.stderr);
     assert_eq!(
-        f.stderr.matches("21 ticks").count(),
+        f.stderr.matches("warning").count(),
         1,
-        "one warning: {}",
+        "one warning, none from the daemons: {}",
         f.stderr
     );
     assert_eq!(report(&d)["ticks"], 21);

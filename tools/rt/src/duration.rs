@@ -182,7 +182,7 @@ pub fn ticks(duration: Duration, period: Duration) -> u64 {
 /// the tick count run; `None` when it is.
 pub fn tick_warning(duration: Duration, period: Duration) -> Option<String> {
     let n = ticks(duration, period);
-    if period.is_zero() || duration.as_nanos() % period.as_nanos() == 0 {
+    if period.is_zero() || duration.as_nanos().is_multiple_of(period.as_nanos()) {
         return None;
     }
     let run = Duration::from_nanos(

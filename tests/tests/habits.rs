@@ -3,7 +3,8 @@
 //! only their own files, shell completions and a man page, the extended durations and the
 //! ⌈D/T⌉ tick rule with its warning, docs/files.md in step with the CSVs a real run writes
 //! (plant.csv's `late` and `skipped` split), and the progress line that leaves no stale copy
-//! in a terminal of 80, 100 or 120 columns.
+//! in a terminal of 80, 100 or 120 columns. (Isolation names are short: iceoryx2 keeps Unix
+//! sockets under a root path that holds them, and a socket path has at most 108 bytes.)
 
 use fuzzloop_tests::daemon::World;
 use fuzzloop_tests::run::{Finished, Isolation, run_bins, run_to_end};
@@ -79,7 +80,7 @@ fn json(path: &Path) -> serde_json::Value {
 
 #[test]
 fn out_to_a_non_empty_dir_is_refused_by_every_command_unless_force() {
-    let iso = Isolation::new("habits_refuse");
+    let iso = Isolation::new("hrefuse");
     let dir = iso.dir.join("full");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("y2.png"), "an old plot").unwrap();
@@ -120,7 +121,7 @@ fn out_to_a_non_empty_dir_is_refused_by_every_command_unless_force() {
 
 #[test]
 fn force_removes_fuzzloops_stale_files_and_leaves_the_others() {
-    let iso = Isolation::new("habits_force");
+    let iso = Isolation::new("hforce");
     let dir = iso.dir.join("reused");
     std::fs::create_dir_all(&dir).unwrap();
     // An Example 3 run's files into a directory of an earlier Example 1 run: its y2/x2* plots
@@ -163,7 +164,7 @@ fn force_removes_fuzzloops_stale_files_and_leaves_the_others() {
 
 #[test]
 fn run_shares_its_dir_with_its_daemons_which_refuse_only_their_own_files() {
-    let iso = Isolation::new("habits_daemons");
+    let iso = Isolation::new("hdmn");
     let out = iso.dir.join("out");
     let o = path_arg(&out);
     let f = run_to_end(
@@ -191,7 +192,7 @@ fn run_shares_its_dir_with_its_daemons_which_refuse_only_their_own_files() {
     assert!(f.stdout.ends_with(&format!("wrote {o}\n")), "{}", f.stdout);
 
     // A daemon by hand: refused where its own files are, naming them and --force.
-    let w = World::new("habitsd");
+    let w = World::new("hd");
     let plant = w.daemon(
         "plant-daemon",
         &out,
@@ -435,7 +436,7 @@ fn instance_of(column: &str, pattern: &str) -> bool {
 fn docs_files_lists_every_csv_column() {
     assert!(instance_of("xh12", "xh<i><j>") && !instance_of("xh1", "xh<i><j>"));
     assert!(instance_of("y2", "y<i>") && !instance_of("yr2", "y<i>"));
-    let iso = Isolation::new("habits_docs");
+    let iso = Isolation::new("hdocs");
     let sim = iso.dir.join("sim");
     let f = fuzzloop(&[
         "sim",
@@ -559,7 +560,7 @@ fn run_in_a_terminal(iso: &Isolation, out: &Path, cols: u16) -> (Option<i32>, Ve
 #[test]
 fn the_progress_line_leaves_no_stale_copy_in_a_terminal() {
     for cols in [80u16, 100, 120] {
-        let iso = Isolation::new(&format!("habits_tty{cols}"));
+        let iso = Isolation::new(&format!("htty{cols}"));
         let out = iso.dir.join("out");
         let (code, bytes) = run_in_a_terminal(&iso, &out, cols);
         let mut term = vt100::Parser::new(500, cols, 0);

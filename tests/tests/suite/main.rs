@@ -29,6 +29,7 @@ mod faults_isolation;
 mod faults_permissions;
 mod faults_run;
 mod faults_watchdog;
+mod habits;
 mod handshake_refusals;
 mod hdr_java;
 mod hostile_peers;

@@ -108,6 +108,10 @@ pub struct RunArgs {
     /// Where to write; default runs/run-<UTC timestamp>/ (runs/lockstep-... with --lockstep).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// Lockstep: no clock, the plant waits for every command (deterministic; equals `sim`).
     #[arg(long)]
     pub lockstep: bool,

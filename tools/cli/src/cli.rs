@@ -45,6 +45,12 @@ pub enum Command {
     /// Merge what the daemons left in DIR (a run of the daemons by hand, a killed daemon's flight
     /// record) into trace.csv, report.json and plots, written into DIR.
     Merge(MergeArgs),
+    /// Print a shell completion script for SHELL to stdout (e.g. `fuzzloop completions bash >
+    /// ~/.local/share/bash-completion/completions/fuzzloop`).
+    Completions(CompletionsArgs),
+    /// Print fuzzloop's man page (roff) to stdout (e.g. `fuzzloop man > fuzzloop.1; man
+    /// ./fuzzloop.1`).
+    Man,
 }
 
 /// `fuzzloop sim`.
@@ -62,6 +68,10 @@ pub struct SimArgs {
     /// Where to write; default runs/sim-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write into a non-empty --out: the files fuzzloop writes there (docs/files.md) are removed
+    /// first, anything else is left. Without it a non-empty --out is refused (exit 2).
+    #[arg(long)]
+    pub force: bool,
     /// Do not draw the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -87,6 +97,14 @@ pub struct MergeArgs {
     /// `--format svg` also writes each plot as SVG beside its PNG.
     #[arg(long, value_enum, default_value_t)]
     pub format: crate::runner::plot::PlotFormat,
+}
+
+/// `fuzzloop completions`.
+#[derive(Debug, Clone, Args)]
+pub struct CompletionsArgs {
+    /// The shell: bash, zsh, fish, elvish or powershell.
+    #[arg(value_name = "SHELL", value_enum)]
+    pub shell: clap_complete::Shell,
 }
 
 /// `fuzzloop check-config`.

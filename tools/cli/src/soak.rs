@@ -573,7 +573,7 @@ pub fn soak<W: Write>(args: &SoakArgs, out: &mut W) -> Result<SoakOutcome, ToolE
         .clone()
         .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("soak"));
     let plan = run::plan(&run_args(args, dir.clone()))?;
-    crate::commands::prepare_out(&dir, args.force)?;
+    crate::runner::out::prepare_out(&dir, args.force)?;
     let bins = DaemonBins::of_this_build()?;
     let stop = fuzzloop_rt::shutdown::Shutdown::install()
         .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;

@@ -320,7 +320,7 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
         .out
         .clone()
         .unwrap_or_else(|| fuzzloop_rt::out_dir::default_out_dir("sweep"));
-    crate::commands::prepare_out(&dir, args.force)?;
+    crate::runner::out::prepare_out(&dir, args.force)?;
     std::fs::create_dir_all(&dir).map_err(|e| ToolError::io(&dir, e))?;
     let base_job = Job {
         item: None,

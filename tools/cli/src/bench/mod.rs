@@ -817,7 +817,7 @@ pub fn run(
 ) -> Result<BenchOutcome, ToolError> {
     let plan = BenchPlan::new(args)?;
     let dir = plan.out.clone();
-    crate::commands::prepare_out(&dir, args.force)?;
+    crate::runner::out::prepare_out(&dir, args.force)?;
     std::fs::create_dir_all(dir.join("hlog")).map_err(|e| ToolError::io(&dir, e))?;
     let started = std::time::Instant::now();
     let load0 = loadavg();

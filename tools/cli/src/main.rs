@@ -42,7 +42,7 @@ fn main() -> ExitCode {
             ended(o.aborted)
         }),
         Command::CheckConfig(args) => commands::check_config(args, &mut stdout).map(|()| exit::OK),
-        Command::Soak(args) => fuzzloop_tools::soak::soak(args, &mut stdout).map(|o| {
+        Command::Soak(args) => commands::soak(args, &mut stdout).map(|o| {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
             ended(o.aborted)
         }),
@@ -54,7 +54,7 @@ fn main() -> ExitCode {
             let _ = writeln!(stdout, "wrote {}", o.dir.display());
             ended(o.aborted)
         }),
-        Command::Sweep(args) => fuzzloop_tools::sweep::sweep(args, &mut stdout).map(|dir| {
+        Command::Sweep(args) => commands::sweep(args, &mut stdout).map(|dir| {
             let _ = writeln!(stdout, "wrote {}", dir.display());
             exit::OK
         }),

@@ -49,17 +49,25 @@ fn late_answers_are_held_counted_and_timed_but_never_applied() {
     );
 
     // Never applied: the timely answers carry v = 0, so every row's v is 0 (columns from the
-    // end: v1, v2, u1, u2, late), and the rows flagged late are the held and skipped ticks.
+    // end: v1, v2, u1, u2, late, skipped), the rows flagged late are the held ticks and those
+    // flagged skipped the overrun grid points (docs/files.md).
     let mut csv = Vec::new();
     lp.rows.write_csv(&mut csv).unwrap();
     let text = String::from_utf8(csv).unwrap();
-    let mut late_rows = 0;
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    assert_eq!(header[header.len() - 2..], ["late", "skipped"]);
+    let (mut late_rows, mut skipped_rows) = (0, 0);
     for line in text.lines().skip(1) {
         let c: Vec<&str> = line.split(',').collect();
         let m = c.len();
-        let v: [f64; 2] = [c[m - 5].parse().unwrap(), c[m - 4].parse().unwrap()];
+        let v: [f64; 2] = [c[m - 6].parse().unwrap(), c[m - 5].parse().unwrap()];
         assert_eq!(v, [0.0, 0.0], "a late answer was applied: {line}");
-        late_rows += u64::from(c[m - 1] == "1");
+        late_rows += u64::from(c[m - 2] == "1");
+        skipped_rows += u64::from(c[m - 1] == "1");
     }
-    assert_eq!(late_rows, withheld + lp.overruns);
+    assert_eq!(late_rows, withheld, "late: the withheld answers");
+    assert_eq!(
+        skipped_rows, lp.overruns,
+        "skipped: the overrun grid points"
+    );
 }

@@ -274,7 +274,8 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     // Every tick that was not skipped woke once; every tick neither skipped nor late had its
     // command's one-way latency and control delay recorded, and each late answer that came
     // (`stale_commands`: this controller answers a sample once) its control delay too; the
-    // rows of the late and skipped ticks hold the previous command (`late` = 1).
+    // rows of the late and skipped ticks hold the previous command (`late` = 1 on the late ones,
+    // `skipped` = 1 on the skipped ones).
     let stale = pj.fields.stale_commands;
     assert_eq!(pj.latency_ns["wake"].count, 1_500 - overruns);
     assert_eq!(pj.latency_ns["v_oneway"].count, 1_500 - late - overruns);
@@ -283,9 +284,12 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
         1_500 - late - overruns + stale
     );
     let plant_csv = w.csv("plant");
+    let flagged = |col: &str| plant_csv.col(col).iter().filter(|&&l| l == 1.0).count() as u64;
+    assert_eq!(flagged("late"), late, "late: the late commands");
     assert_eq!(
-        plant_csv.col("late").iter().filter(|&&l| l == 1.0).count() as u64,
-        late + overruns
+        flagged("skipped"),
+        overruns,
+        "skipped: the overrun grid points"
     );
     assert!(plant_csv.rows.iter().flatten().all(|v| v.is_finite()));
     // (rt, cpu_s, faults, rejected, period_s, run_id: the typed read needs every field.)

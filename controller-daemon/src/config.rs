@@ -36,15 +36,15 @@
 //! `SubsystemParams::new`, `ControllerParams::new`), which check them again for their own callers.
 //! Whether `semi-implicit` may be used for an order above 2 depends on the period, so that check is
 //! made by [`fuzzloop_law::Controller::new`] (it also reports through `controller.method`);
-//! [`build_controller`] calls it and wraps its [`ParamError`] into a [`ConfigError`].
+//! [`build_controller`] calls it and turns its `ParamError` into a [`ConfigError`] (`ConfigError::from`).
 
+use fuzzloop_law::Controller;
 use fuzzloop_law::fls::Fls;
 use fuzzloop_law::params::{
     ActuatorLimit, ControllerParams, LimitFeed, MAX_DIFF_THETA, MAX_ORDER, Method, StepFls,
     SubsystemDesign, SubsystemParams, hurwitz_failure,
 };
 use fuzzloop_law::reference::{RefSignal, Reference, Sine};
-use fuzzloop_law::{Controller, ParamError};
 use fuzzloop_rt::config::{ConfigError, finite, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
@@ -202,20 +202,13 @@ pub struct SineSection {
     pub phase: f64,
 }
 
-/// A [`ParamError`] of fuzzloop-law as the [`ConfigError`] it stands for: the same field and the
-/// same message (both display as `field: reason`).
-pub fn param_error(e: ParamError) -> ConfigError {
-    let (field, reason) = e.into_parts();
-    ConfigError::invalid(field, reason)
-}
-
 /// The controller for validated `params` stepping every `period_s` seconds
 /// ([`Controller::new`]); its refusals (`run.period`, `controller.method`) as [`ConfigError`]s.
 pub fn build_controller(
     params: &ControllerParams,
     period_s: f64,
 ) -> Result<Controller, ConfigError> {
-    Controller::new(params, period_s).map_err(param_error)
+    Controller::new(params, period_s).map_err(ConfigError::from)
 }
 
 /// Checks the two sections and builds the validated parameters.
@@ -268,9 +261,9 @@ pub fn build_params(
         ActuatorFeed::Law => LimitFeed::Law,
     };
     ControllerParams::new(subs, reference, method, substeps)
-        .map_err(param_error)?
+        .map_err(ConfigError::from)?
         .with_actuator(limits, feed)
-        .map_err(|e| param_error(e.within("controller")))
+        .map_err(|e| ConfigError::from(e.within("controller")))
 }
 
 fn check_order(field: &str, m: usize) -> Result<usize, ConfigError> {
@@ -383,7 +376,7 @@ fn build_subsystem(
         eps_hat0,
         steps,
     })
-    .map_err(|e| param_error(e.within(&p)))
+    .map_err(|e| ConfigError::from(e.within(&p)))
 }
 
 /// The inputs of FLS `f` (field path `fp`) of step f.step of subsystem `i` (0-based, order `m`),
@@ -547,7 +540,7 @@ fn build_fls(
     };
     let fls = Fls::new(n_in, centers, widths)
         .map_err(|e| ConfigError::invalid(format!("{fp}.centers"), e.into_parts().1))?;
-    StepFls::new(fls, inputs, gamma, sigma, theta0).map_err(|e| param_error(e.within(fp)))
+    StepFls::new(fls, inputs, gamma, sigma, theta0).map_err(|e| ConfigError::from(e.within(fp)))
 }
 
 fn build_reference(r: &ReferenceSection, n: usize) -> Result<Reference, ConfigError> {

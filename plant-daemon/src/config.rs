@@ -37,8 +37,7 @@
 //! got 0`, `plant.subsystem[1].f[0]: unknown variable `x33` .. at position 5`).
 
 use fuzzloop_models::{
-    BUILTIN_MODELS, DeadZone, ExprPlant, ExprSpec, ExprSubsystem, ParamError, Plant, PlantSim,
-    builtin,
+    BUILTIN_MODELS, DeadZone, ExprPlant, ExprSpec, ExprSubsystem, Plant, PlantSim, builtin,
 };
 use fuzzloop_rt::config::ConfigError;
 use serde::{Deserialize, Serialize};
@@ -113,15 +112,8 @@ impl DeadZoneSection {
             b_l: self.b_l,
         }
         .check(field)
-        .map_err(param_error)
+        .map_err(ConfigError::from)
     }
-}
-
-/// A [`ParamError`] of fuzzloop-models as the [`ConfigError`] it stands for: the same field and the
-/// same message (both display as `field: reason`).
-pub fn param_error(e: ParamError) -> ConfigError {
-    let (field, reason) = e.into_parts();
-    ConfigError::invalid(field, reason)
 }
 
 /// Builds the plant a `[plant]` section describes (a built-in model or an `expr` one,
@@ -137,7 +129,7 @@ pub fn build_plant(s: &PlantSection) -> Result<PlantSim, ConfigError> {
     for (i, d) in s.dead_zone.iter().enumerate() {
         dead_zones.push(d.to_dead_zone(&format!("plant.dead_zone[{i}]"))?);
     }
-    PlantSim::new(model, s.x0.clone(), dead_zones, s.substeps).map_err(param_error)
+    PlantSim::new(model, s.x0.clone(), dead_zones, s.substeps).map_err(ConfigError::from)
 }
 
 /// The model of a `[plant]` section: a built-in one by name, or the `expr` model compiled.
@@ -156,7 +148,7 @@ fn model(s: &PlantSection) -> Result<Box<dyn Plant>, ConfigError> {
                 })
                 .collect(),
         };
-        return Ok(Box::new(ExprPlant::new(&spec).map_err(param_error)?));
+        return Ok(Box::new(ExprPlant::new(&spec).map_err(ConfigError::from)?));
     }
     let model = builtin(&s.model).ok_or_else(|| {
         ConfigError::invalid(

@@ -32,75 +32,8 @@ pub use models::{BUILTIN_MODELS, Example1, Example2, Example3, builtin};
 pub use rk4::Rk4;
 pub use sim::PlantSim;
 
-/// A parameter value the models refuse: the dotted path of the field it names and what is wrong.
-///
-/// Displays as `field: reason`, exactly like `fuzzloop_rt::config::ConfigError::Invalid`, so that a
-/// config reader wraps it (`ConfigError::invalid(e.field(), e.reason())`) without changing the
-/// message. [`PlantSim::new`] names the `[plant]` fields (`plant.x0[2]`,
-/// `plant.dead_zone[1].m_r`); [`DeadZone::check`] prefixes the path it is given.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{field}: {reason}")]
-pub struct ParamError {
-    field: String,
-    reason: String,
-}
-
-impl ParamError {
-    /// An error naming `field`, with what is wrong and what would be right.
-    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        ParamError {
-            field: field.into(),
-            reason: reason.into(),
-        }
-    }
-
-    /// The dotted path of the offending field (`plant.x0[2]`).
-    pub fn field(&self) -> &str {
-        &self.field
-    }
-
-    /// What is wrong (the text after `field: `).
-    pub fn reason(&self) -> &str {
-        &self.reason
-    }
-
-    /// (field, reason), by value.
-    pub fn into_parts(self) -> (String, String) {
-        (self.field, self.reason)
-    }
-}
-
-/// Checks that a number is finite; the error names `field`.
-pub(crate) fn finite(field: &str, v: f64) -> Result<f64, ParamError> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(ParamError::new(
-            field,
-            format!("must be a finite number, got {v}"),
-        ))
-    }
-}
-
-/// Checks that a number is finite and > 0; the error names `field`.
-pub(crate) fn positive(field: &str, v: f64) -> Result<f64, ParamError> {
-    finite(field, v)?;
-    if v > 0.0 {
-        Ok(v)
-    } else {
-        Err(ParamError::new(field, format!("must be > 0, got {v}")))
-    }
-}
-
-/// Checks that a number is finite and >= 0; the error names `field`.
-pub(crate) fn non_negative(field: &str, v: f64) -> Result<f64, ParamError> {
-    finite(field, v)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(ParamError::new(field, format!("must be >= 0, got {v}")))
-    }
-}
+pub use fuzzloop_param::ParamError;
+pub(crate) use fuzzloop_param::{finite, non_negative, positive};
 
 /// A plant model of the class of eq. (1): the vector field dx = f(t, x, u) and the outputs.
 ///

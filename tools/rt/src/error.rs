@@ -81,6 +81,15 @@ pub enum ConfigError {
     },
 }
 
+/// A parameter the maths crates refuse (fuzzloop-law, fuzzloop-models) is the config error it
+/// stands for: the same field and the same message (both display as `field: reason`).
+impl From<fuzzloop_param::ParamError> for ConfigError {
+    fn from(e: fuzzloop_param::ParamError) -> Self {
+        let (field, message) = e.into_parts();
+        ConfigError::Invalid { field, message }
+    }
+}
+
 impl ConfigError {
     /// Shorthand for [`ConfigError::Invalid`].
     pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {

@@ -17,7 +17,7 @@
 //!
 //! Orders are capped at [`MAX_ORDER`] = 4 because the nesting depth of the duals is a type.
 //!
-//! This crate depends on nalgebra, num-dual and thiserror only; `.ci/run` checks that no IPC, CLI or
+//! This crate depends on nalgebra, num-dual, thiserror and fuzzloop-param (its error type) only; `.ci/run` checks that no IPC, CLI or
 //! config crate enters its dependency tree, and `clippy.toml` beside its `Cargo.toml` refuses
 //! `Instant::now` and `SystemTime::now`.
 

@@ -16,7 +16,7 @@
 //! - [`ParamError`]: a parameter the models refuse, with the field it names.
 //!
 //! The crate takes plain parameters; `fuzzloop_plant::config` reads the `[plant]` section of a
-//! config file and builds a [`PlantSim`] from it (`build_plant`). It depends on thiserror and exmex (the expression compiler) only;
+//! config file and builds a [`PlantSim`] from it (`build_plant`). It depends on fuzzloop-param (its error type) and exmex (the expression compiler) only;
 //! `.ci/run` checks that no IPC, CLI or config crate enters its dependency tree, and `clippy.toml`
 //! beside its `Cargo.toml` refuses `Instant::now` and `SystemTime::now`.
 

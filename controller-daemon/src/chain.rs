@@ -8,8 +8,10 @@
 //! f̂_{i,j}(x̂_{i,1..j}) for j < m (only the subsystem's own estimates: the law differentiates along
 //! exactly those), and f̂_{i,m}(·) at the last step, which the law lets read any estimate:
 //! [`LastInputs::All`] (the paper's f_{i,m_i}(x), the whole x̂: n·m inputs; the default) or
-//! [`LastInputs::Own`] (x̂_{i,1..m}). Gains: observer (s + 4)^m (Hurwitz), c = 3, ς = 0.1 (as
-//! Example 3: the tanh width decides the stiffness), τ = 1.
+//! [`LastInputs::Own`] (x̂_{i,1..m}). Gains and initial state per order, from [`design`]: for
+//! m = 2, 3 observer (s + 4)^m (Hurwitz), c = 3, ς = 0.1 (as Example 3: the tanh width decides the
+//! stiffness), τ = 1, from rest; for m = 4 a design that keeps the command's gain in range
+//! (observer (s + 2)^4, c = 0.01, τ = 0.1, ς = 1, slow adaptation), started on the reference.
 //!
 //! The generator only writes numbers; [`crate::config::build_params`] validates them as it
 //! validates any file.
@@ -81,6 +83,73 @@ fn list(v: &[f64]) -> String {
     format!("[{}]", items.join(", "))
 }
 
+/// The gains and initial state of the chains of one order m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Design {
+    /// The observer's poles: (s + p)^m.
+    pub observer_pole: f64,
+    /// c_{i,j}, the same at every step.
+    pub c: f64,
+    /// τ_i.
+    pub tau: f64,
+    /// ς_i, the tanh width.
+    pub varsigma: f64,
+    /// γ̄_i, ε̂'s adaptation gain.
+    pub gamma_bar: f64,
+    /// γ_{i,j} of every FLS.
+    pub gamma: f64,
+    /// Start the plant and x̂ on the reference: x(0) = x̂(0) = (y_r, y_r', …, y_r^(m-1))(0).
+    /// Otherwise both start at 0.
+    pub on_reference: bool,
+}
+
+/// The design of the chains of order `m`. m = 2, 3: observer (s + 4)^m, c = 3, τ = 1, ς = 0.1,
+/// γ̄ = 6, γ = 2, from rest. m = 4 (docs/payload-and-size.md, "The m = 4 design"): the damping
+/// terms make ∂α_{i,j}/∂y grow like a_j ≈ G_j·a_{j-1} + k_j with G_j ≈ (3/2 + τ/2)·a_{j-1}², from
+/// a_1 = c_1 + 1 + ε̂/ς: the command's gain G_4 goes as a_1^18 and k_2². So small c (0.01) and τ
+/// (0.1), a slower observer (s + 2)^4, and a wide tanh (ς = 1) with slow adaptation (γ̄ = 0.5,
+/// γ = 0.5) so that ε̂/ς stays ≪ 1: G_4 ≈ 1.3e9 instead of 1.5e15. And the chain starts on the
+/// reference, so that no χ_{i,j} starts large: with these gains a start from rest leaves the bound.
+pub fn design(m: usize) -> Design {
+    if m >= 4 {
+        Design {
+            observer_pole: 2.0,
+            c: 0.01,
+            tau: 0.1,
+            varsigma: 1.0,
+            gamma_bar: 0.5,
+            gamma: 0.5,
+            on_reference: true,
+        }
+    } else {
+        Design {
+            observer_pole: 4.0,
+            c: 3.0,
+            tau: 1.0,
+            varsigma: 0.1,
+            gamma_bar: 6.0,
+            gamma: 2.0,
+            on_reference: false,
+        }
+    }
+}
+
+/// The reference of subsystem i (1-based): 0.5 sin(t + 0.3 (i - 1)).
+const AMPLITUDE: f64 = 0.5;
+fn phase(i: usize) -> f64 {
+    0.3 * (i - 1) as f64
+}
+
+/// (y_r, y_r', …, y_r^(m-1))(0) of subsystem i, or zeros.
+fn initial_state(d: &Design, i: usize, m: usize) -> Vec<f64> {
+    if !d.on_reference {
+        return vec![0.0; m];
+    }
+    let (s, c) = phase(i).sin_cos();
+    let cycle = [s, c, -s, -c];
+    (0..m).map(|q| AMPLITUDE * cycle[q % 4]).collect()
+}
+
 /// The whole config file of `size` at period `period` (a duration string, `"1ms"`), lasting
 /// `duration` (`"5s"`), with `method` (`"auto"`, `"semi-implicit"`, `"rosenbrock"`).
 pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str) -> String {
@@ -103,23 +172,27 @@ pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str)
     );
     let _ = writeln!(w, "\n[loop]\nname = \"chain-{}\"", size.key());
     let _ = writeln!(w, "\n[reference]");
-    for i in 0..n {
+    for i in 1..=n {
         let _ = writeln!(
             w,
-            "\n[[reference.output]]\noffset = 0.0\nsines = [{{ amplitude = 0.5, omega = 1.0, phase = {:?} }}]",
-            0.3 * i as f64
+            "\n[[reference.output]]\noffset = 0.0\nsines = [{{ amplitude = {AMPLITUDE:?}, omega = 1.0, phase = {:?} }}]",
+            phase(i)
         );
     }
     let _ = writeln!(w, "\n[controller]\nmethod = \"{method}\"\nsubsteps = 1");
     let centres = [2.0, 1.0, 0.0, -1.0, -2.0];
+    let d = design(m);
     for i in 1..=n {
         let _ = writeln!(w, "\n[[controller.subsystem]]\norder = {m}");
-        let _ = writeln!(w, "k = {}", list(&observer_gains(m, 4.0)));
-        let _ = writeln!(w, "c = {}", list(&vec![3.0; m]));
+        let _ = writeln!(w, "k = {}", list(&observer_gains(m, d.observer_pole)));
+        let _ = writeln!(w, "c = {}", list(&vec![d.c; m]));
         let _ = writeln!(
             w,
-            "gamma_bar = 6.0\nsigma_bar = 0.5\nvarsigma = 0.1\ntau = 1.0\nxhat0 = {}\neps_hat0 = 0.0",
-            list(&vec![0.0; m])
+            "gamma_bar = {:?}\nsigma_bar = 0.5\nvarsigma = {:?}\ntau = {:?}\nxhat0 = {}\neps_hat0 = 0.0",
+            d.gamma_bar,
+            d.varsigma,
+            d.tau,
+            list(&initial_state(&d, i, m))
         );
         for j in 1..=m {
             let inputs: Vec<[usize; 2]> = if j < m || last == LastInputs::Own {
@@ -134,17 +207,18 @@ pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str)
                 .collect();
             let _ = writeln!(
                 w,
-                "\n[[controller.subsystem.fls]]\nstep = {j}\ninputs = [{}]\ngamma = 2.0\nsigma = 1.0\ncenters = [{}]\nwidth = 4.0",
+                "\n[[controller.subsystem.fls]]\nstep = {j}\ninputs = [{}]\ngamma = {:?}\nsigma = 1.0\ncenters = [{}]\nwidth = 4.0",
                 ins.join(", "),
+                d.gamma,
                 rows.join(", ")
             );
         }
     }
-    let states = n * m;
+    let x0: Vec<f64> = (1..=n).flat_map(|i| initial_state(&d, i, m)).collect();
     let _ = writeln!(
         w,
         "\n[plant]\nmodel = \"expr\"\nx0 = {}\nsubsteps = 10",
-        list(&vec![0.0; states])
+        list(&x0)
     );
     for _ in 0..n {
         let zeros: Vec<String> = (0..m).map(|_| "\"0\"".to_string()).collect();

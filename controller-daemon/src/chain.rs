@@ -153,6 +153,17 @@ fn initial_state(d: &Design, i: usize, m: usize) -> Vec<f64> {
 /// The whole config file of `size` at period `period` (a duration string, `"1ms"`), lasting
 /// `duration` (`"5s"`), with `method` (`"auto"`, `"semi-implicit"`, `"rosenbrock"`).
 pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str) -> String {
+    chain_config_with(size, &design(size.m), period, duration, method)
+}
+
+/// [`chain_config`] with the design `d` instead of [`design`]'s for the order.
+pub fn chain_config_with(
+    size: ChainSize,
+    d: &Design,
+    period: &str,
+    duration: &str,
+    method: &str,
+) -> String {
     let ChainSize { n, m, last } = size;
     let mut s = String::new();
     let w = &mut s;
@@ -181,7 +192,6 @@ pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str)
     }
     let _ = writeln!(w, "\n[controller]\nmethod = \"{method}\"\nsubsteps = 1");
     let centres = [2.0, 1.0, 0.0, -1.0, -2.0];
-    let d = design(m);
     for i in 1..=n {
         let _ = writeln!(w, "\n[[controller.subsystem]]\norder = {m}");
         let _ = writeln!(w, "k = {}", list(&observer_gains(m, d.observer_pole)));
@@ -192,7 +202,7 @@ pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str)
             d.gamma_bar,
             d.varsigma,
             d.tau,
-            list(&initial_state(&d, i, m))
+            list(&initial_state(d, i, m))
         );
         for j in 1..=m {
             let inputs: Vec<[usize; 2]> = if j < m || last == LastInputs::Own {
@@ -214,7 +224,7 @@ pub fn chain_config(size: ChainSize, period: &str, duration: &str, method: &str)
             );
         }
     }
-    let x0: Vec<f64> = (1..=n).flat_map(|i| initial_state(&d, i, m)).collect();
+    let x0: Vec<f64> = (1..=n).flat_map(|i| initial_state(d, i, m)).collect();
     let _ = writeln!(
         w,
         "\n[plant]\nmodel = \"expr\"\nx0 = {}\nsubsteps = 10",

@@ -18,6 +18,7 @@ mod bad_configs;
 mod bench_smoke;
 mod controller_ad;
 mod controller_alloc;
+mod controller_chain_m4;
 mod controller_closed_loop;
 mod controller_daemons;
 mod controller_no_alloc;

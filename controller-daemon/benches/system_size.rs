@@ -5,10 +5,10 @@
 //!
 //! As `controller_step.rs`: each benchmark first records the outputs y_k of a 2 s closed loop with
 //! the generated chain plant, then times the controller alone replaying them in order (reset at
-//! the end of the record). Where the closed loop leaves its bound (the m = 4 chains with these
-//! gains diverge within a few ticks), controller and plant are reset there and the record goes
-//! on, and the replay resets the controller where a step fails: the figure is then the cost of
-//! the steps near the initial state, which run the same operations. `fuzzloop bench` runs the
+//! the end of the record). Should the closed loop leave its bound (none does with the generated
+//! designs: the m = 4 chains have their own, `chain::design`), controller and plant are reset
+//! there and the record goes on, and the replay resets the controller where a step fails: the
+//! figure would then be the cost of steps near the initial state. `fuzzloop bench` runs the
 //! same configs in a virtual loop for the compute p99 and the real loop's late commands
 //! (docs/payload-and-size.md).
 //!

@@ -262,6 +262,22 @@ mod tests {
     }
 
     #[test]
+    fn the_m4_design_starts_on_the_reference_and_the_lower_orders_from_rest() {
+        assert_eq!(initial_state(&design(3), 1, 3), [0.0; 3]);
+        let d4 = design(4);
+        assert!(d4.on_reference && d4.observer_pole < design(3).observer_pole);
+        assert_eq!(initial_state(&d4, 1, 4), [0.0, 0.5, 0.0, -0.5]);
+        let x = initial_state(&d4, 2, 4);
+        let (s, c) = 0.3f64.sin_cos();
+        for (got, want) in x.iter().zip([s, c, -s, -c]) {
+            assert!((got - 0.5 * want).abs() < 1e-15, "{x:?}");
+        }
+        let text = chain_config(ChainSize::new(2, 4), "1ms", "20s", "rosenbrock");
+        assert!(text.contains("k = [8.0, 24.0, 32.0, 16.0]"), "{text}");
+        assert!(text.contains("x0 = [0.0, 0.5, -0.0, -0.5, "), "{text}");
+    }
+
+    #[test]
     fn generated_configs_validate_with_the_right_sizes() {
         for (n, m) in [(1, 2), (2, 3), (8, 4), (4, 2)] {
             for last in [LastInputs::All, LastInputs::Own] {

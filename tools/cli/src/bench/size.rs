@@ -8,9 +8,9 @@
 //!   T = 1 ms (no IPC, no clock but the one reading each step's cost), on the controller's core:
 //!   the compute time of every step (p50, p99, max), on `CLOCK_MONOTONIC` (`compute`, what a loop
 //!   sees, other processes' preemptions included) and on the thread's CPU clock (`compute_cpu`,
-//!   the law's own work), and whether the loop stayed bounded. A loop that leaves its bound (the
-//!   m = 4 chains with these gains, within a few ticks) is reset there, controller and plant, and
-//!   goes on: its figures are then the cost of the steps near the initial state;
+//!   the law's own work), and whether the loop stayed bounded. A loop that leaves its bound is
+//!   reset there, controller and plant, and goes on (`resets` counts it): a guard, none does with
+//!   the generated designs since the m = 4 chains have their own (`chain::design`);
 //! - **the shortest period** of the grid 20 µs … 50 ms at which the same virtual loop, run at that
 //!   period, keeps its compute p99 ≤ 25 % of T (and is allowed and bounded there);
 //! - **the real loop** (the full bench only): `fuzzloop run` of the generated config at 1 ms and at
@@ -707,7 +707,7 @@ mod tests {
             (v.compute.count, v.compute_cpu.count, v.resets),
             (200, 200, 0)
         );
-        // An m = 4 chain leaves its bound at once with these gains: reset, and measured still.
+        // An m = 4 chain with its own design (`chain::design`) stays bounded: no reset.
         let v4 = virtual_loop(
             ChainSize::new(1, 4),
             "rosenbrock",
@@ -716,8 +716,8 @@ mod tests {
         )
         .unwrap()
         .unwrap();
-        assert!(!v4.bounded && v4.resets > 0);
-        assert!(v4.compute.count > 0);
+        assert!(v4.bounded && v4.resets == 0, "{v4:?}");
+        assert_eq!(v4.compute.count, 20);
         let t = min_period(size, "rosenbrock", v.compute.p99, 200).unwrap();
         let t = t.expect("n = 1, m = 2 holds some period of the grid");
         assert!(PERIOD_GRID_US.contains(&(t.as_micros() as u64)));

@@ -277,7 +277,7 @@ pub fn plan(args: &RunArgs) -> Result<RunPlan, ToolError> {
     let lp = sim::build_loop(&file, settings.period_s())?;
     let lockstep = file.run.lockstep;
     let inject = args.inject.clone().unwrap_or_default();
-    fuzzloop_node::node::virtual_time_only(&file.loop_, &inject, lockstep)?;
+    fuzzloop_node::node::virtual_time_only(&file.loop_, &inject, settings.period, lockstep)?;
     let out = args
         .out
         .clone()

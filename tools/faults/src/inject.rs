@@ -523,6 +523,102 @@ impl LateQueue {
     }
 }
 
+/// The longest a real-time delay line holds a command, in ticks: `--inject` delays (with their
+/// jitter) of more periods than this are refused outside lockstep (the line is allocated up
+/// front, so that the loop allocates nothing per tick).
+pub const MAX_REAL_DELAY_TICKS: u64 = 1000;
+
+/// plant-daemon's real-time delay line (`--inject delay-*`, `jitter-*`, and
+/// `loop.late_policy = "apply-next"` without `--lockstep`): the commands received, each with the
+/// instant it is released to the plant (its receipt plus its injected delays,
+/// [`Schedule::y_delay_s`] + [`Schedule::v_delay_s`]), and the rule that picks the one applied at
+/// tick k. It is [`LateQueue`]'s rule with the real release instant in place of the virtual
+/// arrival: the newest command released before tick k's deadline, newer than the last applied,
+/// at most H ticks old. H is [`LateQueue`]'s plus one, so that a command the real transport made a
+/// tick late on top of its injected delay still applies. Everything is allocated in
+/// [`ReleaseQueue::new`].
+#[derive(Debug, Clone)]
+pub struct ReleaseQueue {
+    n: usize,
+    horizon: u64,
+    /// Per slot: the tick it holds (`u64::MAX`: empty), its release and publish instants, ns.
+    ticks: Vec<u64>,
+    release_ns: Vec<u64>,
+    pub_ns: Vec<u64>,
+    v: Vec<f64>,
+    last_applied: Option<u64>,
+}
+
+impl ReleaseQueue {
+    /// A line for commands of `n` inputs under `sched`. `None` when its delays are longer than
+    /// [`MAX_REAL_DELAY_TICKS`] periods.
+    pub fn new(n: usize, sched: &Schedule) -> Option<Self> {
+        let late = LateQueue::new(n, sched);
+        let horizon = late.horizon() + 1;
+        if horizon > MAX_REAL_DELAY_TICKS + 2 {
+            return None;
+        }
+        let slots = horizon as usize + 1;
+        Some(ReleaseQueue {
+            n,
+            horizon,
+            ticks: vec![u64::MAX; slots],
+            release_ns: vec![0; slots],
+            pub_ns: vec![0; slots],
+            v: vec![0.0; slots * n],
+            last_applied: None,
+        })
+    }
+
+    /// H, the oldest a command can be and still apply, in ticks.
+    pub fn horizon(&self) -> u64 {
+        self.horizon
+    }
+
+    /// The command answering sample k, published at `pub_ns`, is released at `release_ns`.
+    pub fn push(&mut self, k: u64, release_ns: u64, pub_ns: u64, v: &[f64]) {
+        let slot = (k % self.ticks.len() as u64) as usize;
+        self.ticks[slot] = k;
+        self.release_ns[slot] = release_ns;
+        self.pub_ns[slot] = pub_ns;
+        self.v[slot * self.n..(slot + 1) * self.n].copy_from_slice(&v[..self.n]);
+    }
+
+    /// The release instant of the command answering sample k, if it is in the line.
+    pub fn release_of(&self, k: u64) -> Option<u64> {
+        let slot = (k % self.ticks.len() as u64) as usize;
+        (self.ticks[slot] == k).then_some(self.release_ns[slot])
+    }
+
+    /// The command applied at tick k whose deadline is `due_ns`, copied into `v`: with
+    /// `newest_only` (the discard rule) only the answer to k, else (`apply-next`) the newest
+    /// released before `due_ns`, newer than the last applied and at most H ticks old. Returns its
+    /// tick, release and publish instants; `None`: hold.
+    pub fn pick(
+        &mut self,
+        k: u64,
+        due_ns: u64,
+        newest_only: bool,
+        v: &mut [f64],
+    ) -> Option<(u64, u64, u64)> {
+        let oldest = if newest_only {
+            k
+        } else {
+            k.saturating_sub(self.horizon)
+        };
+        let oldest = self.last_applied.map_or(oldest, |l| oldest.max(l + 1));
+        let len = self.ticks.len() as u64;
+        let i = (oldest..=k).rev().find(|&i| {
+            let s = (i % len) as usize;
+            self.ticks[s] == i && self.release_ns[s] < due_ns
+        })?;
+        let s = (i % len) as usize;
+        v[..self.n].copy_from_slice(&self.v[s * self.n..(s + 1) * self.n]);
+        self.last_applied = Some(i);
+        Some((i, self.release_ns[s], self.pub_ns[s]))
+    }
+}
+
 /// The end of the run of stalled ticks (windows `w`) that covers tick k.
 fn stall_end(w: &[TickWindow], k: u64) -> Option<u64> {
     let mut end = w.iter().filter(|s| s.contains(k)).map(|s| s.end).max()?;
@@ -654,6 +750,44 @@ mod tests {
         }
         assert_eq!(q.pick(&s, 4, deadline, &mut v), Some(2));
         assert_eq!(q.pick(&s, 4, deadline, &mut v), None);
+    }
+
+    #[test]
+    fn the_release_queue_applies_the_newest_released_command_by_each_deadline() {
+        let ms = Duration::from_millis(1);
+        let s = InjectSpec::parse("delay-v=2200us").unwrap().schedule(ms);
+        let mut q = ReleaseQueue::new(1, &s).unwrap();
+        // LateQueue's H (4) plus one tick of real latency.
+        assert_eq!(q.horizon(), 5);
+        let mut v = [0.0];
+        // c_k received 100 µs after t_k = k ms, released 2.2 ms later; deadlines at k ms + 0.5.
+        let picked: Vec<Option<u64>> = (0..6u64)
+            .map(|k| {
+                q.push(
+                    k,
+                    k * 1_000_000 + 2_300_000,
+                    k * 1_000_000 + 100_000,
+                    &[k as f64],
+                );
+                q.pick(k, k * 1_000_000 + 500_000, false, &mut v)
+                    .map(|p| p.0)
+            })
+            .collect();
+        assert_eq!(picked, [None, None, Some(0), Some(1), Some(2), Some(3)]);
+        assert_eq!(v[0], 3.0);
+        // The discard rule: only the tick's own answer, and only if released in time.
+        let mut q = ReleaseQueue::new(1, &s).unwrap();
+        q.push(3, 3_400_000, 3_100_000, &[3.0]);
+        assert_eq!(
+            q.pick(3, 3_500_000, true, &mut v),
+            Some((3, 3_400_000, 3_100_000))
+        );
+        q.push(4, 4_600_000, 4_100_000, &[4.0]);
+        assert_eq!(q.pick(4, 4_500_000, true, &mut v), None);
+        assert_eq!(q.pick(5, 5_500_000, true, &mut v), None);
+        // Too long a delay for the line is refused.
+        let long = InjectSpec::parse("delay-y=2s").unwrap().schedule(ms);
+        assert!(ReleaseQueue::new(1, &long).is_none());
     }
 
     #[test]

@@ -164,6 +164,10 @@ pub struct PlantFields {
     pub plant: String,
     /// The ticker's late tolerance in ns.
     pub late_tolerance_ns: u64,
+    /// `loop.late_policy = "apply-next"`: ticks at which the plant applied the answer to an
+    /// earlier tick (a late command, not overtaken).
+    #[serde(default)]
+    pub applied_late: u64,
     /// The faults `--inject` injected at this daemon (absent without `--inject`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub injected: Option<Injected>,
@@ -395,6 +399,7 @@ mod tests {
                 controller_ids: vec![9],
                 plant: "example1".into(),
                 late_tolerance_ns: 5000,
+                applied_late: 0,
                 injected: None,
             },
         }

@@ -101,7 +101,7 @@ impl Plan {
         let from_config = loop_transport(&file.loop_)?;
         let lockstep = lockstep || file.run.lockstep;
         let inject = args.inject.clone().unwrap_or_default();
-        virtual_time_only(&r.loop_cfg, &inject, lockstep)?;
+        virtual_time_only(&r.loop_cfg, &inject, r.period, lockstep)?;
         let plan = Plan {
             config_label: source.label(),
             name: file.name.clone(),
@@ -152,36 +152,36 @@ impl Plan {
     }
 }
 
-/// Refuses what exists in virtual time only: `late_policy = "apply-next"` and injected delays or
-/// jitter (`--inject delay-y=..`) outside lockstep (plant-daemon's real-time loop discards a late
-/// command, as the protocol says, and delays nothing), and `delay_feed = "applied"` in any daemon
-/// run (controller-daemon feeds its observer its own command; the other choice is measured in
-/// `sim`, docs/tolerance.md). Both daemons and `fuzzloop run` ask.
+/// Refuses what the daemons do not run: `delay_feed = "applied"` in any daemon run
+/// (controller-daemon feeds its observer its own command; the other choice is measured in `sim`,
+/// docs/tolerance.md), and, outside lockstep, injected delays longer than plant-daemon's
+/// real-time delay line holds ([`fuzzloop_faults::inject::MAX_REAL_DELAY_TICKS`] periods).
+/// Injected delays and `late_policy = "apply-next"` run in real time too (the delay line,
+/// `plant_end.rs`). Both daemons and `fuzzloop run` ask.
 pub fn virtual_time_only(
     loop_cfg: &LoopConfig,
     inject: &InjectSpec,
+    period: Duration,
     lockstep: bool,
 ) -> Result<(), ConfigError> {
-    use fuzzloop_rt::config::{DelayFeed, LatePolicy};
-    if !lockstep && inject.has_delays() {
-        return Err(ConfigError::invalid(
-            "--inject",
-            format!(
-                "`{}`: delays and jitter are injected in virtual time only (sim, or run --lockstep); the real-time loop does not delay samples yet",
-                inject.text()
-            ),
-        ));
-    }
-    if !lockstep && loop_cfg.late_policy == LatePolicy::ApplyNext {
-        return Err(ConfigError::invalid(
-            "loop.late_policy",
-            "\"apply-next\" runs in virtual time only (sim, or run --lockstep); plant-daemon's real-time loop discards a late command (the protocol's rule)",
-        ));
-    }
+    use fuzzloop_faults::inject::{MAX_REAL_DELAY_TICKS, ReleaseQueue};
+    use fuzzloop_rt::config::DelayFeed;
     if loop_cfg.delay_feed == DelayFeed::Applied {
         return Err(ConfigError::invalid(
             "loop.delay_feed",
             "\"applied\" is measured in sim only (docs/tolerance.md); the daemons feed the observer their own command (\"own\")",
+        ));
+    }
+    let schedule = inject.schedule(period);
+    if !lockstep && ReleaseQueue::new(1, &schedule).is_none() {
+        return Err(ConfigError::invalid(
+            "--inject",
+            format!(
+                "`{}`: delays of up to {:.3} s are {:.0} periods; the real-time delay line holds at most {MAX_REAL_DELAY_TICKS} (run --lockstep, or sim, has no such limit)",
+                inject.text(),
+                schedule.max_delay_s(),
+                schedule.max_delay_s() / period.as_secs_f64()
+            ),
         ));
     }
     Ok(())

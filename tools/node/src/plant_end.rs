@@ -42,7 +42,7 @@ use crate::handshake::{PlantEnd, plant_side};
 use crate::loop_core::bound_abort;
 use crate::model::PlantModel;
 use crate::{LoopCore, LoopEnd, Plan, Role, Trip};
-use fuzzloop_faults::inject::LateQueue;
+use fuzzloop_faults::inject::{LateQueue, ReleaseQueue};
 use fuzzloop_faults::{AbortReason, Aborted, Fault, FaultKind};
 use fuzzloop_protocol::controller_to_plant::COMMAND_FLAG_LAST;
 use fuzzloop_protocol::handshake::Mismatch;
@@ -212,6 +212,11 @@ pub struct PlantRole<M: PlantModel> {
     /// `loop.late_policy = "apply-next"` in lockstep: the commands in flight, as virtual time
     /// keeps them.
     late: LateQueue,
+    /// The real-time loop under injected delays or `apply-next`: the commands received, each
+    /// released at its receipt plus its injected delays ([`ReleaseQueue`]).
+    line: Option<ReleaseQueue>,
+    /// `apply-next`: ticks that applied the answer to an earlier tick.
+    applied_late: u64,
     n: usize,
     y: [f64; MAX_OUTPUTS],
     x: [f64; MAX_STATES],
@@ -255,6 +260,15 @@ impl<M: PlantModel> PlantRole<M> {
             descriptor.watchdog_ticks = plan.loop_cfg.watchdog_ticks;
         }
         let late = LateQueue::new(plant.orders().len(), &plan.schedule);
+        let line = if !plan.lockstep
+            && (plan.schedule.max_delay_s() > 0.0
+                || plan.loop_cfg.late_policy == LatePolicy::ApplyNext)
+        {
+            // The size was checked with the plan (`node::virtual_time_only`).
+            ReleaseQueue::new(plant.orders().len(), &plan.schedule)
+        } else {
+            None
+        };
         Ok(PlantRole {
             state_names: plant.state_names(),
             n: plant.orders().len(),
@@ -276,6 +290,8 @@ impl<M: PlantModel> PlantRole<M> {
             applied: AppliedCommand::default(),
             injected: Injected::default(),
             late,
+            line,
+            applied_late: 0,
             y: [0.0; MAX_OUTPUTS],
             x: [0.0; MAX_STATES],
             v: [0.0; MAX_INPUTS],
@@ -710,6 +726,88 @@ impl<M: PlantModel> PlantRole<M> {
         }
     }
 
+    /// Tick k's wait through the delay line (real time, under injected delays or
+    /// `apply-next`; docs/tolerance.md): every valid answer received until `due_ns`, to tick k
+    /// or a late one to an earlier tick, goes into the line ([`Self::delay_command`]); the wait
+    /// ends at `due_ns`, or once the answer to k is in. Then the pick ([`ReleaseQueue::pick`]):
+    /// under `discard` the answer to k if released before `due_ns`, under `apply-next` the
+    /// newest released by then. The plant does not wait for the release itself (its model
+    /// integrates the whole tick once the command is known, as without delays; a spin or sleep
+    /// to the release instant overran the ticks of a loaded machine): what is applied is decided
+    /// by the release instants against the deadlines, never by when the plant looked. `v_oneway` and `control_delay` are timed to the release (so the
+    /// injected delays show in them). Returns whether a command was applied, and whether the
+    /// schedule accounts for the miss (the answer to k lost, or late by its injected delays).
+    fn await_delayed<T: PlantTransport>(
+        &mut self,
+        t: &mut T,
+        core: &mut LoopCore<SafeTrip>,
+        plan: &WaitPlan,
+        y: &PlantOutput,
+        deadline_ns: u64,
+        due_ns: u64,
+    ) -> Result<(bool, bool), TransportError> {
+        let clock = MonotonicClock;
+        let k = y.seq;
+        loop {
+            let r = t.wait_command(&clock, plan, y.t_pub_ns, due_ns)?;
+            let Some(cmd) = r.value else { break };
+            let i = match self.accept(core, &cmd, k) {
+                Verdict::Apply => k,
+                Verdict::LateFirst(j) => j,
+                Verdict::Discard => continue,
+            };
+            self.delay_command(i, r.at_ns, &cmd);
+            if i == k {
+                break;
+            }
+        }
+        let newest_only = self.plan.loop_cfg.late_policy != LatePolicy::ApplyNext;
+        let n = self.n;
+        let Some(line) = self.line.as_mut() else {
+            return Ok((false, false));
+        };
+        let Some((i, release_ns, pub_ns)) = line.pick(k, due_ns, newest_only, &mut self.v[..n])
+        else {
+            let s = &self.plan.schedule;
+            let deadline_s = self.plan.loop_cfg.command_deadline * self.plan.period_s();
+            return Ok((false, s.drop_v(k) || s.command_late(k, deadline_s)));
+        };
+        let t_i = deadline_ns.saturating_sub((k - i) * self.plan.period_ns);
+        core.record(V_ONEWAY, deadline_ns, release_ns.saturating_sub(pub_ns));
+        core.record(CONTROL_DELAY, deadline_ns, release_ns.saturating_sub(t_i));
+        if i != k {
+            self.applied_late += 1;
+        }
+        Ok((true, false))
+    }
+
+    /// A valid answer to tick i received at `at_ns`, into the delay line: lost if `drop-v` says
+    /// so (counted), else released at `at_ns` plus its injected delays (`delay-y` + `delay-v` and
+    /// their jitters: the law's answer does not depend on when y_i reached it, so delaying the
+    /// sample or the command by D gives the plant the same command at the same instant); counted
+    /// late when those delays alone miss its own deadline, as virtual time counts it.
+    #[inline]
+    fn delay_command(&mut self, i: u64, at_ns: u64, cmd: &Command) {
+        let s = &self.plan.schedule;
+        if s.drop_v(i) {
+            self.injected.dropped_v += 1;
+            return;
+        }
+        let delay_s = s.y_delay_s(i) + s.v_delay_s(i);
+        if delay_s > 0.0
+            && s.command_late(
+                i,
+                self.plan.loop_cfg.command_deadline * self.plan.period_s(),
+            )
+        {
+            self.injected.late_v += 1;
+        }
+        let release_ns = at_ns + (delay_s * 1e9).round() as u64;
+        if let Some(line) = self.line.as_mut() {
+            line.push(i, release_ns, cmd.t_pub_ns, &cmd.v[..self.n]);
+        }
+    }
+
     /// The real-time loop (see the module docs). `first_tick_ns` is tick 0's deadline.
     pub fn run_realtime<T: PlantTransport>(
         &mut self,
@@ -795,8 +893,11 @@ impl<M: PlantModel> PlantRole<M> {
             let mut injected_miss = lost_y || self.plan.schedule.controller_stalled(k);
             if !self.controller_done && !lost_y {
                 let due_ns = tick.deadline_ns + budget_ns;
-                let (applied, lost_v) =
-                    self.await_command(t, core, &ticker, &plan, &y, tick.deadline_ns, due_ns)?;
+                let (applied, lost_v) = if self.line.is_some() {
+                    self.await_delayed(t, core, &plan, &y, tick.deadline_ns, due_ns)?
+                } else {
+                    self.await_command(t, core, &ticker, &plan, &y, tick.deadline_ns, due_ns)?
+                };
                 held = !applied;
                 injected_miss |= lost_v;
             } else if self.controller_done {
@@ -926,11 +1027,14 @@ impl<M: PlantModel> PlantRole<M> {
             if apply_next && !self.controller_done {
                 // `apply-next`: the newest command arrived by this tick's deadline, if any
                 // (`LateQueue`'s rule, the same as virtual time's); a stalled plant reads none.
-                held = self.plan.schedule.plant_stalled(k)
-                    || self
-                        .late
+                let pick = if self.plan.schedule.plant_stalled(k) {
+                    None
+                } else {
+                    self.late
                         .pick(&self.plan.schedule, k, deadline_s, &mut self.v)
-                        .is_none();
+                };
+                held = pick.is_none();
+                self.applied_late += u64::from(pick.is_some_and(|i| i != k));
                 injected_miss = held;
             }
             let late = held && !injected_miss;
@@ -1133,6 +1237,7 @@ impl<M: PlantModel> Role for PlantRole<M> {
             controller_ids: self.controller_ids.clone(),
             plant: self.plant.name().to_string(),
             late_tolerance_ns: LATE_TOLERANCE_NS,
+            applied_late: self.applied_late,
             injected: self.plan.injected(&self.injected),
         }
     }

@@ -981,6 +981,7 @@ mod tests {
                 controller_ids: vec![9],
                 plant: "example1".into(),
                 late_tolerance_ns: 5000,
+                applied_late: 0,
                 injected: None,
             },
         )

@@ -25,8 +25,14 @@
 //! (`loop.command_deadline`·T, where the discard policy's cliff is) on the delay plot.
 //!
 //! The points are independent and run on every core, in a fixed order of jobs, so that two
-//! sweeps write the same `sweep.json` apart from `wall_time_s`. `--real` (the daemons) is not
-//! built yet.
+//! sweeps write the same `sweep.json` apart from `wall_time_s`.
+//!
+//! `--real` adds the real loop ([`real_points`]): one mid-size point per axis of `--grid` that
+//! is bounded in sim (`stall-plant` of 50 ticks at half the run; `drop-y`, `drop-v` of 10 %;
+//! `delay-v`, `jitter-v` of two periods under `apply-next`), and the undisturbed loop, each run
+//! `--repeats` times (3) over the daemons as `fuzzloop run --inject` runs them, and once in sim.
+//! `sweep.json`'s `real` and `sweep.md`'s last table give, per point, the worst output's tail
+//! RMS in sim and in each repeat, their ratio, and the spread of the repeats.
 
 use crate::args::ConfigChoice;
 use crate::error::ToolError;
@@ -51,9 +57,12 @@ pub struct SweepArgs {
     /// Which fault axes to sweep.
     #[arg(long, value_enum, default_value_t = Grid::All)]
     pub grid: Grid,
-    /// Over the real loop (the daemons) instead of sim: not built yet.
+    /// Also over the real loop (the daemons): one point per axis, `--repeats` times each.
     #[arg(long)]
     pub real: bool,
+    /// With --real: how many times each real point runs.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=20))]
+    pub repeats: u32,
     /// Where to write; default runs/sweep-<UTC timestamp>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -150,6 +159,51 @@ pub struct SweepFile {
     pub points: Vec<Point>,
     /// Wall time of the sweep, s (informative; not compared between runs).
     pub wall_time_s: f64,
+    /// `--real`: the points over the daemons.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub real: Option<RealSection>,
+}
+
+/// `sweep.json`'s `real`: the points over the daemons beside sim's.
+#[derive(Debug, Clone, Serialize)]
+pub struct RealSection {
+    /// Runs per point.
+    pub repeats: u32,
+    /// Each run's length, s.
+    pub duration_s: f64,
+    /// The machine's load average (1, 5, 15 min) before and after the real runs.
+    pub load_before: [f64; 3],
+    /// After.
+    pub load_after: [f64; 3],
+    /// The undisturbed loop, then one point per axis.
+    pub points: Vec<RealPoint>,
+}
+
+/// One point over the daemons, `repeats` times, and in sim.
+#[derive(Debug, Clone, Serialize)]
+pub struct RealPoint {
+    /// The injected item; empty for the undisturbed loop.
+    pub fault: String,
+    /// `loop.late_policy` of the runs.
+    pub late_policy: String,
+    /// The worst output's tail RMS error in sim.
+    pub sim_rms: f64,
+    /// The worst output's tail RMS error of each real run (NaN: unbounded or aborted).
+    pub real_rms: Vec<f64>,
+    /// Their mean over `sim_rms`.
+    pub ratio: f64,
+    /// (max − min) / mean of `real_rms`.
+    pub spread: f64,
+    /// Each run stayed bounded and was not aborted.
+    pub bounded: Vec<bool>,
+    /// Each run's late commands (plant.json's `late_commands`).
+    pub late_commands: Vec<u64>,
+    /// Each run's overruns.
+    pub overruns: Vec<u64>,
+    /// Each run's plant watchdog trips.
+    pub safe_trips: Vec<u64>,
+    /// Each run's directory.
+    pub dirs: Vec<PathBuf>,
 }
 
 /// A point to run: the item, the re-entry rule, the late policy and the delay feed.
@@ -306,13 +360,6 @@ fn run_job(cfg: &LoadedConfig, settings: &SimSettings, job: &Job) -> Result<SimO
 
 /// Runs the sweep and writes its files; returns the directory.
 pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolError> {
-    if args.real {
-        return Err(ToolError::Usage(
-            "sweep --real (the points over the daemons) is not built yet; run the sweep in sim, \
-             or one point with `fuzzloop run --inject`"
-                .into(),
-        ));
-    }
     let started = std::time::Instant::now();
     let cfg = sim::load(&args.choice)?;
     let settings = SimSettings::new(&cfg.file, None, args.duration)?;
@@ -366,6 +413,11 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
         .into_iter()
         .map(|p| p.expect("every point ran"))
         .collect::<Result<Vec<_>, _>>()?;
+    let real = if args.real {
+        Some(real_points(args, &cfg, &settings, &dir)?)
+    } else {
+        None
+    };
     let file = SweepFile {
         schema_version: 1,
         example: cfg
@@ -376,6 +428,7 @@ pub fn sweep<W: Write>(args: &SweepArgs, out: &mut W) -> Result<PathBuf, ToolErr
         command_deadline_s: cfg.file.loop_.command_deadline * settings.period_s(),
         points,
         wall_time_s: started.elapsed().as_secs_f64(),
+        real,
     };
     let json = serde_json::to_string_pretty(&file).expect("sweep.json serialises");
     let path = dir.join("sweep.json");
@@ -417,6 +470,252 @@ fn rms_ratio(p: &Point, base: &Point) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// `--real`'s jobs: the undisturbed loop, then per axis of `grid` one mid-size point bounded in
+/// sim on both examples (docs/tolerance.md): a 50-tick plant stall at half the run, 10 % loss of
+/// samples and of commands, and a delay and a jitter of two periods under `apply-next` (past the
+/// deadline: under `discard` that is the cliff, no tracking to compare).
+fn real_jobs(grid: Grid, period: Duration, duration: Duration) -> Vec<Job> {
+    let job = |item, late| Job {
+        item,
+        reentry: ReentryRule::Align,
+        late,
+        feed: DelayFeed::Own,
+    };
+    let (discard, next) = (LatePolicy::Discard, LatePolicy::ApplyNext);
+    let mut out = vec![job(None, discard)];
+    if matches!(grid, Grid::Stall | Grid::All) {
+        let half = Duration::from_millis((duration.as_millis() / 2) as u64);
+        out.push(job(
+            Some(Item::StallPlant {
+                at: half,
+                length: period * 50,
+            }),
+            discard,
+        ));
+    }
+    if matches!(grid, Grid::Dropout | Grid::All) {
+        out.push(job(Some(Item::DropY(0.1)), discard));
+        out.push(job(Some(Item::DropV(0.1)), discard));
+    }
+    if matches!(grid, Grid::Delay | Grid::All) {
+        out.push(job(Some(Item::DelayV(period * 2)), next));
+        out.push(job(Some(Item::JitterV(period * 2)), next));
+    }
+    out
+}
+
+/// The machine's load average (zeros where /proc/loadavg cannot be read).
+fn load_average() -> [f64; 3] {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let mut it = text.split_whitespace().map(|x| x.parse().unwrap_or(0.0));
+    [
+        it.next().unwrap_or(0.0),
+        it.next().unwrap_or(0.0),
+        it.next().unwrap_or(0.0),
+    ]
+}
+
+/// The worst output's tail RMS error of a report (NaN: unbounded or aborted).
+fn worst_rms(r: &Report) -> f64 {
+    if !r.bounded || r.aborted.is_some() {
+        return f64::NAN;
+    }
+    r.outputs
+        .iter()
+        .map(|o| o.rms_err.unwrap_or(f64::NAN))
+        .fold(0.0, f64::max)
+}
+
+/// One real run of `job`: `fuzzloop run` with the job's `--inject`, its late policy written into
+/// the effective config, into `dir`, quietly (the daemons' lines stay in their logs).
+fn real_run(
+    args: &SweepArgs,
+    job: &Job,
+    dir: &Path,
+    loop_name: String,
+    bins: &crate::run::DaemonBins,
+    stop: &fuzzloop_rt::shutdown::Shutdown,
+) -> Result<Report, ToolError> {
+    let run_args = crate::args::RunArgs {
+        choice: args.choice.clone(),
+        duration: args.duration,
+        out: Some(dir.to_path_buf()),
+        force: true,
+        loop_name: Some(loop_name),
+        no_plots: true,
+        no_floor: true,
+        inject: job
+            .item
+            .map(|i| InjectSpec::parse(&i.text()))
+            .transpose()
+            .map_err(|e| ToolError::Usage(e.to_string()))?,
+        ..Default::default()
+    };
+    let mut plan = crate::run::plan(&run_args)?;
+    plan.cfg.file.loop_.late_policy = job.late;
+    let mut doc: toml::Table = plan
+        .config_text
+        .parse()
+        .map_err(|e| ToolError::Usage(format!("the effective config: {e}")))?;
+    if let Some(toml::Value::Table(l)) = doc.get_mut("loop") {
+        l.insert(
+            "late_policy".into(),
+            toml::Value::String(job.late.to_string()),
+        );
+    }
+    plan.config_text = toml::to_string(&doc)
+        .map_err(|e| ToolError::Usage(format!("the effective config: {e}")))?;
+    crate::runner::out::prepare_out(dir, true)?;
+    let console = crate::runner::supervise::Console::quiet();
+    Ok(crate::run::execute(&plan, bins, stop, &console)?.report)
+}
+
+/// `--real`: every job of [`real_jobs`] `--repeats` times over the daemons and once in sim, into
+/// `dir/real/`, with a progress line as the sim sweep's.
+fn real_points(
+    args: &SweepArgs,
+    cfg: &LoadedConfig,
+    settings: &SimSettings,
+    dir: &Path,
+) -> Result<RealSection, ToolError> {
+    let bins = crate::run::DaemonBins::of_this_build()?;
+    let stop = fuzzloop_rt::shutdown::Shutdown::install()
+        .map_err(|e| ToolError::Daemon(format!("cannot install the signal handlers: {e}")))?;
+    let jobs = real_jobs(args.grid, settings.period, settings.duration);
+    let total = jobs.len() * args.repeats as usize;
+    let started = std::time::Instant::now();
+    let load_before = load_average();
+    let mut points = Vec::new();
+    let mut done = 0;
+    for (j, job) in jobs.iter().enumerate() {
+        let sim_rms = worst_rms(&run_job(cfg, settings, job)?.report);
+        let mut p = RealPoint {
+            fault: job.item.map(|i| i.text()).unwrap_or_default(),
+            late_policy: job.late.to_string(),
+            sim_rms,
+            real_rms: Vec::new(),
+            ratio: f64::NAN,
+            spread: f64::NAN,
+            bounded: Vec::new(),
+            late_commands: Vec::new(),
+            overruns: Vec::new(),
+            safe_trips: Vec::new(),
+            dirs: Vec::new(),
+        };
+        for r in 0..args.repeats {
+            let run_dir = dir.join("real").join(format!("p{j}-r{r}"));
+            let name = format!("sweep-real-{}-{j}-{r}", std::process::id());
+            let report = real_run(args, job, &run_dir, name, &bins, &stop)?;
+            p.real_rms.push(worst_rms(&report));
+            p.bounded.push(report.bounded && report.aborted.is_none());
+            p.late_commands.push(report.late_commands.unwrap_or(0));
+            p.overruns.push(report.overruns.unwrap_or(0));
+            p.safe_trips.push(
+                report
+                    .faults
+                    .iter()
+                    .flatten()
+                    .filter(|f| f.kind == fuzzloop_faults::FaultKind::ControllerLost)
+                    .map(|f| f.count)
+                    .sum(),
+            );
+            p.dirs.push(run_dir);
+            done += 1;
+            real_progress(done, total, started);
+            if stop.requested() {
+                return Err(ToolError::Daemon("sweep --real interrupted".into()));
+            }
+        }
+        let n = p.real_rms.len() as f64;
+        let mean = p.real_rms.iter().sum::<f64>() / n;
+        let (lo, hi) = p
+            .real_rms
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        p.ratio = mean / p.sim_rms;
+        p.spread = (hi - lo) / mean;
+        points.push(p);
+    }
+    eprintln!();
+    Ok(RealSection {
+        repeats: args.repeats,
+        duration_s: settings.duration.as_secs_f64(),
+        load_before,
+        load_after: load_average(),
+        points,
+    })
+}
+
+/// The real runs' progress line on stderr, as the sim sweep's.
+fn real_progress(done: usize, total: usize, started: std::time::Instant) {
+    const WIDTH: usize = 30;
+    let filled = WIDTH * done / total.max(1);
+    eprint!(
+        "\rsweep --real [{}{}] {done}/{total} runs, {:.0} s",
+        "#".repeat(filled),
+        ".".repeat(WIDTH - filled),
+        started.elapsed().as_secs_f64()
+    );
+}
+
+/// `sweep.md`'s real points beside sim's.
+fn real_section(s: &mut String, f: &SweepFile) {
+    use std::fmt::Write as _;
+    let Some(r) = &f.real else { return };
+    let _ = writeln!(
+        s,
+        "## Over the daemons (`--real`)\n\n{} runs of {} s per point; load average {:.2} / {:.2} / {:.2} before, {:.2} / {:.2} / {:.2} after. \
+         Worst output's tail RMS error; ratio = mean of the runs / sim; spread = (max − min) / mean of the runs.\n\n\
+         | fault | late_policy | sim | runs | ratio | spread | within 10 % | late commands | overruns | safe trips |\n|---|---|---|---|---|---|---|---|---|---|",
+        r.repeats,
+        r.duration_s,
+        r.load_before[0],
+        r.load_before[1],
+        r.load_before[2],
+        r.load_after[0],
+        r.load_after[1],
+        r.load_after[2]
+    );
+    let list = |v: &[u64]| {
+        v.iter()
+            .map(|x| x.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    for p in &r.points {
+        let runs = p
+            .real_rms
+            .iter()
+            .map(|x| format!("{x:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let fault = if p.fault.is_empty() {
+            "(none)".to_string()
+        } else {
+            format!("`{}`", p.fault)
+        };
+        let _ = writeln!(
+            s,
+            "| {fault} | {} | {:.4} | {runs} | {:.3} | {:.1} % | {} | {} | {} | {} |",
+            p.late_policy,
+            p.sim_rms,
+            p.ratio,
+            100.0 * p.spread,
+            if (p.ratio - 1.0).abs() <= 0.1 {
+                "yes"
+            } else {
+                "**no**"
+            },
+            list(&p.late_commands),
+            list(&p.overruns),
+            list(&p.safe_trips)
+        );
+    }
+    let _ = writeln!(s);
+}
+
 /// `sweep.md`: the stall table (peak ratios, same window and envelope, both re-entry rules), the
 /// other axes, and where each degrades.
 pub fn markdown(f: &SweepFile) -> String {
@@ -442,6 +741,7 @@ pub fn markdown(f: &SweepFile) -> String {
     others_section(&mut s, f);
     degradation_section(&mut s, f);
     cliff_section(&mut s, f);
+    real_section(&mut s, f);
     s
 }
 

@@ -208,9 +208,18 @@ struct ConsoleState {
     /// The live line last printed as a plain line (not on a terminal).
     printed: Option<String>,
     plain_every: Duration,
+    /// Prints nothing (`sweep --real`: its own progress line instead).
+    quiet: bool,
 }
 
 impl Console {
+    /// A console that prints nothing: the daemons' lines stay in their logs.
+    pub fn quiet() -> Self {
+        let c = Console::new(false, Duration::from_secs(3600));
+        c.lock().quiet = true;
+        c
+    }
+
     /// A console on stderr (a terminal or not, as it is).
     pub fn stderr() -> Self {
         Console::new(std::io::stderr().is_terminal(), Duration::from_secs(5))
@@ -225,6 +234,7 @@ impl Console {
                 last_plain: None,
                 printed: None,
                 plain_every,
+                quiet: false,
             })),
         }
     }
@@ -236,6 +246,9 @@ impl Console {
     /// Prints a line above the live line.
     pub fn line(&self, text: &str) {
         let st = self.lock();
+        if st.quiet {
+            return;
+        }
         let mut err = std::io::stderr().lock();
         if st.tty && st.live.is_some() {
             // The live line redrawn as `live` draws it, cut to the terminal's width: an uncut
@@ -252,6 +265,9 @@ impl Console {
     /// Replaces the live line.
     pub fn live(&self, text: String) {
         let mut st = self.lock();
+        if st.quiet {
+            return;
+        }
         let mut err = std::io::stderr().lock();
         if st.tty {
             // A line wider than the terminal would wrap, and `\r` would redraw only its last row.
@@ -270,6 +286,9 @@ impl Console {
     /// printed unless it already was.
     pub fn finish(&self) {
         let mut st = self.lock();
+        if st.quiet {
+            return;
+        }
         let mut err = std::io::stderr().lock();
         if st.tty && st.live.is_some() {
             let _ = writeln!(err);

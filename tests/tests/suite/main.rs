@@ -36,6 +36,7 @@ mod hostile_peers;
 mod hostile_props;
 mod plant_late_answers;
 mod plant_no_alloc;
+mod real_delays;
 mod run_loop;
 mod sim_alloc;
 mod sim_cli;

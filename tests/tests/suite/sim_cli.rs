@@ -303,11 +303,11 @@ fn run_refuses_what_it_cannot_inject_before_anything_starts() {
             &["run", "--lockstep", "--inject", "stall-pump@1s+1ms"][..],
             "`stall-pump@1s+1ms`",
         ),
-        // Delays are virtual time only.
-        (&["run", "--inject", "delay-y=1ms"][..], "--inject"),
+        // Delays run in real time too, but no longer than the plant's delay line holds.
+        (&["run", "--inject", "delay-y=2s"][..], "delay line"),
         (
-            &["run", "--inject", "stall-plant@1s+5ms,jitter-v=100us"][..],
-            "virtual time",
+            &["run", "--inject", "stall-plant@1s+5ms,jitter-v=1500ms"][..],
+            "delay line",
         ),
         // A plant that is not fuzzloop's cannot be made to stall or drop.
         (
@@ -479,25 +479,23 @@ fn sweep_writes_its_points_and_refuses_real() {
             .contains("drop-y=0.05")
     );
     assert!(out.join("sweep-dropout.png").exists());
-    let o = fuzzloop(&["sweep", "--real", "--out", out.to_str().unwrap()]);
+    // `sweep --real` runs (real_delays.rs); zero repeats are refused.
+    let o = fuzzloop(&["sweep", "--real", "--repeats", "0", "--no-plots"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
 }
 
-/// Issue 19: `loop.late_policy = "apply-next"` and `loop.delay_feed = "applied"` run in `sim`;
-/// `run` in real time refuses the first and any daemon run the second, naming the field, before
-/// anything starts (exit 2).
+/// Issue 19: `loop.delay_feed = "applied"` runs in `sim`; any daemon run refuses it, naming the
+/// field, before anything starts (exit 2). (`late_policy = "apply-next"` runs in real time too:
+/// real_delays.rs.)
 #[test]
-fn the_virtual_time_only_loop_settings_run_in_sim_and_are_refused_in_real_time() {
+fn delay_feed_applied_runs_in_sim_and_is_refused_by_the_daemons() {
     let dir = scratch_dir("late-policy");
     let text = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../configs/example1.toml"
     ))
     .unwrap();
-    for (setting, field) in [
-        ("late_policy = \"apply-next\"", "loop.late_policy"),
-        ("delay_feed = \"applied\"", "loop.delay_feed"),
-    ] {
+    for (setting, field) in [("delay_feed = \"applied\"", "loop.delay_feed")] {
         let cfg = dir.path().join(format!("{}.toml", &field[5..]));
         std::fs::write(
             &cfg,

@@ -135,9 +135,9 @@ const OUR_FILES: [&str; 20] = [
     "bench-config.toml",
 ];
 
-/// The subdirectories `fuzzloop bench` writes (its loop runs, histograms and logs), removed
-/// whole by `--force`.
-const OUR_DIRS: [&str; 6] = ["loop", "matrix", "sweep", "size", "hlog", "logs"];
+/// The subdirectories `fuzzloop bench` writes (its loop runs, histograms and logs) and
+/// `sweep --real`'s `real/` (its runs), removed whole by `--force`.
+const OUR_DIRS: [&str; 7] = ["loop", "matrix", "sweep", "size", "hlog", "logs", "real"];
 
 /// Whether `name`, a file in a run directory, is one fuzzloop writes: the names of
 /// [`OUR_FILES`], every `*.png` and `*.hlog`, bench's `bench-config-*.toml` and

@@ -495,7 +495,8 @@ fn delay_feed_applied_runs_in_sim_and_is_refused_by_the_daemons() {
         "/../configs/example1.toml"
     ))
     .unwrap();
-    for (setting, field) in [("delay_feed = \"applied\"", "loop.delay_feed")] {
+    {
+        let (setting, field) = ("delay_feed = \"applied\"", "loop.delay_feed");
         let cfg = dir.path().join(format!("{}.toml", &field[5..]));
         std::fs::write(
             &cfg,

@@ -14,6 +14,11 @@
 //!    stale and discarded, but the first late answer to tick j is timed (`control_delay` =
 //!    receive − t_j), so that the delay's tail holds the late ticks, not only the timely. On
 //!    arrival record `v_oneway` = receive − cmd.t_pub_ns and `control_delay` = receive − t_k;
+//!    Under injected delays (`--inject delay-*`, `jitter-*`) or `loop.late_policy =
+//!    "apply-next"` the wait goes through the delay line instead (`PlantRole::await_delayed`:
+//!    each command is released at its receipt plus its injected delays, and the tick applies
+//!    its own answer if released by the deadline, or under `apply-next` the newest released;
+//!    docs/tolerance.md, "Real time");
 //! 4. no valid command in time: hold the previous one, count the tick in `late_commands`. The
 //!    **watchdog** counts such ticks: at the K-th in a row (`loop.watchdog_ticks`) the plant
 //!    applies its safe command (`loop.safe_command`: v = 0, or a linear ramp from the last command

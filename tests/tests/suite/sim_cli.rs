@@ -434,7 +434,7 @@ fn a_delay_sweep_is_deterministic_and_shows_the_deadline_cliff() {
 }
 
 #[test]
-fn sweep_writes_its_points_and_refuses_real() {
+fn sweep_writes_its_points_and_refuses_zero_repeats() {
     let dir = scratch_dir("sweep");
     let out = dir.path().join("sweep");
     let o = fuzzloop(&[

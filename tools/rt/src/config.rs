@@ -26,39 +26,20 @@ use std::time::Duration;
 
 pub use crate::error::ConfigError;
 
-/// Checks that a number is finite; the error names `field`.
+/// Checks that a number is finite; the error names `field` (fuzzloop-param's check, as a
+/// [`ConfigError`]).
 pub fn finite(field: &str, v: f64) -> Result<f64, ConfigError> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(ConfigError::invalid(
-            field,
-            format!("must be a finite number, got {v}"),
-        ))
-    }
+    Ok(fuzzloop_param::finite(field, v)?)
 }
 
 /// Checks that a number is finite and > 0; the error names `field`.
 pub fn positive(field: &str, v: f64) -> Result<f64, ConfigError> {
-    finite(field, v)?;
-    if v > 0.0 {
-        Ok(v)
-    } else {
-        Err(ConfigError::invalid(field, format!("must be > 0, got {v}")))
-    }
+    Ok(fuzzloop_param::positive(field, v)?)
 }
 
 /// Checks that a number is finite and >= 0; the error names `field`.
 pub fn non_negative(field: &str, v: f64) -> Result<f64, ConfigError> {
-    finite(field, v)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(ConfigError::invalid(
-            field,
-            format!("must be >= 0, got {v}"),
-        ))
-    }
+    Ok(fuzzloop_param::non_negative(field, v)?)
 }
 
 /// A whole config file. `C`, `R`, `P` are the `[controller]`, `[reference]` and `[plant]` sections;

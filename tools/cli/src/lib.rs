@@ -13,6 +13,8 @@
 //!   figures; [`runner::summary`]: the human summary and spec §7's figures.
 //! - [`sweep`]: `fuzzloop sweep`, the loop over a grid of injected faults, in sim.
 //! - [`soak`]: `fuzzloop soak`, the run watched for drift (memory, descriptors, latency).
+//! - [`netns`]: two network namespaces joined by a veth pair (issue 12's two hosts on one
+//!   machine), for the tests and `bench --across-netns`.
 //! - [`check`]: `check-config`. [`args`]: the argument types several commands share.
 //! - [`commands`]: each subcommand end to end. [`error`]: the error type the binary maps to exit
 //!   codes.
@@ -25,6 +27,7 @@ pub mod cli;
 pub mod commands;
 pub mod error;
 pub mod external;
+pub mod netns;
 pub mod run;
 pub mod runner;
 pub mod sim;

@@ -163,13 +163,14 @@ fn example1_across_two_namespaces_with_offset_clocks_tracks_as_sim_does() {
             got["name"]
         );
     }
-    // Every tick recorded by the plant, and the round trips timed; no one-way latency across
-    // two clocks.
+    // Every tick recorded by the plant, and the round trips timed (`control_delay`: from the
+    // deadline to the command at the plant, on the plant's clock alone); no one-way latency
+    // across two clocks.
     let plant_csv = Csv::read(&out.join("plant.csv"));
     assert_eq!(plant_csv.rows.len(), 5000);
     let lat = &r["latency_ns"];
     assert!(
-        lat["round_trip"]["count"].as_u64().unwrap_or(0) > 1000,
+        lat["control_delay"]["count"].as_u64().unwrap_or(0) > 1000,
         "round trips: {lat}"
     );
     for phase in ["y_oneway", "v_oneway"] {

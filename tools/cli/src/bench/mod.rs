@@ -35,6 +35,7 @@
 //! online plotter reads). Every loop run's own directory (`loop/<pair>/round-<r>/`) keeps the
 //! daemons' files, their per-tick traces only with `--keep-traces`. Before it starts it prints how long the whole run will take.
 
+pub mod across;
 pub mod baseline;
 pub mod curves;
 pub mod floor;
@@ -131,6 +132,11 @@ pub struct BenchArgs {
     /// HdrHistogram logs stay.
     #[arg(long)]
     pub keep_traces: bool,
+    /// Also run zenoh across two network namespaces joined by a veth pair, the plant's side with
+    /// its clock 1000 s ahead (issue 12): the zenoh ping-pongs and Example 1's closed loop
+    /// (`across_netns` in bench.json). Root only.
+    #[arg(long)]
+    pub across_netns: bool,
 }
 
 /// The role of a `fuzzloop-bench-peer` process.
@@ -180,6 +186,11 @@ pub struct BenchPeerArgs {
     /// The HdrHistogram log to write (ping, timer); a `.json` beside it gets the counts.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Ping and pong run on two clocks (`bench --across-netns`: the ping in a time namespace of
+    /// its own): the ping records no one-way latency, the pong puts the ping's grid on its own
+    /// clock.
+    #[arg(long)]
+    pub clocks_differ: bool,
 }
 
 /// A transport and a wait strategy: `iceoryx2-predict`.
@@ -262,6 +273,8 @@ pub struct BenchPlan {
     pub payload: payload::SweepPlan,
     /// The cost table ([`size`]); `None` with `--quick` or `--no-size`.
     pub size: Option<size::SizePlan>,
+    /// `--across-netns` ([`across`]).
+    pub across_netns: bool,
 }
 
 /// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
@@ -274,6 +287,9 @@ impl BenchPlan {
     /// Resolves the command line (defaults, `--quick`), checking it. Errors name the flag.
     pub fn new(a: &BenchArgs) -> Result<Self, ToolError> {
         let q = a.quick;
+        if a.across_netns {
+            across::check_allowed()?;
+        }
         let (_, example) = crate::builtin::example(1)
             .ok_or_else(|| ToolError::Usage("the built-in Example 1 is missing".into()))?;
         let file = crate::sim::FullConfig::from_toml(example)?;
@@ -345,6 +361,7 @@ impl BenchPlan {
                 }
                 sp
             }),
+            across_netns: a.across_netns,
         })
     }
 
@@ -736,6 +753,9 @@ pub struct BenchReport {
     pub system_size: Option<size::SizeReport>,
     /// Addition: issue 4's targets, as measured.
     pub targets: Vec<Target>,
+    /// Addition (issue 12): zenoh across two network namespaces, with `--across-netns`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub across_netns: Option<across::AcrossNetns>,
 }
 
 /// What `fuzzloop bench` did.
@@ -834,6 +854,17 @@ pub fn run(
     let (loop_runs, rt) = run_closed_loops(&plan, bins, &dir, stop, out)?;
     let rt_matrix = run_rt_matrix(&plan, bins, &dir, stop, out)?;
     let sweep = run_rate_sweep(&plan, bins, &dir, stop, out)?;
+    let across_netns = if plan.across_netns {
+        let ice = loop_runs.get(&Pair::DEFAULT.key()).map(|r| {
+            let l = r.result();
+            [l.late_commands, l.ticks]
+        });
+        let a = across::run(&plan, bins, &dir, ice, &mut |t| progress(out, t))?;
+        check_stop(stop)?;
+        Some(a)
+    } else {
+        None
+    };
 
     // The cost of the law as the system grows (issue 16).
     let system_size = match &plan.size {
@@ -884,6 +915,7 @@ pub fn run(
         payload_memcpy,
         system_size,
         targets: Vec::new(),
+        across_netns,
     };
     report.targets = table::targets(&report);
 
@@ -1227,7 +1259,10 @@ fn write_files(
         pingpong_hists,
         &rounds,
     )?);
-    let md = table::markdown(report);
+    let mut md = table::markdown(report);
+    if let Some(a) = &report.across_netns {
+        md.push_str(&across::markdown(a));
+    }
     let md_path = dir.join("bench.md");
     std::fs::write(&md_path, &md).map_err(|e| ToolError::io(&md_path, e))?;
     files.push(md_path);

@@ -25,6 +25,10 @@
 //! The two meet with a minimal handshake over the same transport (descriptor, hello; the
 //! protocol's checks are not needed here), and the ping's last sample has `OUTPUT_FLAG_LAST`.
 //!
+//! With `--clocks-differ` (`bench --across-netns`: the ping in a time namespace of its own) the
+//! ping records `rtt` and `one_way` only, and the pong maps the ping's grid onto its own clock
+//! by the least receipt-minus-publish it has seen.
+//!
 //! **timer**: the baseline ([`super::baseline`]).
 //!
 //! Nothing in the measured loops allocates: the histograms and raw buffers are sized before.
@@ -223,8 +227,11 @@ fn ping(args: &BenchPeerArgs) -> Result<(), ToolError> {
                         let rtt = r.at_ns - y.t_pub_ns;
                         set.record(ids[0], deadline, rtt);
                         set.record(ids[1], deadline, rtt / 2);
-                        set.record(ids[2], deadline, c.t_recv_ns.saturating_sub(y.t_pub_ns));
-                        set.record(ids[3], deadline, r.at_ns.saturating_sub(c.t_pub_ns));
+                        // Two clocks: the stamps of the other side are not ours.
+                        if !args.clocks_differ {
+                            set.record(ids[2], deadline, c.t_recv_ns.saturating_sub(y.t_pub_ns));
+                            set.record(ids[3], deadline, r.at_ns.saturating_sub(c.t_pub_ns));
+                        }
                     }
                     break;
                 }
@@ -372,6 +379,9 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
         Duration::ZERO,
     );
     let mut expected: Option<u64> = None;
+    // The ping's clock minus ours, with `--clocks-differ`: our receipt minus its publish stamp,
+    // the least seen (the offset plus the least one-way latency); 0 on one clock.
+    let mut skew: Option<i128> = None;
     let mut last_seen = clock.now_ns();
     loop {
         if stop.requested() {
@@ -419,7 +429,13 @@ fn pong(args: &BenchPeerArgs) -> Result<(), ToolError> {
         if y.flags & OUTPUT_FLAG_LAST != 0 {
             return Ok(());
         }
-        expected = Some(y.deadline_ns + interval_ns);
+        let seen = r.at_ns as i128 - y.t_pub_ns as i128;
+        let skew_ns = if args.clocks_differ {
+            *skew.insert(skew.map_or(seen, |s| s.min(seen)))
+        } else {
+            0
+        };
+        expected = Some(((y.deadline_ns + interval_ns) as i128 + skew_ns).max(0) as u64);
     }
 }
 

@@ -23,8 +23,30 @@ pub struct PairPingPong {
     pub hists: BTreeMap<String, Hist>,
 }
 
+/// How a peer process is started: the command that runs the program (`fuzzloop-bench-peer`) for
+/// a role, before its arguments. [`direct`] runs it as it is; `bench --across-netns` runs the
+/// ping and the pong in two network namespaces ([`super::across`]).
+pub type Launcher<'a> = &'a dyn Fn(PeerRole, &Path) -> Command;
+
+/// The program itself, as it is.
+pub fn direct(_: PeerRole, program: &Path) -> Command {
+    Command::new(program)
+}
+
 /// Starts `fuzzloop-bench-peer --role <role> <args>`, its output into `dir/logs/<name>.log`.
 pub fn spawn_peer(
+    bins: &Binaries,
+    role: PeerRole,
+    args: &[String],
+    dir: &Path,
+    name: &str,
+) -> Result<Child, ToolError> {
+    spawn_peer_with(&direct, bins, role, args, dir, name)
+}
+
+/// [`spawn_peer`], started by `launch`.
+pub fn spawn_peer_with(
+    launch: Launcher<'_>,
     bins: &Binaries,
     role: PeerRole,
     args: &[String],
@@ -36,12 +58,13 @@ pub fn spawn_peer(
     let log_path = logs.join(format!("{name}.log"));
     let log = std::fs::File::create(&log_path).map_err(|e| ToolError::io(&log_path, e))?;
     let err = log.try_clone().map_err(|e| ToolError::io(&log_path, e))?;
+    let mut command = launch(role, &bins.peer);
     let role = match role {
         PeerRole::Ping => "ping",
         PeerRole::Pong => "pong",
         PeerRole::Timer => "timer",
     };
-    Command::new(&bins.peer)
+    command
         .arg("--role")
         .arg(role)
         .args(args)
@@ -123,12 +146,29 @@ pub fn run_pair(
     key: &str,
     dir: &Path,
 ) -> Result<PairPingPong, ToolError> {
+    run_pair_with(&direct, &[], plan, bins, pair, interval, key, dir)
+}
+
+/// [`run_pair`] with both peers started by `launch` and `extra` added to both peers' arguments.
+#[allow(clippy::too_many_arguments)]
+pub fn run_pair_with(
+    launch: Launcher<'_>,
+    extra: &[String],
+    plan: &BenchPlan,
+    bins: &Binaries,
+    pair: Pair,
+    interval: Duration,
+    key: &str,
+    dir: &Path,
+) -> Result<PairPingPong, ToolError> {
     let loop_name = format!("b{}-pp-{key}", std::process::id());
     let log = dir.join("hlog").join(format!("pingpong-{key}.hlog"));
     let _ = std::fs::remove_file(&log);
     let mut pong_args = common_args(plan, pair, &loop_name, plan.cores[1], interval);
     pong_args.extend(["--n".to_string(), plan.pingpong_n.to_string()]);
-    let mut pong = spawn_peer(
+    pong_args.extend(extra.iter().cloned());
+    let mut pong = spawn_peer_with(
+        launch,
         bins,
         PeerRole::Pong,
         &pong_args,
@@ -142,7 +182,9 @@ pub fn run_pair(
         "--out".into(),
         log.display().to_string(),
     ]);
-    let mut ping = match spawn_peer(
+    ping_args.extend(extra.iter().cloned());
+    let mut ping = match spawn_peer_with(
+        launch,
         bins,
         PeerRole::Ping,
         &ping_args,

@@ -373,3 +373,39 @@ fn the_parser_fails_on_a_wrong_table() {
     });
     assert!(wrong.is_err(), "swapped fields must be detected");
 }
+
+#[test]
+fn the_zenoh_key_expressions_name_the_services_and_carry_the_payloads_bytes() {
+    let text = section("## 10. Over zenoh");
+    let keys = rows(&text[text.find("### Key expressions").expect("key table")..]);
+    let samples: [(&str, &str, usize); 5] = [
+        ("plant-output", "PlantOutput", size_of::<PlantOutput>()),
+        ("command", "Command", size_of::<Command>()),
+        ("telemetry", "Telemetry", size_of::<Telemetry>()),
+        (
+            "descriptor",
+            "PlantDescriptor",
+            size_of::<PlantDescriptor>(),
+        ),
+        ("hello", "ControllerHello", size_of::<ControllerHello>()),
+    ];
+    for (what, payload, size) in samples {
+        let key = format!("fuzzloop/<loop>/{what}");
+        let row = keys
+            .iter()
+            .find(|r| r[0] == key)
+            .unwrap_or_else(|| panic!("no row for {key}"));
+        assert_eq!(row[2], payload, "{key}: payload");
+        assert_eq!(number(&row[3], what), size, "{key}: bytes");
+        // The same name as the iceoryx2 service (section 2).
+        assert_eq!(services::service_name_string("<loop>", what), key);
+    }
+    for clock in ["clock/ping", "clock/pong"] {
+        let row = keys
+            .iter()
+            .find(|r| r[0] == format!("fuzzloop/<loop>/{clock}"))
+            .unwrap_or_else(|| panic!("no row for {clock}"));
+        assert_eq!(number(&row[3], clock), 24, "{clock}: three u64");
+    }
+    assert_eq!(keys.len(), 7, "the key expression table's rows");
+}

@@ -188,8 +188,8 @@ fn lockstep_equals_in_process(example: u8, duration: &str, ticks: usize) {
     assert_eq!(pj.ticks, ticks as u64);
     assert_eq!(pj.late_commands, 0);
     assert!(pj.aborted.is_none() && cj.aborted.is_none());
-    assert_eq!(pj.latency_ns["v_oneway"].count, ticks as u64);
-    assert_eq!(cj.latency_ns["compute"].count, ticks as u64);
+    assert_eq!(pj.latency_ns["v_oneway"].unwrap().count, ticks as u64);
+    assert_eq!(cj.latency_ns["compute"].unwrap().count, ticks as u64);
     let log = fuzzloop_rt::latency::read_interval_log_file(&w.out.join("controller.hlog")).unwrap();
     assert_eq!(
         log.percentiles_by_tag().unwrap()["y_oneway"].count,
@@ -277,10 +277,13 @@ fn a_real_time_run_writes_every_file_and_sigterm_stops_cleanly() {
     // rows of the late and skipped ticks hold the previous command (`late` = 1 on the late ones,
     // `skipped` = 1 on the skipped ones).
     let stale = pj.fields.stale_commands;
-    assert_eq!(pj.latency_ns["wake"].count, 1_500 - overruns);
-    assert_eq!(pj.latency_ns["v_oneway"].count, 1_500 - late - overruns);
+    assert_eq!(pj.latency_ns["wake"].unwrap().count, 1_500 - overruns);
     assert_eq!(
-        pj.latency_ns["control_delay"].count,
+        pj.latency_ns["v_oneway"].unwrap().count,
+        1_500 - late - overruns
+    );
+    assert_eq!(
+        pj.latency_ns["control_delay"].unwrap().count,
         1_500 - late - overruns + stale
     );
     let plant_csv = w.csv("plant");

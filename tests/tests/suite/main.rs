@@ -47,3 +47,4 @@ mod socket_loop;
 mod transport_iceoryx2_no_alloc;
 mod transport_iceoryx2_round_trip;
 mod transport_socket_round_trip;
+mod transport_zenoh;

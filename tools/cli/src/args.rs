@@ -69,6 +69,9 @@ pub enum TransportArg {
     Udp,
     /// Unix datagram sockets in /tmp/fuzzloop-<loop>.uds/.
     Uds,
+    /// zenoh over TCP: the daemons may run on two hosts ([zenoh] table, FUZZLOOP_ZENOH_*;
+    /// docs/zenoh.md).
+    Zenoh,
 }
 
 impl From<TransportArg> for fuzzloop_transport::select::TransportKind {
@@ -78,6 +81,7 @@ impl From<TransportArg> for fuzzloop_transport::select::TransportKind {
             TransportArg::Iceoryx2 => TransportKind::Iceoryx2,
             TransportArg::Udp => TransportKind::Udp,
             TransportArg::Uds => TransportKind::Uds,
+            TransportArg::Zenoh => TransportKind::Zenoh,
         }
     }
 }
@@ -89,6 +93,7 @@ impl From<fuzzloop_transport::select::TransportKind> for TransportArg {
             TransportKind::Iceoryx2 => TransportArg::Iceoryx2,
             TransportKind::Udp => TransportArg::Udp,
             TransportKind::Uds => TransportArg::Uds,
+            TransportKind::Zenoh => TransportArg::Zenoh,
         }
     }
 }

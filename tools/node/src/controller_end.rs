@@ -69,7 +69,9 @@ use fuzzloop_rt::clock::{Clock, MonotonicClock, monotonic_ns};
 use fuzzloop_rt::config::{ConfigError, LatePolicy, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_transport::select::AnyController;
-use fuzzloop_transport::{ControllerTransport, PeerState, Received, TransportError, WaitPlan};
+use fuzzloop_transport::{
+    ControllerTransport, PeerClock, PeerState, Received, TransportError, WaitPlan,
+};
 
 /// The latency phases the controller records, in this order.
 pub const CONTROLLER_PHASES: [&str; 2] = ["y_oneway", "compute"];
@@ -853,7 +855,8 @@ impl<L: ControlLaw> ControllerRole<L> {
                 continue;
             };
             if let Some(end) = self.plan.schedule.controller_stall_end(y.seq) {
-                if self.injected_stall(&clock, &mut s, &y, t_recv, end, lockstep, stop) {
+                let clk = t.peer_clock();
+                if self.injected_stall(&clock, clk, &mut s, &y, t_recv, end, lockstep, stop) {
                     return Ok(LoopEnd::Finished);
                 }
                 continue;
@@ -990,10 +993,14 @@ impl<L: ControlLaw> ControllerRole<L> {
         }
         let mut check_last = s.last;
         let mut next = Some((first, at_ns));
+        // The plant's clock in ours (one host: the same; over zenoh: estimated): `future` is
+        // judged against the latest instant the plant's clock can show (PROTOCOL.md, "Over
+        // zenoh").
+        let clk = t.peer_clock();
         let mut drained = 0usize;
         while let Some((y, at)) = next {
             drained += 1;
-            match self.classify(core, &y, &s.d, check_last, at) {
+            match self.classify(core, &y, &s.d, check_last, clk.latest_peer_now(at)) {
                 Ok(()) => {
                     if let Some((older, _)) = &best {
                         self.superseded += 1;
@@ -1023,6 +1030,7 @@ impl<L: ControlLaw> ControllerRole<L> {
     fn injected_stall(
         &mut self,
         clock: &MonotonicClock,
+        clk: PeerClock,
         s: &mut Serving,
         y: &PlantOutput,
         t_recv: u64,
@@ -1039,12 +1047,14 @@ impl<L: ControlLaw> ControllerRole<L> {
             deadline_ns: y.deadline_ns,
         });
         s.last_recv_ns = t_recv;
-        s.expected_ns = y.deadline_ns + period_ns;
+        // The plant's deadline on our clock (the receive instant while the offset is unknown).
+        let deadline = clk.to_local(y.deadline_ns).unwrap_or(t_recv);
+        s.expected_ns = deadline + period_ns;
         if y.flags & OUTPUT_FLAG_LAST != 0 {
             return true;
         }
         if !lockstep {
-            let until = y.deadline_ns + (end - y.seq) * period_ns;
+            let until = deadline + (end - y.seq) * period_ns;
             crate::loop_core::stall_until(clock, until, stop);
             s.last_recv_ns = clock.now_ns();
         }
@@ -1111,10 +1121,19 @@ impl<L: ControlLaw> ControllerRole<L> {
             core.first_ns = t_recv;
             core.start_ns = y.deadline_ns;
         }
-        core.record(Y_ONEWAY, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
+        // The plant's stamps on our clock: the same on one host; over zenoh mapped with the
+        // estimated offset, and the one-way figure (two clocks) not recorded.
+        let clk = t.peer_clock();
+        if clk.shared() {
+            core.record(Y_ONEWAY, y.deadline_ns, t_recv.saturating_sub(y.t_pub_ns));
+        }
         core.record(COMPUTE, y.deadline_ns, t1 - t0);
         self.controller.reference(y.t_plant_s, &mut self.yr[..n]);
-        if !lockstep && cmd.t_pub_ns > y.deadline_ns + s.d.command_budget_ns {
+        let deadline = clk.to_local(y.deadline_ns);
+        if !lockstep
+            && let Some(deadline) = deadline
+            && cmd.t_pub_ns > deadline + s.d.command_budget_ns
+        {
             core.late_commands += 1;
         }
         core.mark_valid();
@@ -1135,7 +1154,7 @@ impl<L: ControlLaw> ControllerRole<L> {
             deadline_ns: y.deadline_ns,
         });
         self.last_y[..n].copy_from_slice(&y.y[..n]);
-        s.expected_ns = y.deadline_ns + s.d.period_ns;
+        s.expected_ns = deadline.unwrap_or(t_recv) + s.d.period_ns;
         s.last_recv_ns = t_recv;
         self.last_t_s = y.t_plant_s;
         let names = &self.state_names;
@@ -1275,11 +1294,13 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
     }
 
     fn open(&self) -> Result<AnyController, TransportError> {
-        // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
-        fuzzloop_transport::select::open_controller(
+        // `--transport`: iceoryx2 (its options from the environment), UDP, Unix datagrams, or
+        // zenoh (the config's [zenoh] table with the environment's overrides).
+        fuzzloop_transport::select::open_controller_with(
             self.plan.transport,
             &self.plan.loop_cfg.name,
             self.plan.wait() == WaitStrategy::Blocking,
+            &self.plan.zenoh,
         )
     }
 
@@ -1370,6 +1391,10 @@ impl<L: ControlLaw> Role for ControllerRole<L> {
 
     fn link_name(link: &AnyController) -> &'static str {
         link.name()
+    }
+
+    fn link_shares_clock(link: &AnyController) -> bool {
+        link.peer_clock().shared()
     }
 
     fn run_id(&self) -> u64 {

@@ -105,8 +105,10 @@ pub struct Summary<F, W> {
     pub overruns: u64,
     /// Samples or commands rejected without being applied, by reason.
     pub rejected: BTreeMap<String, u64>,
-    /// The daemon's latency phases.
-    pub latency_ns: BTreeMap<String, Percentiles>,
+    /// The daemon's latency phases; a one-way phase is `null` when the transport cannot show
+    /// that both ends read one clock (zenoh: the daemons may be two hosts; the round trip,
+    /// `control_delay`, is on the plant's clock alone and always there).
+    pub latency_ns: BTreeMap<String, Option<Percentiles>>,
     /// What was granted of the RT settings.
     pub rt: RtReport,
     /// CPU time of the process (getrusage).

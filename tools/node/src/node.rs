@@ -36,6 +36,7 @@ use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::space::Reservation;
 use fuzzloop_rt::status::StatusBoard;
 use fuzzloop_transport::select::{TransportKind, UnknownTransport};
+use fuzzloop_transport::zenoh_link::ZenohOptions;
 use fuzzloop_transport::{PeerState, TransportError};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -70,6 +71,9 @@ pub struct Plan {
     pub force: bool,
     /// `--transport`, or the config's `loop.transport`.
     pub transport: TransportKind,
+    /// Zenoh's settings: the config's `[zenoh]` with the environment's overrides (checked only
+    /// with `--transport zenoh`; the defaults otherwise).
+    pub zenoh: ZenohOptions,
     /// `--inject` (empty: nothing injected).
     pub inject: InjectSpec,
     /// Its per-tick schedule at this period.
@@ -102,6 +106,13 @@ impl Plan {
         let lockstep = lockstep || file.run.lockstep;
         let inject = args.inject.clone().unwrap_or_default();
         virtual_time_only(&r.loop_cfg, &inject, lockstep)?;
+        let transport = args.transport.unwrap_or(from_config);
+        let zenoh = match transport {
+            TransportKind::Zenoh => {
+                ZenohOptions::from_section(&r.loop_cfg.name, &file.zenoh).with_env()?
+            }
+            _ => ZenohOptions::new(&r.loop_cfg.name),
+        };
         let plan = Plan {
             config_label: source.label(),
             name: file.name.clone(),
@@ -112,7 +123,8 @@ impl Plan {
             lockstep,
             out: args.out_dir(Mode::of(lockstep).name()),
             force: args.force,
-            transport: args.transport.unwrap_or(from_config),
+            transport,
+            zenoh,
             schedule: inject.schedule(r.period),
             inject,
         };
@@ -255,6 +267,8 @@ pub trait Role {
     fn poll_peer(link: &mut Self::Link) -> Result<Option<PeerState>, TransportError>;
     /// The transport's name (`iceoryx2`).
     fn link_name(link: &Self::Link) -> &'static str;
+    /// Whether the link's two ends read one clock (one-way latencies mean something).
+    fn link_shares_clock(link: &Self::Link) -> bool;
     /// Called after the loop, before the transport closes.
     fn before_close(&mut self, _link: &mut Self::Link) {}
     /// The plant's run id for the summary.
@@ -411,6 +425,7 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
     let end_ns = monotonic_ns();
     let cpu = fuzzloop_rt::process::cpu_times();
     let transport = R::link_name(&link);
+    let shared_clock = R::link_shares_clock(&link);
     role.before_close(&mut link);
     // Drop the iceoryx2 objects now, so that no shared-memory files outlive the loop.
     drop(link);
@@ -438,6 +453,7 @@ pub fn run<R: Role>(role: &mut R) -> Result<u8, NodeError> {
         transport: transport.to_string(),
         stopped_by: stop.signal_name().map(str::to_string),
         loop_page_faults,
+        shared_clock,
     };
     let summary = summarize(role, &plan, &core, measured);
     // Each file written into its reserved room; what is left of the room goes back after.
@@ -480,7 +496,13 @@ struct Measured {
     transport: String,
     stopped_by: Option<String>,
     loop_page_faults: Option<fuzzloop_rt::process::PageFaults>,
+    /// Whether the link shows that both ends read one clock (not over zenoh).
+    shared_clock: bool,
 }
+
+/// The latency phases that subtract a peer's stamp from ours: `null` in the summary when the
+/// clocks are not shared.
+pub const ONE_WAY_PHASES: [&str; 2] = ["y_oneway", "v_oneway"];
 
 /// The daemon's summary file (`<role>.json`) of a finished run.
 fn summarize<R: Role>(
@@ -510,7 +532,15 @@ fn summarize<R: Role>(
         late_commands: core.late_commands,
         overruns: core.overruns,
         rejected: core.rejected.map(),
-        latency_ns: core.latency.percentiles(),
+        latency_ns: core
+            .latency
+            .percentiles()
+            .into_iter()
+            .map(|(k, p)| {
+                let measured = m.shared_clock || !ONE_WAY_PHASES.contains(&k.as_str());
+                (k, measured.then_some(p))
+            })
+            .collect(),
         rt: m.rt,
         cpu_s: m.cpu,
         wall_s,

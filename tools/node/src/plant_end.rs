@@ -700,7 +700,10 @@ impl<M: PlantModel> PlantRole<M> {
                 }
                 Verdict::Apply if self.inject_lost(k) => return Ok((false, true)),
                 Verdict::Apply => {
-                    core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                    // One way across two clocks (zenoh) means nothing: not recorded.
+                    if t.peer_clock().shared() {
+                        core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                    }
                     core.record(CONTROL_DELAY, deadline_ns, r.at_ns - deadline_ns);
                     self.apply(&cmd);
                     return Ok((true, false));
@@ -897,11 +900,13 @@ impl<M: PlantModel> PlantRole<M> {
                                 held = true;
                                 break;
                             }
-                            core.record(
-                                V_ONEWAY,
-                                deadline_ns,
-                                r.at_ns.saturating_sub(cmd.t_pub_ns),
-                            );
+                            if t.peer_clock().shared() {
+                                core.record(
+                                    V_ONEWAY,
+                                    deadline_ns,
+                                    r.at_ns.saturating_sub(cmd.t_pub_ns),
+                                );
+                            }
                             core.record(CONTROL_DELAY, deadline_ns, r.at_ns - y.t_pub_ns);
                             self.apply(&cmd);
                             held = false;
@@ -1023,11 +1028,13 @@ impl<M: PlantModel> Role for PlantRole<M> {
     }
 
     fn open(&self) -> Result<AnyPlant, TransportError> {
-        // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
-        fuzzloop_transport::select::open_plant(
+        // `--transport`: iceoryx2 (its options from the environment), UDP, Unix datagrams, or
+        // zenoh (the config's [zenoh] table with the environment's overrides).
+        fuzzloop_transport::select::open_plant_with(
             self.plan.transport,
             &self.plan.loop_cfg.name,
             self.plan.wait() == WaitStrategy::Blocking,
+            &self.plan.zenoh,
         )
     }
 
@@ -1090,6 +1097,10 @@ impl<M: PlantModel> Role for PlantRole<M> {
 
     fn link_name(link: &AnyPlant) -> &'static str {
         link.name()
+    }
+
+    fn link_shares_clock(link: &AnyPlant) -> bool {
+        link.peer_clock().shared()
     }
 
     fn before_close(&mut self, _link: &mut AnyPlant) {

@@ -10,6 +10,7 @@
 //! [reference]  # y_{i,r}(t)         (fuzzloop-controller)
 //! [controller] # the Tong-Li law    (fuzzloop-controller)
 //! [plant]      # the simulated plant (fuzzloop-plant)
+//! [zenoh]      # optional: the zenoh transport's mode and endpoints (this module)
 //! ```
 //!
 //! [`ConfigFile`] is generic over the three domain sections so that each crate reads, strictly, the
@@ -83,6 +84,9 @@ pub struct ConfigFile<C, R, P> {
     pub controller: C,
     /// The simulated plant (ignored with an external plant).
     pub plant: P,
+    /// The zenoh transport's settings (`--transport zenoh`; ignored by the other transports).
+    #[serde(default)]
+    pub zenoh: ZenohSection,
 }
 
 impl<C, R, P> ConfigFile<C, R, P>
@@ -110,6 +114,7 @@ where
     fn validated(self) -> Result<Self, ConfigError> {
         self.run.validate()?;
         self.loop_.validate()?;
+        self.zenoh.validate()?;
         Ok(self)
     }
 
@@ -626,6 +631,134 @@ impl LoopConfig {
     }
 }
 
+/// `zenoh.mode`: how a daemon's zenoh session takes part in the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZenohMode {
+    /// A peer: it connects directly to the other daemon (the default).
+    #[default]
+    Peer,
+    /// A client: it reaches the other daemon through the peer or router it connects to.
+    Client,
+}
+
+impl ZenohMode {
+    /// `peer` or `client`, as zenoh's `mode` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        }
+    }
+}
+
+impl std::str::FromStr for ZenohMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "peer" => Ok(ZenohMode::Peer),
+            "client" => Ok(ZenohMode::Client),
+            other => Err(format!("`{other}`: expected \"peer\" or \"client\"")),
+        }
+    }
+}
+
+/// The zenoh link protocols fuzzloop is built with (`tcp`, `tls`, `unixsock-stream`).
+pub const ZENOH_PROTOCOLS: [&str; 3] = ["tcp", "tls", "unixsock-stream"];
+
+/// `[zenoh]`: the zenoh transport's settings (`--transport zenoh`, docs/zenoh.md). One file
+/// serves both hosts: the controller listens on `listen`, the plant connects to `connect`. The
+/// environment (`FUZZLOOP_ZENOH_*`, read by fuzzloop-transport) overrides each key.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohSection {
+    /// `peer` (default) or `client`.
+    pub mode: ZenohMode,
+    /// Where the controller listens (`["tcp/0.0.0.0:7447"]`); absent: `tcp/127.0.0.1:<port>`, the
+    /// port derived from the loop name.
+    pub listen: Option<Vec<String>>,
+    /// Where the plant connects; absent: the controller's default endpoint on this host.
+    pub connect: Option<Vec<String>>,
+    /// A zenoh config file (JSON5) whose settings are the base; fuzzloop's keys are applied on
+    /// top. Relative to the working directory.
+    pub config: Option<PathBuf>,
+}
+
+impl ZenohSection {
+    /// Checks the endpoints' syntax (each names its field: `zenoh.listen[0]`) and that the
+    /// zenoh config file exists.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (key, list) in [
+            ("zenoh.listen", &self.listen),
+            ("zenoh.connect", &self.connect),
+        ] {
+            if let Some(list) = list {
+                check_endpoints(key, list)?;
+            }
+        }
+        if let Some(p) = &self.config
+            && !p.is_file()
+        {
+            return Err(ConfigError::invalid(
+                "zenoh.config",
+                format!("{}: no such file", p.display()),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Checks a list of zenoh endpoints; errors name `field[i]` (`zenoh.listen[1]`, or the
+/// environment variable's name).
+pub fn check_endpoints(field: &str, list: &[String]) -> Result<(), ConfigError> {
+    if list.is_empty() {
+        return Err(ConfigError::invalid(
+            field,
+            "must list at least one endpoint (`tcp/<host>:<port>`)",
+        ));
+    }
+    for (i, e) in list.iter().enumerate() {
+        check_endpoint(e).map_err(|m| ConfigError::invalid(format!("{field}[{i}]"), m))?;
+    }
+    Ok(())
+}
+
+/// Checks one zenoh endpoint, `<protocol>/<address>` (with optional `?metadata` and
+/// `#config` parts): a protocol fuzzloop is built with, and for `tcp`/`tls` a `host:port`.
+pub fn check_endpoint(e: &str) -> Result<(), String> {
+    let Some((proto, rest)) = e.split_once('/') else {
+        return Err(format!(
+            "`{e}` is not an endpoint: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+        ));
+    };
+    if !ZENOH_PROTOCOLS.contains(&proto) {
+        return Err(format!(
+            "`{e}`: protocol `{proto}` is not built in (expected one of {})",
+            ZENOH_PROTOCOLS.join(", ")
+        ));
+    }
+    let addr = rest.split(['?', '#']).next().unwrap_or("");
+    if addr.is_empty() {
+        return Err(format!("`{e}`: the address after `{proto}/` is empty"));
+    }
+    if proto == "unixsock-stream" {
+        return Ok(());
+    }
+    let Some((host, port)) = addr.rsplit_once(':') else {
+        return Err(format!("`{e}`: expected {proto}/<host>:<port>"));
+    };
+    if host.is_empty() || host == "[]" {
+        return Err(format!("`{e}`: the host is empty"));
+    }
+    if port.parse::<u16>().is_err() {
+        return Err(format!(
+            "`{e}`: the port `{port}` is not a number in 0..=65535"
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -794,5 +927,45 @@ mod tests {
             .insert("perod".into(), "1ms".into());
         let e = Opaque::from_table(table).unwrap_err().to_string();
         assert!(e.contains("`perod`") && e.contains("in `run`"), "{e}");
+    }
+
+    #[test]
+    fn the_zenoh_table_defaults_and_its_endpoints_are_checked() {
+        type Opaque = ConfigFile<toml::Value, toml::Value, toml::Value>;
+        let with = |v: &str| {
+            Opaque::from_toml(&format!(
+                "name = \"t\"\n[reference]\n[controller]\n[plant]\n[zenoh]\n{v}\n"
+            ))
+        };
+        let d = with("").unwrap().zenoh;
+        assert_eq!(d, ZenohSection::default());
+        assert_eq!(d.mode, ZenohMode::Peer);
+        let z = with(
+            "mode = \"client\"\nlisten = [\"tcp/0.0.0.0:7447\", \"tls/[::]:7448\"]\nconnect = [\"unixsock-stream//tmp/z.sock\"]",
+        )
+        .unwrap()
+        .zenoh;
+        assert_eq!(z.mode, ZenohMode::Client);
+        assert_eq!(z.listen.as_ref().map(Vec::len), Some(2));
+        for (bad, field) in [
+            ("listen = [\"tcp/127.0.0.1\"]", "zenoh.listen[0]"),
+            (
+                "listen = [\"tcp/127.0.0.1:1\", \"udp/1.2.3.4:5\"]",
+                "zenoh.listen[1]",
+            ),
+            ("connect = [\"127.0.0.1:7447\"]", "zenoh.connect[0]"),
+            ("connect = [\"tcp/h:99999\"]", "zenoh.connect[0]"),
+            ("connect = []", "zenoh.connect"),
+            ("config = \"/nonexistent/z.json5\"", "zenoh.config"),
+        ] {
+            let e = with(bad).unwrap_err();
+            assert_eq!(e.field(), Some(field), "{bad}: {e}");
+        }
+        let e = with("mode = \"router\"").unwrap_err().to_string();
+        assert!(e.contains("mode"), "{e}");
+        let e = with("listn = []").unwrap_err().to_string();
+        assert!(e.contains("listn"), "{e}");
+        assert_eq!("client".parse::<ZenohMode>(), Ok(ZenohMode::Client));
+        assert!("x".parse::<ZenohMode>().is_err());
     }
 }

@@ -35,6 +35,7 @@ use std::time::Duration;
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
 use fuzzloop_rt::clock::Clock;
 
+pub mod clock_sync;
 pub mod domain;
 pub mod iox;
 pub mod select;
@@ -42,7 +43,9 @@ pub mod socket;
 pub mod udp;
 pub mod uds;
 pub mod wait;
+pub mod zenoh_link;
 
+pub use clock_sync::PeerClock;
 pub use wait::{Received, WaitPlan};
 
 /// What a transport can tell about the peer when a watchdog trips (issue 6): dead, alive but
@@ -256,6 +259,13 @@ pub trait PlantTransport {
     /// Publishes the plant's true state of the tick, for recorders.
     fn publish_telemetry(&mut self, t: &Telemetry) -> Result<(), TransportError>;
 
+    /// The controller's clock as this side sees it ([`PeerClock`]): shared on one host (the
+    /// default), estimated or unknown where the two ends may be two hosts (zenoh). Never blocks,
+    /// never allocates.
+    fn peer_clock(&self) -> PeerClock {
+        PeerClock::Shared
+    }
+
     /// Called once per tick when the tick's work is done and nothing is awaited: a transport may
     /// prepare its next send here (iceoryx2 loans the next y slot). Default: nothing.
     fn idle(&mut self) -> Result<(), TransportError> {
@@ -337,6 +347,14 @@ pub trait ControllerTransport {
 
     /// Publishes v_k. The caller has stamped `t_pub_ns` just before the call.
     fn publish_command(&mut self, c: &Command) -> Result<(), TransportError>;
+
+    /// The plant's clock as the controller sees it ([`PeerClock`]): shared on one host (the
+    /// default); over zenoh, the offset estimated from round trips ([`clock_sync`]), unknown
+    /// until the first one. The controller maps the plant's stamps with it. Never blocks, never
+    /// allocates.
+    fn peer_clock(&self) -> PeerClock {
+        PeerClock::Shared
+    }
 
     /// Called once per sample when the command is out and its bookkeeping done: a transport may
     /// prepare its next send here (iceoryx2 loans the next v slot). Default: nothing.

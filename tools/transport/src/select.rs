@@ -1,8 +1,9 @@
-//! Choosing a transport at run time: `--transport iceoryx2|udp|uds`.
+//! Choosing a transport at run time: `--transport iceoryx2|udp|uds|zenoh`.
 //!
 //! [`TransportKind`] is the flag's value; [`open_plant`] and [`open_controller`] open the chosen
 //! implementation with its options from the environment ([`Iceoryx2Options::from_env`],
-//! [`UdpOptions::from_env`], [`UdsOptions::from_env`]) and return it as [`AnyPlant`] /
+//! [`UdpOptions::from_env`], [`UdsOptions::from_env`], [`ZenohOptions::from_env`]; a daemon
+//! passes its config file's `[zenoh]` table to [`open_plant_with`]) and return it as [`AnyPlant`] /
 //! [`AnyController`], enums that implement the transport traits by delegating to the one inside.
 //! The nodes stay generic over the traits and never name an implementation; the enum costs one
 //! well-predicted branch per call.
@@ -25,7 +26,8 @@ use crate::iox::{Iceoryx2Controller, Iceoryx2Options, Iceoryx2Plant};
 use crate::socket::{SocketController, SocketPlant};
 use crate::udp::UdpOptions;
 use crate::uds::UdsOptions;
-use crate::{ControllerTransport, PlantTransport, TransportError};
+use crate::zenoh_link::{ZenohController, ZenohOptions, ZenohPlant};
+use crate::{ControllerTransport, PeerClock, PlantTransport, TransportError};
 
 /// Which transport a loop runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
@@ -37,14 +39,17 @@ pub enum TransportKind {
     Udp,
     /// Unix datagram sockets.
     Uds,
+    /// zenoh over TCP (or TLS, or Unix stream sockets): the two daemons may run on two hosts.
+    Zenoh,
 }
 
 impl TransportKind {
     /// Every transport, the default first.
-    pub const ALL: [TransportKind; 3] = [
+    pub const ALL: [TransportKind; 4] = [
         TransportKind::Iceoryx2,
         TransportKind::Udp,
         TransportKind::Uds,
+        TransportKind::Zenoh,
     ];
 
     /// The name as `--transport` and `bench.json` spell it.
@@ -53,6 +58,7 @@ impl TransportKind {
             TransportKind::Iceoryx2 => "iceoryx2",
             TransportKind::Udp => crate::udp::NAME,
             TransportKind::Uds => crate::uds::NAME,
+            TransportKind::Zenoh => crate::zenoh_link::NAME,
         }
     }
 }
@@ -63,9 +69,9 @@ impl std::fmt::Display for TransportKind {
     }
 }
 
-/// A `--transport` value that is none of `iceoryx2`, `udp`, `uds`.
+/// A `--transport` value that is none of `iceoryx2`, `udp`, `uds`, `zenoh`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown transport `{0}`: expected iceoryx2, udp or uds")]
+#[error("unknown transport `{0}`: expected iceoryx2, udp, uds or zenoh")]
 pub struct UnknownTransport(pub String);
 
 impl std::str::FromStr for TransportKind {
@@ -82,10 +88,26 @@ impl std::str::FromStr for TransportKind {
 /// Opens the plant's end of loop `loop_name` on `kind`. `listen`: the plant waits with
 /// `blocking` (iceoryx2 then creates its event listener; the sockets need nothing). The
 /// handshake channels first: call [`PlantTransport::open_data`] once a controller accepted.
+/// Zenoh's settings come from the environment ([`ZenohOptions::from_env`]).
 pub fn open_plant(
     kind: TransportKind,
     loop_name: &str,
     listen: bool,
+) -> Result<AnyPlant, TransportError> {
+    let zenoh = match kind {
+        TransportKind::Zenoh => ZenohOptions::from_env(loop_name)?,
+        _ => ZenohOptions::new(loop_name),
+    };
+    open_plant_with(kind, loop_name, listen, &zenoh)
+}
+
+/// [`open_plant`] with zenoh's settings given (a daemon's `[zenoh]` table with the environment
+/// applied; ignored by the other transports).
+pub fn open_plant_with(
+    kind: TransportKind,
+    loop_name: &str,
+    listen: bool,
+    zenoh: &ZenohOptions,
 ) -> Result<AnyPlant, TransportError> {
     Ok(match kind {
         TransportKind::Iceoryx2 => AnyPlant::Iceoryx2(Iceoryx2Plant::open_handshake(
@@ -93,6 +115,7 @@ pub fn open_plant(
         )?),
         TransportKind::Udp => AnyPlant::Socket(UdpOptions::from_env(loop_name).plant()?),
         TransportKind::Uds => AnyPlant::Socket(UdsOptions::from_env(loop_name).plant()?),
+        TransportKind::Zenoh => AnyPlant::Zenoh(zenoh.plant()?),
     })
 }
 
@@ -102,12 +125,27 @@ pub fn open_controller(
     loop_name: &str,
     listen: bool,
 ) -> Result<AnyController, TransportError> {
+    let zenoh = match kind {
+        TransportKind::Zenoh => ZenohOptions::from_env(loop_name)?,
+        _ => ZenohOptions::new(loop_name),
+    };
+    open_controller_with(kind, loop_name, listen, &zenoh)
+}
+
+/// [`open_controller`] with zenoh's settings given (see [`open_plant_with`]).
+pub fn open_controller_with(
+    kind: TransportKind,
+    loop_name: &str,
+    listen: bool,
+    zenoh: &ZenohOptions,
+) -> Result<AnyController, TransportError> {
     Ok(match kind {
         TransportKind::Iceoryx2 => AnyController::Iceoryx2(Iceoryx2Controller::open_handshake(
             &Iceoryx2Options::from_env(loop_name).listening(listen),
         )?),
         TransportKind::Udp => AnyController::Socket(UdpOptions::from_env(loop_name).controller()?),
         TransportKind::Uds => AnyController::Socket(UdsOptions::from_env(loop_name).controller()?),
+        TransportKind::Zenoh => AnyController::Zenoh(zenoh.controller()?),
     })
 }
 
@@ -120,6 +158,8 @@ pub enum AnyPlant {
     Iceoryx2(Iceoryx2Plant),
     /// UDP or a Unix datagram socket.
     Socket(SocketPlant),
+    /// zenoh.
+    Zenoh(ZenohPlant),
 }
 
 /// The controller's end of any transport.
@@ -131,6 +171,8 @@ pub enum AnyController {
     Iceoryx2(Iceoryx2Controller),
     /// UDP or a Unix datagram socket.
     Socket(SocketController),
+    /// zenoh.
+    Zenoh(ZenohController),
 }
 
 macro_rules! delegate {
@@ -138,6 +180,7 @@ macro_rules! delegate {
         match $self {
             $enum::Iceoryx2($t) => $e,
             $enum::Socket($t) => $e,
+            $enum::Zenoh($t) => $e,
         }
     };
 }
@@ -185,6 +228,10 @@ impl PlantTransport for AnyPlant {
     fn publish_telemetry(&mut self, tel: &Telemetry) -> Result<(), TransportError> {
         delegate!(self, AnyPlant, t => t.publish_telemetry(tel))
     }
+    #[inline]
+    fn peer_clock(&self) -> PeerClock {
+        delegate!(self, AnyPlant, t => t.peer_clock())
+    }
 }
 
 impl ControllerTransport for AnyController {
@@ -223,6 +270,10 @@ impl ControllerTransport for AnyController {
     fn publish_command(&mut self, c: &Command) -> Result<(), TransportError> {
         delegate!(self, AnyController, t => t.publish_command(c))
     }
+    #[inline]
+    fn peer_clock(&self) -> PeerClock {
+        delegate!(self, AnyController, t => t.peer_clock())
+    }
 }
 
 #[cfg(test)]
@@ -236,7 +287,7 @@ mod tests {
             assert_eq!(k.to_string(), k.name());
         }
         let e = "tcp".parse::<TransportKind>().unwrap_err();
-        assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
+        assert!(e.to_string().contains("iceoryx2, udp, uds or zenoh"), "{e}");
         assert_eq!(TransportKind::default(), TransportKind::Iceoryx2);
     }
 }

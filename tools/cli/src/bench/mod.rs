@@ -433,7 +433,13 @@ fn resolve_pairs(a: &BenchArgs) -> Result<(Vec<TransportKind>, Vec<Pair>), ToolE
     let transports = a
         .transports
         .clone()
-        .unwrap_or_else(|| TransportKind::ALL.to_vec());
+        // zenoh's rows are not in the default set yet (issue 12 part B adds them).
+        .unwrap_or_else(|| {
+            TransportKind::ALL
+                .into_iter()
+                .filter(|k| *k != TransportKind::Zenoh)
+                .collect()
+        });
     let waits: Vec<WaitStrategy> = a
         .waits
         .clone()

@@ -46,6 +46,7 @@ fn color(t: TransportKind) -> RGBColor {
         TransportKind::Iceoryx2 => RGBColor(31, 100, 200),
         TransportKind::Udp => RGBColor(214, 39, 40),
         TransportKind::Uds => RGBColor(30, 150, 50),
+        TransportKind::Zenoh => RGBColor(148, 103, 189),
     }
 }
 

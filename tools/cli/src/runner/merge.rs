@@ -786,7 +786,9 @@ pub fn fill_run_fields(
     ];
     for latency in own.into_iter().flatten() {
         for (k, p) in latency {
-            by_phase.entry(k.clone()).or_insert(*p);
+            if let Some(p) = p {
+                by_phase.entry(k.clone()).or_insert(*p);
+            }
         }
     }
     report.latency_ns = Some(Latencies::from_map(&by_phase));

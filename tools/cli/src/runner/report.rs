@@ -135,41 +135,44 @@ pub use fuzzloop_rt::affinity::RtReport;
 /// The CPU time of a process (`{"user", "system"}` seconds).
 pub use fuzzloop_rt::process::CpuTimes;
 
-/// The latencies of a two-process run, per phase.
+/// The latencies of a two-process run, per phase. The one-way phases are `null` when the
+/// daemons' transport cannot show one clock at both ends (zenoh: they may be two hosts).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct Latencies {
     /// Wake-up lateness after the deadline (plant).
     pub wake: Percentiles,
-    /// Plant to controller, one way: plant publish → controller receive.
-    pub y_oneway: Percentiles,
+    /// Plant to controller, one way: plant publish → controller receive (`null` across clocks).
+    pub y_oneway: Option<Percentiles>,
     /// The controller's step.
     pub compute: Percentiles,
-    /// Controller to plant, one way: controller publish → plant receive.
-    pub v_oneway: Percentiles,
+    /// Controller to plant, one way: controller publish → plant receive (`null` across clocks).
+    pub v_oneway: Option<Percentiles>,
     /// From the deadline t_k until the plant holds the command that answers sample k.
     pub control_delay: Percentiles,
 }
 
 impl Latencies {
-    /// The phases as (name, percentiles), in contract.md's order.
-    pub fn phases(&self) -> [(&'static str, &Percentiles); 5] {
+    /// The phases as (name, percentiles), in contract.md's order (`None`: not measured, a
+    /// one-way phase across two clocks).
+    pub fn phases(&self) -> [(&'static str, Option<&Percentiles>); 5] {
         [
-            ("wake", &self.wake),
-            ("y_oneway", &self.y_oneway),
-            ("compute", &self.compute),
-            ("v_oneway", &self.v_oneway),
-            ("control_delay", &self.control_delay),
+            ("wake", Some(&self.wake)),
+            ("y_oneway", self.y_oneway.as_ref()),
+            ("compute", Some(&self.compute)),
+            ("v_oneway", self.v_oneway.as_ref()),
+            ("control_delay", Some(&self.control_delay)),
         ]
     }
 
-    /// Takes each phase from `by_name` (missing phases stay empty, count 0).
+    /// Takes each phase from `by_name` (missing phases stay empty, count 0; a missing one-way
+    /// phase is `None`: the daemons wrote it `null`).
     pub fn from_map(by_name: &std::collections::BTreeMap<String, Percentiles>) -> Self {
         let get = |k: &str| by_name.get(k).copied().unwrap_or_default();
         Latencies {
             wake: get("wake"),
-            y_oneway: get("y_oneway"),
+            y_oneway: by_name.get("y_oneway").copied(),
             compute: get("compute"),
-            v_oneway: get("v_oneway"),
+            v_oneway: by_name.get("v_oneway").copied(),
             control_delay: get("control_delay"),
         }
     }

@@ -135,6 +135,10 @@ pub fn write_run_summary<W: Write>(w: &mut W, r: &Report) -> io::Result<()> {
             "p50", "p90", "p99", "p99.9", "p99.99", "max", "count"
         )?;
         for (name, p) in l.phases() {
+            let Some(p) = p else {
+                writeln!(w, "  {name:<14} (not measured: two clocks)")?;
+                continue;
+            };
             if p.count == 0 {
                 writeln!(w, "  {name:<14} (not recorded)")?;
                 continue;

@@ -1,6 +1,6 @@
 //! `fuzzloop bench --quick` end to end, as CI runs it (issue 4's acceptance): the real `fuzzloop`
-//! starts its `fuzzloop-bench-peer` processes and the real daemons over iceoryx2, UDP and Unix
-//! datagram sockets. The test checks that every transport-wait pair produced counts and percentiles
+//! starts its `fuzzloop-bench-peer` processes and the real daemons over iceoryx2, UDP, Unix
+//! datagram sockets and zenoh (issue 12: `zenoh-spin`, `zenoh-predict`, `zenoh-blocking`). The test checks that every transport-wait pair produced counts and percentiles
 //! in every part, that `bench.json` parses with contract.md's keys, that the logs and the plot are
 //! written, and that no socket or shared-memory file is left behind. Issue 15's parts: the stall
 //! floor (`stall_floor`: each loop core alone and both at once, gap percentiles that rise, rates
@@ -31,7 +31,7 @@ fn socket_dir(test: &str) -> PathBuf {
     d
 }
 
-const PAIRS: [&str; 9] = [
+const PAIRS: [&str; 12] = [
     "iceoryx2-spin",
     "iceoryx2-predict",
     "iceoryx2-blocking",
@@ -41,6 +41,9 @@ const PAIRS: [&str; 9] = [
     "uds-spin",
     "uds-predict",
     "uds-blocking",
+    "zenoh-spin",
+    "zenoh-predict",
+    "zenoh-blocking",
 ];
 const P_KEYS: [&str; 7] = ["p50", "p90", "p99", "p999", "p9999", "max", "count"];
 
@@ -184,14 +187,20 @@ fn check_machine_and_settings(v: &Value) {
 /// matching its HdrHistogram log; each loop run's directory keeps its report and logs, not its
 /// traces.
 fn check_pairs(v: &Value, out: &Path) {
-    assert_eq!(v["pingpong"].as_object().unwrap().len(), 9);
-    assert_eq!(v["loop"].as_object().unwrap().len(), 9);
+    assert_eq!(v["pingpong"].as_object().unwrap().len(), PAIRS.len());
+    assert_eq!(v["loop"].as_object().unwrap().len(), PAIRS.len());
     for pair in PAIRS {
         let pp = &v["pingpong"][pair];
         check_p(&pp["rtt"], &format!("pingpong.{pair}.rtt"));
         check_p(&pp["one_way"], &format!("pingpong.{pair}.one_way"));
         let l = &v["loop"][pair];
         for phase in ["wake", "y_oneway", "compute", "v_oneway", "control_delay"] {
+            // The daemons report no one-way latency over zenoh (two hosts may have two clocks):
+            // those phases are empty; the round trip (`control_delay`) is there.
+            if pair.starts_with("zenoh") && phase.ends_with("oneway") {
+                assert_eq!(l[phase]["count"], 0, "loop.{pair}.{phase}: {l}");
+                continue;
+            }
             check_p(&l[phase], &format!("loop.{pair}.{phase}"));
         }
         assert!(l["ticks"].as_u64().unwrap() > 0, "{pair}: {l}");
@@ -317,7 +326,7 @@ fn bench_quick_measures_every_transport_and_wait() {
 
     check_machine_and_settings(&v);
     check_pairs(&v, &out);
-    for t in ["iceoryx2", "udp", "uds"] {
+    for t in ["iceoryx2", "udp", "uds", "zenoh"] {
         let hot = &v["pingpong_hot"][format!("{t}-spin")];
         check_p(&hot["one_way"], &format!("pingpong_hot.{t}-spin.one_way"));
     }

@@ -1,5 +1,6 @@
-//! `fuzzloop bench`: iceoryx2 against UDP and Unix datagram sockets, side by side in one run
-//! (issue 4).
+//! `fuzzloop bench`: iceoryx2 against UDP, Unix datagram sockets and zenoh, side by side in one
+//! run (issue 4; zenoh: issue 12, its loops' one-way phases empty: the daemons report none over
+//! zenoh). With `--across-netns`, zenoh also across two network namespaces ([`across`]).
 //!
 //! One invocation runs, on the same two cores and with the same settings:
 //!
@@ -82,7 +83,7 @@ pub struct BenchArgs {
     /// `A,B`; default: Example 1's `loop.plant_core,loop.controller_core` (0,1).
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub cores: Option<Vec<usize>>,
-    /// The transports, in this order; default iceoryx2,udp,uds.
+    /// The transports, in this order; default iceoryx2,udp,uds,zenoh.
     #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = clap::value_parser!(TransportKind))]
     pub transports: Option<Vec<TransportKind>>,
     /// The wait strategies, in this order; default spin,predict,blocking.
@@ -450,13 +451,7 @@ fn resolve_pairs(a: &BenchArgs) -> Result<(Vec<TransportKind>, Vec<Pair>), ToolE
     let transports = a
         .transports
         .clone()
-        // zenoh's rows are not in the default set yet (issue 12 part B adds them).
-        .unwrap_or_else(|| {
-            TransportKind::ALL
-                .into_iter()
-                .filter(|k| *k != TransportKind::Zenoh)
-                .collect()
-        });
+        .unwrap_or_else(|| TransportKind::ALL.to_vec());
     let waits: Vec<WaitStrategy> = a
         .waits
         .clone()
@@ -1475,9 +1470,10 @@ mod tests {
     #[test]
     fn the_default_full_run_fits_in_thirteen_minutes_and_quick_in_45_s() {
         let p = plan(&[]).unwrap();
-        assert_eq!(p.pairs.len(), 9);
+        assert_eq!(p.pairs.len(), 12);
         assert_eq!(p.pairs[0].key(), "iceoryx2-spin");
         assert_eq!(p.pairs[8].key(), "uds-blocking");
+        assert_eq!(p.pairs[11].key(), "zenoh-blocking");
         let total: f64 = p.estimate_s().iter().sum();
         // Ten minutes before issue 16; its cost table adds about two and a half.
         assert!(total <= 13.0 * 60.0, "{total} s");

@@ -384,8 +384,10 @@ fn run_loop(
         .zip(&sim_tail_rms)
         .map(|(a, b)| Some(a.as_ref()? / b.as_ref()? - 1.0))
         .collect();
-    for t in super::loops::TRACES {
-        let _ = (!plan.keep_traces).then(|| std::fs::remove_file(out.join(t)));
+    if !plan.keep_traces {
+        for t in super::loops::TRACES {
+            let _ = std::fs::remove_file(out.join(t));
+        }
     }
     Ok(AcrossLoop {
         dir: rel.into(),
@@ -393,7 +395,10 @@ fn run_loop(
         transport: r["transport"].clone(),
         period_s: plan.period.as_secs_f64(),
         duration_s: plan.duration.as_secs_f64(),
-        ticks: r["ticks_run"].as_u64().or(r["ticks"].as_u64()).unwrap_or(0),
+        ticks: r["ticks_run"]
+            .as_u64()
+            .or_else(|| r["ticks"].as_u64())
+            .unwrap_or(0),
         late_commands: r["late_commands"].as_u64().unwrap_or(0),
         iceoryx2_late_commands: iceoryx2_loop,
         latency_ns: r["latency_ns"].clone(),

@@ -182,42 +182,36 @@ fn a_second_plant_or_controller_over_zenoh_is_refused_and_a_killed_plant_is_seen
 #[test]
 fn zenoh_round_trips_allocations_are_measured() {
     let opts = ZenohOptions::new(&format!("zalloc-{}", std::process::id()));
+    let before = threads();
     let mut controller = opts.controller().expect("controller");
     let mut plant = opts.plant().expect("plant");
+    // The threads zenoh (and the controller's clock pinger) started, by name; the test
+    // harness's own threads are in both lists.
+    let mut started = threads();
+    for t in &before {
+        if let Some(i) = started.iter().position(|s| s == t) {
+            started.remove(i);
+        }
+    }
+    started.sort();
+    println!(
+        "zenoh: {} threads started by one plant and one controller session in one process: {started:?}",
+        started.len()
+    );
     let until = Instant::now() + sec(20);
     while !(plant.controller_connected().unwrap() && controller.peer_present().unwrap()) {
         assert!(Instant::now() < until, "the two ends never met");
         std::thread::sleep(Duration::from_millis(5));
     }
-    let y0 = PlantOutput {
-        run_id: 1,
-        n_outputs: 2,
-        ..Default::default()
-    };
-    let c0 = Command {
-        run_id: 1,
-        n_inputs: 2,
-        ..Default::default()
-    };
-    let mut round_trip = |k: u64| -> bool {
-        let y = PlantOutput { seq: k, ..y0 };
-        plant.publish_output(&y).unwrap();
-        let got = wait_output(&mut controller);
-        if got != Some(y) {
-            return false;
-        }
-        let c = Command { seq: k, ..c0 };
-        controller.publish_command(&c).unwrap();
-        let got = wait_command(&mut plant);
-        plant.publish_telemetry(&Telemetry::default()).unwrap();
-        got == Some(c)
-    };
     for k in 0..100 {
-        round_trip(k);
+        round_trip(&mut plant, &mut controller, k);
     }
     let n = 1_000u64;
     let before = thread_allocations();
-    let ok = (100..100 + n).filter(|&k| round_trip(k)).count() as u64;
+    let mut ok = 0u64;
+    for k in 100..100 + n {
+        ok += u64::from(round_trip(&mut plant, &mut controller, k));
+    }
     let allocs = thread_allocations() - before;
     let per = allocs as f64 / n as f64;
     println!(
@@ -243,6 +237,43 @@ fn zenoh_round_trips_allocations_are_measured() {
         .then_some(())
     });
     assert!(seen.is_some(), "the plant's token stayed");
+}
+
+/// One round trip of sample `k`: y out, y in, v out, v in, telemetry out; whether both came
+/// back intact.
+fn round_trip(plant: &mut ZenohPlant, controller: &mut ZenohController, k: u64) -> bool {
+    let mut y = PlantOutput {
+        run_id: 1,
+        n_outputs: 2,
+        ..Default::default()
+    };
+    y.seq = k;
+    plant.publish_output(&y).unwrap();
+    if wait_output(controller) != Some(y) {
+        return false;
+    }
+    let mut c = Command {
+        run_id: 1,
+        n_inputs: 2,
+        ..Default::default()
+    };
+    c.seq = k;
+    controller.publish_command(&c).unwrap();
+    let got = wait_command(plant);
+    plant.publish_telemetry(&Telemetry::default()).unwrap();
+    got == Some(c)
+}
+
+/// The names of this process's threads.
+fn threads() -> Vec<String> {
+    std::fs::read_dir("/proc/self/task")
+        .map(|rd| {
+            rd.flatten()
+                .filter_map(|e| std::fs::read_to_string(e.path().join("comm")).ok())
+                .map(|n| n.trim().to_string())
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// Polls for a sample, blocking up to 1 s in slices of 100 ms between polls.

@@ -62,7 +62,7 @@ use fuzzloop_rt::config::{ConfigError, LatePolicy, SafeCommand, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
 use fuzzloop_transport::select::AnyPlant;
-use fuzzloop_transport::{PeerState, PlantTransport, TransportError, WaitPlan};
+use fuzzloop_transport::{PeerClock, PeerState, PlantTransport, TransportError, WaitPlan};
 use std::time::Duration;
 
 /// The latency phases the plant records, in this order.
@@ -700,10 +700,7 @@ impl<M: PlantModel> PlantRole<M> {
                 }
                 Verdict::Apply if self.inject_lost(k) => return Ok((false, true)),
                 Verdict::Apply => {
-                    // One way across two clocks (zenoh) means nothing: not recorded.
-                    if t.peer_clock().shared() {
-                        core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
-                    }
+                    record_v_oneway(core, t.peer_clock(), deadline_ns, r.at_ns, &cmd);
                     core.record(CONTROL_DELAY, deadline_ns, r.at_ns - deadline_ns);
                     self.apply(&cmd);
                     return Ok((true, false));
@@ -900,13 +897,7 @@ impl<M: PlantModel> PlantRole<M> {
                                 held = true;
                                 break;
                             }
-                            if t.peer_clock().shared() {
-                                core.record(
-                                    V_ONEWAY,
-                                    deadline_ns,
-                                    r.at_ns.saturating_sub(cmd.t_pub_ns),
-                                );
-                            }
+                            record_v_oneway(core, t.peer_clock(), deadline_ns, r.at_ns, &cmd);
                             core.record(CONTROL_DELAY, deadline_ns, r.at_ns - y.t_pub_ns);
                             self.apply(&cmd);
                             held = false;
@@ -990,6 +981,20 @@ impl<M: PlantModel> PlantRole<M> {
             self.safe_label(),
             tr.ticks_to_safe,
         )
+    }
+}
+
+/// Records `v_oneway` (the receive instant minus the command's publish stamp) on a shared clock
+/// only: across two hosts (zenoh) the difference of two clocks' stamps is no latency.
+fn record_v_oneway(
+    core: &mut LoopCore<SafeTrip>,
+    clock: PeerClock,
+    deadline_ns: u64,
+    at_ns: u64,
+    cmd: &Command,
+) {
+    if clock.shared() {
+        core.record(V_ONEWAY, deadline_ns, at_ns.saturating_sub(cmd.t_pub_ns));
     }
 }
 

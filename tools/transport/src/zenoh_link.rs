@@ -23,8 +23,10 @@
 //! Each side declares the liveliness token `fuzzloop/<loop>/plant/<zenoh id>` (or
 //! `.../controller/<zenoh id>`) and subscribes to its peer's (`fuzzloop/<loop>/controller/*`).
 //! What iceoryx2's `max_publishers = 1` gave: a plant that finds another plant's token when it
-//! opens is refused with [`TransportError::Busy`] (a second controller finds its listening port
-//! taken, or the other controller's token); `peer_present` is "the peer's token is there", and
+//! opens is refused with [`TransportError::Busy`] (peers do not pass one peer's token on to
+//! another, so the plant also asks the controller's queryable `fuzzloop/<loop>/presence/plant`,
+//! answered with the plant tokens the controller sees; a second controller finds its listening
+//! port taken, or the other controller's token); `peer_present` is "the peer's token is there", and
 //! `poll_peer_state` answers `alive` while it is, `dead` once a token seen is gone (the process
 //! was killed, or the link stopped: zenoh withdraws a token when its session's lease expires,
 //! [`LEASE_MS`]), `gone` if none was ever seen.
@@ -72,6 +74,7 @@ use ::zenoh::Wait;
 use ::zenoh::liveliness::LivelinessToken;
 use ::zenoh::pubsub::{Publisher, Subscriber};
 use ::zenoh::qos::{CongestionControl, Priority};
+use ::zenoh::query::Queryable;
 use ::zenoh::sample::{Sample, SampleKind};
 use ::zenoh::{Config, Session};
 use fuzzloop_protocol::{Command, ControllerHello, PlantDescriptor, PlantOutput, Telemetry};
@@ -414,26 +417,37 @@ fn as_bytes<T: Wire>(v: &T) -> &[u8] {
     unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), size_of::<T>()) }
 }
 
-/// The peer's liveliness token, watched by a liveliness subscriber.
+/// The peer's liveliness token, watched by a liveliness subscriber (its callback runs on a zenoh
+/// thread, never on the loop's).
 #[derive(Default)]
 struct PeerWatch {
     live: AtomicU32,
     seen: AtomicBool,
+    /// The peer tokens' keys (the controller answers presence queries with them).
+    keys: Mutex<Vec<String>>,
 }
 
 impl PeerWatch {
     fn on(&self, s: &Sample) {
+        let key = s.key_expr().to_string();
+        let mut keys = self.keys.lock().unwrap_or_else(|p| p.into_inner());
         match s.kind() {
             SampleKind::Put => {
+                keys.push(key);
                 self.live.fetch_add(1, Ordering::AcqRel);
                 self.seen.store(true, Ordering::Release);
             }
             SampleKind::Delete => {
+                keys.retain(|k| *k != key);
                 let _ = self
                     .live
                     .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| n.checked_sub(1));
             }
         }
+    }
+
+    fn keys(&self) -> Vec<String> {
+        self.keys.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     fn present(&self) -> bool {
@@ -458,6 +472,8 @@ impl PeerWatch {
 /// order: the token and the subscriber before the session.
 struct Common {
     _token: LivelinessToken,
+    /// The controller's answer to a plant that asks whether another plant is on the loop.
+    _presence: Option<Queryable<()>>,
     _peer_sub: Subscriber<()>,
     peer: Arc<PeerWatch>,
     keys: Keys,
@@ -493,23 +509,47 @@ impl Keys {
     fn token(loop_name: &str, side: Side) -> String {
         fuzzloop_protocol::services::service_name_string(loop_name, side.name())
     }
+
+    /// The controller's queryable that names the plants' tokens it sees.
+    fn presence(loop_name: &str) -> String {
+        fuzzloop_protocol::services::service_name_string(loop_name, "presence/plant")
+    }
 }
 
 impl Common {
     fn open(o: &ZenohOptions, side: Side) -> Result<Self, TransportError> {
         let keys = Keys::new(&o.loop_name)?;
+        if side == Side::Controller {
+            probe_listen(o)?;
+        }
         let config = o.zenoh_config(side)?;
         let session = ::zenoh::open(config)
             .wait()
             .map_err(|e| open_error(o, side, &*e))?;
-        if side == Side::Plant {
-            let until = Instant::now() + OPEN_CONNECT_WAIT;
-            while Instant::now() < until && !linked(&session) {
-                std::thread::sleep(Duration::from_millis(5));
+        // The peer's token first: the plant waits (bounded) until it sees the controller's, so
+        // that the controller's declarations (its presence queryable among them) are here.
+        let peer = Arc::new(PeerWatch::default());
+        let watch = peer.clone();
+        let peer_key = format!("{}/*", Keys::token(&o.loop_name, side.peer()));
+        let peer_sub = session
+            .liveliness()
+            .declare_subscriber(&peer_key)
+            .history(true)
+            .callback(move |s| watch.on(&s))
+            .wait()
+            .map_err(|e| setup(format!("liveliness subscriber {peer_key}"), e.to_string()))?;
+        let presence = match side {
+            Side::Controller => Some(answer_presence(&session, &o.loop_name, &peer)?),
+            Side::Plant => {
+                let until = Instant::now() + OPEN_CONNECT_WAIT;
+                while Instant::now() < until && !peer.present() {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                None
             }
-        }
+        };
         let own = Keys::token(&o.loop_name, side);
-        if let Some(rival) = find_token(&session, &format!("{own}/*"))? {
+        if let Some(rival) = find_rival(&session, &o.loop_name, side)? {
             let _ = session.close().wait();
             return Err(TransportError::Busy {
                 what: format!(
@@ -525,18 +565,9 @@ impl Common {
             .declare_token(format!("{own}/{}", session.zid()))
             .wait()
             .map_err(|e| setup(format!("liveliness token {own}"), e.to_string()))?;
-        let peer = Arc::new(PeerWatch::default());
-        let watch = peer.clone();
-        let peer_key = format!("{}/*", Keys::token(&o.loop_name, side.peer()));
-        let peer_sub = session
-            .liveliness()
-            .declare_subscriber(&peer_key)
-            .history(true)
-            .callback(move |s| watch.on(&s))
-            .wait()
-            .map_err(|e| setup(format!("liveliness subscriber {peer_key}"), e.to_string()))?;
         Ok(Common {
             _token: token,
+            _presence: presence,
             _peer_sub: peer_sub,
             peer,
             keys,
@@ -612,6 +643,95 @@ fn find_token(s: &Session, key: &str) -> Result<Option<String>, TransportError> 
     Ok(None)
 }
 
+/// Another plant's (controller's) token on the loop, before this side declares its own: a token
+/// that reaches this session (routed through the controller in client mode), or, for a plant,
+/// one the controller's presence queryable names (peers do not pass one peer's token on).
+fn find_rival(s: &Session, loop_name: &str, side: Side) -> Result<Option<String>, TransportError> {
+    let own = Keys::token(loop_name, side);
+    if let Some(r) = find_token(s, &format!("{own}/*"))? {
+        return Ok(Some(r));
+    }
+    match side {
+        Side::Plant => ask_presence(s, &Keys::presence(loop_name)),
+        Side::Controller => Ok(None),
+    }
+}
+
+/// Refuses a controller whose TCP (or TLS) endpoint another process listens on: zenoh's own
+/// listener shares its port (`SO_REUSEPORT`), so a second controller would bind beside the first
+/// and take half of the plants' connections. A plain bind, closed at once, finds it taken.
+fn probe_listen(o: &ZenohOptions) -> Result<(), TransportError> {
+    for e in o.listen_endpoints() {
+        let Some(addr) = e
+            .strip_prefix("tcp/")
+            .or_else(|| e.strip_prefix("tls/"))
+            .map(|a| a.split(['?', '#']).next().unwrap_or(a))
+        else {
+            continue;
+        };
+        if addr.ends_with(":0") {
+            continue;
+        }
+        if let Err(err) = std::net::TcpListener::bind(addr)
+            && err.kind() == std::io::ErrorKind::AddrInUse
+        {
+            return Err(busy_controller(o));
+        }
+    }
+    Ok(())
+}
+
+fn busy_controller(o: &ZenohOptions) -> TransportError {
+    TransportError::Busy {
+        what: format!(
+            "another controller already runs on loop `{}` (or another program holds its zenoh \
+             endpoint {})",
+            o.loop_name,
+            o.listen_endpoints().join(", ")
+        ),
+        reason: format!(
+            "stop it, give this loop another name (--loop-name), or move the endpoint \
+             ({ENV_LISTEN}, zenoh.listen)"
+        ),
+    }
+}
+
+/// The controller's presence queryable: each query is answered with the key of every plant
+/// token the controller sees (none: no reply).
+fn answer_presence(
+    s: &Session,
+    loop_name: &str,
+    watch: &Arc<PeerWatch>,
+) -> Result<Queryable<()>, TransportError> {
+    let key = Keys::presence(loop_name);
+    let watch = watch.clone();
+    s.declare_queryable(key.clone())
+        .callback(move |q| {
+            for k in watch.keys() {
+                let _ = q.reply(q.key_expr().clone(), k).wait();
+            }
+        })
+        .wait()
+        .map_err(|e| setup(format!("zenoh queryable {key}"), e.to_string()))
+}
+
+/// Asks the controller's presence queryable for a plant token; the first one named, if any.
+fn ask_presence(s: &Session, key: &str) -> Result<Option<String>, TransportError> {
+    let replies = s
+        .get(key)
+        .timeout(RIVAL_QUERY_TIMEOUT)
+        .wait()
+        .map_err(|e| setup(format!("zenoh query {key}"), e.to_string()))?;
+    while let Ok(r) = replies.recv() {
+        if let Ok(sample) = r.result() {
+            return Ok(Some(
+                String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned(),
+            ));
+        }
+    }
+    Ok(None)
+}
+
 /// Zenoh's open error, as Busy when the controller's endpoint is taken.
 fn open_error(
     o: &ZenohOptions,
@@ -620,18 +740,7 @@ fn open_error(
 ) -> TransportError {
     let text = e.to_string();
     if side == Side::Controller && (text.contains("in use") || text.contains("AddrInUse")) {
-        return TransportError::Busy {
-            what: format!(
-                "another controller already runs on loop `{}` (or another program holds its \
-                 zenoh endpoint {})",
-                o.loop_name,
-                o.listen_endpoints().join(", ")
-            ),
-            reason: format!(
-                "stop it, give this loop another name (--loop-name), or move the endpoint \
-                 ({ENV_LISTEN}, zenoh.listen)"
-            ),
-        };
+        return busy_controller(o);
     }
     setup(format!("the zenoh session of the {}", side.name()), text)
 }
@@ -1149,6 +1258,8 @@ mod tests {
         assert_eq!(Keys::token("L", Side::Plant), "fuzzloop/L/plant");
         assert!(doc.contains("`fuzzloop/<loop>/plant/<zenoh id>`"));
         assert!(doc.contains("`fuzzloop/<loop>/controller/<zenoh id>`"));
+        assert_eq!(Keys::presence("L"), "fuzzloop/L/presence/plant");
+        assert!(doc.contains("`fuzzloop/<loop>/presence/plant`"));
     }
 
     #[test]

@@ -112,8 +112,8 @@ pub const LEASE_MS: u64 = 2_000;
 pub const PING_PERIOD: Duration = Duration::from_millis(100);
 /// Pings sent fast at the start, so that the estimate is there before the loop starts.
 pub const PING_FAST: u32 = 20;
-/// How long a plant waits at open for a link to the controller before it looks for another
-/// plant's token (it opens anyway after: the controller may start later).
+/// How long a plant waits at open to see the controller's token before it looks for another
+/// plant (it opens anyway after: the controller may start later).
 pub const OPEN_CONNECT_WAIT: Duration = Duration::from_millis(1_000);
 /// How long the liveliness query for another plant (controller) waits for answers.
 pub const RIVAL_QUERY_TIMEOUT: Duration = Duration::from_millis(500);
@@ -619,12 +619,6 @@ impl Common {
             .map_err(|e| setup(format!("zenoh subscriber {key}"), e.to_string()))?;
         Ok((inbox, sub))
     }
-}
-
-/// Whether the session has a link to another zenoh node.
-fn linked(s: &Session) -> bool {
-    let info = s.info();
-    info.peers_zid().wait().next().is_some() || info.routers_zid().wait().next().is_some()
 }
 
 /// The key of a liveliness token matching `key`, if one answers within [`RIVAL_QUERY_TIMEOUT`].

@@ -67,7 +67,7 @@ use fuzzloop_rt::config::{ConfigError, LatePolicy, SafeCommand, WaitStrategy};
 use fuzzloop_rt::shutdown::Shutdown;
 use fuzzloop_rt::ticker::{OverrunPolicy, Ticker};
 use fuzzloop_transport::select::AnyPlant;
-use fuzzloop_transport::{PeerState, PlantTransport, TransportError, WaitPlan};
+use fuzzloop_transport::{PeerClock, PeerState, PlantTransport, TransportError, WaitPlan};
 use std::time::Duration;
 
 /// The latency phases the plant records, in this order.
@@ -721,7 +721,7 @@ impl<M: PlantModel> PlantRole<M> {
                 }
                 Verdict::Apply if self.inject_lost(k) => return Ok((false, true)),
                 Verdict::Apply => {
-                    core.record(V_ONEWAY, deadline_ns, r.at_ns.saturating_sub(cmd.t_pub_ns));
+                    record_v_oneway(core, t.peer_clock(), deadline_ns, r.at_ns, &cmd);
                     core.record(CONTROL_DELAY, deadline_ns, r.at_ns - deadline_ns);
                     self.apply(&cmd);
                     return Ok((true, false));
@@ -1003,11 +1003,7 @@ impl<M: PlantModel> PlantRole<M> {
                                 held = true;
                                 break;
                             }
-                            core.record(
-                                V_ONEWAY,
-                                deadline_ns,
-                                r.at_ns.saturating_sub(cmd.t_pub_ns),
-                            );
+                            record_v_oneway(core, t.peer_clock(), deadline_ns, r.at_ns, &cmd);
                             core.record(CONTROL_DELAY, deadline_ns, r.at_ns - y.t_pub_ns);
                             self.apply(&cmd);
                             held = false;
@@ -1097,6 +1093,20 @@ impl<M: PlantModel> PlantRole<M> {
     }
 }
 
+/// Records `v_oneway` (the receive instant minus the command's publish stamp) on a shared clock
+/// only: across two hosts (zenoh) the difference of two clocks' stamps is no latency.
+fn record_v_oneway(
+    core: &mut LoopCore<SafeTrip>,
+    clock: PeerClock,
+    deadline_ns: u64,
+    at_ns: u64,
+    cmd: &Command,
+) {
+    if clock.shared() {
+        core.record(V_ONEWAY, deadline_ns, at_ns.saturating_sub(cmd.t_pub_ns));
+    }
+}
+
 impl<M: PlantModel> Role for PlantRole<M> {
     const DAEMON: &'static str = "plant-daemon";
     const ROLE: &'static str = "plant";
@@ -1132,11 +1142,13 @@ impl<M: PlantModel> Role for PlantRole<M> {
     }
 
     fn open(&self) -> Result<AnyPlant, TransportError> {
-        // `--transport`: iceoryx2 (its options from the environment), UDP or Unix datagrams.
-        fuzzloop_transport::select::open_plant(
+        // `--transport`: iceoryx2 (its options from the environment), UDP, Unix datagrams, or
+        // zenoh (the config's [zenoh] table with the environment's overrides).
+        fuzzloop_transport::select::open_plant_with(
             self.plan.transport,
             &self.plan.loop_cfg.name,
             self.plan.wait() == WaitStrategy::Blocking,
+            &self.plan.zenoh,
         )
     }
 
@@ -1199,6 +1211,10 @@ impl<M: PlantModel> Role for PlantRole<M> {
 
     fn link_name(link: &AnyPlant) -> &'static str {
         link.name()
+    }
+
+    fn link_shares_clock(link: &AnyPlant) -> bool {
+        link.peer_clock().shared()
     }
 
     fn before_close(&mut self, _link: &mut AnyPlant) {

@@ -1,5 +1,6 @@
-//! `fuzzloop bench`: iceoryx2 against UDP and Unix datagram sockets, side by side in one run
-//! (issue 4).
+//! `fuzzloop bench`: iceoryx2 against UDP, Unix datagram sockets and zenoh, side by side in one
+//! run (issue 4; zenoh: issue 12, its loops' one-way phases empty: the daemons report none over
+//! zenoh). With `--across-netns`, zenoh also across two network namespaces ([`across`]).
 //!
 //! One invocation runs, on the same two cores and with the same settings:
 //!
@@ -35,6 +36,7 @@
 //! online plotter reads). Every loop run's own directory (`loop/<pair>/round-<r>/`) keeps the
 //! daemons' files, their per-tick traces only with `--keep-traces`. Before it starts it prints how long the whole run will take.
 
+pub mod across;
 pub mod baseline;
 pub mod curves;
 pub mod floor;
@@ -81,7 +83,7 @@ pub struct BenchArgs {
     /// `A,B`; default: Example 1's `loop.plant_core,loop.controller_core` (0,1).
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub cores: Option<Vec<usize>>,
-    /// The transports, in this order; default iceoryx2,udp,uds.
+    /// The transports, in this order; default iceoryx2,udp,uds,zenoh.
     #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = clap::value_parser!(TransportKind))]
     pub transports: Option<Vec<TransportKind>>,
     /// The wait strategies, in this order; default spin,predict,blocking.
@@ -131,6 +133,11 @@ pub struct BenchArgs {
     /// HdrHistogram logs stay.
     #[arg(long)]
     pub keep_traces: bool,
+    /// Also run zenoh across two network namespaces joined by a veth pair, the plant's side with
+    /// its clock 1000 s ahead (issue 12): the zenoh ping-pongs and Example 1's closed loop
+    /// (`across_netns` in bench.json). Root only.
+    #[arg(long)]
+    pub across_netns: bool,
 }
 
 /// The role of a `fuzzloop-bench-peer` process.
@@ -180,6 +187,11 @@ pub struct BenchPeerArgs {
     /// The HdrHistogram log to write (ping, timer); a `.json` beside it gets the counts.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Ping and pong run on two clocks (`bench --across-netns`: the ping in a time namespace of
+    /// its own): the ping records no one-way latency, the pong puts the ping's grid on its own
+    /// clock.
+    #[arg(long)]
+    pub clocks_differ: bool,
 }
 
 /// A transport and a wait strategy: `iceoryx2-predict`.
@@ -262,6 +274,8 @@ pub struct BenchPlan {
     pub payload: payload::SweepPlan,
     /// The cost table ([`size`]); `None` with `--quick` or `--no-size`.
     pub size: Option<size::SizePlan>,
+    /// `--across-netns` ([`across`]).
+    pub across_netns: bool,
 }
 
 /// Start-up and shut-down of one closed-loop run (two daemons, handshake, merge), for the
@@ -274,6 +288,9 @@ impl BenchPlan {
     /// Resolves the command line (defaults, `--quick`), checking it. Errors name the flag.
     pub fn new(a: &BenchArgs) -> Result<Self, ToolError> {
         let q = a.quick;
+        if a.across_netns {
+            across::check_allowed()?;
+        }
         let (_, example) = crate::builtin::example(1)
             .ok_or_else(|| ToolError::Usage("the built-in Example 1 is missing".into()))?;
         let file = crate::sim::FullConfig::from_toml(example)?;
@@ -345,6 +362,7 @@ impl BenchPlan {
                 }
                 sp
             }),
+            across_netns: a.across_netns,
         })
     }
 
@@ -736,6 +754,9 @@ pub struct BenchReport {
     pub system_size: Option<size::SizeReport>,
     /// Addition: issue 4's targets, as measured.
     pub targets: Vec<Target>,
+    /// Addition (issue 12): zenoh across two network namespaces, with `--across-netns`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub across_netns: Option<across::AcrossNetns>,
 }
 
 /// What `fuzzloop bench` did.
@@ -834,6 +855,17 @@ pub fn run(
     let (loop_runs, rt) = run_closed_loops(&plan, bins, &dir, stop, out)?;
     let rt_matrix = run_rt_matrix(&plan, bins, &dir, stop, out)?;
     let sweep = run_rate_sweep(&plan, bins, &dir, stop, out)?;
+    let across_netns = if plan.across_netns {
+        let ice = loop_runs.get(&Pair::DEFAULT.key()).map(|r| {
+            let l = r.result();
+            [l.late_commands, l.ticks]
+        });
+        let a = across::run(&plan, bins, &dir, ice, &mut |t| progress(out, t))?;
+        check_stop(stop)?;
+        Some(a)
+    } else {
+        None
+    };
 
     // The cost of the law as the system grows (issue 16).
     let system_size = match &plan.size {
@@ -884,6 +916,7 @@ pub fn run(
         payload_memcpy,
         system_size,
         targets: Vec::new(),
+        across_netns,
     };
     report.targets = table::targets(&report);
 
@@ -1227,7 +1260,10 @@ fn write_files(
         pingpong_hists,
         &rounds,
     )?);
-    let md = table::markdown(report);
+    let mut md = table::markdown(report);
+    if let Some(a) = &report.across_netns {
+        md.push_str(&across::markdown(a));
+    }
     let md_path = dir.join("bench.md");
     std::fs::write(&md_path, &md).map_err(|e| ToolError::io(&md_path, e))?;
     files.push(md_path);
@@ -1434,9 +1470,10 @@ mod tests {
     #[test]
     fn the_default_full_run_fits_in_thirteen_minutes_and_quick_in_45_s() {
         let p = plan(&[]).unwrap();
-        assert_eq!(p.pairs.len(), 9);
+        assert_eq!(p.pairs.len(), 12);
         assert_eq!(p.pairs[0].key(), "iceoryx2-spin");
         assert_eq!(p.pairs[8].key(), "uds-blocking");
+        assert_eq!(p.pairs[11].key(), "zenoh-blocking");
         let total: f64 = p.estimate_s().iter().sum();
         // Ten minutes before issue 16; its cost table adds about two and a half.
         assert!(total <= 13.0 * 60.0, "{total} s");

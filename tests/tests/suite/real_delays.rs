@@ -67,8 +67,9 @@ fn a_real_time_command_delay_is_held_at_the_plant_and_shows_in_its_stamps() {
     // Tracking: sim's tail RMS is about 0.01; a loaded machine's late ticks cost some of it.
     assert!(worst_rms(&r) < 0.2, "{}", r["outputs"]);
     let p = plant_summary(&out);
-    let one_way = &p.latency_ns["v_oneway"];
-    let delay = &p.latency_ns["control_delay"];
+    // iceoryx2: one clock, so the one-way figures are there (null only across clocks, zenoh).
+    let one_way = p.latency_ns["v_oneway"].expect("v_oneway over one clock");
+    let delay = p.latency_ns["control_delay"].expect("control_delay");
     assert!(one_way.count > 1000, "{one_way:?}");
     // hdrhistogram's buckets are within 0.1 %.
     assert!(one_way.p50 >= 299_000, "{one_way:?}");
@@ -113,7 +114,10 @@ fn past_the_deadline_discard_goes_safe_and_apply_next_tracks() {
     // was seen at load 7, so only "many" is asserted).
     assert!(p.fields.applied_late > 300, "{}", p.fields.applied_late);
     assert!(
-        p.latency_ns["v_oneway"].p50 >= 599_000,
+        p.latency_ns["v_oneway"]
+            .expect("v_oneway over one clock")
+            .p50
+            >= 599_000,
         "{:?}",
         p.latency_ns
     );

@@ -27,7 +27,7 @@
 //! stopped early on its own (its reason, as it wrote it), or when one had to be stopped at the
 //! deadline.
 
-use crate::args::RunArgs;
+use crate::args::{RunArgs, TransportArg};
 use crate::builtin;
 use crate::error::ToolError;
 use crate::runner::latency_plot::{self, LatencyData};
@@ -716,6 +716,7 @@ pub fn merge_dir(
         period_s: f64,
         mode: fuzzloop_node::files::Mode,
         loop_name: String,
+        transport: String,
         ticks: Option<u64>,
     }
     let own = [
@@ -724,6 +725,7 @@ pub fn merge_dir(
             period_s: s.period_s,
             mode: s.mode,
             loop_name: s.loop_name.clone(),
+            transport: s.transport.clone(),
             ticks: Some(s.fields.ticks_planned),
         }),
         plant.flight.as_ref().map(|f| Own {
@@ -731,6 +733,7 @@ pub fn merge_dir(
             period_s: f.period_s,
             mode: f.mode,
             loop_name: f.loop_name.clone(),
+            transport: f.transport.clone(),
             ticks: Some(f.capacity),
         }),
         controller.summary.as_ref().map(|s| Own {
@@ -738,6 +741,7 @@ pub fn merge_dir(
             period_s: s.period_s,
             mode: s.mode,
             loop_name: s.loop_name.clone(),
+            transport: s.transport.clone(),
             ticks: None,
         }),
         controller.flight.as_ref().map(|f| Own {
@@ -745,6 +749,7 @@ pub fn merge_dir(
             period_s: f.period_s,
             mode: f.mode,
             loop_name: f.loop_name.clone(),
+            transport: f.transport.clone(),
             ticks: None,
         }),
     ]
@@ -780,6 +785,13 @@ pub fn merge_dir(
     }
     args.lockstep = own.mode == fuzzloop_node::files::Mode::Lockstep;
     args.loop_name = Some(own.loop_name);
+    // The transport they met over (report.json's `transport`); a name this build does not know
+    // leaves the config's.
+    args.transport = own
+        .transport
+        .parse::<TransportKind>()
+        .ok()
+        .map(TransportArg::from);
     args.out = Some(dir.to_path_buf());
     args.no_plots = no_plots;
     args.format = format;

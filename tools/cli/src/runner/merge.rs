@@ -90,6 +90,8 @@ pub struct FlightLeft {
     pub config: String,
     /// The loop name.
     pub loop_name: String,
+    /// The transport the daemon was set up with.
+    pub transport: String,
     /// The rows the record had room for (the planned ticks, for the plant).
     pub capacity: u64,
     /// The plant's run id.
@@ -119,6 +121,7 @@ impl FlightLeft {
             mode: v.meta.mode,
             config: v.meta.config.clone(),
             loop_name: v.meta.loop_name.clone(),
+            transport: v.meta.transport.clone(),
             capacity: v.meta.capacity,
             run_id: v.run_id,
             late_commands: v.late_commands,

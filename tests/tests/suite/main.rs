@@ -49,3 +49,5 @@ mod socket_loop;
 mod transport_iceoryx2_no_alloc;
 mod transport_iceoryx2_round_trip;
 mod transport_socket_round_trip;
+mod transport_zenoh;
+mod zenoh_netns;

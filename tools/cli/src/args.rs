@@ -134,7 +134,7 @@ pub struct RunArgs {
     /// longest silence of a running plant); default 60s.
     #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, allow_hyphen_values = true)]
     pub plant_timeout: Option<Duration>,
-    /// The transport the daemons exchange samples over: iceoryx2, udp or uds; default: the
+    /// The transport the daemons exchange samples over: iceoryx2, udp, uds or zenoh; default: the
     /// config's loop.transport (iceoryx2).
     #[arg(long, value_enum)]
     pub transport: Option<TransportArg>,

@@ -43,7 +43,7 @@ pub struct DaemonArgs {
     /// The loop name (service names derive from it); default: the config's loop.name.
     #[arg(long, value_name = "NAME")]
     pub loop_name: Option<String>,
-    /// The transport between plant and controller: iceoryx2 (shared memory), udp or uds;
+    /// The transport between plant and controller: iceoryx2 (shared memory), udp, uds or zenoh;
     /// default: the config's loop.transport (iceoryx2).
     #[arg(long, value_name = "TRANSPORT", value_parser = clap::value_parser!(TransportKind))]
     pub transport: Option<TransportKind>,
@@ -204,7 +204,7 @@ mod tests {
             Some(TransportKind::Uds)
         );
         let e = parse(&["--transport", "tcp"]).unwrap_err();
-        assert!(e.to_string().contains("iceoryx2, udp or uds"), "{e}");
+        assert!(e.to_string().contains("iceoryx2, udp, uds or zenoh"), "{e}");
     }
 
     #[test]

@@ -926,6 +926,7 @@ mod tests {
     use crate::runner::supervise::StatusLine;
     use fuzzloop_law::reference::{RefSignal, Sine};
     use fuzzloop_node::files::{ControllerSummary, Mode, PlantSummary, SCHEMA_VERSION};
+    use fuzzloop_rt::latency::Percentiles;
 
     /// y_r(t) = 1 + 2 sin(3 t).
     fn reference() -> Reference {
@@ -1166,9 +1167,31 @@ mod tests {
         }
     }
 
+    /// A phase's percentiles, every one `v` ns, over `count` values.
+    fn phase(v: u64, count: u64) -> Option<Percentiles> {
+        Some(Percentiles {
+            p50: v,
+            p90: v,
+            p99: v,
+            p999: v,
+            p9999: v,
+            max: v,
+            count,
+        })
+    }
+
+    /// The phases each daemon times (the summaries' `latency_ns`, no `.hlog` beside them).
+    fn latencies(phases: &[&str]) -> BTreeMap<String, Option<Percentiles>> {
+        phases
+            .iter()
+            .map(|k| (k.to_string(), phase(1000, 4)))
+            .collect()
+    }
+
     fn outputs(plant_files: bool) -> (PlantOutput, ControllerOutput) {
         let p = PlantOutput {
             summary: plant_files.then(|| PlantSummary {
+                latency_ns: latencies(&["v_oneway", "control_delay"]),
                 late_commands: 1,
                 overruns: 0,
                 rt: RtReport {
@@ -1183,6 +1206,7 @@ mod tests {
         };
         let c = ControllerOutput {
             summary: Some(ControllerSummary {
+                latency_ns: latencies(&["wake", "y_oneway", "compute"]),
                 rt: RtReport {
                     cores: vec![1],
                     ..Default::default()
@@ -1248,8 +1272,29 @@ mod tests {
         assert_eq!(d.plant.exit, "exit status 0");
         let json = serde_json::to_value(r).unwrap();
         for k in ["wake", "y_oneway", "compute", "v_oneway", "control_delay"] {
-            assert!(json["latency_ns"][k]["p9999"].is_u64(), "{k}");
+            assert_eq!(json["latency_ns"][k]["p9999"], 1000, "{k}");
         }
+    }
+
+    #[test]
+    fn a_phase_neither_daemon_timed_is_null_not_zero() {
+        // Over zenoh the daemons do not time the one-way phases (two clocks): `null` in their
+        // summaries, and in the report, where a zero would read as "no latency".
+        let (mut p, mut c) = outputs(true);
+        let none = |m: &mut BTreeMap<String, Option<Percentiles>>, k: &str| {
+            m.insert(k.into(), None);
+        };
+        none(&mut p.summary.as_mut().unwrap().latency_ns, "v_oneway");
+        none(&mut c.summary.as_mut().unwrap().latency_ns, "y_oneway");
+        let s = sup(ExitKind::Exited(0), ExitKind::Exited(0));
+        let m = merge(&info(), &p, &c, &s, &reference(), &[2]).unwrap();
+        let json = serde_json::to_value(&m.report).unwrap();
+        let lat = &json["latency_ns"];
+        assert!(
+            lat["y_oneway"].is_null() && lat["v_oneway"].is_null(),
+            "{lat}"
+        );
+        assert_eq!(lat["control_delay"]["count"], 4, "{lat}");
     }
 
     #[test]

@@ -80,7 +80,8 @@ pub fn list() -> Vec<String> {
 }
 
 /// Deletes the namespaces `<prefix><pid>-<n>a|b` whose process `pid` no longer runs; returns
-/// their names.
+/// their names. This process's own are never stale: they are the live pairs of its other
+/// threads (tests run in parallel), each deleted when its pair drops.
 pub fn remove_stale(prefix: &str) -> Vec<String> {
     let mut removed = Vec::new();
     for name in list() {
@@ -93,7 +94,7 @@ pub fn remove_stale(prefix: &str) -> Vec<String> {
         else {
             continue;
         };
-        if pid != std::process::id() && std::path::Path::new(&format!("/proc/{pid}")).exists() {
+        if pid == std::process::id() || std::path::Path::new(&format!("/proc/{pid}")).exists() {
             continue;
         }
         if ip(&["netns", "del", &name]).is_ok() {
@@ -245,11 +246,13 @@ mod tests {
             return;
         }
         let pair = NetnsPair::create("fzu").expect("create the pair");
+        // A second pair of this process (another test's, in parallel) leaves the first alone.
+        let second = NetnsPair::create("fzu").expect("create a second pair");
         let names = list();
-        assert!(
-            names.contains(&pair.a) && names.contains(&pair.b),
-            "{names:?}"
-        );
+        for n in [&pair.a, &pair.b, &second.a, &second.b] {
+            assert!(names.contains(n), "{n} in {names:?}");
+        }
+        drop(second);
         // Side B sees A's address through the veth, and its clock is offset.
         let out = pair
             .command(Side::B, Some(1000), "cat")

@@ -10,8 +10,9 @@
 //! 1. the zenoh ping-pong of every zenoh pair of the plan, across the namespaces
 //!    (`across_netns.pingpong.<pair>`);
 //! 2. Example 1 as a closed loop across the namespaces, with the plan's period and duration and
-//!    the wait of the plan's first zenoh pair: both daemons started by hand, their files merged
-//!    as `fuzzloop merge` does (`across-netns/loop/`). Beside it: `sim`'s tail error for the same
+//!    the `predict` wait (the plan's first zenoh wait if it has no `zenoh-predict`): both
+//!    daemons started by hand, their files merged as `fuzzloop merge` does
+//!    (`across-netns/loop/`). Beside it: `sim`'s tail error for the same
 //!    period and duration, the late commands of the bench's own `iceoryx2-predict` loop, and a
 //!    census of the daemons' threads (name and allowed CPUs, read from `/proc/<pid>/task` at
 //!    half the run): where zenoh's runtime threads run.
@@ -179,6 +180,13 @@ pub fn run(
     } else {
         zenoh
     };
+    // The loop's wait: predict (the default, as the iceoryx2-predict loop it is set beside)
+    // where the bench runs it, else the first of the bench's zenoh waits.
+    let loop_wait = zenoh
+        .iter()
+        .find(|p| p.wait == WaitStrategy::Predict)
+        .unwrap_or(&zenoh[0])
+        .wait;
     let sub = dir.join("across-netns");
     std::fs::create_dir_all(sub.join("hlog")).map_err(|e| ToolError::io(&sub, e))?;
     let mut pingpong = BTreeMap::new();
@@ -205,16 +213,13 @@ pub fn run(
         progress(&format!(
             "[across-netns] Example 1 for {}, {} ...",
             format_duration(plan.duration),
-            zenoh[0].key()
+            Pair {
+                transport: TransportKind::Zenoh,
+                wait: loop_wait
+            }
+            .key()
         ));
-        Some(run_loop(
-            plan,
-            bins,
-            &pair,
-            zenoh[0].wait,
-            dir,
-            iceoryx2_loop,
-        )?)
+        Some(run_loop(plan, bins, &pair, loop_wait, dir, iceoryx2_loop)?)
     };
     Ok(AcrossNetns {
         namespaces: [pair.a.clone(), pair.b.clone()],

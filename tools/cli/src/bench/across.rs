@@ -31,6 +31,7 @@ use fuzzloop_transport::select::TransportKind;
 use serde::Serialize;
 
 use super::{BenchPlan, Binaries, Pair, PeerRole, pingpong};
+use crate::args::{ConfigChoice, RunArgs, TransportArg};
 use crate::error::ToolError;
 use crate::netns::{self, NetnsPair, Side};
 
@@ -329,25 +330,34 @@ fn run_loop(
     let out = dir.join(rel);
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).map_err(|e| ToolError::io(&out, e))?;
-    let args: Vec<String> = [
-        "--example",
-        "1",
-        "--transport",
-        "zenoh",
-        "--wait",
-        &wait.to_string(),
-        "--period",
-        &format_duration(plan.period),
-        "--duration",
-        &format_duration(plan.duration),
-        "--loop-name",
-        &format!("b{}-across", std::process::id()),
-        "--out",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .chain([out.display().to_string()])
-    .collect();
+    // The bench's Example 1 (its cores, spin window, RT settings) with this loop's wait, period
+    // and duration, planned and checked as `run` plans it, into `out/config.toml`: both daemons
+    // read their settings from it, as under `run` (the daemons take no `--wait`).
+    let config = super::loops::write_config(plan, &out)?;
+    let loop_name = format!("b{}-across", std::process::id());
+    let run_args = RunArgs {
+        choice: ConfigChoice {
+            example: None,
+            config: Some(config),
+        },
+        duration: Some(plan.duration),
+        period: Some(plan.period),
+        out: Some(out.clone()),
+        wait: Some(super::wait_arg(wait)),
+        loop_name: Some(loop_name.clone()),
+        transport: Some(TransportArg::Zenoh),
+        no_plots: true,
+        no_floor: true,
+        force: true,
+        ..RunArgs::default()
+    };
+    let run_plan = crate::run::plan(&run_args)?;
+    let cfg_path = out.join("config.toml");
+    std::fs::write(&cfg_path, &run_plan.config_text).map_err(|e| ToolError::io(&cfg_path, e))?;
+    let args: Vec<String> = crate::run::daemon_args(&out, &loop_name)
+        .into_iter()
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect();
     let mut ctl = spawn_daemon(pair, false, &bins.daemons.controller, &args, &out)?;
     std::thread::sleep(Duration::from_millis(300));
     let mut plant = match spawn_daemon(pair, true, &bins.daemons.plant, &args, &out) {

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use fuzzloop_node::daemon::parse_wait;
 use fuzzloop_node::{DaemonArgs, NodeError, Plan};
 use fuzzloop_rt::config::{ConfigFile, WaitStrategy};
 use fuzzloop_rt::duration::parse_duration_arg;
@@ -35,18 +36,6 @@ pub struct ControllerArgs {
     /// How long to wait for a plant, and for a silent plant before giving up.
     #[arg(long, value_name = "DURATION", value_parser = parse_duration_arg, default_value = "30s", allow_hyphen_values = true)]
     pub plant_timeout: Duration,
-}
-
-/// `--wait`'s values.
-pub fn parse_wait(s: &str) -> Result<WaitStrategy, String> {
-    match s {
-        "spin" => Ok(WaitStrategy::Spin),
-        "predict" => Ok(WaitStrategy::Predict),
-        "blocking" => Ok(WaitStrategy::Blocking),
-        other => Err(format!(
-            "`{other}` is not a wait strategy; use spin, predict or blocking"
-        )),
-    }
 }
 
 /// The role `args` describe: the config read once into a [`Plan`] and the controller built from

@@ -1,5 +1,5 @@
-//! `plant-daemon`'s command line: the options both daemons take (`fuzzloop_node::DaemonArgs`)
-//! and `--lockstep`; and the daemon itself, the plant role run by the loop runtime.
+//! `plant-daemon`'s command line: the options both daemons take (`fuzzloop_node::DaemonArgs`),
+//! `--lockstep` and `--wait`; and the daemon itself, the plant role run by the loop runtime.
 
 use std::process::ExitCode;
 
@@ -23,6 +23,11 @@ pub struct PlantArgs {
     /// Run without a clock: publish y_{k+1} as soon as command k is applied.
     #[arg(long)]
     pub lockstep: bool,
+    /// How to wait for the tick and the command: spin, predict or blocking (default: the
+    /// config's `loop.wait`). Over zenoh, `blocking` leaves zenoh's threads the CPU they need
+    /// (docs/zenoh.md).
+    #[arg(long, value_name = "WAIT", value_parser = fuzzloop_node::daemon::parse_wait)]
+    pub wait: Option<fuzzloop_rt::config::WaitStrategy>,
     /// How long to wait for a controller to answer the descriptor before giving up
     /// (`controller_timeout`, exit 3).
     #[arg(long, value_name = "DURATION", value_parser = fuzzloop_rt::duration::parse_duration_arg, default_value = "30s", allow_hyphen_values = true)]
@@ -31,8 +36,11 @@ pub struct PlantArgs {
 
 /// The role `args` describe: the config read once into a [`Plan`] and the plant built from it.
 pub fn role(args: &PlantArgs) -> Result<PlantRole<Simulated>, NodeError> {
-    let (plan, file) =
-        Plan::load::<toml::Value, toml::Value, PlantSection>(&args.common, args.lockstep, None)?;
+    let (plan, file) = Plan::load::<toml::Value, toml::Value, PlantSection>(
+        &args.common,
+        args.lockstep,
+        args.wait,
+    )?;
     let plant = crate::config::build_plant(&file.plant)?;
     let mut role = PlantRole::new(plan, Simulated(plant))?;
     role.controller_timeout = args.controller_timeout;
@@ -77,12 +85,15 @@ mod tests {
             "--loop-name",
             "bench-7",
             "--lockstep",
+            "--wait",
+            "blocking",
             "--out",
             "x",
         ])
         .unwrap();
         let r = role(&a).unwrap();
         let p = fuzzloop_node::Role::plan(&r);
+        assert_eq!(p.loop_cfg.wait, fuzzloop_rt::config::WaitStrategy::Blocking);
         assert_eq!(
             (p.ticks, p.loop_cfg.name.as_str(), p.mode().name()),
             (4_000, "bench-7", "lockstep")

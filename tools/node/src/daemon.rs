@@ -79,6 +79,18 @@ impl DaemonArgs {
     }
 }
 
+/// `--wait`'s values.
+pub fn parse_wait(s: &str) -> Result<WaitStrategy, String> {
+    match s {
+        "spin" => Ok(WaitStrategy::Spin),
+        "predict" => Ok(WaitStrategy::Predict),
+        "blocking" => Ok(WaitStrategy::Blocking),
+        other => Err(format!(
+            "`{other}` is not a wait strategy; use spin, predict or blocking"
+        )),
+    }
+}
+
 /// The files of daemon `role` in its `--out`: `<role>.csv`, `.hlog`, `.json` and the flight
 /// record's symlink `<role>.flight`.
 pub fn own_files(role: &str) -> [String; 4] {

@@ -10,7 +10,7 @@
 //! 1. the zenoh ping-pong of every zenoh pair of the plan, across the namespaces
 //!    (`across_netns.pingpong.<pair>`);
 //! 2. Example 1 as a closed loop across the namespaces, with the plan's period and duration and
-//!    the `predict` wait (the plan's first zenoh wait if it has no `zenoh-predict`): both
+//!    the `blocking` wait (the plan's first zenoh wait if it has no `zenoh-blocking`): both
 //!    daemons started by hand, their files merged as `fuzzloop merge` does
 //!    (`across-netns/loop/`). Beside it: `sim`'s tail error for the same
 //!    period and duration, the late commands of the bench's own `iceoryx2-predict` loop, and a
@@ -181,11 +181,12 @@ pub fn run(
     } else {
         zenoh
     };
-    // The loop's wait: predict (the default, as the iceoryx2-predict loop it is set beside)
-    // where the bench runs it, else the first of the bench's zenoh waits.
+    // The loop's wait: blocking where the bench runs it (on 2 cores the spinning waits take the
+    // CPU zenoh's rx threads need: docs/zenoh.md, "Which wait"), else the first of its zenoh
+    // waits.
     let loop_wait = zenoh
         .iter()
-        .find(|p| p.wait == WaitStrategy::Predict)
+        .find(|p| p.wait == WaitStrategy::Blocking)
         .unwrap_or(&zenoh[0])
         .wait;
     let sub = dir.join("across-netns");

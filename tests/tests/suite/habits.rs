@@ -497,6 +497,7 @@ fn docs_files_lists_every_csv_column() {
             );
         }
     }
+    iso.cleanup();
 }
 
 /// Runs `fuzzloop run` (real time, 2 s) with stdout and stderr on a pseudo-terminal of `cols`

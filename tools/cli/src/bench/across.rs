@@ -333,7 +333,7 @@ fn run_loop(
     std::fs::create_dir_all(&out).map_err(|e| ToolError::io(&out, e))?;
     // The bench's Example 1 (its cores, spin window, RT settings) with this loop's wait, period
     // and duration, planned and checked as `run` plans it, into `out/config.toml`: both daemons
-    // read their settings from it, as under `run` (the daemons take no `--wait`).
+    // read every setting from it, as under `run`.
     let config = super::loops::write_config(plan, &out)?;
     let loop_name = format!("b{}-across", std::process::id());
     let run_args = RunArgs {
